@@ -1,0 +1,190 @@
+"""The two-loop leg controller of the paper's Fig. 3 and Fig. 4.
+
+Outer position loop: IK of the desired pose gives l_d; y_r = Kp (l_d - l) + dl_d/dt.
+Inner velocity loop: the LTV-MPC of :mod:`legs.mpc` (or a PI of :mod:`legs.pi`).
+The platform pose needed by the model comes from forward kinematics of the measured
+lengths (warm-started at the last estimate), omega from xi = J_p^-T ldot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from legs.config import GRAVITY_MPS2, LegConfig
+from legs.errors import ConfigError, NonFiniteInputError
+from legs.interfaces import LegCommand, LegReference, LegSensors
+from legs.kinematics import Kinematics
+from legs.model import LegModel
+from legs.mpc import MpcConfig, VelocityMpc
+from legs.pi import PiConfig, VelocityPi
+from legs.rotation import rpy_rate_matrix
+
+
+@dataclass(frozen=True)
+class PositionLoopConfig:
+    """The outer loop y_r = Kp (l_d - l) + dl_d/dt."""
+
+    kp_per_s: float = 240.0
+    """Kp in 1/s. The paper's 0.12 read per sample: 0.12 / 0.5 ms = 240 1/s."""
+    feedforward: bool = True
+    """Add dl_d/dt (the paper's feedforward derivative)."""
+    preview: bool = True
+    """Extrapolate the feedforward linearly over the MPC horizon (False: hold it constant)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kp_per_s, (int, float)) or not math.isfinite(self.kp_per_s) or self.kp_per_s < 0:
+            raise ConfigError(f"kp_per_s must be a finite number >= 0, got {self.kp_per_s!r}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything one leg controller needs besides the leg geometry."""
+
+    sample_time_s: float = 5e-4
+    """Control period Ts (the paper: 0.5 ms)."""
+    velocity_loop: str = "mpc"
+    """"mpc", "pi" (paper gains) or "pi-tuned"."""
+    position: PositionLoopConfig = PositionLoopConfig()
+    """Outer loop settings."""
+    mpc: MpcConfig = MpcConfig()
+    """MPC settings (used when velocity_loop is "mpc")."""
+    pi: PiConfig | None = None
+    """PI gains; None picks the paper's or the tuned set from velocity_loop."""
+    model_mass_kg: float | None = None
+    """Platform mass the model assumes; None: the leg config's."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sample_time_s, (int, float)) or not self.sample_time_s > 0:
+            raise ConfigError(f"sample_time_s must be > 0, got {self.sample_time_s!r}")
+        if self.velocity_loop not in ("mpc", "pi", "pi-tuned"):
+            raise ConfigError(f"velocity_loop must be one of mpc, pi, pi-tuned, got {self.velocity_loop!r}")
+
+
+class LegController:
+    """Position loop + velocity loop for one leg; one instance (and OSQP workspace) per leg.
+
+    Args:
+        leg: leg geometry and limits.
+        config: controller settings.
+        leg_name: quoted in errors and reports.
+    """
+
+    def __init__(self, leg: LegConfig, config: ControllerConfig = ControllerConfig(), leg_name: str = "leg") -> None:
+        from legs.pi import PAPER_PI, TUNED_PI
+
+        self.leg = leg
+        self.config = config
+        self.leg_name = leg_name
+        self.name = config.velocity_loop
+        self.kin = Kinematics(leg, leg_name)
+        self.model = LegModel(leg, config.sample_time_s, config.model_mass_kg, leg_name)
+        ts = config.sample_time_s
+        self._p = config.mpc.prediction_horizon
+        if config.velocity_loop == "mpc":
+            self.mpc: VelocityMpc | None = VelocityMpc(leg, config.mpc, ts, leg_name)
+            self.pi: VelocityPi | None = None
+        else:
+            gains = config.pi or (PAPER_PI if config.velocity_loop == "pi" else TUNED_PI)
+            self.mpc = None
+            self.pi = VelocityPi(gains, leg.thrust_limit_n, ts, leg.n_actuators)
+        self._steps = np.arange(self._p, dtype=float)[:, None]
+        self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
+        self.fk_failures = 0
+        self.reset(0.0, None)
+
+    @property
+    def failures(self) -> int:
+        """Cycles in which a fallback was applied (QP rejected or FK failed)."""
+        loop = self.mpc or self.pi
+        return self.fk_failures + (loop.failures if loop is not None else 0)
+
+    def reset(self, t_s: float, sensors: LegSensors | None) -> None:
+        """Forget history; warm-start forward kinematics from the reading (or neutral)."""
+        del t_s
+        pose = self.leg.neutral_pose()
+        self._pos = pose[:3].copy()
+        from legs.rotation import rpy_to_matrix
+
+        self._rot = rpy_to_matrix(*pose[3:])
+        if sensors is not None:
+            fk = self.kin.forward(sensors.lengths_m, pose)
+            if fk.converged:
+                self._pos, self._rot = fk.ik.position_m, fk.ik.rotation
+        self._ldot_d_prev: np.ndarray | None = None
+        self._thrust = np.zeros(self.leg.n_actuators)
+        self.fk_failures = 0
+        if self.mpc is not None:
+            self.mpc.reset()
+        if self.pi is not None:
+            self.pi.reset()
+
+    def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> LegCommand:
+        """One control cycle: FK, position loop, model rebuild, velocity loop.
+
+        Raises:
+            NonFiniteInputError: NaN or inf in the reference or the sensors.
+            WorkspaceError: the desired pose is outside the workspace.
+            SingularJacobianError: the measured pose has a singular J_p.
+        """
+        t0 = time.perf_counter()
+        lengths, rates = sensors.lengths_m, sensors.rates_mps
+        if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
+            raise NonFiniteInputError(f"{self.leg_name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
+        # ---- state estimate: FK warm-started at the last pose
+        fk = self.kin.forward_rt(lengths, self._pos, self._rot, tol_m=1e-10, max_iterations=8)
+        if not fk.converged:
+            self.fk_failures += 1
+            return self._hold(t0, f"fk:{fk.status.value}", fk.iterations)
+        ik = fk.ik
+        self._pos, self._rot = ik.position_m, ik.rotation
+        jac = self.kin.jacobian(ik)
+        # ---- outer loop
+        if reference.leg_velocity_mps is not None:
+            y_now = np.asarray(reference.leg_velocity_mps, dtype=float)
+            if not np.all(np.isfinite(y_now)):
+                raise NonFiniteInputError(f"{self.leg_name}: leg velocity reference holds NaN/inf")
+            l_d = lengths
+            y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
+        else:
+            pose_d = reference.pose
+            if not (np.all(np.isfinite(pose_d)) and np.all(np.isfinite(reference.pose_rate))):
+                raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
+            ik_d = self.kin.inverse_checked(pose_d)
+            l_d = ik_d.lengths_m
+            pcfg = self.config.position
+            y_now = pcfg.kp_per_s * (l_d - lengths)
+            if pcfg.feedforward:
+                rate = reference.pose_rate
+                twist = np.concatenate([rate[:3], rpy_rate_matrix(*pose_d[3:]) @ rate[3:]])
+                ldot_d = self.kin.jacobian(ik_d).T @ twist
+                y_now = y_now + ldot_d
+                if pcfg.preview and self._ldot_d_prev is not None:
+                    y_ref = y_now + self._steps * (ldot_d - self._ldot_d_prev) + (ldot_d - self._ldot_d_prev)
+                else:
+                    y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
+                self._ldot_d_prev = ldot_d
+            else:
+                y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
+        # ---- inner loop
+        if self.mpc is not None:
+            xi = np.linalg.solve(jac.T, rates)
+            model = self.model.build(jac, ik.rotation, xi[3:])
+            res = self.mpc.update(model, rates, y_ref)
+            thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
+        else:
+            assert self.pi is not None
+            ff = np.linalg.solve(jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
+            thrust = self.pi.update(y_now - rates, ff)
+            status, ok, iters = self.pi.name, True, 0
+        self._thrust = thrust
+        return LegCommand(thrust, status, ok, (time.perf_counter() - t0) * 1e6, iters, fk.iterations,
+                          fk.pose, l_d, y_now)
+
+    def _hold(self, t0: float, status: str, fk_iterations: int) -> LegCommand:
+        nan = np.full(self.leg.n_actuators, math.nan)
+        return LegCommand(self._thrust.copy(), status, False, (time.perf_counter() - t0) * 1e6, 0,
+                          fk_iterations, np.full(6, math.nan), nan, nan)

@@ -1,0 +1,109 @@
+"""The paper's Newton-Euler leg model, discretised into leg-velocity state space.
+
+Corrected equations (docs/leg-model.md, after MODEL-NOTES):
+
+    xi = [rdot; omega] (N frame), I_N = R J R^T, M_p = blockdiag(m I3, I_N)
+    xi(k+1) = A_s xi(k) + Ts M_p^-1 J_p f(k) + Ts [g; 0]
+    A_s = blockdiag(I3, I3 - Ts I_N^-1 Omega I_N)
+    x = ldot = J_p^T xi:
+    x(k+1) = A_sk x(k) + B_sk u(k) + B_vk v(k)
+    A_sk = J_p^T A_s J_p^-T,  B_sk = Ts J_p^T M_p^-1 J_p,  B_vk = Ts J_p^T,  v = [g; 0] + d
+
+R, Omega and J_p are frozen over one sample and over the prediction horizon; the model is
+rebuilt every control cycle (linear time-varying). ``d`` is the disturbance acceleration
+estimate of the offset-free MPC (zero in the paper).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from legs.config import GRAVITY_MPS2, LegConfig
+from legs.errors import ConfigError, SingularJacobianError
+from legs.kinematics import condition_1norm
+from legs.rotation import skew
+
+
+@dataclass(frozen=True)
+class LegStateSpace:
+    """Discrete leg-velocity model valid at one control cycle.
+
+    Attributes:
+        a: A_sk ``(6, 6)``.
+        b: B_sk ``(6, 6)`` (per N of thrust).
+        bv: B_vk ``(6, 6)`` (per m/s^2 of twist acceleration).
+        v: nominal disturbance v = [g; 0] ``(6,)`` (m/s^2 and rad/s^2).
+        jacobian: J_p used ``(6, 6)``.
+        condition: 1-norm condition number of J_p.
+        jacobian_t_inv: J_p^-T ``(6, 6)``.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    bv: np.ndarray
+    v: np.ndarray
+    jacobian: np.ndarray
+    condition: float
+    jacobian_t_inv: np.ndarray
+
+    def predict(self, x: np.ndarray, u: np.ndarray, dv: np.ndarray | None = None) -> np.ndarray:
+        """One-step prediction x(k+1) ``(6,)`` from x(k), thrusts u(k) and extra disturbance dv."""
+        v = self.v if dv is None else self.v + dv
+        return self.a @ x + self.b @ u + self.bv @ v
+
+
+class LegModel:
+    """Builds :class:`LegStateSpace` from the current pose and angular velocity.
+
+    Args:
+        config: leg configuration (mass, inertia, condition limit).
+        sample_time_s: Ts of the discretisation.
+        mass_kg: platform mass the model assumes (default: the config's; a payload the
+            controller is told about is added here).
+        leg_name: quoted in error messages.
+    """
+
+    def __init__(self, config: LegConfig, sample_time_s: float, mass_kg: float | None = None,
+                 leg_name: str = "leg") -> None:
+        if not sample_time_s > 0.0:
+            raise ConfigError(f"sample_time_s must be > 0, got {sample_time_s!r}")
+        self.config = config
+        self.sample_time_s = float(sample_time_s)
+        self.mass_kg = config.platform_mass_kg if mass_kg is None else float(mass_kg)
+        if not self.mass_kg > 0.0:
+            raise ConfigError(f"model mass_kg must be > 0, got {mass_kg!r}")
+        self.leg_name = leg_name
+        self._j_body = np.asarray(config.platform_inertia_kgm2, dtype=float)
+        self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
+
+    def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray) -> LegStateSpace:
+        """Model at the current J_p ``(6, 6)``, R ``(3, 3)`` and omega ``(3,)`` (N frame).
+
+        Raises:
+            SingularJacobianError: cond(J_p) above the config's condition_limit.
+        """
+        ts = self.sample_time_s
+        jt = jacobian.T
+        try:
+            jt_inv = np.linalg.inv(jt)
+        except np.linalg.LinAlgError as exc:
+            raise SingularJacobianError(f"{self.leg_name}: J_p is singular ({exc}); refusing to invert it") from exc
+        cond = condition_1norm(jt, jt_inv)
+        if not cond <= self.config.condition_limit:
+            raise SingularJacobianError(
+                f"{self.leg_name}: J_p condition number {cond:.3g} exceeds "
+                f"condition_limit={self.config.condition_limit}; refusing to invert it"
+            )
+        inertia_n = (rotation * self._j_body) @ rotation.T          # R J R^T
+        inertia_n_inv = (rotation / self._j_body) @ rotation.T      # R J^-1 R^T
+        a_s = np.eye(6)
+        a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
+        minv_j = np.empty((6, 6))
+        minv_j[:3, :] = jacobian[:3, :] / self.mass_kg
+        minv_j[3:, :] = inertia_n_inv @ jacobian[3:, :]
+        a = jt @ a_s @ jt_inv
+        b = ts * (jt @ minv_j)
+        bv = ts * jt
+        return LegStateSpace(a, b, bv, self._v, jacobian, cond, jt_inv)

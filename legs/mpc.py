@@ -1,0 +1,279 @@
+"""Linear time-varying MPC of the leg-velocity loop (paper eqs. 15-25), solved by OSQP.
+
+Decision vector z = [du_0 .. du_{m-1} (normalised by thrust_limit_n), eps]; the QP is built
+once with a fixed sparsity pattern and updated in place every cycle (P, q, A, l, u), warm
+started. Cost (normalised units, errors by the leg speed limit):
+
+    J = sum_{i=1..p} |y(k+i) - y_r(k+i)|_Q^2 + sum_{i=0..m-1} |du(k+i)|_R^2 + rho eps^2
+
+subject to |u| <= thrust limit, |du| <= du limit, y_min - eps <= y <= y_max + eps, eps >= 0.
+
+Offset-free: a disturbance acceleration d (twist space, m/s^2 and rad/s^2) is estimated
+from the one-step prediction residual, d += gain * J_p^-T (x_meas - x_pred) / Ts, and
+added to v(k) = [g; 0] over the horizon, so unmodelled friction, cylinder masses, payload
+and ground reaction leave no steady-state bias.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from legs.config import LegConfig
+from legs.errors import ConfigError
+from legs.model import LegStateSpace
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Settings of the velocity-loop MPC."""
+
+    prediction_horizon: int = 5
+    """p, prediction steps (the paper's choice: 5)."""
+    control_horizon: int = 2
+    """m, free input moves; the input is held after them (the paper's choice: 2)."""
+    output_weight: float = 1.0
+    """Q (diagonal, per actuator) on the velocity error normalised by leg_speed_limit_mps."""
+    input_rate_weight: float = 1e-4
+    """R (diagonal) on the thrust change normalised by thrust_limit_n."""
+    slack_weight: float = 1e4
+    """rho on the squared normalised slack of the soft output bounds."""
+    thrust_rate_limit_n: float = 400.0
+    """|du| per control cycle (N per sample)."""
+    disturbance_observer: bool = True
+    """Estimate the disturbance acceleration (offset-free MPC); False gives the paper's MPC."""
+    disturbance_time_constant_s: float = 0.002
+    """Time constant of the disturbance estimate (first-order filter of the residual)."""
+    osqp_eps_abs: float = 1e-6
+    """OSQP absolute tolerance (normalised units)."""
+    osqp_eps_rel: float = 1e-6
+    """OSQP relative tolerance."""
+    osqp_max_iter: int = 200
+    """OSQP iteration cap per cycle; hitting it counts as a QP failure."""
+
+    def __post_init__(self) -> None:
+        for name in ("prediction_horizon", "control_horizon", "osqp_max_iter"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.control_horizon > self.prediction_horizon:
+            raise ConfigError(
+                f"control_horizon ({self.control_horizon}) must be <= prediction_horizon "
+                f"({self.prediction_horizon})"
+            )
+        for name in ("output_weight", "slack_weight", "thrust_rate_limit_n", "disturbance_time_constant_s",
+                     "osqp_eps_abs", "osqp_eps_rel"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+        if not isinstance(self.input_rate_weight, (int, float)) or not self.input_rate_weight >= 0:
+            raise ConfigError(f"input_rate_weight must be >= 0, got {self.input_rate_weight!r}")
+
+
+@dataclass
+class MpcResult:
+    """Outcome of one MPC cycle.
+
+    Attributes:
+        thrust_n: thrust applied ``(6,)`` (always within limits, never garbage).
+        status: OSQP status text, or ``"fallback:<status>"`` when the plan was rejected.
+        ok: True when the QP solution was used.
+        iterations: OSQP iterations.
+        solve_time_us: OSQP's own solve time (microseconds).
+        slack: normalised slack eps of the soft output bounds.
+    """
+
+    thrust_n: np.ndarray
+    status: str
+    ok: bool
+    iterations: int
+    solve_time_us: float
+    slack: float
+
+
+_ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
+
+
+class VelocityMpc:
+    """The paper's MPC velocity loop for one leg, one OSQP workspace set up at construction.
+
+    Args:
+        leg: leg configuration (thrust and speed limits).
+        config: MPC settings.
+        sample_time_s: control period Ts.
+        leg_name: quoted in messages.
+    """
+
+    name = "mpc"
+
+    def __init__(self, leg: LegConfig, config: MpcConfig, sample_time_s: float, leg_name: str = "leg") -> None:
+        self.leg = leg
+        self.config = config
+        self.sample_time_s = float(sample_time_s)
+        self.leg_name = leg_name
+        n = leg.n_actuators
+        p, m = config.prediction_horizon, config.control_horizon
+        self._n, self._p, self._m = n, p, m
+        self._us = leg.thrust_limit_n              # thrust normalisation (N)
+        self._ys = leg.leg_speed_limit_mps         # velocity normalisation (m/s)
+        nz = n * m + 1
+        self._nz = nz
+        # block map of Theta: block (i, l) = G[i + 1 - l] B for i + 1 > l, else the zero block
+        idx = np.zeros((p, m), dtype=int)
+        for i in range(p):
+            for l_ in range(m):
+                idx[i, l_] = i + 1 - l_ if i + 1 > l_ else 0
+        self._theta_idx = idx
+        # ---- constraint matrix template (dense) and its fixed pattern
+        rows_du = n * m
+        rows_u = n * m
+        rows_y = n * p
+        n_rows = rows_du + rows_u + 2 * rows_y + 1
+        self._r_u = rows_du
+        self._r_yhi = rows_du + rows_u
+        self._r_ylo = self._r_yhi + rows_y
+        self._r_eps = self._r_ylo + rows_y
+        a_dense = np.zeros((n_rows, nz))
+        a_dense[:rows_du, : n * m] = np.eye(n * m)
+        for i in range(m):
+            for l_ in range(i + 1):
+                a_dense[rows_du + n * i: rows_du + n * (i + 1), n * l_: n * (l_ + 1)] = np.eye(n)
+        a_dense[self._r_yhi: self._r_ylo, nz - 1] = -1.0
+        a_dense[self._r_ylo: self._r_eps, nz - 1] = 1.0
+        a_dense[self._r_eps, nz - 1] = 1.0
+        a_mask = a_dense != 0.0
+        theta_mask = np.kron(idx > 0, np.ones((n, n), dtype=bool))
+        a_mask[self._r_yhi: self._r_ylo, : n * m] |= theta_mask
+        a_mask[self._r_ylo: self._r_eps, : n * m] |= theta_mask
+        self._a_dense = a_dense
+        self._a_cols, self._a_rows = np.nonzero(a_mask.T)   # CSC order: by column, then row
+        p_mask = np.zeros((nz, nz), dtype=bool)
+        p_mask[: n * m, : n * m] = np.triu(np.ones((n * m, n * m), dtype=bool))
+        p_mask[nz - 1, nz - 1] = True
+        self._p_cols, self._p_rows = np.nonzero(p_mask.T)
+        self._p_dense = np.zeros((nz, nz))
+        self._q = np.zeros(nz)
+        self._l = np.full(n_rows, -np.inf)
+        self._u = np.full(n_rows, np.inf)
+        du = config.thrust_rate_limit_n / self._us
+        self._l[:rows_du] = -du
+        self._u[:rows_du] = du
+        self._l[self._r_eps] = 0.0
+        self._qdiag = np.full(n * p, config.output_weight)
+        self._rdiag = np.full(n * m, config.input_rate_weight)
+        self._eye = np.eye(n)
+        self._r2 = np.diag(2.0 * self._rdiag)
+        self._l_u = self._l[self._r_u: self._r_yhi].reshape(m, n)   # views, written in place
+        self._u_u = self._u[self._r_u: self._r_yhi].reshape(m, n)
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            # placeholder values that are non-zero on the whole pattern (no entry dropped);
+            # the first update() writes the real ones
+            self._csc(p_mask + np.eye(nz), self._p_rows, self._p_cols, nz, nz),
+            self._q,
+            self._csc(np.where(a_dense != 0.0, a_dense, 1.0), self._a_rows, self._a_cols, n_rows, nz),
+            self._l,
+            self._u,
+            verbose=False,
+            warm_starting=True,
+            polishing=False,
+            eps_abs=config.osqp_eps_abs,
+            eps_rel=config.osqp_eps_rel,
+            max_iter=config.osqp_max_iter,
+            check_termination=5,
+        )
+        self._ts = self.sample_time_s
+        self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
+        self.reset()
+
+    @staticmethod
+    def _csc(dense: np.ndarray, rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int) -> sp.csc_matrix:
+        counts = np.bincount(cols, minlength=n_cols)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        return sp.csc_matrix((dense[rows, cols], rows, indptr), shape=(n_rows, n_cols))
+
+    # ------------------------------------------------------------------------------
+    def reset(self, thrust_n: np.ndarray | None = None) -> None:
+        """Forget history: last thrust (default zero), disturbance estimate, counters."""
+        self.u_prev = np.zeros(self._n) if thrust_n is None else np.clip(
+            np.asarray(thrust_n, dtype=float), -self._us, self._us)
+        self.disturbance = np.zeros(6)
+        self._x_pred: np.ndarray | None = None
+        self._prev_model: LegStateSpace | None = None
+        self.failures = 0
+        self.cycles = 0
+
+    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray) -> MpcResult:
+        """One receding-horizon step.
+
+        Args:
+            model: the leg model rebuilt at this cycle.
+            x: measured leg velocities ``(6,)`` (m/s).
+            y_ref: velocity references over the horizon ``(p, 6)`` (m/s).
+
+        Returns:
+            The applied thrust and the solver outcome.
+        """
+        n, p, m = self._n, self._p, self._m
+        cfg = self.config
+        self.cycles += 1
+        # ---- disturbance estimate from the last one-step prediction residual
+        if cfg.disturbance_observer and self._x_pred is not None and self._prev_model is not None:
+            residual = x - self._x_pred
+            dv = (self._prev_model.jacobian_t_inv @ residual) / self._ts   # B_vk = Ts J^T
+            self.disturbance += self._obs_gain * dv
+        v_total = model.v + self.disturbance
+        a = model.a
+        # ---- powers and sums: ap[j] = A^j, g[i] = sum_{j<i} A^j
+        ap = np.empty((p + 1, n, n))
+        ap[0] = self._eye
+        for j in range(1, p + 1):
+            ap[j] = a @ ap[j - 1]
+        g = np.empty((p + 1, n, n))
+        g[0] = 0.0
+        np.cumsum(ap[:p], axis=0, out=g[1:])
+        w = model.b @ self.u_prev + model.bv @ v_total
+        free = ap[1:] @ x + g[1:] @ w                                 # (p, n)
+        gb = g @ (model.b * (self._us / self._ys))                    # (p+1, n, n) normalised
+        theta = gb[self._theta_idx].transpose(0, 2, 1, 3).reshape(n * p, n * m)
+        err = (free - y_ref).ravel() / self._ys
+        q_theta = theta * self._qdiag[:, None]
+        pd = self._p_dense
+        pd[: n * m, : n * m] = 2.0 * (theta.T @ q_theta) + self._r2
+        pd[-1, -1] = 2.0 * cfg.slack_weight
+        self._q[: n * m] = 2.0 * (q_theta.T @ err)
+        ad = self._a_dense
+        ad[self._r_yhi: self._r_ylo, : n * m] = theta
+        ad[self._r_ylo: self._r_eps, : n * m] = theta
+        lim = self._us
+        self._l_u[:] = (-lim - self.u_prev) / self._us
+        self._u_u[:] = (lim - self.u_prev) / self._us
+        free_n = free.ravel() / self._ys
+        self._u[self._r_yhi: self._r_ylo] = 1.0 - free_n            # |y| <= speed limit (normalised 1)
+        self._l[self._r_ylo: self._r_eps] = -1.0 - free_n
+        self._solver.update(
+            q=self._q, l=self._l, u=self._u,
+            Px=pd[self._p_rows, self._p_cols], Ax=ad[self._a_rows, self._a_cols],
+        )
+        res = self._solver.solve()
+        info = res.info
+        status = info.status
+        ok = info.status_val in _ACCEPTED and res.x is not None and bool(np.all(np.isfinite(res.x)))
+        if ok:
+            du = res.x[:n] * self._us
+            thrust = np.clip(self.u_prev + du, -lim, lim)
+            slack = float(res.x[-1])
+        else:
+            self.failures += 1
+            thrust = self.u_prev.copy()          # hold the last safe thrust
+            status = f"fallback:{status}"
+            slack = math.nan
+        self.u_prev = thrust
+        self._x_pred = model.predict(x, thrust, self.disturbance)
+        self._prev_model = model
+        return MpcResult(thrust, status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)
