@@ -162,6 +162,28 @@ class LegConfig:
         )
         return np.linalg.norm(legs, axis=1)
 
+    def lumped_actuator_mass_kg(self) -> float:
+        """Mass of one actuator lumped at its platform joint: piston + cylinder / 3 (kg).
+
+        A cylinder pivoting at its base joint behaves, for the swinging motion, like a third
+        of its mass at the far end (uniform rod); the piston moves with the platform joint.
+        """
+        return self.piston_mass_kg + self.cylinder_mass_kg / 3.0
+
+    def moving_mass_kg(self, actuators: bool, payload_kg: float = 0.0) -> float:
+        """Mass that moves with the platform: platform, payload, lumped actuators if asked (kg)."""
+        lumped = self.lumped_actuator_mass_kg() if actuators else 0.0
+        return self.platform_mass_kg + payload_kg + self.n_actuators * lumped
+
+    def moving_inertia_kgm2(self, actuators: bool) -> np.ndarray:
+        """Inertia ``(3, 3)`` about the centroid in frame B, with lumped actuator masses if asked."""
+        inertia = self.inertia_matrix()
+        if actuators:
+            m = self.lumped_actuator_mass_kg()
+            for b in self.platform_joints_m():
+                inertia = inertia + m * (b @ b * np.eye(3) - np.outer(b, b))
+        return inertia
+
     def inertia_matrix(self) -> np.ndarray:
         """Principal inertia J as a ``(3, 3)`` diagonal matrix (kg m^2)."""
         return np.diag(np.asarray(self.platform_inertia_kgm2, dtype=float))

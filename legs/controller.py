@@ -21,7 +21,7 @@ from legs.kinematics import Kinematics
 from legs.model import LegModel
 from legs.mpc import MpcConfig, VelocityMpc
 from legs.pi import PiConfig, VelocityPi
-from legs.rotation import rpy_rate_matrix
+from legs.rotation import rpy_rate_matrix, rpy_to_matrix
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,9 @@ class ControllerConfig:
     pi: PiConfig | None = None
     """PI gains; None picks the paper's or the tuned set from velocity_loop."""
     model_mass_kg: float | None = None
-    """Platform mass the model assumes; None: the leg config's."""
+    """Moving mass the model assumes; None: from the leg config (see model_actuator_masses)."""
+    model_actuator_masses: bool = True
+    """Model the actuators' lumped masses (beyond the paper; False gives the paper's model)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.sample_time_s, (int, float)) or not self.sample_time_s > 0:
@@ -81,7 +83,8 @@ class LegController:
         self.leg_name = leg_name
         self.name = config.velocity_loop
         self.kin = Kinematics(leg, leg_name)
-        self.model = LegModel(leg, config.sample_time_s, config.model_mass_kg, leg_name)
+        self.model = LegModel(leg, config.sample_time_s, config.model_mass_kg, leg_name,
+                              actuator_masses=config.model_actuator_masses)
         ts = config.sample_time_s
         self._p = config.mpc.prediction_horizon
         if config.velocity_loop == "mpc":
@@ -103,22 +106,26 @@ class LegController:
         return self.fk_failures + (loop.failures if loop is not None else 0)
 
     def reset(self, t_s: float, sensors: LegSensors | None) -> None:
-        """Forget history; warm-start forward kinematics from the reading (or neutral)."""
+        """Forget history and align with the reading (or the neutral pose when None).
+
+        The velocity loop starts from the static thrusts that hold the modelled platform
+        at the measured pose (the leg is holding when control starts), not from zero.
+        """
         del t_s
         pose = self.leg.neutral_pose()
         self._pos = pose[:3].copy()
-        from legs.rotation import rpy_to_matrix
-
         self._rot = rpy_to_matrix(*pose[3:])
         if sensors is not None:
             fk = self.kin.forward(sensors.lengths_m, pose)
             if fk.converged:
                 self._pos, self._rot = fk.ik.position_m, fk.ik.rotation
+        jac = self.kin.jacobian(self.kin.inverse_rt(self._pos, self._rot))
+        hold = np.linalg.solve(jac, self._weight_wrench)
         self._ldot_d_prev: np.ndarray | None = None
-        self._thrust = np.zeros(self.leg.n_actuators)
+        self._thrust = np.clip(hold, -self.leg.thrust_limit_n, self.leg.thrust_limit_n)
         self.fk_failures = 0
         if self.mpc is not None:
-            self.mpc.reset()
+            self.mpc.reset(self._thrust)
         if self.pi is not None:
             self.pi.reset()
 
@@ -175,11 +182,12 @@ class LegController:
             model = self.model.build(jac, ik.rotation, xi[3:])
             res = self.mpc.update(model, rates, y_ref)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
-        else:
-            assert self.pi is not None
+        elif self.pi is not None:
             ff = np.linalg.solve(jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
             thrust = self.pi.update(y_now - rates, ff)
             status, ok, iters = self.pi.name, True, 0
+        else:  # pragma: no cover - the constructor always sets one loop
+            raise RuntimeError("no velocity loop configured")
         self._thrust = thrust
         return LegCommand(thrust, status, ok, (time.perf_counter() - t0) * 1e6, iters, fk.iterations,
                           fk.pose, l_d, y_now)

@@ -60,22 +60,25 @@ class LegModel:
     Args:
         config: leg configuration (mass, inertia, condition limit).
         sample_time_s: Ts of the discretisation.
-        mass_kg: platform mass the model assumes (default: the config's; a payload the
-            controller is told about is added here).
+        mass_kg: moving mass the model assumes (default: the config's platform mass, plus
+            the lumped actuator masses when ``actuator_masses``).
         leg_name: quoted in error messages.
+        actuator_masses: include the lumped actuator masses in mass and inertia (beyond the
+            paper, whose model ignores them; False gives the paper's model).
     """
 
     def __init__(self, config: LegConfig, sample_time_s: float, mass_kg: float | None = None,
-                 leg_name: str = "leg") -> None:
+                 leg_name: str = "leg", actuator_masses: bool = False) -> None:
         if not sample_time_s > 0.0:
             raise ConfigError(f"sample_time_s must be > 0, got {sample_time_s!r}")
         self.config = config
         self.sample_time_s = float(sample_time_s)
-        self.mass_kg = config.platform_mass_kg if mass_kg is None else float(mass_kg)
+        self.mass_kg = config.moving_mass_kg(actuator_masses) if mass_kg is None else float(mass_kg)
         if not self.mass_kg > 0.0:
             raise ConfigError(f"model mass_kg must be > 0, got {mass_kg!r}")
         self.leg_name = leg_name
-        self._j_body = np.asarray(config.platform_inertia_kgm2, dtype=float)
+        self._j_body = config.moving_inertia_kgm2(actuator_masses)
+        self._j_body_inv = np.linalg.inv(self._j_body)
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
 
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray) -> LegStateSpace:
@@ -96,8 +99,8 @@ class LegModel:
                 f"{self.leg_name}: J_p condition number {cond:.3g} exceeds "
                 f"condition_limit={self.config.condition_limit}; refusing to invert it"
             )
-        inertia_n = (rotation * self._j_body) @ rotation.T          # R J R^T
-        inertia_n_inv = (rotation / self._j_body) @ rotation.T      # R J^-1 R^T
+        inertia_n = rotation @ self._j_body @ rotation.T            # R J R^T
+        inertia_n_inv = rotation @ self._j_body_inv @ rotation.T    # R J^-1 R^T
         a_s = np.eye(6)
         a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
         minv_j = np.empty((6, 6))

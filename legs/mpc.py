@@ -43,8 +43,8 @@ class MpcConfig:
     """R (diagonal) on the thrust change normalised by thrust_limit_n."""
     slack_weight: float = 1e4
     """rho on the squared normalised slack of the soft output bounds."""
-    thrust_rate_limit_n: float = 400.0
-    """|du| per control cycle (N per sample)."""
+    thrust_rate_limit_n: float = 700.0
+    """|du| per control cycle (N per sample): a full-scale swing of the thrust takes two samples."""
     disturbance_observer: bool = True
     """Estimate the disturbance acceleration (offset-free MPC); False gives the paper's MPC."""
     disturbance_time_constant_s: float = 0.002
@@ -81,7 +81,8 @@ class MpcResult:
 
     Attributes:
         thrust_n: thrust applied ``(6,)`` (always within limits, never garbage).
-        status: OSQP status text, or ``"fallback:<status>"`` when the plan was rejected.
+        status: OSQP status text, or ``"fallback:<status>"`` when the plan was rejected and
+            the closed-form one-step law of :meth:`VelocityMpc._fallback` was applied.
         ok: True when the QP solution was used.
         iterations: OSQP iterations.
         solve_time_us: OSQP's own solve time (microseconds).
@@ -197,6 +198,22 @@ class VelocityMpc:
         indptr = np.concatenate([[0], np.cumsum(counts)])
         return sp.csc_matrix((dense[rows, cols], rows, indptr), shape=(n_rows, n_cols))
 
+    def _fallback(self, model: LegStateSpace, x: np.ndarray, y_next: np.ndarray, v_total: np.ndarray) -> np.ndarray:
+        """Thrust used when the QP is rejected: never the solver's unverified x.
+
+        The unconstrained one-step (p = m = 1) law of the same model, u = B^-1 (y_r - A x - B_v v),
+        then limited to the thrust-rate and thrust boxes around the last thrust: bounded,
+        model-based and computed in closed form. (B_sk = Ts J^T M^-1 J is invertible
+        wherever the model could be built.)
+        """
+        try:
+            u = np.linalg.solve(model.b, y_next - model.a @ x - model.bv @ v_total)
+        except np.linalg.LinAlgError:
+            u = self.u_prev
+        rate = self.config.thrust_rate_limit_n
+        u = np.clip(u, self.u_prev - rate, self.u_prev + rate)
+        return np.clip(u, -self._us, self._us)
+
     # ------------------------------------------------------------------------------
     def reset(self, thrust_n: np.ndarray | None = None) -> None:
         """Forget history: last thrust (default zero), disturbance estimate, counters."""
@@ -270,7 +287,7 @@ class VelocityMpc:
             slack = float(res.x[-1])
         else:
             self.failures += 1
-            thrust = self.u_prev.copy()          # hold the last safe thrust
+            thrust = self._fallback(model, x, y_ref[0], v_total)
             status = f"fallback:{status}"
             slack = math.nan
         self.u_prev = thrust

@@ -41,9 +41,11 @@ class PiConfig:
 PAPER_PI = PiConfig()
 """The paper's gains P = 25, I = 0.1, no feedforward."""
 
-TUNED_PI = PiConfig(proportional_n_per_mps=900.0, integral_n_per_m=1.5e5, gravity_feedforward=True,
+TUNED_PI = PiConfig(proportional_n_per_mps=6000.0, integral_n_per_m=1.2e5, gravity_feedforward=True,
                     name="pi-tuned")
-"""A PI tuned on the numpy plant (Table 3 cases); see docs/results.md for the sweep."""
+"""A PI tuned on the numpy plant: the best of a P x I/P grid (P 300..6000 N s/m, I/P 20..400 1/s)
+on the Table 3 cases at 1 and 4 Hz (docs/leg-model.md). P is bounded by discrete stability:
+P Ts / m_eff < 2 with the lightest effective actuator mass m_eff = 2.6 kg gives P < 10 400."""
 
 
 class VelocityPi:

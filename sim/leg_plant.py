@@ -68,14 +68,9 @@ class NumpyLegPlant:
         self.config = config
         self.sample_time_s = config.sample_time_s
         self.kin = Kinematics(leg, "plant")
-        lumped = (leg.piston_mass_kg + leg.cylinder_mass_kg / 3.0) if config.actuator_masses else 0.0
-        b = leg.platform_joints_m()
-        self.mass_kg = leg.platform_mass_kg + config.payload_kg + leg.n_actuators * lumped
-        inertia = leg.inertia_matrix().copy()
-        for bi in b:
-            inertia += lumped * (bi @ bi * np.eye(3) - np.outer(bi, bi))
-        self.inertia_body = inertia
-        self.inertia_body_inv = np.linalg.inv(inertia)
+        self.mass_kg = leg.moving_mass_kg(config.actuator_masses, config.payload_kg)
+        self.inertia_body = leg.moving_inertia_kgm2(config.actuator_masses)
+        self.inertia_body_inv = np.linalg.inv(self.inertia_body)
         self.external_wrench_n = np.zeros(6)
         """Extra wrench [force; torque about C] in N (and N m), N frame, applied every sub-step."""
         self.reset(0.0, leg.neutral_pose())
