@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from legs.config import GRAVITY_MPS2, LegConfig
-from legs.errors import ConfigError, NonFiniteInputError
+from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
 from legs.interfaces import LegCommand, LegReference, LegSensors
 from legs.kinematics import Kinematics
 from legs.model import LegModel
 from legs.mpc import MpcConfig, VelocityMpc
 from legs.pi import PiConfig, VelocityPi
-from legs.rotation import rpy_rate_matrix, rpy_to_matrix
+from legs.rotation import exp_so3, rpy_rate_matrix, rpy_to_matrix
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,7 @@ class LegController:
                 self._pos, self._rot = fk.ik.position_m, fk.ik.rotation
         jac = self.kin.jacobian(self.kin.inverse_rt(self._pos, self._rot))
         hold = np.linalg.solve(jac, self._weight_wrench)
+        self._xi = np.zeros(6)
         self._ldot_d_prev: np.ndarray | None = None
         self._thrust = np.clip(hold, -self.leg.thrust_limit_n, self.leg.thrust_limit_n)
         self.fk_failures = 0
@@ -139,16 +140,25 @@ class LegController:
         """
         t0 = time.perf_counter()
         lengths, rates = sensors.lengths_m, sensors.rates_mps
-        if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(rates))):
+        # a sum is finite only if every term is (NaN and inf propagate): one cheap check
+        if not math.isfinite(float(lengths.sum() + rates.sum())):
             raise NonFiniteInputError(f"{self.leg_name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
-        # ---- state estimate: FK warm-started at the last pose
-        fk = self.kin.forward_rt(lengths, self._pos, self._rot, tol_m=1e-10, max_iterations=8)
+        # ---- state estimate: FK warm-started at the last pose advanced by the last twist
+        ts = self.config.sample_time_s
+        guess_pos = self._pos + ts * self._xi[:3]
+        guess_rot = exp_so3(ts * self._xi[3:]) @ self._rot
+        fk = self.kin.forward_rt(lengths, guess_pos, guess_rot, tol_m=1e-10, max_iterations=8)
         if not fk.converged:
             self.fk_failures += 1
             return self._hold(t0, f"fk:{fk.status.value}", fk.iterations)
         ik = fk.ik
-        self._pos, self._rot = ik.position_m, ik.rotation
         jac = self.kin.jacobian(ik)
+        try:
+            jt_inv = np.linalg.inv(jac.T)
+        except np.linalg.LinAlgError as exc:
+            raise SingularJacobianError(f"{self.leg_name}: J_p is singular at the measured pose") from exc
+        xi = jt_inv @ rates
+        self._pos, self._rot, self._xi = ik.position_m, ik.rotation, xi
         # ---- outer loop
         if reference.leg_velocity_mps is not None:
             y_now = np.asarray(reference.leg_velocity_mps, dtype=float)
@@ -158,9 +168,9 @@ class LegController:
             y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
         else:
             pose_d = reference.pose
-            if not (np.all(np.isfinite(pose_d)) and np.all(np.isfinite(reference.pose_rate))):
+            if not math.isfinite(float(pose_d.sum() + reference.pose_rate.sum())):
                 raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
-            ik_d = self.kin.inverse_checked(pose_d)
+            ik_d = self.kin.inverse_checked(pose_d, condition=False)
             l_d = ik_d.lengths_m
             pcfg = self.config.position
             y_now = pcfg.kp_per_s * (l_d - lengths)
@@ -178,8 +188,7 @@ class LegController:
                 y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
         # ---- inner loop
         if self.mpc is not None:
-            xi = np.linalg.solve(jac.T, rates)
-            model = self.model.build(jac, ik.rotation, xi[3:])
+            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv)
             res = self.mpc.update(model, rates, y_ref)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
         elif self.pi is not None:

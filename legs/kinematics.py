@@ -9,12 +9,13 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from legs.config import LegConfig
 from legs.errors import SingularJacobianError, WorkspaceError, require_finite
-from legs.rotation import cross_rows, exp_so3, matrix_to_rpy, rpy_to_matrix
+from legs.rotation import cross_rows_t, exp_so3, matrix_to_rpy, rpy_to_matrix
 
 
 def condition_1norm(matrix: np.ndarray, inverse: np.ndarray) -> float:
@@ -22,8 +23,7 @@ def condition_1norm(matrix: np.ndarray, inverse: np.ndarray) -> float:
     return float(np.abs(matrix).sum(axis=0).max() * np.abs(inverse).sum(axis=0).max())
 
 
-@dataclass(frozen=True)
-class LegIK:
+class LegIK(NamedTuple):
     """Inverse kinematics of one pose.
 
     Attributes:
@@ -62,7 +62,7 @@ class Kinematics:
         """IK from position ``(3,)`` and rotation matrix ``(3, 3)``."""
         rho = self.platform_m @ rotation.T
         legs = position_m + rho - self.base_m
-        lengths = np.sqrt(np.einsum("ij,ij->i", legs, legs))
+        lengths = np.sqrt((legs * legs).sum(axis=1))
         return LegIK(position_m, rotation, lengths, legs / lengths[:, None], rho)
 
     def inverse(self, pose: np.ndarray) -> LegIK:
@@ -79,21 +79,33 @@ class Kinematics:
         """
         jac = np.empty((6, 6))
         jac[:3, :] = ik.unit.T
-        jac[3:, :] = cross_rows(ik.rho_m, ik.unit).T
+        jac[3:, :] = cross_rows_t(ik.rho_m, ik.unit)
         return jac
 
     # Workspace ----------------------------------------------------------------------
-    def check_workspace(self, ik: LegIK, jacobian: np.ndarray | None = None) -> None:
-        """Raise :class:`WorkspaceError` if the IK violates stroke, cone or conditioning limits."""
+    def check_workspace(self, ik: LegIK, jacobian: np.ndarray | None = None, condition: bool = True) -> None:
+        """Raise :class:`WorkspaceError` if the IK violates stroke, cone or conditioning limits.
+
+        Args:
+            ik: inverse kinematics of the pose to check.
+            jacobian: J_p at that pose if already computed.
+            condition: also check cond(J_p) (skipped in the control loop, where the model
+                build refuses a singular J_p at the measured pose and plans are validated
+                up front).
+        """
         cfg = self.config
-        low = np.flatnonzero(ik.lengths_m < cfg.length_min_m)
+        lengths = ik.lengths_m
+        if lengths.min() >= cfg.length_min_m and lengths.max() <= cfg.length_max_m:
+            low = high = np.empty(0, dtype=int)
+        else:
+            low = np.flatnonzero(lengths < cfg.length_min_m)
+            high = np.flatnonzero(lengths > cfg.length_max_m)
         if low.size:
             i = int(low[0])
             raise WorkspaceError(
                 f"{self.leg_name}: actuator {i} length {ik.lengths_m[i]:.4f} m is below the "
                 f"stroke limit length_min_m={cfg.length_min_m} m"
             )
-        high = np.flatnonzero(ik.lengths_m > cfg.length_max_m)
         if high.size:
             i = int(high[0])
             raise WorkspaceError(
@@ -102,8 +114,8 @@ class Kinematics:
             )
         # base normal in N is -z (legs hang down); platform normal is R's -z axis
         cos_base = -ik.unit[:, 2]
-        bad = np.flatnonzero(cos_base < self._cos_base)
-        if bad.size:
+        bad = np.flatnonzero(cos_base < self._cos_base) if cos_base.min() < self._cos_base else ()
+        if len(bad):
             i = int(bad[0])
             angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_base[i]))))
             raise WorkspaceError(
@@ -111,14 +123,16 @@ class Kinematics:
                 f"base_cone_limit_deg={cfg.base_cone_limit_deg}"
             )
         cos_plat = -(ik.unit @ ik.rotation[:, 2])
-        bad = np.flatnonzero(cos_plat < self._cos_platform)
-        if bad.size:
+        bad = np.flatnonzero(cos_plat < self._cos_platform) if cos_plat.min() < self._cos_platform else ()
+        if len(bad):
             i = int(bad[0])
             angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_plat[i]))))
             raise WorkspaceError(
                 f"{self.leg_name}: actuator {i} platform joint angle {angle:.2f} deg exceeds "
                 f"platform_cone_limit_deg={cfg.platform_cone_limit_deg}"
             )
+        if not condition:
+            return
         jac = self.jacobian(ik) if jacobian is None else jacobian
         try:
             cond = condition_1norm(jac, np.linalg.inv(jac))
@@ -130,10 +144,10 @@ class Kinematics:
                 f"condition_limit={cfg.condition_limit}"
             )
 
-    def inverse_checked(self, pose: np.ndarray) -> LegIK:
+    def inverse_checked(self, pose: np.ndarray, condition: bool = True) -> LegIK:
         """IK of a pose ``(6,)`` that raises :class:`WorkspaceError` outside the workspace."""
         ik = self.inverse(pose)
-        self.check_workspace(ik)
+        self.check_workspace(ik, condition=condition)
         return ik
 
     def in_workspace(self, pose: np.ndarray) -> bool:
@@ -187,7 +201,7 @@ class Kinematics:
         for it in range(max_iterations + 1):
             ik = self.inverse_rt(r, rot)
             residual = lengths_m - ik.lengths_m
-            err = float(np.max(np.abs(residual)))
+            err = float(np.abs(residual).max())
             if err <= tol_m:
                 return ForwardResult(FKStatus.CONVERGED, it, err, ik)
             if it == max_iterations:

@@ -80,9 +80,14 @@ class LegModel:
         self._j_body = config.moving_inertia_kgm2(actuator_masses)
         self._j_body_inv = np.linalg.inv(self._j_body)
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
+        self._eye6 = np.eye(6)
 
-    def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray) -> LegStateSpace:
+    def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
+              jacobian_t_inv: np.ndarray | None = None) -> LegStateSpace:
         """Model at the current J_p ``(6, 6)``, R ``(3, 3)`` and omega ``(3,)`` (N frame).
+
+        ``jacobian_t_inv`` (J_p^-T), when the caller has it already, saves an inversion; the
+        conditioning check is made either way.
 
         Raises:
             SingularJacobianError: cond(J_p) above the config's condition_limit.
@@ -90,7 +95,7 @@ class LegModel:
         ts = self.sample_time_s
         jt = jacobian.T
         try:
-            jt_inv = np.linalg.inv(jt)
+            jt_inv = np.linalg.inv(jt) if jacobian_t_inv is None else jacobian_t_inv
         except np.linalg.LinAlgError as exc:
             raise SingularJacobianError(f"{self.leg_name}: J_p is singular ({exc}); refusing to invert it") from exc
         cond = condition_1norm(jt, jt_inv)
@@ -101,7 +106,7 @@ class LegModel:
             )
         inertia_n = rotation @ self._j_body @ rotation.T            # R J R^T
         inertia_n_inv = rotation @ self._j_body_inv @ rotation.T    # R J^-1 R^T
-        a_s = np.eye(6)
+        a_s = self._eye6.copy()
         a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
         minv_j = np.empty((6, 6))
         minv_j[:3, :] = jacobian[:3, :] / self.mass_kg

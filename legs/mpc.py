@@ -43,6 +43,9 @@ class MpcConfig:
     """R (diagonal) on the thrust change normalised by thrust_limit_n."""
     slack_weight: float = 1e4
     """rho on the squared normalised slack of the soft output bounds."""
+    output_constraint_steps: int | None = 2
+    """Predicted steps 1..k that carry the soft output bounds; the paper's eq. (20) bounds the
+    outputs over the control horizon (k = m = 2); None bounds all p steps (a bigger QP)."""
     thrust_rate_limit_n: float = 700.0
     """|du| per control cycle (N per sample): a full-scale swing of the thrust takes two samples."""
     disturbance_observer: bool = True
@@ -61,6 +64,14 @@ class MpcConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.output_constraint_steps is not None and (
+            not isinstance(self.output_constraint_steps, int)
+            or not 1 <= self.output_constraint_steps <= self.prediction_horizon
+        ):
+            raise ConfigError(
+                f"output_constraint_steps must be None or an integer in 1..prediction_horizon "
+                f"({self.prediction_horizon}), got {self.output_constraint_steps!r}"
+            )
         if self.control_horizon > self.prediction_horizon:
             raise ConfigError(
                 f"control_horizon ({self.control_horizon}) must be <= prediction_horizon "
@@ -133,7 +144,9 @@ class VelocityMpc:
         # ---- constraint matrix template (dense) and its fixed pattern
         rows_du = n * m
         rows_u = n * m
-        rows_y = n * p
+        n_yc = p if config.output_constraint_steps is None else config.output_constraint_steps
+        self._n_yc = n_yc
+        rows_y = n * n_yc
         n_rows = rows_du + rows_u + 2 * rows_y + 1
         self._r_u = rows_du
         self._r_yhi = rows_du + rows_u
@@ -148,7 +161,7 @@ class VelocityMpc:
         a_dense[self._r_ylo: self._r_eps, nz - 1] = 1.0
         a_dense[self._r_eps, nz - 1] = 1.0
         a_mask = a_dense != 0.0
-        theta_mask = np.kron(idx > 0, np.ones((n, n), dtype=bool))
+        theta_mask = np.kron(idx[:n_yc] > 0, np.ones((n, n), dtype=bool))
         a_mask[self._r_yhi: self._r_ylo, : n * m] |= theta_mask
         a_mask[self._r_ylo: self._r_eps, : n * m] |= theta_mask
         self._a_dense = a_dense
@@ -253,8 +266,10 @@ class VelocityMpc:
             ap[j] = a @ ap[j - 1]
         g = np.empty((p + 1, n, n))
         g[0] = 0.0
-        np.cumsum(ap[:p], axis=0, out=g[1:])
-        w = model.b @ self.u_prev + model.bv @ v_total
+        for j in range(1, p + 1):
+            np.add(g[j - 1], ap[j - 1], out=g[j])
+        u_prev_used = self.u_prev
+        w = model.b @ u_prev_used + model.bv @ v_total
         free = ap[1:] @ x + g[1:] @ w                                 # (p, n)
         gb = g @ (model.b * (self._us / self._ys))                    # (p+1, n, n) normalised
         theta = gb[self._theta_idx].transpose(0, 2, 1, 3).reshape(n * p, n * m)
@@ -265,25 +280,26 @@ class VelocityMpc:
         pd[-1, -1] = 2.0 * cfg.slack_weight
         self._q[: n * m] = 2.0 * (q_theta.T @ err)
         ad = self._a_dense
-        ad[self._r_yhi: self._r_ylo, : n * m] = theta
-        ad[self._r_ylo: self._r_eps, : n * m] = theta
+        ny = n * self._n_yc
+        ad[self._r_yhi: self._r_ylo, : n * m] = theta[:ny]
+        ad[self._r_ylo: self._r_eps, : n * m] = theta[:ny]
         lim = self._us
         self._l_u[:] = (-lim - self.u_prev) / self._us
         self._u_u[:] = (lim - self.u_prev) / self._us
-        free_n = free.ravel() / self._ys
+        free_n = free.ravel()[:ny] / self._ys
         self._u[self._r_yhi: self._r_ylo] = 1.0 - free_n            # |y| <= speed limit (normalised 1)
         self._l[self._r_ylo: self._r_eps] = -1.0 - free_n
         self._solver.update(
             q=self._q, l=self._l, u=self._u,
             Px=pd[self._p_rows, self._p_cols], Ax=ad[self._a_rows, self._a_cols],
         )
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)   # status read below, never an exception
         info = res.info
         status = info.status
-        ok = info.status_val in _ACCEPTED and res.x is not None and bool(np.all(np.isfinite(res.x)))
+        ok = info.status_val in _ACCEPTED and res.x is not None and math.isfinite(float(res.x.sum()))
         if ok:
             du = res.x[:n] * self._us
-            thrust = np.clip(self.u_prev + du, -lim, lim)
+            thrust = np.minimum(np.maximum(self.u_prev + du, -lim), lim)
             slack = float(res.x[-1])
         else:
             self.failures += 1
@@ -291,6 +307,7 @@ class VelocityMpc:
             status = f"fallback:{status}"
             slack = math.nan
         self.u_prev = thrust
-        self._x_pred = model.predict(x, thrust, self.disturbance)
+        # one-step prediction for the next residual: free[0] was computed with u_prev
+        self._x_pred = free[0] + model.b @ (thrust - u_prev_used)
         self._prev_model = model
         return MpcResult(thrust, status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)

@@ -40,11 +40,21 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def exp_so3(phi: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: rotation matrix ``(3, 3)`` of the rotation vector ``phi`` (rad)."""
-    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    k = skew(phi)
-    if angle < 1e-9:
-        return np.eye(3) + k + 0.5 * (k @ k)
-    return np.eye(3) + (math.sin(angle) / angle) * k + ((1.0 - math.cos(angle)) / angle**2) * (k @ k)
+    x, y, z = float(phi[0]), float(phi[1]), float(phi[2])
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-12:
+        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0          # Taylor: sin t / t, (1 - cos t) / t^2
+    else:
+        t = math.sqrt(t2)
+        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / t2
+    # R = I + a K + b K^2 with K = skew(phi); K^2 = phi phi^T - t2 I
+    return np.array(
+        [
+            [1.0 + b * (x * x - t2), b * x * y - a * z, b * x * z + a * y],
+            [b * x * y + a * z, 1.0 + b * (y * y - t2), b * y * z - a * x],
+            [b * x * z - a * y, b * y * z + a * x, 1.0 + b * (z * z - t2)],
+        ]
+    )
 
 
 def rpy_rate_matrix(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
@@ -63,3 +73,9 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
     out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
     return out
+
+
+def cross_rows_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of two ``(n, 3)`` arrays, returned transposed ``(3, n)``."""
+    at, bt = a.T, b.T
+    return np.array([at[1] * bt[2] - at[2] * bt[1], at[2] * bt[0] - at[0] * bt[2], at[0] * bt[1] - at[1] * bt[0]])

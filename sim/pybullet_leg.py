@@ -71,7 +71,10 @@ class PyBulletLegConfig:
     """Radius of the piston rod (m)."""
     solver_iterations: int = 50
     """Constraint solver iterations per physics step."""
-    erp: float = 0.2
+    solver_residual_threshold: float = 1e-12
+    """Solver stops when the squared constraint residual falls below this; PyBullet's default
+    (1e-7) stops early and leaves about 1 % error in the accelerations (m^2/s^2)."""
+    erp: float = 0.8
     """Error reduction parameter of the closure constraints (fraction of drift fixed per step)."""
     stroke_limits: bool = True
     """End stops at length_min_m and length_max_m (joint limits of the prismatic joints)."""
@@ -81,7 +84,7 @@ class PyBulletLegConfig:
             raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
         if not isinstance(self.solver_iterations, int) or self.solver_iterations < 1:
             raise ConfigError(f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}")
-        for name in ("sample_time_s", "stribeck_velocity_mps", "base_height_m", "cylinder_length_m",
+        for name in ("sample_time_s", "stribeck_velocity_mps", "solver_residual_threshold", "base_height_m", "cylinder_length_m",
                      "cylinder_radius_m", "piston_length_m", "piston_radius_m"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
@@ -212,6 +215,7 @@ class PyBulletLegPlant:
         pb.setPhysicsEngineParameter(
             numSolverIterations=cfg.solver_iterations,
             numSubSteps=0,
+            solverResidualThreshold=cfg.solver_residual_threshold,
             erp=cfg.erp,
             deterministicOverlappingPairs=1,
         )

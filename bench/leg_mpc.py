@@ -1,0 +1,182 @@
+"""Benchmark: one leg's full control step (FK + position loop + model rebuild + QP).
+
+Runs the Table 3 case (pitch sine 0.0873 rad, 2 Hz) in closed loop on the numpy plant and
+times every control step of the project's MPC (OSQP set up once, updated in place) and, in
+the same run, of the same MPC problem written in cvxpy (solved by OSQP through cvxpy's
+parameters), interleaved block by block so that machine noise hits both alike.
+
+    python bench/leg_mpc.py [--cycles N] [--json]
+
+Needs the bench extra (cvxpy): pip install -e ".[bench]".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from legs.config import LegConfig
+from legs.controller import ControllerConfig, LegController
+from legs.interfaces import LegReference
+from legs.model import LegStateSpace
+from legs.mpc import MpcConfig, MpcResult
+from sim.leg_plant import NumpyLegPlant
+
+
+class CvxpyVelocityMpc:
+    """The same QP as legs.mpc.VelocityMpc, written in cvxpy with parameters (DPP)."""
+
+    name = "mpc-cvxpy"
+
+    def __init__(self, leg: LegConfig, config: MpcConfig, sample_time_s: float) -> None:
+        import cvxpy as cp
+
+        self.cp = cp
+        n, p, m = leg.n_actuators, config.prediction_horizon, config.control_horizon
+        self.n, self.p, self.m = n, p, m
+        us, ys = leg.thrust_limit_n, leg.leg_speed_limit_mps
+        self.us, self.ys = us, ys
+        self.config = config
+        self.a = cp.Parameter((n, n))
+        self.b = cp.Parameter((n, n))        # normalised: B us / ys
+        self.w = cp.Parameter(n)             # (B u_prev + Bv v) / ys
+        self.x0 = cp.Parameter(n)            # x / ys
+        self.yr = cp.Parameter((p, n))       # y_ref / ys
+        self.up = cp.Parameter(n)            # u_prev / us
+        du = cp.Variable((m, n))
+        xs = cp.Variable((p + 1, n))         # predicted states: keeps the problem DPP
+        eps = cp.Variable(nonneg=True)
+        cost = 0
+        cons = [xs[0] == self.x0]
+        u_off = 0
+        for i in range(p):
+            if i < m:
+                u_off = u_off + du[i]
+                cons += [cp.abs(self.up + u_off) <= 1.0]
+            cons += [xs[i + 1] == self.a @ xs[i] + self.b @ u_off + self.w]
+            cost += config.output_weight * cp.sum_squares(xs[i + 1] - self.yr[i])
+            cons += [xs[i + 1] <= 1.0 + eps, xs[i + 1] >= -1.0 - eps]
+        cost += config.input_rate_weight * cp.sum_squares(du) + config.slack_weight * cp.square(eps)
+        cons += [cp.abs(du) <= config.thrust_rate_limit_n / us]
+        self.du = du
+        self.prob = cp.Problem(cp.Minimize(cost), cons)
+        self.u_prev = np.zeros(n)
+        self.failures = 0
+
+    def reset(self, thrust_n: np.ndarray | None = None) -> None:
+        self.u_prev = np.zeros(self.n) if thrust_n is None else np.asarray(thrust_n, float).copy()
+
+    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray) -> MpcResult:
+        self.a.value = model.a
+        self.b.value = model.b * (self.us / self.ys)
+        self.w.value = (model.b @ self.u_prev + model.bv @ model.v) / self.ys
+        self.x0.value = x / self.ys
+        self.yr.value = np.asarray(y_ref) / self.ys
+        self.up.value = self.u_prev / self.us
+        self.prob.solve(solver="OSQP", warm_start=True, eps_abs=self.config.osqp_eps_abs,
+                        eps_rel=self.config.osqp_eps_rel, max_iter=self.config.osqp_max_iter)
+        ok = self.prob.status in ("optimal", "optimal_inaccurate") and self.du.value is not None
+        if ok:
+            thrust = np.clip(self.u_prev + self.du.value[0] * self.us, -self.us, self.us)
+        else:
+            self.failures += 1
+            thrust = self.u_prev.copy()
+        self.u_prev = thrust
+        return MpcResult(thrust, str(self.prob.status), ok, 0, math.nan, 0.0)
+
+
+def _loop(ctl: LegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0, amp: float = 0.0873) -> np.ndarray:
+    """Closed-loop run; returns the wall time of each control step (us)."""
+    plant = NumpyLegPlant(leg)
+    neutral = leg.neutral_pose()
+    s = plant.reset(0.0, neutral)
+    ctl.reset(0.0, s)
+    times = np.empty(cycles)
+    w = 2 * math.pi * freq_hz
+    ts = ctl.config.sample_time_s
+    for k in range(cycles):
+        t = k * ts
+        pose = neutral.copy()
+        rate = np.zeros(6)
+        pose[4] += amp * math.sin(w * t)
+        rate[4] = amp * w * math.cos(w * t)
+        t0 = time.perf_counter()
+        cmd = ctl.update(t, LegReference(pose, rate), s)
+        times[k] = (time.perf_counter() - t0) * 1e6
+        s = plant.step(cmd.thrust_n)
+    return times
+
+
+def _fk_iterations(leg: LegConfig, cycles: int) -> tuple[int, float]:
+    """Max FK iterations and residual when warm-started at control rate along the sine."""
+    from legs.kinematics import Kinematics
+
+    kin = Kinematics(leg)
+    neutral = leg.neutral_pose()
+    prev = neutral.copy()
+    worst_it, worst_res = 0, 0.0
+    for k in range(cycles):
+        pose = neutral.copy()
+        pose[4] += 0.0873 * math.sin(2 * math.pi * 4.0 * k * 5e-4)
+        fk = kin.forward(kin.inverse(pose).lengths_m, prev, tol_m=1e-10)
+        worst_it = max(worst_it, fk.iterations)
+        worst_res = max(worst_res, fk.residual_m)
+        prev = fk.pose
+    return worst_it, worst_res
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print a table (or JSON)."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cycles", type=int, default=4000, help="control cycles of the project's MPC (default 4000)")
+    ap.add_argument("--cvxpy-cycles", type=int, default=400, help="control cycles of the cvxpy MPC (default 400)")
+    ap.add_argument("--json", action="store_true", help="print JSON with median_us, p99_us, cvxpy_median_us, ratio")
+    args = ap.parse_args(argv)
+    leg = LegConfig()
+    ours = LegController(leg, ControllerConfig())
+    theirs = LegController(leg, ControllerConfig())
+    try:
+        theirs.mpc = CvxpyVelocityMpc(leg, ours.config.mpc, ours.config.sample_time_s)  # type: ignore[assignment]
+    except ImportError:
+        print("cvxpy is not installed: pip install -e '.[bench]'", file=sys.stderr)
+        return 2
+    # interleave blocks so that load on the shared machine hits both alike
+    blocks = 4
+    t_ours, t_cvx = [], []
+    try:
+        from tqdm import tqdm
+
+        it = tqdm(range(blocks), desc="bench blocks", disable=args.json)
+    except ImportError:  # pragma: no cover
+        it = range(blocks)
+    for _ in it:
+        t_ours.append(_loop(ours, leg, args.cycles // blocks)[10:])
+        t_cvx.append(_loop(theirs, leg, max(20, args.cvxpy_cycles // blocks))[10:])
+    a, b = np.concatenate(t_ours), np.concatenate(t_cvx)
+    fk_it, fk_res = _fk_iterations(leg, 2000)
+    out = {
+        "median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
+        "cvxpy_median_us": float(np.median(b)), "cvxpy_p99_us": float(np.percentile(b, 99)),
+        "ratio": float(np.median(b) / np.median(a)),
+        "fk_max_iterations_warm": fk_it, "fk_max_residual_m": fk_res,
+        "cycles": int(a.size), "cvxpy_cycles": int(b.size),
+        "targets": {"median_us": 50.0, "p99_us": 200.0, "ratio": 10.0, "fk_max_iterations_warm": 3},
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{'':28s}{'median (us)':>14s}{'p99 (us)':>12s}")
+        print(f"{'project MPC (OSQP direct)':28s}{out['median_us']:14.1f}{out['p99_us']:12.1f}")
+        print(f"{'cvxpy MPC (OSQP via cvxpy)':28s}{out['cvxpy_median_us']:14.1f}{out['cvxpy_p99_us']:12.1f}")
+        print(f"ratio cvxpy/project (medians): {out['ratio']:.1f}x   [targets: median <= 50 us, p99 <= 200 us, >= 10x]")
+        print(f"FK warm-started at 2 kHz (4 Hz pitch sine): max {fk_it} iterations to {fk_res:.1e} m [target <= 3]")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
