@@ -340,27 +340,38 @@ on the real leg; rows of ours come from the plant chosen. 'rise < 0.5 ms' is sto
 PRESETS: tuple[str, ...] = ("table2", "fig7", "table3", "cycloid")
 
 
-def preset_cases(preset: str, base: TrackCase) -> list[TrackCase]:
-    """The cases of a preset; ``base`` carries the options the user set (plant, payload...)."""
+def preset_cases(preset: str, base: TrackCase, duration_s: float | None = None) -> list[TrackCase]:
+    """The cases of a preset.
+
+    Args:
+        preset: table2, fig7, table3 or cycloid.
+        base: carries the options the user set (plant, payload, friction...).
+        duration_s: override of the preset's durations (a sine keeps at least the settling
+            periods plus one period for its fit).
+    """
+    def sine_duration(freq_hz: float, default_s: float) -> float:
+        need = (base.settle_periods + 1.0) / freq_hz
+        return max(need, duration_s if duration_s is not None else default_s)
+
     if preset == "table2":
         out = []
         for m_ in (1, 2, 4):
             for off in (False, True):
                 tag = "paper-mpc" if not off else "offset-free"
                 out.append(replace(base, name=f"table2 m={m_} {tag}", controller="mpc", signal="step",
-                                   step_velocity_mps=base.step_velocity_mps, horizon=5, control_horizon=m_,
-                                   offset_free=off, model_actuator_masses=off, duration_s=0.1))
+                                   horizon=5, control_horizon=m_, offset_free=off, model_actuator_masses=off,
+                                   duration_s=duration_s or 0.1))
         return out
     if preset == "fig7":
         return [replace(base, name="fig7", controller="mpc", signal="sine", axis="pitch", amp=0.15, freq_hz=2.0,
-                        horizon=5, control_horizon=2, duration_s=2.0)]
+                        horizon=5, control_horizon=2, duration_s=sine_duration(2.0, 2.0))]
     if preset == "table3":
         return [replace(base, name=f"table3 {f:g}Hz {c}", controller=c, signal="sine", axis="pitch", amp=0.0873,
-                        freq_hz=f, duration_s=max(1.5, 3.0 / f) if base.duration_s is None else
-                        max(base.duration_s, (base.settle_periods + 1) / f))
+                        freq_hz=f, duration_s=sine_duration(f, 2.0))
                 for f in (1.0, 2.0, 4.0) for c in CONTROLLERS]
     if preset == "cycloid":
-        return [replace(base, name=f"cycloid {c}", controller=c, signal="cycloid", duration_s=base.arch_period_s)
+        return [replace(base, name=f"cycloid {c}", controller=c, signal="cycloid",
+                        duration_s=duration_s or base.arch_period_s)
                 for c in CONTROLLERS]
     raise ConfigError(f"preset must be one of {PRESETS}, got {preset!r}")
 

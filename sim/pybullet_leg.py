@@ -3,20 +3,25 @@
 Structure (docs/pybullet-leg.md):
 
 * multibody ``leg`` (fixed base): the base plate (frame N, at ``base_height_m`` in the world,
-  z up) and six chains. Chain i: a universal joint at base joint a_i (revolute about x_i, a
-  tiny cross link, revolute about y_i), the cylinder housing, and a prismatic joint along the
-  actuator axis carrying the piston rod. The piston link's frame origin is the rod tip, so
-  the joint-to-joint length is ``l_i = q_i + length_min_m`` (q_i: prismatic position);
-* multibody ``platform`` (free base, mass ``platform_mass_kg`` + payload, inertia
-  ``platform_inertia_kgm2`` about the centroid on the axes of frame B);
-* six ``JOINT_POINT2POINT`` constraints (spherical joints) closing the chains: piston tip i
-  to platform joint b_i. PyBullet takes the pivots in each body's centre-of-mass frame.
+  z up) and six chains. Chain i: a universal joint at base joint a_i (revolute ``u{i}_x``, a
+  tiny cross link, revolute ``u{i}_y``), the cylinder housing, and the prismatic joint
+  ``p{i}`` along the actuator axis carrying the piston rod. The piston link's frame origin is
+  the rod tip, so the joint-to-joint length is ``l_i = q_i + length_offsets_m[i]`` (q_i: the
+  prismatic position, 0 at the closed length ``length_min_m``);
+* multibody ``platform`` (free base): mass ``platform_mass_kg`` (+ payload at the centroid),
+  inertia ``platform_inertia_kgm2`` about the centroid on the axes of frame B;
+* six ``JOINT_POINT2POINT`` constraints (the spherical joints) close the chains: piston tip i
+  to platform joint b_i. PyBullet takes both pivots in the bodies' centre-of-mass frames.
 
-Chain frames: chain i is built in a frame Q_i at a_i whose z axis is the actuator direction
-at the neutral pose and whose x axis is horizontal, so the U-joint angles stay small over
-the workspace. Thrust (positive extends) is a joint force on the prismatic joint; actuator
-friction, after :mod:`sim.leg_plant`, is added to it as an explicit force, re-evaluated at
-every physics sub-step. No collision shapes: the single-leg bench hangs in the air.
+Chain i is built in a frame Q_i at a_i whose z axis is the actuator direction at the neutral
+pose and whose x axis is horizontal, so the U-joint angles stay small over the workspace.
+Thrust (positive extends) is a joint force on the prismatic joint. Actuator friction, the
+numpy plant's law (:mod:`sim.leg_plant`), is added to it as an explicit joint force at every
+physics sub-step. There are no collision shapes: the single-leg bench hangs in the air.
+
+:class:`LegMechanism` is the rigid-body model of the same mechanism in closed form (mass
+matrix and weight in platform twist coordinates): the reference that the tests hold the
+simulation against, and the account of what the paper's model leaves out.
 """
 
 from __future__ import annotations
@@ -37,55 +42,57 @@ from legs.config import DEFAULT_LEG, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
-from legs.rotation import matrix_to_rpy, rpy_rate_matrix, rpy_to_matrix
+from legs.rotation import matrix_to_rpy, rpy_rate_matrix, skew
 
 _TINY_MASS_KG = 1e-4
-"""Mass of each universal-joint cross link (a massless link is not allowed in a multibody)."""
+"""Mass of each universal-joint cross link (a multibody link needs a mass)."""
 _TINY_INERTIA_KGM2 = 1e-8
-"""Principal inertia of each cross link."""
+"""Principal inertia of each cross link (kg m^2)."""
+_FRICTION_MODE_MARGIN = 1.2
+"""Margin on the lightest mode's inverse mass (it varies by < 1 % over the workspace)."""
 
 
 @dataclass(frozen=True)
 class PyBulletLegConfig:
-    """Options of the PyBullet leg plant (the leg's geometry and masses come from LegConfig)."""
+    """Options of the PyBullet leg plant (geometry, masses, friction coefficients: LegConfig)."""
 
     sample_time_s: float = 5e-4
     """Control period per :meth:`PyBulletLegPlant.step` (s)."""
     substeps: int = 2
-    """Physics steps per control period (each of sample_time_s / substeps)."""
+    """Physics steps per control period, each of sample_time_s / substeps."""
     friction: bool = True
-    """Actuator friction after Table 1 (the numpy plant's law), as a prismatic joint force."""
+    """Actuator friction after Table 1 (the numpy plant's law) as a prismatic joint force."""
     stribeck_velocity_mps: float = 0.01
     """Velocity scale of the static-to-dynamic friction transition (m/s)."""
     payload_kg: float = 0.0
     """Extra point mass carried at the platform centroid (kg)."""
     base_height_m: float = 1.5
-    """World height of frame N (the base plate); the platform hangs about 1 m below it."""
+    """World height of frame N (the base plate); the platform hangs about 1 m below it (m)."""
     cylinder_length_m: float = 0.80
     """Length of each cylinder housing from its U-joint centre, a uniform solid cylinder (m)."""
     cylinder_radius_m: float = 0.04
     """Radius of the cylinder housing (m)."""
     piston_length_m: float = 0.45
-    """Length of each piston rod ending at its tip (the platform joint), uniform (m)."""
+    """Length of each piston rod, uniform, ending at the platform joint (m)."""
     piston_radius_m: float = 0.015
     """Radius of the piston rod (m)."""
     solver_iterations: int = 50
-    """Constraint solver iterations per physics step."""
+    """Constraint solver iterations per physics step (upper bound)."""
     solver_residual_threshold: float = 1e-12
-    """Solver stops when the squared constraint residual falls below this; PyBullet's default
-    (1e-7) stops early and leaves about 1 % error in the accelerations (m^2/s^2)."""
+    """The solver stops below this squared residual; PyBullet's default 1e-7 stops early
+    and leaves about 1 % error in the accelerations."""
     erp: float = 0.8
-    """Error reduction parameter of the closure constraints (fraction of drift fixed per step)."""
+    """Error reduction parameter: fraction of the loop-closure drift corrected per step."""
     stroke_limits: bool = True
-    """End stops at length_min_m and length_max_m (joint limits of the prismatic joints)."""
+    """End stops at length_min_m and length_max_m (limits of the prismatic joints)."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.substeps, int) or isinstance(self.substeps, bool) or self.substeps < 1:
-            raise ConfigError(f"substeps must be an integer >= 1, got {self.substeps!r}")
-        if not isinstance(self.solver_iterations, int) or self.solver_iterations < 1:
-            raise ConfigError(f"solver_iterations must be an integer >= 1, got {self.solver_iterations!r}")
-        for name in ("sample_time_s", "stribeck_velocity_mps", "solver_residual_threshold", "base_height_m", "cylinder_length_m",
-                     "cylinder_radius_m", "piston_length_m", "piston_radius_m"):
+        for name in ("substeps", "solver_iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("sample_time_s", "stribeck_velocity_mps", "base_height_m", "cylinder_length_m",
+                     "cylinder_radius_m", "piston_length_m", "piston_radius_m", "solver_residual_threshold"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
                 raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
@@ -98,14 +105,14 @@ class PyBulletLegConfig:
 
 @dataclass(frozen=True)
 class ActuatorBody:
-    """Mass distribution of one actuator, shared by the URDF and the reference model.
+    """Mass distribution of one actuator, shared by the URDF and :class:`LegMechanism`.
 
     Attributes:
-        cylinder_mass_kg: housing mass.
-        cylinder_com_m: distance of the housing's centre of mass from the U-joint centre a_i.
+        cylinder_mass_kg: housing mass m_c.
+        cylinder_com_m: distance d_c of the housing's centre of mass from a_i.
         cylinder_inertia_kgm2: (transverse, axial) inertia about the housing's centre of mass.
-        piston_mass_kg: rod mass.
-        piston_com_m: distance of the rod's centre of mass behind its tip (towards a_i).
+        piston_mass_kg: rod mass m_p.
+        piston_com_m: distance d_p of the rod's centre of mass behind its tip.
         piston_inertia_kgm2: (transverse, axial) inertia about the rod's centre of mass.
     """
 
@@ -129,12 +136,12 @@ class ActuatorBody:
         )
 
     def tip_mass_matrix(self, length_m: float, unit: np.ndarray) -> np.ndarray:
-        """Actuator kinetic energy as a mass matrix at the tip, ``(3, 3)`` (kg).
+        """The actuator's kinetic energy as a mass matrix at its tip, ``(3, 3)`` (kg).
 
-        With the tip velocity v = ldot n + v_t (v_t normal to n), the U-joint actuator has
-        T = 1/2 m_a ldot^2 + 1/2 m_t |v_t|^2, m_a = piston mass (axial) and
-        m_t = (m_c d_c^2 + I_c + m_p (l - d_p)^2 + I_p) / l^2 (transverse; the small spin
-        about the actuator axis that the U-joint imposes is neglected).
+        With the tip velocity v = ldot n + v_t (v_t normal to n), the actuator has
+        T = 1/2 m_p ldot^2 + 1/2 m_t |v_t|^2 with the transverse mass
+        m_t = (m_c d_c^2 + I_c + m_p (l - d_p)^2 + I_p) / l^2. The spin about the actuator
+        axis that the U-joint imposes (axial inertia, of order 1e-3 kg m^2) is neglected.
 
         Args:
             length_m: joint-to-joint length l (m).
@@ -145,17 +152,82 @@ class ActuatorBody:
         nn = np.outer(unit, unit)
         return m_t * (np.eye(3) - nn) + self.piston_mass_kg * nn
 
-    def tip_gravity_force_n(self, length_m: float, unit: np.ndarray) -> np.ndarray:
-        """Force ``(3,)`` (N) that the actuator's weight exerts at its tip (at rest).
+    def tip_weight_n(self, length_m: float, unit: np.ndarray) -> np.ndarray:
+        """Generalised force ``(3,)`` (N) of the actuator's weight at its tip.
 
-        Minus the gradient of the potential g (m_c z_c + m_p z_p) with respect to the tip,
-        with z_c = a_z + d_c n_z and z_p = a_z + (l - d_p) n_z.
+        Minus the gradient, with respect to the tip, of the potential g (m_c z_c + m_p z_p),
+        z_c = a_z + d_c n_z, z_p = a_z + (l - d_p) n_z. The cylinder's weight along its axis
+        goes into the U-joint; only its transverse part reaches the platform.
+
+        Args:
+            length_m: joint-to-joint length l (m).
+            unit: actuator direction n ``(3,)``.
         """
         ez = np.array([0.0, 0.0, 1.0])
-        dz = length_m * unit[2]          # b_z - a_z
-        grad_c = self.cylinder_com_m / length_m * (ez - unit[2] * unit)
-        grad_p = (1.0 - self.piston_com_m / length_m) * ez + self.piston_com_m * dz / length_m**2 * unit
+        transverse = ez - unit[2] * unit                 # (1 - n n^T) e_z, norm sin(angle to vertical)
+        grad_c = self.cylinder_com_m / length_m * transverse
+        grad_p = ez - self.piston_com_m / length_m * transverse
         return -GRAVITY_MPS2 * (self.cylinder_mass_kg * grad_c + self.piston_mass_kg * grad_p)
+
+
+class LegMechanism:
+    """Closed-form rigid-body model of the articulated leg in platform twist coordinates.
+
+    The equations of motion of the whole mechanism (platform, payload, six U-P actuators)
+    at a pose, expressed with xi = [rdot; omega] ``(6,)`` in N:
+
+        M(q) xidot = J_p f + w_g(q) - [0; omega x I_N omega] + (actuator velocity terms)
+
+    with M = M_p + sum_i G_i^T M_i G_i, G_i = [I3, -skew(rho_i)] (tip velocity = G_i xi),
+    M_i the actuator's tip mass matrix and w_g = platform weight + sum_i G_i^T (tip weight i).
+    The paper's model is this with the actuator terms removed.
+
+    Args:
+        leg: the leg configuration.
+        actuator: the actuators' mass distribution.
+        payload_kg: point mass at the platform centroid (kg).
+    """
+
+    def __init__(self, leg: LegConfig, actuator: ActuatorBody, payload_kg: float = 0.0) -> None:
+        self.leg = leg
+        self.actuator = actuator
+        self.mass_kg = leg.platform_mass_kg + payload_kg
+        self._inertia = leg.inertia_matrix()
+
+    def _tip_maps(self, ik: LegIK) -> list[np.ndarray]:
+        return [np.hstack([np.eye(3), -skew(rho)]) for rho in ik.rho_m]
+
+    def mass_matrix(self, ik: LegIK) -> np.ndarray:
+        """Mass matrix M ``(6, 6)`` (kg, kg m, kg m^2) at the pose of ``ik``."""
+        mass = np.zeros((6, 6))
+        mass[:3, :3] = self.mass_kg * np.eye(3)
+        mass[3:, 3:] = ik.rotation @ self._inertia @ ik.rotation.T
+        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit):
+            mass += g.T @ self.actuator.tip_mass_matrix(float(length), unit) @ g
+        return mass
+
+    def weight_wrench(self, ik: LegIK) -> np.ndarray:
+        """Wrench of all the weights on the platform, [force (N); torque about C (N m)] ``(6,)``."""
+        wrench = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
+        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit):
+            wrench += g.T @ self.actuator.tip_weight_n(float(length), unit)
+        return wrench
+
+    def static_thrust_n(self, ik: LegIK) -> np.ndarray:
+        """Thrusts ``(6,)`` (N) that hold the mechanism still at the pose: J_p f = -w_g."""
+        return np.linalg.solve(Kinematics.jacobian(ik), -self.weight_wrench(ik))
+
+    def twist_rate(self, ik: LegIK, thrust_n: np.ndarray, omega_radps: np.ndarray) -> np.ndarray:
+        """Twist acceleration xidot ``(6,)`` (m/s^2, rad/s^2), neglecting actuator velocity terms."""
+        inertia_n = ik.rotation @ self._inertia @ ik.rotation.T
+        wrench = Kinematics.jacobian(ik) @ thrust_n + self.weight_wrench(ik)
+        wrench[3:] -= np.cross(omega_radps, inertia_n @ omega_radps)
+        return np.linalg.solve(self.mass_matrix(ik), wrench)
+
+    def actuator_inverse_mass(self, ik: LegIK) -> np.ndarray:
+        """J_p^T M^-1 J_p ``(6, 6)`` (1/kg): actuator velocity change per actuator impulse."""
+        jac = Kinematics.jacobian(ik)
+        return jac.T @ np.linalg.solve(self.mass_matrix(ik), jac)
 
 
 def _solid_cylinder(mass_kg: float, radius_m: float, length_m: float) -> tuple[float, float]:
@@ -168,42 +240,51 @@ class PyBulletLegPlant:
 
     Args:
         leg: geometry, masses, limits and friction of the leg.
-        config: plant options; keyword ``overrides`` replace single fields of it
-            (``PyBulletLegPlant(leg, friction=False)``); unknown names raise ConfigError.
+        config: plant options (defaults when None).
+        **overrides: single fields of :class:`PyBulletLegConfig` replaced on ``config``
+            (``PyBulletLegPlant(leg, friction=False)``); an unknown name raises ConfigError.
 
     Attributes:
         sample_time_s: control period per :meth:`step` (s).
         t_s: plant time (s).
+        length_offsets_m: joint-to-joint length at prismatic position 0, ``(6,)`` (m);
+            l_i = q_i + length_offsets_m[i] (length_min_m up to float rounding).
+        mechanism: the closed-form rigid-body model of this leg.
+        last_friction_n: friction forces ``(6,)`` (N) of the last physics sub-step.
     """
 
     def __init__(self, leg: LegConfig = DEFAULT_LEG, config: PyBulletLegConfig | None = None,
                  **overrides: Any) -> None:
-        base_config = PyBulletLegConfig() if config is None else config
+        cfg = PyBulletLegConfig() if config is None else config
         if overrides:
             known = {f.name for f in fields(PyBulletLegConfig)}
             unknown = sorted(set(overrides) - known)
             if unknown:
                 raise ConfigError(f"unknown PyBulletLegPlant options {unknown}; known: {sorted(known)}")
-            base_config = replace(base_config, **overrides)
+            cfg = replace(cfg, **overrides)
         self.leg = leg
-        self.config = base_config
-        self.sample_time_s = base_config.sample_time_s
+        self.config = cfg
+        self.sample_time_s = cfg.sample_time_s
         self.kin = Kinematics(leg, "pybullet leg")
-        self.actuator = ActuatorBody.from_configs(leg, base_config)
+        self.actuator = ActuatorBody.from_configs(leg, cfg)
+        self.mechanism = LegMechanism(leg, self.actuator, cfg.payload_kg)
         self._n = leg.n_actuators
         self._a_m = leg.base_joints_m()
         self._b_m = leg.platform_joints_m()
         self._chain_rot = _chain_frames(leg)
-        self._origin = np.array([0.0, 0.0, base_config.base_height_m])
-        self._dt = base_config.sample_time_s / base_config.substeps
-        self._thrust = np.zeros(self._n)
-        self.last_friction_n = np.zeros(self._n)
-        """Friction forces ``(6,)`` (N) applied at the last sub-step."""
+        self._origin = np.array([0.0, 0.0, cfg.base_height_m])
+        self._dt_s = cfg.sample_time_s / cfg.substeps
+        self._friction_slope_dt = 0.0
         self.t_s = 0.0
+        self.last_friction_n = np.zeros(self._n)
         self._client: bullet_client.BulletClient | None = bullet_client.BulletClient(
             connection_mode=pybullet.DIRECT)
-        self._build()
-        self.reset(0.0, leg.neutral_pose())
+        try:
+            self._build()
+            self.reset(0.0, leg.neutral_pose())
+        except BaseException:
+            self.close()
+            raise
 
     # World construction ---------------------------------------------------------------
     def _build(self) -> None:
@@ -211,58 +292,58 @@ class PyBulletLegPlant:
         cfg = self.config
         pb.resetSimulation()
         pb.setGravity(0.0, 0.0, -GRAVITY_MPS2)
-        pb.setTimeStep(self._dt)
-        pb.setPhysicsEngineParameter(
-            numSolverIterations=cfg.solver_iterations,
-            numSubSteps=0,
-            solverResidualThreshold=cfg.solver_residual_threshold,
-            erp=cfg.erp,
-            deterministicOverlappingPairs=1,
-        )
+        pb.setTimeStep(self._dt_s)
+        pb.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, numSubSteps=0,
+                                     solverResidualThreshold=cfg.solver_residual_threshold, erp=cfg.erp,
+                                     deterministicOverlappingPairs=1)
         leg_urdf, platform_urdf = self.urdf_texts()
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
         with tempfile.TemporaryDirectory(prefix="naza_leg_") as tmp:
             leg_path = os.path.join(tmp, "leg.urdf")
             platform_path = os.path.join(tmp, "platform.urdf")
-            with open(leg_path, "w", encoding="utf-8") as fh:
-                fh.write(leg_urdf)
-            with open(platform_path, "w", encoding="utf-8") as fh:
-                fh.write(platform_urdf)
+            _write(leg_path, leg_urdf)
+            _write(platform_path, platform_urdf)
             self._leg_id = pb.loadURDF(leg_path, basePosition=self._origin.tolist(), useFixedBase=True, flags=flags)
-            self._platform_id = pb.loadURDF(platform_path, basePosition=(self._origin + self.leg.neutral_pose()[:3]
-                                                                          ).tolist(), useFixedBase=False, flags=flags)
-        names = {pb.getJointInfo(self._leg_id, j)[1].decode(): j for j in range(pb.getNumJoints(self._leg_id))}
-        n = self._n
-        self._u1 = [names[f"u{i}_x"] for i in range(n)]
-        self._u2 = [names[f"u{i}_y"] for i in range(n)]
-        self._pr = [names[f"p{i}"] for i in range(n)]
-        self._all_joints = list(range(pb.getNumJoints(self._leg_id)))
-        # no damping, no sleeping, no default velocity motors
-        for link in [-1, *self._all_joints]:
+            start = self._origin + self.leg.neutral_pose()[:3]
+            self._platform_id = pb.loadURDF(platform_path, basePosition=start.tolist(), useFixedBase=False,
+                                            flags=flags)
+        n_joints = pb.getNumJoints(self._leg_id)
+        names = {pb.getJointInfo(self._leg_id, j)[1].decode(): j for j in range(n_joints)}
+        self._u1 = [names[f"u{i}_x"] for i in range(self._n)]
+        self._u2 = [names[f"u{i}_y"] for i in range(self._n)]
+        self._pr = [names[f"p{i}"] for i in range(self._n)]
+        all_joints = list(range(n_joints))
+        # no damping, no sleeping, and no default velocity motors (they would brake every joint)
+        for link in [-1, *all_joints]:
             pb.changeDynamics(self._leg_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                               activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
         pb.changeDynamics(self._platform_id, -1, linearDamping=0.0, angularDamping=0.0,
                           activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
-        pb.setJointMotorControlArray(self._leg_id, self._all_joints, pybullet.VELOCITY_CONTROL,
-                                     forces=[0.0] * len(self._all_joints))
-        self._read_back_geometry()
-        # closures: piston tip (its link frame origin) to platform joint b_i, both in COM frames
-        self._constraints = []
-        for i in range(n):
+        pb.setJointMotorControlArray(self._leg_id, all_joints, pybullet.VELOCITY_CONTROL,
+                                     forces=[0.0] * n_joints)
+        self._read_back_geometry(all_joints)
+        # closures: piston tip to platform joint b_i, pivots in the centre-of-mass frames
+        for i in range(self._n):
             cid = pb.createConstraint(self._leg_id, self._pr[i], self._platform_id, -1, pybullet.JOINT_POINT2POINT,
                                       [0.0, 0.0, 0.0], self._tip_in_com[i].tolist(), self._b_m[i].tolist())
             pb.changeConstraint(cid, maxForce=1e9, erp=cfg.erp)
-            self._constraints.append(cid)
+        # bound once: the hot loop skips BulletClient's per-call attribute lookup
+        self._step_simulation = pb.stepSimulation
+        self._set_joint_forces = pb.setJointMotorControlArray
+        self._get_joint_states = pb.getJointStates
+        self._get_base_pose = pb.getBasePositionAndOrientation
+        self._get_base_velocity = pb.getBaseVelocity
+        self._matrix_from_quaternion = pb.getMatrixFromQuaternion
 
-    def _read_back_geometry(self) -> None:
-        """Take the chains' geometry as PyBullet stores it (its URDF import rounds to float).
+    def _read_back_geometry(self, all_joints: list[int]) -> None:
+        """Take the chains' geometry as PyBullet stores it (its import rounds it to float).
 
-        With all joints at zero: a_i and Q_i from the cross link frames, the length offset
-        from the piston tip, and the tip in the piston's centre-of-mass frame. Inverse
-        kinematics of the joints then uses these, so the loops close to double precision.
+        With all joints at zero: a_i and Q_i from the cross links' frames, the length offset
+        from the piston tip, and the tip in the piston's centre-of-mass frame. The joint
+        inverse kinematics uses these, so the loops close to about 1e-7 m at every reset.
         """
         pb = self._bc
-        for j in self._all_joints:
+        for j in all_joints:
             pb.resetJointState(self._leg_id, j, 0.0, 0.0)
         cross = pb.getLinkStates(self._leg_id, self._u1, computeForwardKinematics=1)
         piston = pb.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
@@ -270,63 +351,50 @@ class PyBulletLegPlant:
         self._chain_rot_sim = [np.array(pb.getMatrixFromQuaternion(s[5])).reshape(3, 3) for s in cross]
         tips = np.array([s[4] for s in piston]) - self._origin
         self.length_offsets_m = np.linalg.norm(tips - self._a_sim_m, axis=1)
-        """Joint-to-joint length at prismatic position 0 ``(6,)`` (m): l_i = q_i + offset_i."""
         self._tip_in_com = np.empty((self._n, 3))
         for i, s in enumerate(piston):
             rot_com = np.array(pb.getMatrixFromQuaternion(s[1])).reshape(3, 3)
             self._tip_in_com[i] = rot_com.T @ (np.array(s[4]) - np.array(s[0]))
 
     def urdf_texts(self) -> tuple[str, str]:
-        """URDF of the open chains (base + 6 actuators) and of the platform."""
+        """URDF texts of the open chains (base plate and six actuators) and of the platform."""
         leg, cfg, act = self.leg, self.config, self.actuator
         stroke = leg.length_max_m - leg.length_min_m
-        lower, upper = (0.0, stroke) if cfg.stroke_limits else (1.0, -1.0)
-        parts = ['<?xml version="1.0"?>', '<robot name="naza_leg_chains">',
-                 '  <link name="base">',
+        lower, upper = (0.0, stroke) if cfg.stroke_limits else (1.0, -1.0)   # lower > upper: no limit
+        parts = ['<?xml version="1.0"?>', '<robot name="naza_leg_chains">', '  <link name="base">',
                  '    <inertial><origin xyz="0 0 0"/><mass value="0"/>'
-                 '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>',
-                 '  </link>']
+                 '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>', '  </link>']
         for i in range(self._n):
-            rpy = matrix_to_rpy(self._chain_rot[i])
             parts += [
-                f'  <joint name="u{i}_x" type="continuous">',
-                '    <parent link="base"/>', f'    <child link="cross{i}"/>',
-                f'    <origin xyz="{_fmt(self._a_m[i])}" rpy="{_fmt(rpy)}"/>',
+                f'  <joint name="u{i}_x" type="continuous">', '    <parent link="base"/>',
+                f'    <child link="cross{i}"/>',
+                f'    <origin xyz="{_fmt(self._a_m[i])}" rpy="{_fmt(matrix_to_rpy(self._chain_rot[i]))}"/>',
                 '    <axis xyz="1 0 0"/>', '  </joint>',
-                f'  <link name="cross{i}">',
-                _inertial(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2, _TINY_INERTIA_KGM2)),
-                '  </link>',
-                f'  <joint name="u{i}_y" type="continuous">',
-                f'    <parent link="cross{i}"/>', f'    <child link="cylinder{i}"/>',
-                '    <origin xyz="0 0 0" rpy="0 0 0"/>', '    <axis xyz="0 1 0"/>', '  </joint>',
+                f'  <link name="cross{i}">', _inertial(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2,) * 2), '  </link>',
+                f'  <joint name="u{i}_y" type="continuous">', f'    <parent link="cross{i}"/>',
+                f'    <child link="cylinder{i}"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>', '    <axis xyz="0 1 0"/>',
+                '  </joint>',
                 f'  <link name="cylinder{i}">',
                 _inertial(act.cylinder_mass_kg, act.cylinder_com_m, act.cylinder_inertia_kgm2),
-                f'    <visual><origin xyz="0 0 {act.cylinder_com_m!r}"/><geometry><cylinder '
-                f'radius="{cfg.cylinder_radius_m!r}" length="{cfg.cylinder_length_m!r}"/></geometry></visual>',
-                '  </link>',
-                f'  <joint name="p{i}" type="prismatic">',
-                f'    <parent link="cylinder{i}"/>', f'    <child link="piston{i}"/>',
-                f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>', '    <axis xyz="0 0 1"/>',
+                _visual(act.cylinder_com_m, cfg.cylinder_radius_m, cfg.cylinder_length_m), '  </link>',
+                f'  <joint name="p{i}" type="prismatic">', f'    <parent link="cylinder{i}"/>',
+                f'    <child link="piston{i}"/>', f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>',
+                '    <axis xyz="0 0 1"/>',
                 f'    <limit lower="{lower!r}" upper="{upper!r}" effort="{leg.thrust_limit_n!r}" '
-                f'velocity="{leg.leg_speed_limit_mps!r}"/>',
-                '  </joint>',
+                f'velocity="{leg.leg_speed_limit_mps!r}"/>', '  </joint>',
                 f'  <link name="piston{i}">',
                 _inertial(act.piston_mass_kg, -act.piston_com_m, act.piston_inertia_kgm2),
-                f'    <visual><origin xyz="0 0 {-act.piston_com_m!r}"/><geometry><cylinder '
-                f'radius="{cfg.piston_radius_m!r}" length="{cfg.piston_length_m!r}"/></geometry></visual>',
-                '  </link>',
+                _visual(-act.piston_com_m, cfg.piston_radius_m, cfg.piston_length_m), '  </link>',
             ]
         parts.append('</robot>')
         ixx, iyy, izz = leg.platform_inertia_kgm2
         mass = leg.platform_mass_kg + cfg.payload_kg
-        platform = "\n".join([
+        platform = [
             '<?xml version="1.0"?>', '<robot name="naza_leg_platform">', '  <link name="platform">',
             f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mass!r}"/>'
             f'<inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" izz="{izz!r}"/></inertial>',
-            f'    <visual><geometry><cylinder radius="{0.5 * leg.platform_diameter_m!r}" length="0.02"/>'
-            '</geometry></visual>',
-            '  </link>', '</robot>', ''])
-        return "\n".join(parts) + "\n", platform
+            _visual(0.0, 0.5 * leg.platform_diameter_m, 0.02), '  </link>', '</robot>']
+        return "\n".join(parts) + "\n", "\n".join(platform) + "\n"
 
     # Lifecycle ------------------------------------------------------------------------
     @property
@@ -348,153 +416,162 @@ class PyBulletLegPlant:
                  tb: TracebackType | None) -> None:
         self.close()
 
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown may have torn pybullet down
-            pass
-
     # State ----------------------------------------------------------------------------
     def reset(self, t_s: float, pose: np.ndarray, twist: np.ndarray | None = None) -> LegSensors:
-        """Place the platform at ``pose`` ``(6,)`` with every chain closed by inverse kinematics.
+        """Place the platform at ``pose`` with every chain closed by inverse kinematics.
 
         Args:
             t_s: plant time after the reset (s).
-            pose: platform pose [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad] in N.
+            pose: platform pose ``(6,)`` [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad] in N.
             twist: platform twist [rdot; omega] ``(6,)`` in N (m/s, rad/s); at rest when None.
-                Joint velocities are set consistently with it.
+                The joint velocities are set consistently with it.
+
+        Returns:
+            The reading at the new state.
 
         Raises:
-            WorkspaceError: the pose violates stroke, joint cone or conditioning limits.
+            WorkspaceError: the pose violates the stroke, joint cone or conditioning limits.
+            ValueError: wrong shapes, or NaN/inf in the pose or the twist.
         """
         pose = np.asarray(pose, dtype=float)
         if pose.shape != (6,):
             raise ValueError(f"pose must have shape (6,), got {pose.shape}")
-        ik = self.kin.inverse_checked(pose)
         tw = np.zeros(6) if twist is None else np.asarray(twist, dtype=float)
         if tw.shape != (6,):
             raise ValueError(f"twist must have shape (6,), got {tw.shape}")
         require_finite("pybullet leg reset twist", tw)
+        ik = self.kin.inverse_checked(pose)
         pb = self._bc
-        # chains from PyBullet's own base joints (equal to a_i up to float rounding)
+        # the chains from PyBullet's own base joints (a_i up to float rounding)
         legs = ik.position_m + ik.rho_m - self._a_sim_m
         lengths = np.linalg.norm(legs, axis=1)
         units = legs / lengths[:, None]
-        tip_vel = tw[:3] + np.cross(tw[3:], ik.rho_m)       # v_b = rdot + omega x rho, (6, 3)
+        tip_velocity = tw[:3] + np.cross(tw[3:], ik.rho_m)         # v_b,i = rdot + omega x rho_i, (6, 3)
         for i in range(self._n):
-            q1, q2, dq1, dq2 = self._u_joint(i, units[i], tip_vel[i], lengths[i])
+            q1, q2, dq1, dq2 = self._u_joint(i, units[i], tip_velocity[i], float(lengths[i]))
             pb.resetJointState(self._leg_id, self._u1[i], q1, dq1)
             pb.resetJointState(self._leg_id, self._u2[i], q2, dq2)
-            pb.resetJointState(self._leg_id, self._pr[i], lengths[i] - self.length_offsets_m[i],
-                               float(units[i] @ tip_vel[i]))
-        quat = _matrix_to_quaternion(ik.rotation)
-        pb.resetBasePositionAndOrientation(self._platform_id, (self._origin + pose[:3]).tolist(), quat)
+            pb.resetJointState(self._leg_id, self._pr[i], float(lengths[i] - self.length_offsets_m[i]),
+                               float(units[i] @ tip_velocity[i]))
+        pb.resetBasePositionAndOrientation(self._platform_id, (self._origin + pose[:3]).tolist(),
+                                           _matrix_to_quaternion(ik.rotation))
         pb.resetBaseVelocity(self._platform_id, tw[:3].tolist(), tw[3:].tolist())
+        # explicit friction stays stable if dt * slope * (lightest mode's 1/mass) <= 1
+        lightest = float(np.linalg.eigvalsh(self.mechanism.actuator_inverse_mass(ik))[-1])
+        self._friction_slope_dt = self._dt_s * lightest * _FRICTION_MODE_MARGIN
         self.t_s = float(t_s)
-        self._thrust = np.zeros(self._n)
         self.last_friction_n = np.zeros(self._n)
         return self.sensors()
 
-    def _u_joint(self, i: int, unit: np.ndarray, tip_vel: np.ndarray, length_m: float
+    def _u_joint(self, i: int, unit: np.ndarray, tip_velocity: np.ndarray, length_m: float
                  ) -> tuple[float, float, float, float]:
-        """U-joint angles and rates of chain i pointing along ``unit`` with tip velocity ``tip_vel``."""
+        """U-joint angles (rad) and rates (rad/s) of chain i along ``unit`` with a tip velocity (m/s)."""
         q_rot = self._chain_rot_sim[i]
         d = q_rot.T @ unit                      # = Rx(q1) Ry(q2) e_z = [s2, -s1 c2, c1 c2]
-        q2 = math.asin(max(-1.0, min(1.0, d[0])))
-        q1 = math.atan2(-d[1], d[2])
-        # angular velocity dq1 x1 + dq2 y2 with (w x n) l = tangential tip velocity
+        q2 = math.asin(max(-1.0, min(1.0, float(d[0]))))
+        q1 = math.atan2(-float(d[1]), float(d[2]))
+        # angular velocity dq1 x1 + dq2 y2 with (w x n) l = the tip velocity normal to n
         x1 = q_rot[:, 0]
-        c1, s1 = math.cos(q1), math.sin(q1)
-        y2 = q_rot @ np.array([0.0, c1, s1])
-        v_t = tip_vel - (tip_vel @ unit) * unit
+        y2 = q_rot @ np.array([0.0, math.cos(q1), math.sin(q1)])
+        normal_velocity = tip_velocity - (tip_velocity @ unit) * unit
         cols = np.column_stack([np.cross(x1, unit), np.cross(y2, unit)]) * length_m
-        (dq1, dq2), *_ = np.linalg.lstsq(cols, v_t, rcond=None)
+        (dq1, dq2), *_ = np.linalg.lstsq(cols, normal_velocity, rcond=None)
         return q1, q2, float(dq1), float(dq2)
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        """Prismatic joint positions ``(6,)`` (m, 0 at length_min_m) and velocities ``(6,)`` (m/s)."""
-        states = self._bc.getJointStates(self._leg_id, self._pr)
+        """Prismatic joint positions ``(6,)`` (m, 0 at the closed length) and velocities ``(6,)`` (m/s)."""
+        states = self._get_joint_states(self._leg_id, self._pr)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def platform_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Platform position ``(3,)`` in N, rotation ``(3, 3)``, velocity ``(3,)`` and omega ``(3,)`` in N."""
-        pb = self._bc
-        pos, quat = pb.getBasePositionAndOrientation(self._platform_id)
-        lin, ang = pb.getBaseVelocity(self._platform_id)
-        rot = np.array(pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        """Platform centroid ``(3,)`` (m) in N, R ``(3, 3)``, velocity ``(3,)`` (m/s) and omega ``(3,)`` (rad/s) in N."""
+        pos, quat = self._get_base_pose(self._platform_id)
+        lin, ang = self._get_base_velocity(self._platform_id)
+        rot = np.array(self._matrix_from_quaternion(quat)).reshape(3, 3)
         return np.array(pos) - self._origin, rot, np.array(lin), np.array(ang)
 
     def sensors(self) -> LegSensors:
-        """Encoder reading (lengths and rates from the prismatic joints) plus ground truth."""
+        """Encoder reading (lengths and rates of the prismatic joints) plus ground truth."""
         q, dq = self.joint_states()
         pos, rot, lin, ang = self.platform_state()
-        pose = np.concatenate([pos, matrix_to_rpy(rot)])
-        return LegSensors(self.t_s, q + self.length_offsets_m, dq, pose, np.concatenate([lin, ang]))
+        return LegSensors(self.t_s, q + self.length_offsets_m, dq, np.concatenate([pos, matrix_to_rpy(rot)]),
+                          np.concatenate([lin, ang]))
 
     def pose_rate(self) -> np.ndarray:
         """Time derivative of the platform pose ``(6,)`` (m/s and Euler-angle rates in rad/s)."""
         _, rot, lin, ang = self.platform_state()
-        rpy = matrix_to_rpy(rot)
-        return np.concatenate([lin, np.linalg.solve(rpy_rate_matrix(*rpy), ang)])
-
-    def closure_error_m(self) -> float:
-        """Largest distance between a piston tip and its platform joint (m): the loop drift."""
-        pb = self._bc
-        states = pb.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
-        tips = np.array([s[4] for s in states]) - self._origin      # link frame origin = tip
-        pos, rot, _, _ = self.platform_state()
-        joints = pos + self._b_m @ rot.T
-        return float(np.max(np.linalg.norm(tips - joints, axis=1)))
+        return np.concatenate([lin, np.linalg.solve(rpy_rate_matrix(*matrix_to_rpy(rot)), ang)])
 
     def ik(self) -> LegIK:
-        """Inverse kinematics at the true platform pose (for reference models in tests)."""
+        """Inverse kinematics at the true platform pose."""
         pos, rot, _, _ = self.platform_state()
         return self.kin.inverse_rt(pos, rot)
 
+    def closure_error_m(self) -> float:
+        """Largest distance (m) between a piston tip and its platform joint: the loop drift."""
+        states = self._bc.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
+        tips = np.array([s[4] for s in states]) - self._origin      # piston link frame origin = tip
+        pos, rot, _, _ = self.platform_state()
+        return float(np.max(np.linalg.norm(tips - (pos + self._b_m @ rot.T), axis=1)))
+
     # Dynamics -------------------------------------------------------------------------
     def friction_n(self, rates_mps: np.ndarray, thrust_n: np.ndarray) -> np.ndarray:
-        """Actuator friction ``(6,)`` (N), the numpy plant's law.
+        """Actuator friction ``(6,)`` (N) at actuator velocities ``(6,)`` (m/s) and thrusts ``(6,)`` (N).
 
-        F = -(F_preload + mu(v) |f|) tanh(v / v_eps), mu(v) = mu_d + (mu_s - mu_d) exp(-(v / v_s)^2).
+        The numpy plant's law F = -(F_preload + mu(v) |f|) tanh(v / v_eps) with
+        mu(v) = mu_d + (mu_s - mu_d) exp(-(v / v_stribeck)^2). Applied explicitly, its slope
+        F_c / v_eps at v = 0 must satisfy dt * slope * lambda_max <= 1 (lambda_max: the
+        largest eigenvalue of J_p^T M^-1 J_p, the lightest mode's inverse mass, 1/kg);
+        where it would not, v_eps is widened to F_c dt lambda_max for that actuator, which
+        keeps the sub-step from reversing the motion (a creep speed below v_eps instead of
+        chatter). At the defaults this starts above about 200 N of thrust.
         """
         leg = self.leg
         mu = leg.dynamic_friction_coeff + (leg.static_friction_coeff - leg.dynamic_friction_coeff) * np.exp(
             -((rates_mps / self.config.stribeck_velocity_mps) ** 2))
-        return -(leg.friction_preload_n + mu * np.abs(thrust_n)) * np.tanh(rates_mps / leg.friction_velocity_mps)
+        coulomb = leg.friction_preload_n + mu * np.abs(thrust_n)
+        v_eps = np.maximum(leg.friction_velocity_mps, coulomb * self._friction_slope_dt)
+        return -coulomb * np.tanh(rates_mps / v_eps)
 
     def step(self, thrust_n: np.ndarray) -> LegSensors:
-        """Apply thrusts ``(6,)`` (N, positive extends) for one sample period; return the reading."""
+        """Apply thrusts ``(6,)`` (N, positive extends) for one sample period; return the new reading."""
         thrust = np.asarray(thrust_n, dtype=float)
         if thrust.shape != (self._n,):
             raise ValueError(f"thrust_n must have shape ({self._n},), got {thrust.shape}")
         require_finite("pybullet leg thrust_n", thrust)
-        pb = self._bc
-        self._thrust = thrust
+        if self._client is None:
+            raise RuntimeError("PyBulletLegPlant is closed")
+        force = thrust
         for _ in range(self.config.substeps):
-            force = thrust
             if self.config.friction:
-                _, dq = self.joint_states()
-                self.last_friction_n = self.friction_n(dq, thrust)
+                _, rates = self.joint_states()
+                self.last_friction_n = self.friction_n(rates, thrust)
                 force = thrust + self.last_friction_n
-            pb.setJointMotorControlArray(self._leg_id, self._pr, pybullet.TORQUE_CONTROL, forces=force.tolist())
-            pb.stepSimulation()
+            # TORQUE_CONTROL acts for one stepSimulation only: set it before every sub-step
+            self._set_joint_forces(self._leg_id, self._pr, pybullet.TORQUE_CONTROL, forces=force.tolist())
+            self._step_simulation()
         self.t_s += self.sample_time_s
         return self.sensors()
 
     # Export ---------------------------------------------------------------------------
     def export_urdf(self, path: str | os.PathLike[str]) -> tuple[str, str, str]:
-        """Write the open chains to ``path``, the platform and the closures beside it.
+        """Write the open chains to ``path``, and the platform and the closures beside it.
 
-        Files: ``<stem>.urdf`` (base and six chains), ``<stem>_platform.urdf`` and
-        ``<stem>_closures.json`` (the six spherical joints: piston link, point in its link
-        frame, platform point in B, and the same pivots in the centre-of-mass frames that
-        ``createConstraint`` takes).
+        Files: ``<stem>.urdf`` (base plate and six chains, fixed base), ``<stem>_platform.urdf``
+        (free body) and ``<stem>_closures.json`` (the six spherical joints: piston link and
+        point in its link frame, platform point in B, and the same pivots in the
+        centre-of-mass frames that ``createConstraint`` takes).
+
+        Args:
+            path: file name of the chains' URDF (``.urdf`` appended when missing).
 
         Returns:
             The three paths written.
         """
         leg_path = os.fspath(path)
-        stem = leg_path[:-5] if leg_path.endswith(".urdf") else leg_path
+        if not leg_path.endswith(".urdf"):
+            leg_path += ".urdf"
+        stem = leg_path[: -len(".urdf")]
         platform_path = stem + "_platform.urdf"
         closures_path = stem + "_closures.json"
         leg_urdf, platform_urdf = self.urdf_texts()
@@ -503,7 +580,8 @@ class PyBulletLegPlant:
             "length_offsets_m": self.length_offsets_m.tolist(),
             "neutral_pose": self.leg.neutral_pose().tolist(),
             "closures": [
-                {"type": "point2point", "parent_urdf": os.path.basename(leg_path), "parent_link": f"piston{i}",
+                {"type": "point2point",
+                 "parent_urdf": os.path.basename(leg_path), "parent_link": f"piston{i}",
                  "parent_point_link_frame_m": [0.0, 0.0, 0.0],
                  "parent_point_com_frame_m": [0.0, 0.0, self.actuator.piston_com_m],
                  "child_urdf": os.path.basename(platform_path), "child_link": "platform",
@@ -512,12 +590,9 @@ class PyBulletLegPlant:
                 for i in range(self._n)
             ],
         }
-        with open(leg_path, "w", encoding="utf-8") as fh:
-            fh.write(leg_urdf)
-        with open(platform_path, "w", encoding="utf-8") as fh:
-            fh.write(platform_urdf)
-        with open(closures_path, "w", encoding="utf-8") as fh:
-            json.dump(closures, fh, indent=2)
+        _write(leg_path, leg_urdf)
+        _write(platform_path, platform_urdf)
+        _write(closures_path, json.dumps(closures, indent=2) + "\n")
         return leg_path, platform_path, closures_path
 
 
@@ -551,15 +626,26 @@ def _matrix_to_quaternion(rot: np.ndarray) -> list[float]:
     return [float(v) for v in q]
 
 
+def _write(path: str, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
 def _fmt(values: np.ndarray) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
 def _inertial(mass_kg: float, com_z_m: float, inertia: tuple[float, float]) -> str:
-    """URDF inertial element: mass on the link's z axis, (transverse, axial) inertia."""
+    """URDF inertial element: centre of mass on the link's z axis, (transverse, axial) inertia."""
     it, ia = inertia
     return (f'    <inertial><origin xyz="0 0 {com_z_m!r}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
             f'<inertia ixx="{it!r}" ixy="0" ixz="0" iyy="{it!r}" iyz="0" izz="{ia!r}"/></inertial>')
 
 
-__all__ = ["ActuatorBody", "PyBulletLegConfig", "PyBulletLegPlant"]
+def _visual(centre_z_m: float, radius_m: float, length_m: float) -> str:
+    """URDF visual element: a cylinder along the link's z axis (for rendering only)."""
+    return (f'    <visual><origin xyz="0 0 {centre_z_m!r}"/><geometry><cylinder radius="{radius_m!r}" '
+            f'length="{length_m!r}"/></geometry></visual>')
+
+
+__all__ = ["ActuatorBody", "LegMechanism", "PyBulletLegConfig", "PyBulletLegPlant"]

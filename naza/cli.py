@@ -1,0 +1,183 @@
+"""The ``naza`` command: one entry point, one typed ``main`` per sub-command.
+
+    naza leg-track [...]     single-leg tracking tests (the paper's Tables 2, 3, Fig. 7, arch)
+
+Run ``naza <command> --help`` for each command's options and units.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import fields, replace
+from typing import Any, Sequence
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _clean(obj: Any) -> Any:
+    """NaN -> None recursively, so the JSON output is standard JSON."""
+    if isinstance(obj, float):
+        return None if not math.isfinite(obj) else obj
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def print_json(obj: Any) -> None:
+    """Print standard JSON (NaN becomes null) on stdout."""
+    print(json.dumps(_clean(obj), indent=2, default=_json_default))
+
+
+# --------------------------------------------------------------------------------------
+# leg-track
+def add_leg_track_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza leg-track``."""
+    from sim.leg_track import AXES, CONTROLLERS, PLANTS, PRESETS, SIGNALS, TrackCase
+
+    d = TrackCase()
+    p = sub.add_parser(
+        "leg-track",
+        help="single-leg tracking tests (the paper's Table 2, Fig. 7, Table 3 and cycloid arch)",
+        description="Run one Stewart leg under its controller on a plant and report tracking metrics. "
+        "Without --preset and without --signal, runs the Table 3 reproduction (pitch sine 0.0873 rad at "
+        "1, 2 and 4 Hz, MPC vs PI). Units: SI (m, rad, s, N, kg).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--preset", choices=PRESETS, default=None,
+                   help="run one of the paper's cases (rows printed beside the paper's numbers)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=d.controller, help="velocity loop")
+    p.add_argument("--signal", choices=SIGNALS, default=None, help="reference signal (default: the table3 preset)")
+    p.add_argument("--axis", choices=AXES, default=d.axis, help="pose axis of the sine")
+    p.add_argument("--amp", type=float, default=d.amp, help="sine amplitude (m for x/y/z, rad for angles)")
+    p.add_argument("--freq", type=float, default=d.freq_hz, help="sine frequency (Hz)")
+    p.add_argument("--step-velocity", type=float, default=d.step_velocity_mps,
+                   help="leg-velocity step on every actuator (m/s)")
+    p.add_argument("--arch-width", type=float, default=d.arch_width_m, help="cycloid arch width (m)")
+    p.add_argument("--arch-height", type=float, default=d.arch_height_m, help="cycloid arch height (m)")
+    p.add_argument("--arch-period", type=float, default=d.arch_period_s, help="time per arch (s)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time (s); default per signal")
+    p.add_argument("--plant", choices=PLANTS, default=d.plant, help="numpy rigid-body model or PyBullet leg")
+    p.add_argument("--payload-kg", type=float, default=d.payload_kg,
+                   help="extra platform mass unknown to the controller (kg)")
+    p.add_argument("--horizon", type=int, default=d.horizon, help="MPC prediction horizon p (samples)")
+    p.add_argument("--control-horizon", type=int, default=d.control_horizon, help="MPC control horizon m (samples)")
+    p.add_argument("--kp", type=float, default=d.kp_per_s, help="position-loop gain Kp (1/s)")
+    p.add_argument("--no-offset-free", action="store_true",
+                   help="switch off the MPC disturbance estimate (the paper's MPC)")
+    p.add_argument("--no-friction", action="store_true", help="plant without actuator friction")
+    p.add_argument("--out", metavar="DIR", default=None, help="write CSV traces, PNG plots and summary.json here")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=main_leg_track)
+
+
+def _default_duration(case: Any) -> float:
+    if case.signal == "sine":
+        return max(2.0, (case.settle_periods + 2.0) / case.freq_hz)
+    if case.signal == "step":
+        return 0.1
+    return case.arch_period_s
+
+
+def main_leg_track(args: argparse.Namespace) -> int:
+    """Run ``naza leg-track``; returns the exit code."""
+    from sim.leg_track import TrackCase, preset_cases, run_case, summary_row, write_outputs
+
+    base = TrackCase(
+        controller=args.controller, signal=args.signal or "sine", axis=args.axis, amp=args.amp, freq_hz=args.freq,
+        step_velocity_mps=args.step_velocity, arch_width_m=args.arch_width, arch_height_m=args.arch_height,
+        arch_period_s=args.arch_period, plant=args.plant, payload_kg=args.payload_kg, horizon=args.horizon,
+        control_horizon=args.control_horizon, kp_per_s=args.kp, offset_free=not args.no_offset_free,
+        friction=not args.no_friction, duration_s=args.duration or 10.0,  # per-signal default below
+    )
+    preset = args.preset or (None if args.signal else "table3")
+    if preset:
+        cases = preset_cases(preset, base, args.duration)
+    else:
+        name = f"{base.signal} {base.controller}"
+        cases = [replace(base, name=name, duration_s=args.duration or _default_duration(base))]
+    results = []
+    progress = not (args.no_progress or args.json)
+    for case in cases:
+        results.append(run_case(case, progress=progress))
+    rows = [summary_row(r) for r in results]
+    if args.out:
+        paths = write_outputs(results, args.out)
+        if not args.json:
+            print(f"wrote {len(paths)} files to {args.out}", file=sys.stderr)
+    if args.json:
+        print_json(rows if preset else rows[0])
+    else:
+        print(format_table(rows))
+    return 0
+
+
+_TABLE_KEYS = (
+    ("delay_s", "delay (ms)", 1e3), ("amplitude_error", "amp err", 1.0), ("rms_error", "rms err", 1.0),
+    ("max_abs_error", "max err", 1.0), ("rise_time_s", "rise (ms)", 1e3), ("overshoot_pct", "overshoot %", 1.0),
+    ("steady_state_error_pct", "ss err %", 1.0), ("force_min_n", "f min (N)", 1.0), ("force_max_n", "f max (N)", 1.0),
+    ("mpc_solve_us_median", "step us", 1.0), ("qp_failures", "fallbacks", 1.0),
+)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """Text table of metric rows; the paper's value in brackets where it printed one."""
+    used = [k for k in _TABLE_KEYS if any(_finite(r.get(k[0])) for r in rows)]
+    head = f"{'case':26s}" + "".join(f"{label:>22s}" for _, label, _ in used)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        cells = []
+        for key, _, scale in used:
+            v = r.get(key)
+            txt = "-" if not _finite(v) else (f"{v * scale:.4g}" if key != "qp_failures" else str(v))
+            pv = r.get("paper", {}).get(key)
+            if pv is not None:
+                txt += f" [{pv * scale:.3g}]"
+            cells.append(f"{txt:>22s}")
+        lines.append(f"{str(r.get('case', '')):26s}" + "".join(cells))
+    lines.append("[..] = the paper's value (Table 2 / Fig. 7 / Table 3; its Table 3 is a hardware experiment)")
+    return "\n".join(lines)
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+# --------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    """The ``naza`` argument parser with every sub-command."""
+    parser = argparse.ArgumentParser(prog="naza", description="BIT-NAZA simulation and gait service")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_leg_track_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``naza`` console script."""
+    from legs.errors import ConfigError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ConfigError, ValueError) as exc:
+        print(f"naza {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"naza {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""The MPC velocity loop: constraints honoured, failures caught, offset-free behaviour."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from legs.config import LegConfig
+from legs.errors import ConfigError
+from legs.kinematics import Kinematics
+from legs.model import LegModel
+from legs.mpc import MpcConfig, VelocityMpc
+from tests.conftest import random_count, random_workspace_poses
+
+TS = 5e-4
+
+
+def _random_problem(leg: LegConfig, rng: np.random.Generator):
+    kin = Kinematics(leg)
+    pose = random_workspace_poses(leg, rng, 1)[0]
+    ik = kin.inverse(pose)
+    model = LegModel(leg, TS).build(kin.jacobian(ik), ik.rotation, rng.normal(size=3))
+    x = rng.normal(size=6) * 0.2
+    y_ref = np.tile(rng.normal(size=6) * 0.3, (5, 1))
+    return model, x, y_ref
+
+
+@pytest.mark.parametrize("rate_limit_n", [700.0, 50.0])
+def test_every_constraint_is_respected(leg: LegConfig, rng: np.random.Generator, rate_limit_n: float) -> None:
+    cfg = MpcConfig(thrust_rate_limit_n=rate_limit_n, osqp_max_iter=4000)
+    mpc = VelocityMpc(leg, cfg, TS)
+    # numerical slack: OSQP meets constraints to eps_abs (1e-6 normalised = 7e-4 N)
+    tol_n = 10 * cfg.osqp_eps_abs * leg.thrust_limit_n
+    for _ in range(random_count(100)):
+        model, x, y_ref = _random_problem(leg, rng)
+        u_prev = rng.uniform(-leg.thrust_limit_n, leg.thrust_limit_n, 6)
+        mpc.reset(u_prev)
+        res = mpc.update(model, x, y_ref)
+        assert np.all(np.isfinite(res.thrust_n))
+        assert np.all(np.abs(res.thrust_n) <= leg.thrust_limit_n)
+        assert np.all(np.abs(res.thrust_n - u_prev) <= rate_limit_n + tol_n)
+        if res.ok:
+            assert res.slack >= -1e-6
+
+
+def test_soft_output_bound_uses_the_slack(leg: LegConfig, rng: np.random.Generator) -> None:
+    """A reference far above the speed limit: the bound is soft, the slack takes the excess."""
+    mpc = VelocityMpc(leg, MpcConfig(osqp_max_iter=4000), TS)
+    model, x, _ = _random_problem(leg, rng)
+    res = mpc.update(model, np.zeros(6), np.full((5, 6), 3.0 * leg.leg_speed_limit_mps))
+    assert res.ok and res.slack > 1e-3
+
+
+def test_a_failed_solve_never_reaches_the_actuators(leg: LegConfig, rng: np.random.Generator) -> None:
+    """With a 1-iteration budget OSQP cannot converge: the status is read, the closed-form
+    fallback is applied (within limits) and the failure is counted."""
+    mpc = VelocityMpc(leg, MpcConfig(osqp_max_iter=1), TS)
+    failures = 0
+    for _ in range(20):
+        model, x, y_ref = _random_problem(leg, rng)
+        res = mpc.update(model, x, y_ref)
+        if not res.ok:
+            failures += 1
+            assert res.status.startswith("fallback:")
+        assert np.all(np.isfinite(res.thrust_n)) and np.all(np.abs(res.thrust_n) <= leg.thrust_limit_n)
+    assert failures > 0 and mpc.failures == failures
+
+
+def test_unconstrained_first_move_matches_the_closed_form(leg: LegConfig, rng: np.random.Generator) -> None:
+    """p = m = 1, no rate weight, bounds inactive: the QP's answer is B^-1 (y_r - A x - B_v v)."""
+    cfg = MpcConfig(prediction_horizon=1, control_horizon=1, input_rate_weight=0.0, disturbance_observer=False,
+                    output_constraint_steps=None, osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=10000)
+    mpc = VelocityMpc(leg, cfg, TS)
+    model, _, _ = _random_problem(leg, rng)
+    hold = np.linalg.solve(model.b, -model.bv @ model.v)
+    mpc.reset(hold)
+    x = np.zeros(6)
+    y_ref = np.full((1, 6), 0.01)   # needs a few N: far from every bound
+    res = mpc.update(model, x, y_ref)
+    expected = np.linalg.solve(model.b, y_ref[0] - model.a @ x - model.bv @ model.v)
+    assert res.ok
+    # the cost is flat in thrust (a thrust error d moves the velocity by only Ts d / m_eff), so
+    # compare what the QP minimises: the predicted velocity, to 2e-6 of the 0.5 m/s speed limit
+    assert np.max(np.abs(model.b @ (res.thrust_n - expected))) <= 1e-6
+    assert np.allclose(res.thrust_n, expected, rtol=1e-3, atol=0.05)
+
+
+def test_config_errors() -> None:
+    with pytest.raises(ConfigError, match=r"control_horizon \(6\) must be <= prediction_horizon \(5\)"):
+        MpcConfig(control_horizon=6)
+    with pytest.raises(ConfigError, match="prediction_horizon must be an integer >= 1"):
+        MpcConfig(prediction_horizon=0)
+    with pytest.raises(ConfigError, match="slack_weight must be a finite number > 0"):
+        MpcConfig(slack_weight=-1.0)
+    with pytest.raises(ConfigError, match="output_constraint_steps"):
+        MpcConfig(output_constraint_steps=9)
