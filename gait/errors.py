@@ -52,6 +52,22 @@ class GaitWorkspaceError(WorkspaceError):
         return cls(message, leg_index=leg_index, leg_name=leg_name, t_s=t_s, limit=limit)
 
 
+class GaitLimitError(ValueError):
+    """A planned foot reference exceeds the smoothing limits (velocity, acceleration or jerk).
+
+    Attributes:
+        leg_index: index of the offending leg.
+        t_s: gait time of the offending sample (s).
+        limit: name of the violated :class:`gait.config.SmoothingConfig` field.
+    """
+
+    def __init__(self, message: str, *, leg_index: int, t_s: float, limit: str) -> None:
+        super().__init__(message)
+        self.leg_index = leg_index
+        self.t_s = t_s
+        self.limit = limit
+
+
 class SmoothingError(RuntimeError):
     """Ruckig could not produce a jerk-limited foot reference; the message names the limits."""
 
@@ -64,4 +80,4 @@ class GaitTimeError(ValueError):
     """Gait time went backwards or does not match the configured control period."""
 
 
-__all__ = ["ConfigError", "GaitStateError", "GaitTimeError", "GaitWorkspaceError", "SmoothingError"]
+__all__ = ["ConfigError", "GaitLimitError", "GaitStateError", "GaitTimeError", "GaitWorkspaceError", "SmoothingError"]

@@ -6,19 +6,26 @@ Ruckig Pro/cloud features and are never used here). Each foot gets one online
 driven by **per-segment retargeting with a minimum duration**:
 
 * every ``ruckig_period_s`` (m control ticks), the current input state is set to the last
-  produced reference (``OutputParameter.pass_to_input``), the target to the nominal state
-  extrapolated to the end of the segment (``p + v dt + a dt^2 / 2, v + a dt, a`` with
-  ``dt = (m - 1) control_period_s``, exact for m = 1) and ``minimum_duration`` to
-  ``ruckig_period_s``;
-* every control tick calls ``update``: on a new segment Ruckig computes the jerk-limited
-  trajectory, on the other ticks it samples the same trajectory ``control_period_s`` further
-  (an exact interpolation when the segment is coarser than the control rate).
+  produced reference (``OutputParameter.pass_to_input``), the target to the nominal state at
+  the end of the segment and ``minimum_duration`` to ``ruckig_period_s``; ``update`` computes
+  the jerk-limited segment and returns its state one control period in;
+* on the other m - 1 ticks the same segment is sampled ``control_period_s`` further
+  (``Trajectory.at_time``): an exact interpolation when Ruckig runs coarser than the control.
+
+The segment that starts at tick k - 1 ends ``(m - 1) control_period_s`` after tick k, so the
+caller hands :meth:`FootSmoother.update` the nominal **``lookahead_s = (m - 1) *
+control_period_s`` ahead** of the tick (zero at m = 1; run the planner that much ahead).
+Extrapolating the nominal instead is not good enough: over a 2 ms segment a position
+inconsistency of 1e-9 m already needs several m/s^3 of jerk to absorb.
 
 When the nominal is within the limits the segment reaches it exactly in ``ruckig_period_s``,
-so the reference *is* the nominal (deviation at the level of Ruckig's 1e-8 m tolerance);
-when it is not (a gait start, a twist step, limits set below the arch's peaks), Ruckig takes
-the time-optimal way towards it and the reference lags behind, every segment within the
-limits. The produced references join with continuous position, velocity and acceleration
+so the reference *is* the nominal (1e-11 m for the paper's arch). When it is not (limits set
+below the arch's peaks, a step in the nominal), Ruckig takes the time-optimal way to the
+target *state*, which treats the moving target as if it stopped there: the reference stays
+within the limits but can lag far behind (see ``docs/gait.md`` for measured figures) and
+the segment is reported as ``limited``. This is why feasibility is checked up front
+(:func:`gait.scheduler.validate_plan` refuses a plan whose nominal exceeds the limits) and
+the foot planner's nominal is C^2 by construction (start, stop and gait switches included). The produced references join with continuous position, velocity and acceleration
 (each segment starts from the state the previous one produced), so the reference is a C^2
 piecewise polynomial whose jerk never exceeds ``max_jerk_mps3``: finite differences of the
 samples are averages of the true derivatives and obey the same bounds up to rounding.
@@ -38,7 +45,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from gait.config import SmoothingConfig
 from gait.errors import GaitStateError, GaitTimeError, SmoothingError
@@ -60,7 +67,7 @@ class SmootherStats:
             (the limits were active), over all feet.
         clipped_targets: targets whose velocity or acceleration had to be clipped to the limits.
         fallbacks: error results recovered by retrying without the minimum duration.
-        max_deviation_m: largest |reference - nominal| seen (Euclidean, per foot) (m).
+        max_deviation_m: largest |reference - nominal| at the same time (Euclidean, per foot) (m).
         max_deviation_leg: the foot where it happened (-1 if none).
         max_deviation_t_s: and when (s).
     """
@@ -87,7 +94,9 @@ class SmoothedFeet:
         positions_m: foot positions in each leg frame ``(n_legs, 3)`` (m).
         velocities_mps: foot velocities ``(n_legs, 3)`` (m/s).
         accelerations_mps2: foot accelerations ``(n_legs, 3)`` (m/s^2).
-        jerks_mps3: foot jerks of the current segment ``(n_legs, 3)`` (m/s^3).
+        jerks_mps3: mean foot jerks over the last control tick ``(n_legs, 3)`` (m/s^3).
+        limited: ``(n_legs,)`` bool, True where the current segment could not reach the
+            nominal within one ``ruckig_period_s`` (a limit was active).
     """
 
     t_s: float
@@ -95,11 +104,12 @@ class SmoothedFeet:
     velocities_mps: np.ndarray
     accelerations_mps2: np.ndarray
     jerks_mps3: np.ndarray
+    limited: np.ndarray
 
     def copy(self) -> "SmoothedFeet":
         """A snapshot that later updates do not change."""
         return SmoothedFeet(self.t_s, self.positions_m.copy(), self.velocities_mps.copy(),
-                            self.accelerations_mps2.copy(), self.jerks_mps3.copy())
+                            self.accelerations_mps2.copy(), self.jerks_mps3.copy(), self.limited.copy())
 
 
 def clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocity_mps: float,
@@ -112,9 +122,10 @@ def clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocit
     Returns:
         The clipped velocity (m/s), acceleration (m/s^2) and whether anything changed.
     """
-    a_lim = max_acceleration_mps2 * (1.0 - _MARGIN)
+    v_cap = max_velocity_mps * (1.0 - _MARGIN)
+    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * max_jerk_mps3 * v_cap)) * (1.0 - _MARGIN)
     a = min(max(acceleration_mps2, -a_lim), a_lim)
-    v_lim = max_velocity_mps * (1.0 - _MARGIN) - a * a / (2.0 * max_jerk_mps3)
+    v_lim = v_cap - a * a / (2.0 * max_jerk_mps3)
     v = min(max(velocity_mps, -v_lim), v_lim)
     return v, a, (v != velocity_mps or a != acceleration_mps2)
 
@@ -123,7 +134,8 @@ class FootSmoother:
     """Jerk-limits the references of ``n_legs`` feet (3 DoF each) at the control rate.
 
     Lifecycle: :meth:`reset` once with the initial references, then :meth:`update` every
-    ``control_period_s`` with the nominal state at that tick.
+    ``control_period_s`` with the nominal state at that tick. Everything is allocated here;
+    a tick allocates only Ruckig's own small lists.
 
     Args:
         n_legs: number of feet (from the robot model).
@@ -147,11 +159,14 @@ class FootSmoother:
         self._j_max = [float(j) for j in cfg.max_jerk_mps3]
         self._m = cfg.ticks_per_segment
         self._dt = cfg.control_period_s
-        self._lookahead_s = (self._m - 1) * self._dt
+        self.lookahead_s: float = (self._m - 1) * self._dt
+        """How far ahead of the tick the nominal handed to :meth:`update` must be (s)."""
+        self._history = np.zeros((self._m, n_legs, 3))
         self._segment_s = self._m * self._dt
         self._otg = [Ruckig(3, self._dt) for _ in range(n_legs)]
         self._inp = [InputParameter(3) for _ in range(n_legs)]
         self._out = [OutputParameter(3) for _ in range(n_legs)]
+        self._traj: list[Trajectory | None] = [None] * n_legs
         for inp in self._inp:
             inp.max_velocity = self._v_max
             inp.max_acceleration = self._a_max
@@ -160,7 +175,9 @@ class FootSmoother:
         self._vel = np.zeros((n_legs, 3))
         self._acc = np.zeros((n_legs, 3))
         self._jerk = np.zeros((n_legs, 3))
-        self._target = [0.0, 0.0, 0.0]
+        self._acc_prev = np.zeros((n_legs, 3))
+        self._limited = np.zeros(n_legs, dtype=bool)
+        self._target_p = [0.0, 0.0, 0.0]
         self._target_v = [0.0, 0.0, 0.0]
         self._target_a = [0.0, 0.0, 0.0]
         self.stats = SmootherStats()
@@ -191,19 +208,22 @@ class FootSmoother:
             if arr.shape != shape:
                 raise ConfigError(f"{name} must have shape {shape}, got {arr.shape}")
             require_finite(f"smoother reset {name}", arr)
+        for i in range(self.n_legs):
+            for k in range(3):
+                if abs(vel[i, k]) > self._v_max[k] or abs(acc[i, k]) > self._a_max[k]:
+                    raise ConfigError(
+                        f"{self.leg_names[i]}: initial state v={vel[i, k]!r} m/s, a={acc[i, k]!r} m/s^2 on "
+                        f"axis {'xyz'[k]} exceeds max_velocity_mps={self._v_max[k]} or "
+                        f"max_acceleration_mps2={self._a_max[k]}"
+                    )
         self._pos[:] = pos
         self._vel[:] = vel
         self._acc[:] = acc
         self._jerk[:] = 0.0
-        for i in range(self.n_legs):
-            otg, inp, out = self._otg[i], self._inp[i], self._out[i]
+        self._limited[:] = False
+        for otg in self._otg:
             otg.reset()
-            inp.current_position = pos[i].tolist()
-            inp.current_velocity = vel[i].tolist()
-            inp.current_acceleration = acc[i].tolist()
-            inp.target_position = pos[i].tolist()
-            inp.target_velocity = [0.0, 0.0, 0.0]
-            inp.target_acceleration = [0.0, 0.0, 0.0]
+        self._traj = [None] * self.n_legs
         self.stats = SmootherStats()
         self._t_prev_s = float(t_s)
         self._tick = 0
@@ -213,17 +233,18 @@ class FootSmoother:
 
     def update(self, t_s: float, positions_m: np.ndarray, velocities_mps: np.ndarray,
                accelerations_mps2: np.ndarray) -> SmoothedFeet:
-        """One control tick: the jerk-limited references at ``t_s`` given the nominal there.
+        """One control tick: the jerk-limited references at ``t_s``.
 
         Args:
-            t_s: time of this tick (s); exactly one ``control_period_s`` after the previous one
+            t_s: time of this tick (s); one ``control_period_s`` after the previous one
                 (1e-6 relative tolerance).
-            positions_m: nominal foot positions at ``t_s`` ``(n_legs, 3)`` (m).
-            velocities_mps: nominal velocities ``(n_legs, 3)`` (m/s).
-            accelerations_mps2: nominal accelerations ``(n_legs, 3)`` (m/s^2).
+            positions_m: nominal foot positions at ``t_s + lookahead_s`` ``(n_legs, 3)`` (m).
+            velocities_mps: nominal velocities there ``(n_legs, 3)`` (m/s).
+            accelerations_mps2: nominal accelerations there ``(n_legs, 3)`` (m/s^2).
 
         Returns:
-            The references (arrays updated in place).
+            The references (arrays updated in place; ``limited`` marks feet whose current
+            segment could not reach the nominal in one ``ruckig_period_s``).
 
         Raises:
             GaitStateError: called before :meth:`reset`.
@@ -238,49 +259,36 @@ class FootSmoother:
                 f"smoother tick at t={t_s!r} s is {step!r} s after the previous one; expected "
                 f"control_period_s={self._dt}"
             )
-        if not (np.all(np.isfinite(positions_m)) and np.all(np.isfinite(velocities_mps))
-                and np.all(np.isfinite(accelerations_mps2))):
-            require_finite("nominal foot positions_m", positions_m)
-            require_finite("nominal foot velocities_mps", velocities_mps)
-            require_finite("nominal foot accelerations_mps2", accelerations_mps2)
-        new_segment = self._tick % self._m == 0
-        look = self._lookahead_s
+        phase = self._tick % self._m
+        self._acc_prev[:] = self._acc
+        if phase == 0:
+            if not (np.all(np.isfinite(positions_m)) and np.all(np.isfinite(velocities_mps))
+                    and np.all(np.isfinite(accelerations_mps2))):
+                require_finite("nominal foot positions_m", positions_m)
+                require_finite("nominal foot velocities_mps", velocities_mps)
+                require_finite("nominal foot accelerations_mps2", accelerations_mps2)
+            self._new_segments(float(t_s), positions_m.tolist(), velocities_mps.tolist(),
+                               accelerations_mps2.tolist())
+        else:
+            offset_s = (phase + 1) * self._dt
+            for i in range(self.n_legs):
+                traj = self._traj[i]
+                if traj is None:  # m == 1 never gets here; defensive for a failed segment
+                    continue
+                p, v, a = traj.at_time(offset_s)
+                self._pos[i] = p
+                self._vel[i] = v
+                self._acc[i] = a
+        np.subtract(self._acc, self._acc_prev, out=self._jerk)
+        self._jerk /= self._dt
         stats = self.stats
-        for i in range(self.n_legs):
-            otg, inp, out = self._otg[i], self._inp[i], self._out[i]
-            if new_segment:
-                if not self._fresh:
-                    out.pass_to_input(inp)
-                p, v, a = positions_m[i], velocities_mps[i], accelerations_mps2[i]
-                clipped = False
-                for k in range(3):
-                    pk, vk, ak = float(p[k]), float(v[k]), float(a[k])
-                    if look > 0.0:
-                        pk += (vk + 0.5 * ak * look) * look
-                        vk += ak * look
-                    vk, ak, changed = clip_target_state(vk, ak, self._v_max[k], self._a_max[k], self._j_max[k])
-                    clipped = clipped or changed
-                    self._target[k] = pk
-                    self._target_v[k] = vk
-                    self._target_a[k] = ak
-                if clipped:
-                    stats.clipped_targets += 1
-                inp.target_position = self._target
-                inp.target_velocity = self._target_v
-                inp.target_acceleration = self._target_a
-                inp.minimum_duration = self._segment_s
-                self._run(i, t_s)
-                stats.segments += 1
-                if out.trajectory.duration > self._segment_s * (1.0 + 1e-9):
-                    stats.limited_segments += 1
-            else:
-                self._run(i, t_s)
-            self._pos[i] = out.new_position
-            self._vel[i] = out.new_velocity
-            self._acc[i] = out.new_acceleration
-            self._jerk[i] = out.new_jerk
-        dev = np.sqrt(np.einsum("ij,ij->i", self._pos - positions_m, self._pos - positions_m))
-        worst = int(np.argmax(dev))
+        self._history[self._tick % self._m] = positions_m
+        if self._tick >= self._m - 1:
+            diff = self._pos - self._history[(self._tick - (self._m - 1)) % self._m]
+            dev = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+            worst = int(np.argmax(dev))
+        else:
+            dev, worst = np.zeros(1), 0
         if dev[worst] > stats.max_deviation_m:
             stats.max_deviation_m = float(dev[worst])
             stats.max_deviation_leg = worst
@@ -292,20 +300,64 @@ class FootSmoother:
         return self._sample(float(t_s))
 
     # Internals ------------------------------------------------------------------------
+    def _new_segments(self, t_s: float, pos: list, vel: list, acc: list) -> None:
+        stats = self.stats
+        tp, tv, ta = self._target_p, self._target_v, self._target_a
+        single = self._m == 1
+        for i in range(self.n_legs):
+            inp, out = self._inp[i], self._out[i]
+            if single and not self._fresh:
+                out.pass_to_input(inp)
+            else:
+                inp.current_position = self._pos[i].tolist()
+                inp.current_velocity = self._vel[i].tolist()
+                inp.current_acceleration = self._acc[i].tolist()
+            p, v, a = pos[i], vel[i], acc[i]
+            clipped = False
+            for k in range(3):
+                vk, ak, changed = clip_target_state(v[k], a[k], self._v_max[k], self._a_max[k], self._j_max[k])
+                clipped = clipped or changed
+                tp[k] = p[k]
+                tv[k] = vk
+                ta[k] = ak
+            if clipped:
+                stats.clipped_targets += 1
+            inp.target_position = tp
+            inp.target_velocity = tv
+            inp.target_acceleration = ta
+            inp.minimum_duration = self._segment_s
+            self._run(i, t_s)
+            traj = out.trajectory
+            limited = traj.duration > self._segment_s * (1.0 + 1e-6)
+            self._limited[i] = limited
+            if limited:
+                stats.limited_segments += 1
+            stats.segments += 1
+            if not single:
+                self._traj[i] = traj
+            self._pos[i] = out.new_position
+            self._vel[i] = out.new_velocity
+            self._acc[i] = out.new_acceleration
+
     def _limits_text(self) -> str:
         cfg = self.config
         return (f"max_velocity_mps={cfg.max_velocity_mps}, max_acceleration_mps2={cfg.max_acceleration_mps2}, "
                 f"max_jerk_mps3={cfg.max_jerk_mps3}")
 
-    def _run(self, i: int, t_s: float) -> Result:
+    def _run(self, i: int, t_s: float) -> None:
+        """One Ruckig update for foot i; retry once without minimum duration; raise on failure."""
         otg, inp, out = self._otg[i], self._inp[i], self._out[i]
+        first: BaseException | Result | None = None
         try:
             result = otg.update(inp, out)
-            if result not in _OK_RESULTS and inp.minimum_duration is not None:
-                inp.minimum_duration = None
-                result = otg.update(inp, out)
-                if result in _OK_RESULTS:
-                    self.stats.fallbacks += 1
+            if result in _OK_RESULTS:
+                return
+            first = result
+        except RuckigError as exc:  # invalid input, or a calculation error raised as exception
+            first = exc
+        inp.minimum_duration = None
+        try:
+            result = otg.update(inp, out)
         except RuckigError as exc:
             raise SmoothingError(
                 f"ruckig refused the reference of {self.leg_names[i]} at t={t_s:.4f} s "
@@ -313,14 +365,15 @@ class FootSmoother:
             ) from exc
         if result not in _OK_RESULTS:
             raise SmoothingError(
-                f"ruckig failed with {result} for {self.leg_names[i]} at t={t_s:.4f} s, target "
-                f"{list(inp.target_position)} m, {list(inp.target_velocity)} m/s, "
-                f"{list(inp.target_acceleration)} m/s^2 within {self._limits_text()}"
+                f"ruckig failed with {result} (first attempt: {str(first).strip()}) for "
+                f"{self.leg_names[i]} at t={t_s:.4f} s, target {list(inp.target_position)} m, "
+                f"{list(inp.target_velocity)} m/s, {list(inp.target_acceleration)} m/s^2 within "
+                f"{self._limits_text()}"
             )
-        return result
+        self.stats.fallbacks += 1
 
     def _sample(self, t_s: float) -> SmoothedFeet:
-        return SmoothedFeet(t_s, self._pos, self._vel, self._acc, self._jerk)
+        return SmoothedFeet(t_s, self._pos, self._vel, self._acc, self._jerk, self._limited)
 
 
 __all__ = ["FootSmoother", "SmoothedFeet", "SmootherStats", "clip_target_state"]

@@ -76,6 +76,8 @@ def add_leg_track_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-offset-free", action="store_true",
                    help="switch off the MPC disturbance estimate (the paper's MPC)")
     p.add_argument("--no-friction", action="store_true", help="plant without actuator friction")
+    p.add_argument("--no-actuator-masses", action="store_true",
+                   help="plant and model without cylinder/piston masses (the paper's bare platform)")
     p.add_argument("--out", metavar="DIR", default=None, help="write CSV traces, PNG plots and summary.json here")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -99,7 +101,8 @@ def main_leg_track(args: argparse.Namespace) -> int:
         step_velocity_mps=args.step_velocity, arch_width_m=args.arch_width, arch_height_m=args.arch_height,
         arch_period_s=args.arch_period, plant=args.plant, payload_kg=args.payload_kg, horizon=args.horizon,
         control_horizon=args.control_horizon, kp_per_s=args.kp, offset_free=not args.no_offset_free,
-        friction=not args.no_friction, duration_s=args.duration or 10.0,  # per-signal default below
+        friction=not args.no_friction, actuator_masses=not args.no_actuator_masses,
+        model_actuator_masses=not args.no_actuator_masses, duration_s=10.0,  # placeholder: the real duration is set below
     )
     preset = args.preset or (None if args.signal else "table3")
     if preset:

@@ -215,6 +215,25 @@ class TrackResult:
                 w.writerow(row)
 
 
+def validate_reference(case: TrackCase, leg: LegConfig, step_s: float = 0.005) -> None:
+    """Check the whole reference against the leg's workspace before anything runs.
+
+    Raises:
+        WorkspaceError: naming the time, the actuator, the quantity and the limit.
+    """
+    from legs.errors import WorkspaceError
+    from legs.kinematics import Kinematics
+
+    kin = Kinematics(leg, "leg")
+    neutral = leg.neutral_pose()
+    for t in np.arange(0.0, case.duration_s + step_s, step_s):
+        ref = reference_at(case, neutral, float(t))
+        try:
+            kin.inverse_checked(ref.pose)
+        except WorkspaceError as exc:
+            raise WorkspaceError(f"reference of case '{case.name}' at t={t:.3f} s leaves the workspace: {exc}") from None
+
+
 def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = False,
              on_tick: Callable[[int, int], None] | None = None) -> TrackResult:
     """Run one case and compute its metrics.
@@ -226,6 +245,7 @@ def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = Fal
         on_tick: optional callback (tick, total) for other progress displays.
     """
     leg = leg or LegConfig()
+    validate_reference(case, leg)
     plant = make_plant(case, leg)
     try:
         ctl = make_controller(case, leg)
@@ -359,7 +379,8 @@ def preset_cases(preset: str, base: TrackCase, duration_s: float | None = None) 
             for off in (False, True):
                 tag = "paper-mpc" if not off else "offset-free"
                 out.append(replace(base, name=f"table2 m={m_} {tag}", controller="mpc", signal="step",
-                                   horizon=5, control_horizon=m_, offset_free=off, model_actuator_masses=off,
+                                   horizon=5, control_horizon=m_, offset_free=off,
+                                   model_actuator_masses=off and base.model_actuator_masses,
                                    duration_s=duration_s or 0.1))
         return out
     if preset == "fig7":

@@ -202,14 +202,14 @@ class LegMechanism:
         mass = np.zeros((6, 6))
         mass[:3, :3] = self.mass_kg * np.eye(3)
         mass[3:, 3:] = ik.rotation @ self._inertia @ ik.rotation.T
-        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit):
+        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit, strict=True):
             mass += g.T @ self.actuator.tip_mass_matrix(float(length), unit) @ g
         return mass
 
     def weight_wrench(self, ik: LegIK) -> np.ndarray:
         """Wrench of all the weights on the platform, [force (N); torque about C (N m)] ``(6,)``."""
         wrench = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
-        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit):
+        for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit, strict=True):
             wrench += g.T @ self.actuator.tip_weight_n(float(length), unit)
         return wrench
 
@@ -399,9 +399,15 @@ class PyBulletLegPlant:
     # Lifecycle ------------------------------------------------------------------------
     @property
     def _bc(self) -> bullet_client.BulletClient:
+        client = self._client
+        if client is None:
+            raise RuntimeError("PyBulletLegPlant is closed")
+        return client
+
+    def _require_open(self) -> None:
+        # the cached bound functions carry the client id, which PyBullet reuses after a close
         if self._client is None:
             raise RuntimeError("PyBulletLegPlant is closed")
-        return self._client
 
     def close(self) -> None:
         """Disconnect the PyBullet world (idempotent)."""
@@ -480,11 +486,13 @@ class PyBulletLegPlant:
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Prismatic joint positions ``(6,)`` (m, 0 at the closed length) and velocities ``(6,)`` (m/s)."""
+        self._require_open()
         states = self._get_joint_states(self._leg_id, self._pr)
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
     def platform_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Platform centroid ``(3,)`` (m) in N, R ``(3, 3)``, velocity ``(3,)`` (m/s) and omega ``(3,)`` (rad/s) in N."""
+        """Platform state in N: centroid ``(3,)`` (m), R ``(3, 3)``, velocity ``(3,)`` (m/s), omega ``(3,)`` (rad/s)."""
+        self._require_open()
         pos, quat = self._get_base_pose(self._platform_id)
         lin, ang = self._get_base_velocity(self._platform_id)
         rot = np.array(self._matrix_from_quaternion(quat)).reshape(3, 3)
@@ -523,8 +531,9 @@ class PyBulletLegPlant:
         F_c / v_eps at v = 0 must satisfy dt * slope * lambda_max <= 1 (lambda_max: the
         largest eigenvalue of J_p^T M^-1 J_p, the lightest mode's inverse mass, 1/kg);
         where it would not, v_eps is widened to F_c dt lambda_max for that actuator, which
-        keeps the sub-step from reversing the motion (a creep speed below v_eps instead of
-        chatter). At the defaults this starts above about 200 N of thrust.
+        keeps a sub-step from reversing the motion (no chatter). For the default leg and 2
+        sub-steps of 0.25 ms the law is unchanged up to F_c = 12.9 N (|f| = 29 N at rest) and v_eps reaches
+        12 mm/s at 700 N; 4 / 8 sub-steps keep it unchanged up to 157 / 415 N.
         """
         leg = self.leg
         mu = leg.dynamic_friction_coeff + (leg.static_friction_coeff - leg.dynamic_friction_coeff) * np.exp(
@@ -539,8 +548,7 @@ class PyBulletLegPlant:
         if thrust.shape != (self._n,):
             raise ValueError(f"thrust_n must have shape ({self._n},), got {thrust.shape}")
         require_finite("pybullet leg thrust_n", thrust)
-        if self._client is None:
-            raise RuntimeError("PyBulletLegPlant is closed")
+        self._require_open()
         force = thrust
         for _ in range(self.config.substeps):
             if self.config.friction:
