@@ -157,10 +157,10 @@ def make_plant(case: TrackCase, leg: LegConfig) -> LegPlant:
 
         return NumpyLegPlant(leg, LegPlantConfig(sample_time_s=case.sample_time_s, friction=case.friction,
                                                  actuator_masses=case.actuator_masses, payload_kg=case.payload_kg))
-    from sim.pybullet_leg import PyBulletLegPlant  # imported only when asked: PyBullet is heavy
+    from sim.pybullet_leg import PyBulletLegConfig, PyBulletLegPlant  # imported only when asked
 
-    return PyBulletLegPlant(leg, sample_time_s=case.sample_time_s, friction=case.friction,
-                            payload_kg=case.payload_kg)
+    return PyBulletLegPlant(leg, PyBulletLegConfig(sample_time_s=case.sample_time_s, friction=case.friction,
+                                                   payload_kg=case.payload_kg))
 
 
 def make_controller(case: TrackCase, leg: LegConfig) -> LegController:

@@ -571,7 +571,8 @@ class PyBulletLegPlant:
         centre-of-mass frames that ``createConstraint`` takes).
 
         Args:
-            path: file name of the chains' URDF (``.urdf`` appended when missing).
+            path: file name of the chains' URDF (``.urdf`` appended when missing; its folder
+                is created).
 
         Returns:
             The three paths written.
@@ -583,6 +584,7 @@ class PyBulletLegPlant:
         platform_path = stem + "_platform.urdf"
         closures_path = stem + "_closures.json"
         leg_urdf, platform_urdf = self.urdf_texts()
+        os.makedirs(os.path.dirname(os.path.abspath(leg_path)), exist_ok=True)
         closures = {
             "base_height_m": self.config.base_height_m,
             "length_offsets_m": self.length_offsets_m.tolist(),

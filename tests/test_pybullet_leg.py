@@ -1,15 +1,15 @@
 """Tests of the articulated PyBullet leg (sim/pybullet_leg.py).
 
 Each test builds its own plant (a DIRECT world) and runs short: the file takes a few
-seconds. ``NAZA_RANDOM_CASES`` sets the number of seeded random poses per test (default 12);
-``-m slow`` adds the 10 s drift run and the 1 Hz / 4 Hz closed-loop sines.
+seconds. ``NAZA_TEST_COUNT`` scales the number of seeded random poses (12 per test). The
+10 s drift run and the 1 Hz / 4 Hz closed-loop sines are marked slow (``-m 'not slow'``
+skips them).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 from collections.abc import Iterator
 
@@ -26,23 +26,17 @@ from legs.kinematics import Kinematics
 from legs.metrics import fit_sine
 from legs.model import LegModel
 from sim.pybullet_leg import PyBulletLegConfig, PyBulletLegPlant
+from tests.conftest import random_count, random_workspace_poses
 
-N_CASES = int(os.environ.get("NAZA_RANDOM_CASES", "12"))
+N_CASES = random_count(12)
 SEED = 20240611
 LEG: LegConfig = DEFAULT_LEG
 KIN = Kinematics(LEG, "test leg")
-POSE_SPAN = np.array([0.06, 0.06, 0.06, 0.15, 0.15, 0.15])
-"""Half-widths of the box around neutral that random poses are drawn from (m, rad)."""
 
 
 def random_poses(rng: np.random.Generator, count: int) -> list[np.ndarray]:
-    """``count`` poses ``(6,)`` inside the workspace, drawn uniformly from a box around neutral."""
-    poses: list[np.ndarray] = []
-    while len(poses) < count:
-        pose = LEG.neutral_pose() + rng.uniform(-1.0, 1.0, 6) * POSE_SPAN
-        if KIN.in_workspace(pose):
-            poses.append(pose)
-    return poses
+    """``count`` workspace poses ``(6,)`` (the suite's shared sampler)."""
+    return list(random_workspace_poses(LEG, rng, count))
 
 
 def truth(sensors: LegSensors) -> tuple[np.ndarray, np.ndarray]:
