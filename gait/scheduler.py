@@ -540,6 +540,14 @@ class TwistFilter:
         """Time at which the current blend ends (s)."""
         return self._t0 + self.ramp_s
 
+    def values(self, t_s: np.ndarray) -> np.ndarray:
+        """Twist at many times ``(m,)``: ``(m, 3)`` (vectorised :meth:`evaluate`, value only)."""
+        tau = np.clip((np.asarray(t_s, dtype=float) - self._t0) / self.ramp_s, 0.0, 1.0)[:, None]
+        c = self._coef
+        out = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        out[tau[:, 0] >= 1.0] = self.command
+        return out
+
     def evaluate(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Twist, its rate and its second rate at ``t_s``, each ``(3,)``."""
         d = self.ramp_s
@@ -566,6 +574,25 @@ def se2_step(pose: np.ndarray, twist: np.ndarray, h_s: float) -> np.ndarray:
     dy_b = (c_over * vx + s_over * vy) * h_s
     c, s = math.cos(pose[2]), math.sin(pose[2])
     return np.array([pose[0] + c * dx_b - s * dy_b, pose[1] + s * dx_b + c * dy_b, pose[2] + dth])
+
+
+def se2_compose(pose: np.ndarray, twists: np.ndarray, h_s: float) -> np.ndarray:
+    """Pose ``(3,)`` after ``m`` successive constant-twist steps ``(m, 3)`` of ``h_s`` each.
+
+    The same result as ``m`` calls of :func:`se2_step`, vectorised.
+    """
+    vx, vy, w = twists[:, 0], twists[:, 1], twists[:, 2]
+    dth = w * h_s
+    small = np.abs(dth) < 1e-9
+    safe = np.where(small, 1.0, dth)
+    s_over = np.where(small, 1.0 - dth * dth / 6.0, np.sin(safe) / safe)
+    c_over = np.where(small, 0.5 * dth, (1.0 - np.cos(safe)) / safe)
+    dx_b = (s_over * vx - c_over * vy) * h_s
+    dy_b = (c_over * vx + s_over * vy) * h_s
+    heading = pose[2] + np.concatenate(([0.0], np.cumsum(dth)[:-1]))
+    c, s = np.cos(heading), np.sin(heading)
+    return np.array([pose[0] + float(np.sum(c * dx_b - s * dy_b)), pose[1] + float(np.sum(s * dx_b + c * dy_b)),
+                     pose[2] + float(np.sum(dth))])
 
 
 # ------------------------------------------------------------------------------------------
@@ -750,11 +777,12 @@ class FootPlanner:
         for i in np.flatnonzero(phase.touched_down):
             self._foot_w[i] += self._disp_w[i]
             self._disp_w[i] = 0.0
-        lifted = np.flatnonzero(phase.lifted_off)
-        for i in lifted:
-            t_mid = phase.touchdown_time_s[i] + 0.5 * sched.stance_duration_s
-            hold = self._hold_points(self.predict_body_pose(t_mid))[i]
-            self._disp_w[i] = hold - self._foot_w[i]
+        predicted: dict[float, np.ndarray] = {}
+        for i in np.flatnonzero(phase.lifted_off):
+            t_mid = round(float(phase.touchdown_time_s[i]) + 0.5 * sched.stance_duration_s, 9)
+            if t_mid not in predicted:  # legs lifting together share one prediction
+                predicted[t_mid] = self._hold_points(self.predict_body_pose(t_mid))
+            self._disp_w[i] = predicted[t_mid][i] - self._foot_w[i]
         self._compute(t)
         return self._targets()
 
@@ -779,9 +807,7 @@ class FootPlanner:
             t1 = min(t_s, ramp_end)
             n = max(1, int(math.ceil((t1 - t) / self.config.prediction_step_s)))
             h = (t1 - t) / n
-            for k in range(n):
-                w, _, _ = self._twist.evaluate(t + (k + 0.5) * h)
-                pose = se2_step(pose, w, h)
+            pose = se2_compose(pose, self._twist.values(t + (np.arange(n) + 0.5) * h), h)
             t = t1
         if t_s > t:
             pose = se2_step(pose, self._twist.command, t_s - t)
@@ -1063,5 +1089,5 @@ def validate_plan(commands: Sequence[WalkCommand], leg_bases_m: np.ndarray, conf
 __all__ = [
     "FootPlanner", "FootTargets", "GaitMode", "GaitPattern", "GaitPhase", "GaitScheduler", "PlanReport",
     "TwistFilter", "WalkCommand", "WorkspaceGuard", "apply_command", "foot_poses", "make_gait", "make_planner",
-    "se2_step", "speed_for_stride", "stride_for_speed", "validate_plan",
+    "se2_compose", "se2_step", "speed_for_stride", "stride_for_speed", "validate_plan",
 ]

@@ -161,7 +161,7 @@ class FootSmoother:
         self._dt = cfg.control_period_s
         self.lookahead_s: float = (self._m - 1) * self._dt
         """How far ahead of the tick the nominal handed to :meth:`update` must be (s)."""
-        self._history = np.zeros((self._m, n_legs, 3))
+        self._history = np.full((self._m, n_legs, 3), np.nan)
         self._segment_s = self._m * self._dt
         self._otg = [Ruckig(3, self._dt) for _ in range(n_legs)]
         self._inp = [InputParameter(3) for _ in range(n_legs)]
@@ -221,6 +221,7 @@ class FootSmoother:
         self._acc[:] = acc
         self._jerk[:] = 0.0
         self._limited[:] = False
+        self._history[:] = np.nan
         for otg in self._otg:
             otg.reset()
         self._traj = [None] * self.n_legs
@@ -231,14 +232,24 @@ class FootSmoother:
         self._fresh = True
         return self._sample(float(t_s))
 
-    def update(self, t_s: float, positions_m: np.ndarray, velocities_mps: np.ndarray,
-               accelerations_mps2: np.ndarray) -> SmoothedFeet:
+    @property
+    def needs_nominal(self) -> bool:
+        """True if the next :meth:`update` starts a Ruckig segment and so needs the nominal.
+
+        On the other ticks the nominal may be omitted (``None``): the planner then only has
+        to run once per ``ruckig_period_s``.
+        """
+        return self._tick % self._m == 0
+
+    def update(self, t_s: float, positions_m: np.ndarray | None, velocities_mps: np.ndarray | None = None,
+               accelerations_mps2: np.ndarray | None = None) -> SmoothedFeet:
         """One control tick: the jerk-limited references at ``t_s``.
 
         Args:
             t_s: time of this tick (s); one ``control_period_s`` after the previous one
                 (1e-6 relative tolerance).
-            positions_m: nominal foot positions at ``t_s + lookahead_s`` ``(n_legs, 3)`` (m).
+            positions_m: nominal foot positions at ``t_s + lookahead_s`` ``(n_legs, 3)`` (m);
+                may be None when :attr:`needs_nominal` is False (no deviation is recorded then).
             velocities_mps: nominal velocities there ``(n_legs, 3)`` (m/s).
             accelerations_mps2: nominal accelerations there ``(n_legs, 3)`` (m/s^2).
 
@@ -262,6 +273,8 @@ class FootSmoother:
         phase = self._tick % self._m
         self._acc_prev[:] = self._acc
         if phase == 0:
+            if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
+                raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
             if not (np.all(np.isfinite(positions_m)) and np.all(np.isfinite(velocities_mps))
                     and np.all(np.isfinite(accelerations_mps2))):
                 require_finite("nominal foot positions_m", positions_m)
@@ -282,8 +295,11 @@ class FootSmoother:
         np.subtract(self._acc, self._acc_prev, out=self._jerk)
         self._jerk /= self._dt
         stats = self.stats
-        self._history[self._tick % self._m] = positions_m
-        if self._tick >= self._m - 1:
+        if positions_m is not None:
+            self._history[self._tick % self._m] = positions_m
+        else:
+            self._history[self._tick % self._m] = np.nan
+        if self._tick >= self._m - 1 and not np.isnan(self._history[(self._tick - (self._m - 1)) % self._m, 0, 0]):
             diff = self._pos - self._history[(self._tick - (self._m - 1)) % self._m]
             dev = np.sqrt(np.einsum("ij,ij->i", diff, diff))
             worst = int(np.argmax(dev))

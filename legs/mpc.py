@@ -17,7 +17,6 @@ and ground reaction leave no steady-state bias.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np

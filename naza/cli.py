@@ -11,7 +11,7 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import fields, replace
+from dataclasses import replace
 from typing import Any, Sequence
 
 

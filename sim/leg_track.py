@@ -159,6 +159,10 @@ def make_plant(case: TrackCase, leg: LegConfig) -> LegPlant:
                                                  actuator_masses=case.actuator_masses, payload_kg=case.payload_kg))
     from sim.pybullet_leg import PyBulletLegConfig, PyBulletLegPlant  # imported only when asked
 
+    if not case.actuator_masses:
+        raise ConfigError("the PyBullet leg always has its cylinders and pistons: actuator_masses=False "
+                          "is only available on the model plant (--plant model)")
+
     return PyBulletLegPlant(leg, PyBulletLegConfig(sample_time_s=case.sample_time_s, friction=case.friction,
                                                    payload_kg=case.payload_kg))
 

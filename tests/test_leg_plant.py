@@ -25,7 +25,8 @@ def test_free_fall(leg: LegConfig) -> None:
 
 def test_torque_free_spin_conserves_angular_momentum_and_energy(leg: LegConfig) -> None:
     """No thrust, no gravity effect on rotation: L = I_N omega is constant; so is the kinetic
-    energy (to the integrator's O(dt) error, 1e-6 relative over this run)."""
+    energy (to the integrator's O(dt) error, 1e-6 relative over this run).
+    """
     plant = NumpyLegPlant(leg, LegPlantConfig(friction=False))
     plant.reset(0.0, leg.neutral_pose(), np.array([0, 0, 0, 1.5, -0.7, 2.0]))
 

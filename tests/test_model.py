@@ -36,7 +36,8 @@ def test_one_step_prediction_matches_the_plant(leg: LegConfig, rng: np.random.Ge
     """The model freezes J_p over a sample (the paper's assumption), so it misses the
     convective term (J_p(k+1) - J_p(k))^T xi(k) of ldot = J_p^T xi. With that term added
     back, what remains is second order: (J_p(k+1) - J_p(k))^T (xi(k+1) - xi(k)) plus the
-    Euler discretisation of the gyroscopic term, bounded by |dJ| |dxi| (+ 1e-6 m/s)."""
+    Euler discretisation of the gyroscopic term, bounded by |dJ| |dxi| (+ 1e-6 m/s).
+    """
     for jac, jac1, twist, s0, s1, predicted in _one_step_cases(leg, rng, random_count(100), model_masses=True):
         convective = (jac1 - jac).T @ twist
         second_order = np.linalg.norm(jac1 - jac, 2) * np.linalg.norm(s1.true_twist - twist) + 1e-6
@@ -47,7 +48,8 @@ def test_one_step_prediction_matches_the_plant(leg: LegConfig, rng: np.random.Ge
 
 def test_the_papers_model_misses_the_actuator_masses(leg: LegConfig, rng: np.random.Generator) -> None:
     """Without the lumped actuator masses the model overestimates the acceleration: its
-    predicted velocity change is larger than the plant's, consistently."""
+    predicted velocity change is larger than the plant's, consistently.
+    """
     errs_paper, errs_ours = [], []
     cases = list(_one_step_cases(leg, np.random.default_rng(7), random_count(30), model_masses=False))
     ours = list(_one_step_cases(leg, np.random.default_rng(7), random_count(30), model_masses=True))

@@ -53,7 +53,8 @@ def test_soft_output_bound_uses_the_slack(leg: LegConfig, rng: np.random.Generat
 
 def test_a_failed_solve_never_reaches_the_actuators(leg: LegConfig, rng: np.random.Generator) -> None:
     """With a 1-iteration budget OSQP cannot converge: the status is read, the closed-form
-    fallback is applied (within limits) and the failure is counted."""
+    fallback is applied (within limits) and the failure is counted.
+    """
     mpc = VelocityMpc(leg, MpcConfig(osqp_max_iter=1), TS)
     failures = 0
     for _ in range(20):
@@ -67,7 +68,7 @@ def test_a_failed_solve_never_reaches_the_actuators(leg: LegConfig, rng: np.rand
 
 
 def test_unconstrained_first_move_matches_the_closed_form(leg: LegConfig, rng: np.random.Generator) -> None:
-    """p = m = 1, no rate weight, bounds inactive: the QP's answer is B^-1 (y_r - A x - B_v v)."""
+    """P = m = 1, no rate weight, bounds inactive: the QP's answer is B^-1 (y_r - A x - B_v v)."""
     cfg = MpcConfig(prediction_horizon=1, control_horizon=1, input_rate_weight=0.0, disturbance_observer=False,
                     output_constraint_steps=None, osqp_eps_abs=1e-9, osqp_eps_rel=1e-9, osqp_max_iter=10000)
     mpc = VelocityMpc(leg, cfg, TS)
