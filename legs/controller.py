@@ -130,6 +130,14 @@ class LegController:
         if self.pi is not None:
             self.pi.reset()
 
+    def seed_thrust(self, thrust_n: np.ndarray) -> None:
+        """Start the velocity loop from these thrusts ``(6,)`` (for example a stance leg's static
+        share of the body's weight) instead of the platform's own hold thrusts."""
+        lim = self.leg.thrust_limit_n
+        self._thrust = np.clip(np.asarray(thrust_n, dtype=float), -lim, lim)
+        if self.mpc is not None:
+            self.mpc.reset(self._thrust)
+
     def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> LegCommand:
         """One control cycle: FK, position loop, model rebuild, velocity loop.
 
@@ -188,7 +196,10 @@ class LegController:
                 y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
         # ---- inner loop
         if self.mpc is not None:
-            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv)
+            support = reference.support_mass_kg
+            if support is not None and not (math.isfinite(support) and support > 0):
+                raise ConfigError(f"{self.leg_name}: support_mass_kg must be a finite number > 0, got {support!r}")
+            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, support)
             res = self.mpc.update(model, rates, y_ref)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
         elif self.pi is not None:

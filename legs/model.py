@@ -83,11 +83,12 @@ class LegModel:
         self._eye6 = np.eye(6)
 
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
-              jacobian_t_inv: np.ndarray | None = None) -> LegStateSpace:
+              jacobian_t_inv: np.ndarray | None = None, mass_kg: float | None = None) -> LegStateSpace:
         """Model at the current J_p ``(6, 6)``, R ``(3, 3)`` and omega ``(3,)`` (N frame).
 
         ``jacobian_t_inv`` (J_p^-T), when the caller has it already, saves an inversion; the
-        conditioning check is made either way.
+        conditioning check is made either way. ``mass_kg`` overrides the translational mass
+        for this cycle (a stance leg drives the body's share, not its platform).
 
         Raises:
             SingularJacobianError: cond(J_p) above the config's condition_limit.
@@ -109,7 +110,7 @@ class LegModel:
         a_s = self._eye6.copy()
         a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
         minv_j = np.empty((6, 6))
-        minv_j[:3, :] = jacobian[:3, :] / self.mass_kg
+        minv_j[:3, :] = jacobian[:3, :] / (self.mass_kg if mass_kg is None else mass_kg)
         minv_j[3:, :] = inertia_n_inv @ jacobian[3:, :]
         a = jt @ a_s @ jt_inv
         b = ts * (jt @ minv_j)

@@ -1,0 +1,61 @@
+"""The robot's leg controllers: one :class:`legs.controller.LegController` per leg, each with
+its own MPC and OSQP workspace (the slave CPUs of the real robot), fed by the host."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from legs.controller import ControllerConfig, LegController
+from legs.interfaces import LegCommand, LegReference, LegSensors
+from robot.config import RobotConfig
+
+
+@dataclass(frozen=True)
+class RobotControllerConfig:
+    """Settings shared by every leg controller of the robot."""
+
+    leg: ControllerConfig = ControllerConfig()
+    """The per-leg controller settings (sample time, loops, MPC)."""
+
+
+def swing_mass_kg(robot: RobotConfig) -> float:
+    """Mass a leg moves in swing: platform, lumped actuators and the wheel (kg)."""
+    return robot.leg.moving_mass_kg(actuators=True) + robot.wheel_mass_kg
+
+
+def supported_mass_kg(robot: RobotConfig) -> float:
+    """Mass the stance legs carry: everything but the feet (platforms and wheels) (kg)."""
+    feet = robot.n_legs * (robot.leg.platform_mass_kg + robot.wheel_mass_kg)
+    return robot.total_mass_kg() - feet
+
+
+class RobotLegControllers:
+    """n leg controllers, updated together on the plant's clock.
+
+    Args:
+        robot: the robot model (number of legs, leg config, masses).
+        config: per-leg controller settings; the model's swing mass includes the wheel.
+    """
+
+    def __init__(self, robot: RobotConfig, config: RobotControllerConfig = RobotControllerConfig()) -> None:
+        self.robot = robot
+        leg_cfg = replace(config.leg, model_mass_kg=swing_mass_kg(robot))
+        self.legs = [LegController(robot.leg, leg_cfg, f"leg {i}") for i in range(robot.n_legs)]
+
+    def reset(self, t_s: float, sensors: list[LegSensors], stance_thrust_n: np.ndarray | None = None) -> None:
+        """Reset every leg; ``stance_thrust_n`` ``(n_legs, 6)`` seeds each MPC's last thrust."""
+        for i, leg in enumerate(self.legs):
+            leg.reset(t_s, sensors[i])
+            if stance_thrust_n is not None:
+                leg.seed_thrust(stance_thrust_n[i])
+
+    def update(self, t_s: float, references: list[LegReference], sensors: list[LegSensors]) -> list[LegCommand]:
+        """One control cycle of every leg."""
+        return [leg.update(t_s, references[i], sensors[i]) for i, leg in enumerate(self.legs)]
+
+    @property
+    def failures(self) -> list[int]:
+        """Fallback cycles per leg."""
+        return [leg.failures for leg in self.legs]

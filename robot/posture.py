@@ -1,0 +1,39 @@
+"""Smooth body-posture commands: quintic blends between body poses (zero velocity and
+acceleration at both ends), so every leg follows a raise, lower or tilt together."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from legs.errors import ConfigError, require_finite
+
+
+@dataclass(frozen=True)
+class PostureMove:
+    """A blend from ``start`` to ``target`` body pose ``(6,)`` over ``duration_s`` from ``t0_s``."""
+
+    t0_s: float
+    duration_s: float
+    start: np.ndarray
+    target: np.ndarray
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ConfigError(f"posture duration_s must be a finite number > 0, got {self.duration_s!r}")
+        require_finite("posture start", self.start)
+        require_finite("posture target", self.target)
+
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Body pose ``(6,)`` and its rate ``(6,)`` at time ``t_s``."""
+        s = min(max((t_s - self.t0_s) / self.duration_s, 0.0), 1.0)
+        blend = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+        dblend = 30.0 * s * s * (1.0 - s) ** 2 / self.duration_s if 0.0 < s < 1.0 else 0.0
+        delta = self.target - self.start
+        return self.start + blend * delta, dblend * delta
+
+    def done(self, t_s: float) -> bool:
+        """True once the move has ended."""
+        return t_s >= self.t0_s + self.duration_s
