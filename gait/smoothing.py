@@ -32,10 +32,11 @@ samples are averages of the true derivatives and obey the same bounds up to roun
 
 Target states are kept strictly inside what Ruckig accepts (|a| < a_max and
 |v| + a^2 / (2 j_max) < v_max, 1e-9 relative margin); a target that had to be clipped is
-counted. Ruckig's ``Result`` is checked every tick: ``Working`` and ``Finished`` are fine, an
-error result is retried once without the minimum duration (counted as a fallback) and then
-raised as :class:`SmoothingError` naming the limits; a ``RuckigError`` exception (invalid
-input) is raised the same way.
+counted. Ruckig's ``Result`` is checked every tick: ``Working`` and ``Finished`` are fine; an
+error result or a ``RuckigError`` (the Python binding raises calculation errors such as
+"error in step 2" as exceptions too) is retried without the minimum duration, then without
+time synchronisation (counted as fallbacks), and finally raised as :class:`SmoothingError`
+naming the foot, the time, the state and the limits.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
 from gait.config import SmoothingConfig
 from gait.errors import GaitStateError, GaitTimeError, SmoothingError
@@ -361,32 +362,39 @@ class FootSmoother:
                 f"max_jerk_mps3={cfg.max_jerk_mps3}")
 
     def _run(self, i: int, t_s: float) -> None:
-        """One Ruckig update for foot i; retry once without minimum duration; raise on failure."""
+        """One Ruckig update for foot i, with fallbacks; raise :class:`SmoothingError` if all fail.
+
+        Attempts: the segment as set (time-synchronised, minimum duration); then without the
+        minimum duration; then without synchronisation (each axis time-optimal on its own,
+        which skips Ruckig's step 2, the part known to fail on rare inputs, ruckig issue #160).
+        Every success after the first attempt counts as a fallback.
+        """
         otg, inp, out = self._otg[i], self._inp[i], self._out[i]
-        first: BaseException | Result | None = None
-        try:
-            result = otg.update(inp, out)
+        failures: list[str] = []
+        for attempt in range(3):
+            if attempt == 1:
+                inp.minimum_duration = None
+            elif attempt == 2:
+                inp.synchronization = Synchronization.No
+            try:
+                result = otg.update(inp, out)
+            except RuckigError as exc:  # invalid input, or a calculation error raised as exception
+                failures.append(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__)
+                continue
+            finally:
+                if attempt == 2:
+                    inp.synchronization = Synchronization.Time
             if result in _OK_RESULTS:
+                if attempt:
+                    self.stats.fallbacks += 1
                 return
-            first = result
-        except RuckigError as exc:  # invalid input, or a calculation error raised as exception
-            first = exc
-        inp.minimum_duration = None
-        try:
-            result = otg.update(inp, out)
-        except RuckigError as exc:
-            raise SmoothingError(
-                f"ruckig refused the reference of {self.leg_names[i]} at t={t_s:.4f} s "
-                f"({self._limits_text()}): {str(exc).strip()}"
-            ) from exc
-        if result not in _OK_RESULTS:
-            raise SmoothingError(
-                f"ruckig failed with {result} (first attempt: {str(first).strip()}) for "
-                f"{self.leg_names[i]} at t={t_s:.4f} s, target {list(inp.target_position)} m, "
-                f"{list(inp.target_velocity)} m/s, {list(inp.target_acceleration)} m/s^2 within "
-                f"{self._limits_text()}"
-            )
-        self.stats.fallbacks += 1
+            failures.append(str(result))
+        raise SmoothingError(
+            f"ruckig failed for {self.leg_names[i]} at t={t_s:.4f} s ({'; '.join(failures)}), current "
+            f"{list(inp.current_position)} m, {list(inp.current_velocity)} m/s, "
+            f"{list(inp.current_acceleration)} m/s^2, target {list(inp.target_position)} m, "
+            f"{list(inp.target_velocity)} m/s, {list(inp.target_acceleration)} m/s^2 within {self._limits_text()}"
+        )
 
     def _sample(self, t_s: float) -> SmoothedFeet:
         return SmoothedFeet(t_s, self._pos, self._vel, self._acc, self._jerk, self._limited)

@@ -131,8 +131,11 @@ class LegController:
             self.pi.reset()
 
     def seed_thrust(self, thrust_n: np.ndarray) -> None:
-        """Start the velocity loop from these thrusts ``(6,)`` (for example a stance leg's static
-        share of the body's weight) instead of the platform's own hold thrusts."""
+        """Start the velocity loop from these thrusts ``(6,)``.
+
+        For example a stance leg's static share of the body's weight, instead of the
+        platform's own hold thrusts.
+        """
         lim = self.leg.thrust_limit_n
         self._thrust = np.clip(np.asarray(thrust_n, dtype=float), -lim, lim)
         if self.mpc is not None:

@@ -102,7 +102,7 @@ def main_leg_track(args: argparse.Namespace) -> int:
         arch_period_s=args.arch_period, plant=args.plant, payload_kg=args.payload_kg, horizon=args.horizon,
         control_horizon=args.control_horizon, kp_per_s=args.kp, offset_free=not args.no_offset_free,
         friction=not args.no_friction, actuator_masses=not args.no_actuator_masses,
-        model_actuator_masses=not args.no_actuator_masses, duration_s=10.0,  # placeholder: the real duration is set below
+        model_actuator_masses=not args.no_actuator_masses, duration_s=10.0,  # placeholder, set below
     )
     preset = args.preset or (None if args.signal else "table3")
     if preset:

@@ -1,5 +1,8 @@
-"""The robot's leg controllers: one :class:`legs.controller.LegController` per leg, each with
-its own MPC and OSQP workspace (the slave CPUs of the real robot), fed by the host."""
+"""The robot's leg controllers, fed by the host.
+
+One :class:`legs.controller.LegController` per leg, each with its own MPC and OSQP
+workspace (the slave CPUs of the real robot).
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,8 @@
-"""Smooth body-posture commands: quintic blends between body poses (zero velocity and
-acceleration at both ends), so every leg follows a raise, lower or tilt together."""
+"""Smooth body-posture commands.
+
+Quintic blends between body poses (zero velocity and acceleration at both ends), so every
+leg follows a raise, lower or tilt together.
+"""
 
 from __future__ import annotations
 

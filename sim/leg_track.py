@@ -103,7 +103,8 @@ class TrackCase:
         if self.payload_kg < 0:
             raise ConfigError(f"payload_kg must be >= 0, got {self.payload_kg}")
         if self.settle_periods < 1.0:
-            raise ConfigError(f"settle_periods must be >= 1 (drop at least the first period), got {self.settle_periods}")
+            raise ConfigError(
+                f"settle_periods must be >= 1 (drop at least the first period), got {self.settle_periods}")
         if self.signal == "sine" and self.duration_s < (self.settle_periods + 1.0) / self.freq_hz:
             raise ConfigError(
                 f"duration_s={self.duration_s} is too short for a sine fit at {self.freq_hz} Hz: need at least "
@@ -215,7 +216,8 @@ class TrackResult:
                 row += [f"{v:.9g}" for v in self.ref_pose[k]] + [f"{v:.9g}" for v in self.act_pose[k]]
                 for arr in (self.lengths_m, self.length_ref_m, self.rates_mps, self.velocity_ref_mps, self.thrust_n):
                     row += [f"{v:.9g}" for v in arr[k]]
-                row += [self.status[k], f"{self.step_us[k]:.1f}", int(self.qp_iterations[k]), int(self.fk_iterations[k])]
+                row += [self.status[k], f"{self.step_us[k]:.1f}", int(self.qp_iterations[k]),
+                        int(self.fk_iterations[k])]
                 w.writerow(row)
 
 
@@ -235,7 +237,8 @@ def validate_reference(case: TrackCase, leg: LegConfig, step_s: float = 0.005) -
         try:
             kin.inverse_checked(ref.pose)
         except WorkspaceError as exc:
-            raise WorkspaceError(f"reference of case '{case.name}' at t={t:.3f} s leaves the workspace: {exc}") from None
+            raise WorkspaceError(
+                f"reference of case '{case.name}' at t={t:.3f} s leaves the workspace: {exc}") from None
 
 
 def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = False,

@@ -32,7 +32,7 @@ import os
 import tempfile
 from dataclasses import dataclass, fields, replace
 from types import TracebackType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pybullet
@@ -43,6 +43,7 @@ from legs.errors import ConfigError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_rate_matrix, skew
+from sim._quiet import quiet_stdout
 
 _TINY_MASS_KG = 1e-4
 """Mass of each universal-joint cross link (a multibody link needs a mass)."""
@@ -103,6 +104,16 @@ class PyBulletLegConfig:
             raise ConfigError(f"erp must lie in [0, 1], got {self.erp!r}")
 
 
+class ActuatorDimensions(Protocol):
+    """Sizes of the actuator bodies (fields of :class:`PyBulletLegConfig` and of the robot's config)."""
+
+    cylinder_length_m: float
+    cylinder_radius_m: float
+    piston_length_m: float
+    piston_radius_m: float
+    stroke_limits: bool
+
+
 @dataclass(frozen=True)
 class ActuatorBody:
     """Mass distribution of one actuator, shared by the URDF and :class:`LegMechanism`.
@@ -124,7 +135,7 @@ class ActuatorBody:
     piston_inertia_kgm2: tuple[float, float]
 
     @classmethod
-    def from_configs(cls, leg: LegConfig, config: PyBulletLegConfig) -> "ActuatorBody":
+    def from_configs(cls, leg: LegConfig, config: ActuatorDimensions) -> "ActuatorBody":
         """Uniform solid cylinders of the configured lengths and radii."""
         return cls(
             leg.cylinder_mass_kg,
@@ -152,19 +163,20 @@ class ActuatorBody:
         nn = np.outer(unit, unit)
         return m_t * (np.eye(3) - nn) + self.piston_mass_kg * nn
 
-    def tip_weight_n(self, length_m: float, unit: np.ndarray) -> np.ndarray:
+    def tip_weight_n(self, length_m: float, unit: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
         """Generalised force ``(3,)`` (N) of the actuator's weight at its tip.
 
         Minus the gradient, with respect to the tip, of the potential g (m_c z_c + m_p z_p),
-        z_c = a_z + d_c n_z, z_p = a_z + (l - d_p) n_z. The cylinder's weight along its axis
-        goes into the U-joint; only its transverse part reaches the platform.
+        z_c = a_z + d_c n_z, z_p = a_z + (l - d_p) n_z (z along ``up``). The cylinder's weight
+        along its axis goes into the U-joint; only its transverse part reaches the platform.
 
         Args:
             length_m: joint-to-joint length l (m).
             unit: actuator direction n ``(3,)``.
+            up: unit vector opposite to gravity ``(3,)`` in the frame of ``unit``; +z when None.
         """
-        ez = np.array([0.0, 0.0, 1.0])
-        transverse = ez - unit[2] * unit                 # (1 - n n^T) e_z, norm sin(angle to vertical)
+        ez = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=float)
+        transverse = ez - (unit @ ez) * unit             # (1 - n n^T) up, norm sin(angle to vertical)
         grad_c = self.cylinder_com_m / length_m * transverse
         grad_p = ez - self.piston_com_m / length_m * transverse
         return -GRAVITY_MPS2 * (self.cylinder_mass_kg * grad_c + self.piston_mass_kg * grad_p)
@@ -206,16 +218,33 @@ class LegMechanism:
             mass += g.T @ self.actuator.tip_mass_matrix(float(length), unit) @ g
         return mass
 
-    def weight_wrench(self, ik: LegIK) -> np.ndarray:
-        """Wrench of all the weights on the platform, [force (N); torque about C (N m)] ``(6,)``."""
-        wrench = np.array([0.0, 0.0, -self.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
+    def weight_wrench(self, ik: LegIK, up: np.ndarray | None = None) -> np.ndarray:
+        """Wrench of all the weights on the platform, [force (N); torque about C (N m)] ``(6,)``.
+
+        Args:
+            ik: inverse kinematics of the pose.
+            up: unit vector opposite to gravity ``(3,)`` in N; +z (a level base) when None.
+        """
+        ez = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=float)
+        wrench = np.concatenate([-self.mass_kg * GRAVITY_MPS2 * ez, np.zeros(3)])
         for g, length, unit in zip(self._tip_maps(ik), ik.lengths_m, ik.unit, strict=True):
-            wrench += g.T @ self.actuator.tip_weight_n(float(length), unit)
+            wrench += g.T @ self.actuator.tip_weight_n(float(length), unit, ez)
         return wrench
 
-    def static_thrust_n(self, ik: LegIK) -> np.ndarray:
-        """Thrusts ``(6,)`` (N) that hold the mechanism still at the pose: J_p f = -w_g."""
-        return np.linalg.solve(Kinematics.jacobian(ik), -self.weight_wrench(ik))
+    def static_thrust_n(self, ik: LegIK, up: np.ndarray | None = None,
+                        external_wrench: np.ndarray | None = None) -> np.ndarray:
+        """Thrusts ``(6,)`` (N) that hold the mechanism still at the pose: J_p f = -(w_g + w_ext).
+
+        Args:
+            ik: inverse kinematics of the pose.
+            up: unit vector opposite to gravity ``(3,)`` in N; +z when None.
+            external_wrench: any other wrench on the platform, [force (N); torque about C
+                (N m)] ``(6,)`` in N (a wheel's weight, the ground's reaction); none when None.
+        """
+        wrench = self.weight_wrench(ik, up)
+        if external_wrench is not None:
+            wrench = wrench + np.asarray(external_wrench, dtype=float)
+        return np.linalg.solve(Kinematics.jacobian(ik), -wrench)
 
     def twist_rate(self, ik: LegIK, thrust_n: np.ndarray, omega_radps: np.ndarray) -> np.ndarray:
         """Twist acceleration xidot ``(6,)`` (m/s^2, rad/s^2), neglecting actuator velocity terms."""

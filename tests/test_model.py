@@ -38,12 +38,13 @@ def test_one_step_prediction_matches_the_plant(leg: LegConfig, rng: np.random.Ge
     back, what remains is second order: (J_p(k+1) - J_p(k))^T (xi(k+1) - xi(k)) plus the
     Euler discretisation of the gyroscopic term, bounded by |dJ| |dxi| (+ 1e-6 m/s).
     """
-    for jac, jac1, twist, s0, s1, predicted in _one_step_cases(leg, rng, random_count(100), model_masses=True):
+    for jac, jac1, twist, _s0, s1, predicted in _one_step_cases(leg, rng, random_count(100), model_masses=True):
         convective = (jac1 - jac).T @ twist
         second_order = np.linalg.norm(jac1 - jac, 2) * np.linalg.norm(s1.true_twist - twist) + 1e-6
         assert np.max(np.abs(predicted + convective - s1.rates_mps)) <= second_order
         # and the convective term itself is small: |dJ| |xi|, ~1e-4 m/s at these speeds
-        assert np.max(np.abs(predicted - s1.rates_mps)) <= np.linalg.norm(jac1 - jac, 2) * np.linalg.norm(twist) + second_order
+        convective_bound = np.linalg.norm(jac1 - jac, 2) * np.linalg.norm(twist)
+        assert np.max(np.abs(predicted - s1.rates_mps)) <= convective_bound + second_order
 
 
 def test_the_papers_model_misses_the_actuator_masses(leg: LegConfig, rng: np.random.Generator) -> None:
@@ -53,7 +54,7 @@ def test_the_papers_model_misses_the_actuator_masses(leg: LegConfig, rng: np.ran
     errs_paper, errs_ours = [], []
     cases = list(_one_step_cases(leg, np.random.default_rng(7), random_count(30), model_masses=False))
     ours = list(_one_step_cases(leg, np.random.default_rng(7), random_count(30), model_masses=True))
-    for (_, _, _, s0, s1, pred_paper), (_, _, _, _, _, pred_ours) in zip(cases, ours):
+    for (_, _, _, s0, s1, pred_paper), (_, _, _, _, _, pred_ours) in zip(cases, ours, strict=True):
         errs_paper.append(np.linalg.norm(pred_paper - s1.rates_mps))
         errs_ours.append(np.linalg.norm(pred_ours - s1.rates_mps))
         dv_model = np.linalg.norm(pred_paper - s0.rates_mps)

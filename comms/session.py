@@ -1,0 +1,255 @@
+"""Zenoh sessions: a typed configuration, safe defaults, and a decoding subscriber callback.
+
+Defaults keep everything on the loopback interface: a peer or router listens on
+``tcp/127.0.0.1:7447`` unless told otherwise, multicast scouting is off, and the listen
+endpoints are always written into the Zenoh config (Zenoh's own default listens on every
+interface). A node that connects to another one listens on ``tcp/127.0.0.1:0`` (an ephemeral
+loopback port), so that the peers it learns of by gossip can reach it directly.
+
+Usage::
+
+    conf = SessionConfig(connect=("tcp/127.0.0.1:7447",))
+    with open_session(conf) as session:
+        ...
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import socket
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from comms.keys import DEFAULT_ROBOT, Keys, validate_name
+from comms.schema import MAX_PAYLOAD_BYTES, MessageError, RejectCounter, decode
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT: int = 7447
+"""Zenoh's usual port, where the robot's host node listens."""
+
+DEFAULT_LISTEN: str = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+"""Listen endpoint of a peer or router when none is given."""
+
+DEFAULT_CONNECT: str = DEFAULT_LISTEN
+"""Endpoint the command-line tools connect to when none is given."""
+
+EPHEMERAL_LISTEN: str = "tcp/127.0.0.1:0"
+"""Listen endpoint of a node that connects to another one (any free loopback port)."""
+
+PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+"""Endpoint protocols accepted (``<protocol>/<address>``)."""
+
+MODES: tuple[str, ...] = ("peer", "client", "router")
+"""Zenoh session modes."""
+
+_HOST_PORT = re.compile(r"^(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9.\-_]+):(\d{1,5})$")
+
+
+class EndpointError(ValueError):
+    """An endpoint string is not ``<protocol>/<host>:<port>`` with a known protocol."""
+
+
+class SessionConfigError(ValueError):
+    """A session configuration is inconsistent."""
+
+
+class SessionError(ConnectionError):
+    """Zenoh could not open the session (port in use, nothing to connect to, ...)."""
+
+
+def validate_endpoint(endpoint: object, purpose: str = "listen") -> str:
+    """Check an endpoint such as ``tcp/127.0.0.1:7447``.
+
+    Args:
+        endpoint: the endpoint string.
+        purpose: ``"listen"`` (port 0 allowed: any free port) or ``"connect"``.
+
+    Returns:
+        The endpoint, unchanged.
+
+    Raises:
+        EndpointError: unknown protocol, missing address, bad port; the message quotes it.
+    """
+    if not isinstance(endpoint, str):
+        raise EndpointError(f"{purpose} endpoint must be a string, got {endpoint!r}")
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in PROTOCOLS:
+        raise EndpointError(
+            f"{purpose} endpoint {endpoint!r} must start with one of "
+            f"{', '.join(p + '/' for p in PROTOCOLS)} (e.g. tcp/127.0.0.1:{DEFAULT_PORT})"
+        )
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    if not address:
+        raise EndpointError(f"{purpose} endpoint {endpoint!r} has no address after {proto}/")
+    if proto == "unixsock-stream":
+        return endpoint
+    m = _HOST_PORT.match(address)
+    if m is None:
+        raise EndpointError(f"{purpose} endpoint {endpoint!r}: address {address!r} must be <host>:<port>")
+    port = int(m.group(2))
+    lowest = 0 if purpose == "listen" else 1
+    if not lowest <= port <= 65535:
+        raise EndpointError(f"{purpose} endpoint {endpoint!r}: port {port} outside {lowest}..65535")
+    return endpoint
+
+
+def _endpoints(value: object, purpose: str) -> tuple[str, ...]:
+    if isinstance(value, str):
+        raise SessionConfigError(f"{purpose} endpoints must be a sequence of strings, got the string {value!r}")
+    if not isinstance(value, Sequence):
+        raise SessionConfigError(f"{purpose} endpoints must be a sequence of strings, got {value!r}")
+    return tuple(validate_endpoint(e, purpose) for e in value)
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """How one node opens its Zenoh session.
+
+    Raises:
+        EndpointError: an endpoint is malformed.
+        SessionConfigError: unknown mode, a client asked to listen, or a client with nothing
+            to connect to.
+    """
+
+    mode: str = "peer"
+    """"peer" (default), "client" (connects to a peer or router, never listens) or "router"."""
+    listen: tuple[str, ...] | None = None
+    """Listen endpoints; None: ``tcp/127.0.0.1:7447`` for a peer or router that connects to
+    nothing, ``tcp/127.0.0.1:0`` for one that connects, none for a client."""
+    connect: tuple[str, ...] = ()
+    """Endpoints to connect to."""
+    multicast_scouting: bool = False
+    """Discover peers by UDP multicast (off: only the connect endpoints and gossip)."""
+    robot: str = DEFAULT_ROBOT
+    """Robot name, the second chunk of every key."""
+    lease_ms: int | None = None
+    """Transport lease (ms): how long a silent, not closed, link survives (a hung process);
+    None keeps Zenoh's default (10 s). A killed process closes its links at once."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise SessionConfigError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.listen is not None:
+            object.__setattr__(self, "listen", _endpoints(self.listen, "listen"))
+        object.__setattr__(self, "connect", _endpoints(self.connect, "connect"))
+        if not isinstance(self.multicast_scouting, bool):
+            raise SessionConfigError(f"multicast_scouting must be a bool, got {self.multicast_scouting!r}")
+        validate_name(self.robot, "robot name")
+        if self.mode == "client":
+            if self.listen:
+                raise SessionConfigError(f"a client does not listen; got listen endpoints {list(self.listen)}")
+            if not self.connect and not self.multicast_scouting:
+                raise SessionConfigError("a client needs a connect endpoint (or multicast scouting)")
+        if self.lease_ms is not None and (
+            not isinstance(self.lease_ms, int) or isinstance(self.lease_ms, bool) or self.lease_ms < 100
+        ):
+            raise SessionConfigError(f"lease_ms must be an integer >= 100 or None, got {self.lease_ms!r}")
+
+    @property
+    def keys(self) -> Keys:
+        """The key builder of :attr:`robot`."""
+        return Keys(self.robot)
+
+    @property
+    def listen_endpoints(self) -> tuple[str, ...]:
+        """The listen endpoints actually used (defaults resolved)."""
+        if self.listen is not None:
+            return self.listen
+        if self.mode == "client":
+            return ()
+        return (EPHEMERAL_LISTEN,) if self.connect else (DEFAULT_LISTEN,)
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The :class:`zenoh.Config` of this configuration (listen endpoints always explicit)."""
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen_endpoints)))
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.lease_ms is not None:
+            conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        return conf
+
+    @classmethod
+    def connecting_to(cls, *endpoints: str, robot: str = DEFAULT_ROBOT, mode: str = "peer",
+                      lease_ms: int | None = None) -> SessionConfig:
+        """A node that connects to ``endpoints`` (a peer listens on an ephemeral loopback port)."""
+        return cls(mode=mode, connect=tuple(endpoints), robot=robot, lease_ms=lease_ms)
+
+    @classmethod
+    def listening_on(cls, *endpoints: str, robot: str = DEFAULT_ROBOT, mode: str = "peer",
+                     lease_ms: int | None = None) -> SessionConfig:
+        """A node that listens on ``endpoints`` and connects to nothing."""
+        return cls(mode=mode, listen=tuple(endpoints), robot=robot, lease_ms=lease_ms)
+
+
+def open_session(config: SessionConfig) -> zenoh.Session:
+    """Open a Zenoh session (use it as a context manager, or close it).
+
+    Raises:
+        SessionError: Zenoh refused (address in use, a client found nothing to connect to, ...).
+    """
+    try:
+        return zenoh.open(config.to_zenoh())
+    except zenoh.ZError as exc:
+        raise SessionError(
+            f"cannot open a zenoh {config.mode} session (listen {list(config.listen_endpoints)}, "
+            f"connect {list(config.connect)}): {exc}"
+        ) from exc
+
+
+def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A ``tcp/<host>:<port>`` endpoint on a port that was free a moment ago (for tests).
+
+    The port is found by binding a socket to port 0 and closing it: another process may take
+    it in between, which is unlikely on a test machine.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        port = sock.getsockname()[1]
+    return f"tcp/{host}:{port}"
+
+
+def decoding_callback(
+    kind: str,
+    handler: Callable[[str, dict[str, Any]], None],
+    rejects: RejectCounter,
+    max_bytes: int = MAX_PAYLOAD_BYTES,
+) -> Callable[[zenoh.Sample], None]:
+    """A subscriber callback that decodes ``kind`` messages and never raises into Zenoh.
+
+    Malformed payloads are counted in ``rejects`` by their problem; an exception of the
+    handler itself is counted as ``handler`` (and logged once per key).
+
+    Args:
+        kind: message kind expected on the subscribed keys.
+        handler: called as ``handler(key, fields)`` for every valid message.
+        rejects: the rejection counter.
+        max_bytes: largest accepted payload (bytes).
+    """
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            msg = decode(kind, sample.payload.to_bytes(), max_bytes)
+        except MessageError as exc:
+            rejects.reject(key, exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a callback must never raise into zenoh
+            rejects.record(key, "payload", f"{type(exc).__name__}: {exc}")
+            return
+        try:
+            handler(key, msg)
+        except Exception as exc:  # noqa: BLE001 - a callback must never raise into zenoh
+            rejects.record(key, "handler", f"{type(exc).__name__}: {exc}")
+            log.debug("handler failed on %s", key, exc_info=True)
+
+    return on_sample
