@@ -56,6 +56,9 @@ class ControllerConfig:
     """PI gains; None picks the paper's or the tuned set from velocity_loop."""
     model_mass_kg: float | None = None
     """Moving mass the model assumes; None: from the leg config (see model_actuator_masses)."""
+    stance_observer: bool = False
+    """Keep estimating the disturbance in stance (False: hold it; the measured ground
+    reaction is the stance disturbance, and an integrator there winds up internal forces)."""
     model_actuator_masses: bool = True
     """Model the actuators' lumped masses (beyond the paper; False gives the paper's model)."""
 
@@ -122,6 +125,7 @@ class LegController:
         jac = self.kin.jacobian(self.kin.inverse_rt(self._pos, self._rot))
         hold = np.linalg.solve(jac, self._weight_wrench)
         self._xi = np.zeros(6)
+        self._stance = False
         self._ldot_d_prev: np.ndarray | None = None
         self._thrust = np.clip(hold, -self.leg.thrust_limit_n, self.leg.thrust_limit_n)
         self.fk_failures = 0
@@ -202,8 +206,13 @@ class LegController:
             support = reference.support_mass_kg
             if support is not None and not (math.isfinite(support) and support > 0):
                 raise ConfigError(f"{self.leg_name}: support_mass_kg must be a finite number > 0, got {support!r}")
-            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, support)
-            res = self.mpc.update(model, rates, y_ref)
+            wrench = reference.external_wrench_n
+            stance = support is not None or wrench is not None
+            if stance != self._stance:
+                self.mpc.reset_disturbance()
+                self._stance = stance
+            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, support, support is not None, wrench)
+            res = self.mpc.update(model, rates, y_ref, observe=not stance or self.config.stance_observer)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
         elif self.pi is not None:
             ff = np.linalg.solve(jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0

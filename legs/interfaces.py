@@ -43,12 +43,16 @@ class LegReference:
         support_mass_kg: in stance, the mass whose motion the leg's thrusts drive (the
             body's share carried by this leg): the model's translational mass. None in
             swing (the model's own platform mass).
+        external_wrench_n: a measured wrench ``(6,)`` on the foot from outside the leg (the
+            ground reaction in stance): [force (N); torque about the centroid (N m)] in the
+            leg frame. It enters the model as a measured disturbance in v(k).
     """
 
     pose: np.ndarray
     pose_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
     leg_velocity_mps: np.ndarray | None = None
     support_mass_kg: float | None = None
+    external_wrench_n: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

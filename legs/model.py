@@ -80,15 +80,21 @@ class LegModel:
         self._j_body = config.moving_inertia_kgm2(actuator_masses)
         self._j_body_inv = np.linalg.inv(self._j_body)
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
+        self._v_stance = -self._v
         self._eye6 = np.eye(6)
 
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
-              jacobian_t_inv: np.ndarray | None = None, mass_kg: float | None = None) -> LegStateSpace:
+              jacobian_t_inv: np.ndarray | None = None, mass_kg: float | None = None,
+              stance: bool = False, external_wrench_n: np.ndarray | None = None) -> LegStateSpace:
         """Model at the current J_p ``(6, 6)``, R ``(3, 3)`` and omega ``(3,)`` (N frame).
 
         ``jacobian_t_inv`` (J_p^-T), when the caller has it already, saves an inversion; the
         conditioning check is made either way. ``mass_kg`` overrides the translational mass
-        for this cycle (a stance leg drives the body's share, not its platform).
+        for this cycle (a stance leg drives the body's share, not its platform). ``stance``
+        flips gravity in v: with the foot held by the ground, the thrusts move the body, and
+        the foot's motion relative to the base is minus the body's, so v = [-g; 0].
+        ``external_wrench_n`` (a measured wrench on the platform, N and N m, frame N) is added
+        to v as the accelerations it causes, [F / m; I_N^-1 tau].
 
         Raises:
             SingularJacobianError: cond(J_p) above the config's condition_limit.
@@ -115,4 +121,8 @@ class LegModel:
         a = jt @ a_s @ jt_inv
         b = ts * (jt @ minv_j)
         bv = ts * jt
-        return LegStateSpace(a, b, bv, self._v, jacobian, cond, jt_inv)
+        v = self._v_stance if stance else self._v
+        if external_wrench_n is not None:
+            m = self.mass_kg if mass_kg is None else mass_kg
+            v = v + np.concatenate([external_wrench_n[:3] / m, inertia_n_inv @ external_wrench_n[3:]])
+        return LegStateSpace(a, b, bv, v, jacobian, cond, jt_inv)

@@ -227,6 +227,11 @@ class VelocityMpc:
         return np.clip(u, -self._us, self._us)
 
     # ------------------------------------------------------------------------------
+    def reset_disturbance(self) -> None:
+        """Zero the disturbance estimate (at a stance/swing switch the disturbance changes kind)."""
+        self.disturbance = np.zeros(6)
+        self._x_pred = None
+
     def reset(self, thrust_n: np.ndarray | None = None) -> None:
         """Forget history: last thrust (default zero), disturbance estimate, counters."""
         self.u_prev = np.zeros(self._n) if thrust_n is None else np.clip(
@@ -237,13 +242,15 @@ class VelocityMpc:
         self.failures = 0
         self.cycles = 0
 
-    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray) -> MpcResult:
+    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray, observe: bool = True) -> MpcResult:
         """One receding-horizon step.
 
         Args:
             model: the leg model rebuilt at this cycle.
             x: measured leg velocities ``(6,)`` (m/s).
             y_ref: velocity references over the horizon ``(p, 6)`` (m/s).
+            observe: update the disturbance estimate this cycle (False holds it: a stance leg
+                whose foot the ground holds must not integrate internal forces between legs).
 
         Returns:
             The applied thrust and the solver outcome.
@@ -252,7 +259,7 @@ class VelocityMpc:
         cfg = self.config
         self.cycles += 1
         # ---- disturbance estimate from the last one-step prediction residual
-        if cfg.disturbance_observer and self._x_pred is not None and self._prev_model is not None:
+        if observe and cfg.disturbance_observer and self._x_pred is not None and self._prev_model is not None:
             residual = x - self._x_pred
             dv = (self._prev_model.jacobian_t_inv @ residual) / self._ts   # B_vk = Ts J^T
             self.disturbance += self._obs_gain * dv

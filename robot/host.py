@@ -21,6 +21,7 @@ from robot.config import RobotConfig
 from robot.controller import supported_mass_kg
 from robot.frames import foot_leg_from_world
 from robot.posture import PostureMove
+from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
 
 _RATE_STEP_S = 1e-4
 """Time step of the central difference that gives every reference's rate (s)."""
@@ -87,15 +88,27 @@ class HostController:
         body, _ = self.body_reference(t_s)
         return foot_leg_from_world(self.robot, i, body, self.footholds[i])
 
+    def stance_mask(self, t_s: float) -> np.ndarray:
+        """``(n_legs,)`` bool: feet on the ground at ``t_s`` (all of them while standing)."""
+        del t_s
+        return np.ones(self.robot.n_legs, dtype=bool)
+
     def references(self, t_s: float) -> list[LegReference]:
-        """Every leg's reference at ``t_s`` (pose, rate by central difference, stance mass)."""
+        """Every leg's reference at ``t_s``.
+
+        Pose from the desired body pose and the foothold, rate by central difference, and for
+        a stance leg the static ground reaction as its measured disturbance.
+        """
         n = self.robot.n_legs
-        support = self.stance_mass_kg(n)
+        body, _ = self.body_reference(t_s)
+        stance = self.stance_mask(t_s)
+        ground = ground_reactions_n(self.robot, body, self.footholds, stance)
         refs = []
         for i in range(n):
             pose = self.leg_pose_reference(t_s, i)
             plus = self.leg_pose_reference(t_s + _RATE_STEP_S, i)
             minus = self.leg_pose_reference(t_s - _RATE_STEP_S, i)
             rate = (plus - minus) / (2.0 * _RATE_STEP_S)
-            refs.append(LegReference(pose, rate, support_mass_kg=support))
+            wrench = foot_wrench_in_leg_n(self.robot, i, body, self.footholds, ground[i]) if stance[i] else None
+            refs.append(LegReference(pose, rate, external_wrench_n=wrench))
         return refs

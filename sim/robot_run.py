@@ -119,7 +119,7 @@ class RobotRun:
         tr.step_us.append(np.array([c.solve_time_us for c in cmds]))
         tr.ok.append(np.array([c.ok for c in cmds]))
         tr.status.append([c.status for c in cmds])
-        tr.contact.append(np.asarray(self.world.foot_contacts()))
+        tr.contact.append(np.asarray(self.world.foot_contacts()[0]))
         self.t_s = t + self.sample_time_s
         return cmds
 

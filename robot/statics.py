@@ -1,0 +1,71 @@
+"""Statics of the standing robot: the ground reaction each stance foot carries.
+
+The host gives every stance leg's MPC its ground reaction as a measured disturbance in v(k)
+(MODEL-NOTES: the paper's model has no external force). PyBullet's per-step contact forces
+are impulses that jump from step to step, so the host uses the statics instead: the
+least-norm set of ground forces G_k at the stance wheels' contact points that balances the
+robot's weight with no net moment about its centre of mass. On a symmetric stance the load
+is shared evenly; on a tripod it follows the centre of mass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from legs.config import GRAVITY_MPS2
+from legs.rotation import rpy_to_matrix, skew
+from robot.config import RobotConfig
+
+
+def centre_of_mass_m(robot: RobotConfig, body_pose: np.ndarray) -> np.ndarray:
+    """World centre of mass ``(3,)`` of body + payload + legs (legs lumped at their hips)."""
+    r_b = rpy_to_matrix(*body_pose[3:])
+    top = np.array([0.0, 0.0, 0.5 * robot.body_size_m[2] + robot.payload_height_m])
+    legs = robot.n_legs * robot.leg_mass_kg()
+    weighted = robot.body_mass_kg * np.zeros(3) + robot.payload_kg * top
+    weighted = weighted + robot.leg_mass_kg() * robot.hips_m().sum(axis=0)
+    local = weighted / (robot.body_mass_kg + robot.payload_kg + legs)
+    return body_pose[:3] + r_b @ local
+
+
+def contact_points_m(robot: RobotConfig, foot_world: np.ndarray) -> np.ndarray:
+    """Wheel contact points ``(n, 3)`` under level feet at world poses ``(n, 6)``."""
+    pts = np.array(foot_world[:, :3], dtype=float)
+    pts[:, 2] -= robot.foot_to_wheel_contact_m()
+    return pts
+
+
+def ground_reactions_n(robot: RobotConfig, body_pose: np.ndarray, foot_world: np.ndarray,
+                       stance: np.ndarray) -> np.ndarray:
+    """Least-norm ground forces ``(n_legs, 3)`` (N, world) on the stance wheels; zero in swing.
+
+    Args:
+        robot: the robot model (masses).
+        body_pose: body pose ``(6,)`` in the world.
+        foot_world: foot (platform) world poses ``(n_legs, 6)``.
+        stance: ``(n_legs,)`` bool, True for feet on the ground.
+    """
+    n = robot.n_legs
+    idx = np.flatnonzero(stance)
+    out = np.zeros((n, 3))
+    if idx.size == 0:
+        return out
+    contacts = contact_points_m(robot, foot_world)
+    com = centre_of_mass_m(robot, body_pose)
+    a = np.zeros((6, 3 * idx.size))
+    for j, k in enumerate(idx):
+        a[:3, 3 * j:3 * j + 3] = np.eye(3)
+        a[3:, 3 * j:3 * j + 3] = skew(contacts[k] - com)
+    b = np.array([0.0, 0.0, robot.total_mass_kg() * GRAVITY_MPS2, 0.0, 0.0, 0.0])
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    out[idx] = sol.reshape(idx.size, 3)
+    return out
+
+
+def foot_wrench_in_leg_n(robot: RobotConfig, i: int, body_pose: np.ndarray, foot_world: np.ndarray,
+                         force_world_n: np.ndarray) -> np.ndarray:
+    """Wrench ``(6,)`` of a ground force on leg i's foot, about the foot centroid, in leg frame."""
+    r_n = rpy_to_matrix(*body_pose[3:]) @ robot.hip_rotation(i)
+    force = r_n.T @ force_world_n
+    arm = r_n.T @ (contact_points_m(robot, foot_world[i:i + 1])[0] - foot_world[i, :3])
+    return np.concatenate([force, np.cross(arm, force)])
