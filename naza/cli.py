@@ -158,11 +158,51 @@ def _finite(v: Any) -> bool:
 
 
 # --------------------------------------------------------------------------------------
+# stand
+def add_stand_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza stand``."""
+    from sim.stand import StandCase
+
+    d = StandCase()
+    p = sub.add_parser("stand", help="the whole robot standing in PyBullet, every leg under its own MPC",
+                       description="Stand BIT-NAZA on flat ground (six legs, each with its own MPC) and "
+                       "optionally blend to a new body posture. Units: SI, angles in degrees.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--duration", type=float, default=d.duration_s, help="simulated time (s)")
+    p.add_argument("--payload-kg", type=float, default=d.payload_kg, help="payload on the body (kg, 0..400)")
+    p.add_argument("--raise", dest="raise_m", type=float, default=0.0, help="posture: raise the body by (m)")
+    p.add_argument("--roll", type=float, default=0.0, help="posture: body roll (deg)")
+    p.add_argument("--pitch", type=float, default=0.0, help="posture: body pitch (deg)")
+    p.add_argument("--no-ground-disturbance", action="store_true",
+                   help="do not give the stance MPCs the ground reaction as a measured disturbance")
+    p.add_argument("--out", metavar="DIR", default=None, help="write stand.csv, stand.png, summary.json here")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=main_stand)
+
+
+def main_stand(args: argparse.Namespace) -> int:
+    """Run ``naza stand``."""
+    from sim.stand import StandCase, run_stand
+
+    case = StandCase(duration_s=args.duration, payload_kg=args.payload_kg, raise_m=args.raise_m,
+                     roll_deg=args.roll, pitch_deg=args.pitch, ground_disturbance=not args.no_ground_disturbance)
+    metrics, _ = run_stand(case, progress=not (args.no_progress or args.json), out_dir=args.out)
+    if args.json:
+        print_json(metrics)
+    else:
+        for k, v in metrics.items():
+            print(f"{k:24s} {v:.4g}" if isinstance(v, float) else f"{k:24s} {v}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The ``naza`` argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="naza", description="BIT-NAZA simulation and gait service")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_leg_track_parser(sub)
+    add_stand_parser(sub)
     return parser
 
 

@@ -50,6 +50,9 @@ class HostController:
         self.footholds = np.zeros((robot.n_legs, 6))
         self.body_pose_ref = np.zeros(6)
         self.fault: str | None = None
+        self._wrench_key: tuple | None = None
+        self._wrench_body: np.ndarray | None = None
+        self._wrench_cache = np.zeros((robot.n_legs, 6))
 
     def reset(self, t_s: float, body_pose: np.ndarray, foot_world: np.ndarray) -> None:
         """Start standing at ``body_pose`` ``(6,)`` with feet at ``foot_world`` ``(n_legs, 6)``."""
@@ -60,6 +63,7 @@ class HostController:
         self.body_pose_ref = np.array(body_pose, dtype=float)
         self._move = PostureMove(t_s, 1e-3, self.body_pose_ref.copy(), self.body_pose_ref.copy())
         self.fault = None
+        self._wrench_key = None
 
     def command_posture(self, t_s: float, target_body_pose: np.ndarray, duration_s: float) -> None:
         """Blend the body to ``target_body_pose`` ``(6,)`` over ``duration_s`` (raise, lower, tilt)."""
@@ -100,15 +104,33 @@ class HostController:
         a stance leg the static ground reaction as its measured disturbance.
         """
         n = self.robot.n_legs
-        body, _ = self.body_reference(t_s)
+        body, body_rate = self.body_reference(t_s)
         stance = self.stance_mask(t_s)
-        ground = ground_reactions_n(self.robot, body, self.footholds, stance)
+        wrenches = self._stance_wrenches(body, stance)
+        moving = bool(np.any(body_rate != 0.0))
         refs = []
         for i in range(n):
             pose = self.leg_pose_reference(t_s, i)
-            plus = self.leg_pose_reference(t_s + _RATE_STEP_S, i)
-            minus = self.leg_pose_reference(t_s - _RATE_STEP_S, i)
-            rate = (plus - minus) / (2.0 * _RATE_STEP_S)
-            wrench = foot_wrench_in_leg_n(self.robot, i, body, self.footholds, ground[i]) if stance[i] else None
-            refs.append(LegReference(pose, rate, external_wrench_n=wrench))
+            if moving:
+                plus = self.leg_pose_reference(t_s + _RATE_STEP_S, i)
+                minus = self.leg_pose_reference(t_s - _RATE_STEP_S, i)
+                rate = (plus - minus) / (2.0 * _RATE_STEP_S)
+            else:
+                rate = np.zeros(6)   # body still and foot on its foothold: the reference is constant
+            refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] else None))
         return refs
+
+    def _stance_wrenches(self, body: np.ndarray, stance: np.ndarray) -> np.ndarray:
+        """Static ground-reaction wrenches ``(n_legs, 6)`` in leg frames, recomputed only when the
+        stance set changes or the body reference moves by more than 1 mm / 1 mrad (the statics
+        change by far less than the MPC notices in between)."""
+        key = (tuple(bool(s) for s in stance), self.footholds.tobytes())
+        if (self._wrench_key == key and self._wrench_body is not None
+                and np.max(np.abs(body - self._wrench_body)) < 1e-3):
+            return self._wrench_cache
+        ground = ground_reactions_n(self.robot, body, self.footholds, stance)
+        out = np.zeros((self.robot.n_legs, 6))
+        for i in np.flatnonzero(stance):
+            out[i] = foot_wrench_in_leg_n(self.robot, int(i), body, self.footholds, ground[i])
+        self._wrench_key, self._wrench_body, self._wrench_cache = key, body.copy(), out
+        return out
