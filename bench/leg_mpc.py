@@ -71,7 +71,7 @@ class CvxpyVelocityMpc:
     def reset(self, thrust_n: np.ndarray | None = None) -> None:
         self.u_prev = np.zeros(self.n) if thrust_n is None else np.asarray(thrust_n, float).copy()
 
-    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray) -> MpcResult:
+    def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray, observe: bool = True) -> MpcResult:
         self.a.value = model.a
         self.b.value = model.b * (self.us / self.ys)
         self.w.value = (model.b @ self.u_prev + model.bv @ model.v) / self.ys

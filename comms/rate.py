@@ -39,7 +39,7 @@ class RateLimiter:
         self._next_s = None
 
     def is_due(self, t_s: float) -> bool:
-        """Would an event at ``t_s`` (s) pass? (Does not consume it.)"""
+        """Whether an event at ``t_s`` (s) would pass (without consuming the slot)."""
         nxt = self._next_s
         return nxt is None or t_s >= nxt - self._eps or t_s < nxt - 2 * self.period_s
 
@@ -116,7 +116,7 @@ class RateMeter:
         out = {}
         for topic in sorted(snap):
             times, count = snap[topic]
-            gaps = [b - a for a, b in zip(times, times[1:])]
+            gaps = [b - a for a, b in zip(times[:-1], times[1:], strict=True)]
             if gaps:
                 mean = (times[-1] - times[0]) / len(gaps)
                 rate = 1.0 / mean if mean > 0 else math.inf

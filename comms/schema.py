@@ -56,12 +56,14 @@ class MessageError(ValueError):
         field: offending field ("" for the whole payload).
         problem: short problem code: ``size``, ``json``, ``schema``, ``version``, ``missing``,
             ``extra``, ``type``, ``length``, ``nonfinite``, ``range``, ``choice``, ``kind``.
+        detail: what is wrong, without the kind and field.
     """
 
     def __init__(self, kind: str, field: str, problem: str, detail: str) -> None:
         self.kind = kind
         self.field = field
         self.problem = problem
+        self.detail = detail
         where = f"field {field!r}" if field else "payload"
         super().__init__(f"{kind} message: {where}: {detail} [{problem}]")
 
@@ -326,7 +328,7 @@ def _check_field(kind: str, f: Field, value: Any) -> Any:
 
 
 def _to_plain(value: Any) -> Any:
-    """numpy arrays and scalars to Python lists and scalars (the rest unchanged)."""
+    """Convert numpy arrays and scalars (also nested) to Python lists and scalars."""
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -381,7 +383,7 @@ def _validate_inner(kind: str, msg: dict[str, Any]) -> dict[str, Any]:
         return validate(kind, msg)
     except MessageError as exc:
         raise MessageError("udp_envelope", f"msg.{exc.field}" if exc.field else "msg", exc.problem,
-                           str(exc)) from None
+                           f"{exc.detail} (wrapped {kind})") from None
 
 
 def encode(kind: str, message: Mapping[str, Any]) -> bytes:

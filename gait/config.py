@@ -107,6 +107,9 @@ class SmoothingConfig:
     ruckig_period_s: float = 5e-4
     """Period of a new Ruckig segment (s): an integer multiple of ``control_period_s``; the
     ticks in between are sampled on the same jerk-limited segment (exact interpolation)."""
+    recovery_rate_per_s: float = 2.0
+    """Bandwidth of the way back to the nominal when the limits cut it off (1/s): position,
+    velocity and acceleration loops at 1x, 3x and 9x this rate."""
 
     def __post_init__(self) -> None:
         _positive_triple("max_velocity_mps", self.max_velocity_mps)
@@ -114,6 +117,7 @@ class SmoothingConfig:
         _positive_triple("max_jerk_mps3", self.max_jerk_mps3)
         _positive("control_period_s", self.control_period_s)
         _positive("ruckig_period_s", self.ruckig_period_s)
+        _positive("recovery_rate_per_s", self.recovery_rate_per_s)
         ratio = self.ruckig_period_s / self.control_period_s
         if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise ConfigError(

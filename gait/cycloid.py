@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, cast
 
 import numpy as np
 
@@ -68,30 +68,31 @@ class ArchProfile:
         c: horizontal progress, shape of tau.
         c_d: its first time derivative (1/s).
         c_dd: its second time derivative (1/s^2).
-        c_ddd: its third time derivative (1/s^3).
+        c_ddd: its third time derivative (1/s^3), None unless asked for.
         b: vertical bump, shape of tau.
         b_d: its first time derivative (1/s).
         b_dd: its second time derivative (1/s^2).
-        b_ddd: its third time derivative (1/s^3).
+        b_ddd: its third time derivative (1/s^3), None unless asked for.
     """
 
     c: np.ndarray
     c_d: np.ndarray
     c_dd: np.ndarray
-    c_ddd: np.ndarray
+    c_ddd: np.ndarray | None
     b: np.ndarray
     b_d: np.ndarray
     b_dd: np.ndarray
-    b_ddd: np.ndarray
+    b_ddd: np.ndarray | None
 
 
-def arch_profile(tau: np.ndarray | float, duration_s: np.ndarray | float) -> ArchProfile:
+def arch_profile(tau: np.ndarray | float, duration_s: np.ndarray | float, jerk: bool = True) -> ArchProfile:
     """Evaluate the unit arch at normalised times.
 
     Args:
         tau: normalised time t / T, any shape; values outside [0, 1] are clamped (the arch
             rests at an end with zero derivatives).
         duration_s: arch duration T (s), scalar or broadcastable to ``tau``; must be > 0.
+        jerk: also compute the third derivatives (``c_ddd``, ``b_ddd`` are None otherwise).
 
     Returns:
         The profiles, each of the broadcast shape of ``tau`` and ``duration_s``.
@@ -110,15 +111,17 @@ def arch_profile(tau: np.ndarray | float, duration_s: np.ndarray | float) -> Arc
     c = (phi - sin_phi) / TWO_PI
     c1 = one_minus_cos * s1
     c2 = TWO_PI * sin_phi * s1 * s1 + one_minus_cos * s2
-    c3 = (TWO_PI * math.pi * 2.0 * cos_phi * s1 ** 3 + 3.0 * TWO_PI * sin_phi * s1 * s2
-          + one_minus_cos * s3)
     b = 0.5 * one_minus_cos
     b1 = math.pi * sin_phi * s1
     b2 = 2.0 * math.pi ** 2 * cos_phi * s1 * s1 + math.pi * sin_phi * s2
-    b3 = (-4.0 * math.pi ** 3 * sin_phi * s1 ** 3 + 6.0 * math.pi ** 2 * cos_phi * s1 * s2
-          + math.pi * sin_phi * s3)
     inv = 1.0 / dur
     inv2 = inv * inv
+    if not jerk:
+        return ArchProfile(c, c1 * inv, c2 * inv2, None, b, b1 * inv, b2 * inv2, None)
+    c3 = (TWO_PI * math.pi * 2.0 * cos_phi * s1 ** 3 + 3.0 * TWO_PI * sin_phi * s1 * s2
+          + one_minus_cos * s3)
+    b3 = (-4.0 * math.pi ** 3 * sin_phi * s1 ** 3 + 6.0 * math.pi ** 2 * cos_phi * s1 * s2
+          + math.pi * sin_phi * s3)
     inv3 = inv2 * inv
     return ArchProfile(c, c1 * inv, c2 * inv2, c3 * inv3, b, b1 * inv, b2 * inv2, b3 * inv3)
 
@@ -180,9 +183,9 @@ class CycloidArch:
         return cls((stride_m * d[0] / norm, stride_m * d[1] / norm, 0.0), height_m, duration_s)
 
     # Evaluation -----------------------------------------------------------------------
-    def _profile(self, t_s: np.ndarray | float) -> ArchProfile:
+    def _profile(self, t_s: np.ndarray | float, jerk: bool = False) -> ArchProfile:
         require_finite("arch time t_s", t_s)
-        return arch_profile(np.asarray(t_s, dtype=float) / self.duration_s, self.duration_s)
+        return arch_profile(np.asarray(t_s, dtype=float) / self.duration_s, self.duration_s, jerk)
 
     def _combine(self, c: np.ndarray, b: np.ndarray, offset: np.ndarray | None) -> np.ndarray:
         out = np.multiply.outer(c, self.displacement_m) + np.multiply.outer(b, self._up)
@@ -205,8 +208,8 @@ class CycloidArch:
 
     def jerk(self, t_s: np.ndarray | float) -> np.ndarray:
         """Foot jerk at ``t_s``: ``(3,)`` or ``(m, 3)`` (m/s^3)."""
-        p = self._profile(t_s)
-        return self._combine(p.c_ddd, p.b_ddd, None)
+        p = self._profile(t_s, jerk=True)
+        return self._combine(cast(np.ndarray, p.c_ddd), cast(np.ndarray, p.b_ddd), None)
 
     def state(self, t_s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration at ``t_s`` in one evaluation (each as above)."""

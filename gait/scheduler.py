@@ -16,23 +16,24 @@ Conventions (``docs/gait.md``): legs are numbered 0 .. n_legs - 1 counter-clockw
 the body seen from above, starting front-left: for six legs 0 front-left, 1 middle-left,
 2 rear-left, 3 rear-right, 4 middle-right, 5 front-right (the left side front to rear, then
 the right side rear to front). Body frame: x forward, y left, z up. Each leg frame N is
-parallel to the body frame with its origin at the leg base (``leg_bases_m``, ``(n_legs, 3)``
-in the body frame). Per-leg arrays are ``(n_legs, ...)``; a foot position is ``(3,)``
-[x_m, y_m, z_m] in its leg frame, a pose reference ``(6,)`` adds zero roll, pitch, yaw. The
-world (odometry) frame is the body frame at :meth:`FootPlanner.reset`; the body pose in it
-is ``(3,)`` [x_m, y_m, yaw_rad].
+yawed by ``leg_yaw_rad[i]`` (zero by default: parallel) from the body frame, with its origin
+at the leg base (``leg_bases_m``, ``(n_legs, 3)`` in the body frame; both from the robot
+model). Per-leg arrays are ``(n_legs, ...)``; a foot position is ``(3,)`` [x_m, y_m, z_m]
+in its leg frame, a pose reference ``(6,)`` adds zero roll, pitch, yaw. The world
+(odometry) frame is the body frame at :meth:`FootPlanner.reset`; the body pose in it is
+``(3,)`` [x_m, y_m, yaw_rad].
 """
 
 from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from gait.config import GAIT_NAMES, CycloidConfig, GaitConfig, PlannerConfig, SmoothingConfig
+from gait.config import GAIT_NAMES, CycloidConfig, GaitConfig, PlannerConfig
 from gait.cycloid import arch_profile
 from gait.errors import GaitLimitError, GaitStateError, GaitTimeError, GaitWorkspaceError
 from legs.config import DEFAULT_LEG, LegConfig
@@ -239,6 +240,7 @@ class GaitScheduler:
         self._mode = GaitMode.STANDING
         self._pending: tuple[GaitPattern, float] | None = None
         self._t_ref_s = 0.0
+        self._next_event_s = -math.inf
         self._t_s = math.nan
         self._ready = False
 
@@ -308,6 +310,7 @@ class GaitScheduler:
         self._ready = True
         self._lifted[:] = False
         self._touched[:] = False
+        self._next_event_s = -math.inf
         return self._phase()
 
     def start(self, t_s: float) -> None:
@@ -322,6 +325,7 @@ class GaitScheduler:
             raise GaitStateError(f"start at t={t_s:.4f} s: the scheduler is {self._mode.value}, not standing")
         self._begin_pattern(float(t_s))
         self._mode = GaitMode.WALKING
+        self._next_event_s = -math.inf
 
     def stop(self, t_s: float) -> None:
         """Stop walking: no lift-off unless asked by ``lift_off_mask``; standing when all landed.
@@ -336,6 +340,7 @@ class GaitScheduler:
             self._pending = None
             self._advance_lift_times(float(t_s))
         self._mode = GaitMode.STOPPING
+        self._next_event_s = -math.inf
 
     def switch_gait(self, t_s: float, gait: str | GaitPattern, cycle_s: float | None = None) -> None:
         """Switch to another gait at the next instant all legs are on the ground.
@@ -361,6 +366,7 @@ class GaitScheduler:
             return
         self._pending = (pattern, cycle)
         self._mode = GaitMode.SWITCHING
+        self._next_event_s = -math.inf
         if not np.any(self._in_swing):
             self._switch_now(float(t_s))
 
@@ -404,6 +410,7 @@ class GaitScheduler:
                 and (lift_off_mask is None or not np.any(lift_off_mask))):
             self._mode = GaitMode.STANDING
             self._next_lift_t[:] = math.inf
+            self._next_event_s = math.inf
         self._t_s = max(t, self._t_s)
         return self._phase()
 
@@ -419,6 +426,21 @@ class GaitScheduler:
 
     def _process_events(self, t: float, mask: np.ndarray | None) -> None:
         active = self._mode in (GaitMode.WALKING, GaitMode.STOPPING)
+        if t < self._next_event_s - _EVENT_TOL_S:  # cached: nothing happens before the next event
+            return
+        try:
+            self._process_events_loop(t, mask, active)
+        finally:
+            self._refresh_next_event()
+
+    def _refresh_next_event(self) -> None:
+        swing = self._in_swing
+        t_td = float(np.min(self._touchdown_t[swing])) if np.any(swing) else math.inf
+        active = self._mode in (GaitMode.WALKING, GaitMode.STOPPING)
+        t_lo = float(np.min(self._next_lift_t)) if active else math.inf
+        self._next_event_s = min(t_td, t_lo)
+
+    def _process_events_loop(self, t: float, mask: np.ndarray | None, active: bool) -> None:
         for _ in range(8 * self.n_legs + 8):
             swing = self._in_swing
             t_td = float(np.min(self._touchdown_t[swing])) if np.any(swing) else math.inf
@@ -666,13 +688,22 @@ class FootPlanner:
         arch: arch options (``height_m`` is used; the swing duration comes from the scheduler).
         config: planner options.
         leg: leg geometry (the foot's neutral height is ``-joint_plane_height_m``).
+        leg_yaw_rad: yaw of each leg frame about z relative to the body frame ``(n_legs,)``
+            (rad; ``RobotConfig.hip_yaw_rad``); zeros (frames parallel to the body) when omitted.
     """
 
     def __init__(self, scheduler: GaitScheduler, leg_bases_m: np.ndarray, arch: CycloidConfig | None = None,
-                 config: PlannerConfig | None = None, leg: LegConfig = DEFAULT_LEG) -> None:
+                 config: PlannerConfig | None = None, leg: LegConfig = DEFAULT_LEG,
+                 leg_yaw_rad: Sequence[float] | np.ndarray | None = None) -> None:
         bases = _check_bases(leg_bases_m)
         if bases.shape[0] != scheduler.n_legs:
             raise ConfigError(f"leg_bases_m has {bases.shape[0]} legs, the scheduler {scheduler.n_legs}")
+        yaw = np.zeros(bases.shape[0]) if leg_yaw_rad is None else np.asarray(leg_yaw_rad, dtype=float).reshape(-1)
+        if yaw.shape != (bases.shape[0],) or not np.all(np.isfinite(yaw)):
+            raise ConfigError(f"leg_yaw_rad must hold {bases.shape[0]} finite angles, got {leg_yaw_rad!r}")
+        self._leg_cos = np.cos(yaw)
+        self._leg_sin = np.sin(yaw)
+        self.leg_yaw_rad = yaw
         self.scheduler = scheduler
         self.n_legs = scheduler.n_legs
         self.arch = arch if arch is not None else CycloidConfig()
@@ -715,10 +746,11 @@ class FootPlanner:
     def start(self, t_s: float, twist: Sequence[float] | np.ndarray | None = None) -> None:
         """Start walking at ``t_s`` and blend to ``twist`` ``(3,)`` (or the last one set)."""
         self._require_ready("start")
-        if twist is not None:
-            self._pending_twist[:] = self._check_twist(twist)
-        self.scheduler.start(t_s)
-        self._twist.command_at(t_s, self._pending_twist)
+        w = self._pending_twist.copy() if twist is None else self._check_twist(twist)
+        self.scheduler.start(t_s)  # raises unless standing
+        self._pending_twist[:] = w
+        self._advance_body(t_s)
+        self._twist.command_at(t_s, w)
 
     def set_twist(self, t_s: float, twist: Sequence[float] | np.ndarray) -> None:
         """Command a body twist ``(3,)`` [vx_mps, vy_mps, yaw_rate_radps] from ``t_s`` on.
@@ -736,6 +768,7 @@ class FootPlanner:
             raise GaitStateError(f"set_twist at t={t_s:.4f} s: stopping; start again once standing")
         self._pending_twist[:] = w
         if mode is not GaitMode.STANDING:
+            self._advance_body(t_s)  # with the old twist up to the command: the nominal stays smooth
             self._twist.command_at(t_s, w)
 
     def stop(self, t_s: float) -> None:
@@ -743,15 +776,19 @@ class FootPlanner:
         self._require_ready("stop")
         if self.scheduler.mode in (GaitMode.STANDING, GaitMode.STOPPING):
             return
+        self._advance_body(t_s)  # with the old twist up to the command: the nominal stays smooth
         self.scheduler.stop(t_s)
         self._twist.command_at(t_s, np.zeros(3))
         # the body pose once the blend is over: the final standing footholds
-        self._advance_body(t_s)
         final = self.predict_body_pose(self._twist.ramp_end_s)
         self._final_w[:] = self._hold_points(final)
 
-    def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
-        """Switch gait at the next all-feet-down instant (see :meth:`GaitScheduler.switch_gait`)."""
+    def switch_gait(self, t_s: float, gait: str | GaitPattern, cycle_s: float | None = None) -> None:
+        """Switch gait at the next all-feet-down instant (see :meth:`GaitScheduler.switch_gait`).
+
+        Command the matching speed with it (:func:`speed_for_stride`): the same body speed
+        in a gait with a larger duty factor needs a longer stride.
+        """
         self._require_ready("switch_gait")
         self.scheduler.switch_gait(t_s, gait, cycle_s)
 
@@ -846,14 +883,15 @@ class FootPlanner:
 
     def _compute(self, t: float) -> None:
         phase = self._phase
-        assert phase is not None  # set by reset; not an input check
+        if phase is None:  # pragma: no cover - reset sets it before any computation
+            raise GaitStateError("FootPlanner used before reset")
         swing = phase.in_swing
         # arch progress of every leg (stance legs at tau = 0, where c = b = 0 and so are their rates)
         tau = self._tau
         np.subtract(t, phase.lift_off_time_s, out=tau, where=swing)
         tau[~swing] = 0.0
         tau /= phase.swing_duration_s
-        prof = arch_profile(tau, phase.swing_duration_s)
+        prof = arch_profile(tau, phase.swing_duration_s, jerk=False)
         dx, dy = self._disp_w[:, 0], self._disp_w[:, 1]
         height = self.arch.height_m
         w, dw, _ = self._twist.evaluate(t)
@@ -873,26 +911,40 @@ class FootPlanner:
         # pdot = g - v - w x p ;  pddot = h - alpha x p - w x pdot - w x g - vdot
         vbx = gx - w[0] + om * pby
         vby = gy - w[1] - om * pbx
-        self._pos[:, 0] = pbx - self._hip_xy[:, 0]
-        self._pos[:, 1] = pby - self._hip_xy[:, 1]
+        abx = hx + al * pby + om * vby + om * gy - dw[0]
+        aby = hy - al * pbx - om * vbx - om * gx - dw[1]
+        # into each leg frame N_i, yawed by leg_yaw_rad[i] about z from the body frame
+        lc, ls = self._leg_cos, self._leg_sin
+        dxb, dyb = pbx - self._hip_xy[:, 0], pby - self._hip_xy[:, 1]
+        self._pos[:, 0] = lc * dxb + ls * dyb
+        self._pos[:, 1] = lc * dyb - ls * dxb
         self._pos[:, 2] = self._z0 + height * prof.b
-        self._vel[:, 0] = vbx
-        self._vel[:, 1] = vby
+        self._vel[:, 0] = lc * vbx + ls * vby
+        self._vel[:, 1] = lc * vby - ls * vbx
         self._vel[:, 2] = height * prof.b_d
-        self._acc[:, 0] = hx + al * pby + om * vby + om * gy - dw[0]
-        self._acc[:, 1] = hy - al * pbx - om * vbx - om * gx - dw[1]
+        self._acc[:, 0] = lc * abx + ls * aby
+        self._acc[:, 1] = lc * aby - ls * abx
         self._acc[:, 2] = height * prof.b_dd
 
     def _targets(self) -> FootTargets:
-        assert self._phase is not None  # set by reset; not an input check
+        if self._phase is None:  # pragma: no cover - reset sets it before any computation
+            raise GaitStateError("FootPlanner used before reset")
         return FootTargets(self._t_s, self._pos, self._vel, self._acc, self._phase, self._pose, self._body_twist)
 
 
-def make_planner(config: GaitConfig, leg_bases_m: np.ndarray, leg: LegConfig = DEFAULT_LEG) -> FootPlanner:
-    """Scheduler plus planner from a :class:`GaitConfig` (swing duration = ``arch.duration_s``)."""
+def make_planner(config: GaitConfig, leg_bases_m: np.ndarray, leg: LegConfig = DEFAULT_LEG,
+                 leg_yaw_rad: Sequence[float] | np.ndarray | None = None) -> FootPlanner:
+    """Scheduler plus planner from a :class:`GaitConfig` (swing duration = ``arch.duration_s``).
+
+    Args:
+        config: gait configuration.
+        leg_bases_m: leg base positions in the body frame ``(n_legs, 3)`` (m).
+        leg: leg configuration.
+        leg_yaw_rad: yaw of each leg frame relative to the body ``(n_legs,)`` (rad), zeros if omitted.
+    """
     bases = _check_bases(leg_bases_m)
     scheduler = GaitScheduler.from_swing_duration(config.gait, bases.shape[0], config.arch.duration_s)
-    return FootPlanner(scheduler, bases, config.arch, config.planner, leg)
+    return FootPlanner(scheduler, bases, config.arch, config.planner, leg, leg_yaw_rad)
 
 
 # ------------------------------------------------------------------------------------------
@@ -1002,7 +1054,8 @@ def apply_command(planner: FootPlanner, command: WalkCommand) -> None:
 
 def validate_plan(commands: Sequence[WalkCommand], leg_bases_m: np.ndarray, config: GaitConfig | None = None,
                   leg: LegConfig = DEFAULT_LEG, sample_period_s: float = 0.01, end_t_s: float | None = None,
-                  settle_limit_s: float = 120.0, check_limits: bool = True) -> PlanReport:
+                  settle_limit_s: float = 120.0, check_limits: bool = True,
+                  leg_yaw_rad: Sequence[float] | np.ndarray | None = None) -> PlanReport:
     """Sample a whole planned walk up front and refuse it if any reference would be unsafe.
 
     A fresh scheduler and planner (from ``config``) run the commands from a reset at t = 0,
@@ -1021,6 +1074,7 @@ def validate_plan(commands: Sequence[WalkCommand], leg_bases_m: np.ndarray, conf
         end_t_s: end of the check (s); see above when omitted.
         settle_limit_s: longest run after the last command when ``end_t_s`` is omitted (s).
         check_limits: also check the smoothing limits.
+        leg_yaw_rad: yaw of each leg frame relative to the body ``(n_legs,)`` (rad), zeros if omitted.
 
     Returns:
         A :class:`PlanReport`.
@@ -1033,7 +1087,7 @@ def validate_plan(commands: Sequence[WalkCommand], leg_bases_m: np.ndarray, conf
     cmds = sorted(commands, key=lambda c: c.t_s)
     if not (isinstance(sample_period_s, (int, float)) and math.isfinite(sample_period_s) and sample_period_s > 0):
         raise ConfigError(f"sample_period_s must be a finite number > 0, got {sample_period_s!r}")
-    planner = make_planner(cfg, leg_bases_m, leg)
+    planner = make_planner(cfg, leg_bases_m, leg, leg_yaw_rad)
     guard = WorkspaceGuard(planner.n_legs, leg)
     limits = cfg.smoothing
     v_lim = np.asarray(limits.max_velocity_mps)

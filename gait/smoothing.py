@@ -20,19 +20,28 @@ inconsistency of 1e-9 m already needs several m/s^3 of jerk to absorb.
 
 When the nominal is within the limits the segment reaches it exactly in ``ruckig_period_s``,
 so the reference *is* the nominal (1e-11 m for the paper's arch). When it is not (limits set
-below the arch's peaks, a step in the nominal), Ruckig takes the time-optimal way to the
-target *state*, which treats the moving target as if it stopped there: the reference stays
-within the limits but can lag far behind (see ``docs/gait.md`` for measured figures) and
-the segment is reported as ``limited``. This is why feasibility is checked up front
-(:func:`gait.scheduler.validate_plan` refuses a plan whose nominal exceeds the limits) and
-the foot planner's nominal is C^2 by construction (start, stop and gait switches included). The produced references join with continuous position, velocity and acceleration
-(each segment starts from the state the previous one produced), so the reference is a C^2
+below the arch's peaks, a step in the nominal) the segment is ``limited``, and Ruckig's
+time-optimal way to the target *state* would treat a moving target as if it stopped there:
+retargeted every cycle it falls far behind (140 mm with a jerk limit 3 % below the arch's
+peak). So a limited segment towards a moving nominal aims instead at a **recovery state**:
+the end of one constant-jerk segment chosen by a saturated cascade (position, velocity,
+acceleration loops at ``recovery_rate_per_s`` x 1, 3, 9) and clipped so the end state is a
+valid Ruckig target (:func:`recovery_jerk`); Ruckig still produces the segment, so every
+limit holds. Measured on the paper's arch: 0.22 mm with the jerk limit at 1.8 m/s^3 (peak
+1.86), 8.0 mm at 1.5 m/s^3, 1.5 mm with the acceleration limit at 0.45 m/s^2 (peak 0.49),
+5.9 mm with the velocity limit at 0.30 m/s (peak 0.32), and back on the arch within 1e-9 m
+after it (``docs/gait.md``). Towards a nominal at rest, Ruckig's time-optimal segment is
+kept. Feasibility is still checked up front (:func:`gait.scheduler.validate_plan` refuses a
+plan whose nominal exceeds the limits) and the planner's nominal is C^2 by construction.
+
+The produced references join with continuous position, velocity and acceleration (each
+segment starts from the state the previous one produced), so the reference is a C^2
 piecewise polynomial whose jerk never exceeds ``max_jerk_mps3``: finite differences of the
 samples are averages of the true derivatives and obey the same bounds up to rounding.
 
 Target states are kept strictly inside what Ruckig accepts (|a| < a_max and
-|v| + a^2 / (2 j_max) < v_max, 1e-9 relative margin); a target that had to be clipped is
-counted. Ruckig's ``Result`` is checked every tick: ``Working`` and ``Finished`` are fine; an
+|v| + a^2 / (2 j_b) < v_max with j_b = 0.99 j_max, 1e-9 relative margin); a target that had
+to be clipped is counted. Ruckig's ``Result`` is checked every segment: ``Working`` and ``Finished`` are fine; an
 error result or a ``RuckigError`` (the Python binding raises calculation errors such as
 "error in step 2" as exceptions too) is retried without the minimum duration, then without
 time synchronisation (counted as fallbacks), and finally raised as :class:`SmoothingError`
@@ -54,6 +63,8 @@ from legs.errors import ConfigError, require_finite
 
 _MARGIN: float = 1e-9
 """Relative margin that keeps Ruckig target states strictly inside the limits."""
+_RECOVERY_MARGIN: float = 1e-2
+"""Recovery segments use at most 99 % of the jerk limit, so Ruckig finds them in one segment."""
 _OK_RESULTS = (Result.Working, Result.Finished)
 
 
@@ -67,7 +78,9 @@ class SmootherStats:
         limited_segments: segments that could not reach the nominal within ``ruckig_period_s``
             (the limits were active), over all feet.
         clipped_targets: targets whose velocity or acceleration had to be clipped to the limits.
-        fallbacks: error results recovered by retrying without the minimum duration.
+        recovery_segments: limited segments that aimed at the recovery state instead.
+        fallbacks: Ruckig errors recovered by retrying without the minimum duration or
+            without synchronisation.
         max_deviation_m: largest |reference - nominal| at the same time (Euclidean, per foot) (m).
         max_deviation_leg: the foot where it happened (-1 if none).
         max_deviation_t_s: and when (s).
@@ -77,6 +90,7 @@ class SmootherStats:
     segments: int = 0
     limited_segments: int = 0
     clipped_targets: int = 0
+    recovery_segments: int = 0
     fallbacks: int = 0
     max_deviation_m: float = 0.0
     max_deviation_leg: int = -1
@@ -114,29 +128,108 @@ class SmoothedFeet:
 
 
 def clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocity_mps: float,
-                      max_acceleration_mps2: float, max_jerk_mps3: float) -> tuple[float, float, bool]:
+                      max_acceleration_mps2: float, max_jerk_mps3: float,
+                      braking_margin: float = 1e-2) -> tuple[float, float, bool]:
     """Clip one DoF's target (v, a) so that Ruckig accepts it.
 
     Ruckig refuses |a| > a_max, |v| > v_max and a target from which the velocity limit would
-    inevitably be crossed; |v| + a^2 / (2 j_max) <= v_max (1 - 1e-9) covers both directions.
+    inevitably be crossed; |v| + a^2 / (2 j_b) <= v_max (1 - 1e-9) covers both directions, with
+    j_b = (1 - braking_margin) j_max, by default the jerk a recovery segment brakes with
+    (see :func:`recovery_jerk`).
 
     Returns:
         The clipped velocity (m/s), acceleration (m/s^2) and whether anything changed.
     """
     v_cap = max_velocity_mps * (1.0 - _MARGIN)
-    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * max_jerk_mps3 * v_cap)) * (1.0 - _MARGIN)
+    j_brake = max_jerk_mps3 * (1.0 - braking_margin)
+    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * j_brake * v_cap)) * (1.0 - _MARGIN)
     a = min(max(acceleration_mps2, -a_lim), a_lim)
-    v_lim = v_cap - a * a / (2.0 * max_jerk_mps3)
+    v_lim = v_cap - a * a / (2.0 * j_brake)
     v = min(max(velocity_mps, -v_lim), v_lim)
     return v, a, (v != velocity_mps or a != acceleration_mps2)
+
+
+def recovery_jerk(p_m: float, v_mps: float, a_mps2: float, p_nom_m: float, v_nom_mps: float, a_nom_mps2: float,
+                  j_ff_mps3: float, segment_s: float, max_velocity_mps: float, max_acceleration_mps2: float,
+                  max_jerk_mps3: float, rate_per_s: float) -> float:
+    """Constant jerk for one segment that steers one axis back towards the nominal.
+
+    A cascade with saturated set-points, on the errors at the segment end between the
+    nominal there and the state the axis would reach with the feed-forward jerk j_ff alone
+    (so j = j_ff exactly on the nominal): v_d = v_nom + sat(rate e_p, v_max / 2),
+    a_d = a_nom + sat(3 rate (v_d - v), a_max / 2), j = j_ff + 9 rate (a_d - a); then j is
+    clipped to what keeps the segment's end state inside Ruckig's limits with the braking
+    margin of :func:`clip_target_state` (|j| <= 0.99 j_max, |a| <= a_max,
+    |v| + a^2 / (2 * 0.99 j_max) <= v_max, solved exactly as two quadratics in j), so the
+    constant-jerk end state is a valid Ruckig target that Ruckig reaches in exactly one
+    segment (at the full jerk limit it sometimes needs longer). A state that only the full
+    jerk can still turn in time gets the full jerk.
+
+    Returns:
+        The jerk (m/s^3).
+    """
+    t = segment_s
+    # end of the segment under the feed-forward jerk alone: on the nominal it is the nominal
+    pf = p_m + t * (v_mps + t * (0.5 * a_mps2 + t * j_ff_mps3 / 6.0))
+    vf = v_mps + t * (a_mps2 + 0.5 * t * j_ff_mps3)
+    af = a_mps2 + t * j_ff_mps3
+    half_v, half_a = 0.5 * max_velocity_mps, 0.5 * max_acceleration_mps2
+    v_d = v_nom_mps + min(max(rate_per_s * (p_nom_m - pf), -half_v), half_v)
+    a_d = a_nom_mps2 + min(max(3.0 * rate_per_s * (v_d - vf), -half_a), half_a)
+    j_d = j_ff_mps3 + 9.0 * rate_per_s * (a_d - af)
+    v_cap = max_velocity_mps * (1.0 - _MARGIN)
+    # first with the braking margin; a state that only the full jerk can still turn in time
+    # (sampled inside a coarse segment, where Ruckig brakes at the full limit) gets the full jerk
+    for j_cap in (max_jerk_mps3 * (1.0 - _RECOVERY_MARGIN), max_jerk_mps3):
+        bounds = _recovery_bounds(v_mps, a_mps2, t, v_cap, max_acceleration_mps2, j_cap)
+        if bounds is not None:
+            return min(max(j_d, bounds[0]), bounds[1])
+    # outside what any jerk can keep: turn the acceleration (or, at zero, the velocity) back
+    turning_down = a_mps2 > 0.0 or (a_mps2 == 0.0 and v_mps > 0.0)
+    return -max_jerk_mps3 if turning_down else max_jerk_mps3
+
+
+def _recovery_bounds(v_mps: float, a_mps2: float, t: float, v_cap: float, max_acceleration_mps2: float,
+                     j_cap: float) -> tuple[float, float] | None:
+    """Jerks in [-j_cap, j_cap] whose segment end keeps |a| <= a_cap, |v| + a^2 / (2 j_cap) <= v_cap."""
+    a_cap = min(max_acceleration_mps2, math.sqrt(2.0 * j_cap * v_cap)) * (1.0 - _MARGIN)
+    lo = max(-j_cap, (-a_cap - a_mps2) / t)
+    hi = min(j_cap, (a_cap - a_mps2) / t)
+    if lo > hi:
+        return None
+    # |v_end| + a_end^2 / (2 j_cap) <= v_cap, with v_end = v + a t + j t^2 / 2, a_end = a + j t:
+    # two convex quadratics in j, each <= 0 on an interval
+    q2 = t * t / (2.0 * j_cap)
+    q1 = a_mps2 * t / j_cap
+    q0 = a_mps2 * a_mps2 / (2.0 * j_cap) - v_cap
+    for sign in (1.0, -1.0):
+        interval = _quadratic_le_zero(q2, q1 + sign * 0.5 * t * t, q0 + sign * (v_mps + a_mps2 * t))
+        if interval is None or interval[1] < lo or interval[0] > hi:
+            return None
+        lo, hi = max(lo, interval[0]), min(hi, interval[1])
+    return lo, hi
+
+
+def _quadratic_le_zero(a: float, b: float, c: float) -> tuple[float, float] | None:
+    """The interval where a x^2 + b x + c <= 0 for a > 0, or None if nowhere."""
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return None
+    root = math.sqrt(disc)
+    q = -0.5 * (b + math.copysign(root, b))
+    if q == 0.0:
+        return (0.0, 0.0)
+    x1, x2 = q / a, c / q
+    return (min(x1, x2), max(x1, x2))
 
 
 class FootSmoother:
     """Jerk-limits the references of ``n_legs`` feet (3 DoF each) at the control rate.
 
     Lifecycle: :meth:`reset` once with the initial references, then :meth:`update` every
-    ``control_period_s`` with the nominal state at that tick. Everything is allocated here;
-    a tick allocates only Ruckig's own small lists.
+    ``control_period_s`` with the nominal state :attr:`lookahead_s` ahead of the tick (only
+    when :attr:`needs_nominal`). Everything is allocated here; a tick allocates only a few
+    small lists for Ruckig.
 
     Args:
         n_legs: number of feet (from the robot model).
@@ -177,6 +270,8 @@ class FootSmoother:
         self._acc = np.zeros((n_legs, 3))
         self._jerk = np.zeros((n_legs, 3))
         self._acc_prev = np.zeros((n_legs, 3))
+        self._nominal_acc = np.zeros((n_legs, 3))
+        self._have_nominal = False
         self._limited = np.zeros(n_legs, dtype=bool)
         self._target_p = [0.0, 0.0, 0.0]
         self._target_v = [0.0, 0.0, 0.0]
@@ -223,6 +318,7 @@ class FootSmoother:
         self._jerk[:] = 0.0
         self._limited[:] = False
         self._history[:] = np.nan
+        self._have_nominal = False
         for otg in self._otg:
             otg.reset()
         self._traj = [None] * self.n_legs
@@ -317,7 +413,8 @@ class FootSmoother:
         return self._sample(float(t_s))
 
     # Internals ------------------------------------------------------------------------
-    def _new_segments(self, t_s: float, pos: list, vel: list, acc: list) -> None:
+    def _new_segments(self, t_s: float, pos: list[list[float]], vel: list[list[float]],
+                      acc: list[list[float]]) -> None:
         stats = self.stats
         tp, tv, ta = self._target_p, self._target_v, self._target_a
         single = self._m == 1
@@ -344,17 +441,51 @@ class FootSmoother:
             inp.target_acceleration = ta
             inp.minimum_duration = self._segment_s
             self._run(i, t_s)
-            traj = out.trajectory
-            limited = traj.duration > self._segment_s * (1.0 + 1e-6)
-            self._limited[i] = limited
+            limited = self._is_limited(out)
+            moving = any(abs(v[k]) > 1e-9 or abs(a[k]) > 1e-9 for k in range(3))
+            if limited and moving:
+                # a moving nominal cannot be reached in one segment: aim at the recovery state
+                # (towards a nominal at rest, Ruckig's time-optimal segment is the answer)
+                seg = self._segment_s
+                cur_p, cur_v, cur_a = self._pos[i], self._vel[i], self._acc[i]
+                for k in range(3):
+                    j_ff = (a[k] - self._nominal_acc[i, k]) / seg if self._have_nominal else 0.0
+                    pk, vk, ak = float(cur_p[k]), float(cur_v[k]), float(cur_a[k])
+                    jk = recovery_jerk(pk, vk, ak, p[k], v[k], a[k], j_ff, seg, self._v_max[k], self._a_max[k],
+                                       self._j_max[k], self.config.recovery_rate_per_s)
+                    tp[k] = pk + seg * (vk + seg * (0.5 * ak + seg * jk / 6.0))
+                    # valid for Ruckig by construction; the clip (full-jerk braking) only guards
+                    # the last resort of recovery_jerk
+                    tv[k], ta[k], changed = clip_target_state(
+                        vk + seg * (ak + 0.5 * seg * jk), ak + seg * jk, self._v_max[k], self._a_max[k],
+                        self._j_max[k], braking_margin=0.0)
+                    if changed:
+                        stats.clipped_targets += 1
+                inp.target_position = tp
+                inp.target_velocity = tv
+                inp.target_acceleration = ta
+                inp.minimum_duration = seg
+                self._run(i, t_s)
+                stats.recovery_segments += 1
             if limited:
                 stats.limited_segments += 1
+            self._limited[i] = limited
+            self._nominal_acc[i] = a
             stats.segments += 1
             if not single:
-                self._traj[i] = traj
+                self._traj[i] = out.trajectory
             self._pos[i] = out.new_position
             self._vel[i] = out.new_velocity
             self._acc[i] = out.new_acceleration
+        self._have_nominal = True
+
+    def _is_limited(self, out: OutputParameter) -> bool:
+        """True if the trajectory just computed lasts longer than one segment.
+
+        Measured as the time left after this first sample: Ruckig keeps the previous
+        trajectory and advances ``out.time`` when the input did not change.
+        """
+        return bool(out.trajectory.duration - out.time > self.lookahead_s + 1e-6 * self._segment_s)
 
     def _limits_text(self) -> str:
         cfg = self.config
@@ -400,4 +531,4 @@ class FootSmoother:
         return SmoothedFeet(t_s, self._pos, self._vel, self._acc, self._jerk, self._limited)
 
 
-__all__ = ["FootSmoother", "SmoothedFeet", "SmootherStats", "clip_target_state"]
+__all__ = ["FootSmoother", "SmoothedFeet", "SmootherStats", "clip_target_state", "recovery_jerk"]

@@ -59,6 +59,8 @@ class ControllerConfig:
     stance_observer: bool = False
     """Keep estimating the disturbance in stance (False: hold it; the measured ground
     reaction is the stance disturbance, and an integrator there winds up internal forces)."""
+    model_inertia_kgm2: tuple[tuple[float, float, float], ...] | None = None
+    """Inertia (3 x 3, frame B, kg m^2) the model assumes; None: from the leg config."""
     model_actuator_masses: bool = True
     """Model the actuators' lumped masses (beyond the paper; False gives the paper's model)."""
 
@@ -87,7 +89,9 @@ class LegController:
         self.name = config.velocity_loop
         self.kin = Kinematics(leg, leg_name)
         self.model = LegModel(leg, config.sample_time_s, config.model_mass_kg, leg_name,
-                              actuator_masses=config.model_actuator_masses)
+                              actuator_masses=config.model_actuator_masses,
+                              inertia_kgm2=None if config.model_inertia_kgm2 is None
+                              else np.array(config.model_inertia_kgm2))
         ts = config.sample_time_s
         self._p = config.mpc.prediction_horizon
         if config.velocity_loop == "mpc":

@@ -65,10 +65,13 @@ class LegModel:
         leg_name: quoted in error messages.
         actuator_masses: include the lumped actuator masses in mass and inertia (beyond the
             paper, whose model ignores them; False gives the paper's model).
+        inertia_kgm2: inertia ``(3, 3)`` about the centroid in frame B, overriding the config's
+            (a robot leg adds its wheel).
     """
 
     def __init__(self, config: LegConfig, sample_time_s: float, mass_kg: float | None = None,
-                 leg_name: str = "leg", actuator_masses: bool = False) -> None:
+                 leg_name: str = "leg", actuator_masses: bool = False,
+                 inertia_kgm2: np.ndarray | None = None) -> None:
         if not sample_time_s > 0.0:
             raise ConfigError(f"sample_time_s must be > 0, got {sample_time_s!r}")
         self.config = config
@@ -77,7 +80,10 @@ class LegModel:
         if not self.mass_kg > 0.0:
             raise ConfigError(f"model mass_kg must be > 0, got {mass_kg!r}")
         self.leg_name = leg_name
-        self._j_body = config.moving_inertia_kgm2(actuator_masses)
+        self._j_body = (config.moving_inertia_kgm2(actuator_masses) if inertia_kgm2 is None
+                        else np.array(inertia_kgm2, dtype=float))
+        if self._j_body.shape != (3, 3) or not np.all(np.linalg.eigvalsh(self._j_body) > 0):
+            raise ConfigError(f"model inertia must be a (3, 3) positive definite matrix, got {self._j_body!r}")
         self._j_body_inv = np.linalg.inv(self._j_body)
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self._v_stance = -self._v

@@ -183,26 +183,34 @@ class VelocityMpc:
         self._r2 = np.diag(2.0 * self._rdiag)
         self._l_u = self._l[self._r_u: self._r_yhi].reshape(m, n)   # views, written in place
         self._u_u = self._u[self._r_u: self._r_yhi].reshape(m, n)
+        self._a_mask_values = np.where(a_dense != 0.0, a_dense, 1.0)
+        self._p_mask = p_mask
+        self._n_rows = n_rows
+        self._ts = self.sample_time_s
+        self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
+        self.reset()
+
+    def _setup_solver(self) -> None:
+        """Build the OSQP workspace (fixed sparsity pattern) from scratch."""
+        cfg = self.config
+        nz, n_rows = self._nz, self._n_rows
         self._solver = osqp.OSQP()
         self._solver.setup(
             # placeholder values that are non-zero on the whole pattern (no entry dropped);
             # the first update() writes the real ones
-            self._csc(p_mask + np.eye(nz), self._p_rows, self._p_cols, nz, nz),
-            self._q,
-            self._csc(np.where(a_dense != 0.0, a_dense, 1.0), self._a_rows, self._a_cols, n_rows, nz),
+            self._csc(self._p_mask + np.eye(nz), self._p_rows, self._p_cols, nz, nz),
+            np.zeros(nz),
+            self._csc(self._a_mask_values, self._a_rows, self._a_cols, n_rows, nz),
             self._l,
             self._u,
             verbose=False,
             warm_starting=True,
             polishing=False,
-            eps_abs=config.osqp_eps_abs,
-            eps_rel=config.osqp_eps_rel,
-            max_iter=config.osqp_max_iter,
+            eps_abs=cfg.osqp_eps_abs,
+            eps_rel=cfg.osqp_eps_rel,
+            max_iter=cfg.osqp_max_iter,
             check_termination=5,
         )
-        self._ts = self.sample_time_s
-        self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
-        self.reset()
 
     @staticmethod
     def _csc(dense: np.ndarray, rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int) -> sp.csc_matrix:
@@ -241,6 +249,9 @@ class VelocityMpc:
         self._prev_model: LegStateSpace | None = None
         self.failures = 0
         self.cycles = 0
+        # a fresh OSQP workspace too (warm start and adapted rho): a reset controller repeats a
+        # fresh one's trajectory exactly
+        self._setup_solver()
 
     def update(self, model: LegStateSpace, x: np.ndarray, y_ref: np.ndarray, observe: bool = True) -> MpcResult:
         """One receding-horizon step.

@@ -203,6 +203,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_leg_track_parser(sub)
     add_stand_parser(sub)
+    from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
+
+    add_status_parser(sub)
+    add_monitor_parser(sub)
+    add_node_parser(sub)
     return parser
 
 

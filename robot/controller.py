@@ -11,21 +11,39 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from legs.controller import ControllerConfig, LegController
+from legs.mpc import MpcConfig
 from legs.interfaces import LegCommand, LegReference, LegSensors
 from robot.config import RobotConfig
+
+
+ROBOT_LEG_CONTROLLER = ControllerConfig(mpc=MpcConfig(disturbance_observer=False))
+"""A robot leg's controller: the single-leg defaults without the integrating disturbance
+estimate. On the robot, Coulomb friction at standstill plus integral action gives a hunting
+limit cycle, and in stance an integrator winds up internal forces between legs; the ground
+reaction enters as a measured disturbance instead (docs/robot.md)."""
 
 
 @dataclass(frozen=True)
 class RobotControllerConfig:
     """Settings shared by every leg controller of the robot."""
 
-    leg: ControllerConfig = ControllerConfig()
+    leg: ControllerConfig = ROBOT_LEG_CONTROLLER
     """The per-leg controller settings (sample time, loops, MPC)."""
 
 
 def swing_mass_kg(robot: RobotConfig) -> float:
     """Mass a leg moves in swing: platform, lumped actuators and the wheel (kg)."""
     return robot.leg.moving_mass_kg(actuators=True) + robot.wheel_mass_kg
+
+
+def swing_inertia_kgm2(robot: RobotConfig) -> np.ndarray:
+    """Inertia ``(3, 3)`` of a foot in swing about its centroid: platform, lumped actuators and
+    the wheel (axle along y, centre ``wheel_offset_m + wheel_radius_m`` below the centroid)."""
+    inertia = robot.leg.moving_inertia_kgm2(actuators=True)
+    m, r, w = robot.wheel_mass_kg, robot.wheel_radius_m, robot.wheel_width_m
+    d = robot.wheel_offset_m + r
+    own = np.diag([m * (3 * r * r + w * w) / 12.0, 0.5 * m * r * r, m * (3 * r * r + w * w) / 12.0])
+    return inertia + own + m * d * d * np.diag([1.0, 1.0, 0.0])
 
 
 def supported_mass_kg(robot: RobotConfig) -> float:
@@ -44,7 +62,9 @@ class RobotLegControllers:
 
     def __init__(self, robot: RobotConfig, config: RobotControllerConfig = RobotControllerConfig()) -> None:
         self.robot = robot
-        leg_cfg = replace(config.leg, model_mass_kg=swing_mass_kg(robot))
+        inertia = swing_inertia_kgm2(robot)
+        leg_cfg = replace(config.leg, model_mass_kg=swing_mass_kg(robot),
+                          model_inertia_kgm2=tuple(tuple(float(v) for v in row) for row in inertia))
         self.legs = [LegController(robot.leg, leg_cfg, f"leg {i}") for i in range(robot.n_legs)]
 
     def reset(self, t_s: float, sensors: list[LegSensors], stance_thrust_n: np.ndarray | None = None) -> None:

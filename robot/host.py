@@ -12,11 +12,14 @@ its desired pose (posture control through the legs).
 from __future__ import annotations
 
 import enum
+import math
 
 import numpy as np
 
+from gait.config import GaitConfig
 from legs.errors import require_finite
 from legs.interfaces import LegReference
+from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
 from robot.controller import supported_mass_kg
 from robot.frames import foot_leg_from_world
@@ -25,6 +28,21 @@ from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
 
 _RATE_STEP_S = 1e-4
 """Time step of the central difference that gives every reference's rate (s)."""
+
+
+def _quintic(x: float) -> tuple[float, float, float]:
+    """Quintic 10x^3 - 15x^4 + 6x^5 on [0, 1] and its first two derivatives (in x)."""
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    return (x**3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2, 60 * x * (1 - x) * (1 - 2 * x))
+
+
+def _smooth(x: float) -> float:
+    """Smoothstep 3x^2 - 2x^3 of x clipped to [0, 1]."""
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
 
 class RobotMode(enum.Enum):
@@ -46,6 +64,14 @@ class HostController:
     def __init__(self, robot: RobotConfig) -> None:
         self.robot = robot
         self.mode = RobotMode.STANDING
+        self.load_transfer_s = 0.1
+        """Time over which a leg gives up or takes its share of the load (s)."""
+        self.contacts: np.ndarray | None = None
+        """Measured foot contacts ``(n_legs,)`` bool, set by the caller every tick (None: unknown)."""
+        self.clearance_m = 0.005
+        """Extra lift of a swing foot above the arch once it has handed over its load (m)."""
+        self.clearance_s = 0.4
+        """Duration of the clearance rise and descent (s)."""
         self._move: PostureMove | None = None
         self.footholds = np.zeros((robot.n_legs, 6))
         self.body_pose_ref = np.zeros(6)
@@ -53,6 +79,12 @@ class HostController:
         self._wrench_key: tuple | None = None
         self._wrench_body: np.ndarray | None = None
         self._wrench_cache = np.zeros((robot.n_legs, 6))
+        self._wrench_feet: np.ndarray | None = None
+        self._walk: tuple | None = None
+        self._walk_targets = None
+        self._walk_origin = np.zeros(6)
+        self._feet_now = None
+        self._footholds_walk: np.ndarray | None = None
 
     def reset(self, t_s: float, body_pose: np.ndarray, foot_world: np.ndarray) -> None:
         """Start standing at ``body_pose`` ``(6,)`` with feet at ``foot_world`` ``(n_legs, 6)``."""
@@ -64,6 +96,8 @@ class HostController:
         self._move = PostureMove(t_s, 1e-3, self.body_pose_ref.copy(), self.body_pose_ref.copy())
         self.fault = None
         self._wrench_key = None
+        self._walk = None
+        self._walk_targets = None
 
     def command_posture(self, t_s: float, target_body_pose: np.ndarray, duration_s: float) -> None:
         """Blend the body to ``target_body_pose`` ``(6,)`` over ``duration_s`` (raise, lower, tilt)."""
@@ -78,7 +112,9 @@ class HostController:
         self.fault = reason
 
     def body_reference(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Desired body pose ``(6,)`` and rate ``(6,)`` at ``t_s``."""
+        """Desired body pose ``(6,)`` and rate ``(6,)`` at ``t_s`` (walking: the planned pose)."""
+        if self._walk is not None and self._walk_targets is not None:
+            return self.walk_body_pose(), np.zeros(6)
         if self._move is None:
             return self.body_pose_ref.copy(), np.zeros(6)
         return self._move.at(t_s)
@@ -93,9 +129,121 @@ class HostController:
         return foot_leg_from_world(self.robot, i, body, self.footholds[i])
 
     def stance_mask(self, t_s: float) -> np.ndarray:
-        """``(n_legs,)`` bool: feet on the ground at ``t_s`` (all of them while standing)."""
-        del t_s
-        return np.ones(self.robot.n_legs, dtype=bool)
+        """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air.
+
+        While walking, a swing leg keeps a fading share of the load for ``load_transfer_s``
+        after lift-off and takes a growing share for ``load_transfer_s`` before touchdown
+        (its foot is within micrometres of the ground then: the arch starts and ends with
+        zero velocity, acceleration and jerk), so the load moves between legs smoothly.
+        """
+        n = self.robot.n_legs
+        if self._walk is None or self._walk_targets is None:
+            return np.ones(n)
+        phase = self._walk_targets.phase
+        w = np.where(phase.in_swing, 0.0, 1.0)
+        if self.contacts is not None:
+            # a swing foot the ground no longer touches carries nothing, whatever the plan says
+            w = np.where(phase.in_swing & ~self.contacts, 0.0, w)
+        tr = self.load_transfer_s
+        for i in np.flatnonzero(phase.in_swing):
+            since = t_s - phase.lift_off_time_s[i]
+            until = phase.touchdown_time_s[i] - t_s
+            if since < tr:
+                w[i] = max(w[i], _smooth(1.0 - since / tr))
+            if until < tr:
+                w[i] = max(w[i], _smooth(1.0 - until / tr))
+        return w
+
+    # Walking -----------------------------------------------------------------------
+    def start_walking(self, t_s: float, gait: GaitConfig, twist: np.ndarray) -> None:
+        """Walk from standing with a gait and a body twist [vx_mps, vy_mps, yaw_rate_radps].
+
+        The planner starts from the current footholds (which must be the neutral stance it
+        assumes: every foot straight under its hip) at the current body height.
+        """
+        from gait.scheduler import make_planner
+        from gait.smoothing import FootSmoother
+
+        planner = make_planner(gait, self.robot.hips_m(), self.robot.leg, self.robot.hip_yaw_rad)
+        first = planner.reset(t_s)
+        smoother = FootSmoother(self.robot.n_legs, gait.smoothing)
+        # the smoother's clock: its first tick is this one
+        smoother.reset(t_s - gait.smoothing.control_period_s, first.positions_m, first.velocities_mps,
+                       first.accelerations_mps2)
+        planner.start(t_s, np.asarray(twist, dtype=float))
+        body, _ = self.body_reference(t_s)
+        self._walk = (planner, smoother)
+        self._walk_origin = body.copy()        # odometry frame = the body frame at the start
+        self._walk_targets = first
+        self._walk_feet = smoother
+        self._walk_t = -math.inf
+        self._feet_now = None
+        self.mode = RobotMode.WALKING
+
+    def stop_walking(self, t_s: float) -> None:
+        """Finish the current steps and come back to standing (the planner's stop)."""
+        if self._walk is not None:
+            self._walk[0].stop(t_s)
+
+    def set_twist(self, t_s: float, twist: np.ndarray) -> None:
+        """Change the commanded body twist while walking."""
+        if self._walk is not None:
+            self._walk[0].set_twist(t_s, np.asarray(twist, dtype=float))
+
+    def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
+        """Switch gait while walking (the planner picks the safe instant)."""
+        if self._walk is not None:
+            self._walk[0].switch_gait(t_s, gait, cycle_s)
+
+    def _walk_update(self, t_s: float) -> None:
+        if self._feet_now is not None and t_s == self._walk_t:
+            return                          # already advanced to this tick (references are idempotent)
+        planner, smoother = self._walk  # type: ignore[misc]
+        lookahead = smoother.lookahead_s
+        nominal = planner.update(t_s + lookahead) if smoother.needs_nominal else None
+        if nominal is not None:
+            self._walk_targets = nominal.copy()
+            pos, vel, acc = self._with_clearance(t_s + lookahead, nominal)
+            feet = smoother.update(t_s, pos, vel, acc)
+        else:
+            feet = smoother.update(t_s, None)
+        self._feet_now = feet
+        self._walk_t = t_s
+
+    def _with_clearance(self, t_s: float, nominal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
+        """Nominal feet plus a lift-off clearance: once a swing leg has handed over its load,
+        its foot rises ``clearance_m`` above the arch (a quintic over ``clearance_s``), and
+        comes back onto the arch before the touchdown load transfer; the smoother then keeps
+        the sum within the jerk limits. A foot that leaves the ground at the arch's own pace
+        (z ~ tau^4) lingers for a tenth of a second within micrometres of it, where contact
+        chatter and the stiff leg loop feed each other."""
+        pos = nominal.positions_m.copy()
+        vel = nominal.velocities_mps.copy()
+        acc = nominal.accelerations_mps2.copy()
+        phase = nominal.phase
+        c, d, tr = self.clearance_m, self.clearance_s, self.load_transfer_s
+        for i in np.flatnonzero(phase.in_swing):
+            up = t_s - (phase.lift_off_time_s[i] + 0.5 * tr)     # rise as the last half of the load goes
+            down = (phase.touchdown_time_s[i] - 0.5 * tr) - t_s  # back on the arch as the load comes
+            s_up, v_up, a_up = _quintic(up / d)
+            s_dn, v_dn, a_dn = _quintic(down / d)
+            if s_up <= s_dn:
+                s, v, a = s_up, v_up / d, a_up / d / d
+            else:
+                s, v, a = s_dn, -v_dn / d, a_dn / d / d
+            pos[i, 2] += c * s
+            vel[i, 2] += c * v
+            acc[i, 2] += c * a
+        return pos, vel, acc
+
+    def walk_body_pose(self) -> np.ndarray:
+        """Planned body pose ``(6,)`` in the world while walking (odometry composed with the start)."""
+        if self._walk_targets is None:
+            return self.body_pose_ref.copy()
+        x, y, yaw = self._walk_targets.body_pose
+        o = self._walk_origin
+        c, s = np.cos(o[5]), np.sin(o[5])
+        return np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
 
     def references(self, t_s: float) -> list[LegReference]:
         """Every leg's reference at ``t_s``.
@@ -103,6 +251,8 @@ class HostController:
         Pose from the desired body pose and the foothold, rate by central difference, and for
         a stance leg the static ground reaction as its measured disturbance.
         """
+        if self._walk is not None and self.mode in (RobotMode.WALKING, RobotMode.SAFE_STOP):
+            return self._walk_references(t_s)
         n = self.robot.n_legs
         body, body_rate = self.body_reference(t_s)
         stance = self.stance_mask(t_s)
@@ -120,17 +270,44 @@ class HostController:
             refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] else None))
         return refs
 
-    def _stance_wrenches(self, body: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    def _walk_references(self, t_s: float) -> list[LegReference]:
+        if self.mode is RobotMode.WALKING:
+            self._walk_update(t_s)
+        feet = self._feet_now
+        stance = self.stance_mask(t_s)
+        body = self.walk_body_pose()
+        # the stance feet's world positions for the statics: body (level) + hip + foot
+        foot_world = np.zeros((self.robot.n_legs, 6))
+        r_b = rpy_to_matrix(*body[3:])
+        for i in range(self.robot.n_legs):
+            foot_world[i, :3] = body[:3] + r_b @ (self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i])
+        self._footholds_walk = foot_world
+        wrenches = self._stance_wrenches(body, stance, foot_world)
+        refs = []
+        for i in range(self.robot.n_legs):
+            pose = np.zeros(6)
+            rate = np.zeros(6)
+            pose[:3] = feet.positions_m[i]
+            rate[:3] = feet.velocities_mps[i]
+            refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] > 0 else None))
+        return refs
+
+    def _stance_wrenches(self, body: np.ndarray, stance: np.ndarray,
+                         foot_world: np.ndarray | None = None) -> np.ndarray:
         """Static ground-reaction wrenches ``(n_legs, 6)`` in leg frames, recomputed only when the
         stance set changes or the body reference moves by more than 1 mm / 1 mrad (the statics
-        change by far less than the MPC notices in between)."""
-        key = (tuple(bool(s) for s in stance), self.footholds.tobytes())
-        if (self._wrench_key == key and self._wrench_body is not None
-                and np.max(np.abs(body - self._wrench_body)) < 1e-3):
+        change by far less than the MPC notices in between).
+        """
+        feet = self.footholds if foot_world is None else foot_world
+        key = tuple(float(s) for s in stance)
+        if (self._wrench_key == key and self._wrench_body is not None and self._wrench_feet is not None
+                and np.max(np.abs(body - self._wrench_body)) < 1e-3
+                and np.max(np.abs(feet - self._wrench_feet)) < 1e-3):
             return self._wrench_cache
-        ground = ground_reactions_n(self.robot, body, self.footholds, stance)
+        ground = ground_reactions_n(self.robot, body, feet, stance)
         out = np.zeros((self.robot.n_legs, 6))
-        for i in np.flatnonzero(stance):
-            out[i] = foot_wrench_in_leg_n(self.robot, int(i), body, self.footholds, ground[i])
+        for i in np.flatnonzero(np.asarray(stance) > 0):
+            out[i] = foot_wrench_in_leg_n(self.robot, int(i), body, feet, ground[i])
+        self._wrench_feet = feet.copy()
         self._wrench_key, self._wrench_body, self._wrench_cache = key, body.copy(), out
         return out

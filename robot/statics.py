@@ -43,10 +43,13 @@ def ground_reactions_n(robot: RobotConfig, body_pose: np.ndarray, foot_world: np
         robot: the robot model (masses).
         body_pose: body pose ``(6,)`` in the world.
         foot_world: foot (platform) world poses ``(n_legs, 6)``.
-        stance: ``(n_legs,)`` bool, True for feet on the ground.
+        stance: ``(n_legs,)`` bool, True for feet on the ground, or support weights in [0, 1]:
+            the forces minimise sum |G_k|^2 / w_k, so a leg's share fades smoothly with its
+            weight (load transfer at lift-off and touchdown) and a zero weight carries nothing.
     """
     n = robot.n_legs
-    idx = np.flatnonzero(stance)
+    weights = np.asarray(stance, dtype=float)
+    idx = np.flatnonzero(weights > 0)
     out = np.zeros((n, 3))
     if idx.size == 0:
         return out
@@ -57,8 +60,9 @@ def ground_reactions_n(robot: RobotConfig, body_pose: np.ndarray, foot_world: np
         a[:3, 3 * j:3 * j + 3] = np.eye(3)
         a[3:, 3 * j:3 * j + 3] = skew(contacts[k] - com)
     b = np.array([0.0, 0.0, robot.total_mass_kg() * GRAVITY_MPS2, 0.0, 0.0, 0.0])
-    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-    out[idx] = sol.reshape(idx.size, 3)
+    scale = np.repeat(np.sqrt(weights[idx]), 3)         # G = D H, min |H|^2  <=>  min sum |G_k|^2 / w_k
+    sol, *_ = np.linalg.lstsq(a * scale, b, rcond=None)
+    out[idx] = (scale * sol).reshape(idx.size, 3)
     return out
 
 

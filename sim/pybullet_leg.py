@@ -107,11 +107,30 @@ class PyBulletLegConfig:
 class ActuatorDimensions(Protocol):
     """Sizes of the actuator bodies (fields of :class:`PyBulletLegConfig` and of the robot's config)."""
 
-    cylinder_length_m: float
-    cylinder_radius_m: float
-    piston_length_m: float
-    piston_radius_m: float
-    stroke_limits: bool
+    @property
+    def cylinder_length_m(self) -> float:
+        """Cylinder housing length from its universal-joint end (m)."""
+        ...
+
+    @property
+    def cylinder_radius_m(self) -> float:
+        """Cylinder housing radius (m)."""
+        ...
+
+    @property
+    def piston_length_m(self) -> float:
+        """Piston rod length, ending at the platform joint (m)."""
+        ...
+
+    @property
+    def piston_radius_m(self) -> float:
+        """Piston rod radius (m)."""
+        ...
+
+    @property
+    def stroke_limits(self) -> bool:
+        """End stops at length_min_m and length_max_m."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -140,10 +159,10 @@ class ActuatorBody:
         return cls(
             leg.cylinder_mass_kg,
             0.5 * config.cylinder_length_m,
-            _solid_cylinder(leg.cylinder_mass_kg, config.cylinder_radius_m, config.cylinder_length_m),
+            solid_cylinder(leg.cylinder_mass_kg, config.cylinder_radius_m, config.cylinder_length_m),
             leg.piston_mass_kg,
             0.5 * config.piston_length_m,
-            _solid_cylinder(leg.piston_mass_kg, config.piston_radius_m, config.piston_length_m),
+            solid_cylinder(leg.piston_mass_kg, config.piston_radius_m, config.piston_length_m),
         )
 
     def tip_mass_matrix(self, length_m: float, unit: np.ndarray) -> np.ndarray:
@@ -259,7 +278,7 @@ class LegMechanism:
         return jac.T @ np.linalg.solve(self.mass_matrix(ik), jac)
 
 
-def _solid_cylinder(mass_kg: float, radius_m: float, length_m: float) -> tuple[float, float]:
+def solid_cylinder(mass_kg: float, radius_m: float, length_m: float) -> tuple[float, float]:
     """(transverse, axial) principal inertia of a uniform solid cylinder about its centroid."""
     return (mass_kg * (3.0 * radius_m**2 + length_m**2) / 12.0, 0.5 * mass_kg * radius_m**2)
 
@@ -300,14 +319,15 @@ class PyBulletLegPlant:
         self._n = leg.n_actuators
         self._a_m = leg.base_joints_m()
         self._b_m = leg.platform_joints_m()
-        self._chain_rot = _chain_frames(leg)
+        self._chain_rot = chain_frames(leg)
         self._origin = np.array([0.0, 0.0, cfg.base_height_m])
         self._dt_s = cfg.sample_time_s / cfg.substeps
         self._friction_slope_dt = 0.0
         self.t_s = 0.0
         self.last_friction_n = np.zeros(self._n)
-        self._client: bullet_client.BulletClient | None = bullet_client.BulletClient(
-            connection_mode=pybullet.DIRECT)
+        with quiet_stdout():                  # PyBullet prints "argv[0]=" on C stdout at connect
+            client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._client: bullet_client.BulletClient | None = client
         try:
             self._build()
             self.reset(0.0, leg.neutral_pose())
@@ -330,8 +350,8 @@ class PyBulletLegPlant:
         with tempfile.TemporaryDirectory(prefix="naza_leg_") as tmp:
             leg_path = os.path.join(tmp, "leg.urdf")
             platform_path = os.path.join(tmp, "platform.urdf")
-            _write(leg_path, leg_urdf)
-            _write(platform_path, platform_urdf)
+            write_text(leg_path, leg_urdf)
+            write_text(platform_path, platform_urdf)
             self._leg_id = pb.loadURDF(leg_path, basePosition=self._origin.tolist(), useFixedBase=True, flags=flags)
             start = self._origin + self.leg.neutral_pose()[:3]
             self._platform_id = pb.loadURDF(platform_path, basePosition=start.tolist(), useFixedBase=False,
@@ -342,14 +362,8 @@ class PyBulletLegPlant:
         self._u2 = [names[f"u{i}_y"] for i in range(self._n)]
         self._pr = [names[f"p{i}"] for i in range(self._n)]
         all_joints = list(range(n_joints))
-        # no damping, no sleeping, and no default velocity motors (they would brake every joint)
-        for link in [-1, *all_joints]:
-            pb.changeDynamics(self._leg_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                              activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
-        pb.changeDynamics(self._platform_id, -1, linearDamping=0.0, angularDamping=0.0,
-                          activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
-        pb.setJointMotorControlArray(self._leg_id, all_joints, pybullet.VELOCITY_CONTROL,
-                                     forces=[0.0] * n_joints)
+        free_joints(pb, self._leg_id)
+        free_joints(pb, self._platform_id)
         self._read_back_geometry(all_joints)
         # closures: piston tip to platform joint b_i, pivots in the centre-of-mass frames
         for i in range(self._n):
@@ -365,56 +379,20 @@ class PyBulletLegPlant:
         self._matrix_from_quaternion = pb.getMatrixFromQuaternion
 
     def _read_back_geometry(self, all_joints: list[int]) -> None:
-        """Take the chains' geometry as PyBullet stores it (its import rounds it to float).
-
-        With all joints at zero: a_i and Q_i from the cross links' frames, the length offset
-        from the piston tip, and the tip in the piston's centre-of-mass frame. The joint
-        inverse kinematics uses these, so the loops close to about 1e-7 m at every reset.
-        """
-        pb = self._bc
-        for j in all_joints:
-            pb.resetJointState(self._leg_id, j, 0.0, 0.0)
-        cross = pb.getLinkStates(self._leg_id, self._u1, computeForwardKinematics=1)
-        piston = pb.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
-        self._a_sim_m = np.array([s[4] for s in cross]) - self._origin
-        self._chain_rot_sim = [np.array(pb.getMatrixFromQuaternion(s[5])).reshape(3, 3) for s in cross]
-        tips = np.array([s[4] for s in piston]) - self._origin
-        self.length_offsets_m = np.linalg.norm(tips - self._a_sim_m, axis=1)
-        self._tip_in_com = np.empty((self._n, 3))
-        for i, s in enumerate(piston):
-            rot_com = np.array(pb.getMatrixFromQuaternion(s[1])).reshape(3, 3)
-            self._tip_in_com[i] = rot_com.T @ (np.array(s[4]) - np.array(s[0]))
+        """Take the chains' geometry as PyBullet stores it (:func:`read_back_chains`)."""
+        chains = read_back_chains(self._bc, self._leg_id, all_joints, self._u1, self._pr, self._origin, np.eye(3))
+        self._a_sim_m = chains.base_joints_m
+        self._chain_rot_sim = chains.frames
+        self.length_offsets_m = chains.length_offsets_m
+        self._tip_in_com = chains.tip_in_com_m
 
     def urdf_texts(self) -> tuple[str, str]:
         """URDF texts of the open chains (base plate and six actuators) and of the platform."""
-        leg, cfg, act = self.leg, self.config, self.actuator
-        stroke = leg.length_max_m - leg.length_min_m
-        lower, upper = (0.0, stroke) if cfg.stroke_limits else (1.0, -1.0)   # lower > upper: no limit
+        leg, cfg = self.leg, self.config
         parts = ['<?xml version="1.0"?>', '<robot name="naza_leg_chains">', '  <link name="base">',
                  '    <inertial><origin xyz="0 0 0"/><mass value="0"/>'
                  '<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>', '  </link>']
-        for i in range(self._n):
-            parts += [
-                f'  <joint name="u{i}_x" type="continuous">', '    <parent link="base"/>',
-                f'    <child link="cross{i}"/>',
-                f'    <origin xyz="{_fmt(self._a_m[i])}" rpy="{_fmt(matrix_to_rpy(self._chain_rot[i]))}"/>',
-                '    <axis xyz="1 0 0"/>', '  </joint>',
-                f'  <link name="cross{i}">', _inertial(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2,) * 2), '  </link>',
-                f'  <joint name="u{i}_y" type="continuous">', f'    <parent link="cross{i}"/>',
-                f'    <child link="cylinder{i}"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>', '    <axis xyz="0 1 0"/>',
-                '  </joint>',
-                f'  <link name="cylinder{i}">',
-                _inertial(act.cylinder_mass_kg, act.cylinder_com_m, act.cylinder_inertia_kgm2),
-                _visual(act.cylinder_com_m, cfg.cylinder_radius_m, cfg.cylinder_length_m), '  </link>',
-                f'  <joint name="p{i}" type="prismatic">', f'    <parent link="cylinder{i}"/>',
-                f'    <child link="piston{i}"/>', f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>',
-                '    <axis xyz="0 0 1"/>',
-                f'    <limit lower="{lower!r}" upper="{upper!r}" effort="{leg.thrust_limit_n!r}" '
-                f'velocity="{leg.leg_speed_limit_mps!r}"/>', '  </joint>',
-                f'  <link name="piston{i}">',
-                _inertial(act.piston_mass_kg, -act.piston_com_m, act.piston_inertia_kgm2),
-                _visual(-act.piston_com_m, cfg.piston_radius_m, cfg.piston_length_m), '  </link>',
-            ]
+        parts += chain_urdf(leg, cfg, self.actuator, "base", self._a_m, self._chain_rot)
         parts.append('</robot>')
         ixx, iyy, izz = leg.platform_inertia_kgm2
         mass = leg.platform_mass_kg + cfg.payload_kg
@@ -422,7 +400,7 @@ class PyBulletLegPlant:
             '<?xml version="1.0"?>', '<robot name="naza_leg_platform">', '  <link name="platform">',
             f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mass!r}"/>'
             f'<inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" izz="{izz!r}"/></inertial>',
-            _visual(0.0, 0.5 * leg.platform_diameter_m, 0.02), '  </link>', '</robot>']
+            visual_xml(0.0, 0.5 * leg.platform_diameter_m, 0.02), '  </link>', '</robot>']
         return "\n".join(parts) + "\n", "\n".join(platform) + "\n"
 
     # Lifecycle ------------------------------------------------------------------------
@@ -483,13 +461,13 @@ class PyBulletLegPlant:
         units = legs / lengths[:, None]
         tip_velocity = tw[:3] + np.cross(tw[3:], ik.rho_m)         # v_b,i = rdot + omega x rho_i, (6, 3)
         for i in range(self._n):
-            q1, q2, dq1, dq2 = self._u_joint(i, units[i], tip_velocity[i], float(lengths[i]))
+            q1, q2, dq1, dq2 = u_joint_state(self._chain_rot_sim[i], units[i], tip_velocity[i], float(lengths[i]))
             pb.resetJointState(self._leg_id, self._u1[i], q1, dq1)
             pb.resetJointState(self._leg_id, self._u2[i], q2, dq2)
             pb.resetJointState(self._leg_id, self._pr[i], float(lengths[i] - self.length_offsets_m[i]),
                                float(units[i] @ tip_velocity[i]))
         pb.resetBasePositionAndOrientation(self._platform_id, (self._origin + pose[:3]).tolist(),
-                                           _matrix_to_quaternion(ik.rotation))
+                                           matrix_to_quaternion(ik.rotation))
         pb.resetBaseVelocity(self._platform_id, tw[:3].tolist(), tw[3:].tolist())
         # explicit friction stays stable if dt * slope * (lightest mode's 1/mass) <= 1
         lightest = float(np.linalg.eigvalsh(self.mechanism.actuator_inverse_mass(ik))[-1])
@@ -497,21 +475,6 @@ class PyBulletLegPlant:
         self.t_s = float(t_s)
         self.last_friction_n = np.zeros(self._n)
         return self.sensors()
-
-    def _u_joint(self, i: int, unit: np.ndarray, tip_velocity: np.ndarray, length_m: float
-                 ) -> tuple[float, float, float, float]:
-        """U-joint angles (rad) and rates (rad/s) of chain i along ``unit`` with a tip velocity (m/s)."""
-        q_rot = self._chain_rot_sim[i]
-        d = q_rot.T @ unit                      # = Rx(q1) Ry(q2) e_z = [s2, -s1 c2, c1 c2]
-        q2 = math.asin(max(-1.0, min(1.0, float(d[0]))))
-        q1 = math.atan2(-float(d[1]), float(d[2]))
-        # angular velocity dq1 x1 + dq2 y2 with (w x n) l = the tip velocity normal to n
-        x1 = q_rot[:, 0]
-        y2 = q_rot @ np.array([0.0, math.cos(q1), math.sin(q1)])
-        normal_velocity = tip_velocity - (tip_velocity @ unit) * unit
-        cols = np.column_stack([np.cross(x1, unit), np.cross(y2, unit)]) * length_m
-        (dq1, dq2), *_ = np.linalg.lstsq(cols, normal_velocity, rcond=None)
-        return q1, q2, float(dq1), float(dq2)
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Prismatic joint positions ``(6,)`` (m, 0 at the closed length) and velocities ``(6,)`` (m/s)."""
@@ -564,12 +527,8 @@ class PyBulletLegPlant:
         sub-steps of 0.25 ms the law is unchanged up to F_c = 12.9 N (|f| = 29 N at rest) and v_eps reaches
         12 mm/s at 700 N; 4 / 8 sub-steps keep it unchanged up to 157 / 415 N.
         """
-        leg = self.leg
-        mu = leg.dynamic_friction_coeff + (leg.static_friction_coeff - leg.dynamic_friction_coeff) * np.exp(
-            -((rates_mps / self.config.stribeck_velocity_mps) ** 2))
-        coulomb = leg.friction_preload_n + mu * np.abs(thrust_n)
-        v_eps = np.maximum(leg.friction_velocity_mps, coulomb * self._friction_slope_dt)
-        return -coulomb * np.tanh(rates_mps / v_eps)
+        return actuator_friction_n(self.leg, self.config.stribeck_velocity_mps, rates_mps, thrust_n,
+                                   self._friction_slope_dt)
 
     def step(self, thrust_n: np.ndarray) -> LegSensors:
         """Apply thrusts ``(6,)`` (N, positive extends) for one sample period; return the new reading."""
@@ -629,15 +588,15 @@ class PyBulletLegPlant:
                 for i in range(self._n)
             ],
         }
-        _write(leg_path, leg_urdf)
-        _write(platform_path, platform_urdf)
-        _write(closures_path, json.dumps(closures, indent=2) + "\n")
+        write_text(leg_path, leg_urdf)
+        write_text(platform_path, platform_urdf)
+        write_text(closures_path, json.dumps(closures, indent=2) + "\n")
         return leg_path, platform_path, closures_path
 
 
-# Helpers ------------------------------------------------------------------------------
-def _chain_frames(leg: LegConfig) -> list[np.ndarray]:
-    """Chain frames Q_i ``(3, 3)``: z along the neutral actuator direction, x horizontal."""
+# Shared chain machinery (also used by sim.pybullet_robot) ---------------------------------
+def chain_frames(leg: LegConfig) -> list[np.ndarray]:
+    """Chain frames Q_i ``(3, 3)`` in N: z along the neutral actuator direction, x horizontal."""
     ik = Kinematics(leg).inverse(leg.neutral_pose())
     frames = []
     for n in ik.unit:
@@ -647,7 +606,156 @@ def _chain_frames(leg: LegConfig) -> list[np.ndarray]:
     return frames
 
 
-def _matrix_to_quaternion(rot: np.ndarray) -> list[float]:
+def chain_urdf(leg: LegConfig, dims: ActuatorDimensions, act: ActuatorBody, parent_link: str,
+               joints_m: np.ndarray, frames: list[np.ndarray], prefix: str = "") -> list[str]:
+    """URDF lines of one leg's six U-P chains hanging from ``parent_link``.
+
+    Chain i: revolute ``{prefix}u{i}_x`` (parent to ``{prefix}cross{i}``), revolute
+    ``{prefix}u{i}_y`` (to ``{prefix}cylinder{i}``), prismatic ``{prefix}p{i}`` (to
+    ``{prefix}piston{i}``, whose frame origin is the rod tip).
+
+    Args:
+        leg: the leg (masses, stroke, limits).
+        dims: actuator sizes and whether the stroke has end stops.
+        act: the actuators' mass distribution.
+        parent_link: the link the U-joints hang from.
+        joints_m: U-joint centres ``(6, 3)`` in the parent link's frame (m).
+        frames: chain frames ``(3, 3)`` in the parent link's frame (z along the actuator).
+        prefix: prefix of every joint and link name.
+    """
+    stroke = leg.length_max_m - leg.length_min_m
+    lower, upper = (0.0, stroke) if dims.stroke_limits else (1.0, -1.0)   # lower > upper: no limit
+    parts: list[str] = []
+    for i in range(leg.n_actuators):
+        parts += [
+            f'  <joint name="{prefix}u{i}_x" type="continuous">', f'    <parent link="{parent_link}"/>',
+            f'    <child link="{prefix}cross{i}"/>',
+            f'    <origin xyz="{_fmt(joints_m[i])}" rpy="{_fmt(matrix_to_rpy(frames[i]))}"/>',
+            '    <axis xyz="1 0 0"/>', '  </joint>',
+            f'  <link name="{prefix}cross{i}">', inertial_xml(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2,) * 2),
+            '  </link>',
+            f'  <joint name="{prefix}u{i}_y" type="continuous">', f'    <parent link="{prefix}cross{i}"/>',
+            f'    <child link="{prefix}cylinder{i}"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>',
+            '    <axis xyz="0 1 0"/>', '  </joint>',
+            f'  <link name="{prefix}cylinder{i}">',
+            inertial_xml(act.cylinder_mass_kg, act.cylinder_com_m, act.cylinder_inertia_kgm2),
+            visual_xml(act.cylinder_com_m, dims.cylinder_radius_m, dims.cylinder_length_m), '  </link>',
+            f'  <joint name="{prefix}p{i}" type="prismatic">', f'    <parent link="{prefix}cylinder{i}"/>',
+            f'    <child link="{prefix}piston{i}"/>', f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>',
+            '    <axis xyz="0 0 1"/>',
+            f'    <limit lower="{lower!r}" upper="{upper!r}" effort="{leg.thrust_limit_n!r}" '
+            f'velocity="{leg.leg_speed_limit_mps!r}"/>', '  </joint>',
+            f'  <link name="{prefix}piston{i}">',
+            inertial_xml(act.piston_mass_kg, -act.piston_com_m, act.piston_inertia_kgm2),
+            visual_xml(-act.piston_com_m, dims.piston_radius_m, dims.piston_length_m), '  </link>',
+        ]
+    return parts
+
+
+def free_joints(pb: bullet_client.BulletClient, body_id: int) -> None:
+    """No damping, no sleeping and no default velocity motors (they would brake every joint)."""
+    n_joints = pb.getNumJoints(body_id)
+    for link in range(-1, n_joints):
+        pb.changeDynamics(body_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                          activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
+    if n_joints:
+        pb.setJointMotorControlArray(body_id, list(range(n_joints)), pybullet.VELOCITY_CONTROL,
+                                     forces=[0.0] * n_joints)
+
+
+@dataclass(frozen=True)
+class ChainGeometry:
+    """One leg's chains as PyBullet stores them, in the frame of the body they start from.
+
+    Attributes:
+        base_joints_m: the chains' root U-joint centres ``(6, 3)`` (m): a_i for the leg's
+            chains, b_i for the robot's chains rising from the platform.
+        frames: chain frames Q_i ``(3, 3)`` (the cross links' frames at zero joint angles).
+        length_offsets_m: joint-to-joint length at prismatic position 0 ``(6,)`` (m).
+        tip_in_com_m: the far end of each chain (the frame origin of the prismatic joint's
+            child link) in that link's centre-of-mass frame ``(6, 3)`` (m), the pivot that
+            ``createConstraint`` takes.
+    """
+
+    base_joints_m: np.ndarray
+    frames: list[np.ndarray]
+    length_offsets_m: np.ndarray
+    tip_in_com_m: np.ndarray
+
+
+def read_back_chains(pb: bullet_client.BulletClient, body_id: int, all_joints: list[int], cross_joints: list[int],
+                     prismatic_joints: list[int], base_position_m: np.ndarray, base_rotation: np.ndarray
+                     ) -> ChainGeometry:
+    """Take chains' geometry as PyBullet stores it (its URDF import rounds it to float).
+
+    Sets every joint of ``all_joints`` to zero, then reads the root joints and Q_i from the
+    cross links' frames, the length offset from the far end (the frame origin of each
+    prismatic joint's child link) and that end in the child's centre-of-mass frame, all in the
+    base's frame (given by its world position ``(3,)`` and rotation ``(3, 3)``). The joint
+    inverse kinematics uses these, so the loops close to about 1e-7 m.
+    """
+    for j in all_joints:
+        pb.resetJointState(body_id, j, 0.0, 0.0)
+    cross = pb.getLinkStates(body_id, cross_joints, computeForwardKinematics=1)
+    piston = pb.getLinkStates(body_id, prismatic_joints, computeForwardKinematics=1)
+    rot_t = np.asarray(base_rotation, dtype=float).T
+    a_m = (np.array([s[4] for s in cross]) - base_position_m) @ rot_t.T
+    frames = [rot_t @ np.array(pb.getMatrixFromQuaternion(s[5])).reshape(3, 3) for s in cross]
+    tips = (np.array([s[4] for s in piston]) - base_position_m) @ rot_t.T
+    tip_in_com = np.empty((len(piston), 3))
+    for i, s in enumerate(piston):
+        rot_com = np.array(pb.getMatrixFromQuaternion(s[1])).reshape(3, 3)
+        tip_in_com[i] = rot_com.T @ (np.array(s[4]) - np.array(s[0]))
+    return ChainGeometry(a_m, frames, np.linalg.norm(tips - a_m, axis=1), tip_in_com)
+
+
+def u_joint_state(chain_frame: np.ndarray, unit: np.ndarray, tip_velocity: np.ndarray, length_m: float
+                  ) -> tuple[float, float, float, float]:
+    """U-joint angles (rad) and rates (rad/s) of a chain along ``unit`` with a tip velocity (m/s).
+
+    Args:
+        chain_frame: the chain frame Q_i ``(3, 3)``, in the frame of ``unit``.
+        unit: actuator direction n ``(3,)``.
+        tip_velocity: velocity of the rod tip relative to the base ``(3,)`` (m/s).
+        length_m: joint-to-joint length (m).
+
+    Returns:
+        (q1, q2, dq1, dq2): angles of ``u_x`` and ``u_y`` and their rates.
+    """
+    d = chain_frame.T @ unit                # = Rx(q1) Ry(q2) e_z = [s2, -s1 c2, c1 c2]
+    q2 = math.asin(max(-1.0, min(1.0, float(d[0]))))
+    q1 = math.atan2(-float(d[1]), float(d[2]))
+    # angular velocity dq1 x1 + dq2 y2 with (w x n) l = the tip velocity normal to n
+    x1 = chain_frame[:, 0]
+    y2 = chain_frame @ np.array([0.0, math.cos(q1), math.sin(q1)])
+    normal_velocity = tip_velocity - (tip_velocity @ unit) * unit
+    cols = np.column_stack([np.cross(x1, unit), np.cross(y2, unit)]) * length_m
+    (dq1, dq2), *_ = np.linalg.lstsq(cols, normal_velocity, rcond=None)
+    return q1, q2, float(dq1), float(dq2)
+
+
+def actuator_friction_n(leg: LegConfig, stribeck_velocity_mps: float, rates_mps: np.ndarray, thrust_n: np.ndarray,
+                        slope_dt: np.ndarray | float) -> np.ndarray:
+    """Actuator friction (N), any shape of ``rates_mps`` and ``thrust_n`` (broadcast with ``slope_dt``).
+
+    F = -(F_preload + mu(v) |f|) tanh(v / v_eps), mu(v) = mu_d + (mu_s - mu_d) exp(-(v / v_s)^2),
+    v_eps = max(friction_velocity_mps, F_c slope_dt) (see :meth:`PyBulletLegPlant.friction_n`).
+
+    Args:
+        leg: friction coefficients, preload and velocity scale.
+        stribeck_velocity_mps: v_s (m/s).
+        rates_mps: actuator velocities (m/s).
+        thrust_n: actuator thrusts (N).
+        slope_dt: sub-step time times the lightest mode's inverse mass (s/kg), per actuator or scalar.
+    """
+    mu = leg.dynamic_friction_coeff + (leg.static_friction_coeff - leg.dynamic_friction_coeff) * np.exp(
+        -((rates_mps / stribeck_velocity_mps) ** 2))
+    coulomb = leg.friction_preload_n + mu * np.abs(thrust_n)
+    v_eps = np.maximum(leg.friction_velocity_mps, coulomb * slope_dt)
+    return -coulomb * np.tanh(rates_mps / v_eps)
+
+
+def matrix_to_quaternion(rot: np.ndarray) -> list[float]:
     """Quaternion [x, y, z, w] (PyBullet's order) of a rotation matrix ``(3, 3)``."""
     tr = rot[0, 0] + rot[1, 1] + rot[2, 2]
     if tr > 0.0:
@@ -665,7 +773,8 @@ def _matrix_to_quaternion(rot: np.ndarray) -> list[float]:
     return [float(v) for v in q]
 
 
-def _write(path: str, text: str) -> None:
+def write_text(path: str, text: str) -> None:
+    """Write a UTF-8 text file."""
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
 
@@ -674,17 +783,19 @@ def _fmt(values: np.ndarray) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
-def _inertial(mass_kg: float, com_z_m: float, inertia: tuple[float, float]) -> str:
+def inertial_xml(mass_kg: float, com_z_m: float, inertia: tuple[float, float]) -> str:
     """URDF inertial element: centre of mass on the link's z axis, (transverse, axial) inertia."""
     it, ia = inertia
     return (f'    <inertial><origin xyz="0 0 {com_z_m!r}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
             f'<inertia ixx="{it!r}" ixy="0" ixz="0" iyy="{it!r}" iyz="0" izz="{ia!r}"/></inertial>')
 
 
-def _visual(centre_z_m: float, radius_m: float, length_m: float) -> str:
+def visual_xml(centre_z_m: float, radius_m: float, length_m: float) -> str:
     """URDF visual element: a cylinder along the link's z axis (for rendering only)."""
     return (f'    <visual><origin xyz="0 0 {centre_z_m!r}"/><geometry><cylinder radius="{radius_m!r}" '
             f'length="{length_m!r}"/></geometry></visual>')
 
 
-__all__ = ["ActuatorBody", "LegMechanism", "PyBulletLegConfig", "PyBulletLegPlant"]
+__all__ = ["ActuatorBody", "ActuatorDimensions", "ChainGeometry", "LegMechanism", "PyBulletLegConfig",
+           "PyBulletLegPlant", "actuator_friction_n", "chain_frames", "chain_urdf", "free_joints",
+           "matrix_to_quaternion", "read_back_chains", "solid_cylinder", "u_joint_state", "write_text"]

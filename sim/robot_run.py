@@ -102,6 +102,7 @@ class RobotRun:
         """One control period: read, plan, control, apply, advance."""
         t = self.t_s
         sensors = self.world.read()
+        self.host.contacts = np.asarray(self.world.foot_contacts()[0])
         refs = self.host.references(t)
         cmds = self.legs.update(t, refs, sensors)
         thrusts = np.array([c.thrust_n for c in cmds])

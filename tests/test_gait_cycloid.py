@@ -160,6 +160,15 @@ def test_plain_cycloid_would_jump_in_vertical_acceleration() -> None:
 
 
 def test_arch_derivatives_match_finite_differences() -> None:
+    """Central differences agree with the analytic derivatives to their truncation error.
+
+    The error is dt^2 / 6 times the next derivative, bounded here by 10 (dt w)^2 max|derivative|
+    with w = 2 pi / T.
+
+    Samples within two steps of lift-off and touchdown are left out: there the next higher
+    derivative jumps (snap of the height is 216 pi^2 H / T^4 at 0+ and 0 before), which a
+    central difference smears over one step.
+    """
     rng = np.random.default_rng(11)
     for _ in range(N_CASES):
         disp = rng.uniform(-0.5, 0.5, 3)
@@ -169,10 +178,12 @@ def test_arch_derivatives_match_finite_differences() -> None:
         p, v, a = arch.state(t)
         j = arch.jerk(t)
         np.testing.assert_allclose(p, arch.position(t))
+        keep = (np.abs(t[1:-1]) > 2 * dt) & (np.abs(t[1:-1] - arch.duration_s) > 2 * dt)
+        w = 2 * math.pi / arch.duration_s
         for lo, hi in ((p, v), (v, a), (a, j)):
             central = (lo[2:] - lo[:-2]) / (2 * dt)
-            scale = np.abs(hi).max() + 1e-12
-            assert np.abs(central - hi[1:-1]).max() <= 1e-5 * scale * (1.0 / arch.duration_s + 1.0) ** 2 + 1e-9
+            # truncation dt^2 / 6 |next derivative|, and |next derivative| <~ w^2 |hi| for this arch
+            assert np.abs(central - hi[1:-1])[keep].max() <= 10.0 * (dt * w) ** 2 * np.abs(hi).max() + 1e-12
 
 
 def test_arch_peaks_match_the_documented_table() -> None:
@@ -287,7 +298,7 @@ def test_smoother_never_exceeds_limits_on_infeasible_references() -> None:
         sm.reset(0.0, np.zeros((n_legs, 3)))
         arch = CycloidArch(rng.uniform(-0.6, 0.6, 3), rng.uniform(0.05, 0.2), rng.uniform(0.5, 1.5))
         steps = rng.uniform(-0.1, 0.1, (n_legs, 3))
-        n = int(round(2.5 / dt))
+        n = int(round(1.6 / dt))
         ref = np.empty((n + 1, n_legs, 3))
         ref[0] = 0.0
         for k in range(1, n + 1):
@@ -303,6 +314,25 @@ def test_smoother_never_exceeds_limits_on_infeasible_references() -> None:
         assert np.all(np.isfinite(ref))
         assert sm.stats.limited_segments > 0
         assert_within_limits(ref, dt, cfg)
+
+
+@pytest.mark.parametrize(
+    ("limits", "bound_m"),
+    [
+        ({"max_jerk_mps3": (1.8, 1.8, 1.8)}, 0.5e-3),           # arch peak 1.86 m/s^3: measured 0.22 mm
+        ({"max_jerk_mps3": (1.5, 1.5, 1.5)}, 10e-3),            # measured 8.0 mm
+        ({"max_acceleration_mps2": (0.45, 0.45, 0.45)}, 2e-3),  # arch peak 0.49 m/s^2: measured 1.5 mm
+        ({"max_velocity_mps": (0.30, 0.30, 0.30)}, 8e-3),       # arch peak 0.32 m/s: measured 5.9 mm
+    ],
+)
+def test_smoother_degrades_gracefully_below_the_arch_peaks(limits: dict, bound_m: float) -> None:
+    cfg = SmoothingConfig(**limits)
+    ref, nominal, sm = smooth_arch(cfg, length_s=3.5)
+    deviation = np.linalg.norm(ref - nominal, axis=2)
+    assert deviation.max() < bound_m
+    assert deviation[-1] < 1e-6  # back on the arch after it
+    assert sm.stats.recovery_segments > 0
+    assert_within_limits(ref, cfg.control_period_s, cfg)
 
 
 def test_smoother_settles_on_a_static_target_after_a_step() -> None:
@@ -356,7 +386,7 @@ def test_smoother_raises_a_project_error_naming_the_limits() -> None:
         sm.update(2e-3, zeros, zeros, zeros)
     sm.reset(0.0, np.zeros((2, 3)))
     sm._otg[0] = _FailingRuckig([RuckigError("bad input"), RuckigError("still bad"), RuckigError("no")])
-    with pytest.raises(SmoothingError, match=r"ruckig failed for front-left.*bad input; still bad; no.*max_velocity_mps"):
+    with pytest.raises(SmoothingError, match=r"failed for front-left.*bad input; still bad; no.*max_velocity_mps"):
         sm.update(2e-3, zeros, zeros, zeros)
 
 

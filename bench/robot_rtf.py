@@ -1,0 +1,220 @@
+"""Benchmark: real-time factor of the whole PyBullet robot (sim/pybullet_robot.py).
+
+The robot stands on flat ground, wheels locked, for N simulated seconds at 0.5 ms control
+periods (one physics step each by default) under the trivial force law of the tests:
+static thrusts plus a little actuator damping and stiffness (``sim.pybullet_robot.LengthHold``,
+K = 2e4 N/m, D = 1e3 N s/m), every tick: read() -> force law -> apply() -> advance(). Some
+stiffness is needed: pushing actuators under constant thrust have a negative geometric
+stiffness (-f / l each), so with K = 0 and no actuator friction the standing robot drifts off
+within seconds (1 m in 5 s). It reports the real-time factor (on wall time, and on this
+process's CPU time, which other load on a shared machine does not inflate), the cost per tick
+of the physics (advance) and of the sensing (read), the closure drift, the body drift, the
+statics and the peak resident memory.
+
+    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--substeps 1] [--json]
+
+A controller can replace the force law: :func:`run` takes ``per_tick``, a callable
+``(t_s, sensors, robot) -> thrusts (n_legs, 6)`` called once per control period (the hook for
+the six leg MPCs); its cost is reported as ``control_us``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from legs.interfaces import LegSensors
+from robot.config import RobotConfig
+from sim.pybullet_robot import LengthHold, PyBulletRobot, PyBulletRobotConfig
+
+PerTick = Callable[[float, list[LegSensors], PyBulletRobot], np.ndarray]
+"""Controller hook: (plant time (s), readings, the plant) -> thrusts ``(n_legs, 6)`` (N)."""
+
+
+def run(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, seconds: float,
+        per_tick: PerTick | None = None, stiffness_npm: float = 2e4, damping_nspm: float = 1e3) -> dict[str, Any]:
+    """Stand the robot for ``seconds`` and time every phase of every tick.
+
+    Args:
+        robot_config: the robot (payload included).
+        sim_config: the simulation options.
+        seconds: simulated time (s).
+        per_tick: controller hook; the default force law (LengthHold) when None.
+        stiffness_npm: actuator length stiffness of the default force law (N/m).
+        damping_nspm: actuator damping of the default force law (N s/m).
+
+    Returns:
+        A flat dict of the figures (SI units in the key names).
+    """
+    t0 = time.perf_counter()
+    robot = PyBulletRobot(robot_config, sim_config)
+    build_s = time.perf_counter() - t0
+    try:
+        sensors = robot.read()
+        law = LengthHold(robot.static_thrusts_n(), np.array([s.lengths_m for s in sensors]),
+                         stiffness_npm=stiffness_npm, damping_nspm=damping_nspm)
+        pose0, _ = robot.body_state()
+        ticks = max(1, int(round(seconds / robot.sample_time_s)))
+        t_read = np.empty(ticks)
+        t_control = np.empty(ticks)
+        t_physics = np.empty(ticks)
+        closure = 0.0
+        drift = np.zeros(6)
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        for k in range(ticks):
+            a = time.perf_counter()
+            sensors = robot.read()
+            b = time.perf_counter()
+            thrusts = law.update(sensors) if per_tick is None else per_tick(robot.t_s, sensors, robot)
+            robot.apply(thrusts)
+            c = time.perf_counter()
+            robot.advance()
+            d = time.perf_counter()
+            t_read[k], t_control[k], t_physics[k] = b - a, c - b, d - c
+            if k % 200 == 0 or k == ticks - 1:          # diagnostics outside the timed phases
+                closure = max(closure, robot.closure_error_m())
+                pose, _ = robot.body_state()
+                drift = np.maximum(drift, np.abs(pose - pose0))
+        wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+        balance = robot.weight_carried_n()
+        _, normals = robot.foot_contacts()
+        cfg = robot.config
+        return {
+            "simulated_s": ticks * robot.sample_time_s,
+            "wall_s": wall_s,
+            "real_time_factor": ticks * robot.sample_time_s / wall_s,
+            "cpu_s": cpu_s,
+            "real_time_factor_cpu": ticks * robot.sample_time_s / cpu_s,
+            "ticks": ticks,
+            "physics_step_s": robot.sample_time_s / cfg.substeps,
+            "substeps": cfg.substeps,
+            "solver_iterations": cfg.solver_iterations,
+            "friction": cfg.friction,
+            "payload_kg": robot_config.payload_kg,
+            "stiffness_npm": stiffness_npm if per_tick is None else None,
+            "damping_nspm": damping_nspm if per_tick is None else None,
+            "total_mass_kg": robot.masses_kg()["total"],
+            "build_s": build_s,
+            "physics_us_median": float(np.median(t_physics) * 1e6),
+            "physics_us_p99": float(np.percentile(t_physics, 99) * 1e6),
+            "read_us_median": float(np.median(t_read) * 1e6),
+            "read_us_p99": float(np.percentile(t_read, 99) * 1e6),
+            "control_us_median": float(np.median(t_control) * 1e6),
+            "tick_us_mean": float(wall_s / ticks * 1e6),
+            "closure_error_max_m": closure,
+            "body_drift_max_m": float(drift[:3].max()),
+            "body_drift_max_rad": float(drift[3:].max()),
+            "actuator_vertical_n": balance.actuator_vertical_n,
+            "carried_weight_n": balance.carried_weight_n,
+            "actuator_hang_n": balance.actuator_hang_n,
+            "statics_residual_n": balance.residual_n,
+            "contact_normal_n": float(normals.sum()),
+            "total_weight_n": balance.total_weight_n,
+            "peak_rss_mb": _peak_rss_mb(),
+        }
+    finally:
+        robot.close()
+
+
+def six_mpc_per_tick(robot_config: RobotConfig) -> PerTick:
+    """The robot's own controllers as the hook: host references and six leg MPCs (one each)."""
+    from robot.controller import RobotLegControllers
+    from robot.frames import foot_world_from_leg
+    from robot.host import HostController
+
+    state: dict[str, Any] = {}
+
+    def per_tick(t_s: float, sensors: list[LegSensors], robot: PyBulletRobot) -> np.ndarray:
+        if not state:
+            body, _ = robot.body_state()
+            feet = np.array([foot_world_from_leg(robot_config, i, body, s.true_pose) for i, s in enumerate(sensors)])
+            host = HostController(robot_config)
+            host.reset(t_s, body, feet)
+            legs = RobotLegControllers(robot_config)
+            legs.reset(t_s, sensors, robot.static_thrusts_n())
+            state.update(host=host, legs=legs)
+        refs = state["host"].references(t_s)
+        return np.array([c.thrust_n for c in state["legs"].update(t_s, refs, sensors)])
+
+    return per_tick
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size of this process (MB); ru_maxrss is in kB on Linux, bytes on macOS."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0 * 1024.0) if sys.platform == "darwin" else rss / 1024.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print a table (or JSON)."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated time (s, default 5)")
+    ap.add_argument("--payload-kg", type=float, default=0.0, help="payload on the body (kg, 0 to 400; default 0)")
+    ap.add_argument("--substeps", type=int, default=PyBulletRobotConfig.substeps,
+                    help="physics steps per 0.5 ms control period (default 2)")
+    ap.add_argument("--iterations", type=int, default=PyBulletRobotConfig.solver_iterations,
+                    help="constraint solver iterations per physics step (default 50)")
+    ap.add_argument("--no-friction", action="store_true", help="switch actuator friction off")
+    ap.add_argument("--stiffness", type=float, default=2e4, help="force law's length stiffness K (N/m, default 2e4)")
+    ap.add_argument("--damping", type=float, default=1e3, help="force law's damping D (N s/m, default 1e3)")
+    ap.add_argument("--no-mpc", action="store_true", help="skip the run with the six leg MPCs")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = ap.parse_args(argv)
+    if not args.seconds > 0.0:
+        ap.error(f"--seconds must be > 0, got {args.seconds}")
+    robot_config = RobotConfig(payload_kg=args.payload_kg)
+    sim_config = PyBulletRobotConfig(substeps=args.substeps, solver_iterations=args.iterations,
+                                     friction=not args.no_friction)
+    out = run(robot_config, sim_config, args.seconds, stiffness_npm=args.stiffness, damping_nspm=args.damping)
+    mpc = None
+    if not args.no_mpc:
+        mpc = run(robot_config, sim_config, args.seconds, per_tick=six_mpc_per_tick(robot_config))
+        out["mpc"] = mpc
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    rows = [
+        ("simulated / wall time", f"{out['simulated_s']:.2f} s / {out['wall_s']:.2f} s"),
+        ("real-time factor (wall; CPU time of this process)",
+         f"{out['real_time_factor']:.3f}; {out['real_time_factor_cpu']:.3f}"),
+        ("physics step, substeps, solver iterations",
+         f"{out['physics_step_s'] * 1e3:.2f} ms, {out['substeps']}, {out['solver_iterations']}"),
+        ("robot mass (payload)", f"{out['total_mass_kg']:.1f} kg ({out['payload_kg']:.0f} kg)"),
+        ("physics per tick (advance), median / p99",
+         f"{out['physics_us_median']:.0f} / {out['physics_us_p99']:.0f} us"),
+        ("sensing per tick (read), median / p99", f"{out['read_us_median']:.0f} / {out['read_us_p99']:.0f} us"),
+        ("force law per tick, median", f"{out['control_us_median']:.0f} us"),
+        ("whole tick, mean", f"{out['tick_us_mean']:.0f} us"),
+        ("closure error, max", f"{out['closure_error_max_m']:.2e} m"),
+        ("body drift, max", f"{out['body_drift_max_m']:.2e} m, {out['body_drift_max_rad']:.2e} rad"),
+        ("statics: thrust up / body+payload / hang",
+         f"{out['actuator_vertical_n']:.1f} / {out['carried_weight_n']:.1f} / {out['actuator_hang_n']:.1f} N"),
+        ("ground normal / robot weight", f"{out['contact_normal_n']:.1f} / {out['total_weight_n']:.1f} N"),
+        ("build time", f"{out['build_s']:.2f} s"),
+        ("peak RSS", f"{out['peak_rss_mb']:.0f} MB"),
+    ]
+    if mpc is not None:
+        rows += [
+            ("six leg MPCs: real-time factor (wall; CPU)",
+             f"{mpc['real_time_factor']:.3f}; {mpc['real_time_factor_cpu']:.3f}   [target >= 1.0]"),
+            ("six leg MPCs: physics / sensing / host + 6 MPCs per tick, median",
+             f"{mpc['physics_us_median']:.0f} / {mpc['read_us_median']:.0f} / {mpc['control_us_median']:.0f} us"),
+            ("six leg MPCs: one MPC step (control / 6)", f"{mpc['control_us_median'] / 6:.0f} us"),
+            ("six leg MPCs: body drift, max", f"{mpc['body_drift_max_m']:.2e} m, {mpc['body_drift_max_rad']:.2e} rad"),
+            ("six leg MPCs: peak RSS", f"{mpc['peak_rss_mb']:.0f} MB"),
+        ]
+    width = max(len(name) for name, _ in rows)
+    for name, value in rows:
+        print(f"{name:<{width}}  {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,419 @@
+"""Sub-commands of ``naza`` for the comms layer: ``status``, ``monitor`` and ``node``.
+
+Register them in ``naza/cli.py``::
+
+    from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
+    add_status_parser(sub); add_monitor_parser(sub); add_node_parser(sub)
+
+Each parser sets ``func`` to a typed ``main_x(args) -> int``. Shared argument helpers:
+:func:`add_session_args` and :func:`session_config_from_args`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+import json
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from comms.keys import DEFAULT_ROBOT, Keys
+from comms.session import DEFAULT_CONNECT, MODES, SessionConfig
+from comms.udp import DEFAULT_MONITOR_HOST, DEFAULT_MONITOR_PORT
+
+_FMT = argparse.ArgumentDefaultsHelpFormatter
+
+
+# --------------------------------------------------------------------------------------
+# shared helpers
+def add_session_args(p: argparse.ArgumentParser) -> None:
+    """Add ``--robot``, ``--connect``, ``--listen``, ``--mode`` and ``--lease-ms``."""
+    g = p.add_argument_group("zenoh session")
+    g.add_argument("--robot", default=DEFAULT_ROBOT, help="robot name: keys live under naza/<robot>/")
+    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
+                   help=f"endpoint to connect to, repeatable (default {DEFAULT_CONNECT})")
+    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
+                   help="endpoint to listen on, repeatable (default: tcp/127.0.0.1:0, loopback only)")
+    g.add_argument("--mode", choices=MODES, default="peer", help="zenoh session mode")
+    g.add_argument("--lease-ms", type=int, default=None,
+                   help="transport lease (ms): how fast a hung (not killed) peer is dropped; default zenoh's 10 s")
+
+
+def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
+    """The :class:`SessionConfig` of :func:`add_session_args`'s arguments (connect default: the host)."""
+    connect = tuple(args.connect) if args.connect else (DEFAULT_CONNECT,)
+    listen = tuple(args.listen) if args.listen else None
+    return SessionConfig(mode=args.mode, listen=listen, connect=connect, robot=args.robot, lease_ms=args.lease_ms)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGTERM and SIGINT while inside the block (the previous handlers are restored).
+
+    Handlers are installed only in the main thread; elsewhere the event is never set by signals.
+    """
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    for sig in previous:
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+_Main = Callable[[argparse.Namespace], int]
+
+
+def _reports_link_errors(name: str) -> Callable[[_Main], _Main]:
+    """Decorator: a session that cannot open, or a port in use, gives exit code 2 and one line on stderr."""
+
+    def wrap(main: _Main) -> _Main:
+        @functools.wraps(main)
+        def run(args: argparse.Namespace) -> int:
+            try:
+                return main(args)
+            except OSError as exc:  # SessionError is a ConnectionError, hence an OSError
+                print(f"naza {name}: error: {exc}", file=sys.stderr)
+                return 2
+
+        return run
+
+    return wrap
+
+
+def _print_line(obj: Any) -> None:
+    print(json.dumps(obj, separators=(",", ":"), allow_nan=False), flush=True)
+
+
+def _fmt(v: Any, spec: str = ".4g") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return format(v, spec)
+    return str(v)
+
+
+# --------------------------------------------------------------------------------------
+# naza status
+def add_status_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza status``."""
+    p = sub.add_parser(
+        "status", formatter_class=_FMT,
+        help="live robot status from Zenoh (table, --json lines, --hz rates)",
+        description="Subscribe to naza/<robot>/body/state, gait/phase, leg/*/status and node/*/health and show "
+        "them: a live table by default, one JSON line per message with --json, message rates per topic with "
+        "--hz (like ros2 topic hz). Units: SI (m, rad, s, N); solve times in microseconds. Exit code 1 when "
+        "--duration is given and nothing arrived.",
+    )
+    add_session_args(p)
+    p.add_argument("--json", action="store_true", help="one JSON line per message (with --hz: per rate report)")
+    p.add_argument("--hz", action="store_true", help="print message rates per topic every --interval seconds")
+    p.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
+    p.add_argument("--interval", type=_positive_float, default=1.0, help="table / rate refresh period (s, wall)")
+    p.set_defaults(func=main_status)
+
+
+def format_status(keys: Keys, latest: dict[str, tuple[str, dict[str, Any]]], alive: set[str],
+                  rejected: int) -> str:
+    """Text table of the latest status messages."""
+    lines = [f"robot {keys.robot} ({keys.root})"]
+    body = latest.get(keys.body_state)
+    if body:
+        m = body[1]
+        pose = " ".join(f"{v:+.4f}" for v in m["pose"])
+        lines.append(f"body  t={m['t_s']:.3f} s  mode={m['mode']}  pose [m m m rad rad rad] {pose}")
+    gait = latest.get(keys.gait_phase)
+    swing: list[bool] = []
+    if gait:
+        m = gait[1]
+        swing = m["in_swing"]
+        lines.append(f"gait  t={m['t_s']:.3f} s  {m['gait']}  phase {m['phase']:.3f}")
+    legs = sorted((m["leg"], m) for kind, m in latest.values() if kind == "leg_status")
+    if legs:
+        lines.append(f"{'leg':>4} {'swing':>5} {'t (s)':>9} {'err (mm)':>9} {'solve (us)':>10} "
+                     f"{'misses':>7} {'qp fail':>7}  status")
+        for i, m in legs:
+            sw = ("yes" if swing[i] else "no") if i < len(swing) else "-"
+            err = None if m["tracking_error_m"] is None else m["tracking_error_m"] * 1e3
+            lines.append(f"{i:>4} {sw:>5} {m['t_s']:>9.3f} {_fmt(err, '.3f'):>9} {m['solve_us']:>10.0f} "
+                         f"{m['deadline_misses']:>7} {m['qp_failures']:>7}  {m['mpc_status']}")
+    health = sorted((m["node"], m) for kind, m in latest.values() if kind == "node_health")
+    for name, m in health:
+        lines.append(f"node {name}: {m['state']} {m['detail']}".rstrip())
+    lines.append(f"alive: {', '.join(sorted(alive)) or '-'}   rejected payloads: {rejected}")
+    if len(lines) == 2 and not body:
+        lines.insert(1, "no status received yet")
+    return "\n".join(lines)
+
+
+@_reports_link_errors("status")
+def main_status(args: argparse.Namespace) -> int:
+    """Run ``naza status``; returns the exit code."""
+    from comms.session import open_session
+    from comms.status import StatusSubscriber
+
+    conf = session_config_from_args(args)
+    keys = conf.keys
+    lines: queue.SimpleQueue[tuple[str, str, dict[str, Any]]] = queue.SimpleQueue()
+    echo = args.json and not args.hz
+    on_message: Callable[[str, str, dict[str, Any]], None] | None = (
+        (lambda key, kind, msg: lines.put((key, kind, msg))) if echo else None
+    )
+    end = math.inf if args.duration is None else time.monotonic() + args.duration
+    tty = sys.stdout.isatty()
+    with _stop_on_signals() as stop, open_session(conf) as session:
+        sub = StatusSubscriber(session, keys, on_message=on_message)
+
+        def report() -> None:
+            if echo:
+                while not lines.empty():
+                    key, kind, msg = lines.get_nowait()
+                    _print_line({"key": key, "kind": kind, "msg": msg})
+            elif args.hz and args.json:
+                _print_line({"rates": {k: s.as_dict() for k, s in sub.meter.stats().items()}})
+            elif args.hz:
+                print(sub.meter.format() + "\n", flush=True)
+            else:
+                table = format_status(keys, sub.latest(), sub.liveliness.alive, sub.rejects.total)
+                print(("\x1b[2J\x1b[H" if tty else "") + table + ("" if tty else "\n"), flush=True)
+
+        try:
+            next_report = time.monotonic() + args.interval
+            while not stop.is_set() and time.monotonic() < end:
+                if echo:
+                    try:
+                        key, kind, msg = lines.get(timeout=max(0.0, min(0.1, end - time.monotonic())))
+                    except queue.Empty:
+                        continue
+                    _print_line({"key": key, "kind": kind, "msg": msg})
+                    continue
+                stop.wait(max(0.0, min(next_report, end) - time.monotonic()))
+                if time.monotonic() >= next_report:
+                    next_report += args.interval
+                    report()
+            report()
+            received = sub.received
+        finally:
+            sub.close()
+    if args.duration is not None and received == 0:
+        print(f"naza status: no status received on {keys.root}/... within {args.duration} s "
+              f"(connect {', '.join(conf.connect)})", file=sys.stderr)
+        return 1
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# naza monitor
+def add_monitor_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza monitor``."""
+    p = sub.add_parser(
+        "monitor", formatter_class=_FMT,
+        help="receive the UDP status datagrams (lost / out-of-order / duplicate counts)",
+        description="Bind a UDP port and receive the JSON status datagrams of UdpStatusSender; count, per "
+        "sender, lost, out-of-order and duplicate datagrams by sequence number. Prints a summary every "
+        "--interval seconds, or one JSON line per datagram with --json; always a final summary. Exit code 1 "
+        "when --duration is given and nothing arrived.",
+    )
+    p.add_argument("--port", type=int, default=DEFAULT_MONITOR_PORT, help="UDP port to bind")
+    p.add_argument("--host", default=DEFAULT_MONITOR_HOST, help="address to bind (0.0.0.0: every interface)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
+    p.add_argument("--interval", type=_positive_float, default=1.0, help="summary period (s, wall)")
+    p.add_argument("--json", action="store_true", help="one JSON line per datagram, then a summary line")
+    p.set_defaults(func=main_monitor)
+
+
+def _format_monitor(summary: dict[str, Any]) -> str:
+    lines = [f"udp monitor on port {summary['port']}"]
+    for sender, s in summary["senders"].items():
+        rate = "-" if s["rate_hz"] is None else f"{s['rate_hz']:.1f} Hz"
+        lines.append(f"  {sender}: received {s['received']}  lost {s['lost']}  out-of-order {s['out_of_order']}  "
+                     f"duplicates {s['duplicates']}  restarts {s['restarts']}  rate {rate}")
+    if not summary["senders"]:
+        lines.append("  no datagrams yet")
+    if summary["rejected"]:
+        lines.append(f"  rejected: {summary['rejected']}")
+    return "\n".join(lines)
+
+
+@_reports_link_errors("monitor")
+def main_monitor(args: argparse.Namespace) -> int:
+    """Run ``naza monitor``; returns the exit code."""
+    from comms.udp import UdpMonitor, datagram_json
+
+    if not 0 <= args.port <= 65535:
+        raise ValueError(f"--port must be in 0..65535, got {args.port}")
+    end = math.inf if args.duration is None else time.monotonic() + args.duration
+    total = 0
+    with _stop_on_signals() as stop, UdpMonitor(args.port, args.host) as mon:
+        next_report = time.monotonic() + args.interval
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= end:
+                break
+            dg = mon.receive(min(0.1, end - now, max(0.001, next_report - now)))
+            if dg is not None:
+                total += 1
+                if args.json:
+                    print(datagram_json(dg), flush=True)
+            if not args.json and time.monotonic() >= next_report:
+                next_report += args.interval
+                print(_format_monitor(mon.summary()), flush=True)
+        summary = mon.summary()
+    if args.json:
+        _print_line({"summary": summary})
+    else:
+        print(_format_monitor(summary), flush=True)
+    if args.duration is not None and total == 0:
+        print(f"naza monitor: no datagram on udp port {summary['port']} within {args.duration} s", file=sys.stderr)
+        return 1
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# naza node
+def add_node_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza node`` (``leg``, ``list``, ``info``)."""
+    p = sub.add_parser(
+        "node", formatter_class=_FMT, help="run a leg node, list live nodes, query a node's info",
+        description="Comms nodes of the host/slave-CPU framework. 'naza node leg I' runs leg I's controller "
+        "in lockstep with a plant node (same as python -m comms.node leg I).",
+    )
+    add_node_subcommands(p)
+
+
+def add_node_subcommands(p: argparse.ArgumentParser) -> None:
+    """The ``leg``, ``list`` and ``info`` sub-commands (shared by ``naza node`` and ``python -m comms.node``)."""
+    from sim.leg_track import AXES, CONTROLLERS
+
+    nsub = p.add_subparsers(dest="node_command", required=True, metavar="NODE_COMMAND")
+    leg = nsub.add_parser(
+        "leg", formatter_class=_FMT, help="run one leg node until SIGTERM/SIGINT or --duration",
+        description="Subscribe to naza/<robot>/leg/<I>/sensors, run the leg controller (default leg of "
+        "legs.config.LegConfig) on each reading and publish the thrusts (N) on .../leg/<I>/cmd with the same "
+        "tick. References: --reference sine (neutral pose plus a sine, deterministic) or --reference topic "
+        "(sample and hold of .../leg/<I>/ref, neutral pose until the first).",
+    )
+    leg.add_argument("index", type=int, help="leg index")
+    add_session_args(leg)
+    leg.add_argument("--name", default=None, help="node name (default leg<I>)")
+    leg.add_argument("--controller", choices=CONTROLLERS, default="mpc", help="velocity loop")
+    leg.add_argument("--reference", choices=("sine", "topic"), default="sine", help="where references come from")
+    leg.add_argument("--axis", choices=AXES, default="z", help="axis of the sine reference")
+    leg.add_argument("--amp", type=float, default=0.0, help="sine amplitude (m for x/y/z, rad for angles); 0 holds")
+    leg.add_argument("--freq", type=_positive_float, default=1.0, help="sine frequency (Hz)")
+    leg.add_argument("--phase-per-leg", type=float, default=0.0, help="sine phase offset per leg index (rad)")
+    leg.add_argument("--status-hz", type=_positive_float, default=100.0, help="leg status rate (Hz of plant time)")
+    leg.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
+    leg.add_argument("--json", action="store_true", help="print the node's counters as one JSON line at exit")
+    leg.set_defaults(func=main_node_leg)
+
+    lst = nsub.add_parser("list", formatter_class=_FMT, help="names of the live nodes (liveliness tokens)")
+    add_session_args(lst)
+    lst.add_argument("--timeout", type=_positive_float, default=1.0, help="how long to collect replies (s)")
+    lst.add_argument("--json", action="store_true", help="print a JSON list")
+    lst.set_defaults(func=main_node_list)
+
+    info = nsub.add_parser("info", formatter_class=_FMT, help="a node's version and parameters (its queryable)")
+    info.add_argument("name", help="node name, e.g. leg0 or plant")
+    add_session_args(info)
+    info.add_argument("--timeout", type=_positive_float, default=1.0, help="how long to wait for the reply (s)")
+    info.set_defaults(func=main_node_info)
+
+
+def main_node(args: argparse.Namespace) -> int:
+    """Dispatch ``naza node <command>``; returns the exit code."""
+    return int(args.func(args))
+
+
+@_reports_link_errors("node leg")
+def main_node_leg(args: argparse.Namespace) -> int:
+    """Run ``naza node leg I``; returns the exit code."""
+    from comms.lockstep import LegNode
+    from comms.node import SineReference
+    from comms.session import open_session
+    from legs.config import LegConfig
+    from legs.controller import ControllerConfig, LegController
+    from legs.interfaces import LegReference
+
+    conf = session_config_from_args(args)
+    leg_cfg = LegConfig()
+    controller = LegController(leg_cfg, ControllerConfig(velocity_loop=args.controller), f"leg {args.index}")
+    neutral = leg_cfg.neutral_pose()
+    params: dict[str, Any] = {"reference_kind": args.reference}
+    if args.reference == "sine":
+        ref_fn = SineReference(tuple(float(v) for v in neutral), args.axis, args.amp, args.freq, args.phase_per_leg)
+        params.update(axis=args.axis, amp=args.amp, freq_hz=args.freq, phase_per_leg_rad=args.phase_per_leg)
+        initial = None
+    else:
+        ref_fn = None
+        initial = LegReference(neutral.copy())
+    with _stop_on_signals() as stop, open_session(conf) as session:
+        node = LegNode(session, args.index, controller, conf.keys, reference_fn=ref_fn, initial_reference=initial,
+                       name=args.name, status_rate_hz=args.status_hz, parameters=params)
+        try:
+            print(f"{node.name}: ready on {conf.keys.leg_sensors(args.index)} -> {conf.keys.leg_cmd(args.index)}",
+                  file=sys.stderr, flush=True)
+            stop.wait(args.duration)
+            counters = {"node": node.name, "commands": node.commands, "last_tick": node.last_tick,
+                        "errors": node.errors, "stale": node.stale, "skipped": node.skipped,
+                        "deadline_misses": node.deadline_misses, "rejected": node.rejects.by_problem()}
+        finally:
+            node.close()
+    if args.json:
+        _print_line(counters)
+    return 0
+
+
+@_reports_link_errors("node list")
+def main_node_list(args: argparse.Namespace) -> int:
+    """Run ``naza node list``; returns the exit code."""
+    from comms.presence import alive_nodes
+    from comms.session import open_session
+
+    conf = session_config_from_args(args)
+    with open_session(conf) as session:
+        names = alive_nodes(session, conf.keys, args.timeout)
+    if args.json:
+        _print_line(names)
+    else:
+        print("\n".join(names) if names else f"no live node under {conf.keys.root}", flush=True)
+    return 0
+
+
+@_reports_link_errors("node info")
+def main_node_info(args: argparse.Namespace) -> int:
+    """Run ``naza node info NAME``; returns the exit code (1 when the node does not answer)."""
+    from comms.presence import query_info
+    from comms.session import open_session
+
+    conf = session_config_from_args(args)
+    with open_session(conf) as session:
+        try:
+            info = query_info(session, conf.keys, args.name, args.timeout)
+        except TimeoutError as exc:
+            print(f"naza node info: {exc}", file=sys.stderr)
+            return 1
+    print(json.dumps(info, indent=2), flush=True)
+    return 0

@@ -1,0 +1,886 @@
+"""The deterministic plant/leg barrier: one plant node, one leg node per leg, in lockstep.
+
+The robot's slave CPUs each run one leg controller; the simulation plays the robot. Per tick k
+the :class:`PlantNode`
+
+1. reads every leg's encoders (``plant.read()``) and publishes them with the tick number on
+   ``naza/<robot>/leg/<i>/sensors``;
+2. waits, up to ``deadline_s`` of wall time, for every leg's command *for tick k* on
+   ``naza/<robot>/leg/<i>/cmd`` (resending the readings every ``resend_s`` to the legs that
+   have not answered: a leg node answers a repeated tick with the command it already sent);
+3. applies the commands (a missing one: the leg's last safe thrust is held and the miss is
+   counted; ``max_consecutive_misses`` in a row triggers the safe stop) and advances the
+   plant by one sample.
+
+A :class:`LegNode` answers each sensors message with the command its controller computes
+from it (same tick number). Because the plant applies a command only for the tick it was
+computed for, and JSON round-trips floats exactly, a distributed run steps through the same
+states as :func:`run_in_process`, which runs the same arithmetic in one loop.
+
+A leg node whose liveliness token disappears (its process died, its session closed) stops
+the plant at once through the safe-stop callback. Nothing here sleeps: waits are on
+conditions with deadlines.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import zenoh
+
+from comms.keys import Keys, validate_leg_index, validate_name
+from comms.presence import LivelinessWatch, NodePresence
+from comms.rate import RateLimiter
+from comms.schema import RejectCounter, encode
+from comms.session import decoding_callback
+from legs.interfaces import LegPlant, LegReference, LegSensors
+
+log = logging.getLogger(__name__)
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+ReferenceFn = Callable[[float, int], LegReference]
+"""``reference_fn(t_s, leg_index) -> LegReference``: the desired motion of a leg at plant time t_s."""
+
+
+class LockstepError(RuntimeError):
+    """The lockstep cannot go on (legs missing at start, stepping after a safe stop, ...)."""
+
+
+# ------------------------------------------------------------------------------------
+# contracts
+@runtime_checkable
+class RobotPlant(Protocol):
+    """A robot with ``n_legs`` legs, stepped one sample at a time (numpy legs, PyBullet, hardware)."""
+
+    n_legs: int
+    """Number of legs."""
+    sample_time_s: float
+    """Time one :meth:`advance` moves the plant on (s)."""
+
+    def read(self) -> list[LegSensors]:
+        """The current encoder reading of every leg, index = leg index."""
+        ...
+
+    def apply(self, thrusts: Sequence[np.ndarray]) -> None:
+        """Set every leg's actuator thrusts ``(n_actuators,)`` (N) for the next sample."""
+        ...
+
+    def advance(self) -> None:
+        """Move on by one sample with the applied thrusts."""
+        ...
+
+
+class CommandLike(Protocol):
+    """What a leg node needs of a controller's output (:class:`legs.interfaces.LegCommand` fits)."""
+
+    thrust_n: np.ndarray
+    """Actuator thrusts ``(n_actuators,)`` (N)."""
+
+
+class ControllerLike(Protocol):
+    """A leg controller (:class:`legs.controller.LegController` fits)."""
+
+    def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> Any:
+        """One control cycle at plant time ``t_s``; returns a :class:`CommandLike`."""
+        ...
+
+
+class LegPlantsRobot:
+    """A :class:`RobotPlant` made of independent single-leg plants (e.g. ``NumpyLegPlant``).
+
+    Args:
+        plants: one :class:`legs.interfaces.LegPlant` per leg, all with the same sample time.
+        poses: initial platform pose ``(6,)`` of each leg (each plant is reset to it at t_s = 0).
+
+    Raises:
+        ValueError: no plants, mismatched sample times or pose count.
+    """
+
+    def __init__(self, plants: Sequence[LegPlant], poses: Sequence[np.ndarray]) -> None:
+        if not plants:
+            raise ValueError("LegPlantsRobot needs at least one leg plant")
+        if len(poses) != len(plants):
+            raise ValueError(f"got {len(poses)} initial poses for {len(plants)} leg plants")
+        times = {float(p.sample_time_s) for p in plants}
+        if len(times) != 1:
+            raise ValueError(f"leg plants disagree on sample_time_s: {sorted(times)}")
+        self.plants = list(plants)
+        self.n_legs = len(self.plants)
+        self.sample_time_s = times.pop()
+        self._sensors = [p.reset(0.0, np.asarray(pose, dtype=float))
+                         for p, pose in zip(self.plants, poses, strict=True)]
+        self._thrusts: list[np.ndarray] | None = None
+
+    def read(self) -> list[LegSensors]:
+        """Last reading of every leg."""
+        return list(self._sensors)
+
+    def apply(self, thrusts: Sequence[np.ndarray]) -> None:
+        """Store the thrusts ``(n_legs, n_actuators)`` (N) for the next :meth:`advance`."""
+        if len(thrusts) != self.n_legs:
+            raise ValueError(f"apply() got thrusts for {len(thrusts)} legs, the robot has {self.n_legs}")
+        self._thrusts = [np.array(t, dtype=float) for t in thrusts]
+
+    def advance(self) -> None:
+        """Step every leg plant one sample with its stored thrusts."""
+        if self._thrusts is None:
+            raise LockstepError("advance() called before apply()")
+        self._sensors = [p.step(t) for p, t in zip(self.plants, self._thrusts, strict=True)]
+
+
+# ------------------------------------------------------------------------------------
+# messages <-> objects
+def sensors_message(tick: int, sensors: LegSensors) -> dict[str, Any]:
+    """The ``leg_sensors`` fields of one reading (ground truth is not sent)."""
+    return {"t_s": float(sensors.t_s), "tick": tick, "lengths_m": sensors.lengths_m, "rates_mps": sensors.rates_mps}
+
+
+def sensors_from_message(msg: Mapping[str, Any]) -> LegSensors:
+    """A :class:`LegSensors` (no ground truth) from ``leg_sensors`` fields."""
+    return LegSensors(msg["t_s"], np.array(msg["lengths_m"], dtype=float), np.array(msg["rates_mps"], dtype=float))
+
+
+def wire_sensors(sensors: LegSensors) -> LegSensors:
+    """What a leg node receives of a reading: t_s, lengths and rates, ground truth dropped."""
+    return LegSensors(float(sensors.t_s), np.array(sensors.lengths_m, dtype=float),
+                      np.array(sensors.rates_mps, dtype=float))
+
+
+def reference_message(t_s: float, reference: LegReference) -> dict[str, Any]:
+    """The ``leg_ref`` fields of a reference valid from ``t_s`` (s)."""
+    return {"t_s": float(t_s), "pose": reference.pose, "pose_rate": reference.pose_rate,
+            "leg_velocity_mps": reference.leg_velocity_mps}
+
+
+def reference_from_message(msg: Mapping[str, Any]) -> LegReference:
+    """A :class:`LegReference` from ``leg_ref`` fields."""
+    vel = msg["leg_velocity_mps"]
+    return LegReference(np.array(msg["pose"], dtype=float), np.array(msg["pose_rate"], dtype=float),
+                        None if vel is None else np.array(vel, dtype=float))
+
+
+# ------------------------------------------------------------------------------------
+# traces
+@dataclass
+class LockstepTrace:
+    """What the plant saw and applied, tick by tick (rows are ticks).
+
+    Attributes:
+        t_s: plant time of each tick's reading ``(n_ticks,)`` (s).
+        lengths_m: readings ``(n_ticks, n_legs, n_actuators)`` (m).
+        rates_mps: readings ``(n_ticks, n_legs, n_actuators)`` (m/s).
+        thrust_n: thrusts applied ``(n_ticks, n_legs, n_actuators)`` (N).
+        missed: True where a leg's command was missing and its last thrust held ``(n_ticks, n_legs)``.
+        tick_latency_s: wall time from sending the readings to having every command ``(n_ticks,)`` (s).
+        n_ticks: ticks recorded (rows beyond are unused).
+    """
+
+    t_s: np.ndarray
+    lengths_m: np.ndarray
+    rates_mps: np.ndarray
+    thrust_n: np.ndarray
+    missed: np.ndarray
+    tick_latency_s: np.ndarray
+    n_ticks: int = 0
+
+    @classmethod
+    def allocate(cls, n_ticks: int, n_legs: int, n_actuators: int) -> LockstepTrace:
+        """Preallocated buffers for ``n_ticks`` ticks."""
+        shape = (n_ticks, n_legs, n_actuators)
+        return cls(np.zeros(n_ticks), np.zeros(shape), np.zeros(shape), np.zeros(shape),
+                   np.zeros((n_ticks, n_legs), dtype=bool), np.zeros(n_ticks))
+
+    def record(self, t_s: float, sensors: Sequence[LegSensors], thrusts: Sequence[np.ndarray],
+               missed: Sequence[bool], latency_s: float) -> None:
+        """Write the next row."""
+        k = self.n_ticks
+        self.t_s[k] = t_s
+        for i, s in enumerate(sensors):
+            self.lengths_m[k, i] = s.lengths_m
+            self.rates_mps[k, i] = s.rates_mps
+            self.thrust_n[k, i] = thrusts[i]
+        self.missed[k] = missed
+        self.tick_latency_s[k] = latency_s
+        self.n_ticks = k + 1
+
+    def trimmed(self) -> LockstepTrace:
+        """A copy holding only the recorded rows."""
+        n = self.n_ticks
+        return LockstepTrace(self.t_s[:n].copy(), self.lengths_m[:n].copy(), self.rates_mps[:n].copy(),
+                             self.thrust_n[:n].copy(), self.missed[:n].copy(), self.tick_latency_s[:n].copy(), n)
+
+    def latency_summary_us(self) -> dict[str, float]:
+        """Median, p99 and max tick latency (microseconds)."""
+        lat = self.tick_latency_s[: self.n_ticks] * 1e6
+        if lat.size == 0:
+            return {"median_us": math.nan, "p99_us": math.nan, "max_us": math.nan}
+        return {"median_us": float(np.median(lat)), "p99_us": float(np.percentile(lat, 99)),
+                "max_us": float(lat.max())}
+
+
+def max_abs_difference(a: LockstepTrace, b: LockstepTrace) -> float:
+    """Largest absolute difference of times, readings and thrusts between two traces.
+
+    Raises:
+        ValueError: the traces hold different numbers of ticks or legs.
+    """
+    if a.n_ticks != b.n_ticks or a.lengths_m.shape[1:] != b.lengths_m.shape[1:]:
+        raise ValueError(f"traces differ in size: {a.n_ticks} ticks x {a.lengths_m.shape[1:]} vs "
+                         f"{b.n_ticks} ticks x {b.lengths_m.shape[1:]}")
+    n = a.n_ticks
+    if n == 0:
+        return 0.0
+    return float(max(np.max(np.abs(a.t_s[:n] - b.t_s[:n])), np.max(np.abs(a.lengths_m[:n] - b.lengths_m[:n])),
+                     np.max(np.abs(a.rates_mps[:n] - b.rates_mps[:n])),
+                     np.max(np.abs(a.thrust_n[:n] - b.thrust_n[:n]))))
+
+
+# ------------------------------------------------------------------------------------
+# plant side
+@dataclass(frozen=True)
+class LockstepConfig:
+    """Timing and safety of the plant node."""
+
+    deadline_s: float = 0.1
+    """Wall time the plant waits for every leg's command per tick (s). On the robot this is the
+    0.5 ms period; in simulation it only bounds how long a dead leg can stall a tick."""
+    max_consecutive_misses: int = 3
+    """Missed commands in a row of one leg that trigger the safe stop."""
+    start_timeout_s: float = 10.0
+    """How long :meth:`PlantNode.wait_for_legs` waits for every leg node (s)."""
+    thrust_limit_n: float | None = None
+    """When set, a command with |thrust| above it is rejected (counted) and treated as missing (N)."""
+    watch_liveliness: bool = True
+    """Stop safely as soon as a leg node's liveliness token disappears."""
+    health_rate_hz: float = 10.0
+    """Largest rate of "degraded" health messages (Hz of plant time)."""
+    resend_s: float | None = 0.02
+    """Wall time after which a tick's readings are sent again to the legs whose command is
+    still missing, and again after as long, until the deadline (s); None: never. Zenoh can drop
+    the first messages on a link that was just opened (seen with zenoh 1.10 on loopback, even
+    once the publisher matches); leg nodes answer a repeated tick with the command they already
+    computed, so resending never changes the trajectory."""
+
+    def __post_init__(self) -> None:
+        for name in ("deadline_s", "start_timeout_s", "health_rate_hz"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        v = self.max_consecutive_misses
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"max_consecutive_misses must be an integer >= 1, got {v!r}")
+        if self.thrust_limit_n is not None and not (
+            isinstance(self.thrust_limit_n, (int, float)) and math.isfinite(self.thrust_limit_n)
+            and self.thrust_limit_n > 0
+        ):
+            raise ValueError(f"thrust_limit_n must be None or a finite number > 0, got {self.thrust_limit_n!r}")
+        if self.resend_s is not None and not (
+            isinstance(self.resend_s, (int, float)) and math.isfinite(self.resend_s) and self.resend_s > 0
+        ):
+            raise ValueError(f"resend_s must be None or a finite number > 0, got {self.resend_s!r}")
+
+
+@dataclass(frozen=True)
+class SafeStop:
+    """Why and when the plant node stopped."""
+
+    reason: str
+    """Human-readable reason, naming the leg."""
+    leg: int | None
+    """Leg that caused it (None: not leg-specific)."""
+    tick: int
+    """Tick being processed when it happened."""
+    detected_s: float
+    """``time.perf_counter()`` when it was detected (s), to measure detection latency."""
+
+
+@dataclass
+class LegLinkStats:
+    """Per-leg counters of the plant node."""
+
+    misses: int = 0
+    """Ticks whose command did not arrive by the deadline (last thrust held)."""
+    consecutive_misses: int = 0
+    """Current run of misses."""
+    late: int = 0
+    """Ticks whose command arrived after the tick was over (discarded; counted once per tick)."""
+    duplicates: int = 0
+    """Repeated commands for a tick already answered (discarded; a leg node repeats its command
+    when the readings are resent)."""
+    resends: int = 0
+    """Readings sent again because the command was slow to come (see ``LockstepConfig.resend_s``)."""
+    rejected: int = 0
+    """Commands for a future tick or over the thrust limit (discarded)."""
+    miss_ticks: list[int] = field(default_factory=list)
+    """Ticks of the first misses (at most 100 kept)."""
+
+
+class PlantNode:
+    """Steps a :class:`RobotPlant` in lockstep with one remote leg node per leg.
+
+    Args:
+        session: the plant node's own session.
+        plant: the robot to step.
+        keys: key builder of the robot (default robot ``naza``).
+        config: timing and safety.
+        on_safe_stop: called once with a :class:`SafeStop` (from the stepping thread or a
+            Zenoh thread) when a leg node disappears or misses too many ticks in a row.
+        hold_thrusts: thrust ``(n_actuators,)`` to hold for each leg before its first command
+            arrives (N); default zeros.
+        leg_nodes: liveliness names of the leg nodes, index = leg; default ``leg0``, ``leg1``...
+        name: this node's name.
+
+    Raises:
+        ValueError: mismatched hold_thrusts or leg_nodes.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        plant: RobotPlant,
+        keys: Keys | None = None,
+        config: LockstepConfig = LockstepConfig(),
+        on_safe_stop: Callable[[SafeStop], None] | None = None,
+        hold_thrusts: Sequence[np.ndarray] | None = None,
+        leg_nodes: Sequence[str] | None = None,
+        name: str = "plant",
+    ) -> None:
+        keys = keys or Keys()
+        self.plant = plant
+        self.keys = keys
+        self.config = config
+        self.n_legs = int(plant.n_legs)
+        first = plant.read()
+        if len(first) != self.n_legs:
+            raise ValueError(f"plant.read() returned {len(first)} legs, plant.n_legs is {self.n_legs}")
+        self.n_actuators = int(np.asarray(first[0].lengths_m).size)
+        if hold_thrusts is None:
+            self._last = [np.zeros(self.n_actuators) for _ in range(self.n_legs)]
+        else:
+            if len(hold_thrusts) != self.n_legs:
+                raise ValueError(f"hold_thrusts has {len(hold_thrusts)} entries for {self.n_legs} legs")
+            self._last = [np.array(t, dtype=float) for t in hold_thrusts]
+        names = list(leg_nodes) if leg_nodes is not None else [f"leg{i}" for i in range(self.n_legs)]
+        if len(names) != self.n_legs:
+            raise ValueError(f"leg_nodes has {len(names)} names for {self.n_legs} legs")
+        self.leg_nodes = [validate_name(n, "node name") for n in names]
+        self._leg_of_node = {n: i for i, n in enumerate(self.leg_nodes)}
+        self._on_safe_stop = on_safe_stop
+        self.rejects = RejectCounter()
+        self.stats = [LegLinkStats() for _ in range(self.n_legs)]
+        self.tick = 0
+        """Number of the next tick."""
+        self.safe_stop: SafeStop | None = None
+        """Set once the plant stopped safely."""
+        self._cond = threading.Condition()
+        self._pending: int | None = None
+        self._cmds: list[np.ndarray | None] = [None] * self.n_legs
+        self._n_in = 0
+        self._answered = [-1] * self.n_legs  # last tick each leg answered in time
+        self._late_tick = [-1] * self.n_legs  # last tick each leg answered too late
+        self._armed = False
+        self._closed = False
+        self._health_limiter = RateLimiter(config.health_rate_hz)
+        self._sensor_pubs = [
+            session.declare_publisher(keys.leg_sensors(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
+                                      express=True)
+            for i in range(self.n_legs)
+        ]
+        self._t_s = float(first[0].t_s)
+        self._matching = [pub.declare_matching_listener(self._on_matching) for pub in self._sensor_pubs]
+        self._cmd_subs = [
+            session.declare_subscriber(keys.leg_cmd(i),
+                                       decoding_callback("leg_cmd", self._cmd_handler(i), self.rejects))
+            for i in range(self.n_legs)
+        ]
+        self.presence = NodePresence(session, keys, name, {
+            "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
+            "sample_time_s": float(plant.sample_time_s), "deadline_s": config.deadline_s,
+            "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
+        })
+        self.watch = LivelinessWatch(session, keys, self._on_liveliness)
+        self.presence.publish_health(0.0, "starting", f"waiting for {', '.join(self.leg_nodes)}")
+
+    # callbacks ------------------------------------------------------------------------
+    def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
+        limit = self.config.thrust_limit_n
+
+        def handle(key: str, msg: dict[str, Any]) -> None:
+            tick = msg["tick"]
+            thrust = np.array(msg["thrust_n"], dtype=float)
+            if limit is not None and float(np.max(np.abs(thrust))) > limit:
+                self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
+                with self._cond:
+                    self.stats[leg].rejected += 1
+                return
+            with self._cond:
+                st = self.stats[leg]
+                expected = self._pending
+                future = False
+                if tick == expected:
+                    if self._cmds[leg] is None:
+                        self._cmds[leg] = thrust
+                        self._n_in += 1
+                        self._answered[leg] = tick
+                        if self._n_in == self.n_legs:
+                            self._cond.notify_all()
+                    else:
+                        st.duplicates += 1
+                elif tick < (expected if expected is not None else self.tick):
+                    if tick == self._answered[leg] or tick == self._late_tick[leg]:
+                        st.duplicates += 1
+                    else:
+                        st.late += 1
+                        self._late_tick[leg] = tick
+                else:
+                    st.rejected += 1
+                    future = True
+            if future:
+                self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
+
+        return handle
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def _on_liveliness(self, name: str, alive: bool) -> None:
+        leg = self._leg_of_node.get(name)
+        if leg is None or alive or not self._armed or not self.config.watch_liveliness:
+            return
+        self._stop(f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn", leg)
+
+    def _stop(self, reason: str, leg: int | None) -> None:
+        with self._cond:
+            if self.safe_stop is not None:
+                return
+            self.safe_stop = SafeStop(reason, leg, self.tick, time.perf_counter())
+            self._cond.notify_all()
+        log.error("plant node safe stop: %s", reason)
+        try:
+            self.presence.publish_health(self._t_s, "error", f"safe stop: {reason}")
+        except Exception:  # noqa: BLE001 - reporting must not prevent the stop callback
+            log.warning("could not publish the safe-stop health message", exc_info=True)
+        if self._on_safe_stop is not None:
+            self._on_safe_stop(self.safe_stop)
+
+    # lifecycle ------------------------------------------------------------------------
+    def wait_for_legs(self, timeout_s: float | None = None) -> None:
+        """Block until every leg node is alive and subscribed to its sensors, then arm the liveliness stop.
+
+        Raises:
+            LockstepError: some leg nodes did not show up within ``timeout_s`` (default
+                ``config.start_timeout_s``); the message names them.
+        """
+        timeout = self.config.start_timeout_s if timeout_s is None else timeout_s
+        end = time.monotonic() + timeout
+        missing = self.watch.wait_for(self.leg_nodes, timeout)
+        if missing:
+            raise LockstepError(f"leg nodes {sorted(missing)} did not appear within {timeout} s "
+                                f"(liveliness {self.keys.any_alive})")
+        # the token is declared after the subscriber; still check that each sensors key is matched
+        with self._cond:
+            self._cond.wait_for(lambda: all(p.matching_status for p in self._sensor_pubs),
+                                max(0.0, end - time.monotonic()))
+        unmatched = [i for i, p in enumerate(self._sensor_pubs) if not p.matching_status]
+        if unmatched:
+            raise LockstepError(f"no subscriber on the sensors key of legs {unmatched} within {timeout} s")
+        self._armed = True
+        self.presence.publish_health(self._t_s, "ok", "all leg nodes present")
+
+    def step(self, trace: LockstepTrace | None = None) -> bool:
+        """One lockstep tick: publish readings, collect commands, apply, advance.
+
+        Args:
+            trace: when given, the tick is recorded into it.
+
+        Returns:
+            False when the plant has stopped safely (nothing was applied).
+
+        Raises:
+            LockstepError: called after a safe stop.
+        """
+        if self.safe_stop is not None:
+            raise LockstepError(f"the plant node stopped safely: {self.safe_stop.reason}")
+        return self._step(trace)
+
+    def _step(self, trace: LockstepTrace | None) -> bool:
+        k = self.tick
+        sensors = self.plant.read()
+        self._t_s = float(sensors[0].t_s)
+        payloads = [encode("leg_sensors", sensors_message(k, s)) for s in sensors]
+        n = self.n_legs
+        with self._cond:
+            self._pending = k
+            self._cmds = [None] * n
+            self._n_in = 0
+        t0 = time.perf_counter()
+        for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
+            pub.put(payload, encoding=JSON)
+        deadline = t0 + self.config.deadline_s
+        resend = self.config.resend_s
+        next_resend = t0 + resend if resend is not None else math.inf
+        with self._cond:
+            while self._n_in < n and self.safe_stop is None:
+                now = time.perf_counter()
+                left = deadline - now
+                if left <= 0.0:
+                    break
+                if now >= next_resend:
+                    for i in range(n):
+                        if self._cmds[i] is None:
+                            self._sensor_pubs[i].put(payloads[i], encoding=JSON)
+                            self.stats[i].resends += 1
+                    next_resend = now + resend  # type: ignore[operator]
+                self._cond.wait(min(left, next_resend - now))
+            latency = time.perf_counter() - t0
+            cmds = self._cmds
+            self._pending = None
+            stopped = self.safe_stop is not None
+        if stopped:
+            return False
+        thrusts: list[np.ndarray] = []
+        missed = [False] * n
+        trip: tuple[str, int] | None = None
+        for i in range(n):
+            st = self.stats[i]
+            cmd = cmds[i]
+            if cmd is None:
+                missed[i] = True
+                st.misses += 1
+                st.consecutive_misses += 1
+                if len(st.miss_ticks) < 100:
+                    st.miss_ticks.append(k)
+                if st.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
+                    trip = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
+                            f"(deadline {self.config.deadline_s} s, tick {k})", i)
+                thrusts.append(self._last[i])
+            else:
+                st.consecutive_misses = 0
+                self._last[i] = cmd
+                thrusts.append(cmd)
+        if any(missed) and self._health_limiter.take(float(sensors[0].t_s)):
+            legs = [i for i in range(n) if missed[i]]
+            self.presence.publish_health(float(sensors[0].t_s), "degraded",
+                                         f"tick {k}: late commands from legs {legs}; last thrust held")
+        if trip is not None:
+            self._stop(*trip)
+            return False
+        if trace is not None:
+            trace.record(float(sensors[0].t_s), sensors, thrusts, missed, latency)
+        self.plant.apply(thrusts)
+        self.plant.advance()
+        self.tick = k + 1
+        return True
+
+    def run(self, n_ticks: int, on_tick: Callable[[int], None] | None = None) -> LockstepTrace:
+        """Run up to ``n_ticks`` ticks (fewer if the plant stops safely) and return their trace.
+
+        Args:
+            n_ticks: ticks to run.
+            on_tick: called with the tick number after each completed tick.
+        """
+        trace = LockstepTrace.allocate(n_ticks, self.n_legs, self.n_actuators)
+        for _ in range(n_ticks):
+            if self.safe_stop is not None or not self._step(trace):
+                break
+            if on_tick is not None:
+                on_tick(self.tick - 1)
+        return trace.trimmed()
+
+    def close(self) -> None:
+        """Disarm the liveliness stop, withdraw the presence and undeclare everything (idempotent)."""
+        self._armed = False
+        if self._closed:
+            return
+        self._closed = True
+        self.watch.close()
+        self.presence.close()
+        entities: list[Any] = [*self._matching, *self._cmd_subs, *self._sensor_pubs]
+        for entity in entities:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+
+
+# ------------------------------------------------------------------------------------
+# leg side
+class LegNode:
+    """Runs one leg's controller on the sensors the plant sends, and answers with its command.
+
+    A plant that starts over (tick 0 after later ticks) resets the node: the controller is
+    reset on the new first reading, so successive runs are alike.
+
+    References come from ``reference_fn(t_s, leg)`` (deterministic) or, when it is None, from
+    the ``naza/<robot>/leg/<i>/ref`` topic (sample and hold: the latest reference received is
+    used; ``initial_reference`` until the first arrives). The node also publishes the leg's
+    status at ``status_rate_hz`` of plant time.
+
+    Args:
+        session: the leg node's own session.
+        leg: leg index.
+        controller: the leg controller; when it has ``reset(t_s, sensors)``, it is called on
+            the first reading.
+        keys: key builder of the robot.
+        reference_fn: reference per plant time and leg, or None for the ref topic.
+        initial_reference: reference used before the first ref message (required without
+            ``reference_fn``).
+        name: node name (default ``leg<i>``).
+        status_rate_hz: leg status rate (Hz of plant time).
+        sample_time_s: control period (s) for counting deadline misses; default the
+            controller's ``config.sample_time_s`` when it has one.
+        parameters: extra parameters for the info queryable.
+
+    Raises:
+        ValueError: neither reference_fn nor initial_reference.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        leg: int,
+        controller: ControllerLike,
+        keys: Keys | None = None,
+        reference_fn: ReferenceFn | None = None,
+        initial_reference: LegReference | None = None,
+        name: str | None = None,
+        status_rate_hz: float = 100.0,
+        sample_time_s: float | None = None,
+        parameters: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.leg = validate_leg_index(leg)
+        keys = keys or Keys()
+        if reference_fn is None and initial_reference is None:
+            raise ValueError(f"leg {leg}: give a reference_fn or an initial_reference (used until the first "
+                             f"message on {keys.leg_ref(leg)})")
+        self.controller = controller
+        self.keys = keys
+        self.reference_fn = reference_fn
+        self._reference = initial_reference
+        self.name = validate_name(name or f"leg{leg}", "node name")
+        cfg = getattr(controller, "config", None)
+        self.sample_time_s = sample_time_s if sample_time_s is not None else getattr(cfg, "sample_time_s", None)
+        self.rejects = RejectCounter()
+        self.last_tick = -1
+        """Tick of the last sensors message answered."""
+        self.commands = 0
+        """Commands sent."""
+        self.deadline_misses = 0
+        """Control steps (receive to send) longer than the sample period."""
+        self.errors = 0
+        """Readings the controller raised on (no command was sent)."""
+        self.stale = 0
+        """Sensors messages for a tick before the last one, or for the last one when it got no
+        command (ignored)."""
+        self.skipped = 0
+        """Ticks that never reached this node (gaps in the tick numbers)."""
+        self.qp_failures = 0
+        """Commands with ``ok`` False (when the controller has no ``failures`` counter)."""
+        self.references = 0
+        """Reference messages received on the ref topic."""
+        self.repeats = 0
+        """Commands sent again because the plant resent a tick's readings."""
+        self.restarts = 0
+        """Times a plant started over at tick 0 (the controller is reset on its first reading)."""
+        self._last_payload: bytes | None = None
+        self._status = RateLimiter(status_rate_hz)
+        self._lock = threading.Lock()
+        self._done = threading.Condition(self._lock)
+        self._io = threading.Lock()
+        self._closed = False
+        self._cmd_pub = session.declare_publisher(keys.leg_cmd(leg), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
+                                                  express=True)
+        self._status_pub = session.declare_publisher(keys.leg_status(leg), encoding=JSON)
+        self._subs = [session.declare_subscriber(keys.leg_sensors(leg),
+                                                 decoding_callback("leg_sensors", self._on_sensors, self.rejects))]
+        if reference_fn is None:
+            self._subs.append(session.declare_subscriber(keys.leg_ref(leg),
+                                                         decoding_callback("leg_ref", self._on_ref, self.rejects)))
+        params: dict[str, Any] = {"role": "leg", "leg": leg,
+                                  "controller": str(getattr(controller, "name", type(controller).__name__)),
+                                  "sample_time_s": self.sample_time_s,
+                                  "reference": "function" if reference_fn is not None else keys.leg_ref(leg),
+                                  "status_rate_hz": float(status_rate_hz)}
+        params.update(parameters or {})
+        self.presence = NodePresence(session, keys, self.name, params)
+        self._error_reported: set[str] = set()
+        self.presence.publish_health(0.0, "ok", "waiting for sensors")
+
+    def _on_ref(self, key: str, msg: dict[str, Any]) -> None:
+        ref = reference_from_message(msg)
+        with self._done:
+            self._reference = ref
+            self.references += 1
+            self._done.notify_all()
+
+    def wait_for_references(self, count: int, timeout_s: float) -> bool:
+        """Block until ``count`` reference messages were received; False on timeout."""
+        with self._done:
+            return self._done.wait_for(lambda: self.references >= count, timeout_s)
+
+    def _on_sensors(self, key: str, msg: dict[str, Any]) -> None:
+        t0 = time.perf_counter()
+        tick = msg["tick"]
+        if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
+            self.last_tick = -1
+            self._last_payload = None
+            self.restarts += 1
+        if tick <= self.last_tick:
+            if tick == self.last_tick and self._last_payload is not None:
+                self._put(self._cmd_pub, self._last_payload)  # the plant resent: answer again
+                self.repeats += 1
+            else:
+                self.stale += 1
+            return
+        if self.last_tick >= 0 and tick > self.last_tick + 1:
+            self.skipped += tick - self.last_tick - 1
+        sensors = sensors_from_message(msg)
+        t_s = sensors.t_s
+        ctrl = self.controller
+        try:
+            if self.last_tick < 0 and hasattr(ctrl, "reset"):
+                ctrl.reset(t_s, sensors)
+            ref: LegReference | None
+            if self.reference_fn is not None:
+                ref = self.reference_fn(t_s, self.leg)
+            else:
+                with self._lock:
+                    ref = self._reference
+            if ref is None:  # pragma: no cover - the constructor requires one of the two
+                raise LockstepError(f"leg {self.leg}: no reference")
+            cmd = ctrl.update(t_s, ref, sensors)
+            thrust = np.asarray(cmd.thrust_n, dtype=float)
+            payload = encode("leg_cmd", {"t_s": t_s, "tick": tick, "thrust_n": thrust})
+        except Exception as exc:  # noqa: BLE001 - report and let the plant hold the last thrust
+            with self._lock:
+                self.last_tick = tick
+                self._last_payload = None
+                self.errors += 1
+            self._report_error(t_s, exc)
+            return
+        self._put(self._cmd_pub, payload)
+        elapsed = time.perf_counter() - t0
+        with self._done:
+            self.last_tick = tick
+            self._last_payload = payload
+            self.commands += 1
+            if self.sample_time_s is not None and elapsed > self.sample_time_s:
+                self.deadline_misses += 1
+            if not getattr(cmd, "ok", True):
+                self.qp_failures += 1
+            self._done.notify_all()
+        if self._status.take(t_s):
+            self._publish_status(t_s, sensors, ref, cmd, thrust)
+
+    def _report_error(self, t_s: float, exc: Exception) -> None:
+        kind = type(exc).__name__
+        log.debug("leg %d controller error", self.leg, exc_info=True)
+        if kind not in self._error_reported:
+            self._error_reported.add(kind)
+            log.error("leg %d: controller raised %s at t=%.4f s: %s (no command sent; further ones counted)",
+                      self.leg, kind, t_s, exc)
+            self.presence.publish_health(t_s, "error", f"controller raised {kind}: {exc}")
+
+    def _publish_status(self, t_s: float, sensors: LegSensors, ref: LegReference | None, cmd: Any,
+                        thrust: np.ndarray) -> None:
+        est = getattr(cmd, "pose_estimate", None)
+        err: float | None = None
+        if est is not None and ref is not None and ref.leg_velocity_mps is None:
+            d = float(np.linalg.norm(np.asarray(est[:3], dtype=float) - np.asarray(ref.pose[:3], dtype=float)))
+            err = d if math.isfinite(d) else None
+        failures = getattr(self.controller, "failures", None)
+        msg = {
+            "t_s": t_s, "leg": self.leg, "lengths_m": sensors.lengths_m, "rates_mps": sensors.rates_mps,
+            "thrust_n": thrust, "tracking_error_m": err,
+            "solve_us": max(0.0, float(getattr(cmd, "solve_time_us", 0.0))),
+            "mpc_status": str(getattr(cmd, "status", ""))[:128], "deadline_misses": self.deadline_misses,
+            "qp_failures": int(failures) if isinstance(failures, int) else self.qp_failures,
+        }
+        try:
+            self._put(self._status_pub, encode("leg_status", msg))
+        except Exception as exc:  # noqa: BLE001 - status is best effort
+            self.rejects.record(self.keys.leg_status(self.leg), "status", str(exc))
+
+    def _put(self, pub: zenoh.Publisher, payload: bytes) -> None:
+        # publishers must not be undeclared while a callback thread uses them (pyo3 raises
+        # "Already borrowed"): puts and close() serialise on _io
+        with self._io:
+            if not self._closed:
+                pub.put(payload, encoding=JSON)
+
+    def wait_for_tick(self, tick: int, timeout_s: float) -> bool:
+        """Block until the command of ``tick`` was sent; False on timeout."""
+        with self._done:
+            return self._done.wait_for(lambda: self.last_tick >= tick, timeout_s)
+
+    def close(self) -> None:
+        """Withdraw the presence and undeclare everything (safe while callbacks still run)."""
+        self.presence.close()
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass
+        with self._io:
+            self._closed = True
+            for pub in (self._cmd_pub, self._status_pub):
+                try:
+                    pub.undeclare()
+                except zenoh.ZError:
+                    pass
+
+
+# ------------------------------------------------------------------------------------
+def run_in_process(
+    plant: RobotPlant,
+    controllers: Sequence[ControllerLike],
+    reference_fn: ReferenceFn,
+    n_ticks: int,
+) -> LockstepTrace:
+    """The same ticks as a :class:`PlantNode` with :class:`LegNode` s, in one loop, no messaging.
+
+    Each controller sees exactly what a leg node sees (t_s, lengths, rates; no ground truth)
+    and is reset on the first reading, as a leg node does.
+
+    Args:
+        plant: the robot to step.
+        controllers: one per leg, index = leg.
+        reference_fn: reference per plant time and leg.
+        n_ticks: ticks to run.
+
+    Returns:
+        The trace; ``tick_latency_s`` is the wall time of all legs' control steps.
+
+    Raises:
+        ValueError: controllers and legs disagree in number.
+    """
+    n = int(plant.n_legs)
+    if len(controllers) != n:
+        raise ValueError(f"got {len(controllers)} controllers for {n} legs")
+    first = plant.read()
+    trace = LockstepTrace.allocate(n_ticks, n, int(np.asarray(first[0].lengths_m).size))
+    no_miss = [False] * n
+    for k in range(n_ticks):
+        sensors = plant.read()
+        t0 = time.perf_counter()
+        thrusts = []
+        for i, (ctrl, reading) in enumerate(zip(controllers, sensors, strict=True)):
+            s = wire_sensors(reading)
+            if k == 0 and hasattr(ctrl, "reset"):
+                ctrl.reset(s.t_s, s)
+            cmd = ctrl.update(s.t_s, reference_fn(s.t_s, i), s)
+            thrusts.append(np.array(cmd.thrust_n, dtype=float))
+        latency = time.perf_counter() - t0
+        trace.record(float(sensors[0].t_s), sensors, thrusts, no_miss, latency)
+        plant.apply(thrusts)
+        plant.advance()
+    return trace.trimmed()

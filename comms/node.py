@@ -1,0 +1,86 @@
+"""Runnable nodes: ``python -m comms.node leg 0 --connect tcp/127.0.0.1:7447`` (also ``naza node``).
+
+``leg I`` runs one :class:`comms.lockstep.LegNode` with a :class:`legs.controller.LegController`
+of the default leg until SIGTERM / SIGINT or ``--duration``; ``list`` prints the live nodes;
+``info NAME`` prints a node's version and parameters. The arguments are defined in
+:mod:`comms.cli`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from legs.interfaces import LegReference
+from sim.leg_track import AXES
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """A ``reference_fn``: every leg holds its neutral pose plus a sine on one axis.
+
+    ``pose(t) = neutral + amp sin(2 pi freq t + leg phase_per_leg)`` on ``axis``, with its
+    exact derivative as the pose rate. ``amp = 0`` holds the neutral pose. The host node will
+    replace this with the gait's foot trajectories.
+    """
+
+    neutral_pose: tuple[float, ...]
+    """Neutral platform pose ``(6,)`` [m, m, m, rad, rad, rad] in the leg base frame N."""
+    axis: str = "z"
+    """Axis of the sine: x, y, z, roll, pitch or yaw."""
+    amp: float = 0.0
+    """Amplitude (m for x/y/z, rad for the angles)."""
+    freq_hz: float = 1.0
+    """Frequency (Hz)."""
+    phase_per_leg_rad: float = 0.0
+    """Phase offset between consecutive legs (rad)."""
+
+    def __post_init__(self) -> None:
+        if len(self.neutral_pose) != 6:
+            raise ValueError(f"neutral_pose must hold 6 numbers, got {len(self.neutral_pose)}")
+        if self.axis not in AXES:
+            raise ValueError(f"axis must be one of {', '.join(AXES)}, got {self.axis!r}")
+        for name in ("amp", "freq_hz", "phase_per_leg_rad"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        if self.freq_hz <= 0:
+            raise ValueError(f"freq_hz must be > 0, got {self.freq_hz!r}")
+
+    def __call__(self, t_s: float, leg: int) -> LegReference:
+        """The reference of leg ``leg`` at plant time ``t_s`` (s)."""
+        k = AXES.index(self.axis)
+        w = 2.0 * math.pi * self.freq_hz
+        arg = w * t_s + leg * self.phase_per_leg_rad
+        pose = np.array(self.neutral_pose, dtype=float)
+        rate = np.zeros(6)
+        pose[k] += self.amp * math.sin(arg)
+        rate[k] = self.amp * w * math.cos(arg)
+        return LegReference(pose, rate)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m comms.node``; returns the exit code."""
+    import argparse
+    import sys
+
+    from comms.cli import add_node_subcommands
+    from comms.session import EndpointError, SessionConfigError, SessionError
+
+    parser = argparse.ArgumentParser(prog="python -m comms.node", description="Run a BIT-NAZA comms node.")
+    add_node_subcommands(parser)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (EndpointError, SessionConfigError, SessionError, ValueError) as exc:
+        print(f"comms.node: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

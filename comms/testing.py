@@ -1,0 +1,112 @@
+"""Helpers for tests and experiments: a stand-in robot of numpy legs, local Zenoh networks.
+
+Nothing here runs at import. The stand-in robot is :class:`comms.lockstep.LegPlantsRobot`
+over :class:`sim.leg_plant.NumpyLegPlant` legs at their neutral pose; the networks are peer
+sessions on ``tcp/127.0.0.1`` free ports with multicast scouting off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+import zenoh
+
+from comms.lockstep import LegPlantsRobot
+from comms.node import SineReference
+from comms.session import SessionConfig, free_tcp_endpoint, open_session
+from legs.config import LegConfig
+from legs.controller import ControllerConfig, LegController
+
+
+def standin_robot(n_legs: int, leg: LegConfig | None = None) -> LegPlantsRobot:
+    """``n_legs`` numpy leg plants (default leg, friction and actuator masses on) at neutral, t = 0."""
+    from sim.leg_plant import NumpyLegPlant
+
+    cfg = leg or LegConfig()
+    return LegPlantsRobot([NumpyLegPlant(cfg) for _ in range(n_legs)], [cfg.neutral_pose()] * n_legs)
+
+
+def standin_controllers(n_legs: int, leg: LegConfig | None = None, velocity_loop: str = "mpc") -> list[LegController]:
+    """One fresh :class:`LegController` per leg, as ``naza node leg`` builds them."""
+    cfg = leg or LegConfig()
+    return [LegController(cfg, ControllerConfig(velocity_loop=velocity_loop), f"leg {i}") for i in range(n_legs)]
+
+
+def sine_reference(amp: float = 0.01, freq_hz: float = 2.0, axis: str = "z", phase_per_leg_rad: float = 0.5,
+                   leg: LegConfig | None = None) -> SineReference:
+    """The :class:`SineReference` that ``naza node leg --reference sine`` builds from the same numbers."""
+    cfg = leg or LegConfig()
+    return SineReference(tuple(float(v) for v in cfg.neutral_pose()), axis, amp, freq_hz, phase_per_leg_rad)
+
+
+@dataclass
+class LocalNetwork:
+    """A hub session listening on a free loopback port, and the config for others to join it."""
+
+    endpoint: str
+    """``tcp/127.0.0.1:<port>`` the hub listens on."""
+    robot: str
+    """Robot name of every session."""
+    hub: zenoh.Session
+    """The listening session."""
+    sessions: list[zenoh.Session]
+    """Sessions opened by :meth:`join` (closed with the network)."""
+
+    def join(self) -> zenoh.Session:
+        """Open one more peer session connected to the hub (listening on an ephemeral loopback port)."""
+        session = open_session(SessionConfig.connecting_to(self.endpoint, robot=self.robot))
+        self.sessions.append(session)
+        return session
+
+
+@contextlib.contextmanager
+def local_network(robot: str) -> Iterator[LocalNetwork]:
+    """A :class:`LocalNetwork`; every session is closed on exit, joined ones first."""
+    endpoint = free_tcp_endpoint()
+    hub = open_session(SessionConfig.listening_on(endpoint, robot=robot))
+    net = LocalNetwork(endpoint, robot, hub, [])
+    try:
+        yield net
+    finally:
+        for session in reversed(net.sessions):
+            session.close()
+        hub.close()
+
+
+def leg_node_command(index: int, endpoint: str, robot: str, extra: Sequence[str] = ()) -> list[str]:
+    """The argv of ``python -m comms.node leg <index>`` connecting to ``endpoint``."""
+    return [sys.executable, "-m", "comms.node", "leg", str(index), "--connect", endpoint, "--robot", robot, *extra]
+
+
+@contextlib.contextmanager
+def leg_node_processes(commands: Sequence[Sequence[str]], log_dir: Path) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """Start one process per command (stderr to ``log_dir/node<k>.log``); stop them all on exit.
+
+    Each process is stopped by its own handle: SIGTERM, then SIGKILL after 5 s.
+    """
+    procs: list[subprocess.Popen[bytes]] = []
+    logs: list[IO[bytes]] = []
+    try:
+        for k, argv in enumerate(commands):
+            fh: IO[bytes] = open(log_dir / f"node{k}.log", "wb")  # noqa: SIM115 - closed in finally
+            logs.append(fh)
+            procs.append(subprocess.Popen(list(argv), stdout=subprocess.DEVNULL, stderr=fh))
+        yield procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+        for fh in logs:
+            fh.close()

@@ -1,0 +1,62 @@
+"""The comms sub-commands register on any argparse parser, explain their units, and fail cleanly."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from comms.cli import add_monitor_parser, add_node_parser, add_status_parser, session_config_from_args
+from comms.node import main as node_main
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="naza")
+    sub = p.add_subparsers(dest="command", required=True)
+    add_status_parser(sub)
+    add_monitor_parser(sub)
+    add_node_parser(sub)
+    return p
+
+
+@pytest.mark.parametrize("argv", [["status"], ["monitor"], ["node", "leg", "0"], ["node", "list"],
+                                  ["node", "info", "plant"]])
+def test_registration_sets_func(argv: list[str]) -> None:
+    args = parser().parse_args(argv)
+    assert callable(args.func) and args.func.__name__.startswith("main_")
+
+
+def test_help_explains_units(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["status", "--help"], ["node", "leg", "--help"], ["monitor", "--help"]):
+        with pytest.raises(SystemExit) as info:
+            parser().parse_args(argv)
+        assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert "Units: SI" in out and "(m for x/y/z, rad for angles)" in out and "47447" in out
+
+
+def test_session_arguments() -> None:
+    args = parser().parse_args(["status", "--robot", "r2", "--connect", "tcp/10.0.0.2:7447",
+                                "--connect", "tcp/10.0.0.3:7447"])
+    conf = session_config_from_args(args)
+    assert conf.connect == ("tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447") and conf.robot == "r2"
+    assert conf.listen_endpoints == ("tcp/127.0.0.1:0",)
+    default = session_config_from_args(parser().parse_args(["node", "list"]))
+    assert default.connect == ("tcp/127.0.0.1:7447",)
+
+
+def test_node_module_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert node_main(["list", "--connect", "http/127.0.0.1:1"]) == 2
+    assert "connect endpoint 'http/127.0.0.1:1' must start with one of tcp/" in capsys.readouterr().err
+    assert node_main(["leg", "0", "--robot", "a/b"]) == 2
+    assert "robot name 'a/b' contains '/'" in capsys.readouterr().err
+    assert node_main(["list", "--mode", "client", "--connect", "tcp/127.0.0.1:9", "--timeout", "0.1"]) == 2
+    assert "cannot open a zenoh client session" in capsys.readouterr().err
+
+
+def test_python_dash_m_comms_node_help() -> None:
+    proc = subprocess.run([sys.executable, "-m", "comms.node", "leg", "--help"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0 and "--reference {sine,topic}" in proc.stdout
