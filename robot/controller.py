@@ -16,11 +16,26 @@ from legs.interfaces import LegCommand, LegReference, LegSensors
 from robot.config import RobotConfig
 
 
-ROBOT_LEG_CONTROLLER = ControllerConfig(mpc=MpcConfig(disturbance_observer=False))
+ROBOT_LEG_CONTROLLER = ControllerConfig(mpc=MpcConfig(disturbance_observer=False, input_rate_weight=1e-3))
 """A robot leg's controller: the single-leg defaults without the integrating disturbance
-estimate. On the robot, Coulomb friction at standstill plus integral action gives a hunting
-limit cycle, and in stance an integrator winds up internal forces between legs; the ground
-reaction enters as a measured disturbance instead (docs/robot.md)."""
+estimate, and with ten times the single leg's input-rate weight. On the robot, Coulomb
+friction at standstill plus integral action gives a hunting limit cycle, and in stance an
+integrator winds up internal forces between legs; the ground reaction enters as a measured
+disturbance instead (docs/robot.md).
+
+The input-rate weight: with the single leg's R = 1e-4 (against Q = 1) the MPC all but inverts
+its model every sample, which leaves almost no margin at the Nyquist frequency (1 kHz) for what
+the model leaves out. A swing foot that has just left the ground responds to thrust 1.3 to 2.1
+times as strongly as its model says (measured in PyBullet at lift-off; likely causes: the
+wheel's centre of mass sits 7 cm below the platform centroid, unmodelled, and the lumped
+cylinder masses do not all move with the platform along the legs), and it creeps at 3 to 5
+mm/s, inside the steep part of the actuator friction law; a tripod stance foot sits on a stiff
+unilateral contact. Both grew a period-two oscillation (residual of the one-step prediction x
+1.3 per sample) that saturated the thrusts and made OSQP hit its iteration cap. R = 1e-3
+removes it (the first 1.5 s of tripod walking at 0 and 400 kg: no saturation, every QP solved,
+tracking within 0.02 mm; later, at 400 kg, the lone leg of a tripod's side saturates statically
+once its foot is 2 cm off centre); R = 1e-2 is too soft for the 240 1/s position loop (a 100 Hz
+oscillation of the swing feet instead)."""
 
 
 @dataclass(frozen=True)
