@@ -176,6 +176,8 @@ def add_stand_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-ground-disturbance", action="store_true",
                    help="do not give the stance MPCs the ground reaction as a measured disturbance")
     p.add_argument("--out", metavar="DIR", default=None, help="write stand.csv, stand.png, summary.json here")
+    p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames of the run here (no display needed)")
+    p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=main_stand)
@@ -186,7 +188,8 @@ def main_stand(args: argparse.Namespace) -> int:
     from sim.stand import StandCase, run_stand
 
     case = StandCase(duration_s=args.duration, payload_kg=args.payload_kg, raise_m=args.raise_m,
-                     roll_deg=args.roll, pitch_deg=args.pitch, ground_disturbance=not args.no_ground_disturbance)
+                     roll_deg=args.roll, pitch_deg=args.pitch, ground_disturbance=not args.no_ground_disturbance,
+                     frames_dir=args.frames, gui=args.gui)
     metrics, _ = run_stand(case, progress=not (args.no_progress or args.json), out_dir=args.out)
     if args.json:
         print_json(metrics)

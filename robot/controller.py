@@ -11,10 +11,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from legs.controller import ControllerConfig, LegController
-from legs.mpc import MpcConfig
 from legs.interfaces import LegCommand, LegReference, LegSensors
+from legs.mpc import MpcConfig
 from robot.config import RobotConfig
-
 
 ROBOT_LEG_CONTROLLER = ControllerConfig(mpc=MpcConfig(disturbance_observer=False, input_rate_weight=1e-3))
 """A robot leg's controller: the single-leg defaults without the integrating disturbance
@@ -52,8 +51,11 @@ def swing_mass_kg(robot: RobotConfig) -> float:
 
 
 def swing_inertia_kgm2(robot: RobotConfig) -> np.ndarray:
-    """Inertia ``(3, 3)`` of a foot in swing about its centroid: platform, lumped actuators and
-    the wheel (axle along y, centre ``wheel_offset_m + wheel_radius_m`` below the centroid)."""
+    """Inertia ``(3, 3)`` of a foot in swing about its centroid.
+
+    Platform, lumped actuators and the wheel (axle along y, centre ``wheel_offset_m +
+    wheel_radius_m`` below the centroid).
+    """
     inertia = robot.leg.moving_inertia_kgm2(actuators=True)
     m, r, w = robot.wheel_mass_kg, robot.wheel_radius_m, robot.wheel_width_m
     d = robot.wheel_offset_m + r

@@ -211,12 +211,14 @@ class HostController:
         self._walk_t = t_s
 
     def _with_clearance(self, t_s: float, nominal) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # noqa: ANN001
-        """Nominal feet plus a lift-off clearance: once a swing leg has handed over its load,
-        its foot rises ``clearance_m`` above the arch (a quintic over ``clearance_s``), and
-        comes back onto the arch before the touchdown load transfer; the smoother then keeps
+        """Nominal feet plus a lift-off clearance.
+
+        Once a swing leg has handed over its load, its foot rises ``clearance_m`` above the
+        arch (a quintic over ``clearance_s``), and comes back onto the arch before the touchdown load transfer; the smoother then keeps
         the sum within the jerk limits. A foot that leaves the ground at the arch's own pace
         (z ~ tau^4) lingers for a tenth of a second within micrometres of it, where contact
-        chatter and the stiff leg loop feed each other."""
+        chatter and the stiff leg loop feed each other.
+        """
         pos = nominal.positions_m.copy()
         vel = nominal.velocities_mps.copy()
         acc = nominal.accelerations_mps2.copy()
@@ -280,7 +282,8 @@ class HostController:
         foot_world = np.zeros((self.robot.n_legs, 6))
         r_b = rpy_to_matrix(*body[3:])
         for i in range(self.robot.n_legs):
-            foot_world[i, :3] = body[:3] + r_b @ (self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i])
+            in_body = self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i]
+            foot_world[i, :3] = body[:3] + r_b @ in_body
         self._footholds_walk = foot_world
         wrenches = self._stance_wrenches(body, stance, foot_world)
         refs = []
@@ -294,8 +297,9 @@ class HostController:
 
     def _stance_wrenches(self, body: np.ndarray, stance: np.ndarray,
                          foot_world: np.ndarray | None = None) -> np.ndarray:
-        """Static ground-reaction wrenches ``(n_legs, 6)`` in leg frames, recomputed only when the
-        stance set changes or the body reference moves by more than 1 mm / 1 mrad (the statics
+        """Static ground-reaction wrenches ``(n_legs, 6)`` in leg frames.
+
+        Recomputed only when the stance set changes or the body reference moves by more than 1 mm / 1 mrad (the statics
         change by far less than the MPC notices in between).
         """
         feet = self.footholds if foot_world is None else foot_world

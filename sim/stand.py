@@ -40,6 +40,10 @@ class StandCase:
     """How long the posture blend takes (s)."""
     ground_disturbance: bool = True
     """Give each stance MPC the static ground reaction as a measured disturbance (False: none)."""
+    frames_dir: str | None = None
+    """Write PNG frames of the run here (TinyRenderer, no display needed)."""
+    gui: bool = False
+    """Open PyBullet's GUI (needs a display)."""
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "move_duration_s"):
@@ -62,7 +66,9 @@ def build_stand(case: StandCase, robot: RobotConfig | None = None) -> RobotRun:
     from sim.pybullet_robot import PyBulletRobot
 
     robot = robot or RobotConfig(payload_kg=case.payload_kg)
-    world = PyBulletRobot(robot)
+    if case.frames_dir:
+        os.makedirs(case.frames_dir, exist_ok=True)
+    world = PyBulletRobot(robot, frames_dir=case.frames_dir, gui=case.gui)
     try:
         run = RobotRun(robot, world)
         start = world.standing_body_pose()

@@ -77,3 +77,14 @@ def test_standing_is_deterministic() -> None:
             run.world.close()
     assert np.array_equal(runs[0]["body_pose"], runs[1]["body_pose"])
     assert np.array_equal(runs[0]["thrust_n"], runs[1]["thrust_n"])
+
+
+def test_frames_are_rendered_without_a_display(tmp_path) -> None:  # noqa: ANN001
+    from sim.stand import run_stand
+
+    frames = tmp_path / "frames"
+    metrics, _ = run_stand(StandCase(duration_s=0.1, frames_dir=str(frames)), out_dir=str(tmp_path / "out"))
+    pngs = sorted(frames.glob("*.png"))
+    assert pngs and pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "out" / "stand.csv").exists() and (tmp_path / "out" / "stand.png").exists()
+    assert metrics["qp_failures"] == 0
