@@ -214,10 +214,11 @@ class HostController:
         """Nominal feet plus a lift-off clearance.
 
         Once a swing leg has handed over its load, its foot rises ``clearance_m`` above the
-        arch (a quintic over ``clearance_s``), and comes back onto the arch before the touchdown load transfer; the smoother then keeps
-        the sum within the jerk limits. A foot that leaves the ground at the arch's own pace
-        (z ~ tau^4) lingers for a tenth of a second within micrometres of it, where contact
-        chatter and the stiff leg loop feed each other.
+        arch (a quintic over ``clearance_s``), and comes back onto the arch before the
+        touchdown load transfer; the smoother then keeps the sum within the jerk limits. A
+        foot that leaves the ground at the arch's own pace (z ~ tau^4) lingers for a tenth of
+        a second within micrometres of it, where contact chatter and the stiff leg loop feed
+        each other.
         """
         pos = nominal.positions_m.copy()
         vel = nominal.velocities_mps.copy()
