@@ -387,3 +387,45 @@ def test_export_urdf_loads_in_pybullet(tmp_path: pathlib.Path, plant_no_friction
         closures = json.load(fh)["closures"]
     assert [c["parent_link"] for c in closures] == [f"piston{i}" for i in range(LEG.n_actuators)]
     np.testing.assert_allclose([c["child_point_link_frame_m"] for c in closures], LEG.platform_joints_m())
+
+
+def test_short_horizon_prediction_over_the_mpc_horizon(plant_no_friction: PyBulletLegPlant) -> None:
+    """The p = 5 step prediction the MPC makes (model frozen at the first sample, constant
+    thrust) against PyBullet, friction off.
+
+    The frozen model's prediction is x_k = A^k x_0 + sum_j A^j (B u + B_v v). Its error against
+    the mechanism has two parts: the actuator masses the paper's model leaves out (a bias per
+    step, so about k times the one-step error) and the geometry and omega that change over
+    the 2.5 ms the model holds them (second order). Asserted: (a) the mechanism model, frozen
+    the same way, stays within 2 % of the velocity change over the horizon (the geometry
+    part); (b) the paper model's error is at least 5 % of the change and grows with the horizon
+    like the one-step bias: err_5 within [3, 7] x err_1 (linear growth, geometry aside).
+    """
+    plant = plant_no_friction
+    ts = plant.sample_time_s
+    model = LegModel(LEG, ts)
+    mech = plant.mechanism
+    rng = np.random.default_rng(SEED + 9)
+    horizon = 5
+    ratios = []
+    for pose in random_poses(rng, max(10, N_CASES // 4)):
+        twist = rng.uniform(-1.0, 1.0, 6) * np.array([0.1, 0.1, 0.1, 0.3, 0.3, 0.3])
+        thrust = rng.uniform(-200.0, 200.0, LEG.n_actuators)
+        before = plant.reset(0.0, pose, twist)
+        actual = [plant.step(thrust).rates_mps for _ in range(horizon)]
+        ik = KIN.inverse(pose)
+        jac = KIN.jacobian(ik)
+        ss = model.build(jac, ik.rotation, twist[3:])
+        x = before.rates_mps.copy()
+        xi = twist.copy()
+        errors, errors_mech = [], []
+        for k in range(horizon):
+            x = ss.predict(x, thrust)
+            xi = xi + ts * mech.twist_rate(ik, thrust, xi[3:])      # frozen geometry, like the MPC
+            errors.append(np.linalg.norm(actual[k] - x))
+            errors_mech.append(np.linalg.norm(actual[k] - jac.T @ xi))
+        change = np.linalg.norm(actual[-1] - before.rates_mps)
+        assert errors_mech[-1] <= 0.02 * change + 1e-6, (errors_mech[-1], change)
+        assert errors[-1] >= 0.05 * change
+        ratios.append(errors[-1] / errors[0])
+    assert 3.0 <= np.median(ratios) <= 7.0, ratios
