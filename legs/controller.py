@@ -207,15 +207,14 @@ class LegController:
                 y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
         # ---- inner loop
         if self.mpc is not None:
-            support = reference.support_mass_kg
-            if support is not None and not (math.isfinite(support) and support > 0):
-                raise ConfigError(f"{self.leg_name}: support_mass_kg must be a finite number > 0, got {support!r}")
             wrench = reference.external_wrench_n
-            stance = support is not None or wrench is not None
+            if wrench is not None and not math.isfinite(float(np.sum(wrench))):
+                raise NonFiniteInputError(f"{self.leg_name}: external wrench holds NaN/inf at t={t_s:.4f} s: {wrench}")
+            stance = wrench is not None
             if stance != self._stance:
                 self.mpc.reset_disturbance()
                 self._stance = stance
-            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, support, support is not None, wrench)
+            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, wrench)
             res = self.mpc.update(model, rates, y_ref, observe=not stance or self.config.stance_observer)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
         elif self.pi is not None:

@@ -40,9 +40,6 @@ class LegReference:
         pose_rate: its time derivative ``(6,)`` (m/s and rad/s of the Euler angles).
         leg_velocity_mps: when given ``(6,)``, drive the velocity loop directly and skip
             the position loop (the paper's velocity-step tuning case).
-        support_mass_kg: in stance, the mass whose motion the leg's thrusts drive (the
-            body's share carried by this leg): the model's translational mass. None in
-            swing (the model's own platform mass).
         external_wrench_n: a measured wrench ``(6,)`` on the foot from outside the leg (the
             ground reaction in stance): [force (N); torque about the centroid (N m)] in the
             leg frame. It enters the model as a measured disturbance in v(k).
@@ -51,7 +48,6 @@ class LegReference:
     pose: np.ndarray
     pose_rate: np.ndarray = field(default_factory=lambda: np.zeros(6))
     leg_velocity_mps: np.ndarray | None = None
-    support_mass_kg: float | None = None
     external_wrench_n: np.ndarray | None = None
 
 

@@ -86,21 +86,17 @@ class LegModel:
             raise ConfigError(f"model inertia must be a (3, 3) positive definite matrix, got {self._j_body!r}")
         self._j_body_inv = np.linalg.inv(self._j_body)
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
-        self._v_stance = -self._v
         self._eye6 = np.eye(6)
 
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
-              jacobian_t_inv: np.ndarray | None = None, mass_kg: float | None = None,
-              stance: bool = False, external_wrench_n: np.ndarray | None = None) -> LegStateSpace:
+              jacobian_t_inv: np.ndarray | None = None,
+              external_wrench_n: np.ndarray | None = None) -> LegStateSpace:
         """Model at the current J_p ``(6, 6)``, R ``(3, 3)`` and omega ``(3,)`` (N frame).
 
         ``jacobian_t_inv`` (J_p^-T), when the caller has it already, saves an inversion; the
-        conditioning check is made either way. ``mass_kg`` overrides the translational mass
-        for this cycle (a stance leg drives the body's share, not its platform). ``stance``
-        flips gravity in v: with the foot held by the ground, the thrusts move the body, and
-        the foot's motion relative to the base is minus the body's, so v = [-g; 0].
-        ``external_wrench_n`` (a measured wrench on the platform, N and N m, frame N) is added
-        to v as the accelerations it causes, [F / m; I_N^-1 tau].
+        conditioning check is made either way. ``external_wrench_n`` (a measured wrench on the
+        platform, N and N m, frame N) is added to v as the accelerations it causes,
+        [F / m; I_N^-1 tau].
 
         Raises:
             SingularJacobianError: cond(J_p) above the config's condition_limit.
@@ -122,13 +118,13 @@ class LegModel:
         a_s = self._eye6.copy()
         a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
         minv_j = np.empty((6, 6))
-        minv_j[:3, :] = jacobian[:3, :] / (self.mass_kg if mass_kg is None else mass_kg)
+        minv_j[:3, :] = jacobian[:3, :] / self.mass_kg
         minv_j[3:, :] = inertia_n_inv @ jacobian[3:, :]
         a = jt @ a_s @ jt_inv
         b = ts * (jt @ minv_j)
         bv = ts * jt
-        v = self._v_stance if stance else self._v
+        v = self._v
         if external_wrench_n is not None:
-            m = self.mass_kg if mass_kg is None else mass_kg
-            v = v + np.concatenate([external_wrench_n[:3] / m, inertia_n_inv @ external_wrench_n[3:]])
+            accel = np.concatenate([external_wrench_n[:3] / self.mass_kg, inertia_n_inv @ external_wrench_n[3:]])
+            v = v + accel
         return LegStateSpace(a, b, bv, v, jacobian, cond, jt_inv)

@@ -17,6 +17,7 @@ and ground reaction leave no steady-state bias.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,7 +180,10 @@ class VelocityMpc:
         self._l[self._r_eps] = 0.0
         self._qdiag = np.full(n * p, config.output_weight)
         self._rdiag = np.full(n * m, config.input_rate_weight)
-        self._eye = np.eye(n)
+
+        self._ap = np.empty((p + 1, n, n))
+        self._ap[0] = np.eye(n)
+        self._g = np.zeros((p + 1, n, n))
         self._r2 = np.diag(2.0 * self._rdiag)
         self._l_u = self._l[self._r_u: self._r_yhi].reshape(m, n)   # views, written in place
         self._u_u = self._u[self._r_u: self._r_yhi].reshape(m, n)
@@ -249,6 +253,8 @@ class VelocityMpc:
         self._prev_model: LegStateSpace | None = None
         self.failures = 0
         self.cycles = 0
+        self.last_osqp_us = math.nan
+        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us)."""
         # a fresh OSQP workspace too (warm start and adapted rho): a reset controller repeats a
         # fresh one's trajectory exactly
         self._setup_solver()
@@ -276,13 +282,11 @@ class VelocityMpc:
             self.disturbance += self._obs_gain * dv
         v_total = model.v + self.disturbance
         a = model.a
-        # ---- powers and sums: ap[j] = A^j, g[i] = sum_{j<i} A^j
-        ap = np.empty((p + 1, n, n))
-        ap[0] = self._eye
+        # ---- powers and sums: ap[j] = A^j, g[i] = sum_{j<i} A^j (buffers from setup;
+        # ap[0] = I and g[0] = 0 never change)
+        ap, g = self._ap, self._g
         for j in range(1, p + 1):
-            ap[j] = a @ ap[j - 1]
-        g = np.empty((p + 1, n, n))
-        g[0] = 0.0
+            np.matmul(a, ap[j - 1], out=ap[j])
         for j in range(1, p + 1):
             np.add(g[j - 1], ap[j - 1], out=g[j])
         u_prev_used = self.u_prev
@@ -306,11 +310,13 @@ class VelocityMpc:
         free_n = free.ravel()[:ny] / self._ys
         self._u[self._r_yhi: self._r_ylo] = 1.0 - free_n            # |y| <= speed limit (normalised 1)
         self._l[self._r_ylo: self._r_eps] = -1.0 - free_n
+        t_osqp = time.perf_counter()
         self._solver.update(
             q=self._q, l=self._l, u=self._u,
             Px=pd[self._p_rows, self._p_cols], Ax=ad[self._a_rows, self._a_cols],
         )
         res = self._solver.solve(raise_error=False)   # status read below, never an exception
+        self.last_osqp_us = (time.perf_counter() - t_osqp) * 1e6
         info = res.info
         status = info.status
         ok = info.status_val in _ACCEPTED and res.x is not None and math.isfinite(float(res.x.sum()))

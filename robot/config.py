@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 from typing import Any, Mapping
 
 import numpy as np
@@ -103,13 +104,26 @@ class RobotConfig:
         """Number of legs."""
         return len(self.hip_positions_m)
 
+    @cached_property
+    def _hips(self) -> np.ndarray:
+        hips = np.asarray(self.hip_positions_m, dtype=float)
+        hips.setflags(write=False)
+        return hips
+
+    @cached_property
+    def _hip_rotations(self) -> tuple[np.ndarray, ...]:
+        rots = tuple(rpy_to_matrix(0.0, 0.0, yaw) for yaw in self.hip_yaw_rad)
+        for r in rots:
+            r.setflags(write=False)
+        return rots
+
     def hips_m(self) -> np.ndarray:
-        """Hip (leg base frame) positions in the body frame, ``(n_legs, 3)``."""
-        return np.asarray(self.hip_positions_m, dtype=float)
+        """Hip (leg base frame) positions in the body frame, ``(n_legs, 3)`` (read-only, computed once)."""
+        return self._hips
 
     def hip_rotation(self, i: int) -> np.ndarray:
-        """Rotation ``(3, 3)`` of leg i's base frame in the body frame."""
-        return rpy_to_matrix(0.0, 0.0, self.hip_yaw_rad[i])
+        """Rotation ``(3, 3)`` of leg i's base frame in the body frame (read-only, computed once)."""
+        return self._hip_rotations[i]
 
     def leg_mass_kg(self) -> float:
         """Moving and fixed mass of one leg: platform, six cylinders and pistons, wheel (kg)."""

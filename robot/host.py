@@ -21,7 +21,6 @@ from legs.errors import require_finite
 from legs.interfaces import LegReference
 from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
-from robot.controller import supported_mass_kg
 from robot.frames import foot_leg_from_world
 from robot.posture import PostureMove
 from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
@@ -84,7 +83,6 @@ class HostController:
         self._walk_targets = None
         self._walk_origin = np.zeros(6)
         self._feet_now = None
-        self._footholds_walk: np.ndarray | None = None
 
     def reset(self, t_s: float, body_pose: np.ndarray, foot_world: np.ndarray) -> None:
         """Start standing at ``body_pose`` ``(6,)`` with feet at ``foot_world`` ``(n_legs, 6)``."""
@@ -118,10 +116,6 @@ class HostController:
         if self._move is None:
             return self.body_pose_ref.copy(), np.zeros(6)
         return self._move.at(t_s)
-
-    def stance_mass_kg(self, n_stance: int) -> float:
-        """Body share one stance leg carries (kg)."""
-        return supported_mass_kg(self.robot) / max(1, n_stance)
 
     def leg_pose_reference(self, t_s: float, i: int) -> np.ndarray:
         """Leg i's foot pose ``(6,)`` in its leg frame at ``t_s`` (stance: fixed foothold)."""
@@ -175,7 +169,6 @@ class HostController:
         self._walk = (planner, smoother)
         self._walk_origin = body.copy()        # odometry frame = the body frame at the start
         self._walk_targets = first
-        self._walk_feet = smoother
         self._walk_t = -math.inf
         self._feet_now = None
         self.mode = RobotMode.WALKING
@@ -285,7 +278,6 @@ class HostController:
         for i in range(self.robot.n_legs):
             in_body = self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i]
             foot_world[i, :3] = body[:3] + r_b @ in_body
-        self._footholds_walk = foot_world
         wrenches = self._stance_wrenches(body, stance, foot_world)
         refs = []
         for i in range(self.robot.n_legs):

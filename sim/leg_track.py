@@ -330,10 +330,9 @@ def compute_metrics(res: TrackResult, failures: int) -> dict[str, Any]:
                 for j in range(res.rates_mps.shape[1])]
         m.update(rise_time_s=max(r.rise_time_s for r in rows), overshoot_pct=max(r.overshoot_pct for r in rows),
                  steady_state_error_pct=max((r.steady_state_error_pct for r in rows), key=abs))
-        err = res.rates_mps[window] - case.step_velocity_mps
-        tail = t >= t[-1] - 0.2 * (t[-1] - case.step_time_s)
-        m.update(rms_error=float(np.sqrt(np.mean((res.rates_mps[tail] - case.step_velocity_mps) ** 2))),
-                 max_abs_error=float(np.max(np.abs(err[t[window] >= t[-1] - 0.2 * (t[-1] - case.step_time_s)]))))
+        # rms and max velocity error over the steady-state window (the last 20 % after the step)
+        tail_err = res.rates_mps[t >= t[-1] - 0.2 * (t[-1] - case.step_time_s)] - case.step_velocity_mps
+        m.update(rms_error=float(np.sqrt(np.mean(tail_err**2))), max_abs_error=float(np.max(np.abs(tail_err))))
     else:
         window = t >= 0.0
         err = np.linalg.norm(res.act_pose[:, :3] - res.ref_pose[:, :3], axis=1)

@@ -32,7 +32,7 @@ import os
 import tempfile
 from dataclasses import dataclass, fields, replace
 from types import TracebackType
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 import pybullet
@@ -283,7 +283,41 @@ def solid_cylinder(mass_kg: float, radius_m: float, length_m: float) -> tuple[fl
     return (mass_kg * (3.0 * radius_m**2 + length_m**2) / 12.0, 0.5 * mass_kg * radius_m**2)
 
 
-class PyBulletLegPlant:
+class BulletWorld:
+    """Lifecycle shared by the PyBullet worlds: the per-instance client, close, ``with``.
+
+    Subclasses set ``self._client`` (a ``BulletClient``) in their constructor.
+    """
+
+    _client: bullet_client.BulletClient | None
+
+    @property
+    def _bc(self) -> bullet_client.BulletClient:
+        client = self._client
+        if client is None:
+            raise RuntimeError(f"{type(self).__name__} is closed")
+        return client
+
+    def _require_open(self) -> None:
+        # the cached bound functions carry the client id, which PyBullet reuses after a close
+        if self._client is None:
+            raise RuntimeError(f"{type(self).__name__} is closed")
+
+    def close(self) -> None:
+        """Disconnect the PyBullet world (idempotent)."""
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class PyBulletLegPlant(BulletWorld):
     """One articulated leg in its own PyBullet world (DIRECT); a :class:`legs.interfaces.LegPlant`.
 
     Args:
@@ -402,32 +436,6 @@ class PyBulletLegPlant:
             f'<inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" izz="{izz!r}"/></inertial>',
             visual_xml(0.0, 0.5 * leg.platform_diameter_m, 0.02), '  </link>', '</robot>']
         return "\n".join(parts) + "\n", "\n".join(platform) + "\n"
-
-    # Lifecycle ------------------------------------------------------------------------
-    @property
-    def _bc(self) -> bullet_client.BulletClient:
-        client = self._client
-        if client is None:
-            raise RuntimeError("PyBulletLegPlant is closed")
-        return client
-
-    def _require_open(self) -> None:
-        # the cached bound functions carry the client id, which PyBullet reuses after a close
-        if self._client is None:
-            raise RuntimeError("PyBulletLegPlant is closed")
-
-    def close(self) -> None:
-        """Disconnect the PyBullet world (idempotent)."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
-
-    def __enter__(self) -> "PyBulletLegPlant":
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     # State ----------------------------------------------------------------------------
     def reset(self, t_s: float, pose: np.ndarray, twist: np.ndarray | None = None) -> LegSensors:

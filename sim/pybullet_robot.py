@@ -38,7 +38,6 @@ import sys
 import tempfile
 import zlib
 from dataclasses import dataclass, field, fields, replace
-from types import TracebackType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -55,6 +54,7 @@ from sim._quiet import quiet_stdout
 from sim.pybullet_leg import (
     ActuatorBody,
     ActuatorDimensions,
+    BulletWorld,
     LegMechanism,
     actuator_friction_n,
     free_joints,
@@ -330,7 +330,7 @@ class RobotPlant(Protocol):
 
 
 # The plant -------------------------------------------------------------------------------
-class PyBulletRobot:
+class PyBulletRobot(BulletWorld):
     """The whole robot in its own PyBullet world (DIRECT by default); a :class:`RobotPlant`.
 
     Args:
@@ -573,32 +573,6 @@ class PyBulletRobot:
         foot += rising_chain_urdf(leg, cfg, self.actuator, "platform", self._b_m, rising_chain_frames(leg))
         foot.append('</robot>')
         return "\n".join(parts) + "\n", "\n".join(foot) + "\n"
-
-    # Lifecycle ------------------------------------------------------------------------
-    @property
-    def _bc(self) -> bullet_client.BulletClient:
-        client = self._client
-        if client is None:
-            raise RuntimeError("PyBulletRobot is closed")
-        return client
-
-    def _require_open(self) -> None:
-        # the cached bound functions carry the client id, which PyBullet reuses after a close
-        if self._client is None:
-            raise RuntimeError("PyBulletRobot is closed")
-
-    def close(self) -> None:
-        """Disconnect the PyBullet world (idempotent)."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
-
-    def __enter__(self) -> "PyBulletRobot":
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
     # Standing poses -------------------------------------------------------------------
     def standing_foot_poses(self, foot_z_leg: float | None = None) -> np.ndarray:

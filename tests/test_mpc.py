@@ -95,3 +95,19 @@ def test_config_errors() -> None:
         MpcConfig(slack_weight=-1.0)
     with pytest.raises(ConfigError, match="output_constraint_steps"):
         MpcConfig(output_constraint_steps=9)
+
+
+def test_a_non_finite_external_wrench_is_refused(leg: LegConfig) -> None:
+    """A stance leg's measured ground wrench must be finite: NaN would reach the thrusts."""
+    from legs.controller import LegController
+    from legs.errors import NonFiniteInputError
+    from legs.interfaces import LegReference
+    from sim.leg_plant import NumpyLegPlant
+
+    plant = NumpyLegPlant(leg)
+    sensors = plant.reset(0.0, leg.neutral_pose())
+    ctl = LegController(leg, leg_name="leg 2")
+    ctl.reset(0.0, sensors)
+    wrench = np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
+    with pytest.raises(NonFiniteInputError, match="leg 2: external wrench holds NaN/inf"):
+        ctl.update(0.0, LegReference(leg.neutral_pose(), external_wrench_n=wrench), sensors)
