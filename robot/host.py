@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,7 +22,8 @@ from legs.errors import require_finite
 from legs.interfaces import LegReference
 from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
-from robot.frames import foot_leg_from_world
+from robot.frames import foot_leg_from_world, foot_world_from_leg
+from robot.mission import Mission, MissionStep
 from robot.posture import PostureMove
 from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
 
@@ -44,6 +46,16 @@ def _smooth(x: float) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
+class HostStateError(RuntimeError):
+    """A command the host cannot carry out in its current mode (named in the message)."""
+
+
+def _replace_gait(gait: GaitConfig, name: str) -> GaitConfig:
+    import dataclasses
+
+    return dataclasses.replace(gait, gait=name)
+
+
 class RobotMode(enum.Enum):
     """Robot-level state."""
 
@@ -53,15 +65,40 @@ class RobotMode(enum.Enum):
     SAFE_STOP = "safe_stop"
 
 
+@dataclass
+class HostOutput:
+    """What the host sends out every tick."""
+
+    references: list[LegReference]
+    """Every leg's reference."""
+    wheel_modes: tuple[str, ...]
+    """Per wheel: ``locked`` or ``velocity``."""
+    wheel_speeds_radps: np.ndarray
+    """Per wheel: commanded speed relative to its platform (rad/s; 0 when locked)."""
+
+
 class HostController:
     """Host of the robot (the paper's host CPU).
 
     Args:
         robot: the robot model.
+        gait: gait settings used by the mission's ``walk`` steps (defaults when None).
+        mission: timeline of operator commands performed by :meth:`tick` (none when None).
     """
 
-    def __init__(self, robot: RobotConfig) -> None:
+    wheel_accel_mps2 = 0.25
+    """Ramp of the commanded wheel-mode speed (m/s^2): the hub motors never see a step."""
+    wheel_yaw_accel_radps2 = 0.25
+    """Ramp of the commanded wheel-mode yaw rate (rad/s^2)."""
+    level_gain_1ps = 2.0
+    """Integral gain of the wheel-mode levelling loop (1/s): body roll/pitch driven to the command."""
+
+    def __init__(self, robot: RobotConfig, gait: GaitConfig | None = None, mission: Mission | None = None) -> None:
         self.robot = robot
+        self.gait = gait or GaitConfig()
+        self.mission = mission or Mission()
+        self._wheel: dict | None = None
+        self._last_tick_s: float | None = None
         self.mode = RobotMode.STANDING
         self.load_transfer_s = 0.1
         """Time over which a leg gives up or takes its share of the load (s)."""
@@ -91,11 +128,15 @@ class HostController:
         self.mode = RobotMode.STANDING
         self.footholds = np.array(foot_world, dtype=float)
         self.body_pose_ref = np.array(body_pose, dtype=float)
+        self._stand_z = float(body_pose[2])
         self._move = PostureMove(t_s, 1e-3, self.body_pose_ref.copy(), self.body_pose_ref.copy())
         self.fault = None
         self._wrench_key = None
         self._walk = None
         self._walk_targets = None
+        self._wheel = None
+        self._last_tick_s = None
+        self.mission.reset()
 
     def command_posture(self, t_s: float, target_body_pose: np.ndarray, duration_s: float) -> None:
         """Blend the body to ``target_body_pose`` ``(6,)`` over ``duration_s`` (raise, lower, tilt)."""
@@ -103,8 +144,12 @@ class HostController:
         self._move = PostureMove(t_s, duration_s, start, np.asarray(target_body_pose, dtype=float))
 
     def safe_stop(self, t_s: float, reason: str) -> None:
-        """Freeze: hold the current body reference, every foot stays where it is."""
-        pose, _ = self.body_reference(t_s)
+        """Freeze: hold the current body reference, every foot stays where it is, wheels brake."""
+        if self._wheel is not None and self._move is not None:
+            pose = self._move.at(t_s)[0]                 # wheel mode: the posture in the wheel frame
+            self._wheel["v"] = self._wheel["w"] = self._wheel["v_cmd"] = self._wheel["w_cmd"] = 0.0
+        else:
+            pose, _ = self.body_reference(t_s)
         self._move = PostureMove(t_s, 1e-3, pose, pose)
         self.mode = RobotMode.SAFE_STOP
         self.fault = reason
@@ -113,6 +158,12 @@ class HostController:
         """Desired body pose ``(6,)`` and rate ``(6,)`` at ``t_s`` (walking: the planned pose)."""
         if self._walk is not None and self._walk_targets is not None:
             return self.walk_body_pose(), np.zeros(6)
+        if self._wheel is not None:
+            pose, rate = self._move.at(t_s) if self._move is not None else (self._wheel["virtual0"], np.zeros(6))
+            x, y, yaw = self._wheel["odo"]
+            out = pose.copy()
+            out[0], out[1], out[5] = x, y, yaw
+            return out, rate
         if self._move is None:
             return self.body_pose_ref.copy(), np.zeros(6)
         return self._move.at(t_s)
@@ -147,6 +198,208 @@ class HostController:
             if until < tr:
                 w[i] = max(w[i], _smooth(1.0 - until / tr))
         return w
+
+    # The tick ------------------------------------------------------------------------
+    def tick(self, t_s: float, contacts: np.ndarray | None = None,
+             body_pose: np.ndarray | None = None) -> HostOutput:
+        """One host period: mission steps due, mode updates, every leg's reference, wheel commands.
+
+        Args:
+            t_s: plant time of this tick (s).
+            contacts: measured wheel contacts ``(n_legs,)`` bool (None: unknown).
+            body_pose: measured body pose ``(6,)`` (IMU attitude and odometry; None: unknown).
+                Used by the wheel-mode levelling loop and to anchor footholds after wheels stop.
+        """
+        if contacts is not None:
+            self.contacts = np.asarray(contacts, dtype=bool)
+        if body_pose is not None:
+            require_finite("host measured body pose", body_pose)
+        dt = 0.0 if self._last_tick_s is None else max(0.0, t_s - self._last_tick_s)
+        self._last_tick_s = t_s
+        if self.mode is not RobotMode.SAFE_STOP:
+            for step in self.mission.due(t_s):
+                self.perform(t_s, step, body_pose)
+        if self.mode is RobotMode.WHEEL:
+            self._wheel_update(t_s, dt, body_pose)
+        elif self.mode is RobotMode.WALKING:
+            self._finish_walk_if_standing(t_s)
+        refs = self.references(t_s)
+        return HostOutput(refs, *self.wheel_commands())
+
+    def perform(self, t_s: float, step: MissionStep, body_pose: np.ndarray | None = None) -> None:
+        """Carry out one mission step now (see :mod:`robot.mission`)."""
+        a = step.action
+        twist = np.array([step.number("vx_mps"), step.number("vy_mps"), step.number("yaw_rate_radps")])
+        if a == "walk":
+            if self.mode is RobotMode.WALKING and self._walk is not None:
+                self.set_twist(t_s, twist)
+            else:
+                self._require_standing(t_s, "walk")
+                gait = self.gait if "gait" not in step.args else _replace_gait(self.gait, step.args["gait"])
+                self.start_walking(t_s, gait, twist)
+        elif a == "twist":
+            self.set_twist(t_s, twist)
+        elif a == "switch":
+            self.switch_gait(t_s, str(step.args["gait"]))
+        elif a == "stop":
+            if self.mode is RobotMode.WHEEL:
+                self.stop_wheels(t_s)
+            else:
+                self.stop_walking(t_s)
+        elif a == "wheel":
+            if self.mode is RobotMode.WHEEL:
+                self.set_wheel_twist(t_s, step.number("vx_mps"), step.number("yaw_rate_radps"))
+            else:
+                self._require_standing(t_s, "wheel")
+                self.start_wheels(t_s, step.number("vx_mps"), step.number("yaw_rate_radps"))
+        elif a == "posture":
+            self.command_relative_posture(t_s, step.number("dz_m"), math.radians(step.number("roll_deg")),
+                                          math.radians(step.number("pitch_deg")), step.number("duration_s", 1.0))
+
+    def _require_standing(self, t_s: float, what: str) -> None:
+        if self.mode is not RobotMode.STANDING:
+            raise HostStateError(f"{what} at t = {t_s:.4f} s: the robot is {self.mode.value}, not standing "
+                                 "(stop first and let the steps or the wheels finish)")
+
+    def command_relative_posture(self, t_s: float, dz_m: float, roll_rad: float, pitch_rad: float,
+                                 duration_s: float) -> None:
+        """Blend the body to the standing height + ``dz_m`` with the given roll and pitch."""
+        if self.mode is RobotMode.WHEEL and self._wheel is not None:
+            start, _ = self._move.at(t_s) if self._move is not None else (self._wheel["virtual0"], None)
+            target = self._wheel["virtual0"].copy()
+            target[2] += dz_m
+            target[3], target[4] = roll_rad, pitch_rad
+            self._move = PostureMove(t_s, duration_s, start, target)
+            return
+        if self.mode is not RobotMode.STANDING:
+            raise HostStateError(f"posture at t = {t_s:.4f} s: the robot is {self.mode.value}; posture moves "
+                                 "are for standing or wheel mode")
+        target, _ = self.body_reference(t_s)
+        target = target.copy()
+        target[2] = self._stand_z + dz_m
+        target[3], target[4] = roll_rad, pitch_rad
+        self.command_posture(t_s, target, duration_s)
+
+    # Wheel mode ------------------------------------------------------------------------
+    def start_wheels(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> None:
+        """Drive on the wheels from standing; the legs hold the current posture (and level the body)."""
+        self._require_standing(t_s, "wheel")
+        body, _ = self.body_reference(t_s)
+        virtual0 = np.array([0.0, 0.0, body[2], body[3], body[4], 0.0])
+        legs = np.array([self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)])
+        feet0 = np.array([foot_world_from_leg(self.robot, i, virtual0, legs[i]) for i in range(self.robot.n_legs)])
+        self._wheel = {"virtual0": virtual0, "feet": feet0, "v": 0.0, "w": 0.0, "v_cmd": float(vx_mps),
+                       "w_cmd": float(yaw_rate_radps), "odo": np.array([body[0], body[1], body[5]]),
+                       "level": np.zeros(2), "stopping": False}
+        self._move = PostureMove(t_s, 1e-3, virtual0.copy(), virtual0.copy())
+        self.mode = RobotMode.WHEEL
+
+    def set_wheel_twist(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> None:
+        """New wheel-mode speed and yaw rate (reached along the ramps)."""
+        if self._wheel is not None:
+            self._wheel["v_cmd"], self._wheel["w_cmd"] = float(vx_mps), float(yaw_rate_radps)
+            self._wheel["stopping"] = False
+
+    def stop_wheels(self, t_s: float) -> None:
+        """Ramp the wheels down; once still they lock and the robot stands where it is."""
+        if self._wheel is not None:
+            self._wheel["v_cmd"], self._wheel["w_cmd"] = 0.0, 0.0
+            self._wheel["stopping"] = True
+
+    def _wheel_update(self, t_s: float, dt: float, body_pose: np.ndarray | None) -> None:
+        w = self._wheel
+        assert w is not None
+        dv = self.wheel_accel_mps2 * dt
+        dw = self.wheel_yaw_accel_radps2 * dt
+        w["v"] += min(max(w["v_cmd"] - w["v"], -dv), dv)
+        w["w"] += min(max(w["w_cmd"] - w["w"], -dw), dw)
+        odo = w["odo"]
+        odo[0] += w["v"] * math.cos(odo[2]) * dt
+        odo[1] += w["v"] * math.sin(odo[2]) * dt
+        odo[2] += w["w"] * dt
+        if body_pose is not None:
+            # levelling: integrate the measured attitude error into the legs' body-relative attitude
+            want = self._move.at(t_s)[0][3:5] if self._move is not None else w["virtual0"][3:5]
+            lim = math.radians(5.0)
+            w["level"] = np.clip(w["level"] - self.level_gain_1ps * (np.asarray(body_pose[3:5]) - want) * dt,
+                                 -lim, lim)
+        if w["stopping"] and w["v"] == 0.0 and w["w"] == 0.0:
+            # still: lock the wheels and stand on the feet where they are
+            legs = [self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)]
+            body = np.asarray(body_pose, dtype=float) if body_pose is not None else self.body_reference(t_s)[0]
+            self.body_pose_ref = body.copy()
+            self.footholds = np.array([foot_world_from_leg(self.robot, i, body, legs[i])
+                                       for i in range(self.robot.n_legs)])
+            self._move = PostureMove(t_s, 1e-3, body.copy(), body.copy())
+            self._wheel = None
+            self.mode = RobotMode.STANDING
+
+    def _wheel_virtual(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Body pose and rate in the wheel frame (posture blend + levelling correction)."""
+        assert self._wheel is not None
+        pose, rate = self._move.at(t_s) if self._move is not None else (self._wheel["virtual0"], np.zeros(6))
+        pose = pose.copy()
+        pose[3:5] += self._wheel["level"]
+        return pose, rate
+
+    def wheel_commands(self) -> tuple[tuple[str, ...], np.ndarray]:
+        """Per-wheel modes and speeds (rad/s): skid steering, each wheel at its contact's speed."""
+        n = self.robot.n_legs
+        if self.mode is not RobotMode.WHEEL or self._wheel is None:
+            return ("locked",) * n, np.zeros(n)
+        v, w = self._wheel["v"], self._wheel["w"]
+        feet = self._wheel["feet"]
+        speeds = np.empty(n)
+        for i in range(n):
+            yaw = self.robot.hip_yaw_rad[i] + feet[i, 5]
+            vx, vy = v - w * feet[i, 1], w * feet[i, 0]
+            speeds[i] = (vx * math.cos(yaw) + vy * math.sin(yaw)) / self.robot.wheel_radius_m
+        return ("velocity",) * n, speeds
+
+    def _wheel_references(self, t_s: float) -> list[LegReference]:
+        assert self._wheel is not None
+        feet = self._wheel["feet"]
+        pose, rate = self._wheel_virtual(t_s)
+        n = self.robot.n_legs
+        wrenches = self._stance_wrenches(pose, np.ones(n), feet)
+        moving = bool(np.any(rate != 0.0))
+        refs = []
+        for i in range(n):
+            leg = foot_leg_from_world(self.robot, i, pose, feet[i])
+            if moving:
+                plus = foot_leg_from_world(self.robot, i, self._move.at(t_s + _RATE_STEP_S)[0], feet[i])
+                minus = foot_leg_from_world(self.robot, i, self._move.at(t_s - _RATE_STEP_S)[0], feet[i])
+                leg_rate = (plus - minus) / (2.0 * _RATE_STEP_S)
+            else:
+                leg_rate = np.zeros(6)
+            refs.append(LegReference(leg, leg_rate, external_wrench_n=wrenches[i]))
+        return refs
+
+    def _finish_walk_if_standing(self, t_s: float) -> None:
+        """After a stop, once every foot is down and its reference still, stand on the footholds."""
+        from gait.scheduler import GaitMode
+
+        if self._walk is None or self._feet_now is None:
+            return
+        planner = self._walk[0]
+        if planner.scheduler.mode is not GaitMode.STANDING:
+            return
+        if np.max(np.abs(self._feet_now.velocities_mps)) > 1e-9 or not self._walk_settled_since(t_s):
+            return
+        body = self.walk_body_pose()
+        legs = np.zeros((self.robot.n_legs, 6))
+        legs[:, :3] = self._feet_now.positions_m
+        self.footholds = np.array([foot_world_from_leg(self.robot, i, body, legs[i]) for i in range(self.robot.n_legs)])
+        self.body_pose_ref = body.copy()
+        self._move = PostureMove(t_s, 1e-3, body.copy(), body.copy())
+        self._walk = None
+        self._walk_targets = None
+        self._feet_now = None
+        self.mode = RobotMode.STANDING
+
+    def _walk_settled_since(self, t_s: float) -> bool:
+        # the stance weights are all 1 again (the last touchdown's load transfer is over)
+        return bool(np.all(self.stance_mask(t_s) >= 1.0))
 
     # Walking -----------------------------------------------------------------------
     def start_walking(self, t_s: float, gait: GaitConfig, twist: np.ndarray) -> None:
@@ -249,6 +502,8 @@ class HostController:
         """
         if self._walk is not None and self.mode in (RobotMode.WALKING, RobotMode.SAFE_STOP):
             return self._walk_references(t_s)
+        if self._wheel is not None and self.mode in (RobotMode.WHEEL, RobotMode.SAFE_STOP):
+            return self._wheel_references(t_s)
         n = self.robot.n_legs
         body, body_rate = self.body_reference(t_s)
         stance = self.stance_mask(t_s)

@@ -71,6 +71,7 @@ class RobotRun:
         self.sample_time_s = controller.leg.sample_time_s
         self.deadline_misses = 0
         self.wall_s = 0.0
+        self._wheel_key: tuple = ()
 
     def static_stance_thrusts(self) -> np.ndarray:
         """Thrusts ``(n_legs, 6)`` that carry an equal share of the supported weight per leg."""
@@ -97,13 +98,17 @@ class RobotRun:
         thrusts = self.static_stance_thrusts()
         self.legs.reset(0.0, sensors, thrusts)
         self._thrusts = thrusts
+        self._wheel_key = (("locked",) * self.robot.n_legs, (0.0,) * self.robot.n_legs)
 
     def step(self) -> list[LegCommand]:
         """One control period: read, plan, control, apply, advance."""
         t = self.t_s
         sensors = self.world.read()
-        self.host.contacts = np.asarray(self.world.foot_contacts()[0])
-        refs = self.host.references(t)
+        contacts = np.asarray(self.world.foot_contacts()[0])
+        # the body pose stands for the robot's IMU attitude and odometry (true state)
+        out = self.host.tick(t, contacts, self.world.body_state()[0])
+        refs = out.references
+        self._apply_wheels(out.wheel_modes, out.wheel_speeds_radps)
         cmds = self.legs.update(t, refs, sensors)
         thrusts = np.array([c.thrust_n for c in cmds])
         self.world.apply(thrusts)
@@ -123,6 +128,15 @@ class RobotRun:
         tr.contact.append(np.asarray(self.world.foot_contacts()[0]))
         self.t_s = t + self.sample_time_s
         return cmds
+
+    def _apply_wheels(self, modes: tuple[str, ...], speeds: np.ndarray) -> None:
+        """Send the host's wheel commands to the world when they change."""
+        key = (modes, tuple(float(v) for v in speeds))
+        if key == self._wheel_key:
+            return
+        for i, (mode, speed) in enumerate(zip(modes, speeds, strict=True)):
+            self.world.set_wheel_mode(i, mode, float(speed))
+        self._wheel_key = key
 
     def run(self, duration_s: float, progress: bool = False,
             on_tick: Callable[["RobotRun"], None] | None = None, closure_every: int = 20) -> None:
