@@ -563,3 +563,45 @@ class HostController:
         self._wrench_feet = feet.copy()
         self._wrench_key, self._wrench_body, self._wrench_cache = key, body.copy(), out
         return out
+
+    # Distributed runtime (comms/host_node.py): leaving a safe stop, gait status -----------
+    # This block only adds methods; nothing above calls them.
+    def resume(self, t_s: float) -> RobotMode:
+        """Leave SAFE_STOP: go on with what the robot did before the stop (the fault is cleared).
+
+        Walking goes on from the frozen gait: the caller must tick the host on a clock that
+        stood still while the robot was stopped (comms.host_node does: plant time minus the
+        time spent stopped), so that the planner and the smoother continue from the instant
+        they froze. Wheel mode brakes to a stand; standing stays standing.
+
+        Returns:
+            The new mode.
+
+        Raises:
+            HostStateError: the robot is not in SAFE_STOP.
+        """
+        if self.mode is not RobotMode.SAFE_STOP:
+            raise HostStateError(f"resume at t = {t_s:.4f} s: the robot is {self.mode.value}, not safe_stop")
+        if self._walk is not None and self._walk_targets is not None:
+            self.mode = RobotMode.WALKING
+        elif self._wheel is not None:
+            self._wheel["stopping"] = True           # wheels braked at the stop: lock them and stand
+            self.mode = RobotMode.WHEEL
+        else:
+            self.mode = RobotMode.STANDING
+        self.fault = None
+        return self.mode
+
+    def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
+        """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``.
+
+        Standing, in wheel mode or stopped before any walk: ``("none", 0.0, all False)``.
+        """
+        n = self.robot.n_legs
+        if self._walk is None or self._walk_targets is None:
+            return "none", 0.0, np.zeros(n, dtype=bool)
+        phase = self._walk_targets.phase
+        scheduler = self._walk[0].scheduler
+        p = float(scheduler.pattern_phase(t_s))
+        p = min(max(p if math.isfinite(p) else 0.0, 0.0), 1.0)
+        return str(phase.gait), p, np.array(phase.in_swing, dtype=bool)
