@@ -1,6 +1,9 @@
 """The ``naza`` command: one entry point, one typed ``main`` per sub-command.
 
+    naza walk [SCENARIO]     walking scenarios in PyBullet (the main job)
     naza leg-track [...]     single-leg tracking tests (the paper's Tables 2, 3, Fig. 7, arch)
+    naza stand [...]         the whole robot standing, posture commands
+    naza status|monitor|node the Zenoh / UDP runtime
 
 Run ``naza <command> --help`` for each command's options and units.
 """
@@ -200,12 +203,98 @@ def main_stand(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------
+# walk
+def add_walk_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza walk``."""
+    from sim.scenario import DEFAULT_SCENARIO
+
+    p = sub.add_parser(
+        "walk", help="run a walking scenario in PyBullet (the main job), status on Zenoh while it runs",
+        description="Run a scenario (a shipped name or a TOML file; --list shows the shipped ones) with every "
+        "leg under its own MPC. Writes walk.csv, per_leg.csv, PNG plots and summary.json to --out, prints a "
+        "summary. While it runs, an embedded Zenoh peer listens on --listen (loopback) so `naza status` can "
+        "watch. Units: SI (m, rad, s, N, kg).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="shipped scenario name or TOML path")
+    p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
+    p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
+    p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: runs/<scenario>)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--robot", default="naza", help="robot name in the Zenoh key space")
+    p.add_argument("--listen", default=None, metavar="ENDPOINT",
+                   help="Zenoh listen endpoint of the embedded peer (default tcp/127.0.0.1:7447)")
+    p.add_argument("--no-zenoh", action="store_true", help="no Zenoh session (nothing listens)")
+    p.add_argument("--status-hz", type=float, default=100.0, help="status rate per simulated second")
+    p.add_argument("--udp-monitor", default=None, metavar="HOST:PORT",
+                   help="also send status datagrams to a monitor (e.g. 127.0.0.1:47447)")
+    p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
+    p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
+    p.set_defaults(func=main_walk)
+
+
+_WALK_SUMMARY = ("scenario", "duration_s", "payload_kg", "distance_m", "mean_speed_mps", "expected_speed_mps",
+                 "speed_error_pct", "lateral_drift_m", "lateral_drift_pct", "heading_error_deg", "roll_max_deg",
+                 "pitch_max_deg", "height_error_mm_max", "swing_rms_mm", "stance_rms_mm", "stance_slip_mm_max",
+                 "force_max_n", "force_limit_n", "qp_failures", "deadline_misses", "control_steps", "fell", "rtf",
+                 "final_mode")
+
+
+def _udp_target(text: str | None) -> tuple[str, int] | None:
+    if text is None:
+        return None
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"--udp-monitor must be HOST:PORT with a port in 1..65535, got {text!r}")
+    return host, int(port)
+
+
+def main_walk(args: argparse.Namespace) -> int:
+    """Run ``naza walk``."""
+    import os
+
+    from sim.scenario import list_scenarios, load_scenario
+
+    if args.list:
+        for name in list_scenarios():
+            sc = load_scenario(name)
+            print(f"{name:14s} {sc.duration_s:5.0f} s  {sc.description}")
+        return 0
+    scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
+    out_dir = args.out or os.path.join("runs", scenario.name)
+    udp = _udp_target(args.udp_monitor)
+    from naza.embedded import EmbeddedStatus
+    from sim.walk import run_walk
+
+    status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh)
+    try:
+        if not args.json:
+            where = "no Zenoh" if args.no_zenoh else f"status on zenoh {status.endpoint} (robot {args.robot!r})"
+            print(f"naza walk: {scenario.name}: {scenario.description} [{scenario.duration_s:g} s, "
+                  f"{scenario.robot.payload_kg:g} kg; {where}]", file=sys.stderr)
+        metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
+                              gui=args.gui, frames_dir=args.frames, on_tick=status.on_tick)
+    finally:
+        status.close()
+    if args.json:
+        print_json(metrics)
+    else:
+        for k in _WALK_SUMMARY:
+            v = metrics.get(k)
+            print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
+        print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
+    return 1 if metrics["fell"] else 0
+
+
+# --------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The ``naza`` argument parser with every sub-command."""
     parser = argparse.ArgumentParser(prog="naza", description="BIT-NAZA simulation and gait service")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_leg_track_parser(sub)
     add_stand_parser(sub)
+    add_walk_parser(sub)
     from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
 
     add_status_parser(sub)

@@ -99,6 +99,7 @@ class HostController:
         self.mission = mission or Mission()
         self._wheel: dict | None = None
         self._last_tick_s: float | None = None
+        self._pending: list[MissionStep] = []
         self.mode = RobotMode.STANDING
         self.load_transfer_s = 0.1
         """Time over which a leg gives up or takes its share of the load (s)."""
@@ -136,6 +137,7 @@ class HostController:
         self._walk_targets = None
         self._wheel = None
         self._last_tick_s = None
+        self._pending = []
         self.mission.reset()
 
     def command_posture(self, t_s: float, target_body_pose: np.ndarray, duration_s: float) -> None:
@@ -217,7 +219,15 @@ class HostController:
         dt = 0.0 if self._last_tick_s is None else max(0.0, t_s - self._last_tick_s)
         self._last_tick_s = t_s
         if self.mode is not RobotMode.SAFE_STOP:
-            for step in self.mission.due(t_s):
+            # a step that needs the robot standing waits until the steps or wheels under way finish
+            todo, self._pending = self._pending + self.mission.due(t_s), []
+            for step in todo:
+                if step.action in ("walk", "wheel") and self.mode is not RobotMode.STANDING and not (
+                        (step.action == "walk" and self.mode is RobotMode.WALKING and self._walk_running())
+                        or (step.action == "wheel" and self.mode is RobotMode.WHEEL
+                            and not self._wheel_stopping())):
+                    self._pending.append(step)
+                    continue
                 self.perform(t_s, step, body_pose)
         if self.mode is RobotMode.WHEEL:
             self._wheel_update(t_s, dt, body_pose)
@@ -255,6 +265,15 @@ class HostController:
         elif a == "posture":
             self.command_relative_posture(t_s, step.number("dz_m"), math.radians(step.number("roll_deg")),
                                           math.radians(step.number("pitch_deg")), step.number("duration_s", 1.0))
+
+    def _walk_running(self) -> bool:
+        """Walking and not stopping (a new twist is accepted)."""
+        from gait.scheduler import GaitMode
+
+        return self._walk is not None and self._walk[0].scheduler.mode not in (GaitMode.STOPPING, GaitMode.STANDING)
+
+    def _wheel_stopping(self) -> bool:
+        return self._wheel is not None and bool(self._wheel["stopping"])
 
     def _require_standing(self, t_s: float, what: str) -> None:
         if self.mode is not RobotMode.STANDING:

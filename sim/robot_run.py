@@ -72,6 +72,10 @@ class RobotRun:
         self.deadline_misses = 0
         self.wall_s = 0.0
         self._wheel_key: tuple = ()
+        self.last_sensors: list = []
+        """The readings, commands and references of the last step (for status messages)."""
+        self.last_commands: list[LegCommand] = []
+        self.last_references: list = []
 
     def static_stance_thrusts(self) -> np.ndarray:
         """Thrusts ``(n_legs, 6)`` that carry an equal share of the supported weight per leg."""
@@ -110,6 +114,7 @@ class RobotRun:
         refs = out.references
         self._apply_wheels(out.wheel_modes, out.wheel_speeds_radps)
         cmds = self.legs.update(t, refs, sensors)
+        self.last_sensors, self.last_commands, self.last_references = sensors, cmds, refs
         thrusts = np.array([c.thrust_n for c in cmds])
         self.world.apply(thrusts)
         self.world.advance()

@@ -1,0 +1,354 @@
+"""Walking scenarios in PyBullet: build, run, measure, write CSV, plots and a JSON summary.
+
+:func:`build_walk` turns a :class:`sim.scenario.Scenario` into a standing robot with its host
+(gait settings and timeline) and six leg controllers; :func:`run_walk` runs it and returns
+:func:`walk_metrics`, the figures a robot engineer asks of a walk:
+
+- ``distance_m`` (net horizontal displacement of the body), ``mean_speed_mps`` (over the
+  steady part of the last motion command: after its twist ramp), ``expected_speed_mps``
+  (the command) and ``speed_error_pct``;
+- ``lateral_drift_m`` (final offset of the body from its planned path, across the planned
+  heading), ``heading_error_deg`` (largest yaw error against the plan);
+- ``roll_max_deg``, ``pitch_max_deg`` and their RMS;
+- ``swing_rms_mm`` / ``stance_rms_mm``: foot position tracking error (reference vs actual, leg
+  frames) over swing and stance ticks, all legs, plus per leg;
+- ``stance_slip_mm_max``: over every stance period of every foot (walking or standing, wheels
+  locked, full load), the largest horizontal travel of the wheel's contact point from where
+  the period started;
+- ``force_max_n`` against ``force_limit_n``; ``qp_failures`` (closed-form fallbacks);
+  ``deadline_misses``: leg control steps that took longer than the 0.5 ms sample period
+  (wall time, this machine);
+- ``fell``: the body box touched the ground, or roll / pitch passed 30 deg, or the body sank
+  more than 0.2 m below its reference; ``rtf``: simulated over wall time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from gait.scheduler import speed_for_stride
+from robot.frames import foot_world_from_leg
+from robot.host import HostController, RobotMode
+from sim.robot_run import RobotRun
+from sim.scenario import Scenario
+
+FALL_TILT_DEG = 30.0
+"""Roll or pitch beyond which the robot counts as fallen (deg)."""
+FALL_SINK_M = 0.2
+"""Body this far below its reference counts as fallen (m)."""
+
+
+@dataclass
+class WalkExtras:
+    """Per-tick records a walk adds to :class:`sim.robot_run.RobotTrace`."""
+
+    stance_w: list[np.ndarray] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    foot_world: list[np.ndarray] = field(default_factory=list)
+    body_contact_n: list[float] = field(default_factory=list)
+
+
+class WalkRun:
+    """A scenario ready to run: the world, the closed loop and the extra records.
+
+    Args:
+        scenario: what to run.
+        gui: open PyBullet's GUI (needs a display).
+        frames_dir: write PNG frames here (headless TinyRenderer).
+    """
+
+    def __init__(self, scenario: Scenario, gui: bool = False, frames_dir: str | None = None) -> None:
+        from dataclasses import replace
+
+        from sim.pybullet_robot import PyBulletRobot
+
+        self.scenario = scenario
+        world_cfg = replace(scenario.world, gui=gui) if gui else scenario.world
+        self.world = PyBulletRobot(scenario.robot, world_cfg, frames_dir=frames_dir)
+        try:
+            host = HostController(scenario.robot, scenario.gait, scenario.mission())
+            self.run = RobotRun(scenario.robot, self.world, host=host)
+            self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
+        except BaseException:
+            self.world.close()
+            raise
+        self.extras = WalkExtras()
+        self.fell_at_s: float | None = None
+
+    def _record(self, run: RobotRun) -> None:
+        tr = run.trace
+        t = tr.t_s[-1]
+        host = run.host
+        ex = self.extras
+        ex.stance_w.append(np.asarray(host.stance_mask(t), dtype=float))
+        ex.mode.append(host.mode.value)
+        body = tr.body_pose[-1]
+        # actual feet in the world (from the actual body and the legs' measured foot poses)
+        feet = tr.foot_act[-1]
+        ex.foot_world.append(np.array([foot_world_from_leg(run.robot, i, body, feet[i])[:3]
+                                       for i in range(run.robot.n_legs)]))
+        if len(tr.t_s) % 20 == 1:
+            contact = float(self.world.body_contact_n())
+            ex.body_contact_n.append(contact)
+            tilt = math.degrees(max(abs(body[3]), abs(body[4])))
+            sink = tr.body_ref[-1][2] - body[2]
+            if self.fell_at_s is None and (contact > 0.0 or tilt > FALL_TILT_DEG or sink > FALL_SINK_M):
+                self.fell_at_s = t
+
+    def execute(self, progress: bool = False, on_tick: Callable[[RobotRun], None] | None = None) -> None:
+        """Run the scenario to its end (or until the robot falls)."""
+        def tick(run: RobotRun) -> None:
+            self._record(run)
+            if on_tick is not None:
+                on_tick(run)
+            if self.fell_at_s is not None:
+                raise _Fell()
+
+        try:
+            self.run.run(self.scenario.duration_s, progress=progress, on_tick=tick)
+        except _Fell:
+            pass
+
+    def close(self) -> None:
+        """Release the world."""
+        self.world.close()
+
+
+class _Fell(Exception):
+    pass
+
+
+def walk_metrics(walk: WalkRun) -> dict[str, Any]:
+    """The walk's figures (see the module docstring)."""
+    run, sc, ex = walk.run, walk.scenario, walk.extras
+    a = run.trace.arrays()
+    t = a["t_s"]
+    n = len(t)
+    pose, ref = a["body_pose"], a["body_ref"]
+    dt = run.sample_time_s
+    out: dict[str, Any] = {"scenario": sc.name, "duration_s": n * dt, "payload_kg": sc.robot.payload_kg}
+    disp = pose[-1, :2] - pose[0, :2]
+    out["distance_m"] = float(np.hypot(*disp))
+    # steady window of the last motion command
+    steps = [s for s in sc.steps if s.action in ("walk", "twist", "wheel")]
+    expected = math.nan
+    mean_speed = math.nan
+    if steps:
+        last = steps[-1]
+        expected = math.hypot(last.number("vx_mps"), last.number("vy_mps"))
+        ramp = sc.gait.planner.twist_ramp_s if last.action != "wheel" else \
+            expected / HostController.wheel_accel_mps2
+        later = [s.t_s for s in sc.steps if s.t_s > last.t_s]
+        t0, t1 = last.t_s + ramp, (later[0] if later else t[-1])
+        win = (t >= t0) & (t <= t1)
+        if np.count_nonzero(win) > 1 and t1 - t0 > 1.0:
+            p = pose[win]
+            mean_speed = float(np.hypot(*(p[-1, :2] - p[0, :2])) / (t[win][-1] - t[win][0]))
+    out["mean_speed_mps"] = mean_speed
+    out["expected_speed_mps"] = expected
+    out["speed_error_pct"] = (100.0 * (mean_speed - expected) / expected
+                              if expected and math.isfinite(mean_speed) else math.nan)
+    # drift across the planned heading, at the end
+    err = pose[-1, :2] - ref[-1, :2]
+    yaw_ref = ref[-1, 5]
+    out["lateral_drift_m"] = float(abs(-math.sin(yaw_ref) * err[0] + math.cos(yaw_ref) * err[1]))
+    out["lateral_drift_pct"] = (100.0 * out["lateral_drift_m"] / out["distance_m"]
+                                if out["distance_m"] > 0.05 else math.nan)
+    yaw_err = np.angle(np.exp(1j * (pose[:, 5] - ref[:, 5])))
+    out["heading_error_deg"] = float(np.degrees(np.max(np.abs(yaw_err))))
+    out["roll_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 3]))))
+    out["pitch_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 4]))))
+    out["roll_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 3] ** 2))))
+    out["pitch_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 4] ** 2))))
+    out["height_error_mm_max"] = float(np.max(np.abs(pose[:, 2] - ref[:, 2])) * 1e3)
+    # foot tracking
+    w = np.asarray(ex.stance_w)[:n]
+    foot_err = np.linalg.norm(a["foot_ref"][:n, :, :3] - a["foot_act"][:n, :, :3], axis=2)   # (n, legs)
+    swing, stance = w <= 0.0, w >= 1.0
+
+    def rms(mask: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(foot_err[mask] ** 2)) * 1e3) if np.any(mask) else math.nan
+
+    out["swing_rms_mm"] = rms(swing)
+    out["stance_rms_mm"] = rms(stance)
+    out["swing_max_mm"] = float(np.max(foot_err[swing]) * 1e3) if np.any(swing) else math.nan
+    out["per_leg"] = [{"leg": i, "swing_rms_mm": rms(swing & (np.arange(w.shape[1]) == i)[None, :]),
+                       "stance_rms_mm": rms(stance & (np.arange(w.shape[1]) == i)[None, :]),
+                       "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
+    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(run.robot, ex, n)
+    out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
+    out["force_limit_n"] = run.robot.leg.thrust_limit_n
+    out["qp_failures"] = int(np.sum(~a["ok"]))
+    out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
+    out["control_steps"] = int(a["step_us"].size)
+    out["step_us_median"] = float(np.median(a["step_us"]))
+    out["closure_mm_max"] = float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan
+    out["fell"] = walk.fell_at_s is not None
+    out["fell_at_s"] = walk.fell_at_s
+    out["rtf"] = n * dt / run.wall_s if run.wall_s > 0 else math.nan
+    out["final_mode"] = ex.mode[-1] if ex.mode else ""
+    return out
+
+
+def _stance_slip_mm(robot: Any, ex: WalkExtras, n: int) -> tuple[float, int]:
+    """Largest horizontal contact-point travel within one full-load stance period (mm), and the count."""
+    w = np.asarray(ex.stance_w)[:n]
+    feet = np.asarray(ex.foot_world)[:n]
+    held = np.array([m != RobotMode.WHEEL.value for m in ex.mode[:n]])
+    worst, periods = 0.0, 0
+    for i in range(w.shape[1]):
+        on = (w[:, i] >= 1.0) & held
+        # start and end of each run of True
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+        for s, e in zip(edges[::2], edges[1::2], strict=True):
+            if e - s < 2:
+                continue
+            travel = np.linalg.norm(feet[s:e, i, :2] - feet[s, i, :2], axis=1)
+            worst = max(worst, float(np.max(travel)))
+            periods += 1
+    return worst * 1e3, periods
+
+
+def expected_walk_speed(scenario: Scenario) -> float:
+    """Body speed at which a foot covers one nominal arch width per gait cycle (m/s)."""
+    from gait.scheduler import make_gait
+
+    duty = 1.0 - make_gait(scenario.gait.gait, scenario.robot.n_legs).swing_fraction
+    return speed_for_stride(scenario.gait.arch.stride_m, scenario.gait.arch.duration_s, duty)
+
+
+# Output ------------------------------------------------------------------------------
+def write_walk_csv(walk: WalkRun, path: str) -> str:
+    """The run's CSV (every ``record.csv_every``-th tick): body pose/twist, feet, thrusts, MPC."""
+    walk.run.write_csv(path, every=walk.scenario.record.csv_every)
+    return path
+
+
+def write_summary(metrics: dict[str, Any], path: str) -> str:
+    """The JSON summary (NaN written as null)."""
+    def clean(v: Any) -> Any:
+        if isinstance(v, float):
+            return v if math.isfinite(v) else None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        return v
+
+    with open(path, "w") as fh:
+        json.dump(clean(metrics), fh, indent=2)
+    return path
+
+
+def plot_walk(walk: WalkRun, out_dir: str) -> list[str]:
+    """PNG plots: body path from above, attitude, one leg's foot against its arch, actuator forces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = walk.run
+    a = run.trace.arrays()
+    t = a["t_s"]
+    pose, ref = a["body_pose"], a["body_ref"]
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="plan")
+    ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label="body")
+    feet = np.asarray(walk.extras.foot_world)
+    for i in range(feet.shape[1]):
+        ax.plot(feet[:, i, 0], feet[:, i, 1], lw=0.6, alpha=0.6, label=f"foot {i}")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{walk.scenario.name}: body path from above")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(True, alpha=0.3)
+    paths.append(_save(fig, os.path.join(out_dir, "path.png")))
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, j, name in ((axes[0], 3, "roll"), (axes[1], 4, "pitch")):
+        ax.plot(t, np.degrees(pose[:, j]), lw=0.8, label=name)
+        ax.plot(t, np.degrees(ref[:, j]), "k--", lw=0.8, label="reference")
+        ax.set_ylabel(f"{name} (deg)")
+        ax.legend(fontsize=7)
+    axes[2].plot(t, (pose[:, 2] - ref[:, 2]) * 1e3, lw=0.8)
+    axes[2].set_ylabel("height error (mm)")
+    axes[2].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    paths.append(_save(fig, os.path.join(out_dir, "attitude.png")))
+
+    leg = walk.scenario.record.plot_leg
+    fr, fa = a["foot_ref"][:, leg, :3], a["foot_act"][:, leg, :3]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8))
+    axes[0].plot(fr[:, 0], fr[:, 2], "k--", lw=1, label="reference")
+    axes[0].plot(fa[:, 0], fa[:, 2], lw=0.8, label="actual")
+    axes[0].set_xlabel("x in leg frame (m)")
+    axes[0].set_ylabel("z (m)")
+    axes[0].set_title(f"leg {leg}: foot against its arch")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(t, fr[:, 0], "k--", lw=0.8)
+    axes[1].plot(t, fa[:, 0], lw=0.8, label="x")
+    axes[1].plot(t, fr[:, 2], "k--", lw=0.8)
+    axes[1].plot(t, fa[:, 2], lw=0.8, label="z")
+    axes[1].set_ylabel("foot (m)")
+    axes[1].legend(fontsize=7)
+    axes[2].plot(t, np.linalg.norm(fr - fa, axis=1) * 1e3, lw=0.8)
+    axes[2].set_ylabel("tracking error (mm)")
+    axes[2].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    paths.append(_save(fig, os.path.join(out_dir, f"foot_leg{leg}.png")))
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    thr = a["thrust_n"]
+    for i in range(thr.shape[1]):
+        ax.plot(t, np.abs(thr[:, i, :]).max(axis=1), lw=0.7, label=f"leg {i}")
+    ax.axhline(run.robot.leg.thrust_limit_n, color="r", lw=1, label="limit")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("largest |thrust| (N)")
+    ax.legend(fontsize=7, ncol=4)
+    ax.grid(True, alpha=0.3)
+    paths.append(_save(fig, os.path.join(out_dir, "forces.png")))
+    return paths
+
+
+def _save(fig: Any, path: str) -> str:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = False, gui: bool = False,
+             frames_dir: str | None = None,
+             on_tick: Callable[[RobotRun], None] | None = None) -> tuple[dict[str, Any], WalkRun]:
+    """Run a scenario; write ``walk.csv``, the plots and ``summary.json`` into ``out_dir``."""
+    walk = WalkRun(scenario, gui=gui, frames_dir=frames_dir)
+    try:
+        walk.execute(progress=progress, on_tick=on_tick)
+        metrics = walk_metrics(walk)
+        if out_dir:
+            os.makedirs(out_dir, exist_ok=True)
+            write_walk_csv(walk, os.path.join(out_dir, "walk.csv"))
+            if scenario.record.plots:
+                plot_walk(walk, out_dir)
+            write_summary(metrics, os.path.join(out_dir, "summary.json"))
+            with open(os.path.join(out_dir, "per_leg.csv"), "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(metrics["per_leg"][0]))
+                w.writeheader()
+                w.writerows(metrics["per_leg"])
+        return metrics, walk
+    finally:
+        walk.close()
