@@ -389,7 +389,8 @@ class PyBulletRobot(BulletWorld):
         shape = (self.n_legs, self.n_actuators)
         self._thrust = np.zeros(shape)
         self._friction = np.zeros(shape)
-        self._rates = np.zeros(shape)
+        self._state_cache: dict[str, Any] = {}
+        """Queries of the current physics state (read-only arrays), dropped by advance() and reset()."""
         self._slope_dt = np.zeros((self.n_legs, 1))
         self._wheel_modes = ["locked"] * self.n_legs
         self._wheel_targets = np.zeros(self.n_legs)
@@ -409,6 +410,11 @@ class PyBulletRobot(BulletWorld):
         except BaseException:
             self.close()
             raise
+
+    def close(self) -> None:
+        """Disconnect the PyBullet world (idempotent)."""
+        self._state_cache.clear()
+        super().close()
 
     # World construction ---------------------------------------------------------------
     def _build(self) -> None:
@@ -642,6 +648,7 @@ class PyBulletRobot(BulletWorld):
             raise
         finally:
             pb.removeState(saved)
+            self._state_cache.clear()
         for k, ik in enumerate(iks):
             lightest = float(np.linalg.eigvalsh(self.mechanism.actuator_inverse_mass(ik))[-1])
             self._slope_dt[k, 0] = self._dt_s * lightest * _FRICTION_MODE_MARGIN
@@ -692,31 +699,49 @@ class PyBulletRobot(BulletWorld):
                                          f"terrain (tolerance penetration_tolerance_m={tol} m); raise the body")
 
     # RobotPlant -----------------------------------------------------------------------
+    # The queries below are made once per physics state: RobotRun, the host and the friction
+    # law ask for the same state several times per tick. Each is cached in _state_cache as
+    # read-only arrays until the next physics step or reset; the public methods return copies.
     def _body_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        pos, quat = self._get_base_pose(self._body_id)
-        lin, ang = self._get_base_velocity(self._body_id)
-        return (np.array(pos), np.array(self._matrix_from_quaternion(quat)).reshape(3, 3), np.array(lin),
-                np.array(ang))
+        """Body position ``(3,)``, rotation ``(3, 3)``, velocity ``(3,)``, omega ``(3,)`` (world; read-only)."""
+        got = self._state_cache.get("body")
+        if got is None:
+            pos, quat = self._get_base_pose(self._body_id)
+            lin, ang = self._get_base_velocity(self._body_id)
+            got = _read_only(np.array(pos), np.array(self._matrix_from_quaternion(quat)).reshape(3, 3),
+                             np.array(lin), np.array(ang))
+            self._state_cache["body"] = got
+        return got
 
     def _feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Feet positions ``(n, 3)``, rotations ``(n, 3, 3)``, velocities ``(n, 3)``, omegas ``(n, 3)`` (world)."""
-        poses = [self._get_base_pose(foot) for foot in self._foot_ids]
-        twists = [self._get_base_velocity(foot) for foot in self._foot_ids]
-        matrix = self._matrix_from_quaternion
-        rot = np.array([matrix(p[1]) for p in poses]).reshape(self.n_legs, 3, 3)
-        return (np.array([p[0] for p in poses]), rot, np.array([t[0] for t in twists]),
-                np.array([t[1] for t in twists]))
+        """Feet positions ``(n, 3)``, rotations ``(n, 3, 3)``, velocities and omegas ``(n, 3)`` (world; read-only)."""
+        got = self._state_cache.get("feet")
+        if got is None:
+            poses = [self._get_base_pose(foot) for foot in self._foot_ids]
+            twists = [self._get_base_velocity(foot) for foot in self._foot_ids]
+            matrix = self._matrix_from_quaternion
+            rot = np.array([matrix(p[1]) for p in poses]).reshape(self.n_legs, 3, 3)
+            got = _read_only(np.array([p[0] for p in poses]), rot, np.array([t[0] for t in twists]),
+                             np.array([t[1] for t in twists]))
+            self._state_cache["feet"] = got
+        return got
+
+    def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`joint_states`, the cached read-only arrays."""
+        got = self._state_cache.get("joints")
+        if got is None:
+            shape = (self.n_legs, self.n_actuators)
+            states = [s for foot in self._foot_ids for s in self._get_joint_states(foot, self._pr)]
+            got = _read_only(np.array([s[0] for s in states]).reshape(shape),
+                             np.array([s[1] for s in states]).reshape(shape))
+            self._state_cache["joints"] = got
+        return got
 
     def joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """Prismatic positions ``(n_legs, 6)`` (m, 0 at the closed length) and velocities ``(n_legs, 6)`` (m/s)."""
         self._require_open()
-        q = np.empty((self.n_legs, self.n_actuators))
-        dq = np.empty((self.n_legs, self.n_actuators))
-        for k, foot in enumerate(self._foot_ids):
-            for i, state in enumerate(self._get_joint_states(foot, self._pr)):
-                q[k, i] = state[0]
-                dq[k, i] = state[1]
-        return q, dq
+        q, dq = self._joint_states()
+        return q.copy(), dq.copy()
 
     def read(self) -> list[LegSensors]:
         """Every leg's encoders plus ground truth (index = leg).
@@ -726,8 +751,10 @@ class PyBulletRobot(BulletWorld):
         moves with the body; ``true_twist`` ``(6,)``: [rdot; omega] of the foot relative to N_k,
         in N_k (rdot the rate of the position in N_k, so that ldot = J_p^T true_twist).
         """
-        q, dq = self.joint_states()
+        self._require_open()
+        q, dq = self._joint_states()
         lengths = q + self.length_offsets_m
+        dq = dq.copy()
         p_b, r_b, v_b, w_b = self._body_frame()
         p_f, r_f, v_f, w_f = self._feet()
         r_nt = (r_b @ self._hip_rot_arr).transpose(0, 2, 1)     # world -> N_k, (n, 3, 3)
@@ -774,12 +801,9 @@ class PyBulletRobot(BulletWorld):
         self._require_open()
         thrust = self._thrust
         forces = thrust.tolist()
-        rates = self._rates
         for _ in range(self.config.substeps):
             if self.config.friction:
-                for k, foot in enumerate(self._foot_ids):
-                    for i, state in enumerate(self._get_joint_states(foot, self._pr)):
-                        rates[k, i] = state[1]
+                _, rates = self._joint_states()          # the first sub-step reuses read()'s query
                 self._friction = actuator_friction_n(self.leg, self.config.stribeck_velocity_mps, rates, thrust,
                                                      self._slope_dt)
                 forces = (thrust + self._friction).tolist()
@@ -787,6 +811,7 @@ class PyBulletRobot(BulletWorld):
             for k, foot in enumerate(self._foot_ids):
                 self._set_joint_forces(foot, self._pr, pybullet.TORQUE_CONTROL, forces=forces[k])
             self._step_simulation()
+            self._state_cache.clear()
         self.t_s += self.sample_time_s
         if self._frames and self.t_s >= self._next_frame_s - 1e-12:
             self._frame()
@@ -795,8 +820,12 @@ class PyBulletRobot(BulletWorld):
     def body_state(self) -> tuple[np.ndarray, np.ndarray]:
         """True body pose ``(6,)`` (world) and twist ``(6,)`` [v (m/s, world); omega (rad/s, world)]."""
         self._require_open()
-        p_b, r_b, v_b, w_b = self._body_frame()
-        return np.concatenate([p_b, matrix_to_rpy(r_b)]), np.concatenate([v_b, w_b])
+        got = self._state_cache.get("body_state")
+        if got is None:
+            p_b, r_b, v_b, w_b = self._body_frame()
+            got = _read_only(np.concatenate([p_b, matrix_to_rpy(r_b)]), np.concatenate([v_b, w_b]))
+            self._state_cache["body_state"] = got
+        return got[0].copy(), got[1].copy()
 
     def imu(self) -> tuple[np.ndarray, np.ndarray]:
         """Body pose ``(6,)`` and twist ``(6,)`` as :meth:`body_state`, plus the configured noise."""
@@ -816,13 +845,24 @@ class PyBulletRobot(BulletWorld):
             ``(n_legs,)`` bool (normal force above ``contact_force_threshold_n``) and the
             wheels' ground normal forces ``(n_legs,)`` (N).
         """
-        pb = self._bc
-        forces = np.zeros(self.n_legs)
-        terrain = set(self._terrain_ids)
-        for k, foot in enumerate(self._foot_ids):
-            forces[k] = sum(p[9] for p in pb.getContactPoints(bodyA=foot, linkIndexA=self._wheel)
-                            if p[2] in terrain)
-        return forces > self.config.contact_force_threshold_n, forces
+        self._require_open()
+        got = self._state_cache.get("contacts")
+        if got is None:
+            # one query of every contact point, summed per wheel in PyBullet's order (the same
+            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot)
+            forces = np.zeros(self.n_legs)
+            terrain = set(self._terrain_ids)
+            leg_of = {foot: k for k, foot in enumerate(self._foot_ids)}
+            wheel = self._wheel
+            for p in self._bc.getContactPoints():
+                body_a, body_b, link_a, link_b = p[1], p[2], p[3], p[4]
+                if link_a == wheel and body_a in leg_of and body_b in terrain:
+                    forces[leg_of[body_a]] += p[9]
+                elif link_b == wheel and body_b in leg_of and body_a in terrain:
+                    forces[leg_of[body_b]] += p[9]
+            got = _read_only(forces > self.config.contact_force_threshold_n, forces)
+            self._state_cache["contacts"] = got
+        return got[0].copy(), got[1].copy()
 
     def body_contact_n(self) -> float:
         """Normal force (N) of the body box on the terrain after the last step: > 0 means it fell."""
@@ -1163,6 +1203,13 @@ class LengthHold:
 
 
 # Helpers ----------------------------------------------------------------------------------
+def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays, flagged read-only (cached state: a caller that writes into one fails loudly)."""
+    for arr in arrays:
+        arr.flags.writeable = False
+    return arrays
+
+
 def rising_chain_frames(leg: LegConfig) -> list[np.ndarray]:
     """Chain frames ``(3, 3)`` in the platform frame B: z from b_i towards a_i at neutral, x horizontal."""
     ik = Kinematics(leg).inverse(leg.neutral_pose())
