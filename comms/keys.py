@@ -100,6 +100,9 @@ TOPICS: tuple[Topic, ...] = (
     Topic("leg_sensors", "naza/<robot>/leg/<i>/sensors", "plant -> leg node i", "every tick (2 kHz), lockstep"),
     Topic("leg_cmd", "naza/<robot>/leg/<i>/cmd", "leg node i -> plant", "every tick (2 kHz), lockstep"),
     Topic("leg_ref", "naza/<robot>/leg/<i>/ref", "host -> leg node i", "any rate, sample and hold"),
+    Topic("leg_target", "naza/<robot>/leg/<i>/target", "host node -> leg node i", "every tick (2 kHz), lockstep"),
+    Topic("plant_state", "naza/<robot>/plant/state", "plant -> host node", "every tick (2 kHz), lockstep"),
+    Topic("host_cmd", "naza/<robot>/host/cmd", "host node -> plant", "every tick (2 kHz), lockstep"),
     Topic("node_health", "naza/<robot>/node/<name>/health", "every node -> monitors", "on change"),
     Topic("node_info", "naza/<robot>/node/<name>/info", "queryable of every node", "on query"),
     Topic("liveliness", "naza/<robot>/alive/<name>", "liveliness token of every node", "while the node lives"),
@@ -119,7 +122,8 @@ class KeyInfo:
     """Node name for ``node/<name>/...`` and ``alive/<name>`` keys."""
 
 
-_LEG_KINDS = {"status": "leg_status", "sensors": "leg_sensors", "cmd": "leg_cmd", "ref": "leg_ref"}
+_LEG_KINDS = {"status": "leg_status", "sensors": "leg_sensors", "cmd": "leg_cmd", "ref": "leg_ref",
+              "target": "leg_target"}
 _NODE_KINDS = {"health": "node_health", "info": "node_info"}
 
 
@@ -167,6 +171,20 @@ class Keys:
     def leg_ref(self, leg: int) -> str:
         """Reference topic of leg ``leg`` (host -> leg node)."""
         return f"{self.root}/leg/{validate_leg_index(leg)}/ref"
+
+    def leg_target(self, leg: int) -> str:
+        """Per-tick reference topic of leg ``leg`` (host node -> leg node, lockstep)."""
+        return f"{self.root}/leg/{validate_leg_index(leg)}/target"
+
+    @property
+    def plant_state(self) -> str:
+        """Robot state per tick (plant -> host node, lockstep)."""
+        return f"{self.root}/plant/state"
+
+    @property
+    def host_cmd(self) -> str:
+        """Wheel commands per tick (host node -> plant, lockstep)."""
+        return f"{self.root}/host/cmd"
 
     def node_health(self, name: str) -> str:
         """Health topic of node ``name``."""
@@ -220,6 +238,10 @@ class Keys:
             return KeyInfo("body_state")
         if parts == ["gait", "phase"]:
             return KeyInfo("gait_phase")
+        if parts == ["plant", "state"]:
+            return KeyInfo("plant_state")
+        if parts == ["host", "cmd"]:
+            return KeyInfo("host_cmd")
         if len(parts) == 3 and parts[0] == "leg" and parts[2] in _LEG_KINDS and parts[1].isdigit():
             return KeyInfo(_LEG_KINDS[parts[2]], leg=int(parts[1]))
         if len(parts) == 3 and parts[0] == "node" and parts[2] in _NODE_KINDS:

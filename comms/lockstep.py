@@ -78,6 +78,19 @@ class RobotPlant(Protocol):
         ...
 
 
+@runtime_checkable
+class RobotBodyPlant(RobotPlant, Protocol):
+    """A :class:`RobotPlant` with a body: what the host node needs each tick, and wheels to command."""
+
+    def robot_state(self) -> tuple[Sequence[bool], np.ndarray, np.ndarray]:
+        """Wheel contacts ``(n_legs,)`` bool, body pose ``(6,)`` and twist ``(6,)`` (world) now."""
+        ...
+
+    def set_wheels(self, modes: Sequence[str], speeds_radps: Sequence[float]) -> None:
+        """Command every wheel: mode (``locked`` / ``velocity``) and speed (rad/s) for the next sample."""
+        ...
+
+
 class CommandLike(Protocol):
     """What a leg node needs of a controller's output (:class:`legs.interfaces.LegCommand` fits)."""
 
@@ -138,9 +151,10 @@ class LegPlantsRobot:
 
 # ------------------------------------------------------------------------------------
 # messages <-> objects
-def sensors_message(tick: int, sensors: LegSensors) -> dict[str, Any]:
-    """The ``leg_sensors`` fields of one reading (ground truth is not sent)."""
-    return {"t_s": float(sensors.t_s), "tick": tick, "lengths_m": sensors.lengths_m, "rates_mps": sensors.rates_mps}
+def sensors_message(tick: int, sensors: LegSensors, hold_thrust_n: np.ndarray) -> dict[str, Any]:
+    """The ``leg_sensors`` fields of one reading (ground truth is not sent) and the leg's held thrust (N)."""
+    return {"t_s": float(sensors.t_s), "tick": tick, "lengths_m": sensors.lengths_m, "rates_mps": sensors.rates_mps,
+            "hold_thrust_n": hold_thrust_n}
 
 
 def sensors_from_message(msg: Mapping[str, Any]) -> LegSensors:
@@ -158,6 +172,21 @@ def reference_message(t_s: float, reference: LegReference) -> dict[str, Any]:
     """The ``leg_ref`` fields of a reference valid from ``t_s`` (s)."""
     return {"t_s": float(t_s), "pose": reference.pose, "pose_rate": reference.pose_rate,
             "leg_velocity_mps": reference.leg_velocity_mps}
+
+
+def target_message(tick: int, t_s: float, reference: LegReference) -> dict[str, Any]:
+    """The ``leg_target`` fields of the reference of tick ``tick`` at plant time ``t_s`` (s)."""
+    return {"t_s": float(t_s), "tick": tick, "pose": reference.pose, "pose_rate": reference.pose_rate,
+            "leg_velocity_mps": reference.leg_velocity_mps, "external_wrench_n": reference.external_wrench_n}
+
+
+def target_from_message(msg: Mapping[str, Any]) -> LegReference:
+    """A :class:`LegReference` (external wrench included) from ``leg_target`` fields."""
+    vel = msg["leg_velocity_mps"]
+    wrench = msg["external_wrench_n"]
+    return LegReference(np.array(msg["pose"], dtype=float), np.array(msg["pose_rate"], dtype=float),
+                        None if vel is None else np.array(vel, dtype=float),
+                        None if wrench is None else np.array(wrench, dtype=float))
 
 
 def reference_from_message(msg: Mapping[str, Any]) -> LegReference:
@@ -269,7 +298,15 @@ class LockstepConfig:
     once the publisher matches); leg nodes answer a repeated tick with the command they already
     computed, so resending never changes the trajectory."""
 
+    leg_loss: str = "stop"
+    """What a lost leg (liveliness withdrawn, or ``max_consecutive_misses`` in a row) does:
+    ``stop`` the plant (safe stop), or ``hold``: take the leg out of the barrier, hold its last
+    thrust, report it (``plant_state.fault``, health, ``on_leg_lost``) and go on with the other
+    legs; the leg rejoins when its node is alive and subscribed again (or answers in time)."""
+
     def __post_init__(self) -> None:
+        if self.leg_loss not in ("stop", "hold"):
+            raise ValueError(f"leg_loss must be 'stop' or 'hold', got {self.leg_loss!r}")
         for name in ("deadline_s", "start_timeout_s", "health_rate_hz"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
@@ -324,7 +361,13 @@ class LegLinkStats:
 
 
 class PlantNode:
-    """Steps a :class:`RobotPlant` in lockstep with one remote leg node per leg.
+    """Steps a :class:`RobotPlant` in lockstep with one remote leg node per leg (and a host node).
+
+    Without a host node the leg nodes take their references from a function or a topic. With
+    ``host_node`` set (robot runs), the plant must be a :class:`RobotBodyPlant`: every tick it
+    also publishes ``plant_state`` (contacts, body pose and twist) to the host node, and waits
+    for the host's ``host_cmd`` of the same tick (wheel commands) as well as every leg's
+    command; the host answers each leg directly with its ``leg_target`` of the tick.
 
     Args:
         session: the plant node's own session.
@@ -332,14 +375,19 @@ class PlantNode:
         keys: key builder of the robot (default robot ``naza``).
         config: timing and safety.
         on_safe_stop: called once with a :class:`SafeStop` (from the stepping thread or a
-            Zenoh thread) when a leg node disappears or misses too many ticks in a row.
+            Zenoh thread) when the plant stops: a leg node disappears or misses too many ticks
+            in a row (``leg_loss="stop"``), or the host node does.
         hold_thrusts: thrust ``(n_actuators,)`` to hold for each leg before its first command
-            arrives (N); default zeros.
+            arrives (N); default zeros. Sent with every reading (``hold_thrust_n``).
         leg_nodes: liveliness names of the leg nodes, index = leg; default ``leg0``, ``leg1``...
         name: this node's name.
+        host_node: liveliness name of the host node (robot runs), or None.
+        on_leg_lost: called as ``on_leg_lost(leg, reason)`` when ``leg_loss="hold"`` drops a
+            leg from the barrier (from the stepping thread or a Zenoh thread).
 
     Raises:
         ValueError: mismatched hold_thrusts or leg_nodes.
+        TypeError: ``host_node`` given and the plant is not a :class:`RobotBodyPlant`.
     """
 
     def __init__(
@@ -352,6 +400,8 @@ class PlantNode:
         hold_thrusts: Sequence[np.ndarray] | None = None,
         leg_nodes: Sequence[str] | None = None,
         name: str = "plant",
+        host_node: str | None = None,
+        on_leg_lost: Callable[[int, str], None] | None = None,
     ) -> None:
         keys = keys or Keys()
         self.plant = plant
@@ -373,19 +423,36 @@ class PlantNode:
             raise ValueError(f"leg_nodes has {len(names)} names for {self.n_legs} legs")
         self.leg_nodes = [validate_name(n, "node name") for n in names]
         self._leg_of_node = {n: i for i, n in enumerate(self.leg_nodes)}
+        self.host_node = None if host_node is None else validate_name(host_node, "node name")
+        if self.host_node is not None and not isinstance(plant, RobotBodyPlant):
+            raise TypeError(f"a plant node with a host node needs a RobotBodyPlant (robot_state, set_wheels); "
+                            f"got {type(plant).__name__}")
         self._on_safe_stop = on_safe_stop
+        self._on_leg_lost = on_leg_lost
         self.rejects = RejectCounter()
         self.stats = [LegLinkStats() for _ in range(self.n_legs)]
+        self.host_stats = LegLinkStats()
+        """Counters of the host node's commands (misses: ticks whose host_cmd did not come in time)."""
         self.tick = 0
         """Number of the next tick."""
         self.safe_stop: SafeStop | None = None
         """Set once the plant stopped safely."""
+        self.absent: dict[int, str] = {}
+        """Legs dropped from the barrier (``leg_loss="hold"``): leg -> why ("lost" or "misses")."""
+        self.leg_events: list[tuple[float, int, str]] = []
+        """(``time.perf_counter()``, leg, "lost: ..." / "misses: ..." / "rejoined") of every change."""
+        self.fault = ""
+        """The last fault the plant reported to the host (repeated misses); empty when none."""
         self._cond = threading.Condition()
         self._pending: int | None = None
         self._cmds: list[np.ndarray | None] = [None] * self.n_legs
         self._n_in = 0
         self._answered = [-1] * self.n_legs  # last tick each leg answered in time
         self._late_tick = [-1] * self.n_legs  # last tick each leg answered too late
+        self._answering = [True] * self.n_legs
+        self._host_cmd: dict[str, Any] | None = None
+        self._host_last: tuple[tuple[str, ...], list[float]] | None = None
+        self._host_answered = -1
         self._armed = False
         self._closed = False
         self._health_limiter = RateLimiter(config.health_rate_hz)
@@ -401,13 +468,22 @@ class PlantNode:
                                        decoding_callback("leg_cmd", self._cmd_handler(i), self.rejects))
             for i in range(self.n_legs)
         ]
+        self._state_pub: zenoh.Publisher | None = None
+        if self.host_node is not None:
+            self._state_pub = session.declare_publisher(keys.plant_state, encoding=JSON,
+                                                        priority=zenoh.Priority.REAL_TIME, express=True)
+            self._matching.append(self._state_pub.declare_matching_listener(self._on_matching))
+            self._cmd_subs.append(session.declare_subscriber(
+                keys.host_cmd, decoding_callback("host_cmd", self._on_host_cmd, self.rejects)))
         self.presence = NodePresence(session, keys, name, {
             "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
             "sample_time_s": float(plant.sample_time_s), "deadline_s": config.deadline_s,
             "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
+            "host_node": self.host_node, "leg_loss": config.leg_loss,
         })
         self.watch = LivelinessWatch(session, keys, self._on_liveliness)
-        self.presence.publish_health(0.0, "starting", f"waiting for {', '.join(self.leg_nodes)}")
+        waiting = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
+        self.presence.publish_health(0.0, "starting", f"waiting for {', '.join(waiting)}")
 
     # callbacks ------------------------------------------------------------------------
     def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
@@ -421,6 +497,7 @@ class PlantNode:
                 with self._cond:
                     self.stats[leg].rejected += 1
                 return
+            rejoined = False
             with self._cond:
                 st = self.stats[leg]
                 expected = self._pending
@@ -428,10 +505,14 @@ class PlantNode:
                 if tick == expected:
                     if self._cmds[leg] is None:
                         self._cmds[leg] = thrust
-                        self._n_in += 1
                         self._answered[leg] = tick
-                        if self._n_in == self.n_legs:
-                            self._cond.notify_all()
+                        if leg in self.absent:
+                            if self.absent[leg] == "misses":  # a hung leg answers in time again
+                                del self.absent[leg]
+                                rejoined = True
+                        else:
+                            self._n_in += 1
+                        self._cond.notify_all()
                     else:
                         st.duplicates += 1
                 elif tick < (expected if expected is not None else self.tick):
@@ -445,18 +526,71 @@ class PlantNode:
                     future = True
             if future:
                 self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
+            if rejoined:
+                self._leg_event(leg, "rejoined")
 
         return handle
+
+    def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
+        tick = msg["tick"]
+        n = len(msg["wheel_modes"])
+        if n != self.n_legs or len(msg["wheel_speeds_radps"]) != self.n_legs:
+            self.rejects.record(key, "length", f"wheel commands for {n} wheels, the robot has {self.n_legs}")
+            return
+        with self._cond:
+            if tick == self._pending and self._host_cmd is None:
+                self._host_cmd = msg
+                self._host_answered = tick
+                self._cond.notify_all()
+            elif tick == self._host_answered or (self._pending is not None and tick < self._pending):
+                self.host_stats.duplicates += 1
+            else:
+                self.host_stats.rejected += 1
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         with self._cond:
             self._cond.notify_all()
 
     def _on_liveliness(self, name: str, alive: bool) -> None:
-        leg = self._leg_of_node.get(name)
-        if leg is None or alive or not self._armed or not self.config.watch_liveliness:
+        if name == self.host_node:
+            if not alive and self._armed:
+                self._stop(f"host node {name!r} lost: its liveliness token was withdrawn", None)
             return
-        self._stop(f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn", leg)
+        leg = self._leg_of_node.get(name)
+        if leg is None or not self._armed or not self.config.watch_liveliness:
+            return
+        if alive:
+            with self._cond:
+                self._cond.notify_all()  # a lost leg may rejoin at the next tick
+            return
+        reason = f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn"
+        if self.config.leg_loss == "hold":
+            self._drop(leg, "lost", reason)
+        else:
+            self._stop(reason, leg)
+
+    def _leg_event(self, leg: int, what: str) -> None:
+        self.leg_events.append((time.perf_counter(), leg, what))
+        if what == "rejoined":
+            log.warning("plant node: leg %d (%r) rejoined the barrier", leg, self.leg_nodes[leg])
+            self.presence.publish_health(self._t_s, "ok", f"leg {leg} ({self.leg_nodes[leg]!r}) rejoined")
+
+    def _drop(self, leg: int, why: str, reason: str) -> None:
+        """Take a leg out of the barrier: its last thrust is held and no tick waits for it."""
+        with self._cond:
+            if leg in self.absent:
+                return
+            self.absent[leg] = why
+            if self._pending is not None and self._cmds[leg] is None:
+                self._cond.notify_all()
+        self._leg_event(leg, f"{why}: {reason}")
+        log.error("plant node: %s; its last thrust is held", reason)
+        try:
+            self.presence.publish_health(self._t_s, "degraded", f"{reason}; last thrust held")
+        except Exception:  # noqa: BLE001 - reporting must not prevent the callback
+            log.warning("could not publish the degraded health message", exc_info=True)
+        if self._on_leg_lost is not None:
+            self._on_leg_lost(leg, reason)
 
     def _stop(self, reason: str, leg: int | None) -> None:
         with self._cond:
@@ -474,27 +608,32 @@ class PlantNode:
 
     # lifecycle ------------------------------------------------------------------------
     def wait_for_legs(self, timeout_s: float | None = None) -> None:
-        """Block until every leg node is alive and subscribed to its sensors, then arm the liveliness stop.
+        """Block until every leg node (and the host node) is alive and subscribed, then arm the liveliness stop.
 
         Raises:
-            LockstepError: some leg nodes did not show up within ``timeout_s`` (default
+            LockstepError: some nodes did not show up within ``timeout_s`` (default
                 ``config.start_timeout_s``); the message names them.
         """
         timeout = self.config.start_timeout_s if timeout_s is None else timeout_s
         end = time.monotonic() + timeout
-        missing = self.watch.wait_for(self.leg_nodes, timeout)
+        wanted = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
+        missing = self.watch.wait_for(wanted, timeout)
         if missing:
-            raise LockstepError(f"leg nodes {sorted(missing)} did not appear within {timeout} s "
+            what = "leg nodes" if self.host_node is None or self.host_node not in missing else "nodes"
+            raise LockstepError(f"{what} {sorted(missing)} did not appear within {timeout} s "
                                 f"(liveliness {self.keys.any_alive})")
-        # the token is declared after the subscriber; still check that each sensors key is matched
+        pubs = [*self._sensor_pubs, *([self._state_pub] if self._state_pub is not None else [])]
+        # the token is declared after the subscriber; still check that each key is matched
         with self._cond:
-            self._cond.wait_for(lambda: all(p.matching_status for p in self._sensor_pubs),
+            self._cond.wait_for(lambda: all(p.matching_status.matching for p in pubs),
                                 max(0.0, end - time.monotonic()))
-        unmatched = [i for i, p in enumerate(self._sensor_pubs) if not p.matching_status]
+        unmatched = [i for i, p in enumerate(self._sensor_pubs) if not p.matching_status.matching]
         if unmatched:
             raise LockstepError(f"no subscriber on the sensors key of legs {unmatched} within {timeout} s")
+        if self._state_pub is not None and not self._state_pub.matching_status.matching:
+            raise LockstepError(f"no subscriber on {self.keys.plant_state} within {timeout} s")
         self._armed = True
-        self.presence.publish_health(self._t_s, "ok", "all leg nodes present")
+        self.presence.publish_health(self._t_s, "ok", "all nodes present")
 
     def step(self, trace: LockstepTrace | None = None) -> bool:
         """One lockstep tick: publish readings, collect commands, apply, advance.
@@ -512,70 +651,137 @@ class PlantNode:
             raise LockstepError(f"the plant node stopped safely: {self.safe_stop.reason}")
         return self._step(trace)
 
+    def _rejoin_lost_legs(self) -> None:
+        """Legs dropped because their node died come back once a node is alive and subscribed again."""
+        back = []
+        alive = self.watch.alive
+        with self._cond:
+            for leg, why in list(self.absent.items()):
+                if why == "lost" and self.leg_nodes[leg] in alive and self._sensor_pubs[leg].matching_status.matching:
+                    del self.absent[leg]
+                    self.stats[leg].consecutive_misses = 0
+                    back.append(leg)
+        for leg in back:
+            self._leg_event(leg, "rejoined")
+
+    def _state_payload(self, k: int, t_s: float) -> bytes:
+        contacts, body_pose, body_twist = self.plant.robot_state()  # type: ignore[attr-defined]
+        return encode("plant_state", {
+            "t_s": t_s, "tick": k, "contacts": [bool(c) for c in contacts], "body_pose": body_pose,
+            "body_twist": body_twist, "legs_answering": list(self._answering), "fault": self.fault[:1024]})
+
     def _step(self, trace: LockstepTrace | None) -> bool:
         k = self.tick
+        if self.absent:
+            self._rejoin_lost_legs()
         sensors = self.plant.read()
-        self._t_s = float(sensors[0].t_s)
-        payloads = [encode("leg_sensors", sensors_message(k, s)) for s in sensors]
+        t_s = float(sensors[0].t_s)
+        self._t_s = t_s
+        payloads = [encode("leg_sensors", sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
+        state = self._state_payload(k, t_s) if self._state_pub is not None else None
         n = self.n_legs
+        with_host = state is not None
         with self._cond:
             self._pending = k
             self._cmds = [None] * n
             self._n_in = 0
+            self._host_cmd = None
         t0 = time.perf_counter()
+        if state is not None and self._state_pub is not None:
+            self._state_pub.put(state, encoding=JSON)
         for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload, encoding=JSON)
         deadline = t0 + self.config.deadline_s
         resend = self.config.resend_s
         next_resend = t0 + resend if resend is not None else math.inf
+
+        def waiting() -> bool:
+            return (self._n_in < n - len(self.absent)) or (with_host and self._host_cmd is None)
+
         with self._cond:
-            while self._n_in < n and self.safe_stop is None:
+            while waiting() and self.safe_stop is None:
                 now = time.perf_counter()
                 left = deadline - now
                 if left <= 0.0:
                     break
                 if now >= next_resend:
                     for i in range(n):
-                        if self._cmds[i] is None:
+                        if self._cmds[i] is None and i not in self.absent:
                             self._sensor_pubs[i].put(payloads[i], encoding=JSON)
                             self.stats[i].resends += 1
+                    if state is not None and self._state_pub is not None:
+                        # the host answers a repeated tick with its cached commands and targets
+                        self._state_pub.put(state, encoding=JSON)
+                        self.host_stats.resends += 1
                     next_resend = now + resend  # type: ignore[operator]
                 self._cond.wait(min(left, next_resend - now))
             latency = time.perf_counter() - t0
             cmds = self._cmds
+            host_cmd = self._host_cmd
             self._pending = None
             stopped = self.safe_stop is not None
+            absent = dict(self.absent)
         if stopped:
             return False
         thrusts: list[np.ndarray] = []
         missed = [False] * n
-        trip: tuple[str, int] | None = None
+        trip: tuple[str, int | None] | None = None
+        drops: list[tuple[int, str]] = []
         for i in range(n):
             st = self.stats[i]
             cmd = cmds[i]
             if cmd is None:
                 missed[i] = True
                 st.misses += 1
-                st.consecutive_misses += 1
                 if len(st.miss_ticks) < 100:
                     st.miss_ticks.append(k)
-                if st.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
-                    trip = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
-                            f"(deadline {self.config.deadline_s} s, tick {k})", i)
+                if i in absent:
+                    thrusts.append(self._last[i])
+                    continue
+                st.consecutive_misses += 1
+                if st.consecutive_misses >= self.config.max_consecutive_misses:
+                    reason = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
+                              f"(deadline {self.config.deadline_s} s, tick {k})")
+                    if self.config.leg_loss == "hold":
+                        drops.append((i, reason))
+                    elif trip is None:
+                        trip = (reason, i)
                 thrusts.append(self._last[i])
             else:
                 st.consecutive_misses = 0
                 self._last[i] = cmd
                 thrusts.append(cmd)
-        if any(missed) and self._health_limiter.take(float(sensors[0].t_s)):
-            legs = [i for i in range(n) if missed[i]]
-            self.presence.publish_health(float(sensors[0].t_s), "degraded",
-                                         f"tick {k}: late commands from legs {legs}; last thrust held")
+        self._answering = [not m for m in missed]
+        if with_host:
+            hs = self.host_stats
+            if host_cmd is None:
+                hs.misses += 1
+                hs.consecutive_misses += 1
+                if len(hs.miss_ticks) < 100:
+                    hs.miss_ticks.append(k)
+                if hs.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
+                    trip = (f"host node {self.host_node!r} missed {hs.consecutive_misses} commands in a row "
+                            f"(deadline {self.config.deadline_s} s, tick {k})", None)
+            else:
+                hs.consecutive_misses = 0
+                self._host_last = (tuple(host_cmd["wheel_modes"]), list(host_cmd["wheel_speeds_radps"]))
+        if any(missed) and self._health_limiter.take(t_s):
+            late = [i for i in range(n) if missed[i] and i not in absent]
+            gone = [i for i in range(n) if i in absent]
+            text = f"tick {k}: late commands from legs {late}" if late else f"tick {k}"
+            if gone:
+                text += f"; legs {gone} out of the barrier"
+            self.presence.publish_health(t_s, "degraded", text + "; last thrust held")
         if trip is not None:
             self._stop(*trip)
             return False
+        for i, reason in drops:
+            self.fault = reason
+            self._drop(i, "misses", reason)
         if trace is not None:
-            trace.record(float(sensors[0].t_s), sensors, thrusts, missed, latency)
+            trace.record(t_s, sensors, thrusts, missed, latency)
+        if with_host and self._host_last is not None:
+            self.plant.set_wheels(*self._host_last)  # type: ignore[attr-defined]
         self.plant.apply(thrusts)
         self.plant.advance()
         self.tick = k + 1
@@ -604,7 +810,8 @@ class PlantNode:
         self._closed = True
         self.watch.close()
         self.presence.close()
-        entities: list[Any] = [*self._matching, *self._cmd_subs, *self._sensor_pubs]
+        entities: list[Any] = [*self._matching, *self._cmd_subs, *self._sensor_pubs,
+                               *([self._state_pub] if self._state_pub is not None else [])]
         for entity in entities:
             try:
                 entity.undeclare()
@@ -656,10 +863,19 @@ class LegNode:
         status_rate_hz: float = 100.0,
         sample_time_s: float | None = None,
         parameters: Mapping[str, Any] | None = None,
+        targets: bool = False,
+        seed_from_plant: bool = False,
     ) -> None:
         self.leg = validate_leg_index(leg)
         keys = keys or Keys()
-        if reference_fn is None and initial_reference is None:
+        self.targets = bool(targets)
+        """References come per tick from the host node (``leg_target``), paired with the readings by tick."""
+        self.seed_from_plant = bool(seed_from_plant)
+        """On (re)start, seed the controller (``seed_thrust``) with the plant's held thrust."""
+        if targets and (reference_fn is not None or initial_reference is not None):
+            raise ValueError(f"leg {leg}: targets=True takes the references from {keys.leg_target(leg)}; "
+                             "give no reference_fn or initial_reference")
+        if not targets and reference_fn is None and initial_reference is None:
             raise ValueError(f"leg {leg}: give a reference_fn or an initial_reference (used until the first "
                              f"message on {keys.leg_ref(leg)})")
         self.controller = controller
@@ -691,6 +907,13 @@ class LegNode:
         """Commands sent again because the plant resent a tick's readings."""
         self.restarts = 0
         """Times a plant started over at tick 0 (the controller is reset on its first reading)."""
+        self.stale_targets = 0
+        """Target messages for a tick already answered or being computed (ignored)."""
+        self.seeds = 0
+        """Times the controller was seeded with the plant's held thrust."""
+        self._pair_sensors: dict[str, Any] | None = None
+        self._pair_target: tuple[int, LegReference] | None = None
+        self._computing = -1
         self._last_payload: bytes | None = None
         self._status = RateLimiter(status_rate_hz)
         self._lock = threading.Lock()
@@ -702,13 +925,18 @@ class LegNode:
         self._status_pub = session.declare_publisher(keys.leg_status(leg), encoding=JSON)
         self._subs = [session.declare_subscriber(keys.leg_sensors(leg),
                                                  decoding_callback("leg_sensors", self._on_sensors, self.rejects))]
-        if reference_fn is None:
+        if targets:
+            self._subs.append(session.declare_subscriber(keys.leg_target(leg),
+                                                         decoding_callback("leg_target", self._on_target,
+                                                                           self.rejects)))
+        elif reference_fn is None:
             self._subs.append(session.declare_subscriber(keys.leg_ref(leg),
                                                          decoding_callback("leg_ref", self._on_ref, self.rejects)))
         params: dict[str, Any] = {"role": "leg", "leg": leg,
                                   "controller": str(getattr(controller, "name", type(controller).__name__)),
                                   "sample_time_s": self.sample_time_s,
-                                  "reference": "function" if reference_fn is not None else keys.leg_ref(leg),
+                                  "reference": (keys.leg_target(leg) if targets else
+                                                "function" if reference_fn is not None else keys.leg_ref(leg)),
                                   "status_rate_hz": float(status_rate_hz)}
         params.update(parameters or {})
         self.presence = NodePresence(session, keys, self.name, params)
@@ -730,17 +958,68 @@ class LegNode:
     def _on_sensors(self, key: str, msg: dict[str, Any]) -> None:
         t0 = time.perf_counter()
         tick = msg["tick"]
-        if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
-            self.last_tick = -1
-            self._last_payload = None
-            self.restarts += 1
-        if tick <= self.last_tick:
-            if tick == self.last_tick and self._last_payload is not None:
-                self._put(self._cmd_pub, self._last_payload)  # the plant resent: answer again
-                self.repeats += 1
+        with self._lock:
+            if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
+                self.last_tick = -1
+                self._last_payload = None
+                self._pair_sensors = None
+                self._pair_target = None
+                self._computing = -1
+                self.restarts += 1
+            repeat: bytes | None = None
+            if tick <= self.last_tick:
+                if tick == self.last_tick and self._last_payload is not None:
+                    repeat = self._last_payload
+                    self.repeats += 1
+                else:
+                    self.stale += 1
+                old = True
             else:
-                self.stale += 1
+                old = False
+                ready = None
+                if self.targets:
+                    self._pair_sensors = msg
+                    ready = self._take_pair()
+        if old:
+            if repeat is not None:
+                self._put(self._cmd_pub, repeat)  # the plant resent: answer again
             return
+        if not self.targets:
+            self._compute(t0, msg, None)
+        elif ready is not None:
+            self._compute(t0, *ready)
+
+    def _on_target(self, key: str, msg: dict[str, Any]) -> None:
+        t0 = time.perf_counter()
+        tick = msg["tick"]
+        ref = target_from_message(msg)
+        with self._lock:
+            if tick <= self.last_tick or tick == self._computing:
+                self.stale_targets += 1
+                return
+            self._pair_target = (tick, ref)
+            self.references += 1
+            ready = self._take_pair()
+        if ready is not None:
+            self._compute(t0, *ready)
+
+    def _take_pair(self) -> tuple[dict[str, Any], LegReference] | None:
+        """Sensors and target of the same tick, once both are in (call with ``_lock`` held)."""
+        sens, tgt = self._pair_sensors, self._pair_target
+        if sens is None or tgt is None:
+            return None
+        if tgt[0] < sens["tick"]:
+            self._pair_target = None  # a target for a tick whose readings never came
+            return None
+        if tgt[0] != sens["tick"] or self._computing == tgt[0]:
+            return None
+        self._computing = tgt[0]
+        self._pair_sensors = None
+        self._pair_target = None
+        return sens, tgt[1]
+
+    def _compute(self, t0: float, msg: dict[str, Any], target: LegReference | None) -> None:
+        tick = msg["tick"]
         if self.last_tick >= 0 and tick > self.last_tick + 1:
             self.skipped += tick - self.last_tick - 1
         sensors = sensors_from_message(msg)
@@ -749,8 +1028,13 @@ class LegNode:
         try:
             if self.last_tick < 0 and hasattr(ctrl, "reset"):
                 ctrl.reset(t_s, sensors)
+                if self.seed_from_plant and hasattr(ctrl, "seed_thrust"):
+                    ctrl.seed_thrust(np.array(msg["hold_thrust_n"], dtype=float))
+                    self.seeds += 1
             ref: LegReference | None
-            if self.reference_fn is not None:
+            if target is not None:
+                ref = target
+            elif self.reference_fn is not None:
                 ref = self.reference_fn(t_s, self.leg)
             else:
                 with self._lock:

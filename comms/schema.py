@@ -73,7 +73,8 @@ class Field:
     """One field of a message.
 
     ``type`` is one of ``float`` (finite JSON number), ``int`` (JSON integer), ``str``,
-    ``bool``, ``float[]``, ``int[]``, ``bool[]`` (arrays) or ``object`` (a JSON object of
+    ``bool``, ``float[]``, ``int[]``, ``bool[]``, ``str[]`` (arrays; ``choices`` applies to each
+    string of a ``str[]``) or ``object`` (a JSON object of
     finite values, for free-form parameters).
     """
 
@@ -189,11 +190,51 @@ MESSAGES: dict[str, MessageSpec] = {
             _TICK,
             _arr("thrust_n", "N", "actuator thrusts, actuator i at index i (positive extends)", N_ACTUATORS),
         )),
-        MessageSpec("leg_sensors", 1, "Encoder reading of one leg that the plant sends every tick.", (
+        MessageSpec("leg_sensors", 2, "Encoder reading of one leg that the plant sends every tick.", (
             _f("t_s", "s", "plant time of the reading"),
             _TICK,
             _arr("lengths_m", "m", "actuator lengths, actuator i at index i", N_ACTUATORS),
             _arr("rates_mps", "m/s", "actuator velocities", N_ACTUATORS),
+            _arr("hold_thrust_n", "N", "thrust the plant holds on this leg when its command misses the "
+                 "deadline (the last one applied); a leg node (re)starting its controller seeds it with this",
+                 N_ACTUATORS),
+        )),
+        MessageSpec("leg_target", 1, "The host's reference of one leg for one lockstep tick (robot runs).", (
+            _f("t_s", "s", "plant time of the tick the reference is for"),
+            _TICK,
+            _arr("pose", _POSE_UNITS, "desired platform pose [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad] "
+                 "in the leg base frame N", POSE_SIZE),
+            _arr("pose_rate", "m/s, m/s, m/s, rad/s, rad/s, rad/s", "time derivative of the pose "
+                 "(Euler-angle rates)", POSE_SIZE),
+            _arr("leg_velocity_mps", "m/s", "when given, drive the velocity loop directly with these actuator "
+                 "velocities and skip the position loop", N_ACTUATORS, nullable=True),
+            _arr("external_wrench_n", "N, N, N, N m, N m, N m", "measured wrench on the foot from outside the "
+                 "leg (stance: the static ground reaction), [force; torque about the centroid] in the leg "
+                 "frame (null: none)", POSE_SIZE, nullable=True),
+        )),
+        MessageSpec("plant_state", 1, "What the plant measures of the whole robot at one lockstep tick "
+                    "(robot runs; plant -> host).", (
+            _f("t_s", "s", "plant time of the tick"),
+            _TICK,
+            Field("contacts", "bool[]", "-", "per leg: the wheel touches the ground", min_length=1,
+                  max_length=MAX_LEGS),
+            _arr("body_pose", _POSE_UNITS, "body pose [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad] (world; "
+                 "stands for the IMU attitude and odometry)", POSE_SIZE),
+            _arr("body_twist", _TWIST_UNITS, "body twist [vx, vy, vz, wx, wy, wz] (world)", POSE_SIZE),
+            Field("legs_answering", "bool[]", "-", "per leg: its command for the previous tick came in time "
+                  "(all true at tick 0)", min_length=1, max_length=MAX_LEGS),
+            Field("fault", "str", "-", "the plant's own safe-stop reason (repeated misses); empty when none",
+                  max_length=1024),
+        )),
+        MessageSpec("host_cmd", 1, "The host's wheel commands for one lockstep tick (robot runs; host -> plant).", (
+            _f("t_s", "s", "plant time of the tick the commands are for"),
+            _TICK,
+            Field("wheel_modes", "str[]", "-", "per wheel: locked or velocity", min_length=1, max_length=MAX_LEGS,
+                  choices=("locked", "velocity")),
+            Field("wheel_speeds_radps", "float[]", "rad/s", "per wheel: speed relative to its platform "
+                  "(0 when locked)", min_length=1, max_length=MAX_LEGS),
+            Field("mode", "str", "-", "robot mode (standing, walking, wheel, safe_stop)", min_length=1,
+                  max_length=64),
         )),
         MessageSpec("leg_ref", 1, "Desired foot motion of one leg in its base frame N (held until the next).", (
             _f("t_s", "s", "time from which the reference applies"),
@@ -318,6 +359,13 @@ def _check_field(kind: str, f: Field, value: Any) -> Any:
     if not f.min_length <= n <= f.max_length:
         raise MessageError(kind, name, "length", f"expected {f.min_length}..{f.max_length} elements, got {n}")
     elem = t[:-2]
+    if elem == "str":
+        for k, v in enumerate(value):
+            if type(v) is not str:
+                raise MessageError(kind, f"{name}[{k}]", "type", f"expected a string, got {_show(v)}")
+            if f.choices is not None and v not in f.choices:
+                raise MessageError(kind, f"{name}[{k}]", "choice", f"{v!r} is not one of {list(f.choices)}")
+        return value
     if elem == "bool":
         for k, v in enumerate(value):
             if type(v) is not bool:

@@ -27,6 +27,7 @@ def test_every_topic_pattern_matches_a_builder() -> None:
         "body_state": k.body_state, "gait_phase": k.gait_phase, "leg_status": k.leg_status(7),
         "leg_sensors": k.leg_sensors(7), "leg_cmd": k.leg_cmd(7), "leg_ref": k.leg_ref(7),
         "node_health": k.node_health("n"), "node_info": k.node_info("n"), "liveliness": k.alive("n"),
+        "leg_target": k.leg_target(7), "plant_state": k.plant_state, "host_cmd": k.host_cmd,
     }
     assert {t.kind for t in TOPICS} == set(built)
     for t in TOPICS:

@@ -222,10 +222,11 @@ def test_malformed_payloads_are_rejected_and_change_nothing() -> None:
             (k.leg_cmd(0), b"{oops"),
             (k.leg_cmd(0), b"[" * 100_000),
             (k.leg_cmd(1), encode("leg_sensors", {"t_s": 0.0, "tick": 0, "lengths_m": [1.0] * 6,
-                                                  "rates_mps": [0.0] * 6})),  # wrong schema on a cmd key
+                                                  "rates_mps": [0.0] * 6, "hold_thrust_n": [0.0] * 6})),
+            # (above: a wrong schema on a cmd key)
             (k.leg_cmd(1), b'{"schema":"naza.leg_cmd","v":1,"t_s":0,"tick":3,"thrust_n":[0,0,0,0,0,NaN]}'),
             (k.leg_cmd(0), encode("leg_cmd", {"t_s": 0.0, "tick": 10**9, "thrust_n": [0.0] * 6})),  # future tick
-            (k.leg_sensors(0), b'{"schema":"naza.leg_sensors","v":1,"t_s":0,"tick":0}'),
+            (k.leg_sensors(0), b'{"schema":"naza.leg_sensors","v":2,"t_s":0,"tick":0}'),
             (k.leg_sensors(1), b'{"schema":"naza.leg_sensors","v":7,"t_s":0,"tick":0,"lengths_m":[],"rates_mps":[]}'),
         ]
         pubs = {key: rogue.declare_publisher(key) for key, _ in bad}

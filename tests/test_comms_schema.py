@@ -20,7 +20,14 @@ EXAMPLES: dict[str, dict] = {
                    "thrust_n": np.linspace(-60, 10, 6), "tracking_error_m": 1e-5, "solve_us": 250.0,
                    "mpc_status": "solved", "deadline_misses": 0, "qp_failures": 1},
     "leg_cmd": {"t_s": 0.0005, "tick": 1, "thrust_n": np.array([-40.0, -41, -39, -40, -40.5, -40])},
-    "leg_sensors": {"t_s": 0.0005, "tick": np.int64(1), "lengths_m": np.full(6, 1.03), "rates_mps": np.zeros(6)},
+    "leg_sensors": {"t_s": 0.0005, "tick": np.int64(1), "lengths_m": np.full(6, 1.03), "rates_mps": np.zeros(6),
+                    "hold_thrust_n": np.full(6, -80.0)},
+    "leg_target": {"t_s": 0.0005, "tick": 1, "pose": [0, 0, -0.976, 0, 0, 0], "pose_rate": np.zeros(6),
+                   "leg_velocity_mps": None, "external_wrench_n": [0.0, 0.0, 450.0, 1.0, -2.0, 0.0]},
+    "plant_state": {"t_s": 0.0005, "tick": 1, "contacts": [True] * 6, "body_pose": [0, 0, 0.9, 0, 0, 0],
+                    "body_twist": np.zeros(6), "legs_answering": [True] * 5 + [False], "fault": ""},
+    "host_cmd": {"t_s": 0.0005, "tick": 1, "wheel_modes": ["locked"] * 5 + ["velocity"],
+                 "wheel_speeds_radps": [0.0] * 5 + [1.5], "mode": "standing"},
     "leg_ref": {"t_s": 0.0, "pose": [0, 0, -0.976, 0, 0, 0], "pose_rate": np.zeros(6), "leg_velocity_mps": None},
     "node_health": {"t_s": 3.0, "node": "leg0", "state": "degraded", "detail": "late command"},
     "node_info": {"node": "plant", "version": "0.1.0", "parameters": {"n_legs": 6, "deadline_s": 0.1,
@@ -154,3 +161,19 @@ def test_docs_page_is_up_to_date() -> None:
         for f in spec.fields:
             assert f"| `{f.name}` |" in gen
     assert "| `thrust_n` | float[6] | N |" in gen
+
+
+@pytest.mark.parametrize(
+    ("modes", "problem", "match"),
+    [
+        (["locked"] * 5 + ["spin"], "choice", r"field 'wheel_modes\[5\]': 'spin' is not one of"),
+        (["locked"] * 5 + [3], "type", r"field 'wheel_modes\[5\]': expected a string"),
+        ("locked", "type", "field 'wheel_modes': expected an array"),
+    ],
+)
+def test_string_arrays_are_checked_per_element(modes: object, problem: str, match: str) -> None:
+    obj = json.loads(encode("host_cmd", EXAMPLES["host_cmd"]))
+    obj["wheel_modes"] = modes
+    with pytest.raises(MessageError, match=match) as info:
+        decode("host_cmd", json.dumps(obj).encode())
+    assert info.value.problem == problem
