@@ -217,7 +217,8 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="shipped scenario name or TOML path")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds (default: the scenario's)")
     p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: runs/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON only")

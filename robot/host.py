@@ -344,7 +344,8 @@ class HostController:
                                  -lim, lim)
         if w["stopping"] and w["v"] == 0.0 and w["w"] == 0.0:
             # still: lock the wheels and stand on the feet where they are
-            legs = [self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)]
+            virtual, _ = self._wheel_virtual(t_s)
+            legs = [foot_leg_from_world(self.robot, i, virtual, w["feet"][i]) for i in range(self.robot.n_legs)]
             body = np.asarray(body_pose, dtype=float) if body_pose is not None else self.body_reference(t_s)[0]
             self.body_pose_ref = body.copy()
             self.footholds = np.array([foot_world_from_leg(self.robot, i, body, legs[i])

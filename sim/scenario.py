@@ -269,7 +269,8 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
             except KeyError as exc:
                 raise ConfigError(f"world.terrain.steps[{k}] needs {exc.args[0]!r}") from None
         return Terrain(kind="steps", steps=tuple(boxes))
-    return Terrain(kind="heightfield", heights_m=_rolling_heights(data), cell_size_m=float(data.get("cell_size_m", 0.1)))
+    return Terrain(kind="heightfield", heights_m=_rolling_heights(data),
+                   cell_size_m=float(data.get("cell_size_m", 0.1)))
 
 
 def _rolling_heights(data: Mapping[str, Any]) -> tuple[tuple[float, ...], ...]:

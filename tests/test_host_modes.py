@@ -1,0 +1,118 @@
+"""The host's timeline and modes without a simulator: walk -> stop -> wheels, ramps, continuity."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gait.config import CycloidConfig, GaitConfig
+from robot.config import RobotConfig
+from robot.frames import foot_world_from_leg
+from robot.host import HostController, HostStateError, RobotMode
+from robot.mission import Mission, MissionStep
+
+DT = 5e-4
+
+
+def standing_host(steps: list[MissionStep], gait: GaitConfig | None = None) -> HostController:
+    robot = RobotConfig()
+    body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
+    feet = np.array([foot_world_from_leg(robot, i, body, robot.leg.neutral_pose()) for i in range(robot.n_legs)])
+    host = HostController(robot, gait, Mission(steps))
+    host.reset(0.0, body, feet)
+    return host
+
+
+def run(host: HostController, t_end: float, body_pose=None):  # noqa: ANN001, ANN201
+    """Tick to t_end; return per-tick times, modes, leg poses (n, 6, 6), wheel speeds (n, 6)."""
+    ts, modes, poses, speeds = [], [], [], []
+    for k in range(int(round(t_end / DT))):
+        t = k * DT
+        out = host.tick(t, None, None if body_pose is None else body_pose(t, host))
+        ts.append(t)
+        modes.append(host.mode)
+        poses.append([r.pose for r in out.references])
+        speeds.append(out.wheel_speeds_radps)
+    return np.array(ts), modes, np.array(poses), np.array(speeds)
+
+
+def test_wheel_mode_ramps_drives_straight_and_stands_again() -> None:
+    host = standing_host([MissionStep(0.1, "wheel", {"vx_mps": 0.3}), MissionStep(2.0, "stop")])
+    t, modes, poses, speeds = run(host, 4.0)
+    r = host.robot.wheel_radius_m
+    # every wheel at v / r once the ramp is over (0.3 m/s at 0.25 m/s^2: 1.2 s)
+    k = int(1.5 / DT)
+    assert modes[k] is RobotMode.WHEEL
+    assert np.allclose(speeds[k], 0.3 / r, rtol=1e-12)
+    # the commanded speed never steps by more than the ramp allows in one tick
+    assert np.max(np.abs(np.diff(speeds, axis=0))) <= HostController.wheel_accel_mps2 * DT / r * (1 + 1e-9)
+    # after the stop the wheels ramp down, lock, and the robot stands
+    assert modes[-1] is RobotMode.STANDING
+    assert np.all(speeds[-1] == 0.0)
+    # the legs held their posture all along: every leg reference constant to round-off
+    assert np.max(np.abs(poses - poses[0])) < 1e-12
+    # odometry: 0.3 m/s for (2.0 - 0.1 - 1.2) s plus two ramps of 1.2 s at half speed
+    x = host.body_pose_ref[0]
+    assert x == pytest.approx(0.3 * (2.0 - 0.1 - 1.2) + 0.3 * 1.2, abs=0.3 * DT * 2)
+
+
+def test_skid_steering_gives_the_outer_wheels_more_speed() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.2, "yaw_rate_radps": 0.1})])
+    _, _, _, speeds = run(host, 1.5)
+    s = speeds[-1]
+    feet = host._wheel["feet"]
+    # turning left (positive yaw rate): right-hand wheels (y < 0) faster than left-hand ones
+    for i in range(6):
+        expected = (0.2 - 0.1 * feet[i, 1]) / host.robot.wheel_radius_m
+        assert s[i] == pytest.approx(expected, rel=1e-12)
+    assert np.all(s[feet[:, 1] < 0] > s[feet[:, 1] > 0].max())
+
+
+def test_levelling_loop_drives_the_measured_tilt_out_of_the_leg_references() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.1})])
+    tilt = math.radians(1.0)
+    # a body that stays rolled by 1 deg (as on a cross slope): the legs' body-relative roll integrates
+    _, _, poses, _ = run(host, 1.0, body_pose=lambda t, h: np.array([0, 0, 1.4, tilt, 0, 0]))
+    level = host._wheel["level"]
+    assert level[0] == pytest.approx(-HostController.level_gain_1ps * tilt * 1.0, rel=0.01)
+    assert level[1] == 0.0
+    # the legs' references changed accordingly (left and right feet move opposite ways in z)
+    dz = poses[-1, :, 2] - poses[0, :, 2]
+    left = host._wheel["feet"][:, 1] > 0
+    assert np.all(np.sign(dz[left]) == -np.sign(dz[~left]).mean())
+
+
+def test_walk_stop_then_wheels_waits_for_standing_and_references_never_jump() -> None:
+    gait = GaitConfig(arch=CycloidConfig(stride_m=0.16, duration_s=1.0))
+    host = standing_host([MissionStep(0.1, "walk", {"vx_mps": 0.08}), MissionStep(2.0, "stop"),
+                          MissionStep(2.1, "wheel", {"vx_mps": 0.3})], gait)
+    t, modes, poses, speeds = run(host, 8.0)
+    names = [m.value for m in modes]
+    first = {v: names.index(v) * DT for v in ("walking", "wheel")}
+    back = [k for k in range(1, len(names)) if names[k] == "standing" and names[k - 1] == "walking"]
+    assert back, "walking never came back to standing"
+    # the wheel step (t = 2.1 s) waited until the robot stood again
+    assert first["wheel"] >= back[0] * DT > 2.1
+    # no jump in any foot reference at any transition: per tick at most the swing foot's travel
+    # (peak arch speed ~0.3 m/s over 0.5 ms = 0.15 mm) plus margin for the clearance blend
+    assert np.max(np.abs(np.diff(poses, axis=0))) < 0.3e-3
+    assert np.all(speeds[: int(first["wheel"] / DT)] == 0.0)
+
+
+def test_posture_outside_standing_or_wheels_is_refused() -> None:
+    gait = GaitConfig(arch=CycloidConfig(stride_m=0.16, duration_s=1.0))
+    host = standing_host([MissionStep(0.0, "walk", {"vx_mps": 0.05}),
+                          MissionStep(0.5, "posture", {"dz_m": 0.02, "duration_s": 1.0})], gait)
+    with pytest.raises(HostStateError, match="posture at t = 0.5000 s: the robot is walking"):
+        run(host, 1.0)
+
+
+def test_posture_in_wheel_mode_blends_the_body_height() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.1}),
+                          MissionStep(0.2, "posture", {"dz_m": 0.03, "duration_s": 0.5})])
+    _, _, poses, _ = run(host, 1.0)
+    # raising the body 3 cm lowers every foot 3 cm in its leg frame (leg frames are level)
+    assert np.allclose(poses[-1, :, 2] - poses[0, :, 2], -0.03, atol=1e-9)
+    assert host.body_reference(1.0)[0][2] == pytest.approx(host.robot.standing_height_m() + 0.03, abs=1e-9)

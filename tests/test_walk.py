@@ -1,0 +1,182 @@
+"""Walking in PyBullet, every leg under its own MPC: short scenarios and the `naza walk` command.
+
+The shipped scenarios run 30-60 s of simulated time (minutes of wall time at the robot's
+real-time factor of ~0.1); these tests run shortened versions and check the physics against the
+issue's targets where the short run can show them.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from robot.mission import MissionStep
+from sim.scenario import load_scenario, parse_scenario
+
+CONTRACT_KEYS = ("distance_m", "mean_speed_mps", "lateral_drift_m", "heading_error_deg", "roll_max_deg",
+                 "pitch_max_deg", "swing_rms_mm", "stance_slip_mm_max", "force_max_n", "deadline_misses", "fell",
+                 "rtf")
+BODY_COLUMNS = ("t_s", "body_x_m", "body_y_m", "body_z_m", "body_roll_rad", "body_pitch_rad", "body_yaw_rad")
+
+
+def fast_tripod(duration_s: float, payload_kg: float = 400.0) -> dict:
+    """The default scenario with a half-size, twice-as-fast arch (same body speed, 3 s cycle)."""
+    return {
+        "name": "fast-tripod", "duration_s": duration_s,
+        "robot": {"payload_kg": payload_kg, "leg": {"thrust_limit_n": 1500.0}},
+        "gait": {"gait": "tripod", "arch": {"stride_m": 0.16, "height_m": 0.03, "duration_s": 1.5},
+                 "planner": {"twist_ramp_s": 1.0},
+                 # the faster arch peaks at ~5.7 m/s^3 of jerk: the limit sits above it
+                 "smoothing": {"max_jerk_mps3": [8.0, 8.0, 8.0]}},
+        "timeline": [{"t_s": 0.3, "action": "walk", "gait": "tripod", "vx_mps": 0.053333}],
+    }
+
+
+@pytest.mark.slow
+def test_short_tripod_walk_with_400_kg_meets_the_walking_targets() -> None:
+    from sim.walk import run_walk
+
+    sc = parse_scenario(fast_tripod(5.3), "fast-tripod")
+    m, walk = run_walk(sc)
+    assert not m["fell"]
+    assert m["qp_failures"] == 0
+    assert m["force_max_n"] < m["force_limit_n"]
+    # it advances at the commanded speed: steady window = 1.3 s .. 5.3 s (4 s, over a full cycle)
+    assert m["mean_speed_mps"] == pytest.approx(0.053333, rel=0.10)
+    assert m["distance_m"] > 0.18
+    # targets of the issue: drift <= 2 % of distance, roll and pitch <= 1 deg, swing RMS <= 1 mm,
+    # stance slip <= 5 mm per step
+    assert m["lateral_drift_m"] <= 0.02 * m["distance_m"]
+    assert m["roll_max_deg"] <= 1.0 and m["pitch_max_deg"] <= 1.0
+    assert m["swing_rms_mm"] <= 1.0
+    assert m["stance_slip_mm_max"] <= 5.0
+    assert m["stance_periods"] >= 6
+    # both tripods swung: every leg spent ticks in the air
+    w = np.asarray(walk.extras.stance_w)
+    assert np.all((w <= 0.0).any(axis=0))
+    # never fewer than three legs carrying load
+    assert np.min((w > 0).sum(axis=1)) >= 3
+
+
+@pytest.mark.slow
+def test_wheel_mode_drives_the_body_at_the_commanded_speed_and_keeps_it_level() -> None:
+    from sim.walk import run_walk
+
+    sc = parse_scenario({
+        "name": "short-wheel", "duration_s": 3.0, "robot": {"payload_kg": 400.0, "leg": {"thrust_limit_n": 1500.0}},
+        "timeline": [{"t_s": 0.2, "action": "wheel", "vx_mps": 0.3}],
+    }, "short-wheel")
+    m, walk = run_walk(sc)
+    a = walk.run.trace.arrays()
+    assert not m["fell"] and m["qp_failures"] == 0
+    # the ramp ends at 0.2 + 0.3 / 0.25 = 1.4 s; the body then runs at 0.3 m/s. Rolling without
+    # slip up to the wheels' velocity-loop lag: within 5 % of the command
+    assert m["mean_speed_mps"] == pytest.approx(0.3, rel=0.05)
+    assert m["roll_max_deg"] <= 1.0 and m["pitch_max_deg"] <= 1.0
+    # the legs hold the body height while it rolls
+    assert m["height_error_mm_max"] < 2.0
+    assert a["body_pose"][-1, 0] > 0.5
+
+
+def test_every_shipped_scenario_builds_a_standing_robot() -> None:
+    from sim.scenario import list_scenarios
+    from sim.walk import WalkRun
+
+    for name in list_scenarios():
+        walk = WalkRun(load_scenario(name))
+        try:
+            walk.run.step()
+            assert walk.run.trace.ok[-1].all(), name
+        finally:
+            walk.close()
+
+
+def test_mission_in_the_scenario_reaches_the_host() -> None:
+    sc = load_scenario("compound")
+    assert [s.action for s in sc.mission().steps] == ["wheel", "stop", "walk", "stop", "wheel"]
+    assert isinstance(sc.steps[0], MissionStep)
+
+
+def free_endpoint() -> str:
+    from comms.session import free_tcp_endpoint
+
+    return free_tcp_endpoint()
+
+
+def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_path) -> None:  # noqa: ANN001
+    """`naza walk` in its own process; a plain Zenoh subscriber on loopback reads its status."""
+    import zenoh
+
+    from comms.schema import decode
+    from comms.session import SessionConfig, open_session
+
+    scenario = tmp_path / "short.toml"
+    scenario.write_text('name = "short"\nduration_s = 1.0\n[robot]\npayload_kg = 100.0\n'
+                        '[[timeline]]\nt_s = 0.2\naction = "walk"\nvx_mps = 0.05\n')
+    ep = free_endpoint()
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "naza.cli", "walk", str(scenario), "--out", str(out), "--json", "--listen", ep,
+           "--robot", "testbot"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    got: list[dict] = []
+    try:
+        cfg = SessionConfig(mode="peer", connect=(ep,), listen=("tcp/127.0.0.1:0",), robot="testbot")
+        deadline = time.monotonic() + 60.0
+        session = None
+        while session is None and time.monotonic() < deadline:      # the walk's peer may not listen yet
+            try:
+                session = open_session(cfg)
+            except Exception:  # noqa: BLE001 - retry until the walk listens
+                time.sleep(0.2)
+        assert session is not None, "could not connect to the walk's Zenoh peer"
+        try:
+            def on_sample(sample: zenoh.Sample) -> None:
+                got.append({"key": str(sample.key_expr), "enc": str(sample.encoding),
+                            "msg": json.loads(sample.payload.to_bytes())})
+
+            sub = session.declare_subscriber("naza/testbot/**", on_sample)
+            stdout, stderr = proc.communicate(timeout=300)
+            sub.undeclare()
+        finally:
+            session.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, stderr.decode()[-2000:]
+    summary = json.loads(stdout)
+    for key in CONTRACT_KEYS:
+        assert key in summary, key
+    assert summary["fell"] is False
+    assert json.loads((out / "summary.json").read_text())["distance_m"] == summary["distance_m"]
+    with open(out / "walk.csv") as fh:
+        header = next(csv.reader(fh))
+    assert tuple(header[:7]) == BODY_COLUMNS
+    assert {"leg0_ref_x_m", "leg0_act_x_m", "leg5_thrust_5_n", "leg3_step_us", "leg3_status"} <= set(header)
+    for png in ("path.png", "attitude.png", "foot_leg0.png", "forces.png"):
+        assert (out / png).stat().st_size > 1000, png
+    # status reached a plain subscriber, JSON declared on every sample, schema-valid
+    kinds = {g["key"].split("/", 2)[2] for g in got}
+    assert {"body/state", "gait/phase", "leg/0/status", "leg/5/status"} <= kinds, kinds
+    assert all(g["enc"].startswith("application/json") for g in got)
+    body = [g["msg"] for g in got if g["key"].endswith("body/state")]
+    decode("body_state", json.dumps(body[-1]).encode())
+    assert body[-1]["mode"] == "walking"
+
+
+def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path) -> None:  # noqa: ANN001
+    from naza.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration_s = 2.0\n[gait]\ngait = "gallop"\n')
+    assert main(["walk", str(bad), "--no-zenoh"]) == 2
+    bad.write_text('duration_s = 2.0\nspeed = 3\n')
+    assert main(["walk", str(bad), "--no-zenoh"]) == 2
+    assert main(["walk", "tripod", "--payload-kg", "-5", "--no-zenoh"]) == 2
+    assert main(["walk", "tripod", "--udp-monitor", "localhost", "--no-zenoh"]) == 2
