@@ -189,7 +189,10 @@ class LegController:
             pose_d = reference.pose
             if not math.isfinite(float(pose_d.sum() + reference.pose_rate.sum())):
                 raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
-            ik_d = self.kin.inverse_checked(pose_d, condition=False)
+            # inverse_checked without its finiteness check (just made on the sum)
+            ik_d = self.kin.inverse_rt(np.asarray(pose_d[:3], dtype=float),
+                                       rpy_to_matrix(pose_d[3], pose_d[4], pose_d[5]))
+            self.kin.check_workspace(ik_d, condition=False)
             l_d = ik_d.lengths_m
             pcfg = self.config.position
             y_now = pcfg.kp_per_s * (l_d - lengths)
@@ -199,7 +202,8 @@ class LegController:
                 ldot_d = self.kin.jacobian(ik_d).T @ twist
                 y_now = y_now + ldot_d
                 if pcfg.preview and self._ldot_d_prev is not None:
-                    y_ref = y_now + self._steps * (ldot_d - self._ldot_d_prev) + (ldot_d - self._ldot_d_prev)
+                    change = ldot_d - self._ldot_d_prev
+                    y_ref = y_now + self._steps * change + change
                 else:
                     y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
                 self._ldot_d_prev = ldot_d

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -109,6 +110,10 @@ class MpcResult:
 
 
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
+_OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))
+"""OSQP's infinity: the bounds are stored clipped to it, as osqp.OSQP.update would clip them."""
+_OSQP_CORE = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+"""What :class:`VelocityMpc` calls on the compiled solver behind ``osqp.OSQP`` (see ``_setup_solver``)."""
 
 
 class VelocityMpc:
@@ -172,8 +177,8 @@ class VelocityMpc:
         self._p_cols, self._p_rows = np.nonzero(p_mask.T)
         self._p_dense = np.zeros((nz, nz))
         self._q = np.zeros(nz)
-        self._l = np.full(n_rows, -np.inf)
-        self._u = np.full(n_rows, np.inf)
+        self._l = np.full(n_rows, -_OSQP_INFTY)
+        self._u = np.full(n_rows, _OSQP_INFTY)
         du = config.thrust_rate_limit_n / self._us
         self._l[:rows_du] = -du
         self._u[:rows_du] = du
@@ -215,6 +220,29 @@ class VelocityMpc:
             max_iter=cfg.osqp_max_iter,
             check_termination=5,
         )
+        # The compiled solver behind osqp.OSQP, when this osqp has it: the wrapper's update()
+        # and solve() add about 10 us of Python per cycle (bound clipping, a derivative cache,
+        # an info namespace) around the same calls. The bounds are kept within +-OSQP_INFTY,
+        # so the clipping is a no-op and both paths hand OSQP the same numbers.
+        core = getattr(self._solver, "_solver", None)
+        self._core = core if all(hasattr(core, name) for name in _OSQP_CORE) else None
+
+    def _solve(self, p_x: np.ndarray, a_x: np.ndarray) -> tuple[Any, np.ndarray | None]:
+        """Write this cycle's q, l, u and the values of P and A into the workspace and solve.
+
+        Returns:
+            OSQP's info (status, status_val, iter, solve_time) and its solution x (None when
+            OSQP gives none); the status is read by the caller, never raised.
+        """
+        core = self._core
+        if core is None:
+            self._solver.update(q=self._q, l=self._l, u=self._u, Px=p_x, Ax=a_x)
+            res = self._solver.solve(raise_error=False)
+            return res.info, res.x
+        core.update_data_vec(q=self._q, l=self._l, u=self._u)
+        core.update_data_mat(P_x=p_x, P_i=None, A_x=a_x, A_i=None)
+        core.solve()
+        return core.info, core.solution.x
 
     @staticmethod
     def _csc(dense: np.ndarray, rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int) -> sp.csc_matrix:
@@ -311,19 +339,14 @@ class VelocityMpc:
         self._u[self._r_yhi: self._r_ylo] = 1.0 - free_n            # |y| <= speed limit (normalised 1)
         self._l[self._r_ylo: self._r_eps] = -1.0 - free_n
         t_osqp = time.perf_counter()
-        self._solver.update(
-            q=self._q, l=self._l, u=self._u,
-            Px=pd[self._p_rows, self._p_cols], Ax=ad[self._a_rows, self._a_cols],
-        )
-        res = self._solver.solve(raise_error=False)   # status read below, never an exception
+        info, sol = self._solve(pd[self._p_rows, self._p_cols], ad[self._a_rows, self._a_cols])
         self.last_osqp_us = (time.perf_counter() - t_osqp) * 1e6
-        info = res.info
         status = info.status
-        ok = info.status_val in _ACCEPTED and res.x is not None and math.isfinite(float(res.x.sum()))
+        ok = info.status_val in _ACCEPTED and sol is not None and math.isfinite(float(sol.sum()))
         if ok:
-            du = res.x[:n] * self._us
+            du = sol[:n] * self._us
             thrust = np.minimum(np.maximum(self.u_prev + du, -lim), lim)
-            slack = float(res.x[-1])
+            slack = float(sol[-1])
         else:
             self.failures += 1
             thrust = self._fallback(model, x, y_ref[0], v_total)
