@@ -294,7 +294,7 @@ def main_monitor(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------
 # naza node
 def add_node_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``naza node`` (``leg``, ``list``, ``info``)."""
+    """Register ``naza node`` (``leg``, ``plant``, ``host``, ``list``, ``info``)."""
     p = sub.add_parser(
         "node", formatter_class=_FMT, help="run a leg node, list live nodes, query a node's info",
         description="Comms nodes of the host/slave-CPU framework. 'naza node leg I' runs leg I's controller "
@@ -304,22 +304,26 @@ def add_node_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_node_subcommands(p: argparse.ArgumentParser) -> None:
-    """The ``leg``, ``list`` and ``info`` sub-commands (shared by ``naza node`` and ``python -m comms.node``)."""
+    """The ``leg``, ``plant``, ``host``, ``list`` and ``info`` sub-commands (naza node, python -m comms.node)."""
     from sim.leg_track import AXES, CONTROLLERS
 
     nsub = p.add_subparsers(dest="node_command", required=True, metavar="NODE_COMMAND")
     leg = nsub.add_parser(
-        "leg", formatter_class=_FMT, help="run one leg node until SIGTERM/SIGINT or --duration",
-        description="Subscribe to naza/<robot>/leg/<I>/sensors, run the leg controller (default leg of "
-        "legs.config.LegConfig) on each reading and publish the thrusts (N) on .../leg/<I>/cmd with the same "
-        "tick. References: --reference sine (neutral pose plus a sine, deterministic) or --reference topic "
-        "(sample and hold of .../leg/<I>/ref, neutral pose until the first).",
+        "leg", formatter_class=_FMT, help="run leg nodes until SIGTERM/SIGINT or --duration",
+        description="Subscribe to naza/<robot>/leg/<I>/sensors, run the leg controller on each reading and "
+        "publish the thrusts (N) on .../leg/<I>/cmd with the same tick. References: --reference target (robot "
+        "runs: the host node's per-tick .../leg/<I>/target, controller built as in process for the robot of "
+        "--scenario/--spec; several indices run several nodes in one process), --reference sine (one leg of "
+        "legs.config.LegConfig, neutral pose plus a sine, deterministic) or --reference topic (sample and hold "
+        "of .../leg/<I>/ref, neutral pose until the first).",
     )
-    leg.add_argument("index", type=int, help="leg index")
+    leg.add_argument("index", type=int, nargs="+", help="leg index (several with --reference target)")
     add_session_args(leg)
+    _add_spec_args(leg)
     leg.add_argument("--name", default=None, help="node name (default leg<I>)")
-    leg.add_argument("--controller", choices=CONTROLLERS, default="mpc", help="velocity loop")
-    leg.add_argument("--reference", choices=("sine", "topic"), default="sine", help="where references come from")
+    leg.add_argument("--controller", choices=CONTROLLERS, default="mpc", help="velocity loop (sine/topic)")
+    leg.add_argument("--reference", choices=("target", "sine", "topic"), default="sine",
+                     help="where references come from")
     leg.add_argument("--axis", choices=AXES, default="z", help="axis of the sine reference")
     leg.add_argument("--amp", type=float, default=0.0, help="sine amplitude (m for x/y/z, rad for angles); 0 holds")
     leg.add_argument("--freq", type=_positive_float, default=1.0, help="sine frequency (Hz)")
@@ -328,6 +332,49 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
     leg.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
     leg.add_argument("--json", action="store_true", help="print the node's counters as one JSON line at exit")
     leg.set_defaults(func=main_node_leg)
+
+    plant = nsub.add_parser(
+        "plant", formatter_class=_FMT, help="run the PyBullet robot as the plant node (robot runs)",
+        description="Build the scenario's PyBullet world standing, wait for the host node and every leg node, "
+        "then step in lockstep: per tick publish plant/state and leg/<i>/sensors, wait for host/cmd and every "
+        "leg/<i>/cmd (up to --deadline s of wall time; a leg that dies is held at its last thrust and rejoins "
+        "when restarted), apply, advance. Exits after the scenario's duration.",
+    )
+    add_session_args(plant)
+    _add_spec_args(plant)
+    plant.add_argument("--duration-s", type=_positive_float, default=None,
+                       help="simulated time to run (s; default the scenario's)")
+    plant.add_argument("--deadline", type=_positive_float, default=0.5,
+                       help="wall time a tick waits for every command (s)")
+    plant.add_argument("--max-misses", type=int, default=3, help="missed ticks in a row that drop a leg")
+    plant.add_argument("--start-timeout", type=_positive_float, default=120.0,
+                       help="how long to wait for the host and leg nodes (s)")
+    plant.add_argument("--trace", default=None, help="write the trace (.npz) here at the end")
+    plant.add_argument("--stats", default=None, help="write the counters and timings (JSON) here at the end")
+    plant.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    plant.add_argument("--json", action="store_true", help="print the counters as one JSON line at exit")
+    plant.set_defaults(func=main_node_plant)
+
+    host = nsub.add_parser(
+        "host", formatter_class=_FMT, help="run the host node (gait, state machine, leg watchdog)",
+        description="Ask the plant node for the initial state, reset the host standing there, then answer every "
+        "plant/state tick with leg/<i>/target and host/cmd; publish body/state and gait/phase; watch every leg "
+        "node's liveliness (safe stop when one goes, resume once all answer again). Exits when the plant leaves.",
+    )
+    add_session_args(host)
+    _add_spec_args(host)
+    host.add_argument("--status-hz", type=_positive_float, default=100.0,
+                      help="body state / gait phase rate (Hz of plant time)")
+    host.add_argument("--no-resume", action="store_true", help="stay in safe stop after a leg rejoins")
+    host.add_argument("--rejoin-settle", type=float, default=0.1,
+                      help="plant time every leg must answer before resuming (s)")
+    host.add_argument("--monitor", default=None, metavar="HOST:PORT",
+                      help=f"also send status datagrams to a UDP monitor (e.g. {DEFAULT_MONITOR_HOST}:"
+                      f"{DEFAULT_MONITOR_PORT})")
+    host.add_argument("--start-timeout", type=_positive_float, default=120.0,
+                      help="how long to wait for the plant and the leg nodes (s)")
+    host.add_argument("--json", action="store_true", help="print the counters as one JSON line at exit")
+    host.set_defaults(func=main_node_host)
 
     lst = nsub.add_parser("list", formatter_class=_FMT, help="names of the live nodes (liveliness tokens)")
     add_session_args(lst)
@@ -340,6 +387,87 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
     add_session_args(info)
     info.add_argument("--timeout", type=_positive_float, default=1.0, help="how long to wait for the reply (s)")
     info.set_defaults(func=main_node_info)
+
+
+def _add_spec_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("scenario")
+    g.add_argument("--scenario", default=None, help="scenario name or TOML path (sim.scenario); default: the "
+                   "built-in one (stand 0.2 s, then a tripod walk)")
+    g.add_argument("--spec", default=None, help="spec file written by a local distributed run (overrides "
+                   "--scenario)")
+
+
+def _spec_of(args: argparse.Namespace, duration_s: float | None = None) -> Any:
+    from comms.distributed import resolve_spec
+
+    return resolve_spec(args.scenario, args.spec, duration_s)
+
+
+def _listening_config(args: argparse.Namespace) -> SessionConfig:
+    """The plant's session: it listens (``--listen``, default tcp/127.0.0.1:7447) unless told to connect."""
+    listen = tuple(args.listen) if args.listen else None
+    connect = tuple(args.connect) if args.connect else ()
+    return SessionConfig(mode=args.mode, listen=listen, connect=connect, robot=args.robot, lease_ms=args.lease_ms)
+
+
+@_reports_link_errors("node plant")
+def main_node_plant(args: argparse.Namespace) -> int:
+    """Run ``naza node plant``; returns the exit code (1 when the plant stopped safely)."""
+    from comms.distributed import save_plant_result, serve_plant
+    from comms.lockstep import LockstepConfig
+
+    spec = _spec_of(args, args.duration_s)
+    conf = _listening_config(args)
+    lockstep = LockstepConfig(deadline_s=args.deadline, max_consecutive_misses=args.max_misses,
+                              start_timeout_s=args.start_timeout, leg_loss="hold")
+    print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}",
+          file=sys.stderr, flush=True)
+    with _stop_on_signals() as stop:
+        result = serve_plant(conf, spec, lockstep, stop, progress=args.progress)
+    st = result.stats
+    print(f"plant: {st['ticks']} ticks, {st['sim_s']:.3f} s simulated in {st['wall_s']:.1f} s (RTF "
+          f"{st['rtf']:.3f}), tick median {st['tick_median_us']:.0f} us p99 {st['tick_p99_us']:.0f} us, "
+          f"misses {st['misses']}", file=sys.stderr, flush=True)
+    if args.trace is not None:
+        save_plant_result(result, args.trace, args.stats)
+    elif args.stats is not None:
+        from pathlib import Path
+
+        Path(args.stats).write_text(json.dumps(st, indent=1))
+    if args.json:
+        _print_line({k: v for k, v in st.items() if not (isinstance(v, float) and not math.isfinite(v))})
+    return 1 if st["safe_stop"] else 0
+
+
+@_reports_link_errors("node host")
+def main_node_host(args: argparse.Namespace) -> int:
+    """Run ``naza node host``; returns the exit code."""
+    from comms.distributed import serve_host
+    from comms.host_node import HostNodeConfig
+    from comms.udp import UdpStatusSender
+
+    spec = _spec_of(args)
+    conf = session_config_from_args(args)
+    config = HostNodeConfig(status_rate_hz=args.status_hz, resume_on_rejoin=not args.no_resume,
+                            rejoin_settle_s=args.rejoin_settle, start_timeout_s=args.start_timeout)
+    udp = None
+    if args.monitor is not None:
+        addr, _, port = args.monitor.rpartition(":")
+        if not addr or not port.isdigit():
+            raise ValueError(f"--monitor must be HOST:PORT, got {args.monitor!r}")
+        udp = UdpStatusSender(addr, int(port), args.status_hz)
+    print(f"host: {conf.keys.root}, connect {list(conf.connect)}", file=sys.stderr, flush=True)
+    try:
+        with _stop_on_signals() as stop:
+            counters = serve_host(conf, spec, stop, args.start_timeout, config, udp)
+    finally:
+        if udp is not None:
+            udp.close()
+    print(f"host: {counters['ticks']} ticks, mode {counters['mode']}, faults {counters['faults']}",
+          file=sys.stderr, flush=True)
+    if args.json:
+        _print_line(counters)
+    return 0
 
 
 def main_node(args: argparse.Namespace) -> int:
@@ -358,6 +486,21 @@ def main_node_leg(args: argparse.Namespace) -> int:
     from legs.interfaces import LegReference
 
     conf = session_config_from_args(args)
+    if args.reference == "target":
+        from comms.distributed import serve_legs
+
+        if args.name is not None:
+            raise ValueError("--name is for --reference sine/topic; robot leg nodes are named leg<I>")
+        spec = _spec_of(args)
+        with _stop_on_signals() as stop:
+            counters = serve_legs(conf, spec, args.index, stop, args.duration, args.status_hz)
+        if args.json:
+            for c in counters:
+                _print_line(c)
+        return 0
+    if len(args.index) != 1:
+        raise ValueError(f"--reference {args.reference} runs one leg node; got indices {args.index}")
+    args.index = args.index[0]
     leg_cfg = LegConfig()
     controller = LegController(leg_cfg, ControllerConfig(velocity_loop=args.controller), f"leg {args.index}")
     neutral = leg_cfg.neutral_pose()

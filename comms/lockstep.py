@@ -384,6 +384,7 @@ class PlantNode:
         host_node: liveliness name of the host node (robot runs), or None.
         on_leg_lost: called as ``on_leg_lost(leg, reason)`` when ``leg_loss="hold"`` drops a
             leg from the barrier (from the stepping thread or a Zenoh thread).
+        parameters: extra parameters for the info queryable (JSON-able).
 
     Raises:
         ValueError: mismatched hold_thrusts or leg_nodes.
@@ -402,6 +403,7 @@ class PlantNode:
         name: str = "plant",
         host_node: str | None = None,
         on_leg_lost: Callable[[int, str], None] | None = None,
+        parameters: Mapping[str, Any] | None = None,
     ) -> None:
         keys = keys or Keys()
         self.plant = plant
@@ -479,7 +481,7 @@ class PlantNode:
             "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
             "sample_time_s": float(plant.sample_time_s), "deadline_s": config.deadline_s,
             "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
-            "host_node": self.host_node, "leg_loss": config.leg_loss,
+            "host_node": self.host_node, "leg_loss": config.leg_loss, **(parameters or {}),
         })
         self.watch = LivelinessWatch(session, keys, self._on_liveliness)
         waiting = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
@@ -572,6 +574,9 @@ class PlantNode:
     def _leg_event(self, leg: int, what: str) -> None:
         self.leg_events.append((time.perf_counter(), leg, what))
         if what == "rejoined":
+            with self._cond:
+                if not any(why == "misses" for why in self.absent.values()):
+                    self.fault = ""  # the plant's fault lasts while a leg is out for missing ticks
             log.warning("plant node: leg %d (%r) rejoined the barrier", leg, self.leg_nodes[leg])
             self.presence.publish_health(self._t_s, "ok", f"leg {leg} ({self.leg_nodes[leg]!r}) rejoined")
 

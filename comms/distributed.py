@@ -1,0 +1,575 @@
+"""Robot runs spread over processes: one plant node, one host node, leg nodes (and the in-process reference).
+
+Three-party lockstep per tick k (docs/comms.md)::
+
+    plant --plant_state k (contacts, body pose/twist)--> host --leg_target k--> leg node i
+    plant --leg_sensors k (lengths, rates, held thrust)---------------------->  leg node i
+    plant <--host_cmd k (wheel modes, speeds)-- host
+    plant <--leg_cmd k (thrusts)------------------------------------------------ leg node i
+    plant: set wheels, apply thrusts, advance
+
+Every node runs the in-process arithmetic (:meth:`sim.robot_run.RobotRun.step`) on the same
+numbers, so :func:`run_distributed` returns the trace of :func:`run_reference` bit for bit.
+
+The node services (:func:`serve_plant`, :func:`serve_host`, :func:`serve_legs`) are what
+``naza node plant|host|leg`` run; :func:`run_distributed` starts them as processes
+(``python -m comms.node ...``) and stops each by its own handle, even on failure.
+
+A run is described by a :class:`RunSpec` (robot, gait, mission, duration, world settings). A
+spec travels to the node processes as a pickle file written by the runner itself (local runs),
+or each node loads the same scenario by name or path (``--scenario``, via ``sim.scenario``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import logging
+import math
+import pickle
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from comms.keys import Keys
+from comms.lockstep import LockstepConfig, LockstepError
+from comms.session import SessionConfig, free_tcp_endpoint, open_session
+from gait.config import GaitConfig
+from robot.config import RobotConfig
+from robot.mission import Mission, MissionStep
+
+log = logging.getLogger(__name__)
+
+PLANT_NODE = "plant"
+"""Liveliness name of the plant node."""
+HOST_NODE = "host"
+"""Liveliness name of the host node."""
+
+
+class DistributedRunError(RuntimeError):
+    """A distributed run failed (a node exited early, timed out, or the plant stopped)."""
+
+
+# ------------------------------------------------------------------------------------
+# what to run
+@dataclass(frozen=True)
+class RunSpec:
+    """A robot scenario: what every node needs to build its part."""
+
+    robot: RobotConfig
+    """The robot model."""
+    gait: GaitConfig
+    """Gait settings of the mission's walk steps."""
+    mission: Mission
+    """Operator commands (copied for each host)."""
+    duration_s: float
+    """Simulated time to run (s)."""
+    world: Any = None
+    """A :class:`sim.pybullet_robot.PyBulletRobotConfig` (defaults when None)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.duration_s, (int, float)) or not (math.isfinite(self.duration_s)
+                                                                and self.duration_s > 0):
+            raise ValueError(f"duration_s must be a finite number > 0, got {self.duration_s!r}")
+
+    def n_ticks(self, sample_time_s: float) -> int:
+        """Ticks of ``duration_s`` at ``sample_time_s`` (as ``RobotRun.run`` counts them)."""
+        return int(round(self.duration_s / sample_time_s))
+
+    def make_host(self) -> Any:
+        """A fresh :class:`robot.host.HostController` with its own copy of the mission."""
+        from robot.host import HostController
+
+        return HostController(self.robot, self.gait, copy.deepcopy(self.mission))
+
+
+def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
+    """The default scenario: no payload, stand ``walk_at_s``, then a tripod walk at the paper's stride.
+
+    The speed is the paper's arch: 0.32 m per cycle of a 3 s swing at duty factor 0.5.
+    """
+    from gait.scheduler import speed_for_stride
+
+    speed = speed_for_stride(0.32, 3.0, 0.5)
+    mission = Mission([MissionStep(walk_at_s, "walk", {"gait": "tripod", "vx_mps": speed})])
+    return RunSpec(RobotConfig(payload_kg=0.0), GaitConfig(), mission, duration_s)
+
+
+def spec_from_scenario(name_or_path: str, duration_s: float | None = None) -> RunSpec:
+    """A :class:`RunSpec` from ``sim.scenario.load_scenario`` (robot, gait, mission, duration, world).
+
+    Raises:
+        ValueError: ``sim.scenario`` is missing or the scenario lacks a field.
+    """
+    try:
+        from sim.scenario import load_scenario  # type: ignore[import-not-found]
+    except ImportError as exc:
+        raise ValueError(f"cannot load scenario {name_or_path!r}: sim.scenario is not available ({exc}); "
+                         "pass a spec file instead") from None
+    sc = load_scenario(name_or_path)
+    try:
+        return RunSpec(sc.robot, sc.gait, sc.mission, float(duration_s or sc.duration_s), getattr(sc, "world", None))
+    except AttributeError as exc:
+        raise ValueError(f"scenario {name_or_path!r} lacks {exc.name!r} (needs robot, gait, mission, "
+                         "duration_s, world)") from None
+
+
+def save_spec(spec: RunSpec, path: Path) -> Path:
+    """Write ``spec`` for the node processes of a local run (a pickle: trusted, same machine only)."""
+    with open(path, "wb") as fh:
+        pickle.dump(spec, fh)
+    return path
+
+
+def load_spec(path: str | Path) -> RunSpec:
+    """Read a spec file written by :func:`save_spec` (only ever a file this program wrote).
+
+    Raises:
+        ValueError: the file does not hold a RunSpec.
+    """
+    with open(path, "rb") as fh:
+        spec = pickle.load(fh)  # noqa: S301 - the runner's own file in its own temporary directory
+    if not isinstance(spec, RunSpec):
+        raise ValueError(f"{path} does not hold a RunSpec (got {type(spec).__name__})")
+    return spec
+
+
+def resolve_spec(scenario: str | None, spec_file: str | None, duration_s: float | None = None) -> RunSpec:
+    """The spec of a node: from ``spec_file``, else the scenario, else :func:`default_spec`."""
+    if spec_file is not None:
+        spec = load_spec(spec_file)
+        if duration_s is not None:
+            spec = RunSpec(spec.robot, spec.gait, spec.mission, duration_s, spec.world)
+        return spec
+    if scenario is not None:
+        return spec_from_scenario(scenario, duration_s)
+    return default_spec() if duration_s is None else default_spec(duration_s)
+
+
+# ------------------------------------------------------------------------------------
+# the in-process reference
+def run_reference(spec: RunSpec, progress: bool = False) -> tuple[dict[str, np.ndarray], float]:
+    """The in-process run of ``spec``: ``RobotRun.step`` tick by tick.
+
+    Returns:
+        The trace (:data:`sim.bullet_plant.TRACE_FIELDS` as arrays) and the wall time (s).
+    """
+    from sim.bullet_plant import TRACE_FIELDS, standing_run
+
+    run = standing_run(spec.robot, spec.make_host(), spec.world)
+    try:
+        n = spec.n_ticks(run.sample_time_s)
+        bar = _bar(progress, n, "in-process")
+        t0 = time.perf_counter()
+        for k in range(n):
+            run.step()
+            if bar is not None and k % 100 == 99:
+                bar.update(100)
+        wall = time.perf_counter() - t0
+        if bar is not None:
+            bar.close()
+        return {name: np.asarray(getattr(run.trace, name)) for name in TRACE_FIELDS}, wall
+    finally:
+        run.world.close()
+
+
+def _bar(progress: bool, total: int, desc: str) -> Any:
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="tick", desc=desc, mininterval=0.5, file=sys.stderr)
+
+
+def robot_leg_controller(robot: RobotConfig, leg: int) -> Any:
+    """Leg ``leg``'s controller built exactly as :class:`robot.controller.RobotLegControllers` builds it."""
+    from robot.controller import RobotLegControllers
+
+    legs = RobotLegControllers(robot)
+    if not 0 <= leg < len(legs.legs):
+        raise ValueError(f"leg index {leg} out of range: the robot has {len(legs.legs)} legs")
+    return legs.legs[leg]
+
+
+# ------------------------------------------------------------------------------------
+# node services (naza node plant|host|leg)
+@dataclass
+class PlantResult:
+    """What the plant node of a run reports."""
+
+    trace: dict[str, np.ndarray]
+    """The plant's trace (:data:`sim.bullet_plant.TRACE_FIELDS`)."""
+    stats: dict[str, Any]
+    """Counters and timings (JSON-able)."""
+
+
+def serve_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, stop: threading.Event,
+                n_ticks: int | None = None, progress: bool = False,
+                leg_nodes: Sequence[str] | None = None) -> PlantResult:
+    """Build the PyBullet world of ``spec``, wait for the host and leg nodes, run in lockstep.
+
+    Args:
+        conf: the plant's session.
+        spec: the scenario.
+        lockstep: barrier settings (``leg_loss="hold"`` keeps the world stepping when a leg dies).
+        stop: set to stop early (SIGTERM).
+        n_ticks: ticks to run (default the spec's duration).
+        progress: a tqdm bar on stderr.
+        leg_nodes: leg node names (default ``leg<i>``).
+    """
+    from comms.lockstep import PlantNode
+    from robot.frames import foot_world_from_leg
+    from sim.bullet_plant import BulletPlant, standing_run
+
+    run = standing_run(spec.robot, None, spec.world)
+    try:
+        plant = BulletPlant(run)
+        sensors = run.world.read()
+        body, _ = run.world.body_state()
+        feet = np.array([foot_world_from_leg(spec.robot, i, body, s.true_pose) for i, s in enumerate(sensors)])
+        n = spec.n_ticks(plant.sample_time_s) if n_ticks is None else n_ticks
+        params = {"initial_body_pose": body.tolist(), "initial_foot_world": feet.tolist(), "n_ticks": n}
+        with open_session(conf) as session:
+            node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(plant.hold_thrusts),
+                             leg_nodes=leg_nodes, name=PLANT_NODE, host_node=HOST_NODE, parameters=params)
+            try:
+                print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
+                      file=sys.stderr, flush=True)
+                node.wait_for_legs()
+                print(f"plant: running {n} ticks ({n * plant.sample_time_s:.3f} s)", file=sys.stderr, flush=True)
+                bar = _bar(progress, n, "distributed")
+                lat = np.zeros(n)
+                t0 = time.perf_counter()
+                done = 0
+                for k in range(n):
+                    if stop.is_set() or node.safe_stop is not None:
+                        break
+                    s0 = time.perf_counter()
+                    if not node.step():
+                        break
+                    lat[k] = time.perf_counter() - s0
+                    done += 1
+                    if bar is not None and k % 100 == 99:
+                        bar.update(100)
+                wall = time.perf_counter() - t0
+                if bar is not None:
+                    bar.close()
+                stats = _plant_stats(node, plant, done, wall, lat[:done])
+            finally:
+                node.close()
+        return PlantResult(plant.trace_arrays(), stats)
+    finally:
+        run.world.close()
+
+
+def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.ndarray) -> dict[str, Any]:
+    sim_s = ticks * plant.sample_time_s
+    us = tick_s * 1e6
+    t0 = node.leg_events[0][0] if node.leg_events else 0.0
+    return {
+        "ticks": ticks, "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else math.nan,
+        "tick_median_us": float(np.median(us)) if us.size else math.nan,
+        "tick_p99_us": float(np.percentile(us, 99)) if us.size else math.nan,
+        "tick_max_us": float(us.max()) if us.size else math.nan,
+        "misses": [st.misses for st in node.stats], "late": [st.late for st in node.stats],
+        "resends": [st.resends for st in node.stats], "host_misses": node.host_stats.misses,
+        "host_resends": node.host_stats.resends, "rejected": node.rejects.total,
+        "safe_stop": None if node.safe_stop is None else node.safe_stop.reason,
+        "leg_events": [[round(t - t0, 6), leg, what] for t, leg, what in node.leg_events],
+        "absent_at_end": sorted(node.absent),
+    }
+
+
+def save_plant_result(result: PlantResult, trace_path: str | Path, stats_path: str | Path | None) -> None:
+    """Write the trace (``.npz``) and the stats (JSON)."""
+    np.savez(trace_path, **result.trace)
+    if stats_path is not None:
+        Path(stats_path).write_text(json.dumps(result.stats, indent=1, allow_nan=True))
+
+
+def initial_state_from_plant(session: Any, keys: Keys, timeout_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's initial body pose ``(6,)`` and feet ``(n_legs, 6)`` (world), from its info queryable.
+
+    Raises:
+        TimeoutError: the plant did not answer within ``timeout_s`` (s).
+        ValueError: its parameters lack the initial state.
+    """
+    from comms.presence import query_info
+
+    info = query_info(session, keys, PLANT_NODE, timeout_s)
+    params = info["parameters"]
+    try:
+        return np.array(params["initial_body_pose"], dtype=float), np.array(params["initial_foot_world"], dtype=float)
+    except KeyError as exc:
+        raise ValueError(f"plant node info lacks {exc}; is it a robot plant node?") from None
+
+
+def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_timeout_s: float = 60.0,
+               config: Any = None, udp: Any = None, leg_nodes: Sequence[str] | None = None,
+               on_ready: Callable[[Any], None] | None = None) -> dict[str, Any]:
+    """Run the host node of ``spec`` until ``stop`` is set or the plant node goes away.
+
+    The host resets standing on the plant's initial state (asked from the plant's info
+    queryable, so the host needs no simulator), then goes live once its links to every leg
+    node are open.
+
+    Returns:
+        The host node's counters.
+    """
+    from comms.host_node import HostNode, HostNodeConfig
+    from comms.presence import LivelinessWatch
+
+    host = spec.make_host()
+    with open_session(conf) as session:
+        body, feet = initial_state_from_plant(session, conf.keys, start_timeout_s)
+        host.reset(0.0, body, feet)
+        node = HostNode(session, host, conf.keys, leg_nodes, config or HostNodeConfig(), name=HOST_NODE, udp=udp)
+        plant_gone = threading.Event()
+
+        def on_change(name: str, alive: bool) -> None:
+            if name == PLANT_NODE and not alive:
+                plant_gone.set()
+
+        watch = LivelinessWatch(session, conf.keys, on_change)
+        try:
+            node.wait_for_links(start_timeout_s)
+            print(f"host: live on {conf.keys.plant_state} -> {conf.keys.host_cmd}, leg/<i>/target",
+                  file=sys.stderr, flush=True)
+            if on_ready is not None:
+                on_ready(node)
+            while not stop.is_set() and not plant_gone.is_set():
+                stop.wait(0.05)
+            if plant_gone.is_set():
+                print("host: the plant node left; stopping", file=sys.stderr, flush=True)
+            return {"node": node.name, "ticks": node.ticks, "repeats": node.repeats, "stale": node.stale,
+                    "errors": node.errors, "mode": host.mode.value, "stops": node.stops, "resumes": node.resumes,
+                    "faults": [f.reason for f in node.faults], "rejected": node.rejects.by_problem()}
+        finally:
+            watch.close()
+            node.close()
+
+
+def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: threading.Event,
+               duration_s: float | None = None, status_rate_hz: float = 100.0) -> list[dict[str, Any]]:
+    """Run one robot leg node per index in ``legs`` (one session) until ``stop`` or ``duration_s``.
+
+    Each node's controller is built as in process (:func:`robot_leg_controller`), takes its
+    references per tick from the host (``leg_target``) and seeds itself with the plant's held
+    thrust when it (re)starts.
+
+    Returns:
+        Every node's counters.
+    """
+    from comms.lockstep import LegNode
+
+    controllers = {i: robot_leg_controller(spec.robot, i) for i in legs}
+    with open_session(conf) as session:
+        nodes = [LegNode(session, i, controllers[i], conf.keys, targets=True, seed_from_plant=True,
+                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}) for i in legs]
+        try:
+            names = ", ".join(n.name for n in nodes)
+            print(f"legs: {names} ready ({conf.keys.root}/leg/<i>/sensors + target -> cmd)", file=sys.stderr,
+                  flush=True)
+            stop.wait(duration_s)
+            return [{"node": n.name, "commands": n.commands, "last_tick": n.last_tick, "errors": n.errors,
+                     "stale": n.stale, "stale_targets": n.stale_targets, "skipped": n.skipped, "repeats": n.repeats,
+                     "seeds": n.seeds, "deadline_misses": n.deadline_misses, "rejected": n.rejects.by_problem()}
+                    for n in nodes]
+        finally:
+            for n in nodes:
+                n.close()
+
+
+# ------------------------------------------------------------------------------------
+# processes
+def node_argv(role: str, endpoint: str, robot: str, spec_path: Path, extra: Sequence[str] = ()) -> list[str]:
+    """``python -m comms.node <role> ...`` for a local run (the plant listens, the others connect)."""
+    link = ["--listen", endpoint] if role == "plant" else ["--connect", endpoint]
+    return [sys.executable, "-m", "comms.node", role, *extra, *link, "--robot", robot, "--spec", str(spec_path)]
+
+
+def leg_groups(n_legs: int, legs_per_process: int) -> list[list[int]]:
+    """Legs ``0..n_legs-1`` in consecutive groups of ``legs_per_process`` (the last may be smaller).
+
+    Raises:
+        ValueError: ``legs_per_process`` not in 1..n_legs.
+    """
+    if not isinstance(legs_per_process, int) or isinstance(legs_per_process, bool) or \
+            not 1 <= legs_per_process <= n_legs:
+        raise ValueError(f"legs_per_process must be an integer in 1..{n_legs}, got {legs_per_process!r}")
+    return [list(range(s, min(s + legs_per_process, n_legs))) for s in range(0, n_legs, legs_per_process)]
+
+
+@dataclass
+class NodeProcess:
+    """One node process and its log."""
+
+    name: str
+    """Role and legs, e.g. ``plant``, ``host``, ``legs0-1``."""
+    argv: list[str]
+    """Its command line."""
+    proc: subprocess.Popen[bytes]
+    """The handle (stopped by this handle only)."""
+    log_path: Path
+    """Its stderr."""
+    _log: IO[bytes] = field(repr=False, default=None)  # type: ignore[assignment]
+
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines of its stderr."""
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        return "\n".join(text.splitlines()[-lines:])
+
+
+class NodeProcesses:
+    """Starts node processes and stops every one of them by its own handle (SIGTERM, then SIGKILL)."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = Path(log_dir)
+        self.nodes: list[NodeProcess] = []
+
+    def start(self, name: str, argv: Sequence[str], stderr_to_terminal: bool = False) -> NodeProcess:
+        """Start one process (stderr to ``<log_dir>/<name>.log`` unless ``stderr_to_terminal``)."""
+        path = self.log_dir / f"{name}.log"
+        fh: IO[bytes] = open(path, "ab")  # noqa: SIM115 - closed in stop()
+        try:
+            proc = subprocess.Popen(list(argv), stdout=fh, stderr=None if stderr_to_terminal else fh)
+        except BaseException:
+            fh.close()
+            raise
+        node = NodeProcess(name, list(argv), proc, path, fh)
+        self.nodes.append(node)
+        return node
+
+    def stop(self, node: NodeProcess, timeout_s: float = 5.0) -> int | None:
+        """Stop one process by its handle; return its exit code."""
+        p = node.proc
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=timeout_s)
+        if node._log is not None and not node._log.closed:
+            node._log.close()
+        return p.returncode
+
+    def stop_all(self) -> None:
+        """Stop every process started (SIGTERM to all first, then wait; SIGKILL after 5 s)."""
+        for node in self.nodes:
+            if node.proc.poll() is None:
+                node.proc.terminate()
+        for node in self.nodes:
+            self.stop(node)
+
+    def __enter__(self) -> NodeProcesses:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
+@dataclass
+class DistributedResult:
+    """A distributed run's trace and figures."""
+
+    trace: dict[str, np.ndarray]
+    """The plant's trace (:data:`sim.bullet_plant.TRACE_FIELDS`)."""
+    stats: dict[str, Any]
+    """The plant's counters and timings (``rtf``, ``tick_median_us``, ``misses``...)."""
+    wall_s: float
+    """Wall time from starting the processes to the plant's exit (s)."""
+    log_dir: Path
+    """Where the node logs were (removed with a temporary directory)."""
+
+
+@contextlib.contextmanager
+def _workdir(path: str | Path | None) -> Iterator[Path]:
+    if path is not None:
+        p = Path(path)
+        p.mkdir(parents=True, exist_ok=True)
+        yield p
+    else:
+        with tempfile.TemporaryDirectory(prefix="naza-distributed-") as tmp:
+            yield Path(tmp)
+
+
+def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza", deadline_s: float = 0.5,
+                    progress: bool = False, timeout_s: float | None = None, workdir: str | Path | None = None,
+                    endpoint: str | None = None) -> DistributedResult:
+    """Run ``spec`` as separate processes: the plant, the host and the leg nodes, on loopback.
+
+    The plant listens on ``endpoint`` (a free ``tcp/127.0.0.1`` port by default); the host and
+    the leg processes connect to it (and to each other by gossip). Scouting is off. Every
+    process is stopped by its own handle when the run ends, also on failure.
+
+    Args:
+        spec: the scenario.
+        legs_per_process: legs per leg process (1: six leg processes).
+        robot: robot name of the key space.
+        deadline_s: the barrier's deadline (s of wall time).
+        progress: the plant's progress bar on this terminal.
+        timeout_s: give up after this wall time (default: generous, from the duration).
+        workdir: keep the logs, spec, trace and stats there (default a temporary directory).
+        endpoint: the plant's listen endpoint.
+
+    Raises:
+        DistributedRunError: a node exited early, the plant failed or timed out (log tails quoted).
+    """
+    n_legs = spec.robot.n_legs
+    groups = leg_groups(n_legs, legs_per_process)
+    ep = endpoint or free_tcp_endpoint()
+    limit = timeout_s if timeout_s is not None else 120.0 + 200.0 * spec.duration_s
+    with _workdir(workdir) as wd:
+        spec_path = save_spec(spec, wd / "spec.pkl")
+        trace_path, stats_path = wd / "trace.npz", wd / "stats.json"
+        t0 = time.perf_counter()
+        with NodeProcesses(wd) as procs:
+            plant = procs.start("plant", node_argv("plant", ep, robot, spec_path,
+                                                   ["--trace", str(trace_path), "--stats", str(stats_path),
+                                                    "--deadline", str(deadline_s),
+                                                    *(["--progress"] if progress else [])]),
+                                stderr_to_terminal=progress)
+            others = [procs.start("host", node_argv("host", ep, robot, spec_path))]
+            for g in groups:
+                name = f"legs{g[0]}-{g[-1]}" if len(g) > 1 else f"leg{g[0]}"
+                others.append(procs.start(name, node_argv("leg", ep, robot, spec_path,
+                                                          [*map(str, g), "--reference", "target"])))
+            end = time.monotonic() + limit
+            while plant.proc.poll() is None:
+                dead = [n for n in others if n.proc.poll() is not None]
+                if dead:
+                    raise DistributedRunError(f"node {dead[0].name} exited with {dead[0].proc.returncode} during "
+                                              f"the run:\n{dead[0].log_tail()}\nplant:\n{plant.log_tail()}")
+                if time.monotonic() > end:
+                    raise DistributedRunError(f"the plant did not finish within {limit:.0f} s:\n{plant.log_tail()}")
+                try:
+                    plant.proc.wait(timeout=0.2)
+                except subprocess.TimeoutExpired:
+                    pass
+            wall = time.perf_counter() - t0
+            if plant.proc.returncode != 0:
+                raise DistributedRunError(f"the plant exited with {plant.proc.returncode}:\n{plant.log_tail()}")
+        stats = json.loads(stats_path.read_text())
+        with np.load(trace_path) as data:
+            trace = {k: data[k] for k in data.files}
+        if stats.get("safe_stop"):
+            raise DistributedRunError(f"the plant stopped safely: {stats['safe_stop']}")
+        return DistributedResult(trace, stats, wall, wd)
+
+
+__all__ = ["DistributedResult", "DistributedRunError", "LockstepError", "NodeProcesses", "RunSpec",
+           "default_spec", "leg_groups", "load_spec", "resolve_spec", "run_distributed", "run_reference",
+           "save_spec", "serve_host", "serve_legs", "serve_plant", "spec_from_scenario"]

@@ -1,0 +1,353 @@
+"""The host node: the robot's host CPU on Zenoh (gait planner, state machine, leg watchdog).
+
+Per lockstep tick k the :class:`HostNode`
+
+1. receives the plant's ``plant_state`` of tick k (contacts, body pose and twist, which legs
+   answered the previous tick, the plant's own fault);
+2. runs :meth:`robot.host.HostController.tick` on exactly those numbers (the same call as
+   :meth:`sim.robot_run.RobotRun.step` makes in process);
+3. sends every leg node its ``leg_target`` of tick k and the plant the ``host_cmd`` of tick k
+   (wheel modes and speeds).
+
+A ``plant_state`` for a tick already answered (the plant resends when an answer is slow) is
+answered again with the same payloads, without ticking the host a second time, so a resend
+never changes the trajectory.
+
+The host watches every leg node's liveliness token. When one disappears (or the plant reports
+that a leg missed too many ticks) it commands :meth:`HostController.safe_stop` at the next
+tick: the gait freezes, every foot holds where it is, the body stays up; the fault goes out on
+``naza/<robot>/node/host/health`` at once and on the body-state / gait-phase status topics
+(mode ``safe_stop``). While stopped, the host's clock stands still; when every leg node is
+alive again and every leg has answered for ``rejoin_settle_s`` of plant time, the host resumes
+(:meth:`HostController.resume`) on a clock shifted by the time spent stopped, so the gait goes
+on from the instant it froze.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from comms.keys import Keys, validate_name
+from comms.lockstep import target_message
+from comms.presence import LivelinessWatch, NodePresence
+from comms.schema import RejectCounter, encode
+from comms.session import decoding_callback
+from comms.status import DEFAULT_STATUS_RATE_HZ, StatusPublisher
+from comms.udp import UdpStatusSender
+from robot.host import HostController, RobotMode
+
+log = logging.getLogger(__name__)
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class HostNodeConfig:
+    """Behaviour of the host node."""
+
+    status_rate_hz: float = DEFAULT_STATUS_RATE_HZ
+    """Body state and gait phase rate (Hz of plant time)."""
+    resume_on_rejoin: bool = True
+    """Leave the safe stop by itself once every leg is back (False: stay stopped)."""
+    rejoin_settle_s: float = 0.1
+    """Plant time every leg must have answered in a row before the host resumes (s): the
+    rejoined leg's controller pulls its foot back onto its (frozen) reference first."""
+    start_timeout_s: float = 30.0
+    """How long :meth:`HostNode.wait_for_links` waits for every leg's target subscriber (s)."""
+
+    def __post_init__(self) -> None:
+        for name in ("status_rate_hz", "start_timeout_s"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                raise ValueError(f"{name} must be a number > 0, got {v!r}")
+        if not isinstance(self.rejoin_settle_s, (int, float)) or self.rejoin_settle_s < 0:
+            raise ValueError(f"rejoin_settle_s must be a number >= 0, got {self.rejoin_settle_s!r}")
+
+
+@dataclass(frozen=True)
+class HostFault:
+    """One fault the host saw."""
+
+    reason: str
+    """What happened, naming the leg node."""
+    leg: int | None
+    """Leg concerned (None: not leg-specific)."""
+    detected_s: float
+    """``time.perf_counter()`` when the host learnt of it (s)."""
+    source: str
+    """``liveliness`` (token withdrawn) or ``plant`` (the plant reported repeated misses)."""
+
+
+class HostNode:
+    """Runs a :class:`robot.host.HostController` against a remote plant node and leg nodes.
+
+    The host must be reset (standing at the plant's initial state) before the first tick.
+
+    Args:
+        session: the host node's own session.
+        host: the host controller (its robot model gives the number of legs).
+        keys: key builder of the robot.
+        leg_nodes: liveliness names of the leg nodes, index = leg; default ``leg<i>``.
+        config: behaviour.
+        name: this node's name (default ``host``).
+        parameters: extra parameters for the info queryable.
+        udp: when given, body state and gait phase also go to the UDP monitor (its own rate).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        host: HostController,
+        keys: Keys | None = None,
+        leg_nodes: Sequence[str] | None = None,
+        config: HostNodeConfig = HostNodeConfig(),
+        name: str = "host",
+        parameters: Mapping[str, Any] | None = None,
+        udp: UdpStatusSender | None = None,
+    ) -> None:
+        self.host = host
+        self.udp = udp
+        self.keys = keys or Keys()
+        self.config = config
+        self.name = validate_name(name, "node name")
+        self.n_legs = int(host.robot.n_legs)
+        names = list(leg_nodes) if leg_nodes is not None else [f"leg{i}" for i in range(self.n_legs)]
+        if len(names) != self.n_legs:
+            raise ValueError(f"leg_nodes has {len(names)} names for {self.n_legs} legs")
+        self.leg_nodes = [validate_name(n, "node name") for n in names]
+        self._leg_of_node = {n: i for i, n in enumerate(self.leg_nodes)}
+        self.rejects = RejectCounter()
+        self.ticks = 0
+        """Host ticks run (one per plant tick)."""
+        self.repeats = 0
+        """Plant states answered again from the cache (the plant resent a tick)."""
+        self.stale = 0
+        """Plant states for a tick before the last one (ignored)."""
+        self.errors = 0
+        """Ticks the host controller raised on (no answer sent)."""
+        self.faults: list[HostFault] = []
+        """Every fault seen, in order."""
+        self.stops: list[tuple[float, str]] = []
+        """(plant time, reason) of every safe stop commanded."""
+        self.resumes: list[float] = []
+        """Plant time of every resume."""
+        self.last_tick = -1
+        """Tick of the last plant state answered."""
+        self.t_plant_s = 0.0
+        """Plant time of the last tick (s)."""
+        self._lock = threading.Lock()
+        self._done = threading.Condition(self._lock)
+        self._io = threading.Lock()
+        self._closed = False
+        self._cache: list[tuple[zenoh.Publisher, bytes]] = []
+        self._pending: list[HostFault] = []
+        self._paused_s = 0.0
+        self._stopped_at: float | None = None
+        self._answering_since: float | None = None
+        self._last_mode = host.mode
+        self._target_pubs = [
+            session.declare_publisher(self.keys.leg_target(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
+                                      express=True)
+            for i in range(self.n_legs)
+        ]
+        self._cmd_pub = session.declare_publisher(self.keys.host_cmd, encoding=JSON,
+                                                  priority=zenoh.Priority.REAL_TIME, express=True)
+        self.status = StatusPublisher(session, self.keys, self.n_legs, config.status_rate_hz)
+        self._sub = session.declare_subscriber(self.keys.plant_state,
+                                               decoding_callback("plant_state", self._on_state, self.rejects))
+        self.watch = LivelinessWatch(session, self.keys, self._on_liveliness)
+        params: dict[str, Any] = {"role": "host", "n_legs": self.n_legs, "leg_nodes": self.leg_nodes,
+                                  "status_rate_hz": float(config.status_rate_hz),
+                                  "resume_on_rejoin": config.resume_on_rejoin,
+                                  "rejoin_settle_s": float(config.rejoin_settle_s),
+                                  "mission_steps": len(host.mission.steps)}
+        params.update(parameters or {})
+        self._params = params
+        self._session = session
+        self.presence: NodePresence | None = None
+
+    # lifecycle ------------------------------------------------------------------------
+    def wait_for_links(self, timeout_s: float | None = None) -> None:
+        """Block until every leg's target key and the host-command key have a subscriber, then go live.
+
+        The liveliness token (which the plant waits for) is declared only then, so the plant's
+        first tick finds the host's links to the legs open.
+
+        Raises:
+            TimeoutError: some subscribers are missing after ``timeout_s`` (default
+                ``config.start_timeout_s``); the message names the keys.
+        """
+        timeout = self.config.start_timeout_s if timeout_s is None else timeout_s
+        end = time.monotonic() + timeout
+        pubs = [*self._target_pubs, self._cmd_pub]
+        pace = threading.Event()
+        while not all(p.matching_status.matching for p in pubs) and time.monotonic() < end:
+            pace.wait(0.01)
+        missing = [str(p.key_expr) for p in pubs if not p.matching_status.matching]
+        if missing:
+            raise TimeoutError(f"host node: no subscriber on {missing} within {timeout} s")
+        self.presence = NodePresence(self._session, self.keys, self.name, self._params)
+        self.presence.publish_health(0.0, "ok", f"ready: mode {self.host.mode.value}")
+
+    def wait_for_tick(self, tick: int, timeout_s: float) -> bool:
+        """Block until the host answered ``tick``; False on timeout."""
+        with self._done:
+            return self._done.wait_for(lambda: self.last_tick >= tick, timeout_s)
+
+    def close(self) -> None:
+        """Withdraw the presence and undeclare everything (safe while callbacks still run)."""
+        if self.presence is not None:
+            self.presence.close()
+        self.watch.close()
+        try:
+            self._sub.undeclare()
+        except zenoh.ZError:
+            pass
+        with self._io:
+            self._closed = True
+            self.status.close()
+            for pub in (*self._target_pubs, self._cmd_pub):
+                try:
+                    pub.undeclare()
+                except zenoh.ZError:
+                    pass
+
+    # faults -------------------------------------------------------------------------
+    def _health(self, state: str, detail: str) -> None:
+        if self.presence is not None:
+            try:
+                self.presence.publish_health(self.t_plant_s, state, detail)
+            except Exception:  # noqa: BLE001 - reporting must not break the host
+                log.warning("host node could not publish its health", exc_info=True)
+
+    def _on_liveliness(self, name: str, alive: bool) -> None:
+        leg = self._leg_of_node.get(name)
+        if leg is None or alive:
+            return
+        fault = HostFault(f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn", leg,
+                          time.perf_counter(), "liveliness")
+        self._fault(fault)
+
+    def _fault(self, fault: HostFault) -> None:
+        with self._lock:
+            self.faults.append(fault)
+            self._pending.append(fault)
+        log.error("host node: %s; safe stop", fault.reason)
+        self._health("error", f"safe stop: {fault.reason}")
+
+    # the tick -----------------------------------------------------------------------
+    def _host_time(self, t_plant: float) -> float:
+        """The host's clock: plant time minus the time spent stopped; it stands still while stopped."""
+        if self._stopped_at is not None:
+            return self._stopped_at - self._paused_s
+        return t_plant - self._paused_s
+
+    def _on_state(self, key: str, msg: dict[str, Any]) -> None:
+        tick = msg["tick"]
+        with self._lock:
+            if tick == self.last_tick and self._cache:
+                self.repeats += 1
+                cached = list(self._cache)
+            elif tick <= self.last_tick and tick != 0:
+                self.stale += 1
+                return
+            else:
+                cached = None
+        if cached is not None:
+            self._send(cached)
+            return
+        if len(msg["contacts"]) != self.n_legs or len(msg["legs_answering"]) != self.n_legs:
+            self.rejects.record(key, "length", f"plant state for {len(msg['contacts'])} legs, "
+                                f"the robot has {self.n_legs}")
+            return
+        try:
+            out = self._tick(msg)
+        except Exception as exc:  # noqa: BLE001 - report, let the plant hold, count
+            with self._lock:
+                self.errors += 1
+                first = self.errors == 1
+            if first:
+                log.error("host node: the host raised %s at tick %d: %s", type(exc).__name__, tick, exc)
+                self._health("error", f"host raised {type(exc).__name__}: {exc}")
+            return
+        self._send(out)
+
+    def _tick(self, msg: dict[str, Any]) -> list[tuple[zenoh.Publisher, bytes]]:
+        tick = msg["tick"]
+        t_plant = msg["t_s"]
+        self.t_plant_s = t_plant
+        host = self.host
+        with self._lock:
+            pending, self._pending = self._pending, []
+        if msg["fault"] and host.mode is not RobotMode.SAFE_STOP:
+            fault = HostFault(f"plant: {msg['fault']}", None, time.perf_counter(), "plant")
+            with self._lock:
+                self.faults.append(fault)
+            pending.append(fault)
+        for fault in pending:
+            if host.mode is not RobotMode.SAFE_STOP:
+                self._stopped_at = t_plant
+                host.safe_stop(self._host_time(t_plant), fault.reason)
+                self.stops.append((t_plant, fault.reason))
+        if host.mode is RobotMode.SAFE_STOP:
+            self._maybe_resume(t_plant, msg["legs_answering"])
+        t_s = self._host_time(t_plant)
+        out = host.tick(t_s, np.array(msg["contacts"], dtype=bool), np.array(msg["body_pose"], dtype=float))
+        payloads: list[tuple[zenoh.Publisher, bytes]] = []
+        for i, ref in enumerate(out.references):
+            payloads.append((self._target_pubs[i], encode("leg_target", target_message(tick, t_plant, ref))))
+        payloads.append((self._cmd_pub, encode("host_cmd", {
+            "t_s": t_plant, "tick": tick, "wheel_modes": list(out.wheel_modes),
+            "wheel_speeds_radps": out.wheel_speeds_radps, "mode": host.mode.value})))
+        changed = host.mode is not self._last_mode
+        self._last_mode = host.mode
+        if changed or self.status.due(t_plant):
+            gait, phase, in_swing = host.gait_status(t_s)
+            body = {"t_s": t_plant, "pose": msg["body_pose"], "twist": msg["body_twist"], "mode": host.mode.value}
+            gait_msg = {"t_s": t_plant, "gait": gait, "phase": phase, "in_swing": [bool(v) for v in in_swing]}
+            self.status.publish(t_plant, body=body, gait=gait_msg, force=changed)
+            if self.udp is not None:
+                try:
+                    self.udp.publish(t_plant, body=body, gait=gait_msg)
+                except OSError:
+                    self.rejects.record("udp", "send", "the monitor socket refused a datagram")
+        with self._done:
+            self.last_tick = tick
+            self._cache = payloads
+            self.ticks += 1
+            self._done.notify_all()
+        return payloads
+
+    def _maybe_resume(self, t_plant: float, answering: Sequence[bool]) -> None:
+        alive = self.watch.alive
+        everyone = all(n in alive for n in self.leg_nodes) and all(answering)
+        if not everyone:
+            self._answering_since = None
+            return
+        if self._answering_since is None:
+            self._answering_since = t_plant
+        if not self.config.resume_on_rejoin or t_plant - self._answering_since < self.config.rejoin_settle_s:
+            return
+        assert self._stopped_at is not None
+        self._paused_s += t_plant - self._stopped_at
+        self._stopped_at = None
+        self._answering_since = None
+        mode = self.host.resume(self._host_time(t_plant))
+        self.resumes.append(t_plant)
+        log.warning("host node: every leg answers again; resumed (%s) at t = %.4f s", mode.value, t_plant)
+        self._health("ok", f"resumed: {mode.value} (every leg node answers again)")
+
+    def _send(self, payloads: list[tuple[zenoh.Publisher, bytes]]) -> None:
+        with self._io:
+            if self._closed:
+                return
+            for pub, payload in payloads:
+                pub.put(payload, encoding=JSON)
