@@ -41,7 +41,7 @@ from typing import IO, Any
 import numpy as np
 
 from comms.keys import Keys
-from comms.lockstep import LockstepConfig, LockstepError
+from comms.lockstep import LockstepConfig, LockstepError, LockstepTrace
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
 from gait.config import GaitConfig
 from robot.config import RobotConfig
@@ -248,13 +248,14 @@ def serve_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, st
                 print(f"plant: running {n} ticks ({n * plant.sample_time_s:.3f} s)", file=sys.stderr, flush=True)
                 bar = _bar(progress, n, "distributed")
                 lat = np.zeros(n)
+                barrier = LockstepTrace.allocate(n, node.n_legs, node.n_actuators)
                 t0 = time.perf_counter()
                 done = 0
                 for k in range(n):
                     if stop.is_set() or node.safe_stop is not None:
                         break
                     s0 = time.perf_counter()
-                    if not node.step():
+                    if not node.step(barrier):
                         break
                     lat[k] = time.perf_counter() - s0
                     done += 1
@@ -263,23 +264,29 @@ def serve_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, st
                 wall = time.perf_counter() - t0
                 if bar is not None:
                     bar.close()
-                stats = _plant_stats(node, plant, done, wall, lat[:done])
+                stats = _plant_stats(node, plant, done, wall, lat[:done], barrier.trimmed())
             finally:
                 node.close()
-        return PlantResult(plant.trace_arrays(), stats)
+        trace = plant.trace_arrays()
+        trace["missed"] = barrier.missed[:done].copy()
+        trace["barrier_s"] = barrier.tick_latency_s[:done].copy()
+        return PlantResult(trace, stats)
     finally:
         run.world.close()
 
 
-def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.ndarray) -> dict[str, Any]:
+def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.ndarray,
+                 barrier: LockstepTrace) -> dict[str, Any]:
     sim_s = ticks * plant.sample_time_s
     us = tick_s * 1e6
+    wait = barrier.latency_summary_us()
     t0 = node.leg_events[0][0] if node.leg_events else 0.0
     return {
         "ticks": ticks, "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else math.nan,
         "tick_median_us": float(np.median(us)) if us.size else math.nan,
         "tick_p99_us": float(np.percentile(us, 99)) if us.size else math.nan,
         "tick_max_us": float(us.max()) if us.size else math.nan,
+        "barrier_median_us": wait["median_us"], "barrier_p99_us": wait["p99_us"], "barrier_max_us": wait["max_us"],
         "misses": [st.misses for st in node.stats], "late": [st.late for st in node.stats],
         "resends": [st.resends for st in node.stats], "host_misses": node.host_stats.misses,
         "host_resends": node.host_stats.resends, "rejected": node.rejects.total,
@@ -549,7 +556,8 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
                                                           [*map(str, g), "--reference", "target"])))
             end = time.monotonic() + limit
             while plant.proc.poll() is None:
-                dead = [n for n in others if n.proc.poll() is not None]
+                # the host leaves with 0 once the plant's token is gone (the plant is saving its trace)
+                dead = [n for n in others if n.proc.poll() not in (None, 0)]
                 if dead:
                     raise DistributedRunError(f"node {dead[0].name} exited with {dead[0].proc.returncode} during "
                                               f"the run:\n{dead[0].log_tail()}\nplant:\n{plant.log_tail()}")
