@@ -152,6 +152,7 @@ class HostNode:
         self._paused_s = 0.0
         self._stopped_at: float | None = None
         self._answering_since: float | None = None
+        self._plant_fault_seen = False
         self._last_mode = host.mode
         self._target_pubs = [
             session.declare_publisher(self.keys.leg_target(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
@@ -287,11 +288,15 @@ class HostNode:
         host = self.host
         with self._lock:
             pending, self._pending = self._pending, []
-        if msg["fault"] and host.mode is not RobotMode.SAFE_STOP:
+        if msg["fault"] and host.mode is not RobotMode.SAFE_STOP and not self._plant_fault_seen:
+            self._plant_fault_seen = True  # reported once; the plant clears it when the leg is back
             fault = HostFault(f"plant: {msg['fault']}", None, time.perf_counter(), "plant")
+            self._fault(fault)
             with self._lock:
-                self.faults.append(fault)
-            pending.append(fault)
+                pending += self._pending
+                self._pending = []
+        elif not msg["fault"]:
+            self._plant_fault_seen = False
         for fault in pending:
             if host.mode is not RobotMode.SAFE_STOP:
                 self._stopped_at = t_plant

@@ -452,6 +452,7 @@ class PlantNode:
         self._answered = [-1] * self.n_legs  # last tick each leg answered in time
         self._late_tick = [-1] * self.n_legs  # last tick each leg answered too late
         self._answering = [True] * self.n_legs
+        self._readmit: set[int] = set()
         self._host_cmd: dict[str, Any] | None = None
         self._host_last: tuple[tuple[str, ...], list[float]] | None = None
         self._host_answered = -1
@@ -523,6 +524,8 @@ class PlantNode:
                     else:
                         st.late += 1
                         self._late_tick[leg] = tick
+                        if self.absent.get(leg) == "misses":
+                            self._readmit.add(leg)  # it answers again: back in the barrier next tick
                 else:
                     st.rejected += 1
                     future = True
@@ -657,12 +660,20 @@ class PlantNode:
         return self._step(trace)
 
     def _rejoin_lost_legs(self) -> None:
-        """Legs dropped because their node died come back once a node is alive and subscribed again."""
+        """Dropped legs come back into the barrier.
+
+        A dead node's leg once a node is alive and subscribed again; a slow one's once a
+        command of it arrived again (even late; it is waited for from then on, and dropped
+        again after ``max_consecutive_misses``).
+        """
         back = []
         alive = self.watch.alive
         with self._cond:
+            readmit, self._readmit = self._readmit, set()
             for leg, why in list(self.absent.items()):
-                if why == "lost" and self.leg_nodes[leg] in alive and self._sensor_pubs[leg].matching_status.matching:
+                if (why == "misses" and leg in readmit) or (
+                        why == "lost" and self.leg_nodes[leg] in alive
+                        and self._sensor_pubs[leg].matching_status.matching):
                     del self.absent[leg]
                     self.stats[leg].consecutive_misses = 0
                     back.append(leg)

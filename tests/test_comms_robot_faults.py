@@ -151,3 +151,58 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
     assert events[0].startswith("lost") and events[-1] == "rejoined"
     assert stats["safe_stop"] is None and stats["absent_at_end"] == []
     assert trace_path.exists()
+
+
+@pytest.mark.slow
+def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(tmp_path: Path) -> None:
+    """A leg process frozen with SIGSTOP: its commands come late (really), then not at all."""
+    spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
+    deadline_s = 0.2
+    with NodeProcesses(tmp_path) as procs:
+        endpoint, trace_path, by_leg, _ = _start(procs, spec, tmp_path, [[0, 1, 2], [3], [4, 5]],
+                                                 ["--deadline", str(deadline_s), "--max-misses", "4"])
+        keys = Keys(f"fault{os.getpid()}")
+        victim = by_leg[3]
+        with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
+            w = Watcher(session, keys)
+            plant_health: list[dict] = []
+            sub = session.declare_subscriber(keys.node_health("plant"),
+                                             lambda s: plant_health.append(decode("node_health", s.payload.to_bytes())))
+            pace = threading.Event()
+            try:
+                w.wait(lambda: bool(w.body) and w.body[-1][1]["t_s"] >= 0.02, 120.0, "the run under way")
+                # 1. frozen for 1.5 deadlines: one or two ticks miss, the last thrust is held, no stop
+                victim.proc.send_signal(signal.SIGSTOP)
+                pace.wait(1.5 * deadline_s)
+                victim.proc.send_signal(signal.SIGCONT)
+                t_mark = w.last_body()["t_s"]
+                w.wait(lambda: w.body[-1][1]["t_s"] >= t_mark + 0.01, 30.0, "ticks after the short freeze")
+                assert w.last_body()["mode"] != "safe_stop"
+                assert any("late commands from legs [3]" in h["detail"] for h in plant_health)
+                # 2. frozen for 8 deadlines: four misses in a row drop the leg, the host stops safely
+                n_health = len(w.health)
+                victim.proc.send_signal(signal.SIGSTOP)
+                w.wait(lambda: any(h["state"] == "error" and "missed 4 commands in a row" in h["detail"]
+                                   for _, h in w.health[n_health:]), 8 * deadline_s + 5.0, "the host's safe stop")
+                w.wait(lambda: w.body[-1][1]["mode"] == "safe_stop", 10.0, "mode safe_stop")
+                victim.proc.send_signal(signal.SIGCONT)
+                # 3. answering in time again, the leg rejoins and the host resumes
+                w.wait(lambda: any("resumed" in h["detail"] for _, h in w.health[n_health:]), 60.0, "the resume")
+            finally:
+                if victim.proc.poll() is None:
+                    victim.proc.send_signal(signal.SIGCONT)
+                sub.undeclare()
+                w.close()
+        procs.stop(procs.nodes[0])  # SIGTERM: the plant saves its trace and stats
+    stats = json.loads((tmp_path / "stats.json").read_text())
+    print(f"\nleg 3 misses {stats['misses'][3]}, late {stats['late'][3]}, events "
+          f"{[e[2][:40] for e in stats['leg_events']]}")
+    assert stats["misses"][3] >= 1 + 4 and stats["late"][3] >= 1
+    with np.load(trace_path) as tr:
+        missed, thrust = tr["missed"], tr["thrust_n"]
+    ticks = np.flatnonzero(missed[:, 3])
+    assert ticks.size == stats["misses"][3] and ticks[0] > 0
+    for k in ticks:        # every missed tick applied exactly the thrust of the tick before
+        np.testing.assert_array_equal(thrust[k, 3], thrust[k - 1, 3])
+    events = [e[2] for e in stats["leg_events"] if e[1] == 3]
+    assert events[0].startswith("misses: leg 3") and events[-1] == "rejoined"
