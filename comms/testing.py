@@ -13,10 +13,11 @@ import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import zenoh
 
+from comms.keys import Keys
 from comms.lockstep import LegPlantsRobot
 from comms.node import SineReference
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
@@ -110,3 +111,64 @@ def leg_node_processes(commands: Sequence[Sequence[str]], log_dir: Path) -> Iter
                 p.wait(timeout=5)
         for fh in logs:
             fh.close()
+
+
+@dataclass
+class RobotRig:
+    """Plant, host and leg nodes of a robot run, each with its own session, all in this process."""
+
+    plant: Any
+    """The :class:`comms.lockstep.PlantNode`."""
+    host: Any
+    """The :class:`comms.host_node.HostNode`."""
+    legs: list[Any]
+    """The :class:`comms.lockstep.LegNode` s, index = leg."""
+    bullet: Any
+    """The :class:`sim.bullet_plant.BulletPlant` (its trace)."""
+    network: LocalNetwork
+    """The sessions (the plant's is the hub)."""
+
+
+@contextlib.contextmanager
+def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]:
+    """A :class:`RobotRig` of ``spec`` (a :class:`comms.distributed.RunSpec`) on loopback; closed on exit.
+
+    The same nodes as ``naza walk --distributed`` runs as processes, built the same way.
+    """
+    from comms.distributed import HOST_NODE, PLANT_NODE, initial_state_from_plant, robot_leg_controller
+    from comms.host_node import HostNode
+    from comms.lockstep import LegNode, LockstepConfig, PlantNode
+    from robot.frames import foot_world_from_leg
+    from sim.bullet_plant import BulletPlant, standing_run
+
+    run = standing_run(spec.robot, None, spec.world)
+    nodes: list[Any] = []
+    try:
+        bullet = BulletPlant(run)
+        sensors = run.world.read()
+        body, _ = run.world.body_state()
+        feet = [foot_world_from_leg(spec.robot, i, body, s.true_pose).tolist() for i, s in enumerate(sensors)]
+        with local_network(robot) as net:
+            try:
+                keys = Keys(robot)
+                plant = PlantNode(net.hub, bullet, keys, lockstep or LockstepConfig(leg_loss="hold"),
+                                  hold_thrusts=list(bullet.hold_thrusts), name=PLANT_NODE, host_node=HOST_NODE,
+                                  parameters={"initial_body_pose": body.tolist(), "initial_foot_world": feet})
+                nodes.append(plant)
+                legs = [LegNode(net.join(), i, robot_leg_controller(spec.robot, i), keys, targets=True,
+                                seed_from_plant=True) for i in range(spec.robot.n_legs)]
+                nodes.extend(legs)
+                host_session = net.join()
+                host = spec.make_host()
+                pose, foot_world = initial_state_from_plant(host_session, keys, 10.0)
+                host.reset(0.0, pose, foot_world)
+                host_node = HostNode(host_session, host, keys)
+                nodes.append(host_node)
+                host_node.wait_for_links(10.0)
+                plant.wait_for_legs(10.0)
+                yield RobotRig(plant, host_node, legs, bullet, net)
+            finally:
+                for node in reversed(nodes):  # before their sessions close
+                    node.close()
+    finally:
+        run.world.close()

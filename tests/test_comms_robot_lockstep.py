@@ -1,0 +1,91 @@
+"""The distributed PyBullet robot steps through exactly the in-process trajectory.
+
+Reference: ``RobotRun.step`` in one process (``comms.distributed.run_reference``). Distributed:
+the plant, host and leg nodes with their own sessions, in this process (``robot_rig``) or as
+separate processes (``run_distributed``). JSON round-trips floats exactly and every node runs
+the in-process arithmetic on the same numbers, so the tolerance is 0.0: any difference is a bug.
+
+Sessions: free loopback ports, scouting off; every node and process is closed or stopped in
+``finally`` (the rig's and the runner's context managers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from comms.distributed import default_spec, leg_groups, run_distributed, run_reference
+from comms.schema import MAX_PAYLOAD_BYTES, encode
+from comms.testing import robot_rig
+from sim.bullet_plant import trace_difference
+
+
+@pytest.mark.slow
+def test_distributed_processes_walk_the_in_process_trajectory() -> None:
+    spec = default_spec(duration_s=0.3, walk_at_s=0.1)   # 0.1 s standing, then the first 0.2 s of a tripod walk
+    ref, ref_wall = run_reference(spec)
+    res = run_distributed(spec, legs_per_process=1, robot=f"same{os.getpid()}")
+    diff = trace_difference(ref, res.trace)
+    st = res.stats
+    print(f"\n{len(ref['t_s'])} ticks: in-process {ref_wall:.1f} s, distributed {st['wall_s']:.1f} s stepping "
+          f"(RTF {st['rtf']:.3f}), barrier median {st['barrier_median_us']:.0f} us p99 {st['barrier_p99_us']:.0f} us, "
+          f"max difference {max(diff.values())}")
+    assert len(res.trace["t_s"]) == len(ref["t_s"]) == 600
+    assert diff == dict.fromkeys(diff, 0.0)
+    assert st["misses"] == [0] * 6 and st["safe_stop"] is None
+    assert np.max(ref["body_pose"][:, 0]) > ref["body_pose"][0, 0]  # it did start walking forward
+
+
+def test_leg_groups() -> None:
+    assert leg_groups(6, 1) == [[0], [1], [2], [3], [4], [5]]
+    assert leg_groups(6, 4) == [[0, 1, 2, 3], [4, 5]]
+    with pytest.raises(ValueError, match="legs_per_process must be an integer in 1..6, got 7"):
+        leg_groups(6, 7)
+
+
+def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing() -> None:
+    """Malformed, oversized and wrong-schema payloads on plant/state, host/cmd and leg/<i>/target.
+
+    Sessions in one process (the same nodes as the processes); the run must still equal the
+    in-process reference bit for bit.
+    """
+    spec = default_spec(duration_s=0.03, walk_at_s=0.01)
+    ref, _ = run_reference(spec)
+    n = len(ref["t_s"])
+    robot = f"bad{os.getpid()}"
+    with robot_rig(spec, robot) as rig:
+        k = rig.plant.keys
+        rogue = rig.network.join()
+        good_state = json.loads(encode("plant_state", {
+            "t_s": 0.0, "tick": 0, "contacts": [True] * 6, "body_pose": [0.0] * 6, "body_twist": [0.0] * 6,
+            "legs_answering": [True] * 6, "fault": ""}))
+        bad = [
+            (k.plant_state, b"{not json", "json"),
+            (k.plant_state, b" " * (MAX_PAYLOAD_BYTES + 1), "size"),
+            (k.plant_state, json.dumps({**good_state, "v": 9}).encode(), "version"),
+            (k.plant_state, json.dumps({**good_state, "contacts": [1] * 6}).encode(), "type"),
+            (k.host_cmd, encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": [0.0] * 6}), "schema"),
+            (k.host_cmd, json.dumps({"schema": "naza.host_cmd", "v": 1, "t_s": 0.0, "tick": 0,
+                                     "wheel_modes": ["fly"] * 6, "wheel_speeds_radps": [0.0] * 6,
+                                     "mode": "walking"}).encode(), "choice"),
+            (k.leg_target(2), b'{"schema":"naza.leg_target","v":1,"t_s":0,"tick":0}', "missing"),
+            (k.leg_target(2), b'{"schema":"naza.leg_target","v":1,"t_s":NaN,"tick":0,"pose":[0,0,0,0,0,0],'
+                              b'"pose_rate":[0,0,0,0,0,0],"leg_velocity_mps":null,"external_wrench_n":null}',
+             "nonfinite"),
+        ]
+        pubs = {key: rogue.declare_publisher(key) for key, _, _ in bad}
+        counters = {k.plant_state: rig.host.rejects, k.host_cmd: rig.plant.rejects, k.leg_target(2): rig.legs[2].rejects}
+        for tick in range(n):
+            if tick % 10 == 5:   # between ticks, on the live keys
+                for key, payload, _ in bad:
+                    pubs[key].put(payload)
+            assert rig.plant.step(), f"tick {tick}: the plant stopped: {rig.plant.safe_stop}"
+        for key, _, problem in bad:   # every bad payload was put 3 times; each one counted (delivery: at least one)
+            assert counters[key].wait_for_total(1, 5.0)
+        got = {(key, problem) for c in counters.values() for (key, problem) in c.counts()}
+        assert {(key, problem) for key, _, problem in bad} <= got
+        trace = rig.bullet.trace_arrays()
+    assert trace_difference(ref, trace) == dict.fromkeys(trace_difference(ref, trace), 0.0)
