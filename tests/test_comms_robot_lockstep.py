@@ -77,13 +77,14 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
              "nonfinite"),
         ]
         pubs = {key: rogue.declare_publisher(key) for key, _, _ in bad}
-        counters = {k.plant_state: rig.host.rejects, k.host_cmd: rig.plant.rejects, k.leg_target(2): rig.legs[2].rejects}
+        counters = {k.plant_state: rig.host.rejects, k.host_cmd: rig.plant.rejects,
+                    k.leg_target(2): rig.legs[2].rejects}
         for tick in range(n):
             if tick % 10 == 5:   # between ticks, on the live keys
                 for key, payload, _ in bad:
                     pubs[key].put(payload)
             assert rig.plant.step(), f"tick {tick}: the plant stopped: {rig.plant.safe_stop}"
-        for key, _, problem in bad:   # every bad payload was put 3 times; each one counted (delivery: at least one)
+        for key, _, _ in bad:   # every bad payload was put 3 times; each one counted (delivery: at least one)
             assert counters[key].wait_for_total(1, 5.0)
         got = {(key, problem) for c in counters.values() for (key, problem) in c.counts()}
         assert {(key, problem) for key, _, problem in bad} <= got
