@@ -22,7 +22,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 @pytest.mark.parametrize("argv", [["status"], ["monitor"], ["node", "leg", "0"], ["node", "list"],
-                                  ["node", "info", "plant"]])
+                                  ["node", "info", "plant"], ["node", "plant"], ["node", "host"],
+                                  ["node", "leg", "0", "1", "--reference", "target"]])
 def test_registration_sets_func(argv: list[str]) -> None:
     args = parser().parse_args(argv)
     assert callable(args.func) and args.func.__name__.startswith("main_")
@@ -59,4 +60,13 @@ def test_node_module_errors(capsys: pytest.CaptureFixture[str]) -> None:
 def test_python_dash_m_comms_node_help() -> None:
     proc = subprocess.run([sys.executable, "-m", "comms.node", "leg", "--help"], capture_output=True, text=True,
                           timeout=60)
-    assert proc.returncode == 0 and "--reference {sine,topic}" in proc.stdout
+    assert proc.returncode == 0 and "--reference {target,sine,topic}" in proc.stdout
+
+
+def test_robot_node_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert node_main(["leg", "0", "1", "--reference", "sine"]) == 2
+    assert "--reference sine runs one leg node; got indices [0, 1]" in capsys.readouterr().err
+    assert node_main(["leg", "0", "--reference", "target", "--name", "x"]) == 2
+    assert "--name is for --reference sine/topic" in capsys.readouterr().err
+    assert node_main(["host", "--monitor", "nowhere"]) == 2
+    assert "--monitor must be HOST:PORT, got 'nowhere'" in capsys.readouterr().err
