@@ -101,9 +101,10 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
             w = Watcher(session, keys)
             try:
                 # walking for a little while
-                w.wait(lambda: bool(w.gait) and any(w.gait[-1][1]["in_swing"]) and bool(w.body), 120.0,
-                       "a leg in swing")
-                assert w.last_body()["mode"] == "walking"
+                # (body state and gait phase arrive through two subscribers: wait for both)
+                w.wait(lambda: bool(w.gait) and any(w.gait[-1][1]["in_swing"]) and bool(w.body)
+                       and w.body[-1][1]["mode"] == "walking" and w.gait[-1][1]["t_s"] >= WALK_AT_S + 0.06,
+                       120.0, "walking with a leg in swing")
                 print(f"\nkill at t = {w.gait[-1][1]['t_s']:.4f} s, swing legs {w.gait[-1][1]['in_swing']}")
                 z_before = w.last_body()["pose"][2]
                 n_health = len(w.health)
