@@ -105,19 +105,23 @@ def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
 
 
 def spec_from_scenario(name_or_path: str, duration_s: float | None = None) -> RunSpec:
-    """A :class:`RunSpec` from ``sim.scenario.load_scenario`` (robot, gait, mission, duration, world).
+    """A :class:`RunSpec` of a scenario of ``sim.scenario.load_scenario`` (name or TOML path).
+
+    ``naza walk`` runs the same scenario in process (``sim.walk.WalkRun``: the same world, host
+    and reset as :func:`run_reference`).
 
     Raises:
         ValueError: ``sim.scenario`` is missing or the scenario lacks a field.
     """
     try:
-        from sim.scenario import load_scenario  # type: ignore[import-not-found]
+        from sim.scenario import load_scenario
     except ImportError as exc:
         raise ValueError(f"cannot load scenario {name_or_path!r}: sim.scenario is not available ({exc}); "
                          "pass a spec file instead") from None
     sc = load_scenario(name_or_path)
     try:
-        return RunSpec(sc.robot, sc.gait, sc.mission, float(duration_s or sc.duration_s), getattr(sc, "world", None))
+        mission = sc.mission() if callable(sc.mission) else sc.mission
+        return RunSpec(sc.robot, sc.gait, mission, float(duration_s or sc.duration_s), sc.world)
     except AttributeError as exc:
         raise ValueError(f"scenario {name_or_path!r} lacks {exc.name!r} (needs robot, gait, mission, "
                          "duration_s, world)") from None

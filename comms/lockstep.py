@@ -547,8 +547,10 @@ class PlantNode:
                 self._host_cmd = msg
                 self._host_answered = tick
                 self._cond.notify_all()
-            elif tick == self._host_answered or (self._pending is not None and tick < self._pending):
+            elif tick == self._host_answered:
                 self.host_stats.duplicates += 1
+            elif tick < (self._pending if self._pending is not None else self.tick):
+                self.host_stats.late += 1
             else:
                 self.host_stats.rejected += 1
 

@@ -90,3 +90,13 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
         assert {(key, problem) for key, _, problem in bad} <= got
         trace = rig.bullet.trace_arrays()
     assert trace_difference(ref, trace) == dict.fromkeys(trace_difference(ref, trace), 0.0)
+
+
+def test_spec_from_a_named_scenario_carries_its_parts() -> None:
+    from comms.distributed import spec_from_scenario
+    from sim.scenario import load_scenario
+
+    sc = load_scenario("tripod")
+    spec = spec_from_scenario("tripod", duration_s=0.5)
+    assert spec.robot == sc.robot and spec.gait == sc.gait and spec.world == sc.world
+    assert spec.mission.steps == sc.mission().steps and spec.duration_s == 0.5
