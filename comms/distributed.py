@@ -104,8 +104,8 @@ def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
     return RunSpec(RobotConfig(payload_kg=0.0), GaitConfig(), mission, duration_s)
 
 
-def spec_from_scenario(name_or_path: str, duration_s: float | None = None) -> RunSpec:
-    """A :class:`RunSpec` of a scenario of ``sim.scenario.load_scenario`` (name or TOML path).
+def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> RunSpec:
+    """A :class:`RunSpec` of a scenario: a name or TOML path (``sim.scenario.load_scenario``) or a ``Scenario``.
 
     ``naza walk`` runs the same scenario in process (``sim.walk.WalkRun``: the same world, host
     and reset as :func:`run_reference`).
@@ -113,12 +113,15 @@ def spec_from_scenario(name_or_path: str, duration_s: float | None = None) -> Ru
     Raises:
         ValueError: ``sim.scenario`` is missing or the scenario lacks a field.
     """
-    try:
-        from sim.scenario import load_scenario
-    except ImportError as exc:
-        raise ValueError(f"cannot load scenario {name_or_path!r}: sim.scenario is not available ({exc}); "
-                         "pass a spec file instead") from None
-    sc = load_scenario(name_or_path)
+    if isinstance(name_or_path, (str, Path)):
+        try:
+            from sim.scenario import load_scenario
+        except ImportError as exc:
+            raise ValueError(f"cannot load scenario {name_or_path!r}: sim.scenario is not available ({exc}); "
+                             "pass a spec file instead") from None
+        sc = load_scenario(name_or_path)
+    else:
+        sc = name_or_path  # a sim.scenario.Scenario already loaded (and overridden)
     try:
         mission = sc.mission() if callable(sc.mission) else sc.mission
         return RunSpec(sc.robot, sc.gait, mission, float(duration_s or sc.duration_s), sc.world)

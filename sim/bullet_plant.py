@@ -137,3 +137,12 @@ def trace_difference(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict
         x, y = np.asarray(a[name], dtype=float), np.asarray(b[name], dtype=float)
         out[name] = float(np.max(np.abs(x - y))) if x.size else 0.0
     return out
+
+
+def robot_trace(arrays: dict[str, np.ndarray]) -> RobotTrace:
+    """A :class:`RobotTrace` holding the :data:`TRACE_FIELDS` of a plant trace (the other fields empty)."""
+    tr = RobotTrace()
+    for name in TRACE_FIELDS:
+        setattr(tr, name, [row.copy() if isinstance(row, np.ndarray) else row for row in np.asarray(arrays[name])])
+    tr.t_s = [float(t) for t in arrays["t_s"]]
+    return tr
