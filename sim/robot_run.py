@@ -72,6 +72,8 @@ class RobotRun:
         self.deadline_misses = 0
         self.wall_s = 0.0
         self._wheel_key: tuple = ()
+        self._contacts: np.ndarray | None = None
+        self._body: tuple[np.ndarray, np.ndarray] | None = None
         self.last_sensors: list = []
         """The readings, commands and references of the last step (for status messages)."""
         self.last_commands: list[LegCommand] = []
@@ -102,15 +104,21 @@ class RobotRun:
         thrusts = self.static_stance_thrusts()
         self.legs.reset(0.0, sensors, thrusts)
         self._thrusts = thrusts
+        self._contacts = None
+        self._body = None
         self._wheel_key = (("locked",) * self.robot.n_legs, (0.0,) * self.robot.n_legs)
 
     def step(self) -> list[LegCommand]:
         """One control period: read, plan, control, apply, advance."""
         t = self.t_s
         sensors = self.world.read()
-        contacts = np.asarray(self.world.foot_contacts()[0])
+        # contacts and body pose as the last step left them (nothing moved since)
+        if self._contacts is None or self._body is None:
+            self._contacts = np.asarray(self.world.foot_contacts()[0])
+            self._body = self.world.body_state()
+        contacts = self._contacts
         # the body pose stands for the robot's IMU attitude and odometry (true state)
-        out = self.host.tick(t, contacts, self.world.body_state()[0])
+        out = self.host.tick(t, contacts, self._body[0])
         refs = out.references
         self._apply_wheels(out.wheel_modes, out.wheel_speeds_radps)
         cmds = self.legs.update(t, refs, sensors)
@@ -118,7 +126,9 @@ class RobotRun:
         thrusts = np.array([c.thrust_n for c in cmds])
         self.world.apply(thrusts)
         self.world.advance()
-        body, twist = self.world.body_state()
+        self._body = self.world.body_state()
+        self._contacts = np.asarray(self.world.foot_contacts()[0])
+        body, twist = self._body
         tr = self.trace
         tr.t_s.append(t)
         tr.body_pose.append(body)
@@ -130,7 +140,7 @@ class RobotRun:
         tr.step_us.append(np.array([c.solve_time_us for c in cmds]))
         tr.ok.append(np.array([c.ok for c in cmds]))
         tr.status.append([c.status for c in cmds])
-        tr.contact.append(np.asarray(self.world.foot_contacts()[0]))
+        tr.contact.append(self._contacts)
         self.t_s = t + self.sample_time_s
         return cmds
 

@@ -1,4 +1,9 @@
-"""Every `naza ...` example of the README runs and succeeds (output paths go to a tmp dir)."""
+"""Every `naza ...` example of the README runs and succeeds (output paths go to a tmp dir).
+
+A `naza walk` example runs its scenario cut to 1 s of simulated time (the full scenarios take
+minutes at the robot's real-time factor; the README's results quote them), with its embedded
+Zenoh peer on a free loopback port instead of the default 7447 another run may hold.
+"""
 
 from __future__ import annotations
 
@@ -29,7 +34,7 @@ def readme_commands() -> list[str]:
 
 def test_readme_has_examples() -> None:
     cmds = readme_commands()
-    assert cmds[0] == "naza leg-track"  # the quick start's main job
+    assert cmds[0] == "naza walk"  # the quick start's main job
     assert len(cmds) >= 5
 
 
@@ -38,6 +43,14 @@ def test_readme_has_examples() -> None:
 def test_readme_command_runs(command: str, tmp_path: Path) -> None:
     argv = shlex.split(command)[1:]
     argv = [str(tmp_path / "out") if a.startswith("runs/") else a for a in argv]
+    if argv[0] == "walk" and "--list" not in argv:
+        from comms.session import free_tcp_endpoint
+
+        argv = [a for a in argv]
+        if "--duration" in argv:
+            k = argv.index("--duration")
+            del argv[k:k + 2]
+        argv += ["--duration", "1", "--listen", free_tcp_endpoint()]
     proc = subprocess.run([sys.executable, "-m", "naza.cli", *argv, "--no-progress"], capture_output=True,
                           text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
