@@ -518,7 +518,8 @@ class PlantNode:
                         self._cond.notify_all()
                     else:
                         st.duplicates += 1
-                elif tick < (expected if expected is not None else self.tick):
+                elif (tick < expected) if expected is not None else (tick <= self.tick):
+                    # (between ticks, self.tick is still the tick being applied)
                     if tick == self._answered[leg] or tick == self._late_tick[leg]:
                         st.duplicates += 1
                     else:
@@ -549,7 +550,7 @@ class PlantNode:
                 self._cond.notify_all()
             elif tick == self._host_answered:
                 self.host_stats.duplicates += 1
-            elif tick < (self._pending if self._pending is not None else self.tick):
+            elif (tick < self._pending) if self._pending is not None else (tick <= self.tick):
                 self.host_stats.late += 1
             else:
                 self.host_stats.rejected += 1

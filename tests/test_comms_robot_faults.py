@@ -26,6 +26,7 @@ from comms.distributed import NodeProcesses, RunSpec, default_spec, node_argv, s
 from comms.keys import Keys
 from comms.schema import decode
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
+from comms.udp import UdpMonitor
 
 WALK_AT_S = 0.05
 """When the default scenario starts walking (s of plant time)."""
@@ -70,14 +71,15 @@ class Watcher:
 
 
 def _start(procs: NodeProcesses, spec: RunSpec, tmp: Path, groups: list[list[int]],
-           plant_extra: list[str]) -> tuple[str, Path, dict[int, Any], dict[str, list[str]]]:
+           plant_extra: list[str], host_extra: tuple[str, ...] = ()) -> tuple[str, Path, dict[int, Any],
+                                                                             dict[str, list[str]]]:
     endpoint = free_tcp_endpoint()
     robot = f"fault{os.getpid()}"
     spec_path = save_spec(spec, tmp / "spec.pkl")
     trace = tmp / "trace.npz"
     procs.start("plant", node_argv("plant", endpoint, robot, spec_path,
                                    ["--trace", str(trace), "--stats", str(tmp / "stats.json"), *plant_extra]))
-    procs.start("host", node_argv("host", endpoint, robot, spec_path, ["--rejoin-settle", "0.02"]))
+    procs.start("host", node_argv("host", endpoint, robot, spec_path, ["--rejoin-settle", "0.02", *host_extra]))
     by_leg: dict[int, Any] = {}
     argvs: dict[str, list[str]] = {}
     for g in groups:
@@ -93,9 +95,15 @@ def _start(procs: NodeProcesses, spec: RunSpec, tmp: Path, groups: list[list[int
 @pytest.mark.slow
 def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path) -> None:
     spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
+    monitor = UdpMonitor(port=0)              # the host's UDP status datagrams, on loopback
+    datagrams: list[Any] = []
+    stop_monitor = threading.Event()
+    receiver = threading.Thread(target=monitor.run, args=(600.0, datagrams.append, stop_monitor), daemon=True)
+    receiver.start()
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, argvs = _start(procs, spec, tmp_path, [[0, 1], [2], [3, 4, 5]],
-                                                     ["--deadline", "0.5"])
+                                                     ["--deadline", "0.5"],
+                                                     ("--monitor", f"127.0.0.1:{monitor.port}"))
         keys = Keys(f"fault{os.getpid()}")
         with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
             w = Watcher(session, keys)
@@ -147,6 +155,13 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
                 w.close()
         plant = procs.nodes[0]
         procs.stop(plant)  # SIGTERM: the plant saves its trace and stats
+    stop_monitor.set()
+    receiver.join(5.0)
+    monitor.close()
+    modes = [d.msg["mode"] for d in datagrams if d.kind == "body_state"]
+    (sender,) = monitor.summary()["senders"].values()
+    print(f"UDP monitor: {sender['received']} datagrams, lost {sender['lost']}")
+    assert "safe_stop" in modes and modes[-1] == "walking"   # the fault went to the monitor too
     stats = json.loads((tmp_path / "stats.json").read_text())
     events = [e[2] for e in stats["leg_events"] if e[1] == 2]
     assert events[0].startswith("lost") and events[-1] == "rejoined"
