@@ -11,11 +11,15 @@ process's CPU time, which other load on a shared machine does not inflate), the 
 of the physics (advance) and of the sensing (read), the closure drift, the body drift, the
 statics and the peak resident memory.
 
-    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--substeps 1] [--json]
+    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--substeps 1] [--robot-run] [--json]
 
 A controller can replace the force law: :func:`run` takes ``per_tick``, a callable
 ``(t_s, sensors, robot) -> thrusts (n_legs, 6)`` called once per control period (the hook for
 the six leg MPCs); its cost is reported as ``control_us``.
+
+``--robot-run`` adds the whole closed loop as the simulations run it (:class:`sim.robot_run.RobotRun`:
+host, six leg MPCs, world, trace), standing for N seconds and then walking (tripod, the paper's
+0.32 m stride) for N seconds, with the real-time factor of each phase (:func:`robot_run`).
 """
 
 from __future__ import annotations
@@ -123,6 +127,43 @@ def run(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, seconds: flo
         robot.close()
 
 
+def robot_run(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, stand_s: float,
+              walk_s: float) -> dict[str, Any]:
+    """Time :class:`sim.robot_run.RobotRun` standing for ``stand_s`` then walking for ``walk_s`` (s).
+
+    The walk starts as in tests/test_robot_walk.py (tripod gait, 0.32 m per 6 s cycle).
+
+    Returns:
+        Real-time factors on wall and CPU time per phase and the median leg-controller step (us).
+    """
+    from gait.config import GaitConfig
+    from gait.scheduler import speed_for_stride
+    from sim.robot_run import RobotRun
+
+    world = PyBulletRobot(robot_config, sim_config)
+    try:
+        run = RobotRun(robot_config, world)
+        run.reset(world.standing_body_pose(), world.standing_foot_poses())
+        out: dict[str, Any] = {}
+        for phase, seconds in (("stand", stand_s), ("walk", walk_s)):
+            if phase == "walk":
+                speed = speed_for_stride(0.32, 3.0, 0.5)
+                run.host.start_walking(run.t_s, GaitConfig(), np.array([speed, 0.0, 0.0]))
+            ticks0 = len(run.trace.t_s)
+            wall0, cpu0 = time.perf_counter(), time.process_time()
+            run.run(seconds)
+            wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+            simulated = (len(run.trace.t_s) - ticks0) * run.sample_time_s
+            steps = np.asarray(run.trace.step_us[ticks0:])
+            solved = np.asarray(run.trace.ok[ticks0:])
+            out[phase] = {"simulated_s": simulated, "wall_s": wall_s, "real_time_factor": simulated / wall_s,
+                          "cpu_s": cpu_s, "real_time_factor_cpu": simulated / cpu_s,
+                          "leg_step_us_median": float(np.median(steps)), "qp_failures": int(np.sum(~solved))}
+        return out
+    finally:
+        world.close()
+
+
 def six_mpc_per_tick(robot_config: RobotConfig) -> PerTick:
     """The robot's own controllers as the hook: host references and six leg MPCs (one each)."""
     from robot.controller import RobotLegControllers
@@ -165,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stiffness", type=float, default=2e4, help="force law's length stiffness K (N/m, default 2e4)")
     ap.add_argument("--damping", type=float, default=1e3, help="force law's damping D (N s/m, default 1e3)")
     ap.add_argument("--no-mpc", action="store_true", help="skip the run with the six leg MPCs")
+    ap.add_argument("--robot-run", action="store_true",
+                    help="also time RobotRun (host + six MPCs + world) standing, then walking, --seconds each")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
@@ -177,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_mpc:
         mpc = run(robot_config, sim_config, args.seconds, per_tick=six_mpc_per_tick(robot_config))
         out["mpc"] = mpc
+    if args.robot_run:
+        out["robot_run"] = robot_run(robot_config, sim_config, args.seconds, args.seconds)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -210,6 +255,10 @@ def main(argv: list[str] | None = None) -> int:
             ("six leg MPCs: body drift, max", f"{mpc['body_drift_max_m']:.2e} m, {mpc['body_drift_max_rad']:.2e} rad"),
             ("six leg MPCs: peak RSS", f"{mpc['peak_rss_mb']:.0f} MB"),
         ]
+    for phase, fig in out.get("robot_run", {}).items():
+        rows.append((f"RobotRun {phase}: real-time factor (wall; CPU), leg step median",
+                     f"{fig['real_time_factor']:.3f}; {fig['real_time_factor_cpu']:.3f}, "
+                     f"{fig['leg_step_us_median']:.0f} us   [distributed runtime needs >= 0.3]"))
     width = max(len(name) for name, _ in rows)
     for name, value in rows:
         print(f"{name:<{width}}  {value}")
