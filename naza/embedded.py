@@ -9,7 +9,6 @@ same messages go as UDP datagrams to a monitor (``naza monitor``).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
