@@ -232,6 +232,11 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
                    help="also send status datagrams to a monitor (e.g. 127.0.0.1:47447)")
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
+    p.add_argument("--distributed", action="store_true",
+                   help="run the plant, the host and the leg nodes as separate processes on loopback (same "
+                   "trajectory as in process); they are started and stopped by this command")
+    p.add_argument("--legs-per-process", type=int, default=1, metavar="N",
+                   help="with --distributed: legs per leg process (1: six leg processes)")
     p.set_defaults(func=main_walk)
 
 
@@ -265,6 +270,9 @@ def main_walk(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
     out_dir = args.out or os.path.join("runs", scenario.name)
     udp = _udp_target(args.udp_monitor)
+    if args.distributed:
+        metrics = _walk_distributed(args, scenario, out_dir)
+        return _print_walk(args, metrics, out_dir)
     from naza.embedded import EmbeddedStatus
     from sim.walk import run_walk
 
@@ -278,6 +286,10 @@ def main_walk(args: argparse.Namespace) -> int:
                               gui=args.gui, frames_dir=args.frames, on_tick=status.on_tick)
     finally:
         status.close()
+    return _print_walk(args, metrics, out_dir)
+
+
+def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str) -> int:
     if args.json:
         print_json(metrics)
     else:
@@ -286,6 +298,35 @@ def main_walk(args: argparse.Namespace) -> int:
             print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
         print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
     return 1 if metrics["fell"] else 0
+
+
+def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> dict[str, Any]:
+    """``naza walk --distributed``: the nodes as processes; metrics from the plant trace + host replay."""
+    import os
+
+    from comms.distributed import run_distributed, spec_from_scenario
+    from sim.walk import fell_from_trace, replay_host, trace_metrics, write_outputs, write_plant_csv
+
+    if args.legs_per_process < 1 or args.legs_per_process > scenario.robot.n_legs:
+        raise ValueError(f"--legs-per-process must be in 1..{scenario.robot.n_legs}, got {args.legs_per_process}")
+    if not args.json:
+        print(f"naza walk: {scenario.name} distributed: plant, host and leg processes on loopback "
+              f"({args.legs_per_process} leg(s) per process)", file=sys.stderr)
+    os.makedirs(out_dir, exist_ok=True)
+    result = run_distributed(spec_from_scenario(scenario), legs_per_process=args.legs_per_process,
+                             robot=args.robot, progress=not (args.no_progress or args.json),
+                             workdir=os.path.join(out_dir, "nodes"))
+    arrays, extras = replay_host(scenario, result.trace)
+    dt = scenario.world.sample_time_s
+    metrics = trace_metrics(scenario, arrays, extras, fell_from_trace(arrays), result.wall_s, dt)
+    stats = result.stats
+    metrics["deadline_misses"] = int(sum(stats.get("misses", [])))
+    metrics["rtf"] = stats.get("rtf", metrics["rtf"])
+    metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
+                                                    "tick_p99_us", "misses", "resends", "rejected") if k in stats}
+    write_plant_csv(arrays, os.path.join(out_dir, "walk.csv"), every=scenario.record.csv_every)
+    write_outputs(scenario, arrays, extras, metrics, out_dir)
+    return metrics
 
 
 # --------------------------------------------------------------------------------------

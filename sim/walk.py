@@ -127,12 +127,57 @@ class _Fell(Exception):
 
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:
     """The walk's figures (see the module docstring)."""
-    run, sc, ex = walk.run, walk.scenario, walk.extras
-    a = run.trace.arrays()
+    run = walk.run
+    return trace_metrics(walk.scenario, run.trace.arrays(), walk.extras, walk.fell_at_s, run.wall_s,
+                         run.sample_time_s)
+
+
+def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], WalkExtras]:
+    """References and host records of a run known only by its plant trace (a distributed run).
+
+    The host is deterministic in (t, contacts, body pose); the plant trace holds both as the
+    world was after each tick, which is what the host saw at the next one (the first tick sees
+    the first row: the robot standing still). Replaying it gives the body and foot references,
+    the stance weights and the modes the host node computed.
+    """
+    robot = scenario.robot
+    host = HostController(robot, scenario.gait, scenario.mission())
+    pose, contact, feet = arrays["body_pose"], arrays["contact"], arrays["foot_act"]
+    body0 = pose[0]
+    host.reset(0.0, body0, np.array([foot_world_from_leg(robot, i, body0, feet[0, i]) for i in range(robot.n_legs)]))
+    ex = WalkExtras()
+    body_ref, foot_ref = [], []
+    for k, t in enumerate(arrays["t_s"]):
+        j = max(k - 1, 0)
+        out = host.tick(float(t), contact[j], pose[j])
+        body_ref.append(host.body_reference(float(t))[0])
+        foot_ref.append(np.array([r.pose for r in out.references]))
+        ex.stance_w.append(np.asarray(host.stance_mask(float(t)), dtype=float))
+        ex.mode.append(host.mode.value)
+        ex.foot_world.append(np.array([foot_world_from_leg(robot, i, pose[k], feet[k, i])[:3]
+                                       for i in range(robot.n_legs)]))
+    out = dict(arrays)
+    out["body_ref"], out["foot_ref"] = np.array(body_ref), np.array(foot_ref)
+    return out, ex
+
+
+def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
+    """First time the trace shows a fall by tilt or sink (a body contact is not in a plant trace)."""
+    pose, ref = arrays["body_pose"], arrays["body_ref"]
+    tilt = np.degrees(np.max(np.abs(pose[:, 3:5]), axis=1))
+    bad = np.flatnonzero((tilt > FALL_TILT_DEG) | (ref[:, 2] - pose[:, 2] > FALL_SINK_M))
+    return float(arrays["t_s"][bad[0]]) if bad.size else None
+
+
+def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_at_s: float | None, wall_s: float,
+                  dt: float) -> dict[str, Any]:
+    """The walk's figures from its trace arrays and host records."""
+    from types import SimpleNamespace
+
+    run = SimpleNamespace(robot=sc.robot)
     t = a["t_s"]
     n = len(t)
     pose, ref = a["body_pose"], a["body_ref"]
-    dt = run.sample_time_s
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": n * dt, "payload_kg": sc.robot.payload_kg}
     disp = pose[-1, :2] - pose[0, :2]
     out["distance_m"] = float(np.hypot(*disp))
@@ -182,17 +227,19 @@ def walk_metrics(walk: WalkRun) -> dict[str, Any]:
     out["per_leg"] = [{"leg": i, "swing_rms_mm": rms(swing & (np.arange(w.shape[1]) == i)[None, :]),
                        "stance_rms_mm": rms(stance & (np.arange(w.shape[1]) == i)[None, :]),
                        "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
-    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(run.robot, ex, n)
+    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(sc.robot, ex, n)
     out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
     out["force_limit_n"] = run.robot.leg.thrust_limit_n
-    out["qp_failures"] = int(np.sum(~a["ok"]))
-    out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
-    out["control_steps"] = int(a["step_us"].size)
-    out["step_us_median"] = float(np.median(a["step_us"]))
-    out["closure_mm_max"] = float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan
-    out["fell"] = walk.fell_at_s is not None
-    out["fell_at_s"] = walk.fell_at_s
-    out["rtf"] = n * dt / run.wall_s if run.wall_s > 0 else math.nan
+    if "ok" in a:                   # in process: the controllers' own records
+        out["qp_failures"] = int(np.sum(~a["ok"]))
+        out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
+        out["control_steps"] = int(a["step_us"].size)
+        out["step_us_median"] = float(np.median(a["step_us"]))
+    if "closure_m" in a:
+        out["closure_mm_max"] = float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan
+    out["fell"] = fell_at_s is not None
+    out["fell_at_s"] = fell_at_s
+    out["rtf"] = n * dt / wall_s if wall_s > 0 else math.nan
     out["final_mode"] = ex.mode[-1] if ex.mode else ""
     return out
 
@@ -247,15 +294,13 @@ def write_summary(metrics: dict[str, Any], path: str) -> str:
     return path
 
 
-def plot_walk(walk: WalkRun, out_dir: str) -> list[str]:
+def plot_walk(scenario: Scenario, a: dict[str, np.ndarray], extras: WalkExtras, out_dir: str) -> list[str]:
     """PNG plots: body path from above, attitude, one leg's foot against its arch, actuator forces."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run = walk.run
-    a = run.trace.arrays()
     t = a["t_s"]
     pose, ref = a["body_pose"], a["body_ref"]
     paths = []
@@ -263,13 +308,13 @@ def plot_walk(walk: WalkRun, out_dir: str) -> list[str]:
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="plan")
     ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label="body")
-    feet = np.asarray(walk.extras.foot_world)
+    feet = np.asarray(extras.foot_world)
     for i in range(feet.shape[1]):
         ax.plot(feet[:, i, 0], feet[:, i, 1], lw=0.6, alpha=0.6, label=f"foot {i}")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(f"{walk.scenario.name}: body path from above")
+    ax.set_title(f"{scenario.name}: body path from above")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(True, alpha=0.3)
     paths.append(_save(fig, os.path.join(out_dir, "path.png")))
@@ -287,7 +332,7 @@ def plot_walk(walk: WalkRun, out_dir: str) -> list[str]:
         ax.grid(True, alpha=0.3)
     paths.append(_save(fig, os.path.join(out_dir, "attitude.png")))
 
-    leg = walk.scenario.record.plot_leg
+    leg = scenario.record.plot_leg
     fr, fa = a["foot_ref"][:, leg, :3], a["foot_act"][:, leg, :3]
     fig, axes = plt.subplots(3, 1, figsize=(8, 8))
     axes[0].plot(fr[:, 0], fr[:, 2], "k--", lw=1, label="reference")
@@ -313,7 +358,7 @@ def plot_walk(walk: WalkRun, out_dir: str) -> list[str]:
     thr = a["thrust_n"]
     for i in range(thr.shape[1]):
         ax.plot(t, np.abs(thr[:, i, :]).max(axis=1), lw=0.7, label=f"leg {i}")
-    ax.axhline(run.robot.leg.thrust_limit_n, color="r", lw=1, label="limit")
+    ax.axhline(scenario.robot.leg.thrust_limit_n, color="r", lw=1, label="limit")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("largest |thrust| (N)")
     ax.legend(fontsize=7, ncol=4)
@@ -342,13 +387,45 @@ def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = Fa
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             write_walk_csv(walk, os.path.join(out_dir, "walk.csv"))
-            if scenario.record.plots:
-                plot_walk(walk, out_dir)
-            write_summary(metrics, os.path.join(out_dir, "summary.json"))
-            with open(os.path.join(out_dir, "per_leg.csv"), "w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(metrics["per_leg"][0]))
-                w.writeheader()
-                w.writerows(metrics["per_leg"])
+            write_outputs(scenario, walk.run.trace.arrays(), walk.extras, metrics, out_dir)
         return metrics, walk
     finally:
         walk.close()
+
+
+def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], extras: WalkExtras, metrics: dict[str, Any],
+                  out_dir: str) -> None:
+    """Plots, ``summary.json`` and ``per_leg.csv`` into ``out_dir``."""
+    os.makedirs(out_dir, exist_ok=True)
+    if scenario.record.plots:
+        plot_walk(scenario, arrays, extras, out_dir)
+    write_summary(metrics, os.path.join(out_dir, "summary.json"))
+    with open(os.path.join(out_dir, "per_leg.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(metrics["per_leg"][0]))
+        w.writeheader()
+        w.writerows(metrics["per_leg"])
+
+
+def write_plant_csv(arrays: dict[str, np.ndarray], path: str, every: int = 10) -> str:
+    """CSV of a run known by its plant trace and the host replay: body, references, feet, thrusts, contacts."""
+    from sim.robot_run import BODY_COLUMNS
+
+    axes = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+    n_legs, n_act = arrays["thrust_n"].shape[1:]
+    head = ["t_s", *BODY_COLUMNS, *(f"body_{c}_ref" for c in axes)]
+    head += [f"body_{c}" for c in ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")]
+    for i in range(n_legs):
+        head += [f"leg{i}_ref_{c}" for c in axes] + [f"leg{i}_act_{c}" for c in axes]
+        head += [f"leg{i}_thrust_{j}_n" for j in range(n_act)] + [f"leg{i}_contact"]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(head)
+        for k in range(0, len(arrays["t_s"]), every):
+            row: list[Any] = [f"{arrays['t_s'][k]:.4f}"]
+            for name in ("body_pose", "body_ref", "body_twist"):
+                row += [f"{v:.6g}" for v in arrays[name][k]]
+            for i in range(n_legs):
+                row += [f"{v:.6g}" for v in arrays["foot_ref"][k, i]] + [f"{v:.6g}" for v in arrays["foot_act"][k, i]]
+                row += [f"{v:.5g}" for v in arrays["thrust_n"][k, i]] + [int(arrays["contact"][k, i])]
+            w.writerow(row)
+    return path

@@ -180,3 +180,26 @@ def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path) -> None:  # noqa: ANN
     assert main(["walk", str(bad), "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--payload-kg", "-5", "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--udp-monitor", "localhost", "--no-zenoh"]) == 2
+
+
+@pytest.mark.slow
+def test_naza_walk_distributed_walks_the_in_process_trajectory(tmp_path) -> None:  # noqa: ANN001
+    """Plant, host and leg processes (started and stopped by the command): the same figures exactly."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text('name = "short"\nduration_s = 0.4\n[robot]\npayload_kg = 400.0\n[robot.leg]\n'
+                        'thrust_limit_n = 1500.0\n[[timeline]]\nt_s = 0.1\naction = "walk"\nvx_mps = 0.05\n')
+    outs = {}
+    for mode in ("in-process", "distributed"):
+        extra = ["--distributed", "--legs-per-process", "3"] if mode == "distributed" else ["--no-zenoh"]
+        proc = subprocess.run([sys.executable, "-m", "naza.cli", "walk", str(scenario), "--json", "--out",
+                               str(tmp_path / mode), *extra], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs[mode] = json.loads(proc.stdout)
+    a, b = outs["in-process"], outs["distributed"]
+    # the body trajectory is bit-identical, so every figure computed from it is equal
+    for key in ("distance_m", "lateral_drift_m", "roll_max_deg", "pitch_max_deg", "height_error_mm_max",
+                "force_max_n", "stance_slip_mm_max"):
+        assert a[key] == b[key], key
+    # the foot references come from replaying the host on the plant trace: the same to round-off
+    assert b["swing_rms_mm"] == pytest.approx(a["swing_rms_mm"], rel=1e-9)
+    assert b["distributed"]["misses"] == [0] * 6
