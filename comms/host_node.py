@@ -265,7 +265,8 @@ class HostNode:
         if cached is not None:
             self._send(cached)
             return
-        if len(msg["contacts"]) != self.n_legs or len(msg["legs_answering"]) != self.n_legs:
+        if (len(msg["contacts"]) != self.n_legs or len(msg["legs_answering"]) != self.n_legs
+                or len(msg["wheel_loads_n"]) != self.n_legs):
             self.rejects.record(key, "length", f"plant state for {len(msg['contacts'])} legs, "
                                 f"the robot has {self.n_legs}")
             return
@@ -305,7 +306,8 @@ class HostNode:
         if host.mode is RobotMode.SAFE_STOP:
             self._maybe_resume(t_plant, msg["legs_answering"])
         t_s = self._host_time(t_plant)
-        out = host.tick(t_s, np.array(msg["contacts"], dtype=bool), np.array(msg["body_pose"], dtype=float))
+        out = host.tick(t_s, np.array(msg["contacts"], dtype=bool), np.array(msg["body_pose"], dtype=float),
+                        np.array(msg["wheel_loads_n"], dtype=float))
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
         for i, ref in enumerate(out.references):
             payloads.append((self._target_pubs[i], encode("leg_target", target_message(tick, t_plant, ref))))

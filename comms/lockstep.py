@@ -86,6 +86,10 @@ class RobotBodyPlant(RobotPlant, Protocol):
         """Wheel contacts ``(n_legs,)`` bool, body pose ``(6,)`` and twist ``(6,)`` (world) now."""
         ...
 
+    def wheel_loads_n(self) -> np.ndarray:
+        """Ground normal force ``(n_legs,)`` (N) on every wheel now (load cells)."""
+        ...
+
     def set_wheels(self, modes: Sequence[str], speeds_radps: Sequence[float]) -> None:
         """Command every wheel: mode (``locked`` / ``velocity``) and speed (rad/s) for the next sample."""
         ...
@@ -685,9 +689,11 @@ class PlantNode:
 
     def _state_payload(self, k: int, t_s: float) -> bytes:
         contacts, body_pose, body_twist = self.plant.robot_state()  # type: ignore[attr-defined]
+        loads = self.plant.wheel_loads_n()  # type: ignore[attr-defined]
         return encode("plant_state", {
             "t_s": t_s, "tick": k, "contacts": [bool(c) for c in contacts], "body_pose": body_pose,
-            "body_twist": body_twist, "legs_answering": list(self._answering), "fault": self.fault[:1024]})
+            "body_twist": body_twist, "wheel_loads_n": [float(v) for v in loads],
+            "legs_answering": list(self._answering), "fault": self.fault[:1024]})
 
     def _step(self, trace: LockstepTrace | None) -> bool:
         k = self.tick

@@ -212,7 +212,7 @@ MESSAGES: dict[str, MessageSpec] = {
                  "leg (stance: the static ground reaction), [force; torque about the centroid] in the leg "
                  "frame (null: none)", POSE_SIZE, nullable=True),
         )),
-        MessageSpec("plant_state", 1, "What the plant measures of the whole robot at one lockstep tick "
+        MessageSpec("plant_state", 2, "What the plant measures of the whole robot at one lockstep tick "
                     "(robot runs; plant -> host).", (
             _f("t_s", "s", "plant time of the tick"),
             _TICK,
@@ -221,6 +221,8 @@ MESSAGES: dict[str, MessageSpec] = {
             _arr("body_pose", _POSE_UNITS, "body pose [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad] (world; "
                  "stands for the IMU attitude and odometry)", POSE_SIZE),
             _arr("body_twist", _TWIST_UNITS, "body twist [vx, vy, vz, wx, wy, wz] (world)", POSE_SIZE),
+            Field("wheel_loads_n", "float[]", "N", "per leg: the wheel's ground normal force (its load cell)",
+                  min_length=1, max_length=MAX_LEGS),
             Field("legs_answering", "bool[]", "-", "per leg: its command for the previous tick came in time "
                   "(all true at tick 0)", min_length=1, max_length=MAX_LEGS),
             Field("fault", "str", "-", "the plant's own safe-stop reason (repeated misses); empty when none",

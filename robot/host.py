@@ -88,10 +88,16 @@ class HostController:
 
     wheel_accel_mps2 = 0.25
     """Ramp of the commanded wheel-mode speed (m/s^2): the hub motors never see a step."""
-    wheel_yaw_accel_radps2 = 0.25
-    """Ramp of the commanded wheel-mode yaw rate (rad/s^2)."""
     level_gain_1ps = 2.0
     """Integral gain of the wheel-mode levelling loop (1/s): body roll/pitch driven to the command."""
+    curvature_rate_per_ms = 0.2
+    """Ramp of the wheel-mode path curvature (1/m per s): the feet steer smoothly."""
+    load_admittance_mpns = 3e-5
+    """Wheel-mode load sharing: foot lift rate per newton of load above the static share (m/s/N)."""
+    max_lift_m = 0.08
+    """Largest load-sharing offset of a foot (m), well within the legs' stroke."""
+    max_steer_rad = math.radians(25.0)
+    """Largest foot yaw used to steer a wheel (the leg reaches 30 deg at its neutral height)."""
 
     def __init__(self, robot: RobotConfig, gait: GaitConfig | None = None, mission: Mission | None = None) -> None:
         self.robot = robot
@@ -203,7 +209,7 @@ class HostController:
 
     # The tick ------------------------------------------------------------------------
     def tick(self, t_s: float, contacts: np.ndarray | None = None,
-             body_pose: np.ndarray | None = None) -> HostOutput:
+             body_pose: np.ndarray | None = None, wheel_loads_n: np.ndarray | None = None) -> HostOutput:
         """One host period: mission steps due, mode updates, every leg's reference, wheel commands.
 
         Args:
@@ -211,6 +217,8 @@ class HostController:
             contacts: measured wheel contacts ``(n_legs,)`` bool (None: unknown).
             body_pose: measured body pose ``(6,)`` (IMU attitude and odometry; None: unknown).
                 Used by the wheel-mode levelling loop and to anchor footholds after wheels stop.
+            wheel_loads_n: measured ground normal force on every wheel ``(n_legs,)`` (N; load
+                cells in the hubs; None: unknown). Used by the wheel-mode load-sharing loop.
         """
         if contacts is not None:
             self.contacts = np.asarray(contacts, dtype=bool)
@@ -230,7 +238,7 @@ class HostController:
                     continue
                 self.perform(t_s, step, body_pose)
         if self.mode is RobotMode.WHEEL:
-            self._wheel_update(t_s, dt, body_pose)
+            self._wheel_update(t_s, dt, body_pose, wheel_loads_n)
         elif self.mode is RobotMode.WALKING:
             self._finish_walk_if_standing(t_s)
         refs = self.references(t_s)
@@ -300,38 +308,80 @@ class HostController:
         self.command_posture(t_s, target, duration_s)
 
     # Wheel mode ------------------------------------------------------------------------
+    def _curvature(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> float:
+        """Path curvature (1/m) of a wheel command, checked against the feet's steering range."""
+        v, w = float(vx_mps), float(yaw_rate_radps)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            raise HostStateError(f"wheel command at t = {t_s:.4f} s must be finite, got vx {v!r}, yaw rate {w!r}")
+        if w == 0.0:
+            return 0.0
+        if v == 0.0:
+            raise HostStateError(f"wheel command at t = {t_s:.4f} s: yaw rate {w} rad/s at zero speed; the "
+                                 "wheels steer by yawing the feet and cannot turn the robot in place (walk instead)")
+        k = w / v
+        feet = self._wheel["feet"] if self._wheel is not None else self._neutral_feet()
+        worst = float(np.max(np.abs(self._steer_angles(k, feet))))
+        if worst > self.max_steer_rad:
+            raise HostStateError(f"wheel command at t = {t_s:.4f} s: yaw rate {w} rad/s at {v} m/s (curvature "
+                                 f"{k:.3f} 1/m) needs a foot yawed {math.degrees(worst):.1f} deg, beyond the "
+                                 f"{math.degrees(self.max_steer_rad):.0f} deg steering limit")
+        return k
+
+    def _neutral_feet(self) -> np.ndarray:
+        virtual0 = np.array([0.0, 0.0, self.robot.standing_height_m(), 0.0, 0.0, 0.0])
+        pose = self.robot.leg.neutral_pose()
+        return np.array([foot_world_from_leg(self.robot, i, virtual0, pose) for i in range(self.robot.n_legs)])
+
+    @staticmethod
+    def _steer_angles(k: float, feet: np.ndarray) -> np.ndarray:
+        """Foot yaw of every wheel (rad) on a path of curvature ``k``: each rolls about the turn centre."""
+        return np.arctan2(k * feet[:, 0], 1.0 - k * feet[:, 1])
+
     def start_wheels(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> None:
-        """Drive on the wheels from standing; the legs hold the current posture (and level the body)."""
+        """Drive on the wheels from standing; the legs hold the posture, level the body and steer the feet."""
         self._require_standing(t_s, "wheel")
         body, _ = self.body_reference(t_s)
         virtual0 = np.array([0.0, 0.0, body[2], body[3], body[4], 0.0])
         legs = np.array([self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)])
         feet0 = np.array([foot_world_from_leg(self.robot, i, virtual0, legs[i]) for i in range(self.robot.n_legs)])
-        self._wheel = {"virtual0": virtual0, "feet": feet0, "v": 0.0, "w": 0.0, "v_cmd": float(vx_mps),
-                       "w_cmd": float(yaw_rate_radps), "odo": np.array([body[0], body[1], body[5]]),
-                       "level": np.zeros(2), "stopping": False}
+        self._wheel = {"virtual0": virtual0, "feet": feet0, "yaw0": feet0[:, 5].copy(), "v": 0.0, "w": 0.0,
+                       "k": 0.0, "k_rate": 0.0, "v_cmd": 0.0, "k_cmd": 0.0, "w_cmd": 0.0,
+                       "odo": np.array([body[0], body[1], body[5]]), "level": np.zeros(2), "stopping": False,
+                       "lift": np.zeros(self.robot.n_legs)}
+        self.set_wheel_twist(t_s, vx_mps, yaw_rate_radps)
         self._move = PostureMove(t_s, 1e-3, virtual0.copy(), virtual0.copy())
         self.mode = RobotMode.WHEEL
 
     def set_wheel_twist(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> None:
-        """New wheel-mode speed and yaw rate (reached along the ramps)."""
+        """New wheel-mode speed and yaw rate: the speed ramps, the path curvature ramps (feet steer)."""
         if self._wheel is not None:
-            self._wheel["v_cmd"], self._wheel["w_cmd"] = float(vx_mps), float(yaw_rate_radps)
+            k = self._curvature(t_s, vx_mps, yaw_rate_radps)
+            self._wheel["v_cmd"], self._wheel["k_cmd"] = float(vx_mps), k
+            self._wheel["w_cmd"] = float(yaw_rate_radps)
             self._wheel["stopping"] = False
 
     def stop_wheels(self, t_s: float) -> None:
-        """Ramp the wheels down; once still they lock and the robot stands where it is."""
+        """Ramp the wheels down and the feet straight; once still they lock and the robot stands."""
         if self._wheel is not None:
-            self._wheel["v_cmd"], self._wheel["w_cmd"] = 0.0, 0.0
+            self._wheel["v_cmd"], self._wheel["k_cmd"], self._wheel["w_cmd"] = 0.0, 0.0, 0.0
             self._wheel["stopping"] = True
 
-    def _wheel_update(self, t_s: float, dt: float, body_pose: np.ndarray | None) -> None:
+    def _wheel_update(self, t_s: float, dt: float, body_pose: np.ndarray | None,
+                      loads_n: np.ndarray | None = None) -> None:
         w = self._wheel
         assert w is not None
+        if loads_n is not None:
+            self._share_load(t_s, dt, np.asarray(loads_n, dtype=float))
         dv = self.wheel_accel_mps2 * dt
-        dw = self.wheel_yaw_accel_radps2 * dt
         w["v"] += min(max(w["v_cmd"] - w["v"], -dv), dv)
-        w["w"] += min(max(w["w_cmd"] - w["w"], -dw), dw)
+        if w["stopping"]:
+            k_target = w["k"] if w["v"] != 0.0 else 0.0   # brake on the current path; straighten once still
+        else:
+            k_target = w["k_cmd"]
+        dk = min(max(k_target - w["k"], -self.curvature_rate_per_ms * dt), self.curvature_rate_per_ms * dt)
+        w["k"] += dk
+        w["k_rate"] = dk / dt if dt > 0 else 0.0
+        w["w"] = w["k"] * w["v"]
         odo = w["odo"]
         odo[0] += w["v"] * math.cos(odo[2]) * dt
         odo[1] += w["v"] * math.sin(odo[2]) * dt
@@ -342,10 +392,11 @@ class HostController:
             lim = math.radians(5.0)
             w["level"] = np.clip(w["level"] - self.level_gain_1ps * (np.asarray(body_pose[3:5]) - want) * dt,
                                  -lim, lim)
-        if w["stopping"] and w["v"] == 0.0 and w["w"] == 0.0:
+        if w["stopping"] and w["v"] == 0.0 and w["k"] == 0.0:
             # still: lock the wheels and stand on the feet where they are
             virtual, _ = self._wheel_virtual(t_s)
-            legs = [foot_leg_from_world(self.robot, i, virtual, w["feet"][i]) for i in range(self.robot.n_legs)]
+            feet = self._steered_feet()
+            legs = [foot_leg_from_world(self.robot, i, virtual, feet[i]) for i in range(self.robot.n_legs)]
             body = np.asarray(body_pose, dtype=float) if body_pose is not None else self.body_reference(t_s)[0]
             self.body_pose_ref = body.copy()
             self.footholds = np.array([foot_world_from_leg(self.robot, i, body, legs[i])
@@ -353,6 +404,30 @@ class HostController:
             self._move = PostureMove(t_s, 1e-3, body.copy(), body.copy())
             self._wheel = None
             self.mode = RobotMode.STANDING
+
+    def _share_load(self, t_s: float, dt: float, loads_n: np.ndarray) -> None:
+        """Load sharing on uneven ground: overloaded wheels rise, unloaded ones reach down.
+
+        An admittance (``load_admittance_mpns`` m/s per N above the static share) with the
+        mean offset removed, so the body keeps its height. Six stiff legs on uneven ground are
+        hyperstatic: without it the load concentrates on three wheels.
+        """
+        w = self._wheel
+        assert w is not None
+        pose, _ = self._wheel_virtual(t_s)
+        feet = self._steered_feet()
+        share = ground_reactions_n(self.robot, pose, feet, np.ones(self.robot.n_legs))[:, 2]
+        rate = self.load_admittance_mpns * (loads_n - share)
+        rate -= rate.mean()
+        w["lift"] = np.clip(w["lift"] + rate * dt, -self.max_lift_m, self.max_lift_m)
+
+    def _steered_feet(self, k: float | None = None) -> np.ndarray:
+        """The wheel-frame foot poses: yawed to their steering angles, lifted by the load sharing."""
+        assert self._wheel is not None
+        feet = self._wheel["feet"].copy()
+        feet[:, 2] += self._wheel["lift"]
+        feet[:, 5] = self._wheel["yaw0"] + self._steer_angles(self._wheel["k"] if k is None else k, feet)
+        return feet
 
     def _wheel_virtual(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Body pose and rate in the wheel frame (posture blend + levelling correction)."""
@@ -363,26 +438,27 @@ class HostController:
         return pose, rate
 
     def wheel_commands(self) -> tuple[tuple[str, ...], np.ndarray]:
-        """Per-wheel modes and speeds (rad/s): skid steering, each wheel at its contact's speed."""
+        """Per-wheel modes and speeds (rad/s): each wheel at its contact point's speed about the turn centre."""
         n = self.robot.n_legs
         if self.mode is not RobotMode.WHEEL or self._wheel is None:
             return ("locked",) * n, np.zeros(n)
-        v, w = self._wheel["v"], self._wheel["w"]
+        v, k = self._wheel["v"], self._wheel["k"]
         feet = self._wheel["feet"]
-        speeds = np.empty(n)
-        for i in range(n):
-            yaw = self.robot.hip_yaw_rad[i] + feet[i, 5]
-            vx, vy = v - w * feet[i, 1], w * feet[i, 0]
-            speeds[i] = (vx * math.cos(yaw) + vy * math.sin(yaw)) / self.robot.wheel_radius_m
+        speeds = v * np.hypot(1.0 - k * feet[:, 1], k * feet[:, 0]) / self.robot.wheel_radius_m
         return ("velocity",) * n, speeds
 
     def _wheel_references(self, t_s: float) -> list[LegReference]:
         assert self._wheel is not None
-        feet = self._wheel["feet"]
+        feet = self._steered_feet()
         pose, rate = self._wheel_virtual(t_s)
         n = self.robot.n_legs
         wrenches = self._stance_wrenches(pose, np.ones(n), feet)
         moving = bool(np.any(rate != 0.0))
+        k, k_rate = self._wheel["k"], self._wheel["k_rate"]
+        steer_rate = np.zeros(n)
+        if k_rate != 0.0:
+            eps = 1e-6
+            steer_rate = (self._steer_angles(k + eps, feet) - self._steer_angles(k - eps, feet)) / (2 * eps) * k_rate
         refs = []
         for i in range(n):
             leg = foot_leg_from_world(self.robot, i, pose, feet[i])
@@ -392,6 +468,7 @@ class HostController:
                 leg_rate = (plus - minus) / (2.0 * _RATE_STEP_S)
             else:
                 leg_rate = np.zeros(6)
+            leg_rate[5] += steer_rate[i]          # leg frames are level: the foot's yaw rate is the steering rate
             refs.append(LegReference(leg, leg_rate, external_wrench_n=wrenches[i]))
         return refs
 

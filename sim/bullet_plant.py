@@ -33,7 +33,7 @@ from robot.config import RobotConfig
 from robot.host import HostController
 from sim.robot_run import RobotRun, RobotTrace
 
-TRACE_FIELDS: tuple[str, ...] = ("t_s", "body_pose", "body_twist", "foot_act", "thrust_n", "contact")
+TRACE_FIELDS: tuple[str, ...] = ("t_s", "body_pose", "body_twist", "foot_act", "thrust_n", "contact", "contact_n")
 """The ``RobotTrace`` fields the plant knows (references, solver figures and status live on the other nodes)."""
 
 
@@ -89,6 +89,10 @@ class BulletPlant:
         pose, twist = self.world.body_state()
         return [bool(c) for c in contacts], pose, twist
 
+    def wheel_loads_n(self) -> np.ndarray:
+        """Ground normal force ``(n_legs,)`` on every wheel (N), as ``RobotRun.step`` passes it to the host."""
+        return np.asarray(self.world.foot_contacts()[1], dtype=float)
+
     def set_wheels(self, modes: Sequence[str], speeds_radps: Sequence[float]) -> None:
         """Send the wheel commands to the world when they change (as ``RobotRun._apply_wheels``)."""
         key = (tuple(modes), tuple(float(v) for v in speeds_radps))
@@ -115,6 +119,7 @@ class BulletPlant:
             tr.foot_act.append(np.array([s.true_pose for s in self._sensors]))
             tr.thrust_n.append(self._thrusts)
             tr.contact.append(np.asarray(self.world.foot_contacts()[0]))
+            tr.contact_n.append(np.asarray(self.world.foot_contacts()[1], dtype=float))
         self.t_s = self.t_s + self.sample_time_s
 
     def trace_arrays(self) -> dict[str, np.ndarray]:

@@ -41,6 +41,7 @@ class RobotTrace:
     step_us: list[np.ndarray] = field(default_factory=list)
     ok: list[np.ndarray] = field(default_factory=list)
     contact: list[np.ndarray] = field(default_factory=list)
+    contact_n: list[np.ndarray] = field(default_factory=list)
     closure_m: list[float] = field(default_factory=list)
     status: list[list[str]] = field(default_factory=list)
 
@@ -73,6 +74,7 @@ class RobotRun:
         self.wall_s = 0.0
         self._wheel_key: tuple = ()
         self._contacts: np.ndarray | None = None
+        self._loads: np.ndarray | None = None
         self._body: tuple[np.ndarray, np.ndarray] | None = None
         self.last_sensors: list = []
         """The readings, commands and references of the last step (for status messages)."""
@@ -114,11 +116,12 @@ class RobotRun:
         sensors = self.world.read()
         # contacts and body pose as the last step left them (nothing moved since)
         if self._contacts is None or self._body is None:
-            self._contacts = np.asarray(self.world.foot_contacts()[0])
+            self._contacts, self._loads = (np.asarray(v) for v in self.world.foot_contacts())
             self._body = self.world.body_state()
         contacts = self._contacts
-        # the body pose stands for the robot's IMU attitude and odometry (true state)
-        out = self.host.tick(t, contacts, self._body[0])
+        # the body pose stands for the robot's IMU attitude and odometry (true state), the wheels'
+        # ground normal forces for load cells in the wheel hubs
+        out = self.host.tick(t, contacts, self._body[0], self._loads)
         refs = out.references
         self._apply_wheels(out.wheel_modes, out.wheel_speeds_radps)
         cmds = self.legs.update(t, refs, sensors)
@@ -127,7 +130,7 @@ class RobotRun:
         self.world.apply(thrusts)
         self.world.advance()
         self._body = self.world.body_state()
-        self._contacts = np.asarray(self.world.foot_contacts()[0])
+        self._contacts, self._loads = (np.asarray(v) for v in self.world.foot_contacts())
         body, twist = self._body
         tr = self.trace
         tr.t_s.append(t)
@@ -141,6 +144,7 @@ class RobotRun:
         tr.ok.append(np.array([c.ok for c in cmds]))
         tr.status.append([c.status for c in cmds])
         tr.contact.append(self._contacts)
+        tr.contact_n.append(np.asarray(self._loads, dtype=float))
         self.t_s = t + self.sample_time_s
         return cmds
 

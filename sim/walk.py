@@ -142,14 +142,14 @@ def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict
     """
     robot = scenario.robot
     host = HostController(robot, scenario.gait, scenario.mission())
-    pose, contact, feet = arrays["body_pose"], arrays["contact"], arrays["foot_act"]
+    pose, contact, feet, loads = arrays["body_pose"], arrays["contact"], arrays["foot_act"], arrays["contact_n"]
     body0 = pose[0]
     host.reset(0.0, body0, np.array([foot_world_from_leg(robot, i, body0, feet[0, i]) for i in range(robot.n_legs)]))
     ex = WalkExtras()
     body_ref, foot_ref = [], []
     for k, t in enumerate(arrays["t_s"]):
         j = max(k - 1, 0)
-        out = host.tick(float(t), contact[j], pose[j])
+        out = host.tick(float(t), contact[j], pose[j], loads[j])
         body_ref.append(host.body_reference(float(t))[0])
         foot_ref.append(np.array([r.pose for r in out.references]))
         ex.stance_w.append(np.asarray(host.stance_mask(float(t)), dtype=float))

@@ -61,7 +61,7 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
         rogue = rig.network.join()
         good_state = json.loads(encode("plant_state", {
             "t_s": 0.0, "tick": 0, "contacts": [True] * 6, "body_pose": [0.0] * 6, "body_twist": [0.0] * 6,
-            "legs_answering": [True] * 6, "fault": ""}))
+            "wheel_loads_n": [1300.0] * 6, "legs_answering": [True] * 6, "fault": ""}))
         bad = [
             (k.plant_state, b"{not json", "json"),
             (k.plant_state, b" " * (MAX_PAYLOAD_BYTES + 1), "size"),

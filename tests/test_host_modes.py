@@ -58,16 +58,34 @@ def test_wheel_mode_ramps_drives_straight_and_stands_again() -> None:
     assert x == pytest.approx(0.3 * (2.0 - 0.1 - 1.2) + 0.3 * 1.2, abs=0.3 * DT * 2)
 
 
-def test_skid_steering_gives_the_outer_wheels_more_speed() -> None:
-    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.2, "yaw_rate_radps": 0.1})])
-    _, _, _, speeds = run(host, 1.5)
-    s = speeds[-1]
+def test_wheels_steer_by_yawing_the_feet_about_the_turn_centre() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.2, "yaw_rate_radps": 0.06})])
+    _, _, poses, speeds = run(host, 2.0)
+    k = 0.06 / 0.2                                           # curvature 0.3 1/m: turn centre 3.3 m to the left
+    # the curvature ramps at 0.2 1/m per s: reached after 1.5 s
+    kc = host._wheel["k"]
+    assert kc == pytest.approx(k, rel=1e-12)
     feet = host._wheel["feet"]
-    # turning left (positive yaw rate): right-hand wheels (y < 0) faster than left-hand ones
+    r = host.robot.wheel_radius_m
     for i in range(6):
-        expected = (0.2 - 0.1 * feet[i, 1]) / host.robot.wheel_radius_m
-        assert s[i] == pytest.approx(expected, rel=1e-12)
-    assert np.all(s[feet[:, 1] < 0] > s[feet[:, 1] > 0].max())
+        # each wheel rolls perpendicular to the line to the turn centre, at that radius times the yaw rate
+        x, y = feet[i, 0], feet[i, 1]
+        assert poses[-1, i, 5] == pytest.approx(math.atan2(kc * x, 1 - kc * y), abs=1e-12)
+        assert speeds[-1, i] == pytest.approx(0.2 * math.hypot(1 - kc * y, kc * x) / r, rel=1e-12)
+    # front feet yaw left, rear feet right, middle feet straight; outer (right) wheels faster
+    assert np.all(poses[-1, feet[:, 0] > 0.1, 5] > 0) and np.all(poses[-1, feet[:, 0] < -0.1, 5] < 0)
+    assert np.all(speeds[-1, feet[:, 1] < 0] > speeds[-1, feet[:, 1] > 0].max())
+    # the steering ramps: no foot yaw jumps by more than the curvature ramp allows per tick
+    assert np.max(np.abs(np.diff(poses[:, :, 5], axis=0))) < 1e-3 * 0.5
+
+
+def test_a_turn_beyond_the_steering_range_or_in_place_is_refused() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.1, "yaw_rate_radps": 0.2})])
+    with pytest.raises(HostStateError, match="beyond the 25 deg steering limit"):
+        run(host, 0.01)
+    host = standing_host([MissionStep(0.0, "wheel", {"yaw_rate_radps": 0.2})])
+    with pytest.raises(HostStateError, match="cannot turn the robot in place"):
+        run(host, 0.01)
 
 
 def test_levelling_loop_drives_the_measured_tilt_out_of_the_leg_references() -> None:
