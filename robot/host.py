@@ -92,8 +92,10 @@ class HostController:
     """Integral gain of the wheel-mode levelling loop (1/s): body roll/pitch driven to the command."""
     curvature_rate_per_ms = 0.2
     """Ramp of the wheel-mode path curvature (1/m per s): the feet steer smoothly."""
-    load_admittance_mpns = 3e-5
+    load_admittance_mpns = 1.5e-5
     """Wheel-mode load sharing: foot lift rate per newton of load above the static share (m/s/N)."""
+    load_filter_s = 0.02
+    """Time constant of the wheel-load filter ahead of the load sharing (s)."""
     max_lift_m = 0.08
     """Largest load-sharing offset of a foot (m), well within the legs' stroke."""
     max_steer_rad = math.radians(25.0)
@@ -347,7 +349,7 @@ class HostController:
         self._wheel = {"virtual0": virtual0, "feet": feet0, "yaw0": feet0[:, 5].copy(), "v": 0.0, "w": 0.0,
                        "k": 0.0, "k_rate": 0.0, "v_cmd": 0.0, "k_cmd": 0.0, "w_cmd": 0.0,
                        "odo": np.array([body[0], body[1], body[5]]), "level": np.zeros(2), "stopping": False,
-                       "lift": np.zeros(self.robot.n_legs)}
+                       "lift": np.zeros(self.robot.n_legs), "load_f": None}
         self.set_wheel_twist(t_s, vx_mps, yaw_rate_radps)
         self._move = PostureMove(t_s, 1e-3, virtual0.copy(), virtual0.copy())
         self.mode = RobotMode.WHEEL
@@ -417,7 +419,11 @@ class HostController:
         pose, _ = self._wheel_virtual(t_s)
         feet = self._steered_feet()
         share = ground_reactions_n(self.robot, pose, feet, np.ones(self.robot.n_legs))[:, 2]
-        rate = self.load_admittance_mpns * (loads_n - share)
+        # the contact forces of a rigid-body simulation (like a load cell's raw signal) jump from
+        # sample to sample: filter them first (first order, load_filter_s)
+        a = min(1.0, dt / self.load_filter_s) if dt > 0 else 1.0
+        w["load_f"] = share.copy() if w.get("load_f") is None else w["load_f"] + a * (loads_n - w["load_f"])
+        rate = self.load_admittance_mpns * (w["load_f"] - share)
         rate -= rate.mean()
         w["lift"] = np.clip(w["lift"] + rate * dt, -self.max_lift_m, self.max_lift_m)
 
@@ -486,6 +492,7 @@ class HostController:
         body = self.walk_body_pose()
         legs = np.zeros((self.robot.n_legs, 6))
         legs[:, :3] = self._feet_now.positions_m
+        legs[:, 5] = self._yaw["yaw"]
         self.footholds = np.array([foot_world_from_leg(self.robot, i, body, legs[i]) for i in range(self.robot.n_legs)])
         self.body_pose_ref = body.copy()
         self._move = PostureMove(t_s, 1e-3, body.copy(), body.copy())
@@ -521,6 +528,10 @@ class HostController:
         self._walk_targets = first
         self._walk_t = -math.inf
         self._feet_now = None
+        n = self.robot.n_legs
+        # foot yaw in the leg frames: a stance foot keeps its world heading while the body turns
+        self._yaw = {"t": -math.inf, "yaw": np.zeros(n), "rate": np.zeros(n), "td": np.full(n, body[5]),
+                     "lo": np.zeros(n), "air": np.zeros(n, dtype=bool)}
         self.mode = RobotMode.WALKING
 
     def stop_walking(self, t_s: float) -> None:
@@ -631,14 +642,50 @@ class HostController:
             in_body = self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i]
             foot_world[i, :3] = body[:3] + r_b @ in_body
         wrenches = self._stance_wrenches(body, stance, foot_world)
+        if self.mode is RobotMode.WALKING:
+            self._foot_yaw_update(t_s, body[5], stance)
         refs = []
         for i in range(self.robot.n_legs):
             pose = np.zeros(6)
             rate = np.zeros(6)
             pose[:3] = feet.positions_m[i]
             rate[:3] = feet.velocities_mps[i]
+            pose[5], rate[5] = self._yaw["yaw"][i], self._yaw["rate"][i]
             refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] > 0 else None))
         return refs
+
+    def _foot_yaw_update(self, t_s: float, body_yaw: float, stance: np.ndarray) -> None:
+        """Foot yaw references (leg frames) of this tick.
+
+        A foot on the ground (support weight > 0) keeps the world heading it landed with, so
+        its yaw in the leg frame is minus the body's turn since touchdown (a locked wheel on the
+        ground does not twist); a foot in the air turns back to 0 (a smoothstep over its time in
+        the air), so it lands straight under its hip's heading.
+        """
+        st = self._yaw
+        if t_s == st["t"]:
+            return
+        phase = self._walk_targets.phase
+        yaw = st["yaw"].copy()
+        for i in range(self.robot.n_legs):
+            if stance[i] > 0.0:
+                if st["air"][i]:
+                    st["td"][i] = body_yaw + yaw[i]      # touchdown: keep the heading it lands with
+                    st["air"][i] = False
+                yaw[i] = st["td"][i] - body_yaw
+            else:
+                if not st["air"][i]:
+                    st["lo"][i] = yaw[i]
+                    st["air"][i] = True
+                # over the time the foot is in the air: from the end of its lift-off load transfer
+                # to the start of its touchdown transfer
+                t0 = phase.lift_off_time_s[i] + self.load_transfer_s
+                span = phase.touchdown_time_s[i] - self.load_transfer_s - t0
+                x = (t_s - t0) / span if span > 0 else 1.0
+                yaw[i] = st["lo"][i] * (1.0 - _smooth(x))
+        dt = t_s - st["t"]
+        st["rate"] = (yaw - st["yaw"]) / dt if math.isfinite(dt) and dt > 0 else np.zeros_like(yaw)
+        st["yaw"], st["t"] = yaw, t_s
 
     def _stance_wrenches(self, body: np.ndarray, stance: np.ndarray,
                          foot_world: np.ndarray | None = None) -> np.ndarray:

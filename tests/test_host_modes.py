@@ -134,3 +134,28 @@ def test_posture_in_wheel_mode_blends_the_body_height() -> None:
     # raising the body 3 cm lowers every foot 3 cm in its leg frame (leg frames are level)
     assert np.allclose(poses[-1, :, 2] - poses[0, :, 2], -0.03, atol=1e-9)
     assert host.body_reference(1.0)[0][2] == pytest.approx(host.robot.standing_height_m() + 0.03, abs=1e-9)
+
+
+def test_turning_stance_feet_keep_their_world_heading_and_swing_feet_land_straight() -> None:
+    from gait.config import PlannerConfig
+
+    gait = GaitConfig(arch=CycloidConfig(stride_m=0.16, duration_s=1.0), planner=PlannerConfig(twist_ramp_s=0.5))
+    host = standing_host([MissionStep(0.1, "walk", {"yaw_rate_radps": 0.08})], gait)
+    yaws, body_yaws, weights = [], [], []
+    for k in range(int(4.0 / DT)):
+        t = k * DT
+        out = host.tick(t)
+        yaws.append([r.pose[5] for r in out.references])
+        body_yaws.append(host.walk_body_pose()[5] if host.mode is RobotMode.WALKING else 0.0)
+        weights.append(host.stance_mask(t))
+    yaws, body_yaws, weights = np.array(yaws), np.array(body_yaws), np.array(weights)
+    assert body_yaws[-1] > 0.15                                     # it turned
+    world = yaws + body_yaws[:, None]
+    for i in range(6):
+        down = weights[:, i] > 0
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], down.astype(int), [0]])))
+        for s, e in zip(edges[::2], edges[1::2], strict=True):
+            # on the ground the foot's world heading stays what it landed with (round-off only)
+            assert np.ptp(world[s:e, i]) < 1e-9, (i, s, e)
+    assert np.max(np.abs(np.diff(yaws, axis=0))) < 0.08 * DT * 3     # no jump: at most ~3x the body's yaw rate
+    assert np.max(np.abs(yaws)) > 0.02                                # the feet did twist against the body

@@ -42,12 +42,12 @@ def fast_tripod(duration_s: float, payload_kg: float = 400.0) -> dict:
 def test_short_tripod_walk_with_400_kg_meets_the_walking_targets() -> None:
     from sim.walk import run_walk
 
-    sc = parse_scenario(fast_tripod(5.3), "fast-tripod")
+    sc = parse_scenario(fast_tripod(6.3), "fast-tripod")
     m, walk = run_walk(sc)
     assert not m["fell"]
     assert m["qp_failures"] == 0
     assert m["force_max_n"] < m["force_limit_n"]
-    # it advances at the commanded speed: steady window = 1.3 s .. 5.3 s (4 s, over a full cycle)
+    # it advances at the commanded speed: steady window = 1.3 s .. 6.3 s (5 s: one and two thirds cycles)
     assert m["mean_speed_mps"] == pytest.approx(0.053333, rel=0.10)
     assert m["distance_m"] > 0.18
     # targets of the issue: drift <= 2 % of distance, roll and pitch <= 1 deg, swing RMS <= 1 mm,
