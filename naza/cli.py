@@ -228,8 +228,8 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
                    help="Zenoh listen endpoint of the embedded peer (default tcp/127.0.0.1:7447)")
     p.add_argument("--no-zenoh", action="store_true", help="no Zenoh session (nothing listens)")
     p.add_argument("--status-hz", type=float, default=100.0, help="status rate per simulated second")
-    p.add_argument("--udp-monitor", default=None, metavar="HOST:PORT",
-                   help="also send status datagrams to a monitor (e.g. 127.0.0.1:47447)")
+    p.add_argument("--udp-monitor", default="127.0.0.1:47447", metavar="HOST:PORT",
+                   help="send robot status datagrams to a monitor (`naza monitor`); 'off' for none")
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
     p.add_argument("--distributed", action="store_true",
@@ -248,7 +248,7 @@ _WALK_SUMMARY = ("scenario", "duration_s", "payload_kg", "distance_m", "mean_spe
 
 
 def _udp_target(text: str | None) -> tuple[str, int] | None:
-    if text is None:
+    if text is None or text == "off":
         return None
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
@@ -280,6 +280,8 @@ def main_walk(args: argparse.Namespace) -> int:
     try:
         if not args.json:
             where = "no Zenoh" if args.no_zenoh else f"status on zenoh {status.endpoint} (robot {args.robot!r})"
+            if udp is not None:
+                where += f", UDP status to {udp[0]}:{udp[1]}"
             print(f"naza walk: {scenario.name}: {scenario.description} [{scenario.duration_s:g} s, "
                   f"{scenario.robot.payload_kg:g} kg; {where}]", file=sys.stderr)
         metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),

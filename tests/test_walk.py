@@ -119,10 +119,27 @@ def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_p
     scenario = tmp_path / "short.toml"
     scenario.write_text('name = "short"\nduration_s = 1.0\n[robot]\npayload_kg = 100.0\n'
                         '[[timeline]]\nt_s = 0.2\naction = "walk"\nvx_mps = 0.05\n')
+    import threading
+
+    from comms.udp import UdpMonitor
+
     ep = free_endpoint()
     out = tmp_path / "out"
+    monitor = UdpMonitor(port=0, host="127.0.0.1")
+    port = monitor.port
+    datagrams = []
+    done = threading.Event()
+
+    def listen() -> None:
+        while not done.is_set():
+            dg = monitor.receive(0.2)
+            if dg is not None:
+                datagrams.append(dg)
+
+    listener = threading.Thread(target=listen)
+    listener.start()
     cmd = [sys.executable, "-m", "naza.cli", "walk", str(scenario), "--out", str(out), "--json", "--listen", ep,
-           "--robot", "testbot"]
+           "--robot", "testbot", "--udp-monitor", f"127.0.0.1:{port}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     got: list[dict] = []
     try:
@@ -149,7 +166,15 @@ def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_p
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        done.set()
+        listener.join()
+        stats = monitor.summary()
+        monitor.close()
     assert proc.returncode == 0, stderr.decode()[-2000:]
+    # the UDP status stream reached the monitor: body state datagrams, in order on loopback
+    assert len(datagrams) >= 10
+    (sender,) = stats["senders"].values()
+    assert sender["lost"] == 0 and sender["out_of_order"] == 0, sender
     summary = json.loads(stdout)
     for key in CONTRACT_KEYS:
         assert key in summary, key
