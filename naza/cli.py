@@ -309,6 +309,10 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     from comms.distributed import run_distributed, spec_from_scenario
     from sim.walk import fell_from_trace, replay_host, trace_metrics, write_outputs, write_plant_csv
 
+    for flag, given in (("--gui", args.gui), ("--frames", args.frames), ("--no-zenoh", args.no_zenoh)):
+        if given:
+            raise ValueError(f"{flag} does not apply to --distributed (the plant node owns the world and the "
+                             "nodes talk over Zenoh)")
     if args.legs_per_process < 1 or args.legs_per_process > scenario.robot.n_legs:
         raise ValueError(f"--legs-per-process must be in 1..{scenario.robot.n_legs}, got {args.legs_per_process}")
     if not args.json:
@@ -317,12 +321,15 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     os.makedirs(out_dir, exist_ok=True)
     result = run_distributed(spec_from_scenario(scenario), legs_per_process=args.legs_per_process,
                              robot=args.robot, progress=not (args.no_progress or args.json),
-                             workdir=os.path.join(out_dir, "nodes"))
+                             workdir=os.path.join(out_dir, "nodes"), endpoint=args.listen)
     arrays, extras = replay_host(scenario, result.trace)
     dt = scenario.world.sample_time_s
     metrics = trace_metrics(scenario, arrays, extras, fell_from_trace(arrays), result.wall_s, dt)
     stats = result.stats
+    # distributed, a deadline miss is a leg command that did not reach the plant within the lockstep
+    # deadline (the plant then held the leg's last thrust); in process it is a control step > 0.5 ms
     metrics["deadline_misses"] = int(sum(stats.get("misses", [])))
+    metrics["deadline_kind"] = "lockstep: leg command later than the barrier deadline"
     metrics["rtf"] = stats.get("rtf", metrics["rtf"])
     metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
@@ -357,6 +364,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except (ConfigError, ValueError) as exc:
         print(f"naza {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:      # a command the robot refused mid-run, a Zenoh session that cannot open
+        print(f"naza {args.command}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"naza {args.command}: interrupted", file=sys.stderr)

@@ -8,8 +8,6 @@ same messages go as UDP datagrams to a monitor (``naza monitor``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from sim.robot_run import RobotRun
@@ -22,15 +20,8 @@ def status_messages(run: RobotRun, deadline_misses: np.ndarray, qp_failures: np.
     host = run.host
     body = {"t_s": t, "pose": [float(v) for v in tr.body_pose[-1]], "twist": [float(v) for v in tr.body_twist[-1]],
             "mode": host.mode.value}
-    n = run.robot.n_legs
-    in_swing = [False] * n
-    gait_name, phase = "none", 0.0
-    if host._walk is not None and host._walk_targets is not None:
-        planner = host._walk[0]
-        gait_name = planner.scheduler.pattern.name if hasattr(planner.scheduler.pattern, "name") else "gait"
-        in_swing = [bool(v) for v in host._walk_targets.phase.in_swing]
-        phase = float(planner.scheduler.pattern_phase(t))
-    gait = {"t_s": t, "gait": gait_name or "gait", "phase": min(max(phase, 0.0), 1.0), "in_swing": in_swing}
+    gait_name, phase, in_swing = host.gait_status(t)
+    gait = {"t_s": t, "gait": gait_name, "phase": phase, "in_swing": [bool(v) for v in in_swing]}
     legs = []
     for i, (s, c, r) in enumerate(zip(run.last_sensors, run.last_commands, run.last_references, strict=True)):
         est = np.asarray(c.pose_estimate, dtype=float)
@@ -72,7 +63,6 @@ class EmbeddedStatus:
             self.udp = UdpStatusSender(udp[0], udp[1], rate_hz=rate_hz)
         self._misses = np.zeros(6, dtype=int)
         self._fails = np.zeros(6, dtype=int)
-        self.period_s = 1.0 / rate_hz
 
     def on_tick(self, run: RobotRun) -> None:
         """Count this tick's misses and failures; publish when due."""
@@ -100,6 +90,3 @@ class EmbeddedStatus:
         if self.udp is not None:
             self.udp.close()
 
-
-def _finite(v: float) -> float | None:
-    return v if math.isfinite(v) else None

@@ -40,6 +40,12 @@ def _quintic(x: float) -> tuple[float, float, float]:
     return (x**3 * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) ** 2, 60 * x * (1 - x) * (1 - 2 * x))
 
 
+def _toward_zero(x, step: float):  # noqa: ANN001, ANN202
+    """``x`` (a float or an array) moved toward 0 by at most ``step``, landing exactly on 0."""
+    return np.sign(x) * np.maximum(np.abs(x) - step, 0.0) if isinstance(x, np.ndarray) else \
+        math.copysign(max(abs(x) - step, 0.0), x)
+
+
 def _smooth(x: float) -> float:
     """Smoothstep 3x^2 - 2x^3 of x clipped to [0, 1]."""
     x = min(max(x, 0.0), 1.0)
@@ -90,8 +96,12 @@ class HostController:
     """Ramp of the commanded wheel-mode speed (m/s^2): the hub motors never see a step."""
     level_gain_1ps = 2.0
     """Integral gain of the wheel-mode levelling loop (1/s): body roll/pitch driven to the command."""
-    curvature_rate_per_ms = 0.2
+    curvature_rate_pmps = 0.2
     """Ramp of the wheel-mode path curvature (1/m per s): the feet steer smoothly."""
+    straighten_rate_radps = 0.1
+    """Rate at which leftover foot yaw and the levelling correction return to 0 (rad/s)."""
+    straighten_lift_mps = 0.01
+    """Rate at which the load-sharing lift returns to 0 once the wheels have stopped (m/s)."""
     load_admittance_mpns = 1.5e-5
     """Wheel-mode load sharing: foot lift rate per newton of load above the static share (m/s/N)."""
     load_filter_s = 0.02
@@ -195,10 +205,10 @@ class HostController:
         if self._walk is None or self._walk_targets is None:
             return np.ones(n)
         phase = self._walk_targets.phase
+        # the weights follow the plan; the measured contacts are recorded (self.contacts) but do
+        # not gate them: a swing foot within micrometres of the ground at touchdown reads as out
+        # of contact while it is already taking its share
         w = np.where(phase.in_swing, 0.0, 1.0)
-        if self.contacts is not None:
-            # a swing foot the ground no longer touches carries nothing, whatever the plan says
-            w = np.where(phase.in_swing & ~self.contacts, 0.0, w)
         tr = self.load_transfer_s
         for i in np.flatnonzero(phase.in_swing):
             since = t_s - phase.lift_off_time_s[i]
@@ -230,15 +240,17 @@ class HostController:
         self._last_tick_s = t_s
         if self.mode is not RobotMode.SAFE_STOP:
             # a step that needs the robot standing waits until the steps or wheels under way finish
+            # (and every later step waits behind it: steps run in time order, none overtakes)
             todo, self._pending = self._pending + self.mission.due(t_s), []
-            for step in todo:
-                if step.action in ("walk", "wheel") and self.mode is not RobotMode.STANDING and not (
-                        (step.action == "walk" and self.mode is RobotMode.WALKING and self._walk_running())
-                        or (step.action == "wheel" and self.mode is RobotMode.WHEEL
-                            and not self._wheel_stopping())):
+            for k, step in enumerate(todo):
+                if self._pending or self._must_wait(step):
                     self._pending.append(step)
                     continue
-                self.perform(t_s, step, body_pose)
+                try:
+                    self.perform(t_s, step, body_pose)
+                except Exception:
+                    self._pending.extend(todo[k + 1:])     # nothing due is lost if the caller goes on
+                    raise
         if self.mode is RobotMode.WHEEL:
             self._wheel_update(t_s, dt, body_pose, wheel_loads_n)
         elif self.mode is RobotMode.WALKING:
@@ -252,6 +264,8 @@ class HostController:
         twist = np.array([step.number("vx_mps"), step.number("vy_mps"), step.number("yaw_rate_radps")])
         if a == "walk":
             if self.mode is RobotMode.WALKING and self._walk is not None:
+                if "gait" in step.args and step.args["gait"] != self._walk[0].scheduler.pattern.name:
+                    self.switch_gait(t_s, str(step.args["gait"]))
                 self.set_twist(t_s, twist)
             else:
                 self._require_standing(t_s, "walk")
@@ -275,6 +289,14 @@ class HostController:
         elif a == "posture":
             self.command_relative_posture(t_s, step.number("dz_m"), math.radians(step.number("roll_deg")),
                                           math.radians(step.number("pitch_deg")), step.number("duration_s", 1.0))
+
+    def _must_wait(self, step: MissionStep) -> bool:
+        """A walk or wheel step waits while the steps or the wheels under way are finishing."""
+        if step.action not in ("walk", "wheel") or self.mode is RobotMode.STANDING:
+            return False
+        walk_ending = self.mode is RobotMode.WALKING and not self._walk_running()
+        wheels_ending = self.mode is RobotMode.WHEEL and self._wheel_stopping()
+        return walk_ending or wheels_ending
 
     def _walk_running(self) -> bool:
         """Walking and not stopping (a new twist is accepted)."""
@@ -342,6 +364,7 @@ class HostController:
     def start_wheels(self, t_s: float, vx_mps: float, yaw_rate_radps: float) -> None:
         """Drive on the wheels from standing; the legs hold the posture, level the body and steer the feet."""
         self._require_standing(t_s, "wheel")
+        self._curvature(t_s, vx_mps, yaw_rate_radps)       # refuse before anything changes
         body, _ = self.body_reference(t_s)
         virtual0 = np.array([0.0, 0.0, body[2], body[3], body[4], 0.0])
         legs = np.array([self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)])
@@ -372,7 +395,7 @@ class HostController:
                       loads_n: np.ndarray | None = None) -> None:
         w = self._wheel
         assert w is not None
-        if loads_n is not None:
+        if loads_n is not None and not (w["stopping"] and w["v"] == 0.0):
             self._share_load(t_s, dt, np.asarray(loads_n, dtype=float))
         dv = self.wheel_accel_mps2 * dt
         w["v"] += min(max(w["v_cmd"] - w["v"], -dv), dv)
@@ -380,22 +403,30 @@ class HostController:
             k_target = w["k"] if w["v"] != 0.0 else 0.0   # brake on the current path; straighten once still
         else:
             k_target = w["k_cmd"]
-        dk = min(max(k_target - w["k"], -self.curvature_rate_per_ms * dt), self.curvature_rate_per_ms * dt)
+        dk = min(max(k_target - w["k"], -self.curvature_rate_pmps * dt), self.curvature_rate_pmps * dt)
         w["k"] += dk
         w["k_rate"] = dk / dt if dt > 0 else 0.0
         w["w"] = w["k"] * w["v"]
+        # a foot yaw left from an earlier turn straightens out (the wheels then roll true)
+        w["yaw0"] = _toward_zero(w["yaw0"], self.straighten_rate_radps * dt)
         odo = w["odo"]
         odo[0] += w["v"] * math.cos(odo[2]) * dt
         odo[1] += w["v"] * math.sin(odo[2]) * dt
         odo[2] += w["w"] * dt
-        if body_pose is not None:
+        if body_pose is not None and not (w["stopping"] and w["v"] == 0.0):
             # levelling: integrate the measured attitude error into the legs' body-relative attitude
             want = self._move.at(t_s)[0][3:5] if self._move is not None else w["virtual0"][3:5]
             lim = math.radians(5.0)
             w["level"] = np.clip(w["level"] - self.level_gain_1ps * (np.asarray(body_pose[3:5]) - want) * dt,
                                  -lim, lim)
         if w["stopping"] and w["v"] == 0.0 and w["k"] == 0.0:
-            # still: lock the wheels and stand on the feet where they are
+            # still: the feet go back to the posture the wheels started from (load-sharing lift and
+            # levelling undone), so that a walk can start from the neutral stance
+            w["lift"] = _toward_zero(w["lift"], self.straighten_lift_mps * dt)
+            w["level"] = _toward_zero(w["level"], self.straighten_rate_radps * dt)
+        if (w["stopping"] and w["v"] == 0.0 and w["k"] == 0.0 and not np.any(w["lift"]) and not np.any(w["level"])
+                and not np.any(w["yaw0"])):
+            # lock the wheels and stand on the feet where they are
             virtual, _ = self._wheel_virtual(t_s)
             feet = self._steered_feet()
             legs = [foot_leg_from_world(self.robot, i, virtual, feet[i]) for i in range(self.robot.n_legs)]
@@ -509,14 +540,26 @@ class HostController:
     def start_walking(self, t_s: float, gait: GaitConfig, twist: np.ndarray) -> None:
         """Walk from standing with a gait and a body twist [vx_mps, vy_mps, yaw_rate_radps].
 
-        The planner starts from the current footholds (which must be the neutral stance it
-        assumes: every foot straight under its hip) at the current body height.
+        The planner starts from the neutral stance (every foot straight under its hip) at the
+        current body height: the feet must be there (within 1 mm), or the start is refused. A
+        foot still yawed from an earlier turn keeps its heading and straightens in its first swing.
+
+        Raises:
+            HostStateError: a foot is off the neutral stance, or the yaw rate would twist a stance
+                foot beyond the steering limit over one stance.
         """
         from gait.scheduler import make_planner
         from gait.smoothing import FootSmoother
 
         planner = make_planner(gait, self.robot.hips_m(), self.robot.leg, self.robot.hip_yaw_rad)
         first = planner.reset(t_s)
+        legs = np.array([self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)])
+        off = np.linalg.norm(legs[:, :3] - first.positions_m, axis=1)
+        if np.max(off) > 1e-3:
+            i = int(np.argmax(off))
+            raise HostStateError(f"walk at t = {t_s:.4f} s: leg {i}'s foot is {off[i] * 1e3:.1f} mm off the neutral "
+                                 "stance the gait starts from (limit 1 mm); stand on the neutral stance first")
+        self._check_turn(t_s, planner, float(np.asarray(twist, dtype=float)[2]))
         smoother = FootSmoother(self.robot.n_legs, gait.smoothing)
         # the smoother's clock: its first tick is this one
         smoother.reset(t_s - gait.smoothing.control_period_s, first.positions_m, first.velocities_mps,
@@ -530,9 +573,18 @@ class HostController:
         self._feet_now = None
         n = self.robot.n_legs
         # foot yaw in the leg frames: a stance foot keeps its world heading while the body turns
-        self._yaw = {"t": -math.inf, "yaw": np.zeros(n), "rate": np.zeros(n), "td": np.full(n, body[5]),
+        self._yaw = {"t": -math.inf, "yaw": legs[:, 5].copy(), "rate": np.zeros(n), "td": body[5] + legs[:, 5],
                      "lo": np.zeros(n), "air": np.zeros(n, dtype=bool)}
         self.mode = RobotMode.WALKING
+
+    def _check_turn(self, t_s: float, planner, yaw_rate: float) -> None:  # noqa: ANN001
+        """Refuse a yaw rate that twists a stance foot past the steering limit within one stance."""
+        stance_s = planner.scheduler.stance_duration_s + 2.0 * self.load_transfer_s
+        twist = abs(yaw_rate) * stance_s
+        if twist > self.max_steer_rad:
+            raise HostStateError(f"walk at t = {t_s:.4f} s: yaw rate {yaw_rate} rad/s over a {stance_s:.1f} s stance "
+                                 f"({planner.scheduler.pattern.name}) twists a stance foot {math.degrees(twist):.1f} "
+                                 f"deg, beyond the {math.degrees(self.max_steer_rad):.0f} deg foot yaw limit")
 
     def stop_walking(self, t_s: float) -> None:
         """Finish the current steps and come back to standing (the planner's stop)."""
@@ -542,6 +594,7 @@ class HostController:
     def set_twist(self, t_s: float, twist: np.ndarray) -> None:
         """Change the commanded body twist while walking."""
         if self._walk is not None:
+            self._check_turn(t_s, self._walk[0], float(np.asarray(twist, dtype=float)[2]))
             self._walk[0].set_twist(t_s, np.asarray(twist, dtype=float))
 
     def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:

@@ -97,14 +97,6 @@ class Scenario:
             out = dataclasses.replace(out, robot=robot)
         return out
 
-    def walking_twist(self) -> np.ndarray:
-        """The last walking or wheel twist commanded [vx_mps, vy_mps, yaw_rate_radps] (zeros if none)."""
-        out = np.zeros(3)
-        for step in self.steps:
-            if step.action in ("walk", "twist", "wheel"):
-                out = np.array([step.number("vx_mps"), step.number("vy_mps"), step.number("yaw_rate_radps")])
-        return out
-
 
 def _check_duration(value: object, what: str) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
@@ -170,7 +162,11 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
             steps.append(MissionStep.from_mapping(entry))
         except ConfigError as exc:
             raise ScenarioError(f"{source}: [[timeline]] entry {k}: {exc}") from None
+    steps.sort(key=lambda s: s.t_s)
     for step in steps:
+        if step.action == "wheel" and step.number("yaw_rate_radps") != 0.0 and step.number("vx_mps") == 0.0:
+            raise ScenarioError(f"{source}: timeline wheel at t_s = {step.t_s}: yaw_rate_radps without vx_mps; the "
+                                "wheels steer by yawing the feet and cannot turn the robot in place (walk instead)")
         if step.t_s >= float(data["duration_s"]):
             raise ScenarioError(f"{source}: timeline action {step.action!r} at t_s = {step.t_s} is not before "
                                 f"the end of the run (duration_s = {data['duration_s']})")
@@ -216,6 +212,8 @@ def world_config_from_mapping(data: Mapping[str, Any]) -> Any:
         kwargs["terrain"] = terrain_from_mapping(kwargs["terrain"])
     if "imu_noise" in kwargs:
         kwargs["imu_noise"] = _dataclass_from(ImuNoise, kwargs["imu_noise"], "world.imu_noise")
+    if isinstance(kwargs.get("frame_size_px"), list):
+        kwargs["frame_size_px"] = tuple(kwargs["frame_size_px"])
     for key, value in kwargs.items():
         if key not in _WORLD_TABLES and isinstance(value, (Mapping, list)):
             raise ConfigError(f"world.{key} must be a single value, got {value!r}")
@@ -287,7 +285,8 @@ def _rolling_heights(data: Mapping[str, Any]) -> tuple[tuple[float, ...], ...]:
     if not isinstance(flat, (int, float)) or isinstance(flat, bool) or not math.isfinite(flat) or flat < 0:
         raise ConfigError(f"world.terrain.flat_radius_m must be a finite number >= 0, got {flat!r}")
     size = data.get("size_m", [12.0, 6.0])
-    if not isinstance(size, list) or len(size) != 2 or not all(isinstance(v, (int, float)) and v > 0 for v in size):
+    if not isinstance(size, list) or len(size) != 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in size):
         raise ConfigError(f"world.terrain.size_m must be [length_x, width_y] in m, both > 0, got {size!r}")
     seed = data.get("seed", 1)
     if not isinstance(seed, int) or isinstance(seed, bool):

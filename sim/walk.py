@@ -33,7 +33,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gait.scheduler import speed_for_stride
 from robot.frames import foot_world_from_leg
 from robot.host import HostController, RobotMode
 from sim.robot_run import RobotRun
@@ -172,37 +171,55 @@ def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
 def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_at_s: float | None, wall_s: float,
                   dt: float) -> dict[str, Any]:
     """The walk's figures from its trace arrays and host records."""
-    from types import SimpleNamespace
-
-    run = SimpleNamespace(robot=sc.robot)
     t = a["t_s"]
     n = len(t)
     pose, ref = a["body_pose"], a["body_ref"]
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": n * dt, "payload_kg": sc.robot.payload_kg}
     disp = pose[-1, :2] - pose[0, :2]
     out["distance_m"] = float(np.hypot(*disp))
-    # steady window of the last motion command
-    steps = [s for s in sc.steps if s.action in ("walk", "twist", "wheel")]
-    expected = math.nan
-    mean_speed = math.nan
-    if steps:
-        last = steps[-1]
-        expected = math.hypot(last.number("vx_mps"), last.number("vy_mps"))
-        ramp = sc.gait.planner.twist_ramp_s if last.action != "wheel" else \
-            expected / HostController.wheel_accel_mps2
-        later = [s.t_s for s in sc.steps if s.t_s > last.t_s]
-        t0, t1 = last.t_s + ramp, (later[0] if later else t[-1])
+    out["path_length_m"] = _path_length(t, pose)
+    # steady window of the last motion command: after its ramp, up to the next command or the end
+    steps = sorted((s for s in sc.steps if s.action in ("walk", "twist", "wheel", "stop")), key=lambda s: s.t_s)
+    moving = [k for k, s in enumerate(steps) if s.action != "stop"]
+    expected = expected_yaw = mean_speed = mean_yaw = math.nan
+    if moving:
+        k = moving[-1]
+        last = steps[k]
+        prev = steps[k - 1] if k > 0 and steps[k - 1].action != "stop" else None
+
+        def speed(s: Any) -> float:
+            return 0.0 if s is None else math.hypot(s.number("vx_mps"), s.number("vy_mps"))
+
+        def yaw_rate(s: Any) -> float:
+            return 0.0 if s is None else s.number("yaw_rate_radps")
+
+        expected, expected_yaw = speed(last), yaw_rate(last)
+        if last.action == "wheel":
+            def curvature(s: Any) -> float:
+                return yaw_rate(s) / speed(s) if s is not None and speed(s) > 0 else 0.0
+
+            ramp = (abs(expected - speed(prev)) / HostController.wheel_accel_mps2
+                    + abs(curvature(last) - curvature(prev)) / HostController.curvature_rate_pmps)
+        else:
+            ramp = sc.gait.planner.twist_ramp_s
+        t0, t1 = last.t_s + ramp, (steps[k + 1].t_s if k + 1 < len(steps) else t[-1])
         win = (t >= t0) & (t <= t1)
         if np.count_nonzero(win) > 1 and t1 - t0 > 1.0:
-            p = pose[win]
-            mean_speed = float(np.hypot(*(p[-1, :2] - p[0, :2])) / (t[win][-1] - t[win][0]))
+            span = t[win][-1] - t[win][0]
+            mean_speed = _path_length(t[win], pose[win]) / span
+            mean_yaw = float(np.unwrap(pose[win, 5])[-1] - np.unwrap(pose[win, 5])[0]) / span
     out["mean_speed_mps"] = mean_speed
     out["expected_speed_mps"] = expected
+    out["mean_yaw_rate_radps"] = mean_yaw
+    out["expected_yaw_rate_radps"] = expected_yaw
     out["speed_error_pct"] = (100.0 * (mean_speed - expected) / expected
                               if expected and math.isfinite(mean_speed) else math.nan)
-    # drift across the planned heading, at the end
-    err = pose[-1, :2] - ref[-1, :2]
-    yaw_ref = ref[-1, 5]
+    # drift across the planned heading, at the last tick the robot was still walking or rolling
+    # (once it stands after a stop, the host anchors its reference on the measured body)
+    going = [k for k, m in enumerate(ex.mode[:n]) if m in ("walking", "wheel")]
+    k_end = going[-1] if going else n - 1
+    err = pose[k_end, :2] - ref[k_end, :2]
+    yaw_ref = ref[k_end, 5]
     out["lateral_drift_m"] = float(abs(-math.sin(yaw_ref) * err[0] + math.cos(yaw_ref) * err[1]))
     out["lateral_drift_pct"] = (100.0 * out["lateral_drift_m"] / out["distance_m"]
                                 if out["distance_m"] > 0.05 else math.nan)
@@ -229,10 +246,11 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
                        "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
     out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(sc.robot, ex, n)
     out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
-    out["force_limit_n"] = run.robot.leg.thrust_limit_n
+    out["force_limit_n"] = sc.robot.leg.thrust_limit_n
     if "ok" in a:                   # in process: the controllers' own records
         out["qp_failures"] = int(np.sum(~a["ok"]))
         out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
+        out["deadline_kind"] = "in process: leg control step longer than the sample period (wall time)"
         out["control_steps"] = int(a["step_us"].size)
         out["step_us_median"] = float(np.median(a["step_us"]))
     if "closure_m" in a:
@@ -242,6 +260,14 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     out["rtf"] = n * dt / wall_s if wall_s > 0 else math.nan
     out["final_mode"] = ex.mode[-1] if ex.mode else ""
     return out
+
+
+def _path_length(t: np.ndarray, pose: np.ndarray, every_s: float = 0.5) -> float:
+    """Horizontal path length of the body (m), sampled every ``every_s`` (steps and sway averaged out)."""
+    if len(t) < 2:
+        return 0.0
+    idx = np.unique(np.concatenate([np.searchsorted(t, np.arange(t[0], t[-1], every_s)), [len(t) - 1]]))
+    return float(np.sum(np.linalg.norm(np.diff(pose[idx, :2], axis=0), axis=1)))
 
 
 def _stance_slip_mm(robot: Any, ex: WalkExtras, n: int) -> tuple[float, int]:
@@ -261,14 +287,6 @@ def _stance_slip_mm(robot: Any, ex: WalkExtras, n: int) -> tuple[float, int]:
             worst = max(worst, float(np.max(travel)))
             periods += 1
     return worst * 1e3, periods
-
-
-def expected_walk_speed(scenario: Scenario) -> float:
-    """Body speed at which a foot covers one nominal arch width per gait cycle (m/s)."""
-    from gait.scheduler import make_gait
-
-    duty = 1.0 - make_gait(scenario.gait.gait, scenario.robot.n_legs).swing_fraction
-    return speed_for_stride(scenario.gait.arch.stride_m, scenario.gait.arch.duration_s, duty)
 
 
 # Output ------------------------------------------------------------------------------

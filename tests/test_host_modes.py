@@ -159,3 +159,41 @@ def test_turning_stance_feet_keep_their_world_heading_and_swing_feet_land_straig
             assert np.ptp(world[s:e, i]) < 1e-9, (i, s, e)
     assert np.max(np.abs(np.diff(yaws, axis=0))) < 0.08 * DT * 3     # no jump: at most ~3x the body's yaw rate
     assert np.max(np.abs(yaws)) > 0.02                                # the feet did twist against the body
+
+
+def test_steps_run_in_time_order_and_a_waiting_step_holds_back_the_later_ones() -> None:
+    # the wheel step at 0.6 s waits for the braking that ends at 1.0 s; the stop at 2.0 s comes after it
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.3}), MissionStep(0.5, "stop"),
+                          MissionStep(0.6, "wheel", {"vx_mps": 0.2}), MissionStep(2.0, "stop")])
+    _, modes, _, _ = run(host, 6.0)
+    names = [m.value for m in modes]
+    # wheel -> standing -> wheel -> standing, in that order
+    changes = [names[0]] + [b for a, b in zip(names, names[1:], strict=False) if a != b]
+    assert changes == ["wheel", "standing", "wheel", "standing"], changes
+    # overdue steps run in order on the same tick: a wheel start and a stop right behind it
+    host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.3}), MissionStep(0.5, "stop"),
+                          MissionStep(0.6, "wheel", {"vx_mps": 0.2}), MissionStep(0.7, "stop")])
+    _, modes, _, speeds = run(host, 3.0)
+    assert modes[-1] is RobotMode.STANDING and not host._pending and np.all(speeds[-1] == 0.0)
+
+
+def test_a_refused_wheel_command_leaves_the_host_standing_and_unchanged() -> None:
+    host = standing_host([MissionStep(0.0, "wheel", {"yaw_rate_radps": 0.2}), MissionStep(0.0, "stop")])
+    before = host.body_reference(0.0)[0]
+    with pytest.raises(HostStateError, match="cannot turn the robot in place"):
+        host.tick(0.0)
+    assert host.mode is RobotMode.STANDING and host._wheel is None
+    assert np.array_equal(host.body_reference(0.0)[0], before)
+    assert [s.action for s in host._pending] == ["stop"]          # the step behind it is not lost
+
+
+def test_a_walk_refuses_feet_off_the_neutral_stance_and_turns_beyond_the_foot_yaw_limit() -> None:
+    host = standing_host([])
+    host.footholds[2, 0] += 0.01                                    # one foot 10 mm forward
+    with pytest.raises(HostStateError, match="leg 2's foot is 10.0 mm off the neutral stance"):
+        host.start_walking(0.0, GaitConfig(), np.array([0.05, 0.0, 0.0]))
+    assert host.mode is RobotMode.STANDING
+    host = standing_host([])
+    # wave: 15 s stance; 0.04 rad/s twists a stance foot 35 deg
+    with pytest.raises(HostStateError, match="beyond the 25 deg foot yaw limit"):
+        host.start_walking(0.0, GaitConfig(gait="wave"), np.array([0.0, 0.0, 0.04]))

@@ -139,3 +139,21 @@ def test_mission_steps_come_out_once_in_time_order() -> None:
         MissionStep(float("nan"), "stop")
     with pytest.raises(ConfigError, match="posture.duration_s must be > 0"):
         MissionStep(1.0, "posture", {"duration_s": 0.0})
+
+
+def test_a_wheel_turn_in_place_and_an_infinite_field_are_refused_when_read() -> None:
+    data = base()
+    data["timeline"] = [{"t_s": 1.0, "action": "wheel", "yaw_rate_radps": 0.1}]
+    with pytest.raises(ScenarioError, match="cannot turn the robot in place"):
+        parse_scenario(data, "test.toml")
+    data = base()
+    data["world"] = {"terrain": {"kind": "heightfield", "size_m": [float("inf"), 1.0]}}
+    with pytest.raises(ScenarioError, match="size_m must be"):
+        parse_scenario(data, "test.toml")
+    data = base()
+    data["world"] = {"frame_size_px": [160, 120]}
+    assert parse_scenario(data, "test.toml").world.frame_size_px == (160, 120)
+    # steps come out in time order whatever the file's order
+    data = base()
+    data["timeline"] = [{"t_s": 3.0, "action": "stop"}, {"t_s": 0.5, "action": "walk", "vx_mps": 0.05}]
+    assert [s.action for s in parse_scenario(data, "test.toml").steps] == ["walk", "stop"]
