@@ -97,7 +97,9 @@ class HostController:
     level_gain_1ps = 2.0
     """Integral gain of the wheel-mode levelling loop (1/s): body roll/pitch driven to the command."""
     curvature_rate_pmps = 0.2
-    """Ramp of the wheel-mode path curvature (1/m per s): the feet steer smoothly."""
+    """Largest rate of the wheel-mode path curvature (1/m per s): the feet steer smoothly."""
+    curvature_accel_pmps2 = 0.4
+    """Largest change of that rate (1/m per s^2): the S-curve of the steering."""
     straighten_rate_radps = 0.1
     """Rate at which leftover foot yaw and the levelling correction return to 0 (rad/s)."""
     straighten_lift_mps = 0.01
@@ -403,9 +405,17 @@ class HostController:
             k_target = w["k"] if w["v"] != 0.0 else 0.0   # brake on the current path; straighten once still
         else:
             k_target = w["k_cmd"]
-        dk = min(max(k_target - w["k"], -self.curvature_rate_pmps * dt), self.curvature_rate_pmps * dt)
+        # an S-curve: the curvature rate itself ramps (the feet's yaw rate never steps), bounded by
+        # curvature_rate_pmps, braking in time to land on the target
+        err = k_target - w["k"]
+        acc = self.curvature_accel_pmps2
+        want = math.copysign(min(self.curvature_rate_pmps, math.sqrt(2.0 * acc * abs(err))), err)
+        rate = w["k_rate"] + min(max(want - w["k_rate"], -acc * dt), acc * dt)
+        dk = rate * dt
+        if abs(err) <= acc * dt * dt or (err != 0.0 and dk / err > 1.0):
+            dk, rate = err, 0.0                       # arrived (never overshoot)
         w["k"] += dk
-        w["k_rate"] = dk / dt if dt > 0 else 0.0
+        w["k_rate"] = rate
         w["w"] = w["k"] * w["v"]
         # a foot yaw left from an earlier turn straightens out (the wheels then roll true)
         w["yaw0"] = _toward_zero(w["yaw0"], self.straighten_rate_radps * dt)

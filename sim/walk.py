@@ -198,8 +198,10 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
             def curvature(s: Any) -> float:
                 return yaw_rate(s) / speed(s) if s is not None and speed(s) > 0 else 0.0
 
+            dk = abs(curvature(last) - curvature(prev))
             ramp = (abs(expected - speed(prev)) / HostController.wheel_accel_mps2
-                    + abs(curvature(last) - curvature(prev)) / HostController.curvature_rate_pmps)
+                    + (dk / HostController.curvature_rate_pmps
+                       + HostController.curvature_rate_pmps / HostController.curvature_accel_pmps2 if dk else 0.0))
         else:
             ramp = sc.gait.planner.twist_ramp_s
         t0, t1 = last.t_s + ramp, (steps[k + 1].t_s if k + 1 < len(steps) else t[-1])
