@@ -571,9 +571,11 @@ class HostController:
                                  "stance the gait starts from (limit 1 mm); stand on the neutral stance first")
         self._check_turn(t_s, planner, float(np.asarray(twist, dtype=float)[2]))
         smoother = FootSmoother(self.robot.n_legs, gait.smoothing)
-        # the smoother's clock: its first tick is this one
-        smoother.reset(t_s - gait.smoothing.control_period_s, first.positions_m, first.velocities_mps,
-                       first.accelerations_mps2)
+        # the smoother's clock: its first tick is this one. It starts where the feet are (their
+        # current references, within 1 mm of the neutral stance, checked above) at rest, and
+        # reaches the plan jerk-limited: a leftover sub-millimetre offset is no step for the legs
+        smoother.reset(t_s - gait.smoothing.control_period_s, legs[:, :3], np.zeros_like(first.velocities_mps),
+                       np.zeros_like(first.accelerations_mps2))
         planner.start(t_s, np.asarray(twist, dtype=float))
         body, _ = self.body_reference(t_s)
         self._walk = (planner, smoother)
