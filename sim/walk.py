@@ -135,20 +135,33 @@ def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict
     """References and host records of a run known only by its plant trace (a distributed run).
 
     The host is deterministic in (t, contacts, body pose); the plant trace holds both as the
-    world was after each tick, which is what the host saw at the next one (the first tick sees
-    the first row: the robot standing still). Replaying it gives the body and foot references,
+    world was after each tick, which is what the host saw at the next one; the first tick saw the
+    world as reset (rebuilt here the same way). Replaying it gives the body and foot references,
     the stance weights and the modes the host node computed.
     """
+    from sim.pybullet_robot import PyBulletRobot
+
     robot = scenario.robot
     host = HostController(robot, scenario.gait, scenario.mission())
     pose, contact, feet, loads = arrays["body_pose"], arrays["contact"], arrays["foot_act"], arrays["contact_n"]
-    body0 = pose[0]
-    host.reset(0.0, body0, np.array([foot_world_from_leg(robot, i, body0, feet[0, i]) for i in range(robot.n_legs)]))
+    # the state the host started from: the world reset standing, as every run does (deterministic)
+    world = PyBulletRobot(robot, scenario.world)
+    try:
+        world.reset(0.0, world.standing_body_pose(), world.standing_foot_poses())
+        body0 = world.body_state()[0]
+        sensors0 = world.read()
+        contact0, loads0 = (np.asarray(v) for v in world.foot_contacts())
+    finally:
+        world.close()
+    host.reset(0.0, body0, np.array([foot_world_from_leg(robot, i, body0, sensors0[i].true_pose)
+                                     for i in range(robot.n_legs)]))
     ex = WalkExtras()
     body_ref, foot_ref = [], []
     for k, t in enumerate(arrays["t_s"]):
-        j = max(k - 1, 0)
-        out = host.tick(float(t), contact[j], pose[j], loads[j])
+        if k == 0:
+            out = host.tick(float(t), contact0, body0, loads0)
+        else:
+            out = host.tick(float(t), contact[k - 1], pose[k - 1], loads[k - 1])
         body_ref.append(host.body_reference(float(t))[0])
         foot_ref.append(np.array([r.pose for r in out.references]))
         ex.stance_w.append(np.asarray(host.stance_mask(float(t)), dtype=float))

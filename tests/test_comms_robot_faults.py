@@ -213,7 +213,9 @@ def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(
     stats = json.loads((tmp_path / "stats.json").read_text())
     print(f"\nleg 3 misses {stats['misses'][3]}, late {stats['late'][3]}, events "
           f"{[e[2][:40] for e in stats['leg_events']]}")
-    assert stats["misses"][3] >= 1 + 4 and stats["late"][3] >= 1
+    # every tick the frozen leg did not answer in time is a miss; whether its stale answer then
+    # also arrives (and counts as late) depends on where SIGSTOP caught it: not asserted
+    assert stats["misses"][3] >= 1 + 4
     with np.load(trace_path) as tr:
         missed, thrust = tr["missed"], tr["thrust_n"]
     ticks = np.flatnonzero(missed[:, 3])
