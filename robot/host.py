@@ -169,7 +169,7 @@ class HostController:
         """Freeze: hold the current body reference, every foot stays where it is, wheels brake."""
         if self._wheel is not None and self._move is not None:
             pose = self._move.at(t_s)[0]                 # wheel mode: the posture in the wheel frame
-            self._wheel["v"] = self._wheel["w"] = self._wheel["v_cmd"] = self._wheel["w_cmd"] = 0.0
+            self._wheel["v"] = self._wheel["w"] = self._wheel["v_cmd"] = 0.0
         else:
             pose, _ = self.body_reference(t_s)
         self._move = PostureMove(t_s, 1e-3, pose, pose)
@@ -372,7 +372,7 @@ class HostController:
         legs = np.array([self.leg_pose_reference(t_s, i) for i in range(self.robot.n_legs)])
         feet0 = np.array([foot_world_from_leg(self.robot, i, virtual0, legs[i]) for i in range(self.robot.n_legs)])
         self._wheel = {"virtual0": virtual0, "feet": feet0, "yaw0": feet0[:, 5].copy(), "v": 0.0, "w": 0.0,
-                       "k": 0.0, "k_rate": 0.0, "v_cmd": 0.0, "k_cmd": 0.0, "w_cmd": 0.0,
+                       "k": 0.0, "k_rate": 0.0, "v_cmd": 0.0, "k_cmd": 0.0,
                        "odo": np.array([body[0], body[1], body[5]]), "level": np.zeros(2), "stopping": False,
                        "lift": np.zeros(self.robot.n_legs), "load_f": None}
         self.set_wheel_twist(t_s, vx_mps, yaw_rate_radps)
@@ -384,13 +384,12 @@ class HostController:
         if self._wheel is not None:
             k = self._curvature(t_s, vx_mps, yaw_rate_radps)
             self._wheel["v_cmd"], self._wheel["k_cmd"] = float(vx_mps), k
-            self._wheel["w_cmd"] = float(yaw_rate_radps)
             self._wheel["stopping"] = False
 
     def stop_wheels(self, t_s: float) -> None:
         """Ramp the wheels down and the feet straight; once still they lock and the robot stands."""
         if self._wheel is not None:
-            self._wheel["v_cmd"], self._wheel["k_cmd"], self._wheel["w_cmd"] = 0.0, 0.0, 0.0
+            self._wheel["v_cmd"], self._wheel["k_cmd"] = 0.0, 0.0
             self._wheel["stopping"] = True
 
     def _wheel_update(self, t_s: float, dt: float, body_pose: np.ndarray | None,

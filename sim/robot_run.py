@@ -205,25 +205,38 @@ class RobotRun:
 
     def write_csv(self, path: str, every: int = 10) -> None:
         """Write every ``every``-th tick: time, body pose/twist/reference, feet, thrusts, status."""
-        a = self.trace.arrays()
-        n_legs, n_act = a["thrust_n"].shape[1:]
-        head = ["t_s", *BODY_COLUMNS]
-        head += [f"body_{c}_ref" for c in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
-        head += [f"body_{c}" for c in ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")]
-        axes = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
-        for i in range(n_legs):
-            head += [f"leg{i}_ref_{c}" for c in axes] + [f"leg{i}_act_{c}" for c in axes]
-            head += [f"leg{i}_thrust_{j}_n" for j in range(n_act)]
-            head += [f"leg{i}_step_us", f"leg{i}_status", f"leg{i}_contact"]
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(head)
-            for k in range(0, len(a["t_s"]), every):
-                row: list[Any] = [f"{a['t_s'][k]:.4f}"]
-                row += [f"{v:.6g}" for v in a["body_pose"][k]] + [f"{v:.6g}" for v in a["body_ref"][k]]
-                row += [f"{v:.6g}" for v in a["body_twist"][k]]
-                for i in range(n_legs):
-                    row += [f"{v:.6g}" for v in a["foot_ref"][k, i]] + [f"{v:.6g}" for v in a["foot_act"][k, i]]
-                    row += [f"{v:.5g}" for v in a["thrust_n"][k, i]]
-                    row += [f"{a['step_us'][k, i]:.0f}", self.trace.status[k][i], int(a["contact"][k, i])]
-                w.writerow(row)
+        write_trace_csv(self.trace.arrays(), path, every, self.trace.status)
+
+
+def write_trace_csv(a: dict[str, np.ndarray], path: str, every: int = 10,
+                    status: list[list[str]] | None = None) -> str:
+    """CSV of a trace, every ``every``-th tick.
+
+    Time, body pose / reference / twist, and per leg the foot reference and actual pose, the
+    thrusts, the control step time and status (when recorded: ``step_us`` and ``status``) and
+    the wheel contact.
+    """
+    n_legs, n_act = a["thrust_n"].shape[1:]
+    solver = "step_us" in a and status is not None
+    axes = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+    head = ["t_s", *BODY_COLUMNS, *(f"body_{c}_ref" for c in axes)]
+    head += [f"body_{c}" for c in ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")]
+    for i in range(n_legs):
+        head += [f"leg{i}_ref_{c}" for c in axes] + [f"leg{i}_act_{c}" for c in axes]
+        head += [f"leg{i}_thrust_{j}_n" for j in range(n_act)]
+        head += ([f"leg{i}_step_us", f"leg{i}_status"] if solver else []) + [f"leg{i}_contact"]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(head)
+        for k in range(0, len(a["t_s"]), every):
+            row: list[Any] = [f"{a['t_s'][k]:.4f}"]
+            for name in ("body_pose", "body_ref", "body_twist"):
+                row += [f"{v:.6g}" for v in a[name][k]]
+            for i in range(n_legs):
+                row += [f"{v:.6g}" for v in a["foot_ref"][k, i]] + [f"{v:.6g}" for v in a["foot_act"][k, i]]
+                row += [f"{v:.5g}" for v in a["thrust_n"][k, i]]
+                if solver:
+                    row += [f"{a['step_us'][k, i]:.0f}", status[k][i]]  # type: ignore[index]
+                row.append(int(a["contact"][k, i]))
+            w.writerow(row)
+    return path

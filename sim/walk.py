@@ -50,8 +50,6 @@ class WalkExtras:
 
     stance_w: list[np.ndarray] = field(default_factory=list)
     mode: list[str] = field(default_factory=list)
-    foot_world: list[np.ndarray] = field(default_factory=list)
-    body_contact_n: list[float] = field(default_factory=list)
 
 
 class WalkRun:
@@ -89,13 +87,8 @@ class WalkRun:
         ex.stance_w.append(np.asarray(host.stance_mask(t), dtype=float))
         ex.mode.append(host.mode.value)
         body = tr.body_pose[-1]
-        # actual feet in the world (from the actual body and the legs' measured foot poses)
-        feet = tr.foot_act[-1]
-        ex.foot_world.append(np.array([foot_world_from_leg(run.robot, i, body, feet[i])[:3]
-                                       for i in range(run.robot.n_legs)]))
         if len(tr.t_s) % 20 == 1:
             contact = float(self.world.body_contact_n())
-            ex.body_contact_n.append(contact)
             tilt = math.degrees(max(abs(body[3]), abs(body[4])))
             sink = tr.body_ref[-1][2] - body[2]
             if self.fell_at_s is None and (contact > 0.0 or tilt > FALL_TILT_DEG or sink > FALL_SINK_M):
@@ -143,7 +136,7 @@ def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict
 
     robot = scenario.robot
     host = HostController(robot, scenario.gait, scenario.mission())
-    pose, contact, feet, loads = arrays["body_pose"], arrays["contact"], arrays["foot_act"], arrays["contact_n"]
+    pose, contact, loads = arrays["body_pose"], arrays["contact"], arrays["contact_n"]
     # the state the host started from: the world reset standing, as every run does (deterministic)
     world = PyBulletRobot(robot, scenario.world)
     try:
@@ -166,8 +159,6 @@ def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict
         foot_ref.append(np.array([r.pose for r in out.references]))
         ex.stance_w.append(np.asarray(host.stance_mask(float(t)), dtype=float))
         ex.mode.append(host.mode.value)
-        ex.foot_world.append(np.array([foot_world_from_leg(robot, i, pose[k], feet[k, i])[:3]
-                                       for i in range(robot.n_legs)]))
     out = dict(arrays)
     out["body_ref"], out["foot_ref"] = np.array(body_ref), np.array(foot_ref)
     return out, ex
@@ -259,7 +250,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     out["per_leg"] = [{"leg": i, "swing_rms_mm": rms(swing & (np.arange(w.shape[1]) == i)[None, :]),
                        "stance_rms_mm": rms(stance & (np.arange(w.shape[1]) == i)[None, :]),
                        "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
-    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(sc.robot, ex, n)
+    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(feet_world_m(sc.robot, a), ex, n)
     out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
     out["force_limit_n"] = sc.robot.leg.thrust_limit_n
     if "ok" in a:                   # in process: the controllers' own records
@@ -285,10 +276,28 @@ def _path_length(t: np.ndarray, pose: np.ndarray, every_s: float = 0.5) -> float
     return float(np.sum(np.linalg.norm(np.diff(pose[idx, :2], axis=0), axis=1)))
 
 
-def _stance_slip_mm(robot: Any, ex: WalkExtras, n: int) -> tuple[float, int]:
+def feet_world_m(robot: Any, a: dict[str, np.ndarray]) -> np.ndarray:
+    """World positions ``(ticks, n_legs, 3)`` of the actual feet (actual body pose, measured foot poses).
+
+    ``robot.frames.foot_world_from_leg`` over a whole trace at once:
+    p = p_body + R_body (hip_i + R_hip_i p_foot_leg), R = Rz(yaw) Ry(pitch) Rx(roll).
+    """
+    body, foot = a["body_pose"], a["foot_act"][:, :, :3]
+    cr, sr = np.cos(body[:, 3]), np.sin(body[:, 3])
+    cp, sp = np.cos(body[:, 4]), np.sin(body[:, 4])
+    cy, sy = np.cos(body[:, 5]), np.sin(body[:, 5])
+    r_b = np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+                    np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+                    np.stack([-sp, cp * sr, cp * cr], axis=-1)], axis=1)          # (ticks, 3, 3)
+    r_h = np.array([robot.hip_rotation(i) for i in range(robot.n_legs)])         # (legs, 3, 3)
+    in_body = robot.hips_m()[None, :, :] + np.einsum("lij,tlj->tli", r_h, foot)
+    return body[:, None, :3] + np.einsum("tij,tlj->tli", r_b, in_body)
+
+
+def _stance_slip_mm(feet: np.ndarray, ex: WalkExtras, n: int) -> tuple[float, int]:
     """Largest horizontal contact-point travel within one full-load stance period (mm), and the count."""
     w = np.asarray(ex.stance_w)[:n]
-    feet = np.asarray(ex.foot_world)[:n]
+    feet = feet[:n]
     held = np.array([m != RobotMode.WHEEL.value for m in ex.mode[:n]])
     worst, periods = 0.0, 0
     for i in range(w.shape[1]):
@@ -341,7 +350,7 @@ def plot_walk(scenario: Scenario, a: dict[str, np.ndarray], extras: WalkExtras, 
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1, label="plan")
     ax.plot(pose[:, 0], pose[:, 1], lw=1.5, label="body")
-    feet = np.asarray(extras.foot_world)
+    feet = feet_world_m(scenario.robot, a)
     for i in range(feet.shape[1]):
         ax.plot(feet[:, i, 0], feet[:, i, 1], lw=0.6, alpha=0.6, label=f"foot {i}")
     ax.set_xlabel("x (m)")
@@ -440,25 +449,7 @@ def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], extras: Wal
 
 
 def write_plant_csv(arrays: dict[str, np.ndarray], path: str, every: int = 10) -> str:
-    """CSV of a run known by its plant trace and the host replay: body, references, feet, thrusts, contacts."""
-    from sim.robot_run import BODY_COLUMNS
+    """CSV of a run known by its plant trace and the host replay (no solver columns)."""
+    from sim.robot_run import write_trace_csv
 
-    axes = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
-    n_legs, n_act = arrays["thrust_n"].shape[1:]
-    head = ["t_s", *BODY_COLUMNS, *(f"body_{c}_ref" for c in axes)]
-    head += [f"body_{c}" for c in ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")]
-    for i in range(n_legs):
-        head += [f"leg{i}_ref_{c}" for c in axes] + [f"leg{i}_act_{c}" for c in axes]
-        head += [f"leg{i}_thrust_{j}_n" for j in range(n_act)] + [f"leg{i}_contact"]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(head)
-        for k in range(0, len(arrays["t_s"]), every):
-            row: list[Any] = [f"{arrays['t_s'][k]:.4f}"]
-            for name in ("body_pose", "body_ref", "body_twist"):
-                row += [f"{v:.6g}" for v in arrays[name][k]]
-            for i in range(n_legs):
-                row += [f"{v:.6g}" for v in arrays["foot_ref"][k, i]] + [f"{v:.6g}" for v in arrays["foot_act"][k, i]]
-                row += [f"{v:.5g}" for v in arrays["thrust_n"][k, i]] + [int(arrays["contact"][k, i])]
-            w.writerow(row)
-    return path
+    return write_trace_csv(arrays, path, every)

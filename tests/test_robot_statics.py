@@ -19,9 +19,9 @@ from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
 TRIPOD = np.array([False, True, False, True, False, True])
 
 
-def tripod_figures(payload_kg: float, dx_m: float) -> tuple[np.ndarray, float]:
+def tripod_figures(payload_kg: float, dx_m: float, robot: RobotConfig | None = None) -> tuple[np.ndarray, float]:
     """Vertical ground forces on legs 1, 3, 5 (N) and the largest actuator thrust (N)."""
-    robot = RobotConfig(payload_kg=payload_kg)
+    robot = robot or RobotConfig(payload_kg=payload_kg)
     kin = Kinematics(robot.leg)
     body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
     feet = np.tile(robot.leg.neutral_pose(), (robot.n_legs, 1))
@@ -52,3 +52,13 @@ def test_empty_tripod_stays_within_the_thrust_limit_and_400_kg_does_not() -> Non
     assert tripod_figures(400.0, 0.0)[1] < limit          # feet under the hips: 611 N
     assert tripod_figures(400.0, -0.08)[1] > limit        # at the stride's ends: 1058-1136 N
     assert tripod_figures(400.0, 0.08)[1] > limit
+
+
+def test_a_lighter_body_on_wider_hips_still_needs_more_than_700_n() -> None:
+    """docs/walking.md: a 100 kg body with the middle hips at +-0.95 m (corners at +-0.45 m)."""
+    hips = ((0.8, 0.45, -0.1), (0.0, 0.95, -0.1), (-0.8, 0.45, -0.1), (-0.8, -0.45, -0.1), (0.0, -0.95, -0.1),
+            (0.8, -0.45, -0.1))
+    robot = RobotConfig(payload_kg=400.0, body_mass_kg=100.0, hip_positions_m=hips)
+    worst = max(tripod_figures(400.0, dx, robot)[1] for dx in (-0.08, 0.08))
+    assert worst == pytest.approx(825.0, abs=1.0)        # the figure the docs quote (rounded to 1 N)
+    assert worst > robot.leg.thrust_limit_n

@@ -195,7 +195,7 @@ def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_p
     assert body[-1]["mode"] == "walking"
 
 
-def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path) -> None:  # noqa: ANN001
+def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path, capsys) -> None:  # noqa: ANN001
     from naza.cli import main
 
     bad = tmp_path / "bad.toml"
@@ -205,6 +205,17 @@ def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path) -> None:  # noqa: ANN
     assert main(["walk", str(bad), "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--payload-kg", "-5", "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--udp-monitor", "localhost", "--no-zenoh"]) == 2
+    assert main(["walk", "tripod", "--distributed", "--legs-per-process", "0"]) == 2
+    assert main(["walk", "tripod", "--distributed", "--gui"]) == 2
+    err = capsys.readouterr().err
+    assert "--legs-per-process must be in 1..6, got 0" in err and "--gui does not apply to --distributed" in err
+    # a command the robot refuses mid-run (a posture move while walking) ends the run with status 2
+    # and a message naming the time and the mode
+    bad.write_text('duration_s = 1.0\n[[timeline]]\nt_s = 0.0\naction = "walk"\nvx_mps = 0.05\n'
+                   '[[timeline]]\nt_s = 0.05\naction = "posture"\ndz_m = 0.01\n')
+    assert main(["walk", str(bad), "--no-zenoh", "--udp-monitor", "off", "--no-progress", "--out",
+                 str(tmp_path / "out")]) == 2
+    assert "posture at t = 0.0500 s: the robot is walking" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -228,3 +239,17 @@ def test_naza_walk_distributed_walks_the_in_process_trajectory(tmp_path) -> None
     # the foot references come from replaying the host on the plant trace: the same to round-off
     assert b["swing_rms_mm"] == pytest.approx(a["swing_rms_mm"], rel=1e-9)
     assert b["distributed"]["misses"] == [0] * 6
+
+
+def test_trace_feet_in_the_world_match_the_frame_transform(rng) -> None:  # noqa: ANN001
+    """The vectorised feet of sim.walk.feet_world_m against robot.frames.foot_world_from_leg."""
+    from robot.config import RobotConfig
+    from robot.frames import foot_world_from_leg
+    from sim.walk import feet_world_m
+
+    robot = RobotConfig()
+    body = rng.uniform(-1, 1, size=(20, 6)) * [2, 2, 0.1, 0.3, 0.3, 3.0]
+    feet = rng.uniform(-1, 1, size=(20, 6, 6)) * [0.1, 0.1, 0.05, 0.2, 0.2, 0.2] + robot.leg.neutral_pose()
+    got = feet_world_m(robot, {"body_pose": body, "foot_act": feet})
+    want = np.array([[foot_world_from_leg(robot, i, body[k], feet[k, i])[:3] for i in range(6)] for k in range(20)])
+    assert np.max(np.abs(got - want)) < 1e-12           # the same arithmetic, reordered: round-off only
