@@ -1,9 +1,9 @@
 """Closed-loop runs of the whole robot in PyBullet: host -> six leg controllers -> world.
 
-:class:`RobotRun` wires a :class:`sim.pybullet_robot.PyBulletRobot`, the host
-(:class:`robot.host.HostController`) and the leg controllers
-(:class:`robot.controller.RobotLegControllers`) on the world's clock, records a trace and
-computes the metrics of standing and walking runs.
+:class:`RobotRun` steps a :class:`sim.bullet_plant.BulletPlant` through :func:`robot.tick.run_tick`
+with the host (:class:`robot.host.HostController` under a :class:`robot.supervisor.HostSupervisor`)
+and the leg controllers (:class:`robot.controller.RobotLegControllers`) in this process, records
+a trace and computes the metrics of standing and walking runs.
 """
 
 from __future__ import annotations
@@ -16,12 +16,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from legs.config import GRAVITY_MPS2
-from legs.interfaces import LegCommand
 from robot.config import RobotConfig
-from robot.controller import RobotControllerConfig, RobotLegControllers, supported_mass_kg
-from robot.frames import foot_world_from_leg
+from robot.controller import RobotControllerConfig, RobotLegControllers
 from robot.host import HostController
+from robot.supervisor import HostSupervisor
+from robot.tick import LocalControl, TickRecord, run_tick
+from sim.bullet_plant import BulletPlant
 
 BODY_COLUMNS = ("body_x_m", "body_y_m", "body_z_m", "body_roll_rad", "body_pitch_rad", "body_yaw_rad")
 """CSV names of the body pose columns."""
@@ -29,7 +29,13 @@ BODY_COLUMNS = ("body_x_m", "body_y_m", "body_z_m", "body_roll_rad", "body_pitch
 
 @dataclass
 class RobotTrace:
-    """Per-tick records of a run (rows are ticks)."""
+    """Per-tick records of a run (rows are ticks), appended from :class:`robot.tick.TickRecord` s.
+
+    ``body_pose``, ``body_twist``, ``contact`` and ``contact_n`` are the plant's state after the
+    tick's advance; ``foot_act`` the feet's true poses (leg frames) the tick read; ``body_ref``,
+    ``foot_ref``, ``stance_w`` and ``mode`` the host's decisions; ``thrust_n``, ``step_us``, ``ok``,
+    ``status`` and ``missed`` the legs' commands.
+    """
 
     t_s: list[float] = field(default_factory=list)
     body_pose: list[np.ndarray] = field(default_factory=list)
@@ -40,18 +46,42 @@ class RobotTrace:
     thrust_n: list[np.ndarray] = field(default_factory=list)
     step_us: list[np.ndarray] = field(default_factory=list)
     ok: list[np.ndarray] = field(default_factory=list)
+    missed: list[np.ndarray] = field(default_factory=list)
     contact: list[np.ndarray] = field(default_factory=list)
     contact_n: list[np.ndarray] = field(default_factory=list)
+    stance_w: list[np.ndarray] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
     closure_m: list[float] = field(default_factory=list)
-    status: list[list[str]] = field(default_factory=list)
+    status: list[tuple[str, ...]] = field(default_factory=list)
+
+    def append(self, rec: TickRecord) -> None:
+        """Record one tick of a robot with a host and a body."""
+        out, after, host = rec.out, rec.after, rec.out.host
+        if after is None or host is None:
+            raise ValueError(f"tick {rec.tick}: a robot trace needs a plant with a body and a host")
+        self.t_s.append(rec.t_s)
+        self.body_pose.append(after.body_pose)
+        self.body_twist.append(after.body_twist)
+        self.body_ref.append(host.body_ref)
+        self.foot_ref.append(np.array([r.pose for r in host.targets]))
+        self.foot_act.append(np.array([s.true_pose for s in rec.sensors]))
+        self.thrust_n.append(out.thrust_n)
+        self.step_us.append(out.solve_us)
+        self.ok.append(out.ok)
+        self.missed.append(out.missed)
+        self.status.append(out.status)
+        self.contact.append(after.contacts)
+        self.contact_n.append(after.wheel_loads_n)
+        self.stance_w.append(host.stance_w)
+        self.mode.append(host.mode)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The trace as numpy arrays."""
+        """The trace as numpy arrays (``status`` stays a list of tuples)."""
         return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "status"}
 
 
 class RobotRun:
-    """One closed-loop run of the robot.
+    """One closed-loop run of the robot in process: :func:`robot.tick.run_tick` with a :class:`LocalControl`.
 
     Args:
         robot: the robot model.
@@ -67,117 +97,71 @@ class RobotRun:
         self.world = world
         self.legs = RobotLegControllers(robot, controller)
         self.host = host or HostController(robot)
+        self.supervisor = HostSupervisor(self.host)
+        self.control = LocalControl(self.supervisor, self.legs.legs)
         self.trace = RobotTrace()
-        self.t_s = 0.0
         self.sample_time_s = controller.leg.sample_time_s
-        self.deadline_misses = 0
         self.wall_s = 0.0
-        self._wheel_key: tuple = ()
-        self._contacts: np.ndarray | None = None
-        self._loads: np.ndarray | None = None
-        self._body: tuple[np.ndarray, np.ndarray] | None = None
-        self.last_sensors: list = []
-        """The readings, commands and references of the last step (for status messages)."""
-        self.last_commands: list[LegCommand] = []
-        self.last_references: list = []
+        self.plant: BulletPlant | None = None
+        self.tick = 0
+        self.last: TickRecord | None = None
+        """The last tick (readings, host decisions, commands) for status messages."""
 
-    def static_stance_thrusts(self) -> np.ndarray:
-        """Thrusts ``(n_legs, 6)`` that carry an equal share of the supported weight per leg."""
-        n = self.robot.n_legs
-        share = supported_mass_kg(self.robot) * GRAVITY_MPS2 / n
-        out = np.empty((n, self.robot.leg.n_actuators))
-        sensors = self.world.read()
-        for i, leg in enumerate(self.legs.legs):
-            ik = leg.kin.inverse(sensors[i].true_pose)
-            jac = leg.kin.jacobian(ik)
-            # the ground pushes the foot up by `share`; the leg pushes it down with the same force:
-            # the actuator wrench on the foot is [0, 0, -share] in the leg frame (leg frames are level)
-            out[i] = np.linalg.solve(jac, np.array([0.0, 0.0, -share, 0.0, 0.0, 0.0]))
-        return out
+    @property
+    def t_s(self) -> float:
+        """The run's clock (s)."""
+        return 0.0 if self.plant is None else self.plant.t_s
 
     def reset(self, body_pose: np.ndarray, foot_poses_leg: np.ndarray) -> None:
         """Place the robot standing and align host and controllers with it."""
-        self.world.reset(0.0, body_pose, foot_poses_leg)
-        self.t_s = 0.0
-        sensors = self.world.read()
-        body, _ = self.world.body_state()
-        feet = np.array([foot_world_from_leg(self.robot, i, body, s.true_pose) for i, s in enumerate(sensors)])
-        self.host.reset(0.0, body, feet)
-        thrusts = self.static_stance_thrusts()
-        self.legs.reset(0.0, sensors, thrusts)
-        self._thrusts = thrusts
-        self._contacts = None
-        self._body = None
-        self._wheel_key = (("locked",) * self.robot.n_legs, (0.0,) * self.robot.n_legs)
+        self.plant = BulletPlant(self.world, self.robot, self.sample_time_s, body_pose, foot_poses_leg)
+        start = self.plant.start
+        self.host.reset(0.0, start.body_pose, start.foot_world)
+        self.legs.reset(0.0, self.plant.read(), start.stance_thrust_n)
+        self.tick = 0
+        self.last = None
 
-    def step(self) -> list[LegCommand]:
-        """One control period: read, plan, control, apply, advance."""
-        t = self.t_s
-        sensors = self.world.read()
-        # contacts and body pose as the last step left them (nothing moved since)
-        if self._contacts is None or self._body is None:
-            self._contacts, self._loads = (np.asarray(v) for v in self.world.foot_contacts())
-            self._body = self.world.body_state()
-        contacts = self._contacts
-        # the body pose stands for the robot's IMU attitude and odometry (true state), the wheels'
-        # ground normal forces for load cells in the wheel hubs
-        out = self.host.tick(t, contacts, self._body[0], self._loads)
-        refs = out.references
-        self._apply_wheels(out.wheel_modes, out.wheel_speeds_radps)
-        cmds = self.legs.update(t, refs, sensors)
-        self.last_sensors, self.last_commands, self.last_references = sensors, cmds, refs
-        thrusts = np.array([c.thrust_n for c in cmds])
-        self.world.apply(thrusts)
-        self.world.advance()
-        self._body = self.world.body_state()
-        self._contacts, self._loads = (np.asarray(v) for v in self.world.foot_contacts())
-        body, twist = self._body
-        tr = self.trace
-        tr.t_s.append(t)
-        tr.body_pose.append(body)
-        tr.body_twist.append(twist)
-        tr.body_ref.append(self.host.body_reference(t)[0])
-        tr.foot_ref.append(np.array([r.pose for r in refs]))
-        tr.foot_act.append(np.array([s.true_pose for s in sensors]))
-        tr.thrust_n.append(thrusts)
-        tr.step_us.append(np.array([c.solve_time_us for c in cmds]))
-        tr.ok.append(np.array([c.ok for c in cmds]))
-        tr.status.append([c.status for c in cmds])
-        tr.contact.append(self._contacts)
-        tr.contact_n.append(np.asarray(self._loads, dtype=float))
-        self.t_s = t + self.sample_time_s
-        return cmds
+    def static_stance_thrusts(self) -> np.ndarray:
+        """Thrusts ``(n_legs, 6)`` that carry an equal share of the supported weight per leg (at the reset)."""
+        return self._plant().start.stance_thrust_n.copy()
 
-    def _apply_wheels(self, modes: tuple[str, ...], speeds: np.ndarray) -> None:
-        """Send the host's wheel commands to the world when they change."""
-        key = (modes, tuple(float(v) for v in speeds))
-        if key == self._wheel_key:
-            return
-        for i, (mode, speed) in enumerate(zip(modes, speeds, strict=True)):
-            self.world.set_wheel_mode(i, mode, float(speed))
-        self._wheel_key = key
+    def _plant(self) -> BulletPlant:
+        if self.plant is None:
+            raise RuntimeError("RobotRun: call reset() before stepping")
+        return self.plant
+
+    def step(self) -> TickRecord:
+        """One control period (:func:`robot.tick.run_tick`), recorded."""
+        rec = run_tick(self.tick, self._plant(), self.control)
+        self.trace.append(rec)
+        self.last = rec
+        self.tick += 1
+        return rec
 
     def run(self, duration_s: float, progress: bool = False,
             on_tick: Callable[["RobotRun"], None] | None = None, closure_every: int = 20) -> None:
         """Run for ``duration_s`` simulated seconds."""
         n = int(round(duration_s / self.sample_time_s))
+        plant = self._plant()
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=n, unit="tick", desc="robot", leave=False, mininterval=0.5)
         t0 = time.perf_counter()
-        for k in range(n):
-            self.step()
-            if k % closure_every == 0:
-                self.trace.closure_m.append(float(self.world.closure_error_m()))
-            if on_tick is not None:
-                on_tick(self)
-            if bar is not None and k % 100 == 0:
-                bar.update(min(100, n - k))
-        self.wall_s += time.perf_counter() - t0
-        if bar is not None:
-            bar.close()
+        try:
+            for k in range(n):
+                self.step()
+                if k % closure_every == 0:
+                    self.trace.closure_m.append(plant.closure_error_m())
+                if on_tick is not None:
+                    on_tick(self)
+                if bar is not None and k % 100 == 0:
+                    bar.update(min(100, n - k))
+        finally:
+            self.wall_s += time.perf_counter() - t0
+            if bar is not None:
+                bar.close()
 
     # ------------------------------------------------------------------------------
     def standing_metrics(self) -> dict[str, Any]:

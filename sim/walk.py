@@ -33,7 +33,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from robot.frames import foot_world_from_leg
 from robot.host import HostController, RobotMode
 from sim.robot_run import RobotRun
 from sim.scenario import Scenario
@@ -42,14 +41,6 @@ FALL_TILT_DEG = 30.0
 """Roll or pitch beyond which the robot counts as fallen (deg)."""
 FALL_SINK_M = 0.2
 """Body this far below its reference counts as fallen (m)."""
-
-
-@dataclass
-class WalkExtras:
-    """Per-tick records a walk adds to :class:`sim.robot_run.RobotTrace`."""
-
-    stance_w: list[np.ndarray] = field(default_factory=list)
-    mode: list[str] = field(default_factory=list)
 
 
 class WalkRun:
@@ -76,23 +67,17 @@ class WalkRun:
         except BaseException:
             self.world.close()
             raise
-        self.extras = WalkExtras()
         self.fell_at_s: float | None = None
 
     def _record(self, run: RobotRun) -> None:
         tr = run.trace
-        t = tr.t_s[-1]
-        host = run.host
-        ex = self.extras
-        ex.stance_w.append(np.asarray(host.stance_mask(t), dtype=float))
-        ex.mode.append(host.mode.value)
         body = tr.body_pose[-1]
         if len(tr.t_s) % 20 == 1:
             contact = float(self.world.body_contact_n())
             tilt = math.degrees(max(abs(body[3]), abs(body[4])))
             sink = tr.body_ref[-1][2] - body[2]
             if self.fell_at_s is None and (contact > 0.0 or tilt > FALL_TILT_DEG or sink > FALL_SINK_M):
-                self.fell_at_s = t
+                self.fell_at_s = tr.t_s[-1]
 
     def execute(self, progress: bool = False, on_tick: Callable[[RobotRun], None] | None = None) -> None:
         """Run the scenario to its end (or until the robot falls)."""
@@ -120,48 +105,8 @@ class _Fell(Exception):
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:
     """The walk's figures (see the module docstring)."""
     run = walk.run
-    return trace_metrics(walk.scenario, run.trace.arrays(), walk.extras, walk.fell_at_s, run.wall_s,
+    return trace_metrics(walk.scenario, run.trace.arrays(), walk.fell_at_s, run.wall_s,
                          run.sample_time_s)
-
-
-def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], WalkExtras]:
-    """References and host records of a run known only by its plant trace (a distributed run).
-
-    The host is deterministic in (t, contacts, body pose); the plant trace holds both as the
-    world was after each tick, which is what the host saw at the next one; the first tick saw the
-    world as reset (rebuilt here the same way). Replaying it gives the body and foot references,
-    the stance weights and the modes the host node computed.
-    """
-    from sim.pybullet_robot import PyBulletRobot
-
-    robot = scenario.robot
-    host = HostController(robot, scenario.gait, scenario.mission())
-    pose, contact, loads = arrays["body_pose"], arrays["contact"], arrays["contact_n"]
-    # the state the host started from: the world reset standing, as every run does (deterministic)
-    world = PyBulletRobot(robot, scenario.world)
-    try:
-        world.reset(0.0, world.standing_body_pose(), world.standing_foot_poses())
-        body0 = world.body_state()[0]
-        sensors0 = world.read()
-        contact0, loads0 = (np.asarray(v) for v in world.foot_contacts())
-    finally:
-        world.close()
-    host.reset(0.0, body0, np.array([foot_world_from_leg(robot, i, body0, sensors0[i].true_pose)
-                                     for i in range(robot.n_legs)]))
-    ex = WalkExtras()
-    body_ref, foot_ref = [], []
-    for k, t in enumerate(arrays["t_s"]):
-        if k == 0:
-            out = host.tick(float(t), contact0, body0, loads0)
-        else:
-            out = host.tick(float(t), contact[k - 1], pose[k - 1], loads[k - 1])
-        body_ref.append(host.body_reference(float(t))[0])
-        foot_ref.append(np.array([r.pose for r in out.references]))
-        ex.stance_w.append(np.asarray(host.stance_mask(float(t)), dtype=float))
-        ex.mode.append(host.mode.value)
-    out = dict(arrays)
-    out["body_ref"], out["foot_ref"] = np.array(body_ref), np.array(foot_ref)
-    return out, ex
 
 
 def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
@@ -172,7 +117,7 @@ def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
     return float(arrays["t_s"][bad[0]]) if bad.size else None
 
 
-def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_at_s: float | None, wall_s: float,
+def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | None, wall_s: float,
                   dt: float) -> dict[str, Any]:
     """The walk's figures from its trace arrays and host records."""
     t = a["t_s"]
@@ -222,7 +167,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
                               if expected and math.isfinite(mean_speed) else math.nan)
     # drift across the planned heading, at the last tick the robot was still walking or rolling
     # (once it stands after a stop, the host anchors its reference on the measured body)
-    going = [k for k, m in enumerate(ex.mode[:n]) if m in ("walking", "wheel")]
+    going = [k for k, m in enumerate(a["mode"][:n]) if m in ("walking", "wheel")]
     k_end = going[-1] if going else n - 1
     err = pose[k_end, :2] - ref[k_end, :2]
     yaw_ref = ref[k_end, 5]
@@ -237,7 +182,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     out["pitch_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 4] ** 2))))
     out["height_error_mm_max"] = float(np.max(np.abs(pose[:, 2] - ref[:, 2])) * 1e3)
     # foot tracking
-    w = np.asarray(ex.stance_w)[:n]
+    w = np.asarray(a["stance_w"])[:n]
     foot_err = np.linalg.norm(a["foot_ref"][:n, :, :3] - a["foot_act"][:n, :, :3], axis=2)   # (n, legs)
     swing, stance = w <= 0.0, w >= 1.0
 
@@ -250,7 +195,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     out["per_leg"] = [{"leg": i, "swing_rms_mm": rms(swing & (np.arange(w.shape[1]) == i)[None, :]),
                        "stance_rms_mm": rms(stance & (np.arange(w.shape[1]) == i)[None, :]),
                        "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
-    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(feet_world_m(sc.robot, a), ex, n)
+    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(feet_world_m(sc.robot, a), a, n)
     out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
     out["force_limit_n"] = sc.robot.leg.thrust_limit_n
     if "ok" in a:                   # in process: the controllers' own records
@@ -264,7 +209,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     out["fell"] = fell_at_s is not None
     out["fell_at_s"] = fell_at_s
     out["rtf"] = n * dt / wall_s if wall_s > 0 else math.nan
-    out["final_mode"] = ex.mode[-1] if ex.mode else ""
+    out["final_mode"] = str(a["mode"][-1]) if len(a["mode"]) else ""
     return out
 
 
@@ -294,11 +239,11 @@ def feet_world_m(robot: Any, a: dict[str, np.ndarray]) -> np.ndarray:
     return body[:, None, :3] + np.einsum("tij,tlj->tli", r_b, in_body)
 
 
-def _stance_slip_mm(feet: np.ndarray, ex: WalkExtras, n: int) -> tuple[float, int]:
+def _stance_slip_mm(feet: np.ndarray, a: dict[str, np.ndarray], n: int) -> tuple[float, int]:
     """Largest horizontal contact-point travel within one full-load stance period (mm), and the count."""
-    w = np.asarray(ex.stance_w)[:n]
+    w = np.asarray(a["stance_w"])[:n]
     feet = feet[:n]
-    held = np.array([m != RobotMode.WHEEL.value for m in ex.mode[:n]])
+    held = np.array([m != RobotMode.WHEEL.value for m in a["mode"][:n]])
     worst, periods = 0.0, 0
     for i in range(w.shape[1]):
         on = (w[:, i] >= 1.0) & held
@@ -336,7 +281,7 @@ def write_summary(metrics: dict[str, Any], path: str) -> str:
     return path
 
 
-def plot_walk(scenario: Scenario, a: dict[str, np.ndarray], extras: WalkExtras, out_dir: str) -> list[str]:
+def plot_walk(scenario: Scenario, a: dict[str, np.ndarray], out_dir: str) -> list[str]:
     """PNG plots: body path from above, attitude, one leg's foot against its arch, actuator forces."""
     import matplotlib
 
@@ -429,18 +374,18 @@ def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = Fa
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             write_walk_csv(walk, os.path.join(out_dir, "walk.csv"))
-            write_outputs(scenario, walk.run.trace.arrays(), walk.extras, metrics, out_dir)
+            write_outputs(scenario, walk.run.trace.arrays(), metrics, out_dir)
         return metrics, walk
     finally:
         walk.close()
 
 
-def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], extras: WalkExtras, metrics: dict[str, Any],
+def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], metrics: dict[str, Any],
                   out_dir: str) -> None:
     """Plots, ``summary.json`` and ``per_leg.csv`` into ``out_dir``."""
     os.makedirs(out_dir, exist_ok=True)
     if scenario.record.plots:
-        plot_walk(scenario, arrays, extras, out_dir)
+        plot_walk(scenario, arrays, out_dir)
     write_summary(metrics, os.path.join(out_dir, "summary.json"))
     with open(os.path.join(out_dir, "per_leg.csv"), "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(metrics["per_leg"][0]))
