@@ -4,10 +4,11 @@ Per lockstep tick k the :class:`HostNode`
 
 1. receives the plant's ``plant_state`` of tick k (contacts, body pose and twist, which legs
    answered the previous tick, the plant's own fault);
-2. runs :meth:`robot.host.HostController.tick` on exactly those numbers (the same call as
-   :meth:`sim.robot_run.RobotRun.step` makes in process);
+2. runs its :class:`robot.supervisor.HostSupervisor` (the host under safe stop / resume, the
+   same object an in-process run ticks through :func:`robot.tick.run_tick`) on exactly those
+   numbers;
 3. sends every leg node its ``leg_target`` of tick k and the plant the ``host_cmd`` of tick k
-   (wheel modes and speeds).
+   (wheel modes and speeds, and the references for the plant's trace).
 
 A ``plant_state`` for a tick already answered (the plant resends when an answer is slow) is
 answered again with the same payloads, without ticking the host a second time, so a resend
@@ -36,13 +37,15 @@ import numpy as np
 import zenoh
 
 from comms.keys import Keys, validate_name
-from comms.lockstep import target_message
+from comms.lockstep import host_cmd_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.schema import RejectCounter, encode
 from comms.session import decoding_callback
 from comms.status import DEFAULT_STATUS_RATE_HZ, StatusPublisher
 from comms.udp import UdpStatusSender
 from robot.host import HostController, RobotMode
+from robot.supervisor import HostFault, HostSupervisor, SupervisorConfig
+from robot.tick import PlantState
 
 log = logging.getLogger(__name__)
 
@@ -70,20 +73,6 @@ class HostNodeConfig:
                 raise ValueError(f"{name} must be a number > 0, got {v!r}")
         if not isinstance(self.rejoin_settle_s, (int, float)) or self.rejoin_settle_s < 0:
             raise ValueError(f"rejoin_settle_s must be a number >= 0, got {self.rejoin_settle_s!r}")
-
-
-@dataclass(frozen=True)
-class HostFault:
-    """One fault the host saw."""
-
-    reason: str
-    """What happened, naming the leg node."""
-    leg: int | None
-    """Leg concerned (None: not leg-specific)."""
-    detected_s: float
-    """``time.perf_counter()`` when the host learnt of it (s)."""
-    source: str
-    """``liveliness`` (token withdrawn) or ``plant`` (the plant reported repeated misses)."""
 
 
 class HostNode:
@@ -133,12 +122,6 @@ class HostNode:
         """Plant states for a tick before the last one (ignored)."""
         self.errors = 0
         """Ticks the host controller raised on (no answer sent)."""
-        self.faults: list[HostFault] = []
-        """Every fault seen, in order."""
-        self.stops: list[tuple[float, str]] = []
-        """(plant time, reason) of every safe stop commanded."""
-        self.resumes: list[float] = []
-        """Plant time of every resume."""
         self.last_tick = -1
         """Tick of the last plant state answered."""
         self.t_plant_s = 0.0
@@ -148,11 +131,10 @@ class HostNode:
         self._io = threading.Lock()
         self._closed = False
         self._cache: list[tuple[zenoh.Publisher, bytes]] = []
-        self._pending: list[HostFault] = []
-        self._paused_s = 0.0
-        self._stopped_at: float | None = None
-        self._answering_since: float | None = None
-        self._plant_fault_seen = False
+        self.supervisor = HostSupervisor(
+            host, SupervisorConfig(config.resume_on_rejoin, config.rejoin_settle_s),
+            legs_alive=lambda: all(n in self.watch.alive for n in self.leg_nodes), on_fault=self._reported)
+        """Safe stop, resume and the paused clock (the same supervisor an in-process run ticks)."""
         self._last_mode = host.mode
         self._target_pubs = [
             session.declare_publisher(self.keys.leg_target(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
@@ -229,28 +211,34 @@ class HostNode:
             except Exception:  # noqa: BLE001 - reporting must not break the host
                 log.warning("host node could not publish its health", exc_info=True)
 
+    @property
+    def faults(self) -> list[HostFault]:
+        """Every fault seen, in order."""
+        return self.supervisor.faults
+
+    @property
+    def stops(self) -> list[tuple[float, str]]:
+        """(plant time, reason) of every safe stop commanded."""
+        return self.supervisor.stops
+
+    @property
+    def resumes(self) -> list[float]:
+        """Plant time of every resume."""
+        return self.supervisor.resumes
+
     def _on_liveliness(self, name: str, alive: bool) -> None:
         leg = self._leg_of_node.get(name)
         if leg is None or alive:
             return
-        fault = HostFault(f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn", leg,
-                          time.perf_counter(), "liveliness")
-        self._fault(fault)
+        fault = self.supervisor.report_fault(f"leg node {name!r} (leg {leg}) lost: its liveliness token was "
+                                             "withdrawn", leg, "liveliness")
+        self._reported(fault)
 
-    def _fault(self, fault: HostFault) -> None:
-        with self._lock:
-            self.faults.append(fault)
-            self._pending.append(fault)
+    def _reported(self, fault: HostFault) -> None:
         log.error("host node: %s; safe stop", fault.reason)
         self._health("error", f"safe stop: {fault.reason}")
 
     # the tick -----------------------------------------------------------------------
-    def _host_time(self, t_plant: float) -> float:
-        """The host's clock: plant time minus the time spent stopped; it stands still while stopped."""
-        if self._stopped_at is not None:
-            return self._stopped_at - self._paused_s
-        return t_plant - self._paused_s
-
     def _on_state(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
         with self._lock:
@@ -286,38 +274,22 @@ class HostNode:
         tick = msg["tick"]
         t_plant = msg["t_s"]
         self.t_plant_s = t_plant
-        host = self.host
-        with self._lock:
-            pending, self._pending = self._pending, []
-        if msg["fault"] and host.mode is not RobotMode.SAFE_STOP and not self._plant_fault_seen:
-            self._plant_fault_seen = True  # reported once; the plant clears it when the leg is back
-            fault = HostFault(f"plant: {msg['fault']}", None, time.perf_counter(), "plant")
-            self._fault(fault)
-            with self._lock:
-                pending += self._pending
-                self._pending = []
-        elif not msg["fault"]:
-            self._plant_fault_seen = False
-        for fault in pending:
-            if host.mode is not RobotMode.SAFE_STOP:
-                self._stopped_at = t_plant
-                host.safe_stop(self._host_time(t_plant), fault.reason)
-                self.stops.append((t_plant, fault.reason))
-        if host.mode is RobotMode.SAFE_STOP:
-            self._maybe_resume(t_plant, msg["legs_answering"])
-        t_s = self._host_time(t_plant)
-        out = host.tick(t_s, np.array(msg["contacts"], dtype=bool), np.array(msg["body_pose"], dtype=float),
-                        np.array(msg["wheel_loads_n"], dtype=float))
+        state = PlantState(t_plant, np.array(msg["contacts"], dtype=bool), np.array(msg["body_pose"], dtype=float),
+                           np.array(msg["body_twist"], dtype=float), np.array(msg["wheel_loads_n"], dtype=float),
+                           tuple(bool(v) for v in msg["legs_answering"]), msg["fault"])
+        resumes = len(self.supervisor.resumes)
+        step = self.supervisor.step(state)
+        if len(self.supervisor.resumes) > resumes:
+            self._health("ok", f"resumed: {step.mode} (every leg node answers again)")
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
-        for i, ref in enumerate(out.references):
+        for i, ref in enumerate(step.targets):
             payloads.append((self._target_pubs[i], encode("leg_target", target_message(tick, t_plant, ref))))
-        payloads.append((self._cmd_pub, encode("host_cmd", {
-            "t_s": t_plant, "tick": tick, "wheel_modes": list(out.wheel_modes),
-            "wheel_speeds_radps": out.wheel_speeds_radps, "mode": host.mode.value})))
+        payloads.append((self._cmd_pub, encode("host_cmd", host_cmd_message(tick, t_plant, step))))
+        host = self.host
         changed = host.mode is not self._last_mode
         self._last_mode = host.mode
         if changed or self.status.due(t_plant):
-            gait, phase, in_swing = host.gait_status(t_s)
+            gait, phase, in_swing = self.supervisor.gait_status(t_plant)
             body = {"t_s": t_plant, "pose": msg["body_pose"], "twist": msg["body_twist"], "mode": host.mode.value}
             gait_msg = {"t_s": t_plant, "gait": gait, "phase": phase, "in_swing": [bool(v) for v in in_swing]}
             self.status.publish(t_plant, body=body, gait=gait_msg, force=changed)
@@ -332,25 +304,6 @@ class HostNode:
             self.ticks += 1
             self._done.notify_all()
         return payloads
-
-    def _maybe_resume(self, t_plant: float, answering: Sequence[bool]) -> None:
-        alive = self.watch.alive
-        everyone = all(n in alive for n in self.leg_nodes) and all(answering)
-        if not everyone:
-            self._answering_since = None
-            return
-        if self._answering_since is None:
-            self._answering_since = t_plant
-        if not self.config.resume_on_rejoin or t_plant - self._answering_since < self.config.rejoin_settle_s:
-            return
-        assert self._stopped_at is not None
-        self._paused_s += t_plant - self._stopped_at
-        self._stopped_at = None
-        self._answering_since = None
-        mode = self.host.resume(self._host_time(t_plant))
-        self.resumes.append(t_plant)
-        log.warning("host node: every leg answers again; resumed (%s) at t = %.4f s", mode.value, t_plant)
-        self._health("ok", f"resumed: {mode.value} (every leg node answers again)")
 
     def _send(self, payloads: list[tuple[zenoh.Publisher, bytes]]) -> None:
         with self._io:

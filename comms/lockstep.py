@@ -41,6 +41,8 @@ from comms.rate import RateLimiter
 from comms.schema import RejectCounter, encode
 from comms.session import decoding_callback
 from legs.interfaces import LegPlant, LegReference, LegSensors
+from robot.tick import (ControlOutput, HostStep, LocalControl, PlantState, RobotPlant, TickRecord, WheelCommand,
+                        leg_step, run_tick)
 
 log = logging.getLogger(__name__)
 
@@ -56,45 +58,6 @@ class LockstepError(RuntimeError):
 
 # ------------------------------------------------------------------------------------
 # contracts
-@runtime_checkable
-class RobotPlant(Protocol):
-    """A robot with ``n_legs`` legs, stepped one sample at a time (numpy legs, PyBullet, hardware)."""
-
-    n_legs: int
-    """Number of legs."""
-    sample_time_s: float
-    """Time one :meth:`advance` moves the plant on (s)."""
-
-    def read(self) -> list[LegSensors]:
-        """The current encoder reading of every leg, index = leg index."""
-        ...
-
-    def apply(self, thrusts: Sequence[np.ndarray]) -> None:
-        """Set every leg's actuator thrusts ``(n_actuators,)`` (N) for the next sample."""
-        ...
-
-    def advance(self) -> None:
-        """Move on by one sample with the applied thrusts."""
-        ...
-
-
-@runtime_checkable
-class RobotBodyPlant(RobotPlant, Protocol):
-    """A :class:`RobotPlant` with a body: what the host node needs each tick, and wheels to command."""
-
-    def robot_state(self) -> tuple[Sequence[bool], np.ndarray, np.ndarray]:
-        """Wheel contacts ``(n_legs,)`` bool, body pose ``(6,)`` and twist ``(6,)`` (world) now."""
-        ...
-
-    def wheel_loads_n(self) -> np.ndarray:
-        """Ground normal force ``(n_legs,)`` (N) on every wheel now (load cells)."""
-        ...
-
-    def set_wheels(self, modes: Sequence[str], speeds_radps: Sequence[float]) -> None:
-        """Command every wheel: mode (``locked`` / ``velocity``) and speed (rad/s) for the next sample."""
-        ...
-
-
 class CommandLike(Protocol):
     """What a leg node needs of a controller's output (:class:`legs.interfaces.LegCommand` fits)."""
 
@@ -140,6 +103,18 @@ class LegPlantsRobot:
         """Last reading of every leg."""
         return list(self._sensors)
 
+    def state(self) -> None:
+        """Legs on a bench have no body."""
+        return None
+
+    def set_wheels(self, wheels: WheelCommand) -> None:
+        """Legs on a bench have no wheels to command.
+
+        Raises:
+            LockstepError: always (a host drives only a robot with a body).
+        """
+        raise LockstepError("LegPlantsRobot has no wheels (a host needs a robot plant with a body)")
+
     def apply(self, thrusts: Sequence[np.ndarray]) -> None:
         """Store the thrusts ``(n_legs, n_actuators)`` (N) for the next :meth:`advance`."""
         if len(thrusts) != self.n_legs:
@@ -182,6 +157,44 @@ def target_message(tick: int, t_s: float, reference: LegReference) -> dict[str, 
     """The ``leg_target`` fields of the reference of tick ``tick`` at plant time ``t_s`` (s)."""
     return {"t_s": float(t_s), "tick": tick, "pose": reference.pose, "pose_rate": reference.pose_rate,
             "leg_velocity_mps": reference.leg_velocity_mps, "external_wrench_n": reference.external_wrench_n}
+
+
+def host_cmd_message(tick: int, t_s: float, step: HostStep) -> dict[str, Any]:
+    """The ``host_cmd`` fields of the host's decisions for tick ``tick`` at plant time ``t_s`` (s)."""
+    return {"t_s": float(t_s), "tick": tick, "wheel_modes": list(step.wheels.modes),
+            "wheel_speeds_radps": list(step.wheels.speeds_radps), "mode": step.mode, "body_ref": step.body_ref,
+            "foot_ref": np.concatenate([r.pose for r in step.targets]), "stance_w": step.stance_w}
+
+
+def host_step_from_message(msg: Mapping[str, Any], n_legs: int) -> HostStep:
+    """A :class:`robot.tick.HostStep` from ``host_cmd`` fields (targets carry the poses only).
+
+    Raises:
+        ValueError: the per-leg arrays do not hold ``n_legs`` legs.
+    """
+    modes, speeds, stance = msg["wheel_modes"], msg["wheel_speeds_radps"], msg["stance_w"]
+    foot = np.array(msg["foot_ref"], dtype=float)
+    if len(modes) != n_legs or len(speeds) != n_legs or len(stance) != n_legs or foot.size != 6 * n_legs:
+        raise ValueError(f"host command for {len(modes)} wheels, {len(stance)} stance weights and "
+                         f"{foot.size // 6} feet; the robot has {n_legs} legs")
+    foot = foot.reshape(n_legs, 6)
+    return HostStep(tuple(LegReference(foot[i]) for i in range(n_legs)),
+                    WheelCommand(tuple(modes), tuple(float(v) for v in speeds)), str(msg["mode"]),
+                    np.array(msg["body_ref"], dtype=float), np.array(stance, dtype=float))
+
+
+def hold_host_step(n_legs: int) -> HostStep:
+    """What the plant records before the host's first command: wheels as reset, references unknown (NaN)."""
+    return HostStep(tuple(LegReference(np.full(6, math.nan)) for _ in range(n_legs)),
+                    WheelCommand(("locked",) * n_legs, (0.0,) * n_legs), "unknown", np.full(6, math.nan),
+                    np.full(n_legs, math.nan))
+
+
+def leg_cmd_message(tick: int, t_s: float, cmd: Any) -> dict[str, Any]:
+    """The ``leg_cmd`` fields of a leg's command (a :class:`legs.interfaces.LegCommand`) for tick ``tick``."""
+    return {"t_s": float(t_s), "tick": tick, "thrust_n": np.asarray(cmd.thrust_n, dtype=float),
+            "solve_us": max(0.0, float(getattr(cmd, "solve_time_us", 0.0))), "ok": bool(getattr(cmd, "ok", True)),
+            "status": str(getattr(cmd, "status", ""))[:128]}
 
 
 def target_from_message(msg: Mapping[str, Any]) -> LegReference:
@@ -364,11 +377,36 @@ class LegLinkStats:
     """Ticks of the first misses (at most 100 kept)."""
 
 
+@dataclass(frozen=True)
+class LegAnswer:
+    """A leg node's command for one tick as the plant received it."""
+
+    thrust_n: np.ndarray
+    """Actuator thrusts ``(n_actuators,)`` (N)."""
+    solve_us: float
+    """Wall time of the leg's control step (us)."""
+    ok: bool
+    """The step needed no fallback."""
+    status: str
+    """The velocity loop's status text."""
+
+
+class _Stopped(Exception):
+    """The plant stopped safely during a tick."""
+
+
+class _BarrierControl:
+    """The plant node as the tick's :class:`robot.tick.Control`: the answers come over the network."""
+
+    def __init__(self, node: PlantNode) -> None:
+        self.step = node._exchange
+
+
 class PlantNode:
     """Steps a :class:`RobotPlant` in lockstep with one remote leg node per leg (and a host node).
 
     Without a host node the leg nodes take their references from a function or a topic. With
-    ``host_node`` set (robot runs), the plant must be a :class:`RobotBodyPlant`: every tick it
+    ``host_node`` set (robot runs), the plant must have a body (``plant.state()``): every tick it
     also publishes ``plant_state`` (contacts, body pose and twist) to the host node, and waits
     for the host's ``host_cmd`` of the same tick (wheel commands) as well as every leg's
     command; the host answers each leg directly with its ``leg_target`` of the tick.
@@ -389,10 +427,12 @@ class PlantNode:
         on_leg_lost: called as ``on_leg_lost(leg, reason)`` when ``leg_loss="hold"`` drops a
             leg from the barrier (from the stepping thread or a Zenoh thread).
         parameters: extra parameters for the info queryable (JSON-able).
+        on_record: called with every completed tick's record (readings, the host's decisions as the
+            plant received them, commands, misses): a robot run's trace is complete at the plant.
 
     Raises:
         ValueError: mismatched hold_thrusts or leg_nodes.
-        TypeError: ``host_node`` given and the plant is not a :class:`RobotBodyPlant`.
+        TypeError: ``host_node`` given and the plant has no body.
     """
 
     def __init__(
@@ -408,6 +448,7 @@ class PlantNode:
         host_node: str | None = None,
         on_leg_lost: Callable[[int, str], None] | None = None,
         parameters: Mapping[str, Any] | None = None,
+        on_record: Callable[[TickRecord], None] | None = None,
     ) -> None:
         keys = keys or Keys()
         self.plant = plant
@@ -430,8 +471,8 @@ class PlantNode:
         self.leg_nodes = [validate_name(n, "node name") for n in names]
         self._leg_of_node = {n: i for i, n in enumerate(self.leg_nodes)}
         self.host_node = None if host_node is None else validate_name(host_node, "node name")
-        if self.host_node is not None and not isinstance(plant, RobotBodyPlant):
-            raise TypeError(f"a plant node with a host node needs a RobotBodyPlant (robot_state, set_wheels); "
+        if self.host_node is not None and plant.state() is None:
+            raise TypeError(f"a plant node with a host node needs a plant with a body (state() not None); "
                             f"got {type(plant).__name__}")
         self._on_safe_stop = on_safe_stop
         self._on_leg_lost = on_leg_lost
@@ -451,14 +492,19 @@ class PlantNode:
         """The last fault the plant reported to the host (repeated misses); empty when none."""
         self._cond = threading.Condition()
         self._pending: int | None = None
-        self._cmds: list[np.ndarray | None] = [None] * self.n_legs
+        self._cmds: list[LegAnswer | None] = [None] * self.n_legs
         self._n_in = 0
         self._answered = [-1] * self.n_legs  # last tick each leg answered in time
         self._late_tick = [-1] * self.n_legs  # last tick each leg answered too late
         self._answering = [True] * self.n_legs
         self._readmit: set[int] = set()
-        self._host_cmd: dict[str, Any] | None = None
-        self._host_last: tuple[tuple[str, ...], list[float]] | None = None
+        self._host_cmd: HostStep | None = None
+        self._host_last: HostStep | None = None
+        self._no_host = hold_host_step(self.n_legs)
+        self._control = _BarrierControl(self)
+        self._latency = 0.0
+        self.on_record = on_record
+        """Called with every completed tick's :class:`robot.tick.TickRecord` (from the stepping thread)."""
         self._host_answered = -1
         self._armed = False
         self._closed = False
@@ -499,6 +545,7 @@ class PlantNode:
         def handle(key: str, msg: dict[str, Any]) -> None:
             tick = msg["tick"]
             thrust = np.array(msg["thrust_n"], dtype=float)
+            answer = LegAnswer(thrust, float(msg["solve_us"]), bool(msg["ok"]), str(msg["status"]))
             if limit is not None and float(np.max(np.abs(thrust))) > limit:
                 self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
                 with self._cond:
@@ -511,7 +558,7 @@ class PlantNode:
                 future = False
                 if tick == expected:
                     if self._cmds[leg] is None:
-                        self._cmds[leg] = thrust
+                        self._cmds[leg] = answer
                         self._answered[leg] = tick
                         if leg in self.absent:
                             if self.absent[leg] == "misses":  # a hung leg answers in time again
@@ -543,13 +590,14 @@ class PlantNode:
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
-        n = len(msg["wheel_modes"])
-        if n != self.n_legs or len(msg["wheel_speeds_radps"]) != self.n_legs:
-            self.rejects.record(key, "length", f"wheel commands for {n} wheels, the robot has {self.n_legs}")
+        try:
+            step = host_step_from_message(msg, self.n_legs)
+        except ValueError as exc:
+            self.rejects.record(key, "length", str(exc))
             return
         with self._cond:
             if tick == self._pending and self._host_cmd is None:
-                self._host_cmd = msg
+                self._host_cmd = step
                 self._host_answered = tick
                 self._cond.notify_all()
             elif tick == self._host_answered:
@@ -687,33 +735,47 @@ class PlantNode:
         for leg in back:
             self._leg_event(leg, "rejoined")
 
-    def _state_payload(self, k: int, t_s: float) -> bytes:
-        contacts, body_pose, body_twist = self.plant.robot_state()  # type: ignore[attr-defined]
-        loads = self.plant.wheel_loads_n()  # type: ignore[attr-defined]
+    def _state_payload(self, k: int, state: PlantState) -> bytes:
         return encode("plant_state", {
-            "t_s": t_s, "tick": k, "contacts": [bool(c) for c in contacts], "body_pose": body_pose,
-            "body_twist": body_twist, "wheel_loads_n": [float(v) for v in loads],
+            "t_s": state.t_s, "tick": k, "contacts": [bool(c) for c in state.contacts], "body_pose": state.body_pose,
+            "body_twist": state.body_twist, "wheel_loads_n": [float(v) for v in state.wheel_loads_n],
             "legs_answering": list(self._answering), "fault": self.fault[:1024]})
 
     def _step(self, trace: LockstepTrace | None) -> bool:
         k = self.tick
         if self.absent:
             self._rejoin_lost_legs()
-        sensors = self.plant.read()
+        try:
+            rec = run_tick(k, self.plant, self._control)
+        except _Stopped:
+            return False
+        if trace is not None:
+            trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, self._latency)
+        if self.on_record is not None:
+            self.on_record(rec)
+        self.tick = k + 1
+        return True
+
+    def _exchange(self, k: int, state: PlantState | None, sensors: Sequence[LegSensors]) -> ControlOutput:
+        """The tick's control over the network: send readings (and the plant state), collect the answers.
+
+        Raises:
+            _Stopped: the plant stopped safely during the tick (nothing is applied).
+        """
         t_s = float(sensors[0].t_s)
         self._t_s = t_s
         payloads = [encode("leg_sensors", sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
-        state = self._state_payload(k, t_s) if self._state_pub is not None else None
+        with_host = self._state_pub is not None
+        payload_state = self._state_payload(k, state) if with_host and state is not None else None
         n = self.n_legs
-        with_host = state is not None
         with self._cond:
             self._pending = k
             self._cmds = [None] * n
             self._n_in = 0
             self._host_cmd = None
         t0 = time.perf_counter()
-        if state is not None and self._state_pub is not None:
-            self._state_pub.put(state, encoding=JSON)
+        if payload_state is not None and self._state_pub is not None:
+            self._state_pub.put(payload_state, encoding=JSON)
         for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload, encoding=JSON)
         deadline = t0 + self.config.deadline_s
@@ -734,22 +796,25 @@ class PlantNode:
                         if self._cmds[i] is None and i not in self.absent:
                             self._sensor_pubs[i].put(payloads[i], encoding=JSON)
                             self.stats[i].resends += 1
-                    if state is not None and self._state_pub is not None:
+                    if payload_state is not None and self._state_pub is not None:
                         # the host answers a repeated tick with its cached commands and targets
-                        self._state_pub.put(state, encoding=JSON)
+                        self._state_pub.put(payload_state, encoding=JSON)
                         self.host_stats.resends += 1
                     next_resend = now + resend  # type: ignore[operator]
                 self._cond.wait(min(left, next_resend - now))
-            latency = time.perf_counter() - t0
+            self._latency = time.perf_counter() - t0
             cmds = self._cmds
             host_cmd = self._host_cmd
             self._pending = None
             stopped = self.safe_stop is not None
             absent = dict(self.absent)
         if stopped:
-            return False
+            raise _Stopped()
         thrusts: list[np.ndarray] = []
-        missed = [False] * n
+        solve_us = np.full(n, math.nan)
+        ok = np.ones(n, dtype=bool)
+        status = ["missed"] * n
+        missed = np.zeros(n, dtype=bool)
         trip: tuple[str, int | None] | None = None
         drops: list[tuple[int, str]] = []
         for i in range(n):
@@ -774,8 +839,9 @@ class PlantNode:
                 thrusts.append(self._last[i])
             else:
                 st.consecutive_misses = 0
-                self._last[i] = cmd
-                thrusts.append(cmd)
+                self._last[i] = cmd.thrust_n
+                thrusts.append(cmd.thrust_n)
+                solve_us[i], ok[i], status[i] = cmd.solve_us, cmd.ok, cmd.status
         self._answering = [not m for m in missed]
         if with_host:
             hs = self.host_stats
@@ -789,8 +855,8 @@ class PlantNode:
                             f"(deadline {self.config.deadline_s} s, tick {k})", None)
             else:
                 hs.consecutive_misses = 0
-                self._host_last = (tuple(host_cmd["wheel_modes"]), list(host_cmd["wheel_speeds_radps"]))
-        if any(missed) and self._health_limiter.take(t_s):
+                self._host_last = host_cmd
+        if missed.any() and self._health_limiter.take(t_s):
             late = [i for i in range(n) if missed[i] and i not in absent]
             gone = [i for i in range(n) if i in absent]
             text = f"tick {k}: late commands from legs {late}" if late else f"tick {k}"
@@ -799,18 +865,14 @@ class PlantNode:
             self.presence.publish_health(t_s, "degraded", text + "; last thrust held")
         if trip is not None:
             self._stop(*trip)
-            return False
+            raise _Stopped()
         for i, reason in drops:
             self.fault = reason
             self._drop(i, "misses", reason)
-        if trace is not None:
-            trace.record(t_s, sensors, thrusts, missed, latency)
-        if with_host and self._host_last is not None:
-            self.plant.set_wheels(*self._host_last)  # type: ignore[attr-defined]
-        self.plant.apply(thrusts)
-        self.plant.advance()
-        self.tick = k + 1
-        return True
+        host = self._host_last if with_host else None
+        if with_host and host is None:
+            host = self._no_host  # no host command yet: the wheels stay as they are, references unknown
+        return ControlOutput(host, np.array(thrusts, dtype=float), solve_us, ok, tuple(status), missed)
 
     def run(self, n_ticks: int, on_tick: Callable[[int], None] | None = None) -> LockstepTrace:
         """Run up to ``n_ticks`` ticks (fewer if the plant stops safely) and return their trace.
@@ -1066,9 +1128,9 @@ class LegNode:
                     ref = self._reference
             if ref is None:  # pragma: no cover - the constructor requires one of the two
                 raise LockstepError(f"leg {self.leg}: no reference")
-            cmd = ctrl.update(t_s, ref, sensors)
+            cmd = leg_step(ctrl, ref, sensors)
             thrust = np.asarray(cmd.thrust_n, dtype=float)
-            payload = encode("leg_cmd", {"t_s": t_s, "tick": tick, "thrust_n": thrust})
+            payload = encode("leg_cmd", leg_cmd_message(tick, t_s, cmd))
         except Exception as exc:  # noqa: BLE001 - report and let the plant hold the last thrust
             with self._lock:
                 self.last_tick = tick
@@ -1157,8 +1219,9 @@ def run_in_process(
 ) -> LockstepTrace:
     """The same ticks as a :class:`PlantNode` with :class:`LegNode` s, in one loop, no messaging.
 
-    Each controller sees exactly what a leg node sees (t_s, lengths, rates; no ground truth)
-    and is reset on the first reading, as a leg node does.
+    :func:`robot.tick.run_tick` with a :class:`robot.tick.LocalControl`; each controller sees
+    exactly what a leg node sees (t_s, lengths, rates; no ground truth) and is reset on the
+    first reading, as a leg node does.
 
     Args:
         plant: the robot to step.
@@ -1167,7 +1230,7 @@ def run_in_process(
         n_ticks: ticks to run.
 
     Returns:
-        The trace; ``tick_latency_s`` is the wall time of all legs' control steps.
+        The trace; ``tick_latency_s`` is the wall time of the whole tick.
 
     Raises:
         ValueError: controllers and legs disagree in number.
@@ -1177,19 +1240,39 @@ def run_in_process(
         raise ValueError(f"got {len(controllers)} controllers for {n} legs")
     first = plant.read()
     trace = LockstepTrace.allocate(n_ticks, n, int(np.asarray(first[0].lengths_m).size))
-    no_miss = [False] * n
+    control = LocalControl(None, controllers, reference_fn)
+    wire = _WireSensors(plant)
     for k in range(n_ticks):
-        sensors = plant.read()
+        if k == 0:
+            for ctrl, s in zip(controllers, plant.read(), strict=True):
+                if hasattr(ctrl, "reset"):
+                    w = wire_sensors(s)
+                    ctrl.reset(w.t_s, w)
         t0 = time.perf_counter()
-        thrusts = []
-        for i, (ctrl, reading) in enumerate(zip(controllers, sensors, strict=True)):
-            s = wire_sensors(reading)
-            if k == 0 and hasattr(ctrl, "reset"):
-                ctrl.reset(s.t_s, s)
-            cmd = ctrl.update(s.t_s, reference_fn(s.t_s, i), s)
-            thrusts.append(np.array(cmd.thrust_n, dtype=float))
-        latency = time.perf_counter() - t0
-        trace.record(float(sensors[0].t_s), sensors, thrusts, no_miss, latency)
-        plant.apply(thrusts)
-        plant.advance()
+        rec = run_tick(k, wire, control)
+        trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, time.perf_counter() - t0)
     return trace.trimmed()
+
+
+class _WireSensors:
+    """A plant whose readings lose their ground truth, as a leg node receives them."""
+
+    def __init__(self, plant: RobotPlant) -> None:
+        self.plant = plant
+        self.n_legs = plant.n_legs
+        self.sample_time_s = plant.sample_time_s
+
+    def read(self) -> list[LegSensors]:
+        return [wire_sensors(s) for s in self.plant.read()]
+
+    def state(self) -> PlantState | None:
+        return self.plant.state()
+
+    def set_wheels(self, wheels: WheelCommand) -> None:
+        self.plant.set_wheels(wheels)
+
+    def apply(self, thrusts: np.ndarray) -> None:
+        self.plant.apply(thrusts)
+
+    def advance(self) -> None:
+        self.plant.advance()

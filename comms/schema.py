@@ -185,10 +185,14 @@ MESSAGES: dict[str, MessageSpec] = {
             Field("qp_failures", "int", "-", "control steps that needed a fallback (QP rejected or FK failed)",
                   minimum=0),
         )),
-        MessageSpec("leg_cmd", 1, "Actuator thrusts a leg node computed for one lockstep tick.", (
+        MessageSpec("leg_cmd", 2, "Actuator thrusts a leg node computed for one lockstep tick.", (
             _f("t_s", "s", "plant time of the sensors the command answers"),
             _TICK,
             _arr("thrust_n", "N", "actuator thrusts, actuator i at index i (positive extends)", N_ACTUATORS),
+            _f("solve_us", "us", "wall time of the control step that computed it", minimum=0.0),
+            Field("ok", "bool", "-", "the step needed no fallback (QP solved, FK converged)"),
+            Field("status", "str", "-", "velocity-loop status of the step (solved, fallback:..., pi, fk:...)",
+                  max_length=128),
         )),
         MessageSpec("leg_sensors", 2, "Encoder reading of one leg that the plant sends every tick.", (
             _f("t_s", "s", "plant time of the reading"),
@@ -228,7 +232,8 @@ MESSAGES: dict[str, MessageSpec] = {
             Field("fault", "str", "-", "the plant's own safe-stop reason (repeated misses); empty when none",
                   max_length=1024),
         )),
-        MessageSpec("host_cmd", 1, "The host's wheel commands for one lockstep tick (robot runs; host -> plant).", (
+        MessageSpec("host_cmd", 2, "The host's decisions for one lockstep tick (robot runs; host -> plant): the "
+                    "wheel commands, and the references it sent the legs, for the plant's trace.", (
             _f("t_s", "s", "plant time of the tick the commands are for"),
             _TICK,
             Field("wheel_modes", "str[]", "-", "per wheel: locked or velocity", min_length=1, max_length=MAX_LEGS,
@@ -237,6 +242,11 @@ MESSAGES: dict[str, MessageSpec] = {
                   "(0 when locked)", min_length=1, max_length=MAX_LEGS),
             Field("mode", "str", "-", "robot mode (standing, walking, wheel, safe_stop)", min_length=1,
                   max_length=64),
+            _arr("body_ref", _POSE_UNITS, "body pose reference of the tick (world)", POSE_SIZE),
+            Field("foot_ref", "float[]", _POSE_UNITS, "every leg's platform pose reference (leg frame), leg after "
+                  "leg: 6 numbers per leg", min_length=POSE_SIZE, max_length=POSE_SIZE * MAX_LEGS),
+            Field("stance_w", "float[]", "-", "per leg: stance weight (1 carrying, 0 swinging)", min_length=1,
+                  max_length=MAX_LEGS, minimum=0.0, maximum=1.0),
         )),
         MessageSpec("leg_ref", 1, "Desired foot motion of one leg in its base frame N (held until the next).", (
             _f("t_s", "s", "time from which the reference applies"),
