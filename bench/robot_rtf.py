@@ -137,7 +137,7 @@ def robot_run(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, stand_
         Real-time factors on wall and CPU time per phase and the median leg-controller step (us).
     """
     from gait.config import GaitConfig
-    from gait.scheduler import speed_for_stride
+    from gait.patterns import speed_for_stride
     from sim.robot_run import RobotRun
 
     world = PyBulletRobot(robot_config, sim_config)

@@ -97,7 +97,7 @@ def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
 
     The speed is the paper's arch: 0.32 m per cycle of a 3 s swing at duty factor 0.5.
     """
-    from gait.scheduler import speed_for_stride
+    from gait.patterns import speed_for_stride
 
     speed = speed_for_stride(0.32, 3.0, 0.5)
     mission = Mission([MissionStep(walk_at_s, "walk", {"gait": "tripod", "vx_mps": speed})])

@@ -29,3 +29,29 @@ def smoothstep(x: float) -> float:
     """Smoothstep ``3x^2 - 2x^3`` of ``x`` clipped to ``[0, 1]``."""
     x = min(max(x, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def quintic_coefficients(q0: np.ndarray, dq0: np.ndarray, ddq0: np.ndarray, q1: np.ndarray,
+                         duration_s: float) -> np.ndarray:
+    """Coefficients ``(6, k)`` in tau of q(tau) from (q0, q0', q0'') to (q1, 0, 0) over tau in [0, 1].
+
+    Args:
+        q0: start value ``(k,)``.
+        dq0: start rate ``(k,)`` per second.
+        ddq0: start second rate ``(k,)`` per second squared.
+        q1: end value ``(k,)``, reached at rest (zero rate and second rate).
+        duration_s: blend duration (s); tau = (t - t0) / duration_s.
+
+    Returns:
+        ``[a0, ..., a5]`` with q(tau) = sum a_j tau^j, shape ``(6, k)``.
+    """
+    d = duration_s
+    a0, a1, a2 = q0, dq0 * d, 0.5 * ddq0 * d * d
+    dq = q1 - q0
+    a3 = 10.0 * dq - 6.0 * a1 - 3.0 * a2
+    a4 = -15.0 * dq + 8.0 * a1 + 3.0 * a2
+    a5 = 6.0 * dq - 3.0 * a1 - a2
+    return np.array([a0, a1, a2, a3, a4, a5])
+
+
+__all__ = ["quintic_coefficients", "quintic_step", "smoothstep"]

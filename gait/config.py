@@ -16,7 +16,7 @@ from typing import Any, Mapping, TypeVar
 from legs.errors import ConfigError
 
 GAIT_NAMES: tuple[str, ...] = ("tripod", "ripple", "wave")
-"""Named gaits :func:`gait.scheduler.make_gait` knows."""
+"""Named gaits :func:`gait.patterns.make_gait` knows."""
 
 _T = TypeVar("_T")
 

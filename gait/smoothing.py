@@ -31,7 +31,7 @@ limit holds. Measured on the paper's arch: 0.22 mm with the jerk limit at 1.8 m/
 1.86), 8.0 mm at 1.5 m/s^3, 1.5 mm with the acceleration limit at 0.45 m/s^2 (peak 0.49),
 5.9 mm with the velocity limit at 0.30 m/s (peak 0.32), and back on the arch within 1e-9 m
 after it (``docs/gait.md``). Towards a nominal at rest, Ruckig's time-optimal segment is
-kept. Feasibility is still checked up front (:func:`gait.scheduler.validate_plan` refuses a
+kept. Feasibility is still checked up front (:func:`gait.validation.validate_plan` refuses a
 plan whose nominal exceeds the limits) and the planner's nominal is C^2 by construction.
 
 The produced references join with continuous position, velocity and acceleration (each

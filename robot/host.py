@@ -557,7 +557,7 @@ class HostController:
             HostStateError: a foot is off the neutral stance, or the yaw rate would twist a stance
                 foot beyond the steering limit over one stance.
         """
-        from gait.scheduler import make_planner
+        from gait.footholds import make_planner
         from gait.smoothing import FootSmoother
 
         planner = make_planner(gait, self.robot.hips_m(), self.robot.leg, self.robot.hip_yaw_rad)

@@ -13,27 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from gait.body_motion import TwistFilter, se2_compose, se2_step
 from gait.config import CycloidConfig, GaitConfig, SmoothingConfig
 from gait.errors import GaitLimitError, GaitStateError, GaitTimeError, GaitWorkspaceError
-from gait.scheduler import (
-    FootPlanner,
-    GaitMode,
-    GaitPattern,
-    GaitScheduler,
-    TwistFilter,
-    WalkCommand,
-    WorkspaceGuard,
-    apply_command,
-    foot_poses,
-    make_gait,
-    make_planner,
-    se2_compose,
-    se2_step,
-    speed_for_stride,
-    stride_for_speed,
-    validate_plan,
-)
+from gait.footholds import FootPlanner, foot_poses, make_planner
+from gait.patterns import GaitPattern, make_gait, speed_for_stride, stride_for_speed
+from gait.scheduler import GaitMode, GaitScheduler
 from gait.smoothing import FootSmoother
+from gait.validation import WalkCommand, WorkspaceGuard, apply_command, validate_plan
 from legs.config import DEFAULT_LEG
 from legs.errors import ConfigError, WorkspaceError
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gait.config import GaitConfig
-from gait.scheduler import speed_for_stride
+from gait.patterns import speed_for_stride
 from robot.config import RobotConfig
 from sim.robot_run import RobotRun
 
