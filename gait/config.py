@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, TypeVar
 
+from legs.config import CONTROL_PERIOD_S
 from legs.errors import ConfigError
 
 GAIT_NAMES: tuple[str, ...] = ("tripod", "ripple", "wave")
@@ -102,9 +103,11 @@ class SmoothingConfig:
     """Acceleration limit of the foot per axis x, y, z (m/s^2)."""
     max_jerk_mps3: tuple[float, float, float] = (4.0, 4.0, 4.0)
     """Jerk limit of the foot per axis x, y, z (m/s^3)."""
-    control_period_s: float = 5e-4
-    """Period at which references are produced (s): one :meth:`FootSmoother.update` per period."""
-    ruckig_period_s: float = 5e-4
+    control_period_s: float = CONTROL_PERIOD_S
+    """Period at which references are produced (s): one :meth:`FootSmoother.update` per period.
+    Defaults to the robot's ``legs.config.CONTROL_PERIOD_S``; another value suits the smoother on its
+    own (tests, benchmarks), and a scenario refuses one that differs from the robot's period."""
+    ruckig_period_s: float = CONTROL_PERIOD_S
     """Period of a new Ruckig segment (s): an integer multiple of ``control_period_s``; the
     ticks in between are sampled on the same jerk-limited segment (exact interpolation)."""
     recovery_rate_per_s: float = 2.0

@@ -21,6 +21,13 @@ GRAVITY_MPS2: float = 9.81
 N_ACTUATORS: int = 6
 """Actuators per Stewart leg (a 6-UPS mechanism has six by construction)."""
 
+CONTROL_PERIOD_S: float = 5e-4
+"""The robot's control period (s): the slave CPUs' sample time Ts = 0.5 ms (the paper).
+
+Every config that ticks with the robot (leg controller, plants, foot smoother) takes its
+default from here; a scenario whose periods disagree is refused when it is read.
+"""
+
 
 def _positive(name: str, value: float) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
@@ -214,4 +221,4 @@ def _hexagon(radius_m: float, centres_deg: tuple[float, ...], half_deg: float, z
 DEFAULT_LEG = LegConfig()
 """The default BIT-NAZA leg (Table 1 plus the documented choices)."""
 
-__all__ = ["GRAVITY_MPS2", "N_ACTUATORS", "LegConfig", "DEFAULT_LEG"]
+__all__ = ["CONTROL_PERIOD_S", "GRAVITY_MPS2", "N_ACTUATORS", "LegConfig", "DEFAULT_LEG"]

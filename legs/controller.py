@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legs.config import GRAVITY_MPS2, LegConfig
+from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
 from legs.interfaces import LegCommand, LegReference, LegSensors
 from legs.kinematics import Kinematics
@@ -44,8 +44,8 @@ class PositionLoopConfig:
 class ControllerConfig:
     """Everything one leg controller needs besides the leg geometry."""
 
-    sample_time_s: float = 5e-4
-    """Control period Ts (the paper: 0.5 ms)."""
+    sample_time_s: float = CONTROL_PERIOD_S
+    """Control period Ts (s); the robot's ``legs.config.CONTROL_PERIOD_S`` (the paper: 0.5 ms)."""
     velocity_loop: str = "mpc"
     """"mpc", "pi" (paper gains) or "pi-tuned"."""
     position: PositionLoopConfig = PositionLoopConfig()

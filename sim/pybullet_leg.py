@@ -38,7 +38,7 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from legs.config import DEFAULT_LEG, GRAVITY_MPS2, LegConfig
+from legs.config import CONTROL_PERIOD_S, DEFAULT_LEG, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
@@ -57,7 +57,7 @@ _FRICTION_MODE_MARGIN = 1.2
 class PyBulletLegConfig:
     """Options of the PyBullet leg plant (geometry, masses, friction coefficients: LegConfig)."""
 
-    sample_time_s: float = 5e-4
+    sample_time_s: float = CONTROL_PERIOD_S
     """Control period per :meth:`PyBulletLegPlant.step` (s)."""
     substeps: int = 2
     """Physics steps per control period, each of sample_time_s / substeps."""

@@ -44,7 +44,7 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from legs.config import GRAVITY_MPS2, LegConfig
+from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
@@ -190,7 +190,7 @@ class Terrain:
 class PyBulletRobotConfig:
     """Options of the PyBullet robot (geometry, masses, payload and ground friction: RobotConfig)."""
 
-    sample_time_s: float = 5e-4
+    sample_time_s: float = CONTROL_PERIOD_S
     """Control period per :meth:`PyBulletRobot.advance` (s)."""
     substeps: int = 2
     """Physics steps per control period, each of sample_time_s / substeps."""

@@ -172,6 +172,11 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
                                 f"the end of the run (duration_s = {data['duration_s']})")
     if robot.n_legs != 6:
         raise ScenarioError(f"{source}: robot must have 6 legs, got {robot.n_legs}")
+    # one control period: the foot smoother ticks with the robot (legs.config.CONTROL_PERIOD_S)
+    if gait.smoothing.control_period_s != world.sample_time_s:
+        raise ScenarioError(f"{source}: [gait.smoothing] control_period_s = {gait.smoothing.control_period_s!r} s "
+                            f"differs from the robot's control period {world.sample_time_s!r} s (world "
+                            "sample_time_s); leave control_period_s out to use the robot's")
     return Scenario(name=name, description=description, duration_s=float(data["duration_s"]), robot=robot,
                     gait=gait, world=world, steps=tuple(steps), record=record, source=source)
 

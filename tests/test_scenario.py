@@ -157,3 +157,42 @@ def test_a_wheel_turn_in_place_and_an_infinite_field_are_refused_when_read() -> 
     data = base()
     data["timeline"] = [{"t_s": 3.0, "action": "stop"}, {"t_s": 0.5, "action": "walk", "vx_mps": 0.05}]
     assert [s.action for s in parse_scenario(data, "test.toml").steps] == ["walk", "stop"]
+
+
+def test_a_smoother_period_other_than_the_robots_is_refused_when_read(tmp_path) -> None:
+    """The case that used to validate and then fail 26 s into the walk is refused at load."""
+    path = tmp_path / "fast_smoother.toml"
+    path.write_text('duration_s = 5.0\n[gait.smoothing]\ncontrol_period_s = 0.001\nruckig_period_s = 0.001\n'
+                    '[[timeline]]\nt_s = 0.5\naction = "walk"\nvx_mps = 0.05\n')
+    pattern = (r"fast_smoother\.toml: \[gait\.smoothing\] control_period_s = 0\.001 s differs from the robot's "
+               r"control period 0\.0005 s \(world sample_time_s\)")
+    with pytest.raises(ScenarioError, match=pattern):
+        load_scenario(str(path))
+    # the robot's own period, written out, and coarser Ruckig segments on it are fine
+    data = base()
+    data["gait"] = {"smoothing": {"control_period_s": 0.0005, "ruckig_period_s": 0.001}}
+    sc = parse_scenario(data, "test.toml")
+    assert sc.gait.smoothing.control_period_s == sc.world.sample_time_s
+    assert sc.gait.smoothing.ticks_per_segment == 2
+    # the world's period is the robot's: a scenario cannot set it
+    data = base()
+    data["world"] = {"sample_time_s": 0.001}
+    with pytest.raises(ScenarioError, match=r"unknown world keys \['sample_time_s'\]"):
+        parse_scenario(data, "test.toml")
+
+
+def test_every_period_default_is_the_robots_control_period() -> None:
+    from gait.config import SmoothingConfig
+    from legs.config import CONTROL_PERIOD_S
+    from legs.controller import ControllerConfig
+    from robot.controller import RobotControllerConfig
+    from sim.pybullet_leg import PyBulletLegConfig
+    from sim.pybullet_robot import PyBulletRobotConfig
+
+    assert CONTROL_PERIOD_S == 5e-4  # the slave CPUs' sample time Ts = 0.5 ms
+    smoothing = SmoothingConfig()
+    assert smoothing.control_period_s == smoothing.ruckig_period_s == CONTROL_PERIOD_S
+    assert ControllerConfig().sample_time_s == RobotControllerConfig().leg.sample_time_s == CONTROL_PERIOD_S
+    assert PyBulletLegConfig().sample_time_s == PyBulletRobotConfig().sample_time_s == CONTROL_PERIOD_S
+    sc = load_scenario(DEFAULT_SCENARIO)
+    assert sc.world.sample_time_s == sc.gait.smoothing.control_period_s == CONTROL_PERIOD_S
