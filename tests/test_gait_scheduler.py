@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from gait.body_motion import TwistFilter, se2_compose, se2_step
-from gait.config import CycloidConfig, GaitConfig, SmoothingConfig
+from gait.config import CycloidConfig, GaitConfig, PlannerConfig, SmoothingConfig
+from gait.cycloid import arch_profile
 from gait.errors import GaitLimitError, GaitStateError, GaitTimeError, GaitWorkspaceError
 from gait.footholds import FootPlanner, foot_poses, make_planner
 from gait.patterns import GaitPattern, make_gait, speed_for_stride, stride_for_speed
@@ -40,6 +41,52 @@ def hex_layout(n_legs: int = 6, radius_m: float = 0.9) -> np.ndarray:
 def paper_speed(gait: str, n_legs: int = 6) -> float:
     """Body speed at which the paper's 0.32 m arch is the stride over the ground."""
     return speed_for_stride(0.32, SWING_S, make_gait(gait, n_legs).duty_factor)
+
+
+def ramp_body_x_m(t_s: np.ndarray, speed_mps: float, ramp_s: float) -> np.ndarray:
+    """Body x (m) at ``t_s`` when the twist blends from rest to ``speed_mps`` at t = 0 (quintic, ``ramp_s``).
+
+    The speed is v q(u), q = 10u^3 - 15u^4 + 6u^5, u = t / ramp_s; its integral is
+    v ramp_s (2.5u^4 - 3u^5 + u^6) over the ramp, then v (t - ramp_s / 2).
+    """
+    u = np.clip(t_s / ramp_s, 0.0, 1.0)
+    return np.where(t_s < ramp_s, speed_mps * ramp_s * u**4 * (2.5 - 3.0 * u + u * u),
+                    speed_mps * (t_s - 0.5 * ramp_s))
+
+
+def forward_walk_reach_m(stride_m: float, gait: str = "tripod") -> float:
+    """Largest leg-frame foot offset from the hip in a straight walk from rest, from the arch formula.
+
+    In the leg frame a swing foot is at (lift-off point) + D c(tau) - (body advance), c the
+    cycloid's horizontal progress. Two swings bound it:
+
+    * steady walking: from -beta S / 2 to +beta S / 2 with D = S while the body advances
+      (1 - beta) S tau: the foot overshoots beta S / 2 (it keeps moving back after lift-off
+      and before touchdown);
+    * the first swing, from under the hip at t = 0 during the twist ramp: its foothold is
+      under the hip at mid-stance, D = x_body(T_swing + beta T_cycle / 2), while the body
+      still lags behind its ramp.
+    """
+    beta = make_gait(gait, 6).duty_factor
+    v = speed_for_stride(stride_m, SWING_S, beta)
+    ramp = PlannerConfig().twist_ramp_s
+    tau = np.linspace(0.0, 1.0, 30001)
+    c = arch_profile(tau, SWING_S, jerk=False).c
+    steady = -0.5 * beta * stride_m + stride_m * c - (1.0 - beta) * stride_m * tau
+    t_mid = SWING_S + 0.5 * beta * SWING_S / (1.0 - beta)
+    first = ramp_body_x_m(np.array(t_mid), v, ramp) * c - ramp_body_x_m(tau * SWING_S, v, ramp)
+    return float(max(np.max(np.abs(steady)), np.max(np.abs(first))))
+
+
+def sampled_peak_tolerance_m(peak_acceleration_mps2: float, sample_period_s: float) -> float:
+    """How far a sampled peak of the reach may sit from the continuous one (m).
+
+    Samples dt apart miss a smooth maximum by at most max|x''| dt^2 / 8 (the peak lies within
+    dt / 2 of a sample, where x' = 0); the planner's midpoint-rule integration of the body
+    pose and of the foothold prediction (steps of 0.02 s or the sample period over the 3 s
+    ramp) adds below 1e-5 m.
+    """
+    return peak_acceleration_mps2 * sample_period_s**2 / 8.0 + 1e-5
 
 
 @dataclass
@@ -477,7 +524,9 @@ def test_validate_plan_accepts_the_papers_tripod() -> None:
     report = validate_plan([WalkCommand(0.0, "start", (v, 0.0, 0.0)), WalkCommand(20.0, "stop")], hex_layout(),
                            sample_period_s=0.02)
     assert report.ended_standing and report.min_stance_legs == 3
-    assert report.max_reach_m == pytest.approx(0.1162, abs=2e-4)  # the swing overshoots beta S / 2 = 0.08
+    # the first swing during the twist ramp overshoots most (0.1163 m; steady swings 0.1123 m, beyond beta S / 2)
+    assert report.max_reach_m == pytest.approx(
+        forward_walk_reach_m(0.32), abs=sampled_peak_tolerance_m(report.peak_acceleration_mps2[0], 0.02))
     assert report.peak_velocity_mps[0] == pytest.approx(3 * 0.32 / SWING_S - v, abs=1e-6)  # arch peak minus body
     limits = SmoothingConfig()
     assert np.all(report.peak_jerk_mps3 <= limits.max_jerk_mps3)
@@ -504,7 +553,8 @@ def test_a_0p8m_stride_is_refused_by_the_jerk_limited_reference_limits() -> None
                                              r"max_acceleration_mps2=\(1\.0, 1\.0, 1\.0\)"):
         validate_plan(cmds, hex_layout())
     report = validate_plan(cmds, hex_layout(), check_limits=False, sample_period_s=0.05)
-    assert report.max_reach_m == pytest.approx(0.29, abs=0.01)
+    assert report.max_reach_m == pytest.approx(
+        forward_walk_reach_m(0.8), abs=sampled_peak_tolerance_m(report.peak_acceleration_mps2[0], 0.05))
 
 
 def test_an_arch_too_high_for_the_stroke_is_refused() -> None:
