@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legs.config import GRAVITY_MPS2, LegConfig
+from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics
@@ -31,7 +31,7 @@ from legs.rotation import exp_so3, matrix_to_rpy, rpy_rate_matrix, rpy_to_matrix
 class LegPlantConfig:
     """Options of the numpy leg plant."""
 
-    sample_time_s: float = 5e-4
+    sample_time_s: float = CONTROL_PERIOD_S
     """Control period per :meth:`NumpyLegPlant.step` (s)."""
     substeps: int = 10
     """Integration sub-steps per control period."""

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from legs.config import LegConfig
+from legs.config import CONTROL_PERIOD_S, LegConfig
 from legs.controller import ControllerConfig, LegController, PositionLoopConfig
 from legs.errors import ConfigError
 from legs.interfaces import LegPlant, LegReference
@@ -78,7 +78,7 @@ class TrackCase:
     """The controller's model includes the lumped actuator masses (False: the paper's model)."""
     kp_per_s: float = 240.0
     """Position-loop gain (1/s)."""
-    sample_time_s: float = 5e-4
+    sample_time_s: float = CONTROL_PERIOD_S
     """Control period (s)."""
     settle_periods: float = 1.0
     """Sine periods dropped before the fit (at least one)."""
