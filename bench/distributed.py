@@ -28,8 +28,9 @@ from typing import Any
 
 def bench_run(seconds: float, legs_per_process: int, progress: bool) -> dict[str, Any]:
     """In-process and distributed runs of the default scenario; their figures."""
-    from comms.distributed import default_spec, run_distributed, run_reference
-    from sim.bullet_plant import trace_difference
+    from comms.distributed import default_spec, run_distributed
+    from naza.wiring import run_reference
+    from robot.trace import trace_difference
 
     spec = default_spec(duration_s=seconds)
     ref, ref_wall = run_reference(spec, progress=progress)

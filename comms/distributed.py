@@ -1,23 +1,27 @@
-"""Robot runs spread over processes: one plant node, one host node, leg nodes (and the in-process reference).
+"""Robot runs spread over processes: one plant node, one host node, leg nodes.
 
 Three-party lockstep per tick k (docs/comms.md)::
 
     plant --plant_state k (contacts, body pose/twist)--> host --leg_target k--> leg node i
     plant --leg_sensors k (lengths, rates, held thrust)---------------------->  leg node i
-    plant <--host_cmd k (wheel modes, speeds)-- host
-    plant <--leg_cmd k (thrusts)------------------------------------------------ leg node i
+    plant <--host_cmd k (wheel modes, speeds, the references)-- host
+    plant <--leg_cmd k (thrusts, solver figures)------------------------------- leg node i
     plant: set wheels, apply thrusts, advance
 
-Every node runs the in-process arithmetic (:meth:`sim.robot_run.RobotRun.step`) on the same
-numbers, so :func:`run_distributed` returns the trace of :func:`run_reference` bit for bit.
+The plant node steps its plant through :func:`robot.tick.run_tick`; the host node runs
+:func:`robot.tick.host_step` (under a :class:`robot.supervisor.HostSupervisor`) and every leg node
+:func:`robot.tick.leg_step`, the same functions an in-process run calls, on the same numbers, so
+a distributed run returns the in-process trace bit for bit.
 
 The node services (:func:`serve_plant`, :func:`serve_host`, :func:`serve_legs`) are what
 ``naza node plant|host|leg`` run; :func:`run_distributed` starts them as processes
-(``python -m comms.node ...``) and stops each by its own handle, even on failure.
+(``python -m naza.node ...``) and stops each by its own handle, even on failure. This module
+knows the robot and Zenoh, never the simulator: the plant is given to :func:`serve_plant`
+built (``naza.wiring`` builds the PyBullet one).
 
 A run is described by a :class:`RunSpec` (robot, gait, mission, duration, world settings). A
 spec travels to the node processes as a pickle file written by the runner itself (local runs),
-or each node loads the same scenario by name or path (``--scenario``, via ``sim.scenario``).
+or each node loads the same scenario by name or path (``--scenario``).
 """
 
 from __future__ import annotations
@@ -46,6 +50,9 @@ from comms.session import SessionConfig, free_tcp_endpoint, open_session
 from gait.config import GaitConfig
 from robot.config import RobotConfig
 from robot.mission import Mission, MissionStep
+from robot.start import StandingStart
+from robot.tick import RobotPlant
+from robot.trace import RobotTrace
 
 log = logging.getLogger(__name__)
 
@@ -104,32 +111,6 @@ def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
     return RunSpec(RobotConfig(payload_kg=0.0), GaitConfig(), mission, duration_s)
 
 
-def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> RunSpec:
-    """A :class:`RunSpec` of a scenario: a name or TOML path (``sim.scenario.load_scenario``) or a ``Scenario``.
-
-    ``naza walk`` runs the same scenario in process (``sim.walk.WalkRun``: the same world, host
-    and reset as :func:`run_reference`).
-
-    Raises:
-        ValueError: ``sim.scenario`` is missing or the scenario lacks a field.
-    """
-    if isinstance(name_or_path, (str, Path)):
-        try:
-            from sim.scenario import load_scenario
-        except ImportError as exc:
-            raise ValueError(f"cannot load scenario {name_or_path!r}: sim.scenario is not available ({exc}); "
-                             "pass a spec file instead") from None
-        sc = load_scenario(name_or_path)
-    else:
-        sc = name_or_path  # a sim.scenario.Scenario already loaded (and overridden)
-    try:
-        mission = sc.mission() if callable(sc.mission) else sc.mission
-        return RunSpec(sc.robot, sc.gait, mission, float(duration_s or sc.duration_s), sc.world)
-    except AttributeError as exc:
-        raise ValueError(f"scenario {name_or_path!r} lacks {exc.name!r} (needs robot, gait, mission, "
-                         "duration_s, world)") from None
-
-
 def save_spec(spec: RunSpec, path: Path) -> Path:
     """Write ``spec`` for the node processes of a local run (a pickle: trusted, same machine only)."""
     with open(path, "wb") as fh:
@@ -150,43 +131,9 @@ def load_spec(path: str | Path) -> RunSpec:
     return spec
 
 
-def resolve_spec(scenario: str | None, spec_file: str | None, duration_s: float | None = None) -> RunSpec:
-    """The spec of a node: from ``spec_file``, else the scenario, else :func:`default_spec`."""
-    if spec_file is not None:
-        spec = load_spec(spec_file)
-        if duration_s is not None:
-            spec = RunSpec(spec.robot, spec.gait, spec.mission, duration_s, spec.world)
-        return spec
-    if scenario is not None:
-        return spec_from_scenario(scenario, duration_s)
-    return default_spec() if duration_s is None else default_spec(duration_s)
-
-
-# ------------------------------------------------------------------------------------
-# the in-process reference
-def run_reference(spec: RunSpec, progress: bool = False) -> tuple[dict[str, np.ndarray], float]:
-    """The in-process run of ``spec``: ``RobotRun.step`` tick by tick.
-
-    Returns:
-        The trace (:data:`sim.bullet_plant.TRACE_FIELDS` as arrays) and the wall time (s).
-    """
-    from sim.bullet_plant import TRACE_FIELDS, standing_run
-
-    run = standing_run(spec.robot, spec.make_host(), spec.world)
-    try:
-        n = spec.n_ticks(run.sample_time_s)
-        bar = _bar(progress, n, "in-process")
-        t0 = time.perf_counter()
-        for k in range(n):
-            run.step()
-            if bar is not None and k % 100 == 99:
-                bar.update(100)
-        wall = time.perf_counter() - t0
-        if bar is not None:
-            bar.close()
-        return {name: np.asarray(getattr(run.trace, name)) for name in TRACE_FIELDS}, wall
-    finally:
-        run.world.close()
+def spec_with_duration(spec: RunSpec, duration_s: float | None) -> RunSpec:
+    """``spec`` with another duration (s), or unchanged for None."""
+    return spec if duration_s is None else RunSpec(spec.robot, spec.gait, spec.mission, duration_s, spec.world)
 
 
 def _bar(progress: bool, total: int, desc: str) -> Any:
@@ -214,72 +161,73 @@ class PlantResult:
     """What the plant node of a run reports."""
 
     trace: dict[str, np.ndarray]
-    """The plant's trace (:data:`sim.bullet_plant.TRACE_FIELDS`)."""
+    """The run's trace (:meth:`robot.trace.RobotTrace.arrays`, plus ``barrier_s``: wall time of every
+    tick's wait for its answers)."""
     stats: dict[str, Any]
     """Counters and timings (JSON-able)."""
+    status: list[tuple[str, ...]] = field(default_factory=list)
+    """Every tick's per-leg solver status."""
 
 
-def serve_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, stop: threading.Event,
-                n_ticks: int | None = None, progress: bool = False,
+def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, robot: RobotConfig,
+                lockstep: LockstepConfig, stop: threading.Event, n_ticks: int, progress: bool = False,
                 leg_nodes: Sequence[str] | None = None) -> PlantResult:
-    """Build the PyBullet world of ``spec``, wait for the host and leg nodes, run in lockstep.
+    """Wait for the host and leg nodes, then step ``plant`` in lockstep with them for ``n_ticks``.
+
+    The plant is given already reset (``start`` says where it stands: the host asks for it through
+    the plant's info queryable, the legs get its held thrusts with their first readings). Every
+    tick's record goes into the trace, which is therefore the full :class:`robot.trace.RobotTrace`.
 
     Args:
         conf: the plant's session.
-        spec: the scenario.
+        plant: the robot to step (a ``sim.bullet_plant.BulletPlant``, hardware, ...).
+        start: where it stands.
+        robot: the robot model.
         lockstep: barrier settings (``leg_loss="hold"`` keeps the world stepping when a leg dies).
         stop: set to stop early (SIGTERM).
-        n_ticks: ticks to run (default the spec's duration).
+        n_ticks: ticks to run.
         progress: a tqdm bar on stderr.
         leg_nodes: leg node names (default ``leg<i>``).
     """
     from comms.lockstep import PlantNode
-    from robot.frames import foot_world_from_leg
-    from sim.bullet_plant import BulletPlant, standing_run
 
-    run = standing_run(spec.robot, None, spec.world)
-    try:
-        plant = BulletPlant(run)
-        sensors = run.world.read()
-        body, _ = run.world.body_state()
-        feet = np.array([foot_world_from_leg(spec.robot, i, body, s.true_pose) for i, s in enumerate(sensors)])
-        n = spec.n_ticks(plant.sample_time_s) if n_ticks is None else n_ticks
-        params = {"initial_body_pose": body.tolist(), "initial_foot_world": feet.tolist(), "n_ticks": n}
-        with open_session(conf) as session:
-            node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(plant.hold_thrusts),
-                             leg_nodes=leg_nodes, name=PLANT_NODE, host_node=HOST_NODE, parameters=params)
-            try:
-                print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
-                      file=sys.stderr, flush=True)
-                node.wait_for_legs()
-                print(f"plant: running {n} ticks ({n * plant.sample_time_s:.3f} s)", file=sys.stderr, flush=True)
-                bar = _bar(progress, n, "distributed")
-                lat = np.zeros(n)
-                barrier = LockstepTrace.allocate(n, node.n_legs, node.n_actuators)
-                t0 = time.perf_counter()
-                done = 0
-                for k in range(n):
-                    if stop.is_set() or node.safe_stop is not None:
-                        break
-                    s0 = time.perf_counter()
-                    if not node.step(barrier):
-                        break
-                    lat[k] = time.perf_counter() - s0
-                    done += 1
-                    if bar is not None and k % 100 == 99:
-                        bar.update(100)
-                wall = time.perf_counter() - t0
-                if bar is not None:
-                    bar.close()
-                stats = _plant_stats(node, plant, done, wall, lat[:done], barrier.trimmed())
-            finally:
-                node.close()
-        trace = plant.trace_arrays()
-        trace["missed"] = barrier.missed[:done].copy()
-        trace["barrier_s"] = barrier.tick_latency_s[:done].copy()
-        return PlantResult(trace, stats)
-    finally:
-        run.world.close()
+    n = n_ticks
+    trace = RobotTrace()
+    params = {"initial_body_pose": start.body_pose.tolist(), "initial_foot_world": start.foot_world.tolist(),
+              "n_ticks": n}
+    with open_session(conf) as session:
+        node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(start.stance_thrust_n),
+                         leg_nodes=leg_nodes, name=PLANT_NODE, host_node=HOST_NODE, parameters=params,
+                         on_record=trace.append)
+        try:
+            print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
+                  file=sys.stderr, flush=True)
+            node.wait_for_legs()
+            print(f"plant: running {n} ticks ({n * plant.sample_time_s:.3f} s)", file=sys.stderr, flush=True)
+            bar = _bar(progress, n, "distributed")
+            lat = np.zeros(n)
+            barrier = LockstepTrace.allocate(n, node.n_legs, node.n_actuators)
+            t0 = time.perf_counter()
+            done = 0
+            for k in range(n):
+                if stop.is_set() or node.safe_stop is not None:
+                    break
+                s0 = time.perf_counter()
+                if not node.step(barrier):
+                    break
+                lat[k] = time.perf_counter() - s0
+                done += 1
+                if bar is not None and k % 100 == 99:
+                    bar.update(100)
+            wall = time.perf_counter() - t0
+            if bar is not None:
+                bar.close()
+            stats = _plant_stats(node, plant, done, wall, lat[:done], barrier.trimmed())
+        finally:
+            node.close()
+    arrays = trace.arrays()
+    arrays["barrier_s"] = barrier.tick_latency_s[:done].copy()
+    return PlantResult(arrays, stats, list(trace.status))
 
 
 def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.ndarray,
@@ -304,8 +252,8 @@ def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.nd
 
 
 def save_plant_result(result: PlantResult, trace_path: str | Path, stats_path: str | Path | None) -> None:
-    """Write the trace (``.npz``) and the stats (JSON)."""
-    np.savez(trace_path, **result.trace)
+    """Write the trace (``.npz``, with ``status``) and the stats (JSON)."""
+    np.savez(trace_path, **result.trace, status=np.asarray(result.status, dtype=str))
     if stats_path is not None:
         Path(stats_path).write_text(json.dumps(result.stats, indent=1, allow_nan=True))
 
@@ -405,10 +353,15 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
 
 # ------------------------------------------------------------------------------------
 # processes
-def node_argv(role: str, endpoint: str, robot: str, spec_path: Path, extra: Sequence[str] = ()) -> list[str]:
-    """``python -m comms.node <role> ...`` for a local run (the plant listens, the others connect)."""
+NODE_MODULE = "naza.node"
+"""The module whose ``python -m`` runs a node process (``naza node``: it joins the plant to its world)."""
+
+
+def node_argv(role: str, endpoint: str, robot: str, spec_path: Path, extra: Sequence[str] = (),
+              module: str = NODE_MODULE) -> list[str]:
+    """``python -m <module> <role> ...`` for a local run (the plant listens, the others connect)."""
     link = ["--listen", endpoint] if role == "plant" else ["--connect", endpoint]
-    return [sys.executable, "-m", "comms.node", role, *extra, *link, "--robot", robot, "--spec", str(spec_path)]
+    return [sys.executable, "-m", module, role, *extra, *link, "--robot", robot, "--spec", str(spec_path)]
 
 
 def leg_groups(n_legs: int, legs_per_process: int) -> list[list[int]]:
@@ -500,7 +453,7 @@ class DistributedResult:
     """A distributed run's trace and figures."""
 
     trace: dict[str, np.ndarray]
-    """The plant's trace (:data:`sim.bullet_plant.TRACE_FIELDS`)."""
+    """The run's trace, as the plant recorded it (:class:`PlantResult`)."""
     stats: dict[str, Any]
     """The plant's counters and timings (``rtf``, ``tick_median_us``, ``misses``...)."""
     wall_s: float
@@ -586,5 +539,5 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
 
 
 __all__ = ["DistributedResult", "DistributedRunError", "LockstepError", "NodeProcesses", "RunSpec",
-           "default_spec", "leg_groups", "load_spec", "resolve_spec", "run_distributed", "run_reference",
-           "save_spec", "serve_host", "serve_legs", "serve_plant", "spec_from_scenario"]
+           "default_spec", "leg_groups", "load_spec", "run_distributed", "save_spec", "serve_host", "serve_legs",
+           "serve_plant", "spec_with_duration"]

@@ -40,6 +40,7 @@ from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
 from comms.schema import RejectCounter, encode
 from comms.session import decoding_callback
+from comms.status import leg_status_message
 from legs.interfaces import LegPlant, LegReference, LegSensors
 from robot.tick import (ControlOutput, HostStep, LocalControl, PlantState, RobotPlant, TickRecord, WheelCommand,
                         leg_step, run_tick)
@@ -1163,19 +1164,9 @@ class LegNode:
 
     def _publish_status(self, t_s: float, sensors: LegSensors, ref: LegReference | None, cmd: Any,
                         thrust: np.ndarray) -> None:
-        est = getattr(cmd, "pose_estimate", None)
-        err: float | None = None
-        if est is not None and ref is not None and ref.leg_velocity_mps is None:
-            d = float(np.linalg.norm(np.asarray(est[:3], dtype=float) - np.asarray(ref.pose[:3], dtype=float)))
-            err = d if math.isfinite(d) else None
         failures = getattr(self.controller, "failures", None)
-        msg = {
-            "t_s": t_s, "leg": self.leg, "lengths_m": sensors.lengths_m, "rates_mps": sensors.rates_mps,
-            "thrust_n": thrust, "tracking_error_m": err,
-            "solve_us": max(0.0, float(getattr(cmd, "solve_time_us", 0.0))),
-            "mpc_status": str(getattr(cmd, "status", ""))[:128], "deadline_misses": self.deadline_misses,
-            "qp_failures": int(failures) if isinstance(failures, int) else self.qp_failures,
-        }
+        msg = leg_status_message(t_s, self.leg, sensors, ref, cmd, self.deadline_misses,
+                                 int(failures) if isinstance(failures, int) else self.qp_failures)
         try:
             self._put(self._status_pub, encode("leg_status", msg))
         except Exception as exc:  # noqa: BLE001 - status is best effort

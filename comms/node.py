@@ -17,8 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legs.interfaces import LegReference
-from sim.leg_track import AXES
+from legs.interfaces import AXES, LegReference
 
 
 @dataclass(frozen=True)

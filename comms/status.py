@@ -8,6 +8,8 @@ used by ``naza status``: it keeps the latest message per key, measures rates per
 
 from __future__ import annotations
 
+import math
+
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -26,6 +28,32 @@ DEFAULT_STATUS_RATE_HZ: float = 100.0
 """Default status rate (Hz of the caller's clock)."""
 
 __all__ = ["DEFAULT_STATUS_RATE_HZ", "RateMeter", "RateStats", "StatusPublisher", "StatusSubscriber"]
+
+
+def leg_status_message(t_s: float, leg: int, sensors: Any, reference: Any, cmd: Any, deadline_misses: int,
+                       qp_failures: int) -> dict[str, Any]:
+    """The ``leg_status`` fields of one leg's last control step.
+
+    Args:
+        t_s: plant time (s).
+        leg: leg index.
+        sensors: its reading (``lengths_m``, ``rates_mps``).
+        reference: its reference (a :class:`legs.interfaces.LegReference`), or None.
+        cmd: its command (a :class:`legs.interfaces.LegCommand`).
+        deadline_misses: its count of control steps longer than the control period.
+        qp_failures: its count of fallback steps.
+    """
+    err: float | None = None
+    est = getattr(cmd, "pose_estimate", None)
+    if est is not None and reference is not None and reference.leg_velocity_mps is None:
+        d = float(np.linalg.norm(np.asarray(est[:3], dtype=float) - np.asarray(reference.pose[:3], dtype=float)))
+        err = d if math.isfinite(d) else None
+    return {"t_s": float(t_s), "leg": int(leg), "lengths_m": np.asarray(sensors.lengths_m, dtype=float),
+            "rates_mps": np.asarray(sensors.rates_mps, dtype=float),
+            "thrust_n": np.asarray(cmd.thrust_n, dtype=float), "tracking_error_m": err,
+            "solve_us": max(0.0, float(getattr(cmd, "solve_time_us", 0.0))),
+            "mpc_status": str(getattr(cmd, "status", ""))[:128], "deadline_misses": int(deadline_misses),
+            "qp_failures": int(qp_failures)}
 
 
 class StatusPublisher:

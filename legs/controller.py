@@ -24,6 +24,10 @@ from legs.pi import PiConfig, VelocityPi
 from legs.rotation import exp_so3, rpy_rate_matrix, rpy_to_matrix
 
 
+VELOCITY_LOOPS: tuple[str, ...] = ("mpc", "pi", "pi-tuned")
+"""The velocity loops a leg controller can run: the MPC, the PI with the paper's gains, the tuned PI."""
+
+
 @dataclass(frozen=True)
 class PositionLoopConfig:
     """The outer loop y_r = Kp (l_d - l) + dl_d/dt."""
@@ -67,8 +71,8 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.sample_time_s, (int, float)) or not self.sample_time_s > 0:
             raise ConfigError(f"sample_time_s must be > 0, got {self.sample_time_s!r}")
-        if self.velocity_loop not in ("mpc", "pi", "pi-tuned"):
-            raise ConfigError(f"velocity_loop must be one of mpc, pi, pi-tuned, got {self.velocity_loop!r}")
+        if self.velocity_loop not in VELOCITY_LOOPS:
+            raise ConfigError(f"velocity_loop must be one of {', '.join(VELOCITY_LOOPS)}, got {self.velocity_loop!r}")
 
 
 class LegController:

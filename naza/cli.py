@@ -303,11 +303,12 @@ def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str)
 
 
 def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> dict[str, Any]:
-    """``naza walk --distributed``: the nodes as processes; metrics from the plant trace + host replay."""
+    """``naza walk --distributed``: the nodes as processes; metrics from the plant's trace (it is complete)."""
     import os
 
-    from comms.distributed import run_distributed, spec_from_scenario
-    from sim.walk import fell_from_trace, replay_host, trace_metrics, write_outputs, write_plant_csv
+    from comms.distributed import run_distributed
+    from naza.wiring import spec_from_scenario
+    from sim.walk import fell_from_trace, trace_metrics, write_outputs, write_plant_csv
 
     for flag, given in (("--gui", args.gui), ("--frames", args.frames), ("--no-zenoh", args.no_zenoh)):
         if given:
@@ -322,9 +323,9 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     result = run_distributed(spec_from_scenario(scenario), legs_per_process=args.legs_per_process,
                              robot=args.robot, progress=not (args.no_progress or args.json),
                              workdir=os.path.join(out_dir, "nodes"), endpoint=args.listen)
-    arrays, extras = replay_host(scenario, result.trace)
+    arrays = result.trace
     dt = scenario.world.sample_time_s
-    metrics = trace_metrics(scenario, arrays, extras, fell_from_trace(arrays), result.wall_s, dt)
+    metrics = trace_metrics(scenario, arrays, fell_from_trace(arrays), result.wall_s, dt)
     stats = result.stats
     # distributed, a deadline miss is a leg command that did not reach the plant within the lockstep
     # deadline (the plant then held the leg's last thrust); in process it is a control step > 0.5 ms
@@ -334,7 +335,7 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
     write_plant_csv(arrays, os.path.join(out_dir, "walk.csv"), every=scenario.record.csv_every)
-    write_outputs(scenario, arrays, extras, metrics, out_dir)
+    write_outputs(scenario, arrays, metrics, out_dir)
     return metrics
 
 

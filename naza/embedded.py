@@ -10,27 +10,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from comms.status import leg_status_message
 from sim.robot_run import RobotRun
 
 
 def status_messages(run: RobotRun, deadline_misses: np.ndarray, qp_failures: np.ndarray) -> tuple[dict, dict, list]:
     """body_state, gait_phase and leg_status messages of the run's last tick."""
-    tr = run.trace
-    t = float(tr.t_s[-1])
-    host = run.host
-    body = {"t_s": t, "pose": [float(v) for v in tr.body_pose[-1]], "twist": [float(v) for v in tr.body_twist[-1]],
-            "mode": host.mode.value}
-    gait_name, phase, in_swing = host.gait_status(t)
+    rec = run.last
+    if rec is None or rec.after is None or rec.out.host is None or rec.out.commands is None:
+        raise ValueError("status_messages: the run has no completed tick yet")
+    t = rec.t_s
+    host = rec.out.host
+    body = {"t_s": t, "pose": [float(v) for v in rec.after.body_pose],
+            "twist": [float(v) for v in rec.after.body_twist], "mode": host.mode}
+    gait_name, phase, in_swing = run.supervisor.gait_status(t)
     gait = {"t_s": t, "gait": gait_name, "phase": phase, "in_swing": [bool(v) for v in in_swing]}
-    legs = []
-    for i, (s, c, r) in enumerate(zip(run.last_sensors, run.last_commands, run.last_references, strict=True)):
-        est = np.asarray(c.pose_estimate, dtype=float)
-        err = float(np.linalg.norm(est[:3] - r.pose[:3])) if np.all(np.isfinite(est)) else None
-        legs.append({"t_s": t, "leg": i, "lengths_m": [float(v) for v in s.lengths_m],
-                     "rates_mps": [float(v) for v in s.rates_mps], "thrust_n": [float(v) for v in c.thrust_n],
-                     "tracking_error_m": err, "solve_us": max(0.0, float(c.solve_time_us)),
-                     "mpc_status": str(c.status)[:128], "deadline_misses": int(deadline_misses[i]),
-                     "qp_failures": int(qp_failures[i])})
+    legs = [leg_status_message(t, i, s, r, c, deadline_misses[i], qp_failures[i])
+            for i, (s, c, r) in enumerate(zip(rec.sensors, rec.out.commands, host.targets, strict=True))]
     return body, gait, legs
 
 
@@ -66,11 +62,13 @@ class EmbeddedStatus:
 
     def on_tick(self, run: RobotRun) -> None:
         """Count this tick's misses and failures; publish when due."""
+        rec = run.last
+        if rec is None:
+            return
         dt_us = run.sample_time_s * 1e6
-        for i, c in enumerate(run.last_commands):
-            self._misses[i] += c.solve_time_us > dt_us
-            self._fails[i] += not c.ok
-        t = float(run.trace.t_s[-1])
+        self._misses += rec.out.solve_us > dt_us
+        self._fails += ~rec.out.ok
+        t = rec.t_s
         due_z = self.publisher is not None and self.publisher.due(t)
         due_u = self.udp is not None and self.udp.limiter.is_due(t)
         if not (due_z or due_u):

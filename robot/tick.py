@@ -104,6 +104,8 @@ class ControlOutput:
         ok: per leg, its control step needed no fallback ``(n_legs,)`` bool.
         status: per leg, its velocity loop's status text.
         missed: per leg, its command did not come and the last thrust was held ``(n_legs,)`` bool.
+        commands: the legs' full commands where they were computed in this process (None over a
+            transport, which carries the fields above only).
     """
 
     host: HostStep | None
@@ -112,6 +114,7 @@ class ControlOutput:
     ok: np.ndarray
     status: tuple[str, ...]
     missed: np.ndarray
+    commands: tuple[LegCommand, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -234,7 +237,7 @@ def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> Con
     return ControlOutput(host, np.array([c.thrust_n for c in commands], dtype=float),
                          np.array([c.solve_time_us for c in commands], dtype=float),
                          np.array([c.ok for c in commands], dtype=bool), tuple(c.status for c in commands),
-                         np.zeros(n, dtype=bool))
+                         np.zeros(n, dtype=bool), tuple(commands))
 
 
 class HostStage(Protocol):

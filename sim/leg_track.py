@@ -17,17 +17,15 @@ from typing import Any, Callable
 import numpy as np
 
 from legs.config import CONTROL_PERIOD_S, LegConfig
-from legs.controller import ControllerConfig, LegController, PositionLoopConfig
+from legs.controller import VELOCITY_LOOPS, ControllerConfig, LegController, PositionLoopConfig
 from legs.errors import ConfigError
-from legs.interfaces import LegPlant, LegReference
+from legs.interfaces import AXES, LegPlant, LegReference
 from legs.metrics import fit_sine, percentile_us, step_metrics
 from legs.mpc import MpcConfig
 
-AXES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
-"""Pose axes in order; index i of a pose ``(6,)``."""
 AXIS_COLUMNS: tuple[str, ...] = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
 """CSV names of the pose axes with their units."""
-CONTROLLERS: tuple[str, ...] = ("mpc", "pi", "pi-tuned")
+CONTROLLERS: tuple[str, ...] = VELOCITY_LOOPS
 SIGNALS: tuple[str, ...] = ("sine", "step", "cycloid")
 PLANTS: tuple[str, ...] = ("model", "pybullet")
 

@@ -8,10 +8,8 @@ a trace and computes the metrics of standing and walking runs.
 
 from __future__ import annotations
 
-import csv
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -21,64 +19,8 @@ from robot.controller import RobotControllerConfig, RobotLegControllers
 from robot.host import HostController
 from robot.supervisor import HostSupervisor
 from robot.tick import LocalControl, TickRecord, run_tick
+from robot.trace import RobotTrace, write_trace_csv
 from sim.bullet_plant import BulletPlant
-
-BODY_COLUMNS = ("body_x_m", "body_y_m", "body_z_m", "body_roll_rad", "body_pitch_rad", "body_yaw_rad")
-"""CSV names of the body pose columns."""
-
-
-@dataclass
-class RobotTrace:
-    """Per-tick records of a run (rows are ticks), appended from :class:`robot.tick.TickRecord` s.
-
-    ``body_pose``, ``body_twist``, ``contact`` and ``contact_n`` are the plant's state after the
-    tick's advance; ``foot_act`` the feet's true poses (leg frames) the tick read; ``body_ref``,
-    ``foot_ref``, ``stance_w`` and ``mode`` the host's decisions; ``thrust_n``, ``step_us``, ``ok``,
-    ``status`` and ``missed`` the legs' commands.
-    """
-
-    t_s: list[float] = field(default_factory=list)
-    body_pose: list[np.ndarray] = field(default_factory=list)
-    body_twist: list[np.ndarray] = field(default_factory=list)
-    body_ref: list[np.ndarray] = field(default_factory=list)
-    foot_ref: list[np.ndarray] = field(default_factory=list)
-    foot_act: list[np.ndarray] = field(default_factory=list)
-    thrust_n: list[np.ndarray] = field(default_factory=list)
-    step_us: list[np.ndarray] = field(default_factory=list)
-    ok: list[np.ndarray] = field(default_factory=list)
-    missed: list[np.ndarray] = field(default_factory=list)
-    contact: list[np.ndarray] = field(default_factory=list)
-    contact_n: list[np.ndarray] = field(default_factory=list)
-    stance_w: list[np.ndarray] = field(default_factory=list)
-    mode: list[str] = field(default_factory=list)
-    closure_m: list[float] = field(default_factory=list)
-    status: list[tuple[str, ...]] = field(default_factory=list)
-
-    def append(self, rec: TickRecord) -> None:
-        """Record one tick of a robot with a host and a body."""
-        out, after, host = rec.out, rec.after, rec.out.host
-        if after is None or host is None:
-            raise ValueError(f"tick {rec.tick}: a robot trace needs a plant with a body and a host")
-        self.t_s.append(rec.t_s)
-        self.body_pose.append(after.body_pose)
-        self.body_twist.append(after.body_twist)
-        self.body_ref.append(host.body_ref)
-        self.foot_ref.append(np.array([r.pose for r in host.targets]))
-        self.foot_act.append(np.array([s.true_pose for s in rec.sensors]))
-        self.thrust_n.append(out.thrust_n)
-        self.step_us.append(out.solve_us)
-        self.ok.append(out.ok)
-        self.missed.append(out.missed)
-        self.status.append(out.status)
-        self.contact.append(after.contacts)
-        self.contact_n.append(after.wheel_loads_n)
-        self.stance_w.append(host.stance_w)
-        self.mode.append(host.mode)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The trace as numpy arrays (``status`` stays a list of tuples)."""
-        return {k: np.asarray(v) for k, v in self.__dict__.items() if k != "status"}
-
 
 class RobotRun:
     """One closed-loop run of the robot in process: :func:`robot.tick.run_tick` with a :class:`LocalControl`.
@@ -190,37 +132,3 @@ class RobotRun:
     def write_csv(self, path: str, every: int = 10) -> None:
         """Write every ``every``-th tick: time, body pose/twist/reference, feet, thrusts, status."""
         write_trace_csv(self.trace.arrays(), path, every, self.trace.status)
-
-
-def write_trace_csv(a: dict[str, np.ndarray], path: str, every: int = 10,
-                    status: list[list[str]] | None = None) -> str:
-    """CSV of a trace, every ``every``-th tick.
-
-    Time, body pose / reference / twist, and per leg the foot reference and actual pose, the
-    thrusts, the control step time and status (when recorded: ``step_us`` and ``status``) and
-    the wheel contact.
-    """
-    n_legs, n_act = a["thrust_n"].shape[1:]
-    solver = "step_us" in a and status is not None
-    axes = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
-    head = ["t_s", *BODY_COLUMNS, *(f"body_{c}_ref" for c in axes)]
-    head += [f"body_{c}" for c in ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")]
-    for i in range(n_legs):
-        head += [f"leg{i}_ref_{c}" for c in axes] + [f"leg{i}_act_{c}" for c in axes]
-        head += [f"leg{i}_thrust_{j}_n" for j in range(n_act)]
-        head += ([f"leg{i}_step_us", f"leg{i}_status"] if solver else []) + [f"leg{i}_contact"]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(head)
-        for k in range(0, len(a["t_s"]), every):
-            row: list[Any] = [f"{a['t_s'][k]:.4f}"]
-            for name in ("body_pose", "body_ref", "body_twist"):
-                row += [f"{v:.6g}" for v in a[name][k]]
-            for i in range(n_legs):
-                row += [f"{v:.6g}" for v in a["foot_ref"][k, i]] + [f"{v:.6g}" for v in a["foot_act"][k, i]]
-                row += [f"{v:.5g}" for v in a["thrust_n"][k, i]]
-                if solver:
-                    row += [f"{a['step_us'][k, i]:.0f}", status[k][i]]  # type: ignore[index]
-                row.append(int(a["contact"][k, i]))
-            w.writerow(row)
-    return path

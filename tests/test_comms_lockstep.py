@@ -32,7 +32,7 @@ from comms.lockstep import (
 from comms.presence import alive_nodes, package_version, query_info
 from comms.schema import encode
 from comms.status import StatusSubscriber
-from comms.testing import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
+from rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
 from legs.interfaces import LegReference, LegSensors
 
 N_LEGS = 2

@@ -18,7 +18,7 @@ import pytest
 from comms.cli import add_node_parser
 from comms.keys import Keys
 from comms.lockstep import LockstepConfig, PlantNode, SafeStop, max_abs_difference, run_in_process
-from comms.testing import (
+from rigs import (
     leg_node_command,
     leg_node_processes,
     local_network,

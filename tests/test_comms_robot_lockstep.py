@@ -1,6 +1,6 @@
 """The distributed PyBullet robot steps through exactly the in-process trajectory.
 
-Reference: ``RobotRun.step`` in one process (``comms.distributed.run_reference``). Distributed:
+Reference: ``RobotRun.step`` in one process (``naza.wiring.run_reference``). Distributed:
 the plant, host and leg nodes with their own sessions, in this process (``robot_rig``) or as
 separate processes (``run_distributed``). JSON round-trips floats exactly and every node runs
 the in-process arithmetic on the same numbers, so the tolerance is 0.0: any difference is a bug.
@@ -17,10 +17,11 @@ import os
 import numpy as np
 import pytest
 
-from comms.distributed import default_spec, leg_groups, run_distributed, run_reference
+from comms.distributed import default_spec, leg_groups, run_distributed
+from naza.wiring import run_reference
 from comms.schema import MAX_PAYLOAD_BYTES, encode
-from comms.testing import robot_rig
-from sim.bullet_plant import trace_difference
+from rigs import robot_rig
+from robot.trace import trace_difference
 
 
 @pytest.mark.slow
@@ -67,10 +68,12 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
             (k.plant_state, b" " * (MAX_PAYLOAD_BYTES + 1), "size"),
             (k.plant_state, json.dumps({**good_state, "v": 9}).encode(), "version"),
             (k.plant_state, json.dumps({**good_state, "contacts": [1] * 6}).encode(), "type"),
-            (k.host_cmd, encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": [0.0] * 6}), "schema"),
-            (k.host_cmd, json.dumps({"schema": "naza.host_cmd", "v": 1, "t_s": 0.0, "tick": 0,
+            (k.host_cmd, encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": [0.0] * 6, "solve_us": 1.0,
+                                            "ok": True, "status": "solved"}), "schema"),
+            (k.host_cmd, json.dumps({"schema": "naza.host_cmd", "v": 2, "t_s": 0.0, "tick": 0,
                                      "wheel_modes": ["fly"] * 6, "wheel_speeds_radps": [0.0] * 6,
-                                     "mode": "walking"}).encode(), "choice"),
+                                     "mode": "walking", "body_ref": [0.0] * 6, "foot_ref": [0.0] * 36,
+                                     "stance_w": [1.0] * 6}).encode(), "choice"),
             (k.leg_target(2), b'{"schema":"naza.leg_target","v":1,"t_s":0,"tick":0}', "missing"),
             (k.leg_target(2), b'{"schema":"naza.leg_target","v":1,"t_s":NaN,"tick":0,"pose":[0,0,0,0,0,0],'
                               b'"pose_rate":[0,0,0,0,0,0],"leg_velocity_mps":null,"external_wrench_n":null}',
@@ -88,12 +91,12 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
             assert counters[key].wait_for_total(1, 5.0)
         got = {(key, problem) for c in counters.values() for (key, problem) in c.counts()}
         assert {(key, problem) for key, _, problem in bad} <= got
-        trace = rig.bullet.trace_arrays()
+        trace = rig.trace.arrays()
     assert trace_difference(ref, trace) == dict.fromkeys(trace_difference(ref, trace), 0.0)
 
 
 def test_spec_from_a_named_scenario_carries_its_parts() -> None:
-    from comms.distributed import spec_from_scenario
+    from naza.wiring import spec_from_scenario
     from sim.scenario import load_scenario
 
     sc = load_scenario("tripod")

@@ -16,7 +16,7 @@ from comms.presence import NodePresence
 from comms.rate import RateLimiter, RateMeter
 from comms.schema import MessageError
 from comms.status import StatusPublisher, StatusSubscriber
-from comms.testing import LocalNetwork, local_network
+from rigs import LocalNetwork, local_network
 
 N_LEGS = 6
 

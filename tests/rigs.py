@@ -1,4 +1,4 @@
-"""Helpers for tests and experiments: a stand-in robot of numpy legs, local Zenoh networks.
+"""Test rigs: a stand-in robot of numpy legs, local Zenoh networks, the robot's nodes in one process.
 
 Nothing here runs at import. The stand-in robot is :class:`comms.lockstep.LegPlantsRobot`
 over :class:`sim.leg_plant.NumpyLegPlant` legs at their neutral pose; the networks are peer
@@ -124,7 +124,9 @@ class RobotRig:
     legs: list[Any]
     """The :class:`comms.lockstep.LegNode` s, index = leg."""
     bullet: Any
-    """The :class:`sim.bullet_plant.BulletPlant` (its trace)."""
+    """The :class:`sim.bullet_plant.BulletPlant`."""
+    trace: Any
+    """The :class:`robot.trace.RobotTrace` the plant node records."""
     network: LocalNetwork
     """The sessions (the plant's is the hub)."""
 
@@ -138,22 +140,22 @@ def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]
     from comms.distributed import HOST_NODE, PLANT_NODE, initial_state_from_plant, robot_leg_controller
     from comms.host_node import HostNode
     from comms.lockstep import LegNode, LockstepConfig, PlantNode
-    from robot.frames import foot_world_from_leg
-    from sim.bullet_plant import BulletPlant, standing_run
+    from naza.wiring import bullet_plant
+    from robot.trace import RobotTrace
 
-    run = standing_run(spec.robot, None, spec.world)
+    bullet = bullet_plant(spec)
     nodes: list[Any] = []
+    trace = RobotTrace()
     try:
-        bullet = BulletPlant(run)
-        sensors = run.world.read()
-        body, _ = run.world.body_state()
-        feet = [foot_world_from_leg(spec.robot, i, body, s.true_pose).tolist() for i, s in enumerate(sensors)]
+        start = bullet.start
         with local_network(robot) as net:
             try:
                 keys = Keys(robot)
                 plant = PlantNode(net.hub, bullet, keys, lockstep or LockstepConfig(leg_loss="hold"),
-                                  hold_thrusts=list(bullet.hold_thrusts), name=PLANT_NODE, host_node=HOST_NODE,
-                                  parameters={"initial_body_pose": body.tolist(), "initial_foot_world": feet})
+                                  hold_thrusts=list(start.stance_thrust_n), name=PLANT_NODE, host_node=HOST_NODE,
+                                  parameters={"initial_body_pose": start.body_pose.tolist(),
+                                              "initial_foot_world": start.foot_world.tolist()},
+                                  on_record=trace.append)
                 nodes.append(plant)
                 legs = [LegNode(net.join(), i, robot_leg_controller(spec.robot, i), keys, targets=True,
                                 seed_from_plant=True) for i in range(spec.robot.n_legs)]
@@ -166,9 +168,9 @@ def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]
                 nodes.append(host_node)
                 host_node.wait_for_links(10.0)
                 plant.wait_for_legs(10.0)
-                yield RobotRig(plant, host_node, legs, bullet, net)
+                yield RobotRig(plant, host_node, legs, bullet, trace, net)
             finally:
                 for node in reversed(nodes):  # before their sessions close
                     node.close()
     finally:
-        run.world.close()
+        bullet.world.close()
