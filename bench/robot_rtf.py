@@ -36,7 +36,8 @@ import numpy as np
 
 from legs.interfaces import LegSensors
 from robot.config import RobotConfig
-from sim.pybullet_robot import LengthHold, PyBulletRobot, PyBulletRobotConfig
+from sim.pybullet_robot import LengthHold, PyBulletRobot
+from sim.world_config import PyBulletRobotConfig
 
 PerTick = Callable[[float, list[LegSensors], PyBulletRobot], np.ndarray]
 """Controller hook: (plant time (s), readings, the plant) -> thrusts ``(n_legs, 6)`` (N)."""

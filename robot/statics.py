@@ -39,6 +39,9 @@ def ground_reactions_n(robot: RobotConfig, body_pose: np.ndarray, foot_world: np
                        stance: np.ndarray) -> np.ndarray:
     """Least-norm ground forces ``(n_legs, 3)`` (N, world) on the stance wheels; zero in swing.
 
+    The robot model's contact points (:func:`contact_points_m`), centre of mass
+    (:func:`centre_of_mass_m`) and weight, solved by :func:`least_norm_ground_forces_n`.
+
     Args:
         robot: the robot model (masses).
         body_pose: body pose ``(6,)`` in the world.
@@ -47,19 +50,34 @@ def ground_reactions_n(robot: RobotConfig, body_pose: np.ndarray, foot_world: np
             the forces minimise sum |G_k|^2 / w_k, so a leg's share fades smoothly with its
             weight (load transfer at lift-off and touchdown) and a zero weight carries nothing.
     """
-    n = robot.n_legs
-    weights = np.asarray(stance, dtype=float)
+    return least_norm_ground_forces_n(contact_points_m(robot, foot_world), centre_of_mass_m(robot, body_pose),
+                                      robot.total_mass_kg() * GRAVITY_MPS2, stance)
+
+
+def least_norm_ground_forces_n(contacts_m: np.ndarray, com_m: np.ndarray, weight_n: float,
+                               support: np.ndarray) -> np.ndarray:
+    """Least-norm ground forces ``(n, 3)`` (N, world) that carry a weight with no moment about the COM.
+
+    The forces G_k at the contact points with sum G_k = weight e_z and sum (c_k - com) x G_k = 0
+    that minimise sum |G_k|^2 / w_k (statically indeterminate with more than three contacts: on
+    a symmetric layout the load is shared evenly; on a tripod it follows the centre of mass).
+
+    Args:
+        contacts_m: contact points ``(n, 3)`` in the world (m).
+        com_m: centre of mass ``(3,)`` in the world (m).
+        weight_n: the weight carried (N).
+        support: ``(n,)`` bool or weights w_k in [0, 1]; a zero weight carries nothing.
+    """
+    weights = np.asarray(support, dtype=float)
     idx = np.flatnonzero(weights > 0)
-    out = np.zeros((n, 3))
+    out = np.zeros((len(contacts_m), 3))
     if idx.size == 0:
         return out
-    contacts = contact_points_m(robot, foot_world)
-    com = centre_of_mass_m(robot, body_pose)
     a = np.zeros((6, 3 * idx.size))
     for j, k in enumerate(idx):
         a[:3, 3 * j:3 * j + 3] = np.eye(3)
-        a[3:, 3 * j:3 * j + 3] = skew(contacts[k] - com)
-    b = np.array([0.0, 0.0, robot.total_mass_kg() * GRAVITY_MPS2, 0.0, 0.0, 0.0])
+        a[3:, 3 * j:3 * j + 3] = skew(contacts_m[k] - com_m)
+    b = np.array([0.0, 0.0, weight_n, 0.0, 0.0, 0.0])
     scale = np.repeat(np.sqrt(weights[idx]), 3)         # G = D H, min |H|^2  <=>  min sum |G_k|^2 / w_k
     sol, *_ = np.linalg.lstsq(a * scale, b, rcond=None)
     out[idx] = (scale * sol).reshape(idx.size, 3)

@@ -27,178 +27,56 @@ simulation against, and the account of what the paper's model leaves out.
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
-from dataclasses import dataclass, fields, replace
-from types import TracebackType
-from typing import Any, Protocol, Self
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pybullet
-from pybullet_utils import bullet_client
 
 from legs.config import DEFAULT_LEG, GRAVITY_MPS2, LegConfig
-from legs.errors import ConfigError, require_finite
+from legs.errors import require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_rate_matrix, skew
-from sim._quiet import quiet_stdout
-
-_TINY_MASS_KG = 1e-4
-"""Mass of each universal-joint cross link (a multibody link needs a mass)."""
-_TINY_INERTIA_KGM2 = 1e-8
-"""Principal inertia of each cross link (kg m^2)."""
-_FRICTION_MODE_MARGIN = 1.2
-"""Margin on the lightest mode's inverse mass (it varies by < 1 % over the workspace)."""
+from sim.bullet_common import (
+    ActuatorBody,
+    BulletSettings,
+    BulletWorld,
+    actuator_friction_n,
+    check_number,
+    free_joints,
+    friction_slope_dt,
+    matrix_to_quaternion,
+    read_back_chains,
+    u_joint_state,
+    with_overrides,
+    write_text,
+)
+from sim.urdf import chain_frames, chain_urdf, visual_xml
 
 
 @dataclass(frozen=True)
-class PyBulletLegConfig:
-    """Options of the PyBullet leg plant (geometry, masses, friction coefficients: LegConfig)."""
+class PyBulletLegConfig(BulletSettings):
+    """Options of the PyBullet leg plant (geometry, masses, friction coefficients: LegConfig).
+
+    The actuator and solver settings it shares with the robot are those of
+    :class:`sim.bullet_common.BulletSettings`.
+    """
 
     sample_time_s: float = 5e-4
     """Control period per :meth:`PyBulletLegPlant.step` (s)."""
-    substeps: int = 2
-    """Physics steps per control period, each of sample_time_s / substeps."""
-    friction: bool = True
-    """Actuator friction after Table 1 (the numpy plant's law) as a prismatic joint force."""
-    stribeck_velocity_mps: float = 0.01
-    """Velocity scale of the static-to-dynamic friction transition (m/s)."""
     payload_kg: float = 0.0
     """Extra point mass carried at the platform centroid (kg)."""
     base_height_m: float = 1.5
     """World height of frame N (the base plate); the platform hangs about 1 m below it (m)."""
-    cylinder_length_m: float = 0.80
-    """Length of each cylinder housing from its U-joint centre, a uniform solid cylinder (m)."""
-    cylinder_radius_m: float = 0.04
-    """Radius of the cylinder housing (m)."""
-    piston_length_m: float = 0.45
-    """Length of each piston rod, uniform, ending at the platform joint (m)."""
-    piston_radius_m: float = 0.015
-    """Radius of the piston rod (m)."""
-    solver_iterations: int = 50
-    """Constraint solver iterations per physics step (upper bound)."""
-    solver_residual_threshold: float = 1e-12
-    """The solver stops below this squared residual; PyBullet's default 1e-7 stops early
-    and leaves about 1 % error in the accelerations."""
-    erp: float = 0.8
-    """Error reduction parameter: fraction of the loop-closure drift corrected per step."""
-    stroke_limits: bool = True
-    """End stops at length_min_m and length_max_m (limits of the prismatic joints)."""
 
     def __post_init__(self) -> None:
-        for name in ("substeps", "solver_iterations"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("sample_time_s", "stribeck_velocity_mps", "base_height_m", "cylinder_length_m",
-                     "cylinder_radius_m", "piston_length_m", "piston_radius_m", "solver_residual_threshold"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
-                raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.payload_kg, (int, float)) and math.isfinite(self.payload_kg)
-                and self.payload_kg >= 0.0):
-            raise ConfigError(f"payload_kg must be a finite number >= 0, got {self.payload_kg!r}")
-        if not (isinstance(self.erp, (int, float)) and 0.0 <= self.erp <= 1.0):
-            raise ConfigError(f"erp must lie in [0, 1], got {self.erp!r}")
-
-
-class ActuatorDimensions(Protocol):
-    """Sizes of the actuator bodies (fields of :class:`PyBulletLegConfig` and of the robot's config)."""
-
-    @property
-    def cylinder_length_m(self) -> float:
-        """Cylinder housing length from its universal-joint end (m)."""
-        ...
-
-    @property
-    def cylinder_radius_m(self) -> float:
-        """Cylinder housing radius (m)."""
-        ...
-
-    @property
-    def piston_length_m(self) -> float:
-        """Piston rod length, ending at the platform joint (m)."""
-        ...
-
-    @property
-    def piston_radius_m(self) -> float:
-        """Piston rod radius (m)."""
-        ...
-
-    @property
-    def stroke_limits(self) -> bool:
-        """End stops at length_min_m and length_max_m."""
-        ...
-
-
-@dataclass(frozen=True)
-class ActuatorBody:
-    """Mass distribution of one actuator, shared by the URDF and :class:`LegMechanism`.
-
-    Attributes:
-        cylinder_mass_kg: housing mass m_c.
-        cylinder_com_m: distance d_c of the housing's centre of mass from a_i.
-        cylinder_inertia_kgm2: (transverse, axial) inertia about the housing's centre of mass.
-        piston_mass_kg: rod mass m_p.
-        piston_com_m: distance d_p of the rod's centre of mass behind its tip.
-        piston_inertia_kgm2: (transverse, axial) inertia about the rod's centre of mass.
-    """
-
-    cylinder_mass_kg: float
-    cylinder_com_m: float
-    cylinder_inertia_kgm2: tuple[float, float]
-    piston_mass_kg: float
-    piston_com_m: float
-    piston_inertia_kgm2: tuple[float, float]
-
-    @classmethod
-    def from_configs(cls, leg: LegConfig, config: ActuatorDimensions) -> "ActuatorBody":
-        """Uniform solid cylinders of the configured lengths and radii."""
-        return cls(
-            leg.cylinder_mass_kg,
-            0.5 * config.cylinder_length_m,
-            solid_cylinder(leg.cylinder_mass_kg, config.cylinder_radius_m, config.cylinder_length_m),
-            leg.piston_mass_kg,
-            0.5 * config.piston_length_m,
-            solid_cylinder(leg.piston_mass_kg, config.piston_radius_m, config.piston_length_m),
-        )
-
-    def tip_mass_matrix(self, length_m: float, unit: np.ndarray) -> np.ndarray:
-        """The actuator's kinetic energy as a mass matrix at its tip, ``(3, 3)`` (kg).
-
-        With the tip velocity v = ldot n + v_t (v_t normal to n), the actuator has
-        T = 1/2 m_p ldot^2 + 1/2 m_t |v_t|^2 with the transverse mass
-        m_t = (m_c d_c^2 + I_c + m_p (l - d_p)^2 + I_p) / l^2. The spin about the actuator
-        axis that the U-joint imposes (axial inertia, of order 1e-3 kg m^2) is neglected.
-
-        Args:
-            length_m: joint-to-joint length l (m).
-            unit: actuator direction n ``(3,)``.
-        """
-        m_t = (self.cylinder_mass_kg * self.cylinder_com_m**2 + self.cylinder_inertia_kgm2[0]
-               + self.piston_mass_kg * (length_m - self.piston_com_m) ** 2 + self.piston_inertia_kgm2[0]) / length_m**2
-        nn = np.outer(unit, unit)
-        return m_t * (np.eye(3) - nn) + self.piston_mass_kg * nn
-
-    def tip_weight_n(self, length_m: float, unit: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
-        """Generalised force ``(3,)`` (N) of the actuator's weight at its tip.
-
-        Minus the gradient, with respect to the tip, of the potential g (m_c z_c + m_p z_p),
-        z_c = a_z + d_c n_z, z_p = a_z + (l - d_p) n_z (z along ``up``). The cylinder's weight
-        along its axis goes into the U-joint; only its transverse part reaches the platform.
-
-        Args:
-            length_m: joint-to-joint length l (m).
-            unit: actuator direction n ``(3,)``.
-            up: unit vector opposite to gravity ``(3,)`` in the frame of ``unit``; +z when None.
-        """
-        ez = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=float)
-        transverse = ez - (unit @ ez) * unit             # (1 - n n^T) up, norm sin(angle to vertical)
-        grad_c = self.cylinder_com_m / length_m * transverse
-        grad_p = ez - self.piston_com_m / length_m * transverse
-        return -GRAVITY_MPS2 * (self.cylinder_mass_kg * grad_c + self.piston_mass_kg * grad_p)
+        super().__post_init__()
+        for name in ("sample_time_s", "base_height_m"):
+            check_number(name, getattr(self, name), 0.0, strict=True)
+        check_number("payload_kg", self.payload_kg, 0.0, strict=False)
 
 
 class LegMechanism:
@@ -278,45 +156,6 @@ class LegMechanism:
         return jac.T @ np.linalg.solve(self.mass_matrix(ik), jac)
 
 
-def solid_cylinder(mass_kg: float, radius_m: float, length_m: float) -> tuple[float, float]:
-    """(transverse, axial) principal inertia of a uniform solid cylinder about its centroid."""
-    return (mass_kg * (3.0 * radius_m**2 + length_m**2) / 12.0, 0.5 * mass_kg * radius_m**2)
-
-
-class BulletWorld:
-    """Lifecycle shared by the PyBullet worlds: the per-instance client, close, ``with``.
-
-    Subclasses set ``self._client`` (a ``BulletClient``) in their constructor.
-    """
-
-    _client: bullet_client.BulletClient | None
-
-    @property
-    def _bc(self) -> bullet_client.BulletClient:
-        client = self._client
-        if client is None:
-            raise RuntimeError(f"{type(self).__name__} is closed")
-        return client
-
-    def _require_open(self) -> None:
-        # the cached bound functions carry the client id, which PyBullet reuses after a close
-        if self._client is None:
-            raise RuntimeError(f"{type(self).__name__} is closed")
-
-    def close(self) -> None:
-        """Disconnect the PyBullet world (idempotent)."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
-
 class PyBulletLegPlant(BulletWorld):
     """One articulated leg in its own PyBullet world (DIRECT); a :class:`legs.interfaces.LegPlant`.
 
@@ -337,13 +176,7 @@ class PyBulletLegPlant(BulletWorld):
 
     def __init__(self, leg: LegConfig = DEFAULT_LEG, config: PyBulletLegConfig | None = None,
                  **overrides: Any) -> None:
-        cfg = PyBulletLegConfig() if config is None else config
-        if overrides:
-            known = {f.name for f in fields(PyBulletLegConfig)}
-            unknown = sorted(set(overrides) - known)
-            if unknown:
-                raise ConfigError(f"unknown PyBulletLegPlant options {unknown}; known: {sorted(known)}")
-            cfg = replace(cfg, **overrides)
+        cfg = with_overrides(PyBulletLegConfig() if config is None else config, overrides, "PyBulletLegPlant")
         self.leg = leg
         self.config = cfg
         self.sample_time_s = cfg.sample_time_s
@@ -359,9 +192,7 @@ class PyBulletLegPlant(BulletWorld):
         self._friction_slope_dt = 0.0
         self.t_s = 0.0
         self.last_friction_n = np.zeros(self._n)
-        with quiet_stdout():                  # PyBullet prints "argv[0]=" on C stdout at connect
-            client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        self._client: bullet_client.BulletClient | None = client
+        self._connect(pybullet.DIRECT)
         try:
             self._build()
             self.reset(0.0, leg.neutral_pose())
@@ -371,14 +202,8 @@ class PyBulletLegPlant(BulletWorld):
 
     # World construction ---------------------------------------------------------------
     def _build(self) -> None:
-        pb = self._bc
         cfg = self.config
-        pb.resetSimulation()
-        pb.setGravity(0.0, 0.0, -GRAVITY_MPS2)
-        pb.setTimeStep(self._dt_s)
-        pb.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, numSubSteps=0,
-                                     solverResidualThreshold=cfg.solver_residual_threshold, erp=cfg.erp,
-                                     deterministicOverlappingPairs=1)
+        pb = self._start_physics(cfg, self._dt_s)
         leg_urdf, platform_urdf = self.urdf_texts()
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
         with tempfile.TemporaryDirectory(prefix="naza_leg_") as tmp:
@@ -401,20 +226,13 @@ class PyBulletLegPlant(BulletWorld):
         self._read_back_geometry(all_joints)
         # closures: piston tip to platform joint b_i, pivots in the centre-of-mass frames
         for i in range(self._n):
-            cid = pb.createConstraint(self._leg_id, self._pr[i], self._platform_id, -1, pybullet.JOINT_POINT2POINT,
-                                      [0.0, 0.0, 0.0], self._tip_in_com[i].tolist(), self._b_m[i].tolist())
-            pb.changeConstraint(cid, maxForce=1e9, erp=cfg.erp)
-        # bound once: the hot loop skips BulletClient's per-call attribute lookup
-        self._step_simulation = pb.stepSimulation
-        self._set_joint_forces = pb.setJointMotorControlArray
-        self._get_joint_states = pb.getJointStates
-        self._get_base_pose = pb.getBasePositionAndOrientation
-        self._get_base_velocity = pb.getBaseVelocity
-        self._matrix_from_quaternion = pb.getMatrixFromQuaternion
+            self._close_loop(self._leg_id, self._pr[i], self._platform_id, self._tip_in_com[i].tolist(),
+                             self._b_m[i].tolist(), cfg.erp)
+        self._bind_hot_loop()
 
     def _read_back_geometry(self, all_joints: list[int]) -> None:
         """Take the chains' geometry as PyBullet stores it (:func:`read_back_chains`)."""
-        chains = read_back_chains(self._bc, self._leg_id, all_joints, self._u1, self._pr, self._origin, np.eye(3))
+        chains = read_back_chains(self.client, self._leg_id, all_joints, self._u1, self._pr, self._origin, np.eye(3))
         self._a_sim_m = chains.base_joints_m
         self._chain_rot_sim = chains.frames
         self.length_offsets_m = chains.length_offsets_m
@@ -462,7 +280,7 @@ class PyBulletLegPlant(BulletWorld):
             raise ValueError(f"twist must have shape (6,), got {tw.shape}")
         require_finite("pybullet leg reset twist", tw)
         ik = self.kin.inverse_checked(pose)
-        pb = self._bc
+        pb = self.client
         # the chains from PyBullet's own base joints (a_i up to float rounding)
         legs = ik.position_m + ik.rho_m - self._a_sim_m
         lengths = np.linalg.norm(legs, axis=1)
@@ -477,9 +295,7 @@ class PyBulletLegPlant(BulletWorld):
         pb.resetBasePositionAndOrientation(self._platform_id, (self._origin + pose[:3]).tolist(),
                                            matrix_to_quaternion(ik.rotation))
         pb.resetBaseVelocity(self._platform_id, tw[:3].tolist(), tw[3:].tolist())
-        # explicit friction stays stable if dt * slope * (lightest mode's 1/mass) <= 1
-        lightest = float(np.linalg.eigvalsh(self.mechanism.actuator_inverse_mass(ik))[-1])
-        self._friction_slope_dt = self._dt_s * lightest * _FRICTION_MODE_MARGIN
+        self._friction_slope_dt = friction_slope_dt(self.mechanism.actuator_inverse_mass(ik), self._dt_s)
         self.t_s = float(t_s)
         self.last_friction_n = np.zeros(self._n)
         return self.sensors()
@@ -517,7 +333,7 @@ class PyBulletLegPlant(BulletWorld):
 
     def closure_error_m(self) -> float:
         """Largest distance (m) between a piston tip and its platform joint: the loop drift."""
-        states = self._bc.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
+        states = self.client.getLinkStates(self._leg_id, self._pr, computeForwardKinematics=1)
         tips = np.array([s[4] for s in states]) - self._origin      # piston link frame origin = tip
         pos, rot, _, _ = self.platform_state()
         return float(np.max(np.linalg.norm(tips - (pos + self._b_m @ rot.T), axis=1)))
@@ -602,208 +418,4 @@ class PyBulletLegPlant(BulletWorld):
         return leg_path, platform_path, closures_path
 
 
-# Shared chain machinery (also used by sim.pybullet_robot) ---------------------------------
-def chain_frames(leg: LegConfig) -> list[np.ndarray]:
-    """Chain frames Q_i ``(3, 3)`` in N: z along the neutral actuator direction, x horizontal."""
-    ik = Kinematics(leg).inverse(leg.neutral_pose())
-    frames = []
-    for n in ik.unit:
-        x = np.cross(np.array([0.0, 0.0, 1.0]), n)
-        x /= np.linalg.norm(x)
-        frames.append(np.column_stack([x, np.cross(n, x), n]))
-    return frames
-
-
-def chain_urdf(leg: LegConfig, dims: ActuatorDimensions, act: ActuatorBody, parent_link: str,
-               joints_m: np.ndarray, frames: list[np.ndarray], prefix: str = "") -> list[str]:
-    """URDF lines of one leg's six U-P chains hanging from ``parent_link``.
-
-    Chain i: revolute ``{prefix}u{i}_x`` (parent to ``{prefix}cross{i}``), revolute
-    ``{prefix}u{i}_y`` (to ``{prefix}cylinder{i}``), prismatic ``{prefix}p{i}`` (to
-    ``{prefix}piston{i}``, whose frame origin is the rod tip).
-
-    Args:
-        leg: the leg (masses, stroke, limits).
-        dims: actuator sizes and whether the stroke has end stops.
-        act: the actuators' mass distribution.
-        parent_link: the link the U-joints hang from.
-        joints_m: U-joint centres ``(6, 3)`` in the parent link's frame (m).
-        frames: chain frames ``(3, 3)`` in the parent link's frame (z along the actuator).
-        prefix: prefix of every joint and link name.
-    """
-    stroke = leg.length_max_m - leg.length_min_m
-    lower, upper = (0.0, stroke) if dims.stroke_limits else (1.0, -1.0)   # lower > upper: no limit
-    parts: list[str] = []
-    for i in range(leg.n_actuators):
-        parts += [
-            f'  <joint name="{prefix}u{i}_x" type="continuous">', f'    <parent link="{parent_link}"/>',
-            f'    <child link="{prefix}cross{i}"/>',
-            f'    <origin xyz="{_fmt(joints_m[i])}" rpy="{_fmt(matrix_to_rpy(frames[i]))}"/>',
-            '    <axis xyz="1 0 0"/>', '  </joint>',
-            f'  <link name="{prefix}cross{i}">', inertial_xml(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2,) * 2),
-            '  </link>',
-            f'  <joint name="{prefix}u{i}_y" type="continuous">', f'    <parent link="{prefix}cross{i}"/>',
-            f'    <child link="{prefix}cylinder{i}"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>',
-            '    <axis xyz="0 1 0"/>', '  </joint>',
-            f'  <link name="{prefix}cylinder{i}">',
-            inertial_xml(act.cylinder_mass_kg, act.cylinder_com_m, act.cylinder_inertia_kgm2),
-            visual_xml(act.cylinder_com_m, dims.cylinder_radius_m, dims.cylinder_length_m), '  </link>',
-            f'  <joint name="{prefix}p{i}" type="prismatic">', f'    <parent link="{prefix}cylinder{i}"/>',
-            f'    <child link="{prefix}piston{i}"/>', f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>',
-            '    <axis xyz="0 0 1"/>',
-            f'    <limit lower="{lower!r}" upper="{upper!r}" effort="{leg.thrust_limit_n!r}" '
-            f'velocity="{leg.leg_speed_limit_mps!r}"/>', '  </joint>',
-            f'  <link name="{prefix}piston{i}">',
-            inertial_xml(act.piston_mass_kg, -act.piston_com_m, act.piston_inertia_kgm2),
-            visual_xml(-act.piston_com_m, dims.piston_radius_m, dims.piston_length_m), '  </link>',
-        ]
-    return parts
-
-
-def free_joints(pb: bullet_client.BulletClient, body_id: int) -> None:
-    """No damping, no sleeping and no default velocity motors (they would brake every joint)."""
-    n_joints = pb.getNumJoints(body_id)
-    for link in range(-1, n_joints):
-        pb.changeDynamics(body_id, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                          activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
-    if n_joints:
-        pb.setJointMotorControlArray(body_id, list(range(n_joints)), pybullet.VELOCITY_CONTROL,
-                                     forces=[0.0] * n_joints)
-
-
-@dataclass(frozen=True)
-class ChainGeometry:
-    """One leg's chains as PyBullet stores them, in the frame of the body they start from.
-
-    Attributes:
-        base_joints_m: the chains' root U-joint centres ``(6, 3)`` (m): a_i for the leg's
-            chains, b_i for the robot's chains rising from the platform.
-        frames: chain frames Q_i ``(3, 3)`` (the cross links' frames at zero joint angles).
-        length_offsets_m: joint-to-joint length at prismatic position 0 ``(6,)`` (m).
-        tip_in_com_m: the far end of each chain (the frame origin of the prismatic joint's
-            child link) in that link's centre-of-mass frame ``(6, 3)`` (m), the pivot that
-            ``createConstraint`` takes.
-    """
-
-    base_joints_m: np.ndarray
-    frames: list[np.ndarray]
-    length_offsets_m: np.ndarray
-    tip_in_com_m: np.ndarray
-
-
-def read_back_chains(pb: bullet_client.BulletClient, body_id: int, all_joints: list[int], cross_joints: list[int],
-                     prismatic_joints: list[int], base_position_m: np.ndarray, base_rotation: np.ndarray
-                     ) -> ChainGeometry:
-    """Take chains' geometry as PyBullet stores it (its URDF import rounds it to float).
-
-    Sets every joint of ``all_joints`` to zero, then reads the root joints and Q_i from the
-    cross links' frames, the length offset from the far end (the frame origin of each
-    prismatic joint's child link) and that end in the child's centre-of-mass frame, all in the
-    base's frame (given by its world position ``(3,)`` and rotation ``(3, 3)``). The joint
-    inverse kinematics uses these, so the loops close to about 1e-7 m.
-    """
-    for j in all_joints:
-        pb.resetJointState(body_id, j, 0.0, 0.0)
-    cross = pb.getLinkStates(body_id, cross_joints, computeForwardKinematics=1)
-    piston = pb.getLinkStates(body_id, prismatic_joints, computeForwardKinematics=1)
-    rot_t = np.asarray(base_rotation, dtype=float).T
-    a_m = (np.array([s[4] for s in cross]) - base_position_m) @ rot_t.T
-    frames = [rot_t @ np.array(pb.getMatrixFromQuaternion(s[5])).reshape(3, 3) for s in cross]
-    tips = (np.array([s[4] for s in piston]) - base_position_m) @ rot_t.T
-    tip_in_com = np.empty((len(piston), 3))
-    for i, s in enumerate(piston):
-        rot_com = np.array(pb.getMatrixFromQuaternion(s[1])).reshape(3, 3)
-        tip_in_com[i] = rot_com.T @ (np.array(s[4]) - np.array(s[0]))
-    return ChainGeometry(a_m, frames, np.linalg.norm(tips - a_m, axis=1), tip_in_com)
-
-
-def u_joint_state(chain_frame: np.ndarray, unit: np.ndarray, tip_velocity: np.ndarray, length_m: float
-                  ) -> tuple[float, float, float, float]:
-    """U-joint angles (rad) and rates (rad/s) of a chain along ``unit`` with a tip velocity (m/s).
-
-    Args:
-        chain_frame: the chain frame Q_i ``(3, 3)``, in the frame of ``unit``.
-        unit: actuator direction n ``(3,)``.
-        tip_velocity: velocity of the rod tip relative to the base ``(3,)`` (m/s).
-        length_m: joint-to-joint length (m).
-
-    Returns:
-        (q1, q2, dq1, dq2): angles of ``u_x`` and ``u_y`` and their rates.
-    """
-    d = chain_frame.T @ unit                # = Rx(q1) Ry(q2) e_z = [s2, -s1 c2, c1 c2]
-    q2 = math.asin(max(-1.0, min(1.0, float(d[0]))))
-    q1 = math.atan2(-float(d[1]), float(d[2]))
-    # angular velocity dq1 x1 + dq2 y2 with (w x n) l = the tip velocity normal to n
-    x1 = chain_frame[:, 0]
-    y2 = chain_frame @ np.array([0.0, math.cos(q1), math.sin(q1)])
-    normal_velocity = tip_velocity - (tip_velocity @ unit) * unit
-    cols = np.column_stack([np.cross(x1, unit), np.cross(y2, unit)]) * length_m
-    (dq1, dq2), *_ = np.linalg.lstsq(cols, normal_velocity, rcond=None)
-    return q1, q2, float(dq1), float(dq2)
-
-
-def actuator_friction_n(leg: LegConfig, stribeck_velocity_mps: float, rates_mps: np.ndarray, thrust_n: np.ndarray,
-                        slope_dt: np.ndarray | float) -> np.ndarray:
-    """Actuator friction (N), any shape of ``rates_mps`` and ``thrust_n`` (broadcast with ``slope_dt``).
-
-    F = -(F_preload + mu(v) |f|) tanh(v / v_eps), mu(v) = mu_d + (mu_s - mu_d) exp(-(v / v_s)^2),
-    v_eps = max(friction_velocity_mps, F_c slope_dt) (see :meth:`PyBulletLegPlant.friction_n`).
-
-    Args:
-        leg: friction coefficients, preload and velocity scale.
-        stribeck_velocity_mps: v_s (m/s).
-        rates_mps: actuator velocities (m/s).
-        thrust_n: actuator thrusts (N).
-        slope_dt: sub-step time times the lightest mode's inverse mass (s/kg), per actuator or scalar.
-    """
-    mu = leg.dynamic_friction_coeff + (leg.static_friction_coeff - leg.dynamic_friction_coeff) * np.exp(
-        -((rates_mps / stribeck_velocity_mps) ** 2))
-    coulomb = leg.friction_preload_n + mu * np.abs(thrust_n)
-    v_eps = np.maximum(leg.friction_velocity_mps, coulomb * slope_dt)
-    return -coulomb * np.tanh(rates_mps / v_eps)
-
-
-def matrix_to_quaternion(rot: np.ndarray) -> list[float]:
-    """Quaternion [x, y, z, w] (PyBullet's order) of a rotation matrix ``(3, 3)``."""
-    tr = rot[0, 0] + rot[1, 1] + rot[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [(rot[2, 1] - rot[1, 2]) / s, (rot[0, 2] - rot[2, 0]) / s, (rot[1, 0] - rot[0, 1]) / s, 0.25 * s]
-    elif rot[0, 0] > rot[1, 1] and rot[0, 0] > rot[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + rot[0, 0] - rot[1, 1] - rot[2, 2])
-        q = [0.25 * s, (rot[0, 1] + rot[1, 0]) / s, (rot[0, 2] + rot[2, 0]) / s, (rot[2, 1] - rot[1, 2]) / s]
-    elif rot[1, 1] > rot[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + rot[1, 1] - rot[0, 0] - rot[2, 2])
-        q = [(rot[0, 1] + rot[1, 0]) / s, 0.25 * s, (rot[1, 2] + rot[2, 1]) / s, (rot[0, 2] - rot[2, 0]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + rot[2, 2] - rot[0, 0] - rot[1, 1])
-        q = [(rot[0, 2] + rot[2, 0]) / s, (rot[1, 2] + rot[2, 1]) / s, 0.25 * s, (rot[1, 0] - rot[0, 1]) / s]
-    return [float(v) for v in q]
-
-
-def write_text(path: str, text: str) -> None:
-    """Write a UTF-8 text file."""
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
-
-
-def _fmt(values: np.ndarray) -> str:
-    return " ".join(repr(float(v)) for v in values)
-
-
-def inertial_xml(mass_kg: float, com_z_m: float, inertia: tuple[float, float]) -> str:
-    """URDF inertial element: centre of mass on the link's z axis, (transverse, axial) inertia."""
-    it, ia = inertia
-    return (f'    <inertial><origin xyz="0 0 {com_z_m!r}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
-            f'<inertia ixx="{it!r}" ixy="0" ixz="0" iyy="{it!r}" iyz="0" izz="{ia!r}"/></inertial>')
-
-
-def visual_xml(centre_z_m: float, radius_m: float, length_m: float) -> str:
-    """URDF visual element: a cylinder along the link's z axis (for rendering only)."""
-    return (f'    <visual><origin xyz="0 0 {centre_z_m!r}"/><geometry><cylinder radius="{radius_m!r}" '
-            f'length="{length_m!r}"/></geometry></visual>')
-
-
-__all__ = ["ActuatorBody", "ActuatorDimensions", "ChainGeometry", "LegMechanism", "PyBulletLegConfig",
-           "PyBulletLegPlant", "actuator_friction_n", "chain_frames", "chain_urdf", "free_joints",
-           "matrix_to_quaternion", "read_back_chains", "solid_cylinder", "u_joint_state", "write_text"]
+__all__ = ["LegMechanism", "PyBulletLegConfig", "PyBulletLegPlant"]

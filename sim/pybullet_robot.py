@@ -30,248 +30,44 @@ Shapes: per-leg arrays are ``(n_legs, 6)``, row k = leg k (docs/conventions.md).
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import struct
 import sys
 import tempfile
-import zlib
-from dataclasses import dataclass, field, fields, replace
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pybullet
-from pybullet_utils import bullet_client
 
-from legs.config import GRAVITY_MPS2, LegConfig
+from legs.config import GRAVITY_MPS2
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import cross_rows, matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
-from sim._quiet import quiet_stdout
-from sim.pybullet_leg import (
+from robot.statics import least_norm_ground_forces_n
+from sim.bullet_common import (
     ActuatorBody,
-    ActuatorDimensions,
     BulletWorld,
-    LegMechanism,
     actuator_friction_n,
+    check_number,
     free_joints,
-    inertial_xml,
+    friction_slope_dt,
     matrix_to_quaternion,
     read_back_chains,
     u_joint_state,
-    visual_xml,
+    with_overrides,
     write_text,
 )
+from sim.pybullet_leg import LegMechanism
+from sim.render import FrameRecorder
+from sim.terrain import build_terrain
+from sim.urdf import urdf_texts, wheel_axle_m
+from sim.world_config import PyBulletRobotConfig
 
-_FRICTION_MODE_MARGIN = 1.2
-"""Margin on the lightest actuator mode's inverse mass (as in sim.pybullet_leg)."""
-_TINY_MASS_KG = 1e-4
-"""Mass of each universal-joint cross link (a multibody link needs a mass)."""
-_TINY_INERTIA_KGM2 = 1e-8
-"""Principal inertia of each cross link (kg m^2)."""
-_TINY_PAYLOAD_SIDE_M = 0.01
-"""Smallest side of the payload box when payload_height_m is 0 (m)."""
 WHEEL_MODES: tuple[str, ...] = ("locked", "velocity")
 """Wheel modes of :meth:`PyBulletRobot.set_wheel_mode`."""
-TERRAIN_KINDS: tuple[str, ...] = ("flat", "steps", "heightfield")
-"""Kinds of :class:`Terrain`."""
-
-
-# Configuration --------------------------------------------------------------------------
-def _check_number(name: str, value: object, low: float, strict: bool) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (value <= low if strict else value < low):                  # type: ignore[operator]
-        relation = ">" if strict else ">="
-        raise ConfigError(f"{name} must be a finite number {relation} {low}, got {value!r}")
-
-
-@dataclass(frozen=True)
-class ImuNoise:
-    """White Gaussian noise on :meth:`PyBulletRobot.imu` (standard deviations; 0 = exact)."""
-
-    position_m: float = 0.0
-    """Body position noise (m), per axis."""
-    angle_rad: float = 0.0
-    """Roll, pitch and yaw noise (rad)."""
-    velocity_mps: float = 0.0
-    """Body linear velocity noise (m/s), per axis."""
-    rate_radps: float = 0.0
-    """Body angular velocity noise (rad/s), per axis."""
-    seed: int = 0
-    """Seed of the noise generator (re-seeded at every reset)."""
-
-    def __post_init__(self) -> None:
-        for name in ("position_m", "angle_rad", "velocity_mps", "rate_radps"):
-            _check_number(f"imu_noise.{name}", getattr(self, name), 0.0, strict=False)
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise ConfigError(f"imu_noise.seed must be an integer, got {self.seed!r}")
-
-    @property
-    def enabled(self) -> bool:
-        """True if any standard deviation is positive."""
-        return any(v > 0.0 for v in (self.position_m, self.angle_rad, self.velocity_mps, self.rate_radps))
-
-
-@dataclass(frozen=True)
-class TerrainStep:
-    """A box standing on the ground plane (a step, a kerb, a plank)."""
-
-    centre_m: tuple[float, float]
-    """Centre of the box's footprint in the world (x, y) (m)."""
-    size_m: tuple[float, float]
-    """Footprint (length along x, width along y) before the yaw (m)."""
-    height_m: float
-    """Height of the box's top above the ground plane (m)."""
-    yaw_rad: float = 0.0
-    """Rotation of the box about the world z axis (rad)."""
-
-    def __post_init__(self) -> None:
-        if len(self.centre_m) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.centre_m):
-            raise ConfigError(f"TerrainStep.centre_m must be 2 finite numbers, got {self.centre_m!r}")
-        if len(self.size_m) != 2:
-            raise ConfigError(f"TerrainStep.size_m must be 2 numbers, got {self.size_m!r}")
-        for k, v in enumerate(self.size_m):
-            _check_number(f"TerrainStep.size_m[{k}]", v, 0.0, strict=True)
-        _check_number("TerrainStep.height_m", self.height_m, 0.0, strict=True)
-        _check_number("TerrainStep.yaw_rad", self.yaw_rad, -math.inf, strict=True)
-
-
-@dataclass(frozen=True)
-class Terrain:
-    """The ground: a flat plane at z = 0, optionally with boxes or a height field on it."""
-
-    kind: str = "flat"
-    """``flat`` (the plane only), ``steps`` (plus :attr:`steps`) or ``heightfield``."""
-    steps: tuple[TerrainStep, ...] = ()
-    """Boxes on the plane (kind ``steps``)."""
-    heights_m: tuple[tuple[float, ...], ...] = ()
-    """Height field (kind ``heightfield``): rows along y, columns along x, heights >= 0 (m)."""
-    cell_size_m: float = 0.1
-    """Grid spacing of the height field (m)."""
-    origin_m: tuple[float, float] = (0.0, 0.0)
-    """World (x, y) of the height field's centre (m)."""
-
-    def __post_init__(self) -> None:
-        if self.kind not in TERRAIN_KINDS:
-            raise ConfigError(f"Terrain.kind must be one of {TERRAIN_KINDS}, got {self.kind!r}")
-        if self.kind == "steps" and not self.steps:
-            raise ConfigError("Terrain.kind 'steps' needs at least one TerrainStep in steps")
-        if self.kind != "steps" and self.steps:
-            raise ConfigError(f"Terrain.steps is given but kind is {self.kind!r}; use kind='steps'")
-        for k, step in enumerate(self.steps):
-            if not isinstance(step, TerrainStep):
-                raise ConfigError(f"Terrain.steps[{k}] must be a TerrainStep, got {type(step).__name__}")
-        _check_number("Terrain.cell_size_m", self.cell_size_m, 0.0, strict=True)
-        if self.kind == "heightfield":
-            rows = len(self.heights_m)
-            cols = {len(r) for r in self.heights_m}
-            if rows < 2 or len(cols) != 1 or min(cols) < 2:
-                raise ConfigError("Terrain.heights_m must be a rectangular grid of at least 2 x 2 heights, got "
-                                  f"{rows} rows of lengths {sorted(cols)}")
-            arr = np.asarray(self.heights_m, dtype=float)
-            if not np.all(np.isfinite(arr)) or arr.min() < 0.0:
-                raise ConfigError(f"Terrain.heights_m must be finite and >= 0, got min {arr.min()!r}")
-        elif self.heights_m:
-            raise ConfigError(f"Terrain.heights_m is given but kind is {self.kind!r}; use kind='heightfield'")
-
-    def max_height_m(self) -> float:
-        """Highest point of the terrain above the ground plane (m)."""
-        if self.kind == "steps":
-            return max(step.height_m for step in self.steps)
-        if self.kind == "heightfield":
-            return float(np.max(self.heights_m))
-        return 0.0
-
-
-@dataclass(frozen=True)
-class PyBulletRobotConfig:
-    """Options of the PyBullet robot (geometry, masses, payload and ground friction: RobotConfig)."""
-
-    sample_time_s: float = 5e-4
-    """Control period per :meth:`PyBulletRobot.advance` (s)."""
-    substeps: int = 2
-    """Physics steps per control period, each of sample_time_s / substeps."""
-    friction: bool = True
-    """Actuator friction (the leg's law, sim.pybullet_leg) as a prismatic joint force."""
-    stribeck_velocity_mps: float = 0.01
-    """Velocity scale of the static-to-dynamic friction transition (m/s)."""
-    imu_noise: ImuNoise = field(default_factory=ImuNoise)
-    """Noise of :meth:`PyBulletRobot.imu` (exact by default)."""
-    gui: bool = False
-    """Open PyBullet's GUI (needs a display) instead of the headless DIRECT server."""
-    terrain: Terrain = field(default_factory=Terrain)
-    """The ground (flat by default)."""
-    solver_iterations: int = 50
-    """Constraint solver iterations per physics step (upper bound)."""
-    solver_residual_threshold: float = 1e-10
-    """The solver stops below this squared residual (PyBullet's default 1e-7 stops early)."""
-    erp: float = 0.8
-    """Error reduction parameter of the 36 loop closures (fraction of drift corrected per step)."""
-    contact_erp: float = 0.2
-    """Error reduction parameter of the wheel-ground contacts (penetration corrected per step)."""
-    friction_erp: float = 0.2
-    """Error reduction parameter of the contact friction (slip drift corrected per step)."""
-    contact_slop_m: float = 0.0
-    """Penetration a contact keeps uncorrected (m). PyBullet's default 1e-5 m lets a wheel set
-    exactly on the ground carry nothing for one step, then 1.8 times its load: 0 avoids that."""
-    cylinder_length_m: float = 0.80
-    """Length of each cylinder housing from its U-joint centre, a uniform solid cylinder (m)."""
-    cylinder_radius_m: float = 0.04
-    """Radius of the cylinder housing (m)."""
-    piston_length_m: float = 0.45
-    """Length of each piston rod, uniform, ending at the platform joint (m)."""
-    piston_radius_m: float = 0.015
-    """Radius of the piston rod (m)."""
-    stroke_limits: bool = True
-    """End stops at length_min_m and length_max_m (limits of the prismatic joints)."""
-    wheel_torque_limit_nm: float = 30.0
-    """Largest torque of a wheel's hub motor in velocity mode (N m)."""
-    brake_torque_nm: float = 1000.0
-    """Largest torque that holds a locked wheel (N m)."""
-    contact_force_threshold_n: float = 1.0
-    """A wheel is in contact when its ground normal force exceeds this (N)."""
-    penetration_tolerance_m: float = 1e-3
-    """Reset refuses a wheel that starts deeper than this in the terrain (m)."""
-    frames_dir: str | None = None
-    """When set, :meth:`PyBulletRobot.advance` writes PNG frames (TinyRenderer) into this folder."""
-    frame_period_s: float = 0.04
-    """Simulated time between two frames (s); the GUI's camera follows the body at this period."""
-    frame_size_px: tuple[int, int] = (320, 240)
-    """Frame width and height (pixels)."""
-    camera_distance_m: float = 4.5
-    """Distance of the camera from the body (m); it follows the body."""
-    camera_yaw_deg: float = 35.0
-    """Camera yaw about the world z axis (deg)."""
-    camera_pitch_deg: float = -20.0
-    """Camera pitch (deg, negative looks down)."""
-
-    def __post_init__(self) -> None:
-        for name in ("substeps", "solver_iterations"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("sample_time_s", "stribeck_velocity_mps", "solver_residual_threshold", "cylinder_length_m",
-                     "cylinder_radius_m", "piston_length_m", "piston_radius_m", "wheel_torque_limit_nm",
-                     "brake_torque_nm", "frame_period_s", "camera_distance_m"):
-            _check_number(name, getattr(self, name), 0.0, strict=True)
-        for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m"):
-            _check_number(name, getattr(self, name), 0.0, strict=False)
-        for name in ("camera_yaw_deg", "camera_pitch_deg"):
-            _check_number(name, getattr(self, name), -math.inf, strict=True)
-        for name in ("erp", "contact_erp", "friction_erp"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ConfigError(f"{name} must lie in [0, 1], got {value!r}")
-        if not isinstance(self.imu_noise, ImuNoise):
-            raise ConfigError(f"imu_noise must be an ImuNoise, got {type(self.imu_noise).__name__}")
-        if not isinstance(self.terrain, Terrain):
-            raise ConfigError(f"terrain must be a Terrain, got {type(self.terrain).__name__}")
-        size = self.frame_size_px
-        if len(size) != 2 or not all(isinstance(v, int) and v >= 8 for v in size):
-            raise ConfigError(f"frame_size_px must be two integers >= 8, got {size!r}")
 
 
 # Results ---------------------------------------------------------------------------------
@@ -307,31 +103,9 @@ class WeightBalance:
         return self.actuator_vertical_n - self.carried_weight_n - self.actuator_hang_n
 
 
-@runtime_checkable
-class RobotPlant(Protocol):
-    """A whole robot to control leg by leg: the PyBullet world, a numpy model or the real robot."""
-
-    n_legs: int
-    """Number of legs."""
-    sample_time_s: float
-    """Control period that :meth:`advance` covers (s)."""
-
-    def read(self) -> list[LegSensors]:
-        """Encoder reading of every leg (lengths and rates of its actuators), index = leg."""
-        ...
-
-    def apply(self, thrusts: Any) -> None:
-        """Set every actuator's thrust (N), ``(n_legs, 6)`` or a list of ``(6,)``, for the next period."""
-        ...
-
-    def advance(self) -> None:
-        """Advance one control period."""
-        ...
-
-
 # The plant -------------------------------------------------------------------------------
 class PyBulletRobot(BulletWorld):
-    """The whole robot in its own PyBullet world (DIRECT by default); a :class:`RobotPlant`.
+    """The whole robot in its own PyBullet world (DIRECT by default); a robot plant (read, apply, advance).
 
     Args:
         robot: body, legs, wheels, payload and ground friction.
@@ -352,13 +126,7 @@ class PyBulletRobot(BulletWorld):
 
     def __init__(self, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
                  **overrides: Any) -> None:
-        cfg = PyBulletRobotConfig() if config is None else config
-        if overrides:
-            known = {f.name for f in fields(PyBulletRobotConfig)}
-            unknown = sorted(set(overrides) - known)
-            if unknown:
-                raise ConfigError(f"unknown PyBulletRobot options {unknown}; known: {sorted(known)}")
-            cfg = replace(cfg, **overrides)
+        cfg = with_overrides(PyBulletRobotConfig() if config is None else config, overrides, "PyBulletRobot")
         robot = RobotConfig() if robot is None else robot
         if not isinstance(robot, RobotConfig):
             raise ConfigError(f"robot must be a RobotConfig, got {type(robot).__name__}")
@@ -385,7 +153,7 @@ class PyBulletRobot(BulletWorld):
         self._a_m = leg.base_joints_m()
         self._b_m = leg.platform_joints_m()
         self._dt_s = cfg.sample_time_s / cfg.substeps
-        self._axle_m = robot.wheel_offset_m + robot.wheel_radius_m     # platform centroid to axle (m)
+        self._axle_m = wheel_axle_m(robot)                             # platform centroid to axle (m)
         shape = (self.n_legs, self.n_actuators)
         self._thrust = np.zeros(shape)
         self._friction = np.zeros(shape)
@@ -395,14 +163,9 @@ class PyBulletRobot(BulletWorld):
         self._wheel_modes = ["locked"] * self.n_legs
         self._wheel_targets = np.zeros(self.n_legs)
         self._rng = np.random.default_rng(cfg.imu_noise.seed)
-        self._next_frame_s = 0.0
-        self._frame_index = 0
-        self._frames = cfg.frames_dir is not None or cfg.gui
+        self._frames = FrameRecorder(cfg) if cfg.frames_dir is not None or cfg.gui else None
         self.t_s = 0.0
-        mode = pybullet.GUI if cfg.gui else pybullet.DIRECT
-        with quiet_stdout():                  # PyBullet prints "argv[0]=" on C stdout at connect
-            client = bullet_client.BulletClient(connection_mode=mode)
-        self._client: bullet_client.BulletClient | None = client
+        self._connect(pybullet.GUI if cfg.gui else pybullet.DIRECT)
         try:
             self._build()
             lift = np.array([0.0, 0.0, cfg.terrain.max_height_m(), 0.0, 0.0, 0.0])
@@ -418,19 +181,13 @@ class PyBulletRobot(BulletWorld):
 
     # World construction ---------------------------------------------------------------
     def _build(self) -> None:
-        pb = self._bc
         cfg, robot = self.config, self.robot
-        pb.resetSimulation()
-        pb.setGravity(0.0, 0.0, -GRAVITY_MPS2)
-        pb.setTimeStep(self._dt_s)
-        pb.setPhysicsEngineParameter(numSolverIterations=cfg.solver_iterations, numSubSteps=0,
-                                     solverResidualThreshold=cfg.solver_residual_threshold, erp=cfg.erp,
-                                     contactERP=cfg.contact_erp, frictionERP=cfg.friction_erp,
-                                     contactSlop=cfg.contact_slop_m, deterministicOverlappingPairs=1)
+        pb = self._start_physics(cfg, self._dt_s, contactERP=cfg.contact_erp, frictionERP=cfg.friction_erp,
+                                 contactSlop=cfg.contact_slop_m)
         if cfg.gui:
             pb.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
-        self._terrain_ids = self._build_terrain()
-        body_urdf, foot_urdf = self.urdf_texts()
+        self._terrain_ids = build_terrain(pb, cfg.terrain)
+        body_urdf, foot_urdf = urdf_texts(robot, cfg)
         # implicit cylinders: without the flag PyBullet meshes a URDF cylinder and adds a 1 mm margin
         flags = (pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
                  | pybullet.URDF_USE_IMPLICIT_CYLINDER)
@@ -466,15 +223,10 @@ class PyBulletRobot(BulletWorld):
         self.length_offsets_m = np.tile(chains.length_offsets_m, (self.n_legs, 1))
         self._tip_in_com = chains.tip_in_com_m
         # closures: upper end of cylinder (k, i) to body point hip_k + R_hip_k a_i (body COM = frame origin)
-        self._a_body_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
-        self._constraint_ids = []
-        for k, foot in enumerate(self._foot_ids):
-            for i in range(m):
-                cid = pb.createConstraint(foot, self._pr[i], self._body_id, -1, pybullet.JOINT_POINT2POINT,
-                                          [0.0, 0.0, 0.0], self._tip_in_com[i].tolist(),
-                                          self._a_body_m[k, i].tolist())
-                pb.changeConstraint(cid, maxForce=1e9, erp=cfg.erp)
-                self._constraint_ids.append(cid)
+        self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
+        self._constraint_ids = [self._close_loop(foot, self._pr[i], self._body_id, self._tip_in_com[i].tolist(),
+                                                 self.body_joints_m[k, i].tolist(), cfg.erp)
+                                for k, foot in enumerate(self._foot_ids) for i in range(m)]
         self._foot_links = list(range(n_joints))
         self._foot_link_masses = np.array([pb.getDynamicsInfo(foot0, j)[0] for j in self._foot_links])
         self._foot_base_mass = float(pb.getDynamicsInfo(foot0, -1)[0])
@@ -482,47 +234,11 @@ class PyBulletRobot(BulletWorld):
         self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
                                       for j in range(-1, pb.getNumJoints(self._body_id))])
         self._colour()
-        # bound once: the hot loop skips BulletClient's per-call attribute lookup
-        self._step_simulation = pb.stepSimulation
-        self._set_joint_forces = pb.setJointMotorControlArray
-        self._get_joint_states = pb.getJointStates
-        self._get_base_pose = pb.getBasePositionAndOrientation
-        self._get_base_velocity = pb.getBaseVelocity
-        self._matrix_from_quaternion = pb.getMatrixFromQuaternion
-
-    def _build_terrain(self) -> list[int]:
-        """Ground plane at z = 0 (collision plane, thin box for drawing) plus the terrain's features."""
-        pb = self._bc
-        terrain = self.config.terrain
-        plane_shape = pb.createCollisionShape(pybullet.GEOM_PLANE)
-        plane_visual = pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=[25.0, 25.0, 0.005],
-                                            visualFramePosition=[0.0, 0.0, -0.005], rgbaColor=[0.75, 0.78, 0.72, 1])
-        ids = [pb.createMultiBody(0.0, plane_shape, plane_visual, [0.0, 0.0, 0.0])]
-        for step in terrain.steps:
-            half = [0.5 * step.size_m[0], 0.5 * step.size_m[1], 0.5 * step.height_m]
-            shape = pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-            visual = pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.5, 0.45, 1])
-            ids.append(pb.createMultiBody(0.0, shape, visual, [step.centre_m[0], step.centre_m[1], half[2]],
-                                          pb.getQuaternionFromEuler([0.0, 0.0, step.yaw_rad])))
-        if terrain.kind == "heightfield":
-            heights = np.asarray(terrain.heights_m, dtype=float)
-            rows, cols = heights.shape
-            shape = pb.createCollisionShape(pybullet.GEOM_HEIGHTFIELD,
-                                            meshScale=[terrain.cell_size_m, terrain.cell_size_m, 1.0],
-                                            heightfieldData=heights.ravel().tolist(),
-                                            numHeightfieldRows=cols, numHeightfieldColumns=rows)
-            # Bullet centres the field on the middle of its height range
-            centre_z = 0.5 * (float(heights.min()) + float(heights.max()))
-            ids.append(pb.createMultiBody(0.0, shape, -1, [terrain.origin_m[0], terrain.origin_m[1], centre_z]))
-            pb.changeVisualShape(ids[-1], -1, rgbaColor=[0.55, 0.5, 0.45, 1])
-        for body in ids:
-            pb.changeDynamics(body, -1, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
-                              restitution=0.0)
-        return ids
+        self._bind_hot_loop()
 
     def _colour(self) -> None:
         """Colours for the GUI and the TinyRenderer frames."""
-        pb = self._bc
+        pb = self.client
         pb.changeVisualShape(self._body_id, -1, rgbaColor=[0.35, 0.45, 0.6, 1])
         if self._payload_link is not None:
             pb.changeVisualShape(self._body_id, self._payload_link, rgbaColor=[0.7, 0.55, 0.3, 1])
@@ -533,59 +249,12 @@ class PyBulletRobot(BulletWorld):
                 pb.changeVisualShape(foot, self._u2[i], rgbaColor=[0.8, 0.8, 0.82, 1])
                 pb.changeVisualShape(foot, self._pr[i], rgbaColor=[0.25, 0.25, 0.28, 1])
 
-    def urdf_texts(self) -> tuple[str, str]:
-        """URDF texts of the body (body box and payload) and of one foot (platform, wheel, six chains)."""
-        robot, cfg, leg = self.robot, self.config, self.leg
-        sx, sy, sz = robot.body_size_m
-        ixx, iyy, izz = (float(v) for v in robot.body_inertia_kgm2())
-        box = f'<box size="{sx!r} {sy!r} {sz!r}"/>'
-        parts = ['<?xml version="1.0"?>', '<robot name="naza_body">', '  <link name="body">',
-                 f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{robot.body_mass_kg!r}"/>'
-                 f'<inertia ixx="{ixx!r}" ixy="0" ixz="0" iyy="{iyy!r}" iyz="0" izz="{izz!r}"/></inertial>',
-                 f'    <visual><origin xyz="0 0 0"/><geometry>{box}</geometry></visual>',
-                 f'    <collision><origin xyz="0 0 0"/><geometry>{box}</geometry></collision>', '  </link>']
-        if robot.payload_kg > 0.0:
-            side = max(2.0 * robot.payload_height_m, _TINY_PAYLOAD_SIDE_M)
-            inertia = robot.payload_kg * side * side / 6.0                 # cube about its centre
-            z = 0.5 * sz + robot.payload_height_m
-            parts += ['  <joint name="payload_mount" type="fixed">', '    <parent link="body"/>',
-                      '    <child link="payload"/>', f'    <origin xyz="0 0 {z!r}" rpy="0 0 0"/>', '  </joint>',
-                      '  <link name="payload">',
-                      f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{robot.payload_kg!r}"/>'
-                      f'<inertia ixx="{inertia!r}" ixy="0" ixz="0" iyy="{inertia!r}" iyz="0" izz="{inertia!r}"/>'
-                      '</inertial>',
-                      f'    <visual><origin xyz="0 0 0"/><geometry><box size="{side!r} {side!r} {side!r}"/>'
-                      '</geometry></visual>', '  </link>']
-        parts.append('</robot>')
-        px, py, pz = leg.platform_inertia_kgm2
-        r, w, mw = robot.wheel_radius_m, robot.wheel_width_m, robot.wheel_mass_kg
-        i_axle, i_trans = 0.5 * mw * r * r, mw * (3.0 * r * r + w * w) / 12.0
-        cyl = f'<cylinder radius="{r!r}" length="{w!r}"/>'
-        half_pi = repr(0.5 * math.pi)
-        foot = ['<?xml version="1.0"?>', '<robot name="naza_foot">', '  <link name="platform">',
-                f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{leg.platform_mass_kg!r}"/>'
-                f'<inertia ixx="{px!r}" ixy="0" ixz="0" iyy="{py!r}" iyz="0" izz="{pz!r}"/></inertial>',
-                f'    <visual><origin xyz="0 0 0"/><geometry><cylinder radius="{0.5 * leg.platform_diameter_m!r}" '
-                'length="0.02"/></geometry></visual>', '  </link>',
-                '  <joint name="wheel" type="continuous">', '    <parent link="platform"/>',
-                '    <child link="wheel"/>',
-                f'    <origin xyz="0 0 {-self._axle_m!r}" rpy="0 0 0"/>', '    <axis xyz="0 1 0"/>', '  </joint>',
-                '  <link name="wheel">',
-                f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mw!r}"/>'
-                f'<inertia ixx="{i_trans!r}" ixy="0" ixz="0" iyy="{i_axle!r}" iyz="0" izz="{i_trans!r}"/></inertial>',
-                f'    <visual><origin xyz="0 0 0" rpy="{half_pi} 0 0"/><geometry>{cyl}</geometry></visual>',
-                f'    <collision><origin xyz="0 0 0" rpy="{half_pi} 0 0"/><geometry>{cyl}</geometry></collision>',
-                '  </link>']
-        foot += rising_chain_urdf(leg, cfg, self.actuator, "platform", self._b_m, rising_chain_frames(leg))
-        foot.append('</robot>')
-        return "\n".join(parts) + "\n", "\n".join(foot) + "\n"
-
     # Standing poses -------------------------------------------------------------------
     def standing_foot_poses(self, foot_z_leg: float | None = None) -> np.ndarray:
         """Feet straight below their bases, level, at ``foot_z_leg`` (neutral when None): ``(n_legs, 6)``."""
         poses = np.tile(self.leg.neutral_pose(), (self.n_legs, 1))
         if foot_z_leg is not None:
-            _check_number("foot_z_leg", foot_z_leg, -math.inf, strict=True)
+            check_number("foot_z_leg", foot_z_leg, -math.inf, strict=True)
             poses[:, 2] = foot_z_leg
         return poses
 
@@ -638,7 +307,7 @@ class PyBulletRobot(BulletWorld):
         for k in range(self.n_legs):
             require_finite(f"{self._names[k]} foot pose", feet[k])
             iks.append(self.kins[k].inverse_checked(feet[k]))
-        pb = self._bc
+        pb = self.client
         saved = pb.saveState()
         try:
             self._place(body, iks)
@@ -650,20 +319,19 @@ class PyBulletRobot(BulletWorld):
             pb.removeState(saved)
             self._state_cache.clear()
         for k, ik in enumerate(iks):
-            lightest = float(np.linalg.eigvalsh(self.mechanism.actuator_inverse_mass(ik))[-1])
-            self._slope_dt[k, 0] = self._dt_s * lightest * _FRICTION_MODE_MARGIN
+            self._slope_dt[k, 0] = friction_slope_dt(self.mechanism.actuator_inverse_mass(ik), self._dt_s)
         self._thrust[:] = 0.0
         self._friction[:] = 0.0
         for k in range(self.n_legs):
             self.set_wheel_mode(k, "locked")
         self._rng = np.random.default_rng(self.config.imu_noise.seed)
         self.t_s = float(t_s)
-        self._next_frame_s = self.t_s
-        self._frame_index = 0
+        if self._frames is not None:
+            self._frames.reset(self.t_s)
         return self.read()
 
     def _place(self, body_pose: np.ndarray, iks: list[LegIK]) -> None:
-        pb = self._bc
+        pb = self.client
         r_b = rpy_to_matrix(*body_pose[3:])
         p_b = body_pose[:3]
         pb.resetBasePositionAndOrientation(self._body_id, p_b.tolist(), matrix_to_quaternion(r_b))
@@ -688,7 +356,7 @@ class PyBulletRobot(BulletWorld):
             pb.resetJointState(foot, self._wheel, 0.0, 0.0)
 
     def _check_clear_of_terrain(self) -> None:
-        pb = self._bc
+        pb = self.client
         tol = self.config.penetration_tolerance_m
         for k, foot in enumerate(self._foot_ids):
             for ground in self._terrain_ids:
@@ -813,8 +481,8 @@ class PyBulletRobot(BulletWorld):
             self._step_simulation()
             self._state_cache.clear()
         self.t_s += self.sample_time_s
-        if self._frames and self.t_s >= self._next_frame_s - 1e-12:
-            self._frame()
+        if self._frames is not None and self._frames.due(self.t_s):
+            self._frames.record(self)
 
     # Body, feet, wheels ---------------------------------------------------------------
     def body_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -854,7 +522,7 @@ class PyBulletRobot(BulletWorld):
             terrain = set(self._terrain_ids)
             leg_of = {foot: k for k, foot in enumerate(self._foot_ids)}
             wheel = self._wheel
-            for p in self._bc.getContactPoints():
+            for p in self.client.getContactPoints():
                 body_a, body_b, link_a, link_b = p[1], p[2], p[3], p[4]
                 if link_a == wheel and body_a in leg_of and body_b in terrain:
                     forces[leg_of[body_a]] += p[9]
@@ -866,13 +534,13 @@ class PyBulletRobot(BulletWorld):
 
     def body_contact_n(self) -> float:
         """Normal force (N) of the body box on the terrain after the last step: > 0 means it fell."""
-        pb = self._bc
+        pb = self.client
         terrain = set(self._terrain_ids)
         return float(sum(p[9] for p in pb.getContactPoints(bodyA=self._body_id, linkIndexA=-1) if p[2] in terrain))
 
     def wheel_clearance_m(self) -> np.ndarray:
         """Distance ``(n_legs,)`` (m) of each wheel from the terrain now (negative: penetration)."""
-        pb = self._bc
+        pb = self.client
         out = np.full(self.n_legs, math.inf)
         for k, foot in enumerate(self._foot_ids):
             for ground in self._terrain_ids:
@@ -907,7 +575,7 @@ class PyBulletRobot(BulletWorld):
             speed, torque = 0.0, self.config.brake_torque_nm
         else:
             torque = self.config.wheel_torque_limit_nm
-        self._bc.setJointMotorControl2(self._foot_ids[leg], self._wheel, pybullet.VELOCITY_CONTROL,
+        self.client.setJointMotorControl2(self._foot_ids[leg], self._wheel, pybullet.VELOCITY_CONTROL,
                                        targetVelocity=speed, force=torque)
         self._wheel_modes[leg] = mode
         self._wheel_targets[leg] = speed
@@ -918,17 +586,17 @@ class PyBulletRobot(BulletWorld):
 
     def wheel_speeds(self) -> np.ndarray:
         """Wheel speeds ``(n_legs,)`` relative to their platforms (rad/s)."""
-        pb = self._bc
+        pb = self.client
         return np.array([pb.getJointState(foot, self._wheel)[1] for foot in self._foot_ids])
 
     # Diagnostics ----------------------------------------------------------------------
     def closure_errors_m(self) -> np.ndarray:
         """Distance ``(n_legs, 6)`` (m) between every cylinder's upper end and its body joint."""
-        pb = self._bc
+        pb = self.client
         tips = np.array([[s[4] for s in pb.getLinkStates(foot, self._pr, computeForwardKinematics=1)]
                          for foot in self._foot_ids])
         p_b, r_b, _, _ = self._body_frame()
-        joints = p_b + self._a_body_m @ r_b.T
+        joints = p_b + self.body_joints_m @ r_b.T
         return np.linalg.norm(tips - joints, axis=2)
 
     def closure_error_m(self) -> float:
@@ -968,7 +636,7 @@ class PyBulletRobot(BulletWorld):
 
     def centre_of_mass_m(self) -> np.ndarray:
         """Centre of mass ``(3,)`` of the whole robot in the world (m)."""
-        pb = self._bc
+        pb = self.client
         p_b, _, _, _ = self._body_frame()
         moment = self._body_masses[0] * p_b
         if self._payload_link is not None:
@@ -999,18 +667,8 @@ class PyBulletRobot(BulletWorld):
         net moment about the centre of mass (statically indeterminate with more than three
         feet: the least-norm choice shares the load evenly on a symmetric layout).
         """
-        contacts = self.wheel_contact_points_m()
-        com = self.centre_of_mass_m()
-        weight = self.masses_kg()["total"] * GRAVITY_MPS2
-        n = self.n_legs
-        a = np.zeros((6, 3 * n))
-        for k in range(n):
-            a[:3, 3 * k:3 * k + 3] = np.eye(3)
-            r = contacts[k] - com
-            a[3:, 3 * k:3 * k + 3] = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-        b = np.array([0.0, 0.0, weight, 0.0, 0.0, 0.0])
-        sol, *_ = np.linalg.lstsq(a, b, rcond=None)
-        return sol.reshape(n, 3)
+        return least_norm_ground_forces_n(self.wheel_contact_points_m(), self.centre_of_mass_m(),
+                                          self.masses_kg()["total"] * GRAVITY_MPS2, np.ones(self.n_legs))
 
     def static_thrusts_n(self, ground_forces_n: np.ndarray | None = None) -> np.ndarray:
         """Thrusts ``(n_legs, 6)`` (N) that hold the robot still at its current state.
@@ -1075,92 +733,6 @@ class PyBulletRobot(BulletWorld):
             total_weight_n=masses["total"] * g,
         )
 
-    # Rendering ------------------------------------------------------------------------
-    def render_rgb(self, width: int = 640, height: int = 480) -> np.ndarray:
-        """Image ``(height, width, 3)`` uint8 from TinyRenderer, the camera following the body."""
-        pb = self._bc
-        cfg = self.config
-        target, _, _, _ = self._body_frame()
-        view = pb.computeViewMatrixFromYawPitchRoll(cameraTargetPosition=target.tolist(),
-                                                    distance=cfg.camera_distance_m, yaw=cfg.camera_yaw_deg,
-                                                    pitch=cfg.camera_pitch_deg, roll=0.0, upAxisIndex=2)
-        proj = pb.computeProjectionMatrixFOV(fov=50.0, aspect=width / height, nearVal=0.05, farVal=60.0)
-        _, _, rgba, _, _ = pb.getCameraImage(width, height, view, proj, renderer=pybullet.ER_TINY_RENDERER,
-                                             shadow=1, lightDirection=[1.0, 1.0, 2.0])
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
-
-    def render_png(self, path: str | os.PathLike[str], width: int = 640, height: int = 480) -> str:
-        """Write a PNG of the current state (TinyRenderer, camera following the body); return its path."""
-        out = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(out))
-        os.makedirs(folder, exist_ok=True)
-        write_png(out, self.render_rgb(width, height))
-        return out
-
-    def _frame(self) -> None:
-        """Every frame_period_s: write a PNG (frames_dir) and move the GUI's camera after the body."""
-        cfg = self.config
-        if cfg.frames_dir is not None:
-            width, height = cfg.frame_size_px
-            self.render_png(os.path.join(cfg.frames_dir, f"frame_{self._frame_index:05d}.png"), width, height)
-            self._frame_index += 1
-        self._next_frame_s += cfg.frame_period_s
-        if cfg.gui:
-            target, _, _, _ = self._body_frame()
-            self._bc.resetDebugVisualizerCamera(cfg.camera_distance_m, cfg.camera_yaw_deg, cfg.camera_pitch_deg,
-                                                target.tolist())
-
-    # Export ---------------------------------------------------------------------------
-    def export_urdf(self, directory: str | os.PathLike[str]) -> dict[str, str]:
-        """Write the model: the open-chain body, one foot, and the closures beside them.
-
-        Files in ``directory`` (created): ``naza_body.urdf`` (body box and payload;
-        floating base), ``naza_foot.urdf`` (platform, wheel and six chains, loaded once per
-        leg) and ``naza_closures.json`` (the 36 spherical joints: cylinder link and point in
-        its link frame and in its centre-of-mass frame, body point, plus each foot's standing
-        pose and the degree-of-freedom count). Load both URDFs with
-        ``flags=URDF_USE_INERTIA_FROM_FILE``.
-
-        Returns:
-            Paths by role: ``body``, ``foot``, ``closures``.
-        """
-        folder = os.fspath(directory)
-        os.makedirs(folder, exist_ok=True)
-        paths = {"body": os.path.join(folder, "naza_body.urdf"), "foot": os.path.join(folder, "naza_foot.urdf"),
-                 "closures": os.path.join(folder, "naza_closures.json")}
-        body_urdf, foot_urdf = self.urdf_texts()
-        body_pose = self.standing_body_pose()
-        r_b = rpy_to_matrix(*body_pose[3:])
-        feet = []
-        for k, pose in enumerate(self.standing_foot_poses()):
-            r_n = r_b @ self._hip_rot[k]
-            p = body_pose[:3] + r_b @ self._hips[k] + r_n @ pose[:3]
-            feet.append({"leg": k, "name": f"foot{k}", "urdf": os.path.basename(paths["foot"]),
-                         "standing_position_m": p.tolist(), "standing_rpy_rad": matrix_to_rpy(r_n).tolist()})
-        n, m = self.n_legs, self.n_actuators
-        closures = [{"type": "point2point", "leg": k, "actuator": i,
-                     "parent": f"foot{k}", "parent_urdf": os.path.basename(paths["foot"]),
-                     "parent_link": f"cylinder{i}", "parent_point_link_frame_m": [0.0, 0.0, 0.0],
-                     "parent_point_com_frame_m": [0.0, 0.0, self.actuator.cylinder_com_m],
-                     "child": "body", "child_urdf": os.path.basename(paths["body"]), "child_link": "body",
-                     "child_point_link_frame_m": self._a_body_m[k, i].tolist(),
-                     "child_point_com_frame_m": self._a_body_m[k, i].tolist()}
-                    for k in range(n) for i in range(m)]
-        doc = {
-            "standing_body_pose": body_pose.tolist(),
-            "feet": feet,
-            "closures": closures,
-            "length_offsets_m": self.length_offsets_m.tolist(),
-            "wheel_joint": "wheel",
-            "dof": {"body_multibody": 6, "foot_multibody": 7 + 3 * m, "coordinates": 6 + n * (7 + 3 * m),
-                    "closure_equations": 3 * n * m, "mechanism": 6 + n * m + n},
-        }
-        write_text(paths["body"], body_urdf)
-        write_text(paths["foot"], foot_urdf)
-        write_text(paths["closures"], json.dumps(doc, indent=2) + "\n")
-        return paths
-
-
 # A reference force law ------------------------------------------------------------------
 class LengthHold:
     """The trivial force law of the tests and the benchmark (not a controller of the robot).
@@ -1187,8 +759,8 @@ class LengthHold:
                              f"{self.lengths_ref_m.shape} must be equal (n_legs, n_actuators) shapes")
         require_finite("static_thrusts_n", self.static_thrusts_n)
         require_finite("lengths_ref_m", self.lengths_ref_m)
-        _check_number("stiffness_npm", stiffness_npm, 0.0, strict=False)
-        _check_number("damping_nspm", damping_nspm, 0.0, strict=False)
+        check_number("stiffness_npm", stiffness_npm, 0.0, strict=False)
+        check_number("damping_nspm", damping_nspm, 0.0, strict=False)
         self.stiffness_npm = float(stiffness_npm)
         self.damping_nspm = float(damping_nspm)
         self._out = np.empty_like(self.static_thrusts_n)
@@ -1210,78 +782,4 @@ def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     return arrays
 
 
-def rising_chain_frames(leg: LegConfig) -> list[np.ndarray]:
-    """Chain frames ``(3, 3)`` in the platform frame B: z from b_i towards a_i at neutral, x horizontal."""
-    ik = Kinematics(leg).inverse(leg.neutral_pose())
-    frames = []
-    for n in ik.unit:
-        z = -n
-        x = np.cross(np.array([0.0, 0.0, 1.0]), z)
-        x /= np.linalg.norm(x)
-        frames.append(np.column_stack([x, np.cross(z, x), z]))
-    return frames
-
-
-def rising_chain_urdf(leg: LegConfig, dims: ActuatorDimensions, act: ActuatorBody, parent_link: str,
-                      joints_m: np.ndarray, frames: list[np.ndarray]) -> list[str]:
-    """URDF lines of six U-P chains rising from ``parent_link`` (the platform) to the body.
-
-    Chain i: revolute ``u{i}_x`` (platform to ``cross{i}``, at b_i), revolute ``u{i}_y`` (to
-    ``piston{i}``, the rod rising from b_i), prismatic ``p{i}`` (to ``cylinder{i}``, the housing,
-    whose frame origin is its upper end a_i). The joint-to-joint length is the prismatic
-    position plus ``length_min_m``; a positive joint force extends the actuator.
-
-    Args:
-        leg: the leg (masses, stroke, limits).
-        dims: actuator sizes and whether the stroke has end stops.
-        act: the actuators' mass distribution.
-        parent_link: the platform link.
-        joints_m: platform joints b_i ``(6, 3)`` in the platform frame (m).
-        frames: chain frames ``(3, 3)`` in the platform frame (z along the actuator, upwards).
-    """
-    stroke = leg.length_max_m - leg.length_min_m
-    lower, upper = (0.0, stroke) if dims.stroke_limits else (1.0, -1.0)   # lower > upper: no limit
-    fmt = " ".join
-    parts: list[str] = []
-    for i in range(leg.n_actuators):
-        xyz = fmt(repr(float(v)) for v in joints_m[i])
-        rpy = fmt(repr(float(v)) for v in matrix_to_rpy(frames[i]))
-        parts += [
-            f'  <joint name="u{i}_x" type="continuous">', f'    <parent link="{parent_link}"/>',
-            f'    <child link="cross{i}"/>', f'    <origin xyz="{xyz}" rpy="{rpy}"/>', '    <axis xyz="1 0 0"/>',
-            '  </joint>',
-            f'  <link name="cross{i}">', inertial_xml(_TINY_MASS_KG, 0.0, (_TINY_INERTIA_KGM2,) * 2), '  </link>',
-            f'  <joint name="u{i}_y" type="continuous">', f'    <parent link="cross{i}"/>',
-            f'    <child link="piston{i}"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>', '    <axis xyz="0 1 0"/>',
-            '  </joint>',
-            f'  <link name="piston{i}">', inertial_xml(act.piston_mass_kg, act.piston_com_m, act.piston_inertia_kgm2),
-            visual_xml(act.piston_com_m, dims.piston_radius_m, dims.piston_length_m), '  </link>',
-            f'  <joint name="p{i}" type="prismatic">', f'    <parent link="piston{i}"/>',
-            f'    <child link="cylinder{i}"/>', f'    <origin xyz="0 0 {leg.length_min_m!r}" rpy="0 0 0"/>',
-            '    <axis xyz="0 0 1"/>',
-            f'    <limit lower="{lower!r}" upper="{upper!r}" effort="{leg.thrust_limit_n!r}" '
-            f'velocity="{leg.leg_speed_limit_mps!r}"/>', '  </joint>',
-            f'  <link name="cylinder{i}">',
-            inertial_xml(act.cylinder_mass_kg, -act.cylinder_com_m, act.cylinder_inertia_kgm2),
-            visual_xml(-act.cylinder_com_m, dims.cylinder_radius_m, dims.cylinder_length_m), '  </link>',
-        ]
-    return parts
-
-
-def write_png(path: str, rgb: np.ndarray) -> None:
-    """Write an RGB image ``(height, width, 3)`` uint8 as a PNG (zlib, no extra dependency)."""
-    img = np.ascontiguousarray(rgb, dtype=np.uint8)
-    height, width, _ = img.shape
-    raw = b"".join(b"\x00" + img[y].tobytes() for y in range(height))
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
-
-    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
-           + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b""))
-    with open(path, "wb") as fh:
-        fh.write(png)
-
-
-__all__ = ["ImuNoise", "LengthHold", "PyBulletRobot", "PyBulletRobotConfig", "RobotPlant", "Terrain", "TerrainStep",
-           "WeightBalance", "rising_chain_frames", "rising_chain_urdf", "write_png"]
+__all__ = ["WHEEL_MODES", "LengthHold", "PyBulletRobot", "WeightBalance"]

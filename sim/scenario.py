@@ -201,7 +201,7 @@ _WORLD_FIXED = ("sample_time_s", "gui")      # set by the leg controller / the c
 
 def world_config_from_mapping(data: Mapping[str, Any]) -> Any:
     """A PyBulletRobotConfig from ``[world]`` (``terrain`` and ``imu_noise`` sub-tables)."""
-    from sim.pybullet_robot import ImuNoise, PyBulletRobotConfig
+    from sim.world_config import ImuNoise, PyBulletRobotConfig
 
     known = {f.name for f in dataclasses.fields(PyBulletRobotConfig)} - set(_WORLD_FIXED)
     unknown = sorted(set(data) - known)
@@ -236,7 +236,7 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
     ``cell_size_m``, flat within ``flat_radius_m`` of the origin (where the robot starts),
     reproducible by ``seed``.
     """
-    from sim.pybullet_robot import Terrain, TerrainStep
+    from sim.world_config import Terrain, TerrainStep
 
     if not isinstance(data, Mapping):
         raise ConfigError(f"world.terrain must be a table, got {type(data).__name__}")

@@ -1,4 +1,4 @@
-"""Tests of the whole PyBullet robot (sim/pybullet_robot.py).
+"""Tests of the whole PyBullet robot (sim/pybullet_robot.py, its config, terrain, URDF and rendering).
 
 Each world is a DIRECT PyBullet server built in about 0.1 s; a control tick (0.5 ms of
 simulated time) costs about 1 ms, so the file runs in about 12 s on 2 cores (-m 'not slow'),
@@ -24,20 +24,16 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
+from comms.lockstep import RobotPlant
 from legs.config import GRAVITY_MPS2
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics
 from robot.config import RobotConfig
-from sim.pybullet_robot import (
-    ImuNoise,
-    LengthHold,
-    PyBulletRobot,
-    PyBulletRobotConfig,
-    RobotPlant,
-    Terrain,
-    TerrainStep,
-)
+from sim.pybullet_robot import LengthHold, PyBulletRobot
+from sim.render import render_png
+from sim.urdf import export_urdf
+from sim.world_config import ImuNoise, PyBulletRobotConfig, Terrain, TerrainStep
 from tests.conftest import random_count, random_workspace_poses
 
 ROBOT = RobotConfig()
@@ -454,7 +450,7 @@ def test_heightfield_terrain_sits_at_its_heights() -> None:
 # Export and rendering ----------------------------------------------------------------
 def test_export_urdf_loads_in_pybullet(tmp_path: pathlib.Path, robot: PyBulletRobot) -> None:
     """The exported body and foot load with the model's masses; the closures list all 36 joints."""
-    paths = robot.export_urdf(tmp_path / "model")
+    paths = export_urdf(robot, tmp_path / "model")
     client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
     try:
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_USE_IMPLICIT_CYLINDER
@@ -490,7 +486,7 @@ def test_render_png_and_frames_of_a_run(tmp_path: pathlib.Path) -> None:
     """render_png writes a PNG of the asked size; frames_dir writes one frame per frame_period_s."""
     with PyBulletRobot(ROBOT, frames_dir=str(tmp_path / "frames"), frame_period_s=0.004,
                        frame_size_px=(64, 48)) as plant:
-        path = plant.render_png(tmp_path / "still.png", 80, 60)
+        path = render_png(plant, tmp_path / "still.png", 80, 60)
         assert _png_size(pathlib.Path(path)) == (80, 60)
         stand(plant)
         for _ in range(17):                                     # 8.5 ms: frames at 0.5, 4.0, 8.0 ms
