@@ -36,7 +36,8 @@ import numpy as np
 
 from legs.interfaces import LegSensors
 from robot.config import RobotConfig
-from sim.pybullet_robot import LengthHold, PyBulletRobot
+from sim.length_hold import LengthHold
+from sim.pybullet_robot import PyBulletRobot
 from sim.world_config import PyBulletRobotConfig
 
 PerTick = Callable[[float, list[LegSensors], PyBulletRobot], np.ndarray]

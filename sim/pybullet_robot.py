@@ -34,19 +34,16 @@ import math
 import os
 import sys
 import tempfile
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pybullet
 
-from legs.config import GRAVITY_MPS2
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import cross_rows, matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
-from robot.statics import least_norm_ground_forces_n
 from sim.bullet_common import (
     ActuatorBody,
     BulletWorld,
@@ -61,50 +58,18 @@ from sim.bullet_common import (
     write_text,
 )
 from sim.pybullet_leg import LegMechanism
-from sim.render import FrameRecorder
+from sim.render import FrameRecorder, colour_robot
 from sim.terrain import build_terrain
 from sim.urdf import urdf_texts, wheel_axle_m
 from sim.world_config import PyBulletRobotConfig
+from sim.world_statics import WorldStatics
 
 WHEEL_MODES: tuple[str, ...] = ("locked", "velocity")
 """Wheel modes of :meth:`PyBulletRobot.set_wheel_mode`."""
 
 
-# Results ---------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class WeightBalance:
-    """Vertical force balance of the body at the current state (:meth:`PyBulletRobot.weight_carried_n`).
-
-    The thrusts push on the body at the body-side joints along -n (n: base to platform
-    joint). Their upward components carry the body and the payload (``carried_weight_n``)
-    plus the part of the actuators' own weight that hangs on the body-side joints
-    (``actuator_hang_n``: the cylinder's weight along its axis, for a vertical actuator the
-    whole cylinder), which lies between 0 and ``actuator_weight_n``.
-
-    Attributes:
-        actuator_vertical_n: sum over all actuators of the upward component of -f n (N).
-        carried_weight_n: weight of body and payload (N).
-        actuator_hang_n: the actuators' weight that the body-side joints carry at this pose (N).
-        actuator_weight_n: weight of all cylinders and pistons (N): the bound on the hang.
-        contact_normal_n: sum of the wheels' ground normal forces after the last step (N).
-        total_weight_n: weight of the whole robot (N).
-    """
-
-    actuator_vertical_n: float
-    carried_weight_n: float
-    actuator_hang_n: float
-    actuator_weight_n: float
-    contact_normal_n: float
-    total_weight_n: float
-
-    @property
-    def residual_n(self) -> float:
-        """actuator_vertical_n - carried_weight_n - actuator_hang_n (N): 0 for static thrusts."""
-        return self.actuator_vertical_n - self.carried_weight_n - self.actuator_hang_n
-
-
 # The plant -------------------------------------------------------------------------------
-class PyBulletRobot(BulletWorld):
+class PyBulletRobot(WorldStatics, BulletWorld):
     """The whole robot in its own PyBullet world (DIRECT by default); a robot plant (read, apply, advance).
 
     Args:
@@ -233,21 +198,8 @@ class PyBulletRobot(BulletWorld):
         self._cross_mass_kg = float(self._foot_link_masses[self._u1[0]])
         self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
                                       for j in range(-1, pb.getNumJoints(self._body_id))])
-        self._colour()
+        colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, self._u2, self._pr)
         self._bind_hot_loop()
-
-    def _colour(self) -> None:
-        """Colours for the GUI and the TinyRenderer frames."""
-        pb = self.client
-        pb.changeVisualShape(self._body_id, -1, rgbaColor=[0.35, 0.45, 0.6, 1])
-        if self._payload_link is not None:
-            pb.changeVisualShape(self._body_id, self._payload_link, rgbaColor=[0.7, 0.55, 0.3, 1])
-        for foot in self._foot_ids:
-            pb.changeVisualShape(foot, -1, rgbaColor=[0.9, 0.5, 0.15, 1])
-            pb.changeVisualShape(foot, self._wheel, rgbaColor=[0.08, 0.08, 0.08, 1])
-            for i in range(self.n_actuators):
-                pb.changeVisualShape(foot, self._u2[i], rgbaColor=[0.8, 0.8, 0.82, 1])
-                pb.changeVisualShape(foot, self._pr[i], rgbaColor=[0.25, 0.25, 0.28, 1])
 
     # Standing poses -------------------------------------------------------------------
     def standing_foot_poses(self, foot_z_leg: float | None = None) -> np.ndarray:
@@ -622,157 +574,6 @@ class PyBulletRobot(BulletWorld):
             out.append(self.kins[k].inverse_rt(pos, r_n.T @ r_f[k]))
         return out
 
-    def masses_kg(self) -> dict[str, float]:
-        """Masses in the simulation (kg): body, payload, crosses, cylinders, pistons, platforms, wheels, total."""
-        n, m = self.n_legs, self.n_actuators
-        leg, robot = self.leg, self.robot
-        crosses = n * (float(self._foot_link_masses.sum()) - m * (leg.cylinder_mass_kg + leg.piston_mass_kg)
-                       - robot.wheel_mass_kg)
-        out = {"body": float(self._body_masses[0]), "payload": float(self._body_masses[1:].sum()),
-               "crosses": crosses, "cylinders": n * m * leg.cylinder_mass_kg, "pistons": n * m * leg.piston_mass_kg,
-               "platforms": n * self._foot_base_mass, "wheels": n * robot.wheel_mass_kg}
-        out["total"] = sum(out.values())
-        return out
-
-    def centre_of_mass_m(self) -> np.ndarray:
-        """Centre of mass ``(3,)`` of the whole robot in the world (m)."""
-        pb = self.client
-        p_b, _, _, _ = self._body_frame()
-        moment = self._body_masses[0] * p_b
-        if self._payload_link is not None:
-            moment = moment + self._body_masses[1] * np.array(pb.getLinkState(self._body_id, self._payload_link,
-                                                                             computeForwardKinematics=1)[0])
-        p_f, _, _, _ = self._feet()
-        for k, foot in enumerate(self._foot_ids):
-            states = pb.getLinkStates(foot, self._foot_links, computeForwardKinematics=1)
-            moment = moment + self._foot_base_mass * p_f[k] + self._foot_link_masses @ np.array([s[0] for s in states])
-        return moment / self.masses_kg()["total"]
-
-    def wheel_contact_points_m(self) -> np.ndarray:
-        """Lowest point ``(n_legs, 3)`` of every wheel in the world (its contact on flat ground) (m)."""
-        p_f, r_f, _, _ = self._feet()
-        up = np.array([0.0, 0.0, 1.0])
-        out = np.empty((self.n_legs, 3))
-        for k in range(self.n_legs):
-            centre = p_f[k] - self._axle_m * r_f[k][:, 2]
-            axle = r_f[k][:, 1]
-            radial = up - (up @ axle) * axle
-            out[k] = centre - self.robot.wheel_radius_m * radial / np.linalg.norm(radial)
-        return out
-
-    def ground_reactions_n(self) -> np.ndarray:
-        """Static ground forces ``(n_legs, 3)`` (N, world) at the wheel contacts that carry the robot.
-
-        The least-norm forces G_k at the wheels' lowest points with sum G_k = M g e_z and no
-        net moment about the centre of mass (statically indeterminate with more than three
-        feet: the least-norm choice shares the load evenly on a symmetric layout).
-        """
-        return least_norm_ground_forces_n(self.wheel_contact_points_m(), self.centre_of_mass_m(),
-                                          self.masses_kg()["total"] * GRAVITY_MPS2, np.ones(self.n_legs))
-
-    def static_thrusts_n(self, ground_forces_n: np.ndarray | None = None) -> np.ndarray:
-        """Thrusts ``(n_legs, 6)`` (N) that hold the robot still at its current state.
-
-        Per leg k, the platform and wheel in static balance in N_k: J_p f = -(w_g + w_wheel +
-        w_ground), with w_g the platform's and the actuators' weights
-        (:class:`sim.pybullet_leg.LegMechanism`, gravity along the body's tilt), w_wheel the
-        weights of the wheel at its axle and of the U-joint crosses at b_i, and w_ground the
-        ground force at the wheel's lowest point.
-
-        Args:
-            ground_forces_n: ground force on each wheel ``(n_legs, 3)`` (N, world);
-                :meth:`ground_reactions_n` when None. Zeros give the thrusts of feet in the air.
-        """
-        ground = self.ground_reactions_n() if ground_forces_n is None else np.asarray(ground_forces_n, dtype=float)
-        if ground.shape != (self.n_legs, 3):
-            raise ValueError(f"ground_forces_n must have shape ({self.n_legs}, 3), got {ground.shape}")
-        require_finite("ground_forces_n", ground)
-        _, r_b, _, _ = self._body_frame()
-        contacts = self.wheel_contact_points_m()
-        p_f, _, _, _ = self._feet()
-        out = np.empty((self.n_legs, self.n_actuators))
-        weight_wheel = self.robot.wheel_mass_kg * GRAVITY_MPS2
-        for k, ik in enumerate(self.leg_iks()):
-            r_n = r_b @ self._hip_rot[k]
-            up = r_n.T @ np.array([0.0, 0.0, 1.0])
-            axle_c = -self._axle_m * ik.rotation[:, 2]                 # wheel centre from C, in N_k
-            f_wheel = -weight_wheel * up
-            f_ground = r_n.T @ ground[k]
-            contact_c = r_n.T @ (contacts[k] - p_f[k])
-            f_cross = -self._cross_mass_kg * GRAVITY_MPS2 * up            # each U-joint cross at b_i
-            wrench = np.concatenate([f_wheel + f_ground + self.n_actuators * f_cross,
-                                     np.cross(axle_c, f_wheel) + np.cross(contact_c, f_ground)
-                                     + np.cross(ik.rho_m.sum(axis=0), f_cross)])
-            out[k] = self.mechanism.static_thrust_n(ik, up, wrench)
-        return out
-
-    def weight_carried_n(self) -> WeightBalance:
-        """Vertical balance of the body under the last applied thrusts at the current state."""
-        leg = self.leg
-        _, r_b, _, _ = self._body_frame()
-        g = GRAVITY_MPS2
-        act = self.actuator
-        vertical = hang = 0.0
-        for k, ik in enumerate(self.leg_iks()):
-            units_w = ik.unit @ (r_b @ self._hip_rot[k]).T             # (6, 3) world
-            nz = units_w[:, 2]
-            vertical += float(-(self._thrust[k] * nz).sum())
-            # the actuator's weight on its body-side joint (derivation in docs/pybullet-robot.md)
-            k_t = (act.cylinder_mass_kg * act.cylinder_com_m
-                   + act.piston_mass_kg * (ik.lengths_m - act.piston_com_m)) / ik.lengths_m
-            hang += float(((act.cylinder_mass_kg + act.piston_mass_kg) * g - act.piston_mass_kg * g * nz**2
-                           - k_t * g * (1.0 - nz**2)).sum())
-        masses = self.masses_kg()
-        _, normals = self.foot_contacts()
-        return WeightBalance(
-            actuator_vertical_n=vertical,
-            carried_weight_n=(masses["body"] + masses["payload"]) * g,
-            actuator_hang_n=hang,
-            actuator_weight_n=self.n_legs * leg.n_actuators * (leg.cylinder_mass_kg + leg.piston_mass_kg) * g,
-            contact_normal_n=float(normals.sum()),
-            total_weight_n=masses["total"] * g,
-        )
-
-# A reference force law ------------------------------------------------------------------
-class LengthHold:
-    """The trivial force law of the tests and the benchmark (not a controller of the robot).
-
-    f = f_static + K (l_ref - l) - D ldot per actuator, from the encoders only. With K = 0 it
-    is "static thrusts plus a little damping". Some K is needed as soon as the ground pushes
-    sideways (wheels driven): a leg under constant thrusts has no stiffness, its foot runs
-    ahead of the body and the robot falls (docs/pybullet-robot.md).
-
-    Args:
-        static_thrusts_n: feed-forward thrusts ``(n_legs, 6)`` (N), e.g.
-            :meth:`PyBulletRobot.static_thrusts_n`.
-        lengths_ref_m: lengths to hold ``(n_legs, 6)`` (m).
-        stiffness_npm: K (N/m).
-        damping_nspm: D (N s/m).
-    """
-
-    def __init__(self, static_thrusts_n: np.ndarray, lengths_ref_m: np.ndarray, stiffness_npm: float = 0.0,
-                 damping_nspm: float = 200.0) -> None:
-        self.static_thrusts_n = np.array(static_thrusts_n, dtype=float)
-        self.lengths_ref_m = np.array(lengths_ref_m, dtype=float)
-        if self.static_thrusts_n.shape != self.lengths_ref_m.shape or self.static_thrusts_n.ndim != 2:
-            raise ValueError(f"static_thrusts_n {self.static_thrusts_n.shape} and lengths_ref_m "
-                             f"{self.lengths_ref_m.shape} must be equal (n_legs, n_actuators) shapes")
-        require_finite("static_thrusts_n", self.static_thrusts_n)
-        require_finite("lengths_ref_m", self.lengths_ref_m)
-        check_number("stiffness_npm", stiffness_npm, 0.0, strict=False)
-        check_number("damping_nspm", damping_nspm, 0.0, strict=False)
-        self.stiffness_npm = float(stiffness_npm)
-        self.damping_nspm = float(damping_nspm)
-        self._out = np.empty_like(self.static_thrusts_n)
-
-    def update(self, sensors: list[LegSensors]) -> np.ndarray:
-        """Thrusts ``(n_legs, 6)`` (N) for the readings ``sensors`` (one per leg); the array is reused."""
-        out = self._out
-        for k, reading in enumerate(sensors):
-            out[k] = (self.static_thrusts_n[k] + self.stiffness_npm * (self.lengths_ref_m[k] - reading.lengths_m)
-                      - self.damping_nspm * reading.rates_mps)
-        return out
-
 
 # Helpers ----------------------------------------------------------------------------------
 def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -782,4 +583,4 @@ def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
     return arrays
 
 
-__all__ = ["WHEEL_MODES", "LengthHold", "PyBulletRobot", "WeightBalance"]
+__all__ = ["WHEEL_MODES", "PyBulletRobot"]

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import matplotlib.image
 import numpy as np
 import pybullet
+from pybullet_utils import bullet_client
 
 from sim.world_config import PyBulletRobotConfig
 
@@ -48,6 +49,30 @@ def render_png(world: PyBulletRobot, path: str | os.PathLike[str], width: int = 
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     matplotlib.image.imsave(out, render_rgb(world, width, height), format="png")
     return out
+
+
+def colour_robot(pb: bullet_client.BulletClient, body_id: int, payload_link: int | None, foot_ids: list[int],
+                 wheel: int, rods: list[int], housings: list[int]) -> None:
+    """Colours of the robot for the GUI and the TinyRenderer frames.
+
+    Args:
+        pb: the world's client.
+        body_id: the body multibody.
+        payload_link: the body's payload link (None: no payload).
+        foot_ids: the feet multibodies.
+        wheel: the feet's wheel link.
+        rods: the piston rod links of a foot (one per actuator).
+        housings: the cylinder housing links of a foot (one per actuator).
+    """
+    pb.changeVisualShape(body_id, -1, rgbaColor=[0.35, 0.45, 0.6, 1])
+    if payload_link is not None:
+        pb.changeVisualShape(body_id, payload_link, rgbaColor=[0.7, 0.55, 0.3, 1])
+    for foot in foot_ids:
+        pb.changeVisualShape(foot, -1, rgbaColor=[0.9, 0.5, 0.15, 1])
+        pb.changeVisualShape(foot, wheel, rgbaColor=[0.08, 0.08, 0.08, 1])
+        for rod, housing in zip(rods, housings, strict=True):
+            pb.changeVisualShape(foot, rod, rgbaColor=[0.8, 0.8, 0.82, 1])
+            pb.changeVisualShape(foot, housing, rgbaColor=[0.25, 0.25, 0.28, 1])
 
 
 class FrameRecorder:
@@ -88,4 +113,4 @@ class FrameRecorder:
                                                     target.tolist())
 
 
-__all__ = ["FrameRecorder", "render_png", "render_rgb"]
+__all__ = ["FrameRecorder", "colour_robot", "render_png", "render_rgb"]

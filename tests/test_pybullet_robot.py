@@ -30,7 +30,8 @@ from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics
 from robot.config import RobotConfig
-from sim.pybullet_robot import LengthHold, PyBulletRobot
+from sim.length_hold import LengthHold
+from sim.pybullet_robot import PyBulletRobot
 from sim.render import render_png
 from sim.urdf import export_urdf
 from sim.world_config import ImuNoise, PyBulletRobotConfig, Terrain, TerrainStep
