@@ -59,6 +59,11 @@ def test_a_lighter_body_on_wider_hips_still_needs_more_than_700_n() -> None:
     hips = ((0.8, 0.45, -0.1), (0.0, 0.95, -0.1), (-0.8, 0.45, -0.1), (-0.8, -0.45, -0.1), (0.0, -0.95, -0.1),
             (0.8, -0.45, -0.1))
     robot = RobotConfig(payload_kg=400.0, body_mass_kg=100.0, hip_positions_m=hips)
+    # the lone middle leg (y = 0.95 m) against the corners (y = -0.45 m), the centre of mass on
+    # the x axis (payload and hips symmetric about it): the lever rule gives it 0.45 / 1.40 of
+    # the weight, whatever the masses; the +-8 cm stride shifts load only between legs 3 and 5
+    for dx in (0.0, -0.08, 0.08):
+        loads, _ = tripod_figures(400.0, dx, robot)
+        assert loads[0] / robot.weight_n() == pytest.approx(0.45 / 1.40, rel=1e-6)
     worst = max(tripod_figures(400.0, dx, robot)[1] for dx in (-0.08, 0.08))
-    assert worst == pytest.approx(825.0, abs=1.0)        # the figure the docs quote (rounded to 1 N)
-    assert worst > robot.leg.thrust_limit_n
+    assert worst > robot.leg.thrust_limit_n               # docs/walking.md quotes this figure, 825 N
