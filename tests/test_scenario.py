@@ -187,7 +187,7 @@ def test_every_period_default_is_the_robots_control_period() -> None:
     from legs.controller import ControllerConfig
     from robot.controller import RobotControllerConfig
     from sim.pybullet_leg import PyBulletLegConfig
-    from sim.pybullet_robot import PyBulletRobotConfig
+    from sim.world_config import PyBulletRobotConfig
 
     assert CONTROL_PERIOD_S == 5e-4  # the slave CPUs' sample time Ts = 0.5 ms
     smoothing = SmoothingConfig()
