@@ -9,11 +9,11 @@ used by ``naza status``: it keeps the latest message per key, measures rates per
 from __future__ import annotations
 
 import math
-
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from comms.keys import Keys

@@ -19,7 +19,8 @@ EXAMPLES: dict[str, dict] = {
     "leg_status": {"t_s": 0.01, "leg": 2, "lengths_m": np.full(6, 1.0), "rates_mps": np.zeros(6),
                    "thrust_n": np.linspace(-60, 10, 6), "tracking_error_m": 1e-5, "solve_us": 250.0,
                    "mpc_status": "solved", "deadline_misses": 0, "qp_failures": 1},
-    "leg_cmd": {"t_s": 0.0005, "tick": 1, "thrust_n": np.array([-40.0, -41, -39, -40, -40.5, -40])},
+    "leg_cmd": {"t_s": 0.0005, "tick": 1, "thrust_n": np.array([-40.0, -41, -39, -40, -40.5, -40]),
+                "solve_us": 310.5, "ok": True, "status": "solved"},
     "leg_sensors": {"t_s": 0.0005, "tick": np.int64(1), "lengths_m": np.full(6, 1.03), "rates_mps": np.zeros(6),
                     "hold_thrust_n": np.full(6, -80.0)},
     "leg_target": {"t_s": 0.0005, "tick": 1, "pose": [0, 0, -0.976, 0, 0, 0], "pose_rate": np.zeros(6),
@@ -28,7 +29,8 @@ EXAMPLES: dict[str, dict] = {
                     "body_twist": np.zeros(6), "wheel_loads_n": [1300.0] * 6,
                     "legs_answering": [True] * 5 + [False], "fault": ""},
     "host_cmd": {"t_s": 0.0005, "tick": 1, "wheel_modes": ["locked"] * 5 + ["velocity"],
-                 "wheel_speeds_radps": [0.0] * 5 + [1.5], "mode": "standing"},
+                 "wheel_speeds_radps": [0.0] * 5 + [1.5], "mode": "standing", "body_ref": [0, 0, 0.9, 0, 0, 0],
+                 "foot_ref": np.tile([0, 0, -0.976, 0, 0, 0], 6), "stance_w": [1.0] * 6},
     "leg_ref": {"t_s": 0.0, "pose": [0, 0, -0.976, 0, 0, 0], "pose_rate": np.zeros(6), "leg_velocity_mps": None},
     "node_health": {"t_s": 3.0, "node": "leg0", "state": "degraded", "detail": "late command"},
     "node_info": {"node": "plant", "version": "0.1.0", "parameters": {"n_legs": 6, "deadline_s": 0.1,
@@ -70,7 +72,7 @@ def test_floats_round_trip_exactly() -> None:
     rng = np.random.default_rng(3)
     for _ in range(200):
         thrust = rng.normal(0.0, 300.0, 6) * 10.0 ** rng.integers(-12, 6)
-        msg = decode("leg_cmd", encode("leg_cmd", {"t_s": float(rng.random()), "tick": 5, "thrust_n": thrust}))
+        msg = decode("leg_cmd", encode("leg_cmd", {"t_s": float(rng.random()), "tick": 5, "thrust_n": thrust, "solve_us": 1.0, "ok": True, "status": "solved"}))
         assert np.array_equal(np.array(msg["thrust_n"]), thrust)
 
 
@@ -83,8 +85,8 @@ def test_floats_round_trip_exactly() -> None:
         (b" " * (MAX_PAYLOAD_BYTES + 1), "size", f"{MAX_PAYLOAD_BYTES + 1} bytes exceed the limit of"),
         (_wire("leg_cmd", schema="naza.leg_sensors"), "schema", "field 'schema': expected 'naza.leg_cmd'"),
         (_wire("leg_cmd", schema=_DROP), "schema", "field 'schema': missing"),
-        (_wire("leg_cmd", v=2), "version", "field 'v': expected version 1, got 2"),
-        (_wire("leg_cmd", v="1"), "version", "expected version 1, got '1'"),
+        (_wire("leg_cmd", v=3), "version", "field 'v': expected version 2, got 3"),
+        (_wire("leg_cmd", v="1"), "version", "expected version 2, got '1'"),
         (_wire("leg_cmd", tick=_DROP), "missing", "field 'tick': missing"),
         (_wire("leg_cmd", extra=1), "extra", r"field 'extra': unexpected field\(s\) \['extra'\]"),
         (_wire("leg_cmd", tick=1.0), "type", "field 'tick': expected an integer, got float 1.0"),
@@ -98,7 +100,8 @@ def test_floats_round_trip_exactly() -> None:
          "non-standard JSON constant NaN"),
         (b'{"schema":"naza.leg_cmd","v":1,"t_s":0,"tick":0,"thrust_n":[0,0,0,0,0,-Infinity]}', "nonfinite",
          "-Infinity"),
-        (b'{"schema":"naza.leg_cmd","v":1,"t_s":1e999,"tick":0,"thrust_n":[0,0,0,0,0,0]}', "nonfinite",
+        (b'{"schema":"naza.leg_cmd","v":2,"t_s":1e999,"tick":0,"thrust_n":[0,0,0,0,0,0],"solve_us":1,"ok":true,'
+         b'"status":""}', "nonfinite",
          "field 't_s': expected a finite number, got inf"),
     ],
 )
@@ -122,7 +125,7 @@ def test_other_rejections() -> None:
     with pytest.raises(MessageError, match="field 'parameters.bad': holds a non-finite number nan"):
         encode("node_info", {"node": "n", "version": "1", "parameters": {"bad": math.nan}})
     with pytest.raises(MessageError, match=r"field 'thrust_n\[5\]': expected a finite number, got nan"):
-        encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": np.array([0, 0, 0, 0, 0, np.nan])})
+        encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": np.array([0, 0, 0, 0, 0, np.nan]), "solve_us": 1.0, "ok": True, "status": "solved"})
     with pytest.raises(MessageError, match="unknown message kind 'nope'"):
         encode("nope", {})
     with pytest.raises(MessageError, match="field 'mode': string length 0 outside 1..64"):
