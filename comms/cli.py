@@ -5,8 +5,8 @@ Register them in ``naza/cli.py``::
     from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
     add_status_parser(sub); add_monitor_parser(sub); add_node_parser(sub)
 
-Each parser sets ``func`` to a typed ``main_x(args) -> int``. Shared argument helpers:
-:func:`add_session_args` and :func:`session_config_from_args`.
+Each parser sets ``func`` to a typed ``main_x(args) -> int``. The argument helpers every command
+shares (``--duration``, ``--wall-timeout``, ``--udp``, the Zenoh session) live in :mod:`comms.args`.
 """
 
 from __future__ import annotations
@@ -24,45 +24,24 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from comms.keys import DEFAULT_ROBOT, Keys
-from comms.session import DEFAULT_CONNECT, MODES, SessionConfig
+from comms.args import (
+    HelpFormatter,
+    add_duration_arg,
+    add_session_args,
+    add_udp_arg,
+    add_wall_timeout_arg,
+    positive_float,
+    session_config_from_args,
+    udp_target,
+)
+from comms.keys import Keys
+from comms.session import SessionConfig
 from comms.udp import DEFAULT_MONITOR_HOST, DEFAULT_MONITOR_PORT
 
-_FMT = argparse.ArgumentDefaultsHelpFormatter
+_FMT = HelpFormatter
 
 
 # --------------------------------------------------------------------------------------
-# shared helpers
-def add_session_args(p: argparse.ArgumentParser) -> None:
-    """Add ``--robot``, ``--connect``, ``--listen``, ``--mode`` and ``--lease-ms``."""
-    g = p.add_argument_group("zenoh session")
-    g.add_argument("--robot", default=DEFAULT_ROBOT, help="robot name: keys live under naza/<robot>/")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
-                   help=f"endpoint to connect to, repeatable (default {DEFAULT_CONNECT})")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT", default=None,
-                   help="endpoint to listen on, repeatable (default: tcp/127.0.0.1:0, loopback only)")
-    g.add_argument("--mode", choices=MODES, default="peer", help="zenoh session mode")
-    g.add_argument("--lease-ms", type=int, default=None,
-                   help="transport lease (ms): how fast a hung (not killed) peer is dropped; default zenoh's 10 s")
-
-
-def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
-    """The :class:`SessionConfig` of :func:`add_session_args`'s arguments (connect default: the host)."""
-    connect = tuple(args.connect) if args.connect else (DEFAULT_CONNECT,)
-    listen = tuple(args.listen) if args.listen else None
-    return SessionConfig(mode=args.mode, listen=listen, connect=connect, robot=args.robot, lease_ms=args.lease_ms)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
 @contextlib.contextmanager
 def _stop_on_signals() -> Iterator[threading.Event]:
     """An event set by SIGTERM and SIGINT while inside the block (the previous handlers are restored).
@@ -125,13 +104,13 @@ def add_status_parser(sub: argparse._SubParsersAction) -> None:
         description="Subscribe to naza/<robot>/body/state, gait/phase, leg/*/status and node/*/health and show "
         "them: a live table by default, one JSON line per message with --json, message rates per topic with "
         "--hz (like ros2 topic hz). Units: SI (m, rad, s, N); solve times in microseconds. Exit code 1 when "
-        "--duration is given and nothing arrived.",
+        "--wall-timeout is given and nothing arrived.",
     )
     add_session_args(p)
     p.add_argument("--json", action="store_true", help="one JSON line per message (with --hz: per rate report)")
     p.add_argument("--hz", action="store_true", help="print message rates per topic every --interval seconds")
-    p.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
-    p.add_argument("--interval", type=_positive_float, default=1.0, help="table / rate refresh period (s, wall)")
+    add_wall_timeout_arg(p)
+    p.add_argument("--interval", type=positive_float, default=1.0, help="table / rate refresh period (s, wall)")
     p.set_defaults(func=main_status)
 
 
@@ -181,7 +160,7 @@ def main_status(args: argparse.Namespace) -> int:
     on_message: Callable[[str, str, dict[str, Any]], None] | None = (
         (lambda key, kind, msg: lines.put((key, kind, msg))) if echo else None
     )
-    end = math.inf if args.duration is None else time.monotonic() + args.duration
+    end = math.inf if args.wall_timeout is None else time.monotonic() + args.wall_timeout
     tty = sys.stdout.isatty()
     with _stop_on_signals() as stop, open_session(conf) as session:
         sub = StatusSubscriber(session, keys, on_message=on_message)
@@ -217,8 +196,8 @@ def main_status(args: argparse.Namespace) -> int:
             received = sub.received
         finally:
             sub.close()
-    if args.duration is not None and received == 0:
-        print(f"naza status: no status received on {keys.root}/... within {args.duration} s "
+    if args.wall_timeout is not None and received == 0:
+        print(f"naza status: no status received on {keys.root}/... within {args.wall_timeout} s "
               f"(connect {', '.join(conf.connect)})", file=sys.stderr)
         return 1
     return 0
@@ -234,12 +213,12 @@ def add_monitor_parser(sub: argparse._SubParsersAction) -> None:
         description="Bind a UDP port and receive the JSON status datagrams of UdpStatusSender; count, per "
         "sender, lost, out-of-order and duplicate datagrams by sequence number. Prints a summary every "
         "--interval seconds, or one JSON line per datagram with --json; always a final summary. Exit code 1 "
-        "when --duration is given and nothing arrived.",
+        "when --wall-timeout is given and nothing arrived.",
     )
     p.add_argument("--port", type=int, default=DEFAULT_MONITOR_PORT, help="UDP port to bind")
     p.add_argument("--host", default=DEFAULT_MONITOR_HOST, help="address to bind (0.0.0.0: every interface)")
-    p.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
-    p.add_argument("--interval", type=_positive_float, default=1.0, help="summary period (s, wall)")
+    add_wall_timeout_arg(p)
+    p.add_argument("--interval", type=positive_float, default=1.0, help="summary period (s, wall)")
     p.add_argument("--json", action="store_true", help="one JSON line per datagram, then a summary line")
     p.set_defaults(func=main_monitor)
 
@@ -264,7 +243,7 @@ def main_monitor(args: argparse.Namespace) -> int:
 
     if not 0 <= args.port <= 65535:
         raise ValueError(f"--port must be in 0..65535, got {args.port}")
-    end = math.inf if args.duration is None else time.monotonic() + args.duration
+    end = math.inf if args.wall_timeout is None else time.monotonic() + args.wall_timeout
     total = 0
     with _stop_on_signals() as stop, UdpMonitor(args.port, args.host) as mon:
         next_report = time.monotonic() + args.interval
@@ -285,8 +264,9 @@ def main_monitor(args: argparse.Namespace) -> int:
         _print_line({"summary": summary})
     else:
         print(_format_monitor(summary), flush=True)
-    if args.duration is not None and total == 0:
-        print(f"naza monitor: no datagram on udp port {summary['port']} within {args.duration} s", file=sys.stderr)
+    if args.wall_timeout is not None and total == 0:
+        print(f"naza monitor: no datagram on udp port {summary['port']} within {args.wall_timeout} s",
+              file=sys.stderr)
         return 1
     return 0
 
@@ -309,7 +289,7 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
 
     nsub = p.add_subparsers(dest="node_command", required=True, metavar="NODE_COMMAND")
     leg = nsub.add_parser(
-        "leg", formatter_class=_FMT, help="run leg nodes until SIGTERM/SIGINT or --duration",
+        "leg", formatter_class=_FMT, help="run leg nodes until SIGTERM/SIGINT or --wall-timeout",
         description="Subscribe to naza/<robot>/leg/<I>/sensors, run the leg controller on each reading and "
         "publish the thrusts (N) on .../leg/<I>/cmd with the same tick. References: --reference target (robot "
         "runs: the host node's per-tick .../leg/<I>/target, controller built as in process for the robot of "
@@ -326,10 +306,10 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
                      help="where references come from")
     leg.add_argument("--axis", choices=AXES, default="z", help="axis of the sine reference")
     leg.add_argument("--amp", type=float, default=0.0, help="sine amplitude (m for x/y/z, rad for angles); 0 holds")
-    leg.add_argument("--freq", type=_positive_float, default=1.0, help="sine frequency (Hz)")
+    leg.add_argument("--freq", type=positive_float, default=1.0, help="sine frequency (Hz)")
     leg.add_argument("--phase-per-leg", type=float, default=0.0, help="sine phase offset per leg index (rad)")
-    leg.add_argument("--status-hz", type=_positive_float, default=100.0, help="leg status rate (Hz of plant time)")
-    leg.add_argument("--duration", type=_positive_float, default=None, help="stop after this many seconds (wall)")
+    leg.add_argument("--status-hz", type=positive_float, default=100.0, help="leg status rate (Hz of plant time)")
+    add_wall_timeout_arg(leg, "SIGTERM/SIGINT")
     leg.add_argument("--json", action="store_true", help="print the node's counters as one JSON line at exit")
     leg.set_defaults(func=main_node_leg)
 
@@ -342,12 +322,11 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
     )
     add_session_args(plant)
     _add_spec_args(plant)
-    plant.add_argument("--duration-s", type=_positive_float, default=None,
-                       help="simulated time to run (s; default the scenario's)")
-    plant.add_argument("--deadline", type=_positive_float, default=0.5,
+    add_duration_arg(plant, None, "the scenario's")
+    plant.add_argument("--deadline", type=positive_float, default=0.5,
                        help="wall time a tick waits for every command (s)")
     plant.add_argument("--max-misses", type=int, default=3, help="missed ticks in a row that drop a leg")
-    plant.add_argument("--start-timeout", type=_positive_float, default=120.0,
+    plant.add_argument("--start-timeout", type=positive_float, default=120.0,
                        help="how long to wait for the host and leg nodes (s)")
     plant.add_argument("--trace", default=None, help="write the trace (.npz) here at the end")
     plant.add_argument("--stats", default=None, help="write the counters and timings (JSON) here at the end")
@@ -363,29 +342,27 @@ def add_node_subcommands(p: argparse.ArgumentParser) -> None:
     )
     add_session_args(host)
     _add_spec_args(host)
-    host.add_argument("--status-hz", type=_positive_float, default=100.0,
+    host.add_argument("--status-hz", type=positive_float, default=100.0,
                       help="body state / gait phase rate (Hz of plant time)")
     host.add_argument("--no-resume", action="store_true", help="stay in safe stop after a leg rejoins")
     host.add_argument("--rejoin-settle", type=float, default=0.1,
                       help="plant time every leg must answer before resuming (s)")
-    host.add_argument("--monitor", default=None, metavar="HOST:PORT",
-                      help=f"also send status datagrams to a UDP monitor (e.g. {DEFAULT_MONITOR_HOST}:"
-                      f"{DEFAULT_MONITOR_PORT})")
-    host.add_argument("--start-timeout", type=_positive_float, default=120.0,
+    add_udp_arg(host)
+    host.add_argument("--start-timeout", type=positive_float, default=120.0,
                       help="how long to wait for the plant and the leg nodes (s)")
     host.add_argument("--json", action="store_true", help="print the counters as one JSON line at exit")
     host.set_defaults(func=main_node_host)
 
     lst = nsub.add_parser("list", formatter_class=_FMT, help="names of the live nodes (liveliness tokens)")
     add_session_args(lst)
-    lst.add_argument("--timeout", type=_positive_float, default=1.0, help="how long to collect replies (s)")
+    lst.add_argument("--timeout", type=positive_float, default=1.0, help="how long to collect replies (s)")
     lst.add_argument("--json", action="store_true", help="print a JSON list")
     lst.set_defaults(func=main_node_list)
 
     info = nsub.add_parser("info", formatter_class=_FMT, help="a node's version and parameters (its queryable)")
     info.add_argument("name", help="node name, e.g. leg0 or plant")
     add_session_args(info)
-    info.add_argument("--timeout", type=_positive_float, default=1.0, help="how long to wait for the reply (s)")
+    info.add_argument("--timeout", type=positive_float, default=1.0, help="how long to wait for the reply (s)")
     info.set_defaults(func=main_node_info)
 
 
@@ -416,7 +393,7 @@ def main_node_plant(args: argparse.Namespace) -> int:
     from comms.distributed import save_plant_result, serve_plant
     from comms.lockstep import LockstepConfig
 
-    spec = _spec_of(args, args.duration_s)
+    spec = _spec_of(args, args.duration)
     conf = _listening_config(args)
     lockstep = LockstepConfig(deadline_s=args.deadline, max_consecutive_misses=args.max_misses,
                               start_timeout_s=args.start_timeout, leg_loss="hold")
@@ -450,12 +427,8 @@ def main_node_host(args: argparse.Namespace) -> int:
     conf = session_config_from_args(args)
     config = HostNodeConfig(status_rate_hz=args.status_hz, resume_on_rejoin=not args.no_resume,
                             rejoin_settle_s=args.rejoin_settle, start_timeout_s=args.start_timeout)
-    udp = None
-    if args.monitor is not None:
-        addr, _, port = args.monitor.rpartition(":")
-        if not addr or not port.isdigit():
-            raise ValueError(f"--monitor must be HOST:PORT, got {args.monitor!r}")
-        udp = UdpStatusSender(addr, int(port), args.status_hz)
+    target = udp_target(args.udp)
+    udp = None if target is None else UdpStatusSender(target[0], target[1], args.status_hz)
     print(f"host: {conf.keys.root}, connect {list(conf.connect)}", file=sys.stderr, flush=True)
     try:
         with _stop_on_signals() as stop:
@@ -493,7 +466,7 @@ def main_node_leg(args: argparse.Namespace) -> int:
             raise ValueError("--name is for --reference sine/topic; robot leg nodes are named leg<I>")
         spec = _spec_of(args)
         with _stop_on_signals() as stop:
-            counters = serve_legs(conf, spec, args.index, stop, args.duration, args.status_hz)
+            counters = serve_legs(conf, spec, args.index, stop, args.wall_timeout, args.status_hz)
         if args.json:
             for c in counters:
                 _print_line(c)
@@ -518,7 +491,7 @@ def main_node_leg(args: argparse.Namespace) -> int:
         try:
             print(f"{node.name}: ready on {conf.keys.leg_sensors(args.index)} -> {conf.keys.leg_cmd(args.index)}",
                   file=sys.stderr, flush=True)
-            stop.wait(args.duration)
+            stop.wait(args.wall_timeout)
             counters = {"node": node.name, "commands": node.commands, "last_tick": node.last_tick,
                         "errors": node.errors, "stale": node.stale, "skipped": node.skipped,
                         "deadline_misses": node.deadline_misses, "rejected": node.rejects.by_problem()}

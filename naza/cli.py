@@ -17,6 +17,8 @@ import sys
 from dataclasses import replace
 from typing import Any, Sequence
 
+from comms.args import DEFAULT_UDP, HelpFormatter, add_duration_arg, add_udp_arg, udp_target
+
 
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, float) and math.isnan(obj):
@@ -55,12 +57,13 @@ def add_leg_track_parser(sub: argparse._SubParsersAction) -> None:
         description="Run one Stewart leg under its controller on a plant and report tracking metrics. "
         "Without --preset and without --signal, runs the Table 3 reproduction (pitch sine 0.0873 rad at "
         "1, 2 and 4 Hz, MPC vs PI). Units: SI (m, rad, s, N, kg).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--preset", choices=PRESETS, default=None,
                    help="run one of the paper's cases (rows printed beside the paper's numbers)")
     p.add_argument("--controller", choices=CONTROLLERS, default=d.controller, help="velocity loop")
-    p.add_argument("--signal", choices=SIGNALS, default=None, help="reference signal (default: the table3 preset)")
+    p.add_argument("--signal", choices=SIGNALS, default=None,
+                   help="reference signal (default: the table3 preset)")
     p.add_argument("--axis", choices=AXES, default=d.axis, help="pose axis of the sine")
     p.add_argument("--amp", type=float, default=d.amp, help="sine amplitude (m for x/y/z, rad for angles)")
     p.add_argument("--freq", type=float, default=d.freq_hz, help="sine frequency (Hz)")
@@ -69,7 +72,7 @@ def add_leg_track_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--arch-width", type=float, default=d.arch_width_m, help="cycloid arch width (m)")
     p.add_argument("--arch-height", type=float, default=d.arch_height_m, help="cycloid arch height (m)")
     p.add_argument("--arch-period", type=float, default=d.arch_period_s, help="time per arch (s)")
-    p.add_argument("--duration", type=float, default=None, help="simulated time (s); default per signal")
+    add_duration_arg(p, None, "per signal or preset")
     p.add_argument("--plant", choices=PLANTS, default=d.plant, help="numpy rigid-body model or PyBullet leg")
     p.add_argument("--payload-kg", type=float, default=d.payload_kg,
                    help="extra platform mass unknown to the controller (kg)")
@@ -170,8 +173,8 @@ def add_stand_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("stand", help="the whole robot standing in PyBullet, every leg under its own MPC",
                        description="Stand BIT-NAZA on flat ground (six legs, each with its own MPC) and "
                        "optionally blend to a new body posture. Units: SI, angles in degrees.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--duration", type=float, default=d.duration_s, help="simulated time (s)")
+                       formatter_class=HelpFormatter)
+    add_duration_arg(p, d.duration_s)
     p.add_argument("--payload-kg", type=float, default=d.payload_kg, help="payload on the body (kg, 0..400)")
     p.add_argument("--raise", dest="raise_m", type=float, default=0.0, help="posture: raise the body by (m)")
     p.add_argument("--roll", type=float, default=0.0, help="posture: body roll (deg)")
@@ -214,22 +217,20 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
         "leg under its own MPC. Writes walk.csv, per_leg.csv, PNG plots and summary.json to --out, prints a "
         "summary. While it runs, an embedded Zenoh peer listens on --listen (loopback) so `naza status` can "
         "watch. Units: SI (m, rad, s, N, kg).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="shipped scenario name or TOML path")
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds (default: the scenario's)")
+    add_duration_arg(p, None, "the scenario's")
     p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: runs/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--robot", default="naza", help="robot name in the Zenoh key space")
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
-                   help="Zenoh listen endpoint of the embedded peer (default tcp/127.0.0.1:7447)")
+                   help="Zenoh listen endpoint of the embedded peer (default: tcp/127.0.0.1:7447)")
     p.add_argument("--no-zenoh", action="store_true", help="no Zenoh session (nothing listens)")
     p.add_argument("--status-hz", type=float, default=100.0, help="status rate per simulated second")
-    p.add_argument("--udp-monitor", default="127.0.0.1:47447", metavar="HOST:PORT",
-                   help="send robot status datagrams to a monitor (`naza monitor`); 'off' for none")
+    add_udp_arg(p, DEFAULT_UDP)
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
     p.add_argument("--distributed", action="store_true",
@@ -247,15 +248,6 @@ _WALK_SUMMARY = ("scenario", "duration_s", "payload_kg", "distance_m", "mean_spe
                  "final_mode")
 
 
-def _udp_target(text: str | None) -> tuple[str, int] | None:
-    if text is None or text == "off":
-        return None
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise ValueError(f"--udp-monitor must be HOST:PORT with a port in 1..65535, got {text!r}")
-    return host, int(port)
-
-
 def main_walk(args: argparse.Namespace) -> int:
     """Run ``naza walk``."""
     import os
@@ -269,7 +261,7 @@ def main_walk(args: argparse.Namespace) -> int:
         return 0
     scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
     out_dir = args.out or os.path.join("runs", scenario.name)
-    udp = _udp_target(args.udp_monitor)
+    udp = udp_target(args.udp)
     if args.distributed:
         metrics = _walk_distributed(args, scenario, out_dir)
         return _print_walk(args, metrics, out_dir)

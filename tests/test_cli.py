@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import subprocess
@@ -73,3 +74,32 @@ def test_console_script_help() -> None:
     out = subprocess.run([sys.executable, "-m", "naza.cli", "leg-track", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "--step-velocity" in out and "(m/s)" in out
+
+
+def _every_parser(parser: argparse.ArgumentParser, path: str = "naza") -> list[tuple[str, argparse.ArgumentParser]]:
+    """The parser and, recursively, every sub-command's parser, with the command line that reaches it."""
+    found = [(path, parser)]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found += _every_parser(sub, f"{path} {name}")
+    return found
+
+
+def test_every_help_shows_each_default_once() -> None:
+    """No "(default: None)", and no option whose help names its default twice, on any sub-command."""
+    from naza.cli import build_parser
+
+    parsers = _every_parser(build_parser())
+    assert {"naza walk", "naza stand", "naza leg-track", "naza status", "naza monitor", "naza node plant",
+            "naza node host", "naza node leg"} <= {path for path, _ in parsers}
+    for path, p in parsers:
+        text = " ".join(p.format_help().split())          # line wrapping undone
+        assert "(default: None)" not in text and "(default: False)" not in text, path
+        formatter = p._get_formatter()
+        for action in p._actions:
+            if action.help in (None, argparse.SUPPRESS):
+                continue
+            shown = formatter._expand_help(action)
+            assert shown.count("default") <= 1, f"{path} {action.option_strings}: {shown!r}"
+            assert "(default: None)" not in shown, f"{path} {action.option_strings}: {shown!r}"

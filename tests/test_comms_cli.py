@@ -68,5 +68,5 @@ def test_robot_node_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--reference sine runs one leg node; got indices [0, 1]" in capsys.readouterr().err
     assert node_main(["leg", "0", "--reference", "target", "--name", "x"]) == 2
     assert "--name is for --reference sine/topic" in capsys.readouterr().err
-    assert node_main(["host", "--monitor", "nowhere"]) == 2
-    assert "--monitor must be HOST:PORT, got 'nowhere'" in capsys.readouterr().err
+    assert node_main(["host", "--udp", "nowhere"]) == 2
+    assert "--udp must be HOST:PORT with a port in 1..65535, or 'off', got 'nowhere'" in capsys.readouterr().err

@@ -103,7 +103,7 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, argvs = _start(procs, spec, tmp_path, [[0, 1], [2], [3, 4, 5]],
                                                      ["--deadline", "0.5"],
-                                                     ("--monitor", f"127.0.0.1:{monitor.port}"))
+                                                     ("--udp", f"127.0.0.1:{monitor.port}"))
         keys = Keys(f"fault{os.getpid()}")
         with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
             w = Watcher(session, keys)

@@ -179,7 +179,7 @@ def test_naza_status_command(net: LocalNetwork, mode: str, capsys: pytest.Captur
     stop = threading.Event()
     th = _publish_until(stop, net)
     extra = {"json": ["--json"], "hz": ["--hz", "--json", "--interval", "0.5"], "table": ["--interval", "0.5"]}[mode]
-    args = _status_args(["--robot", net.robot, "--connect", net.endpoint, "--duration", "1.2", *extra])
+    args = _status_args(["--robot", net.robot, "--connect", net.endpoint, "--wall-timeout", "1.2", *extra])
     try:
         assert args.func(args) == 0
     finally:
@@ -201,6 +201,6 @@ def test_naza_status_command(net: LocalNetwork, mode: str, capsys: pytest.Captur
 
 def test_naza_status_nothing_received(capsys: pytest.CaptureFixture[str]) -> None:
     with local_network("status-empty") as n:
-        args = _status_args(["--robot", n.robot, "--connect", n.endpoint, "--duration", "0.3", "--json"])
+        args = _status_args(["--robot", n.robot, "--connect", n.endpoint, "--wall-timeout", "0.3", "--json"])
         assert args.func(args) == 1
     assert "no status received on naza/status-empty/" in capsys.readouterr().err

@@ -102,7 +102,7 @@ def test_naza_monitor_command(capsys: pytest.CaptureFixture[str]) -> None:
     th = threading.Thread(target=send, daemon=True)
     th.start()
     try:
-        args = _monitor_args(["--port", str(port), "--duration", "0.8", "--json"])
+        args = _monitor_args(["--port", str(port), "--wall-timeout", "0.8", "--json"])
         assert args.func(args) == 0
     finally:
         stop.set()
@@ -116,7 +116,7 @@ def test_naza_monitor_command(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_naza_monitor_nothing_received(capsys: pytest.CaptureFixture[str]) -> None:
-    args = _monitor_args(["--port", str(_free_udp_port()), "--duration", "0.2"])
+    args = _monitor_args(["--port", str(_free_udp_port()), "--wall-timeout", "0.2"])
     assert args.func(args) == 1
     captured = capsys.readouterr()
     assert "no datagrams yet" in captured.out and "no datagram on udp port" in captured.err
@@ -124,6 +124,6 @@ def test_naza_monitor_nothing_received(capsys: pytest.CaptureFixture[str]) -> No
 
 def test_naza_monitor_port_in_use(capsys: pytest.CaptureFixture[str]) -> None:
     with UdpMonitor(port=0) as busy:
-        args = _monitor_args(["--port", str(busy.port), "--duration", "0.2"])
+        args = _monitor_args(["--port", str(busy.port), "--wall-timeout", "0.2"])
         assert args.func(args) == 2
     assert "naza monitor: error:" in capsys.readouterr().err

@@ -139,7 +139,7 @@ def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_p
     listener = threading.Thread(target=listen)
     listener.start()
     cmd = [sys.executable, "-m", "naza.cli", "walk", str(scenario), "--out", str(out), "--json", "--listen", ep,
-           "--robot", "testbot", "--udp-monitor", f"127.0.0.1:{port}"]
+           "--robot", "testbot", "--udp", f"127.0.0.1:{port}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     got: list[dict] = []
     try:
@@ -204,7 +204,7 @@ def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path, capsys) -> None:  # n
     bad.write_text('duration_s = 2.0\nspeed = 3\n')
     assert main(["walk", str(bad), "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--payload-kg", "-5", "--no-zenoh"]) == 2
-    assert main(["walk", "tripod", "--udp-monitor", "localhost", "--no-zenoh"]) == 2
+    assert main(["walk", "tripod", "--udp", "localhost", "--no-zenoh"]) == 2
     assert main(["walk", "tripod", "--distributed", "--legs-per-process", "0"]) == 2
     assert main(["walk", "tripod", "--distributed", "--gui"]) == 2
     err = capsys.readouterr().err
@@ -213,7 +213,7 @@ def test_naza_walk_refuses_a_bad_scenario_by_key(tmp_path, capsys) -> None:  # n
     # and a message naming the time and the mode
     bad.write_text('duration_s = 1.0\n[[timeline]]\nt_s = 0.0\naction = "walk"\nvx_mps = 0.05\n'
                    '[[timeline]]\nt_s = 0.05\naction = "posture"\ndz_m = 0.01\n')
-    assert main(["walk", str(bad), "--no-zenoh", "--udp-monitor", "off", "--no-progress", "--out",
+    assert main(["walk", str(bad), "--no-zenoh", "--udp", "off", "--no-progress", "--out",
                  str(tmp_path / "out")]) == 2
     assert "posture at t = 0.0500 s: the robot is walking" in capsys.readouterr().err
 
