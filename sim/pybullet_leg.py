@@ -35,15 +35,13 @@ from types import TracebackType
 from typing import Any, Protocol, Self
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from legs.config import DEFAULT_LEG, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_rate_matrix, skew
-from sim._quiet import quiet_stdout
+from sim._quiet import bullet_client, pybullet, quiet_stdout
 
 _TINY_MASS_KG = 1e-4
 """Mass of each universal-joint cross link (a multibody link needs a mass)."""

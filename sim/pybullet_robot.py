@@ -41,8 +41,6 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from legs.config import GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
@@ -50,7 +48,7 @@ from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import cross_rows, matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
-from sim._quiet import quiet_stdout
+from sim._quiet import bullet_client, pybullet, quiet_stdout
 from sim.pybullet_leg import (
     ActuatorBody,
     ActuatorDimensions,

@@ -76,6 +76,36 @@ def test_console_script_help() -> None:
     assert "--step-velocity" in out and "(m/s)" in out
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("argv", [["walk", "--list"], ["stand", "--help"], ["leg-track", "--help"],
+                                  ["status", "--help"]])
+def test_no_pybullet_banner_in_the_terminal(argv: list[str]) -> None:
+    """Every command imports PyBullet (the parser knows its plants); its C build banner is filtered out."""
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "naza.cli", *argv], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip()
+    assert "pybullet build time" not in proc.stdout and "pybullet build time" not in proc.stderr
+
+
+def test_the_banner_filter_keeps_everything_else(capfd: pytest.CaptureFixture[str]) -> None:
+    """What else is written to descriptors 1 and 2 during the quiet import reaches them, in order."""
+    import os
+
+    from sim._quiet import _without_banner
+
+    with _without_banner():
+        os.write(1, b"out line\npybullet build time: Jan  1 2025\n")
+        os.write(2, b"pybullet build time: Jan  1 2025\nerr line\n")
+    out, err = capfd.readouterr()
+    assert out == "out line\n" and err == "err line\n"
+
+
 def _every_parser(parser: argparse.ArgumentParser, path: str = "naza") -> list[tuple[str, argparse.ArgumentParser]]:
     """The parser and, recursively, every sub-command's parser, with the command line that reaches it."""
     found = [(path, parser)]
