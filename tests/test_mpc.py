@@ -67,6 +67,58 @@ def test_a_failed_solve_never_reaches_the_actuators(leg: LegConfig, rng: np.rand
     assert failures > 0 and mpc.failures == failures
 
 
+def _mpc(leg: LegConfig, cfg: MpcConfig, public_api: bool, thrust_n: np.ndarray | None = None) -> VelocityMpc:
+    """A VelocityMpc on OSQP's compiled core (the fast path) or, forced, on osqp.OSQP's public update/solve.
+
+    The fast path is taken only when the compiled solver has every method of ``_OSQP_CORE``;
+    asking for one it lacks makes the controller fall back to the public API, as it would on
+    an osqp without that core.
+    """
+    import legs.mpc
+
+    with pytest.MonkeyPatch.context() as mp:
+        if public_api:
+            mp.setattr(legs.mpc, "_OSQP_CORE", (*legs.mpc._OSQP_CORE, "no_such_core_method"))
+        mpc = VelocityMpc(leg, cfg, TS)
+        mpc.reset(thrust_n)             # the workspace (and the path) is chosen at every reset
+    assert (mpc._core is None) == public_api
+    return mpc
+
+
+def test_the_public_api_path_gives_the_fast_paths_solutions(leg: LegConfig, rng: np.random.Generator) -> None:
+    """Random feasible problems, three warm-started cycles each: same status, thrust to solver tolerance."""
+    cfg = MpcConfig(osqp_max_iter=4000)
+    tol_n = 10 * cfg.osqp_eps_abs * leg.thrust_limit_n
+    for _ in range(random_count(20)):
+        u_prev = rng.uniform(-leg.thrust_limit_n, leg.thrust_limit_n, 6)
+        fast, public = _mpc(leg, cfg, False, u_prev), _mpc(leg, cfg, True, u_prev)
+        for _ in range(3):
+            model, x, y_ref = _random_problem(leg, rng)
+            a, b = fast.update(model, x, y_ref), public.update(model, x, y_ref)
+            assert a.ok and b.ok and a.status == b.status == "solved"
+            assert np.max(np.abs(a.thrust_n - b.thrust_n)) <= tol_n
+            assert abs(a.slack - b.slack) <= 10 * cfg.osqp_eps_abs
+    assert fast.failures == public.failures == 0
+
+
+@pytest.mark.parametrize("public_api", [False, True], ids=["fast", "public-api"])
+def test_an_infeasible_qp_gives_a_clear_status_and_is_counted(leg: LegConfig, rng: np.random.Generator,
+                                                             public_api: bool) -> None:
+    """A last thrust two rate limits beyond the thrust limit (set directly: reset() clips it): reaching
+    the thrust box needs a first move of two rate limits, the rate box allows one: no feasible point.
+    """
+    cfg = MpcConfig(osqp_max_iter=4000)
+    mpc = _mpc(leg, cfg, public_api)
+    model, x, y_ref = _random_problem(leg, rng)
+    mpc.u_prev = np.full(6, leg.thrust_limit_n + 2.0 * cfg.thrust_rate_limit_n)
+    res = mpc.update(model, x, y_ref)
+    assert not res.ok and res.status == "fallback:primal infeasible" and mpc.failures == 1
+    assert np.all(np.isfinite(res.thrust_n)) and np.all(np.abs(res.thrust_n) <= leg.thrust_limit_n)
+    model, x, y_ref = _random_problem(leg, rng)   # feasible again: solved, nothing more counted
+    res = mpc.update(model, x, y_ref)
+    assert res.ok and mpc.failures == 1
+
+
 def test_unconstrained_first_move_matches_the_closed_form(leg: LegConfig, rng: np.random.Generator) -> None:
     """P = m = 1, no rate weight, bounds inactive: the QP's answer is B^-1 (y_r - A x - B_v v)."""
     cfg = MpcConfig(prediction_horizon=1, control_horizon=1, input_rate_weight=0.0, disturbance_observer=False,
