@@ -5,8 +5,8 @@ One command, one table:
 * the default scenario (no payload, stand 0.2 s, tripod walk) in process (``RobotRun.step``) and
   distributed (a plant, a host and leg processes, ``comms.distributed.run_distributed``):
   real-time factor of each, the barrier latency per tick (sending the readings to having every
-  command: median, p99), deadline misses per minute of wall time, the maximum difference
-  between the two trajectories (body pose and twist, feet, thrusts, contacts);
+  command: median, p99), lockstep misses (commands later than the barrier deadline) per minute
+  of wall time, the maximum difference between the two trajectories (body pose and twist, feet, thrusts, contacts);
 * with ``--soak-s S``: the status topics (body state, gait phase, six leg status) published at
   ``--rate`` Hz of wall time for S seconds by one session and received by another: delivered
   rate per topic against the configured rate, and messages lost (gaps in the sequence that
@@ -43,7 +43,7 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool) -> dict[str
         "rtf_in_process": st["sim_s"] / ref_wall, "rtf_distributed": st["rtf"],
         "barrier_median_us": st["barrier_median_us"], "barrier_p99_us": st["barrier_p99_us"],
         "tick_median_us": st["tick_median_us"], "tick_p99_us": st["tick_p99_us"],
-        "deadline_misses": misses, "misses_per_min": misses / (st["wall_s"] / 60.0),
+        "lockstep_misses": misses, "misses_per_min": misses / (st["wall_s"] / 60.0),
         "resends": int(sum(st["resends"])) + int(st["host_resends"]),
         "startup_s": res.wall_s - st["wall_s"], "max_difference": max(diff.values()), "difference": diff,
     }
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             ("barrier latency median / p99",
              f"{r['barrier_median_us'] / 1e3:.2f} ms / {r['barrier_p99_us'] / 1e3:.2f} ms"),
             ("whole tick median / p99", f"{r['tick_median_us'] / 1e3:.2f} ms / {r['tick_p99_us'] / 1e3:.2f} ms"),
-            ("deadline misses", f"{r['deadline_misses']} ({r['misses_per_min']:.2f} per minute), "
+            ("lockstep misses", f"{r['lockstep_misses']} ({r['misses_per_min']:.2f} per minute), "
                                 f"{r['resends']} resends"),
             ("start-up (processes, worlds, links)", f"{r['startup_s']:.1f} s"),
             ("max |in-process - distributed|", f"{r['max_difference']:.3g}"),

@@ -132,7 +132,7 @@ def format_status(keys: Keys, latest: dict[str, tuple[str, dict[str, Any]]], ali
     legs = sorted((m["leg"], m) for kind, m in latest.values() if kind == "leg_status")
     if legs:
         lines.append(f"{'leg':>4} {'swing':>5} {'t (s)':>9} {'err (mm)':>9} {'solve (us)':>10} "
-                     f"{'misses':>7} {'qp fail':>7}  status")
+                     f"{'dl miss':>7} {'qp fail':>7}  status")
         for i, m in legs:
             sw = ("yes" if swing[i] else "no") if i < len(swing) else "-"
             err = None if m["tracking_error_m"] is None else m["tracking_error_m"] * 1e3

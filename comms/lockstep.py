@@ -916,7 +916,7 @@ class LegNode:
         self.commands = 0
         """Commands sent."""
         self.deadline_misses = 0
-        """Control steps (receive to send) longer than the sample period."""
+        """Leg control steps whose wall time (the command's ``solve_time_us``) exceeded the sample period."""
         self.errors = 0
         """Readings the controller raised on (no command was sent)."""
         self.stale = 0
@@ -1077,12 +1077,11 @@ class LegNode:
             self._report_error(t_s, exc)
             return
         self._put(self._cmd_pub, payload)
-        elapsed = time.perf_counter() - t0
         with self._done:
             self.last_tick = tick
             self._last_payload = payload
             self.commands += 1
-            if self.sample_time_s is not None and elapsed > self.sample_time_s:
+            if self.sample_time_s is not None and getattr(cmd, "solve_time_us", 0.0) > self.sample_time_s * 1e6:
                 self.deadline_misses += 1
             if not getattr(cmd, "ok", True):
                 self.qp_failures += 1

@@ -3,7 +3,7 @@
 ``leg I [J ...] --reference target`` runs the robot's leg nodes (controllers built as in
 process, per-tick references from the host node); ``leg I`` with ``--reference sine|topic`` runs
 one :class:`comms.lockstep.LegNode` with a :class:`legs.controller.LegController` of the default
-leg; both until SIGTERM / SIGINT or ``--duration``. ``plant`` runs the PyBullet robot as the
+leg; both until SIGTERM / SIGINT or ``--wall-timeout``. ``plant`` runs the PyBullet robot as the
 plant node, ``host`` the host node (:mod:`comms.distributed`); ``list`` prints the live nodes;
 ``info NAME`` prints a node's version and parameters. The arguments are defined in
 :mod:`comms.cli`.

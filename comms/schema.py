@@ -180,8 +180,8 @@ MESSAGES: dict[str, MessageSpec] = {
             _f("solve_us", "us", "wall time of the last control step", minimum=0.0),
             Field("mpc_status", "str", "-", "velocity-loop status of the last step (solved, fallback:..., pi, "
                   "fk:...)", max_length=128),
-            Field("deadline_misses", "int", "-", "control steps that took longer than the sample period",
-                  minimum=0),
+            Field("deadline_misses", "int", "-", "deadline misses: leg control steps whose wall time (solve_us) "
+                  "exceeded the control period (0.5 ms), counted since the controller started", minimum=0),
             Field("qp_failures", "int", "-", "control steps that needed a fallback (QP rejected or FK failed)",
                   minimum=0),
         )),

@@ -244,8 +244,8 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
 _WALK_SUMMARY = ("scenario", "duration_s", "payload_kg", "distance_m", "mean_speed_mps", "expected_speed_mps",
                  "speed_error_pct", "lateral_drift_m", "lateral_drift_pct", "heading_error_deg", "roll_max_deg",
                  "pitch_max_deg", "height_error_mm_max", "swing_rms_mm", "stance_rms_mm", "stance_slip_mm_max",
-                 "force_max_n", "force_limit_n", "qp_failures", "deadline_misses", "control_steps", "fell", "rtf",
-                 "final_mode")
+                 "force_max_n", "force_limit_n", "qp_failures", "deadline_misses", "control_steps",
+                 "lockstep_misses", "fell", "rtf", "final_mode")
 
 
 def main_walk(args: argparse.Namespace) -> int:
@@ -289,6 +289,8 @@ def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str)
     else:
         for k in _WALK_SUMMARY:
             v = metrics.get(k)
+            if v is None:                # not measured by this kind of run
+                continue
             print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
         print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
     return 1 if metrics["fell"] else 0
@@ -318,10 +320,11 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     dt = scenario.world.sample_time_s
     metrics = trace_metrics(scenario, arrays, extras, fell_from_trace(arrays), result.wall_s, dt)
     stats = result.stats
-    # distributed, a deadline miss is a leg command that did not reach the plant within the lockstep
-    # deadline (the plant then held the leg's last thrust); in process it is a control step > 0.5 ms
-    metrics["deadline_misses"] = int(sum(stats.get("misses", [])))
-    metrics["deadline_kind"] = "lockstep: leg command later than the barrier deadline"
+    # deadline misses (leg control steps over the 0.5 ms period) are counted by the leg nodes, in their
+    # leg_status messages, not in the plant's trace; the plant counts lockstep misses: leg commands that
+    # did not reach it within the barrier deadline (it then held the leg's last thrust)
+    metrics["deadline_misses"] = None
+    metrics["lockstep_misses"] = int(sum(stats.get("misses", [])))
     metrics["rtf"] = stats.get("rtf", metrics["rtf"])
     metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}

@@ -256,7 +256,6 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], ex: WalkExtras, fell_a
     if "ok" in a:                   # in process: the controllers' own records
         out["qp_failures"] = int(np.sum(~a["ok"]))
         out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
-        out["deadline_kind"] = "in process: leg control step longer than the sample period (wall time)"
         out["control_steps"] = int(a["step_us"].size)
         out["step_us_median"] = float(np.median(a["step_us"]))
     if "closure_m" in a:
