@@ -24,12 +24,10 @@ from types import TracebackType
 from typing import Any, Self, TypeVar
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
 from legs.config import GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError
-from sim._quiet import quiet_stdout
+from sim._quiet import bullet_client, pybullet, quiet_stdout
 
 TINY_MASS_KG = 1e-4
 """Mass of each universal-joint cross link (a multibody link needs a mass)."""

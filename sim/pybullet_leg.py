@@ -33,13 +33,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pybullet
 
 from legs.config import CONTROL_PERIOD_S, DEFAULT_LEG, GRAVITY_MPS2, LegConfig
 from legs.errors import require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_rate_matrix, skew
+from sim._quiet import pybullet
 from sim.bullet_common import (
     ActuatorBody,
     BulletSettings,

@@ -37,13 +37,13 @@ import tempfile
 from typing import Any
 
 import numpy as np
-import pybullet
 
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import cross_rows, matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
+from sim._quiet import pybullet
 from sim.bullet_common import (
     ActuatorBody,
     BulletWorld,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import subprocess
@@ -73,3 +74,62 @@ def test_console_script_help() -> None:
     out = subprocess.run([sys.executable, "-m", "naza.cli", "leg-track", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "--step-velocity" in out and "(m/s)" in out
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("argv", [["walk", "--list"], ["stand", "--help"], ["leg-track", "--help"],
+                                  ["status", "--help"]])
+def test_no_pybullet_banner_in_the_terminal(argv: list[str]) -> None:
+    """Every command imports PyBullet (the parser knows its plants); its C build banner is filtered out."""
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "naza.cli", *argv], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip()
+    assert "pybullet build time" not in proc.stdout and "pybullet build time" not in proc.stderr
+
+
+def test_the_banner_filter_keeps_everything_else(capfd: pytest.CaptureFixture[str]) -> None:
+    """What else is written to descriptors 1 and 2 during the quiet import reaches them, in order."""
+    import os
+
+    from sim._quiet import _without_banner
+
+    with _without_banner():
+        os.write(1, b"out line\npybullet build time: Jan  1 2025\n")
+        os.write(2, b"pybullet build time: Jan  1 2025\nerr line\n")
+    out, err = capfd.readouterr()
+    assert out == "out line\n" and err == "err line\n"
+
+
+def _every_parser(parser: argparse.ArgumentParser, path: str = "naza") -> list[tuple[str, argparse.ArgumentParser]]:
+    """The parser and, recursively, every sub-command's parser, with the command line that reaches it."""
+    found = [(path, parser)]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found += _every_parser(sub, f"{path} {name}")
+    return found
+
+
+def test_every_help_shows_each_default_once() -> None:
+    """No "(default: None)", and no option whose help names its default twice, on any sub-command."""
+    from naza.cli import build_parser
+
+    parsers = _every_parser(build_parser())
+    assert {"naza walk", "naza stand", "naza leg-track", "naza status", "naza monitor", "naza node plant",
+            "naza node host", "naza node leg"} <= {path for path, _ in parsers}
+    for path, p in parsers:
+        text = " ".join(p.format_help().split())          # line wrapping undone
+        assert "(default: None)" not in text and "(default: False)" not in text, path
+        formatter = p._get_formatter()
+        for action in p._actions:
+            if action.help in (None, argparse.SUPPRESS):
+                continue
+            shown = formatter._expand_help(action)
+            assert shown.count("default") <= 1, f"{path} {action.option_strings}: {shown!r}"
+            assert "(default: None)" not in shown, f"{path} {action.option_strings}: {shown!r}"
