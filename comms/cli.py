@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 from comms.args import (
@@ -273,19 +274,41 @@ def main_monitor(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------------
 # naza node
-def add_node_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``naza node`` (``leg``, ``plant``, ``host``, ``list``, ``info``)."""
+@dataclass(frozen=True)
+class NodeWiring:
+    """What the node commands need from outside comms/ (``naza.wiring`` gives the simulator's).
+
+    Attributes:
+        resolve_spec: ``resolve_spec(scenario, spec_file, duration_s) -> RunSpec``.
+        serve_plant: ``serve_plant(conf, spec, lockstep, stop, progress=...) -> PlantResult``: build the
+            plant of ``spec`` and serve it (:func:`comms.distributed.serve_plant`).
+    """
+
+    resolve_spec: Callable[..., Any]
+    serve_plant: Callable[..., Any]
+
+
+def add_node_parser(sub: argparse._SubParsersAction, wiring: NodeWiring) -> None:
+    """Register ``naza node`` (``leg``, ``plant``, ``host``, ``list``, ``info``).
+
+    Args:
+        sub: the sub-command registry.
+        wiring: how scenarios become specs and how the plant is built.
+    """
     p = sub.add_parser(
         "node", formatter_class=_FMT, help="run a leg node, list live nodes, query a node's info",
         description="Comms nodes of the host/slave-CPU framework. 'naza node leg I' runs leg I's controller "
-        "in lockstep with a plant node (same as python -m comms.node leg I).",
+        "in lockstep with a plant node (same as python -m naza.node leg I).",
     )
-    add_node_subcommands(p)
+    add_node_subcommands(p, wiring)
 
 
-def add_node_subcommands(p: argparse.ArgumentParser) -> None:
-    """The ``leg``, ``plant``, ``host``, ``list`` and ``info`` sub-commands (naza node, python -m comms.node)."""
-    from sim.leg_track import AXES, CONTROLLERS
+def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None:
+    """The ``leg``, ``plant``, ``host``, ``list`` and ``info`` sub-commands (naza node, python -m naza.node)."""
+    from legs.controller import VELOCITY_LOOPS as CONTROLLERS
+    from legs.interfaces import AXES
+
+    p.set_defaults(wiring=wiring)
 
     nsub = p.add_subparsers(dest="node_command", required=True, metavar="NODE_COMMAND")
     leg = nsub.add_parser(
@@ -375,9 +398,7 @@ def _add_spec_args(p: argparse.ArgumentParser) -> None:
 
 
 def _spec_of(args: argparse.Namespace, duration_s: float | None = None) -> Any:
-    from comms.distributed import resolve_spec
-
-    return resolve_spec(args.scenario, args.spec, duration_s)
+    return args.wiring.resolve_spec(args.scenario, args.spec, duration_s)
 
 
 def _listening_config(args: argparse.Namespace) -> SessionConfig:
@@ -390,7 +411,7 @@ def _listening_config(args: argparse.Namespace) -> SessionConfig:
 @_reports_link_errors("node plant")
 def main_node_plant(args: argparse.Namespace) -> int:
     """Run ``naza node plant``; returns the exit code (1 when the plant stopped safely)."""
-    from comms.distributed import save_plant_result, serve_plant
+    from comms.distributed import save_plant_result
     from comms.lockstep import LockstepConfig
 
     spec = _spec_of(args, args.duration)
@@ -400,7 +421,7 @@ def main_node_plant(args: argparse.Namespace) -> int:
     print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}",
           file=sys.stderr, flush=True)
     with _stop_on_signals() as stop:
-        result = serve_plant(conf, spec, lockstep, stop, progress=args.progress)
+        result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress)
     st = result.stats
     print(f"plant: {st['ticks']} ticks, {st['sim_s']:.3f} s simulated in {st['wall_s']:.1f} s (RTF "
           f"{st['rtf']:.3f}), tick median {st['tick_median_us']:.0f} us p99 {st['tick_p99_us']:.0f} us, "

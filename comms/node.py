@@ -1,4 +1,4 @@
-"""Runnable nodes: ``python -m comms.node leg|plant|host ... --connect tcp/127.0.0.1:7447`` (also ``naza node``).
+"""References for stand-alone leg nodes (``naza node leg I --reference sine``).
 
 ``leg I [J ...] --reference target`` runs the robot's leg nodes (controllers built as in
 process, per-tick references from the host node); ``leg I`` with ``--reference sine|topic`` runs
@@ -62,27 +62,3 @@ class SineReference:
         pose[k] += self.amp * math.sin(arg)
         rate[k] = self.amp * w * math.cos(arg)
         return LegReference(pose, rate)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m comms.node``; returns the exit code."""
-    import argparse
-    import sys
-
-    from comms.cli import add_node_subcommands
-    from comms.session import EndpointError, SessionConfigError, SessionError
-
-    parser = argparse.ArgumentParser(prog="python -m comms.node", description="Run a BIT-NAZA comms node.")
-    add_node_subcommands(parser)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (EndpointError, SessionConfigError, SessionError, ValueError) as exc:
-        print(f"comms.node: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -343,10 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_stand_parser(sub)
     add_walk_parser(sub)
     from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
+    from naza.wiring import node_wiring
 
     add_status_parser(sub)
     add_monitor_parser(sub)
-    add_node_parser(sub)
+    add_node_parser(sub, node_wiring())
     return parser
 
 

@@ -103,3 +103,10 @@ def run_reference(spec: RunSpec, progress: bool = False) -> tuple[dict[str, np.n
         return run.trace.arrays(), wall
     finally:
         world.close()
+
+
+def node_wiring() -> Any:
+    """The :class:`comms.cli.NodeWiring` of the simulator: scenarios through ``sim.scenario``, the PyBullet plant."""
+    from comms.cli import NodeWiring
+
+    return NodeWiring(resolve_spec, serve_bullet_plant)

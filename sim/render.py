@@ -13,9 +13,8 @@ from typing import TYPE_CHECKING
 
 import matplotlib.image
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
+from sim._quiet import bullet_client, pybullet
 from sim.world_config import PyBulletRobotConfig
 
 if TYPE_CHECKING:

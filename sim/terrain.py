@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import pybullet
-from pybullet_utils import bullet_client
 
+from sim._quiet import bullet_client, pybullet
 from sim.world_config import Terrain
 
 

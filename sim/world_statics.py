@@ -13,12 +13,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from pybullet_utils import bullet_client
 
 from legs.config import GRAVITY_MPS2, LegConfig
 from legs.errors import require_finite
 from robot.config import RobotConfig
 from robot.statics import least_norm_ground_forces_n
+from sim._quiet import bullet_client
 from sim.bullet_common import ActuatorBody
 from sim.pybullet_leg import LegMechanism
 

@@ -81,8 +81,8 @@ def local_network(robot: str) -> Iterator[LocalNetwork]:
 
 
 def leg_node_command(index: int, endpoint: str, robot: str, extra: Sequence[str] = ()) -> list[str]:
-    """The argv of ``python -m comms.node leg <index>`` connecting to ``endpoint``."""
-    return [sys.executable, "-m", "comms.node", "leg", str(index), "--connect", endpoint, "--robot", robot, *extra]
+    """The argv of ``python -m naza.node leg <index>`` connecting to ``endpoint``."""
+    return [sys.executable, "-m", "naza.node", "leg", str(index), "--connect", endpoint, "--robot", robot, *extra]
 
 
 @contextlib.contextmanager

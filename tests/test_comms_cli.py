@@ -9,7 +9,8 @@ import sys
 import pytest
 
 from comms.cli import add_monitor_parser, add_node_parser, add_status_parser, session_config_from_args
-from comms.node import main as node_main
+from naza.node import main as node_main
+from naza.wiring import node_wiring
 
 
 def parser() -> argparse.ArgumentParser:
@@ -17,7 +18,7 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     add_status_parser(sub)
     add_monitor_parser(sub)
-    add_node_parser(sub)
+    add_node_parser(sub, node_wiring())
     return p
 
 
@@ -58,7 +59,7 @@ def test_node_module_errors(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_python_dash_m_comms_node_help() -> None:
-    proc = subprocess.run([sys.executable, "-m", "comms.node", "leg", "--help"], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "naza.node", "leg", "--help"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0 and "--reference {target,sine,topic}" in proc.stdout
 

@@ -1,4 +1,4 @@
-"""Leg nodes as real processes (`python -m comms.node leg I ...`) in lockstep with a plant node.
+"""Leg nodes as real processes (`python -m naza.node leg I ...`) in lockstep with a plant node.
 
 Shows: the trajectory equals the in-process one exactly; killing a leg process is noticed
 through liveliness (latency printed, target < 100 ms) and triggers the safe stop; the nodes
