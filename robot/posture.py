@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gait.blends import quintic_step
 from legs.errors import ConfigError, require_finite
 
 
@@ -32,8 +33,8 @@ class PostureMove:
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Body pose ``(6,)`` and its rate ``(6,)`` at time ``t_s``."""
         s = min(max((t_s - self.t0_s) / self.duration_s, 0.0), 1.0)
-        blend = s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
-        dblend = 30.0 * s * s * (1.0 - s) ** 2 / self.duration_s if 0.0 < s < 1.0 else 0.0
+        blend, dblend_ds, _ = quintic_step(s)
+        dblend = dblend_ds / self.duration_s
         delta = self.target - self.start
         return self.start + blend * delta, dblend * delta
 

@@ -4,7 +4,8 @@ A scenario names the robot (``[robot]``, :class:`robot.config.RobotConfig` keys,
 ``[robot.leg]`` for :class:`legs.config.LegConfig`), the gait (``[gait]``,
 :class:`gait.config.GaitConfig` with ``[gait.arch]``, ``[gait.smoothing]``, ``[gait.planner]``),
 the world (``[world]``: :class:`sim.pybullet_robot.PyBulletRobotConfig` keys, with
-``[world.terrain]`` and ``[world.imu_noise]``), what to record (``[record]``) and a timeline
+``[world.terrain]`` and ``[world.imu_noise]``), the host's tuning (``[host]``,
+:class:`robot.host_config.HostConfig` keys), what to record (``[record]``) and a timeline
 of operator commands (``[[timeline]]`` entries, :mod:`robot.mission`). Every key is checked:
 an unknown key or a value of the wrong type or range is refused with the file, the key and
 what was expected.
@@ -28,6 +29,7 @@ import numpy as np
 from gait.config import GaitConfig
 from legs.errors import ConfigError
 from robot.config import RobotConfig
+from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -36,7 +38,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "tripod"
 """The scenario ``naza walk`` runs when none is named."""
 
-_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "world", "record", "timeline")
+_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline")
 
 
 class ScenarioError(ConfigError):
@@ -78,6 +80,8 @@ class Scenario:
     record: RecordConfig = field(default_factory=RecordConfig)
     source: str = ""
     """Where it was read from."""
+    host: HostConfig = field(default_factory=HostConfig)
+    """The host's tuning (``[host]``)."""
 
     def mission(self) -> Mission:
         """A fresh timeline (missions are consumed as they run)."""
@@ -150,6 +154,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
         raise ScenarioError(f"{source}: {exc}") from None
     robot = _section(source, "robot", data, RobotConfig.from_mapping)
     gait = _section(source, "gait", data, GaitConfig.from_mapping)
+    host = _section(source, "host", data, HostConfig.from_mapping)
     world = _section(source, "world", data, world_config_from_mapping)
     record = _section(source, "record", data, lambda d: _dataclass_from(RecordConfig, d, "record"))
     timeline = data.get("timeline", [])
@@ -173,7 +178,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
     if robot.n_legs != 6:
         raise ScenarioError(f"{source}: robot must have 6 legs, got {robot.n_legs}")
     return Scenario(name=name, description=description, duration_s=float(data["duration_s"]), robot=robot,
-                    gait=gait, world=world, steps=tuple(steps), record=record, source=source)
+                    gait=gait, world=world, steps=tuple(steps), record=record, source=source,
+                    host=host)
 
 
 def _section(source: str, key: str, data: Mapping[str, Any], build: Any) -> Any:

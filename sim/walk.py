@@ -70,7 +70,7 @@ class WalkRun:
         world_cfg = replace(scenario.world, gui=gui) if gui else scenario.world
         self.world = PyBulletRobot(scenario.robot, world_cfg, frames_dir=frames_dir)
         try:
-            host = HostController(scenario.robot, scenario.gait, scenario.mission())
+            host = HostController(scenario.robot, scenario.gait, scenario.mission(), config=scenario.host)
             self.run = RobotRun(scenario.robot, self.world, host=host)
             self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
         except BaseException:
@@ -135,7 +135,7 @@ def replay_host(scenario: Scenario, arrays: dict[str, np.ndarray]) -> tuple[dict
     from sim.pybullet_robot import PyBulletRobot
 
     robot = scenario.robot
-    host = HostController(robot, scenario.gait, scenario.mission())
+    host = HostController(robot, scenario.gait, scenario.mission(), config=scenario.host)
     pose, contact, loads = arrays["body_pose"], arrays["contact"], arrays["contact_n"]
     # the state the host started from: the world reset standing, as every run does (deterministic)
     world = PyBulletRobot(robot, scenario.world)

@@ -8,19 +8,21 @@ import numpy as np
 import pytest
 
 from gait.config import CycloidConfig, GaitConfig
+from legs.errors import ConfigError
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
-from robot.host import HostController, HostStateError, RobotMode
+from robot.host import HostConfig, HostController, HostStateError, RobotMode
 from robot.mission import Mission, MissionStep
 
 DT = 5e-4
 
 
-def standing_host(steps: list[MissionStep], gait: GaitConfig | None = None) -> HostController:
+def standing_host(steps: list[MissionStep], gait: GaitConfig | None = None,
+                  config: HostConfig | None = None) -> HostController:
     robot = RobotConfig()
     body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
     feet = np.array([foot_world_from_leg(robot, i, body, robot.leg.neutral_pose()) for i in range(robot.n_legs)])
-    host = HostController(robot, gait, Mission(steps))
+    host = HostController(robot, gait, Mission(steps), config=config)
     host.reset(0.0, body, feet)
     return host
 
@@ -47,7 +49,7 @@ def test_wheel_mode_ramps_drives_straight_and_stands_again() -> None:
     assert modes[k] is RobotMode.WHEEL
     assert np.allclose(speeds[k], 0.3 / r, rtol=1e-12)
     # the commanded speed never steps by more than the ramp allows in one tick
-    assert np.max(np.abs(np.diff(speeds, axis=0))) <= HostController.wheel_accel_mps2 * DT / r * (1 + 1e-9)
+    assert np.max(np.abs(np.diff(speeds, axis=0))) <= host.config.wheel_accel_mps2 * DT / r * (1 + 1e-9)
     # after the stop the wheels ramp down, lock, and the robot stands
     assert modes[-1] is RobotMode.STANDING
     assert np.all(speeds[-1] == 0.0)
@@ -63,9 +65,9 @@ def test_wheels_steer_by_yawing_the_feet_about_the_turn_centre() -> None:
     _, _, poses, speeds = run(host, 2.0)
     k = 0.06 / 0.2                                           # curvature 0.3 1/m: turn centre 3.3 m to the left
     # the curvature ramps at 0.2 1/m per s: reached after 1.5 s
-    kc = host._wheel["k"]
+    kc = host.wheels.state.curvature_pm
     assert kc == pytest.approx(k, rel=1e-12)
-    feet = host._wheel["feet"]
+    feet = host.wheels.state.feet
     r = host.robot.wheel_radius_m
     for i in range(6):
         # each wheel rolls perpendicular to the line to the turn centre, at that radius times the yaw rate
@@ -93,12 +95,12 @@ def test_levelling_loop_drives_the_measured_tilt_out_of_the_leg_references() -> 
     tilt = math.radians(1.0)
     # a body that stays rolled by 1 deg (as on a cross slope): the legs' body-relative roll integrates
     _, _, poses, _ = run(host, 1.0, body_pose=lambda t, h: np.array([0, 0, 1.4, tilt, 0, 0]))
-    level = host._wheel["level"]
-    assert level[0] == pytest.approx(-HostController.level_gain_1ps * tilt * 1.0, rel=0.01)
+    level = host.wheels.state.level_rad
+    assert level[0] == pytest.approx(-host.config.level_gain_1ps * tilt * 1.0, rel=0.01)
     assert level[1] == 0.0
     # the legs' references changed accordingly (left and right feet move opposite ways in z)
     dz = poses[-1, :, 2] - poses[0, :, 2]
-    left = host._wheel["feet"][:, 1] > 0
+    left = host.wheels.state.feet[:, 1] > 0
     assert np.all(np.sign(dz[left]) == -np.sign(dz[~left]).mean())
 
 
@@ -174,7 +176,7 @@ def test_steps_run_in_time_order_and_a_waiting_step_holds_back_the_later_ones() 
     host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.3}), MissionStep(0.5, "stop"),
                           MissionStep(0.6, "wheel", {"vx_mps": 0.2}), MissionStep(0.7, "stop")])
     _, modes, _, speeds = run(host, 3.0)
-    assert modes[-1] is RobotMode.STANDING and not host._pending and np.all(speeds[-1] == 0.0)
+    assert modes[-1] is RobotMode.STANDING and not host.pending and np.all(speeds[-1] == 0.0)
 
 
 def test_a_refused_wheel_command_leaves_the_host_standing_and_unchanged() -> None:
@@ -182,9 +184,9 @@ def test_a_refused_wheel_command_leaves_the_host_standing_and_unchanged() -> Non
     before = host.body_reference(0.0)[0]
     with pytest.raises(HostStateError, match="cannot turn the robot in place"):
         host.tick(0.0)
-    assert host.mode is RobotMode.STANDING and host._wheel is None
+    assert host.mode is RobotMode.STANDING and host.wheels is None
     assert np.array_equal(host.body_reference(0.0)[0], before)
-    assert [s.action for s in host._pending] == ["stop"]          # the step behind it is not lost
+    assert [s.action for s in host.pending] == ["stop"]          # the step behind it is not lost
 
 
 def test_a_walk_refuses_feet_off_the_neutral_stance_and_turns_beyond_the_foot_yaw_limit() -> None:
@@ -197,3 +199,48 @@ def test_a_walk_refuses_feet_off_the_neutral_stance_and_turns_beyond_the_foot_ya
     # wave: 15 s stance; 0.04 rad/s twists a stance foot 35 deg
     with pytest.raises(HostStateError, match="beyond the 25 deg foot yaw limit"):
         host.start_walking(0.0, GaitConfig(gait="wave"), np.array([0.0, 0.0, 0.04]))
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("wheel_accel_mps2", 0.0, r"host.wheel_accel_mps2 must be > 0, got 0.0"),
+    ("load_filter_s", -0.02, r"host.load_filter_s must be > 0, got -0.02"),
+    ("clearance_m", -0.001, r"host.clearance_m must be >= 0, got -0.001"),
+    ("clearance_s", math.nan, r"host.clearance_s must be a finite number, got nan"),
+    ("max_lift_m", True, r"host.max_lift_m must be a finite number, got True"),
+    ("level_gain_1ps", "2", r"host.level_gain_1ps must be a finite number, got '2'"),
+    ("max_steer_rad", 1.6, r"host.max_steer_rad must be below pi/2 rad \(90 deg\), got 1.6 rad \(91.7 deg\)"),
+])
+def test_host_config_refuses_bad_values_naming_key_value_and_limit(key: str, value: object, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        HostConfig(**{key: value})
+
+
+def test_host_config_refuses_unknown_keys_and_is_read_only_through_the_host() -> None:
+    with pytest.raises(ConfigError, match=r"unknown host config keys \['wheel_accel'\]; known keys: \["):
+        HostConfig.from_mapping({"wheel_accel": 0.5})
+    assert HostConfig.from_mapping({"clearance_m": 0.0}).clearance_m == 0.0
+    # the class gives the defaults, a host its own config; neither is set on the host
+    assert HostController.wheel_accel_mps2 == HostConfig().wheel_accel_mps2 == 0.25
+    host = standing_host([], config=HostConfig(wheel_accel_mps2=0.5))
+    assert host.wheel_accel_mps2 == 0.5
+    with pytest.raises(AttributeError, match="set by HostConfig"):
+        host.wheel_accel_mps2 = 1.0
+
+
+def test_a_host_config_value_changes_the_behaviour() -> None:
+    # the wheel speed ramp: 0.3 m/s reached after 1.2 s at the default 0.25 m/s^2, after 0.6 s at 0.5 m/s^2
+    steps = [MissionStep(0.0, "wheel", {"vx_mps": 0.3})]
+    r = RobotConfig().wheel_radius_m
+    speeds = {}
+    for accel in (0.25, 0.5):
+        host = standing_host(steps, config=HostConfig(wheel_accel_mps2=accel))
+        speeds[accel] = run(host, 0.8)[3][:, 0]
+    k = int(0.7 / DT)
+    assert speeds[0.5][k] == pytest.approx(0.3 / r, rel=1e-12)
+    # the default ramp is half way plus 0.1 s there: 0.25 m/s^2 * (0.7 s - one tick) / r
+    assert speeds[0.25][k] == pytest.approx(0.25 * (0.7 - DT) / r, rel=1e-9)
+    # and a walk may not start with a foot further off the neutral stance than neutral_tolerance_m
+    host = standing_host([], config=HostConfig(neutral_tolerance_m=0.02))
+    host.footholds[2, 0] += 0.01
+    host.start_walking(0.0, GaitConfig(), np.array([0.05, 0.0, 0.0]))
+    assert host.mode is RobotMode.WALKING

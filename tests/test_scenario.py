@@ -72,6 +72,8 @@ def test_a_path_loads_and_overrides_are_checked(tmp_path) -> None:  # noqa: ANN0
     ({"world": {"terrain": {"kind": "lava"}}}, "world.terrain.kind must be one of"),
     ({"world": {"terrain": {"kind": "flat", "amplitude_m": 1}}}, r"unknown world.terrain keys \['amplitude_m'\]"),
     ({"record": {"csv_every": 0}}, "record.csv_every must be an integer >= 1"),
+    ({"host": {"wheel_accel": 0.5}}, r"\[host\]: unknown host config keys \['wheel_accel'\]"),
+    ({"host": {"clearance_s": -0.4}}, r"\[host\]: host.clearance_s must be > 0, got -0.4"),
     ({"timeline": [{"t_s": 1.0, "action": "fly"}]}, "entry 0: timeline action must be one of"),
     ({"timeline": [{"t_s": 1.0, "action": "walk", "vx": 1}]}, r"unknown keys \['vx'\]"),
     ({"timeline": [{"action": "walk"}]}, "needs 't_s'"),
@@ -84,6 +86,14 @@ def test_bad_scenarios_are_refused_by_key(patch: dict, match: str) -> None:
     data.update(patch)
     with pytest.raises(ScenarioError, match=match):
         parse_scenario(data, "test.toml")
+
+
+def test_the_host_table_sets_the_host_config() -> None:
+    data = base()
+    data["host"] = {"wheel_accel_mps2": 0.5, "load_transfer_s": 0.2}
+    host = parse_scenario(data, "test.toml").host
+    assert (host.wheel_accel_mps2, host.load_transfer_s) == (0.5, 0.2)
+    assert host.clearance_m == 0.005                                    # the other keys keep their defaults
 
 
 def test_a_toml_syntax_error_names_the_file(tmp_path) -> None:  # noqa: ANN001

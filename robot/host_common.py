@@ -1,0 +1,94 @@
+"""What the host's modes share: the mode enum, the output record, the error, statics and rates."""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from legs.interfaces import LegReference
+from robot.config import RobotConfig
+from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
+
+RATE_STEP_S = 1e-4
+"""Time step of the central difference that gives every reference's rate (s)."""
+
+
+class HostStateError(RuntimeError):
+    """A command the host cannot carry out in its current mode (named in the message)."""
+
+
+class RobotMode(enum.Enum):
+    """Robot-level state."""
+
+    STANDING = "standing"
+    WALKING = "walking"
+    WHEEL = "wheel"
+    SAFE_STOP = "safe_stop"
+
+
+@dataclass
+class HostOutput:
+    """What the host sends out every tick."""
+
+    references: list[LegReference]
+    """Every leg's reference."""
+    wheel_modes: tuple[str, ...]
+    """Per wheel: ``locked`` or ``velocity``."""
+    wheel_speeds_radps: np.ndarray
+    """Per wheel: commanded speed relative to its platform (rad/s; 0 when locked)."""
+
+
+def toward_zero(x, step: float):  # noqa: ANN001, ANN201
+    """``x`` (a float or an array) moved toward 0 by at most ``step``, landing exactly on 0."""
+    return np.sign(x) * np.maximum(np.abs(x) - step, 0.0) if isinstance(x, np.ndarray) else \
+        math.copysign(max(abs(x) - step, 0.0), x)
+
+
+def central_rate(pose_at: Callable[[float], np.ndarray], t_s: float) -> np.ndarray:
+    """Rate ``(6,)`` of ``pose_at`` at ``t_s`` by central difference over ``RATE_STEP_S``."""
+    plus = pose_at(t_s + RATE_STEP_S)
+    minus = pose_at(t_s - RATE_STEP_S)
+    return (plus - minus) / (2.0 * RATE_STEP_S)
+
+
+class StanceStatics:
+    """Static ground-reaction wrenches of the stance legs, solved again only when they change.
+
+    Args:
+        robot: the robot model.
+        refresh_m_rad: the body or a foot must move by more than this (m, rad) since the last
+            solve, or the stance set change, for a new solve (the statics change by far less
+            than the MPC notices in between).
+    """
+
+    def __init__(self, robot: RobotConfig, refresh_m_rad: float) -> None:
+        self.robot = robot
+        self.refresh_m_rad = refresh_m_rad
+        self._key: tuple[float, ...] | None = None
+        self._body: np.ndarray | None = None
+        self._feet: np.ndarray | None = None
+        self._wrenches = np.zeros((robot.n_legs, 6))
+
+    def clear(self) -> None:
+        """Forget the last solve."""
+        self._key = None
+
+    def wrenches(self, body: np.ndarray, stance: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """Wrenches ``(n_legs, 6)`` in leg frames for body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``."""
+        key = tuple(float(s) for s in stance)
+        tol = self.refresh_m_rad
+        if (self._key == key and self._body is not None and self._feet is not None
+                and np.max(np.abs(body - self._body)) < tol
+                and np.max(np.abs(feet - self._feet)) < tol):
+            return self._wrenches
+        ground = ground_reactions_n(self.robot, body, feet, stance)
+        out = np.zeros((self.robot.n_legs, 6))
+        for i in np.flatnonzero(np.asarray(stance) > 0):
+            out[i] = foot_wrench_in_leg_n(self.robot, int(i), body, feet, ground[i])
+        self._feet = feet.copy()
+        self._key, self._body, self._wrenches = key, body.copy(), out
+        return out

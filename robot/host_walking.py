@@ -1,0 +1,313 @@
+"""Walking: the gait planner moves swing feet along arches and the body over the stance feet.
+
+The planner (:mod:`gait.scheduler`) gives the nominal feet a smoother's lookahead ahead; a
+swing foot gets a small clearance lift above its arch; the jerk-limited smoother
+(:mod:`gait.smoothing`) gives the feet of this tick. Stance feet keep their world heading
+while the body turns, swing feet straighten in the air, and the load moves between legs over
+``load_transfer_s`` at every lift-off and touchdown.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from gait.blends import quintic_step, smoothstep
+from gait.config import GaitConfig
+from legs.interfaces import LegReference
+from legs.rotation import rpy_to_matrix
+from robot.config import RobotConfig
+from robot.frames import foot_world_from_leg
+from robot.host_common import HostStateError, StanceStatics
+from robot.host_config import HostConfig
+
+_STILL_MPS = 1e-9
+"""A foot reference slower than this is still (m/s): round-off of a smoother at rest."""
+
+
+@dataclass
+class FootYawState:
+    """Foot yaw references in the leg frames, updated once per tick."""
+
+    t_s: float
+    """Time of the last update (s; -inf before the first)."""
+    yaw_rad: np.ndarray
+    """Every foot's yaw in its leg frame ``(n_legs,)`` (rad)."""
+    rate_radps: np.ndarray
+    """Its rate ``(n_legs,)`` (rad/s)."""
+    touchdown_heading_rad: np.ndarray
+    """World heading each foot landed with ``(n_legs,)`` (rad): kept while it is on the ground."""
+    lift_off_yaw_rad: np.ndarray
+    """Leg-frame yaw each foot left the ground with ``(n_legs,)`` (rad): straightened in the air."""
+    in_air: np.ndarray
+    """Which feet are in the air ``(n_legs,)`` bool."""
+
+
+@dataclass
+class WalkingState:
+    """The walk under way."""
+
+    planner: Any
+    """The gait planner (:func:`gait.scheduler.make_planner`)."""
+    smoother: Any
+    """The feet's jerk-limited smoother (:class:`gait.smoothing.FootSmoother`)."""
+    targets: Any
+    """The planner's latest foot targets (nominal feet, phase, body pose in the odometry frame)."""
+    origin: np.ndarray
+    """World pose of the odometry frame ``(6,)``: the body at the start."""
+    feet: Any
+    """The smoother's feet of the last update (None before the first)."""
+    feet_t_s: float
+    """Time of that update (s; -inf before the first)."""
+    yaw: FootYawState
+    """Foot yaw references."""
+
+
+class WalkingMode:
+    """A walk from the neutral stance to standing again.
+
+    Args:
+        robot: the robot model.
+        config: the host's tuning.
+        gait: the gait settings.
+        twist: body twist ``(3,)`` [vx_mps, vy_mps, yaw_rate_radps].
+        t_s: start time (s).
+        legs: every foot's current reference in its leg frame ``(n_legs, 6)``.
+        body: the body's current reference pose ``(6,)``.
+
+    Raises:
+        HostStateError: a foot is off the neutral stance, or the yaw rate would twist a stance
+            foot beyond the steering limit over one stance.
+    """
+
+    def __init__(self, robot: RobotConfig, config: HostConfig, gait: GaitConfig, twist: np.ndarray, t_s: float,
+                 legs: np.ndarray, body: np.ndarray) -> None:
+        from gait.scheduler import make_planner
+        from gait.smoothing import FootSmoother
+
+        self.robot = robot
+        self.config = config
+        planner = make_planner(gait, robot.hips_m(), robot.leg, robot.hip_yaw_rad)
+        first = planner.reset(t_s)
+        off = np.linalg.norm(legs[:, :3] - first.positions_m, axis=1)
+        tol = config.neutral_tolerance_m
+        if np.max(off) > tol:
+            i = int(np.argmax(off))
+            raise HostStateError(f"walk at t = {t_s:.4f} s: leg {i}'s foot is {off[i] * 1e3:.1f} mm off the neutral "
+                                 f"stance the gait starts from (limit {tol * 1e3:g} mm); stand on the neutral "
+                                 "stance first")
+        self._check_turn(t_s, planner, float(np.asarray(twist, dtype=float)[2]))
+        smoother = FootSmoother(robot.n_legs, gait.smoothing)
+        # the smoother's clock: its first tick is this one. It starts where the feet are (their
+        # current references, near the neutral stance, checked above) at rest, and reaches the
+        # plan jerk-limited: a leftover sub-millimetre offset is no step for the legs
+        smoother.reset(t_s - gait.smoothing.control_period_s, legs[:, :3], np.zeros_like(first.velocities_mps),
+                       np.zeros_like(first.accelerations_mps2))
+        planner.start(t_s, np.asarray(twist, dtype=float))
+        n = robot.n_legs
+        # foot yaw in the leg frames: a stance foot keeps its world heading while the body turns
+        yaw = FootYawState(t_s=-math.inf, yaw_rad=legs[:, 5].copy(), rate_radps=np.zeros(n),
+                           touchdown_heading_rad=body[5] + legs[:, 5], lift_off_yaw_rad=np.zeros(n),
+                           in_air=np.zeros(n, dtype=bool))
+        # odometry frame = the body frame at the start
+        self.state = WalkingState(planner=planner, smoother=smoother, targets=first, origin=body.copy(), feet=None,
+                                  feet_t_s=-math.inf, yaw=yaw)
+
+    def _check_turn(self, t_s: float, planner: Any, yaw_rate: float) -> None:
+        """Refuse a yaw rate that twists a stance foot past the steering limit within one stance."""
+        stance_s = planner.scheduler.stance_duration_s + 2.0 * self.config.load_transfer_s
+        twist = abs(yaw_rate) * stance_s
+        limit = self.config.max_steer_rad
+        if twist > limit:
+            raise HostStateError(f"walk at t = {t_s:.4f} s: yaw rate {yaw_rate} rad/s over a {stance_s:.1f} s stance "
+                                 f"({planner.scheduler.pattern.name}) twists a stance foot {math.degrees(twist):.1f} "
+                                 f"deg, beyond the {math.degrees(limit):.0f} deg foot yaw limit")
+
+    # Commands ------------------------------------------------------------------------
+    @property
+    def pattern_name(self) -> str:
+        """Name of the gait pattern walked now."""
+        return str(self.state.planner.scheduler.pattern.name)
+
+    def running(self) -> bool:
+        """Walking and not stopping (a new twist is accepted)."""
+        from gait.scheduler import GaitMode
+
+        return self.state.planner.scheduler.mode not in (GaitMode.STOPPING, GaitMode.STANDING)
+
+    def stop(self, t_s: float) -> None:
+        """Finish the current steps and come back to standing (the planner's stop)."""
+        self.state.planner.stop(t_s)
+
+    def set_twist(self, t_s: float, twist: np.ndarray) -> None:
+        """Change the commanded body twist ``(3,)``."""
+        self._check_turn(t_s, self.state.planner, float(np.asarray(twist, dtype=float)[2]))
+        self.state.planner.set_twist(t_s, np.asarray(twist, dtype=float))
+
+    def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
+        """Switch gait (the planner picks the safe instant)."""
+        self.state.planner.switch_gait(t_s, gait, cycle_s)
+
+    # Where things are ----------------------------------------------------------------
+    def body_pose(self) -> np.ndarray:
+        """Planned body pose ``(6,)`` in the world (odometry composed with the start)."""
+        x, y, yaw = self.state.targets.body_pose
+        o = self.state.origin
+        c, s = np.cos(o[5]), np.sin(o[5])
+        return np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
+
+    def stance_mask(self, t_s: float) -> np.ndarray:
+        """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air.
+
+        A swing leg keeps a fading share of the load for ``load_transfer_s`` after lift-off
+        and takes a growing share for ``load_transfer_s`` before touchdown (its foot is within
+        micrometres of the ground then: the arch starts and ends with zero velocity,
+        acceleration and jerk), so the load moves between legs smoothly.
+        """
+        phase = self.state.targets.phase
+        # the weights follow the plan; the measured contacts do not gate them: a swing foot
+        # within micrometres of the ground at touchdown reads as out of contact while it is
+        # already taking its share
+        w = np.where(phase.in_swing, 0.0, 1.0)
+        tr = self.config.load_transfer_s
+        for i in np.flatnonzero(phase.in_swing):
+            since = t_s - phase.lift_off_time_s[i]
+            until = phase.touchdown_time_s[i] - t_s
+            if since < tr:
+                w[i] = max(w[i], smoothstep(1.0 - since / tr))
+            if until < tr:
+                w[i] = max(w[i], smoothstep(1.0 - until / tr))
+        return w
+
+    def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
+        """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``."""
+        phase = self.state.targets.phase
+        p = float(self.state.planner.scheduler.pattern_phase(t_s))
+        p = min(max(p if math.isfinite(p) else 0.0, 0.0), 1.0)
+        return str(phase.gait), p, np.array(phase.in_swing, dtype=bool)
+
+    def finished(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """After a stop, once every foot is down and its reference still: the body pose ``(6,)``
+        and the footholds ``(n_legs, 6)`` to stand on; None while the walk goes on."""
+        from gait.scheduler import GaitMode
+
+        st = self.state
+        if st.feet is None or st.planner.scheduler.mode is not GaitMode.STANDING:
+            return None
+        # the stance weights are all 1 again (the last touchdown's load transfer is over)
+        if np.max(np.abs(st.feet.velocities_mps)) > _STILL_MPS or not bool(np.all(self.stance_mask(t_s) >= 1.0)):
+            return None
+        body = self.body_pose()
+        legs = np.zeros((self.robot.n_legs, 6))
+        legs[:, :3] = st.feet.positions_m
+        legs[:, 5] = st.yaw.yaw_rad
+        return body, np.array([foot_world_from_leg(self.robot, i, body, legs[i]) for i in range(self.robot.n_legs)])
+
+    # The tick ------------------------------------------------------------------------
+    def references(self, t_s: float, statics: StanceStatics, advance: bool) -> list[LegReference]:
+        """Every leg's reference at ``t_s``; ``advance``: move the feet to this tick (False: frozen)."""
+        if advance:
+            self._update_feet(t_s)
+        feet = self.state.feet
+        stance = self.stance_mask(t_s)
+        body = self.body_pose()
+        # the stance feet's world positions for the statics: body (level) + hip + foot
+        foot_world = np.zeros((self.robot.n_legs, 6))
+        r_b = rpy_to_matrix(*body[3:])
+        for i in range(self.robot.n_legs):
+            in_body = self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i]
+            foot_world[i, :3] = body[:3] + r_b @ in_body
+        wrenches = statics.wrenches(body, stance, foot_world)
+        if advance:
+            self._update_yaw(t_s, body[5], stance)
+        yaw = self.state.yaw
+        refs = []
+        for i in range(self.robot.n_legs):
+            pose = np.zeros(6)
+            rate = np.zeros(6)
+            pose[:3] = feet.positions_m[i]
+            rate[:3] = feet.velocities_mps[i]
+            pose[5], rate[5] = yaw.yaw_rad[i], yaw.rate_radps[i]
+            refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] > 0 else None))
+        return refs
+
+    def _update_feet(self, t_s: float) -> None:
+        st = self.state
+        if st.feet is not None and t_s == st.feet_t_s:
+            return                          # already advanced to this tick (references are idempotent)
+        lookahead = st.smoother.lookahead_s
+        nominal = st.planner.update(t_s + lookahead) if st.smoother.needs_nominal else None
+        if nominal is not None:
+            st.targets = nominal.copy()
+            pos, vel, acc = self._with_clearance(t_s + lookahead, nominal)
+            feet = st.smoother.update(t_s, pos, vel, acc)
+        else:
+            feet = st.smoother.update(t_s, None)
+        st.feet = feet
+        st.feet_t_s = t_s
+
+    def _with_clearance(self, t_s: float, nominal: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nominal feet plus a lift-off clearance.
+
+        Once a swing leg has handed over its load, its foot rises ``clearance_m`` above the
+        arch (a quintic over ``clearance_s``), and comes back onto the arch before the
+        touchdown load transfer; the smoother then keeps the sum within the jerk limits. A
+        foot that leaves the ground at the arch's own pace (z ~ tau^4) lingers for a tenth of
+        a second within micrometres of it, where contact chatter and the stiff leg loop feed
+        each other.
+        """
+        pos = nominal.positions_m.copy()
+        vel = nominal.velocities_mps.copy()
+        acc = nominal.accelerations_mps2.copy()
+        phase = nominal.phase
+        c, d, tr = self.config.clearance_m, self.config.clearance_s, self.config.load_transfer_s
+        for i in np.flatnonzero(phase.in_swing):
+            up = t_s - (phase.lift_off_time_s[i] + 0.5 * tr)     # rise as the last half of the load goes
+            down = (phase.touchdown_time_s[i] - 0.5 * tr) - t_s  # back on the arch as the load comes
+            s_up, v_up, a_up = quintic_step(up / d)
+            s_dn, v_dn, a_dn = quintic_step(down / d)
+            if s_up <= s_dn:
+                s, v, a = s_up, v_up / d, a_up / d / d
+            else:
+                s, v, a = s_dn, -v_dn / d, a_dn / d / d
+            pos[i, 2] += c * s
+            vel[i, 2] += c * v
+            acc[i, 2] += c * a
+        return pos, vel, acc
+
+    def _update_yaw(self, t_s: float, body_yaw: float, stance: np.ndarray) -> None:
+        """Foot yaw references (leg frames) of this tick.
+
+        A foot on the ground (support weight > 0) keeps the world heading it landed with, so
+        its yaw in the leg frame is minus the body's turn since touchdown (a locked wheel on the
+        ground does not twist); a foot in the air turns back to 0 (a smoothstep over its time in
+        the air), so it lands straight under its hip's heading.
+        """
+        st = self.state.yaw
+        if t_s == st.t_s:
+            return
+        phase = self.state.targets.phase
+        tr = self.config.load_transfer_s
+        yaw = st.yaw_rad.copy()
+        for i in range(self.robot.n_legs):
+            if stance[i] > 0.0:
+                if st.in_air[i]:
+                    st.touchdown_heading_rad[i] = body_yaw + yaw[i]      # touchdown: keep the heading it lands with
+                    st.in_air[i] = False
+                yaw[i] = st.touchdown_heading_rad[i] - body_yaw
+            else:
+                if not st.in_air[i]:
+                    st.lift_off_yaw_rad[i] = yaw[i]
+                    st.in_air[i] = True
+                # over the time the foot is in the air: from the end of its lift-off load transfer
+                # to the start of its touchdown transfer
+                t0 = phase.lift_off_time_s[i] + tr
+                span = phase.touchdown_time_s[i] - tr - t0
+                x = (t_s - t0) / span if span > 0 else 1.0
+                yaw[i] = st.lift_off_yaw_rad[i] * (1.0 - smoothstep(x))
+        dt = t_s - st.t_s
+        st.rate_radps = (yaw - st.yaw_rad) / dt if math.isfinite(dt) and dt > 0 else np.zeros_like(yaw)
+        st.yaw_rad, st.t_s = yaw, t_s
