@@ -27,22 +27,36 @@ def standing_host(steps: list[MissionStep], gait: GaitConfig | None = None,
     return host
 
 
-def run(host: HostController, t_end: float, body_pose=None):  # noqa: ANN001, ANN201
-    """Tick to t_end; return per-tick times, modes, leg poses (n, 6, 6), wheel speeds (n, 6)."""
+def run(host: HostController, t_end: float, body_pose=None, done=None, after_s: float = 0.0):  # noqa: ANN001, ANN201
+    """Tick to t_end; return per-tick times, modes, leg poses (n, 6, 6), wheel speeds (n, 6).
+
+    ``done(t, host)``: stop ``after_s`` after the first tick where it holds (the checked state is
+    reached: ticking on would only repeat it).
+    """
     ts, modes, poses, speeds = [], [], [], []
+    t_done = math.inf
     for k in range(int(round(t_end / DT))):
         t = k * DT
+        if t > t_done + after_s:
+            break
         out = host.tick(t, None, None if body_pose is None else body_pose(t, host))
         ts.append(t)
         modes.append(host.mode)
         poses.append([r.pose for r in out.references])
         speeds.append(out.wheel_speeds_radps)
+        if t_done == math.inf and done is not None and done(t, host):
+            t_done = t
     return np.array(ts), modes, np.array(poses), np.array(speeds)
+
+
+def standing_again(t: float, host: HostController) -> bool:
+    """Every mission step performed and the robot standing: nothing more will happen."""
+    return host.mode is RobotMode.STANDING and not host.pending and t > host.mission.end_s
 
 
 def test_wheel_mode_ramps_drives_straight_and_stands_again() -> None:
     host = standing_host([MissionStep(0.1, "wheel", {"vx_mps": 0.3}), MissionStep(2.0, "stop")])
-    t, modes, poses, speeds = run(host, 4.0)
+    t, modes, poses, speeds = run(host, 4.0, done=standing_again)
     r = host.robot.wheel_radius_m
     # every wheel at v / r once the ramp is over (0.3 m/s at 0.25 m/s^2: 1.2 s)
     k = int(1.5 / DT)
@@ -108,7 +122,8 @@ def test_walk_stop_then_wheels_waits_for_standing_and_references_never_jump() ->
     gait = GaitConfig(arch=CycloidConfig(stride_m=0.16, duration_s=1.0))
     host = standing_host([MissionStep(0.1, "walk", {"vx_mps": 0.08}), MissionStep(2.0, "stop"),
                           MissionStep(2.1, "wheel", {"vx_mps": 0.3})], gait)
-    t, modes, poses, speeds = run(host, 8.0)
+    # ticking on once the wheels have run for 0.1 s would only repeat wheel-mode ticks
+    t, modes, poses, speeds = run(host, 8.0, done=lambda t, h: h.mode is RobotMode.WHEEL, after_s=0.1)
     names = [m.value for m in modes]
     first = {v: names.index(v) * DT for v in ("walking", "wheel")}
     back = [k for k in range(1, len(names)) if names[k] == "standing" and names[k - 1] == "walking"]
@@ -144,7 +159,9 @@ def test_turning_stance_feet_keep_their_world_heading_and_swing_feet_land_straig
     gait = GaitConfig(arch=CycloidConfig(stride_m=0.16, duration_s=1.0), planner=PlannerConfig(twist_ramp_s=0.5))
     host = standing_host([MissionStep(0.1, "walk", {"yaw_rate_radps": 0.08})], gait)
     yaws, body_yaws, weights = [], [], []
-    for k in range(int(4.0 / DT)):
+    # tripod with a 1 s arch: each tripod swings for 1 s in a 2 s cycle, so by 2.6 s the second
+    # tripod has stood through the turn, swung and landed again, and the first is in its second swing
+    for k in range(int(2.6 / DT)):
         t = k * DT
         out = host.tick(t)
         yaws.append([r.pose[5] for r in out.references])
@@ -167,7 +184,7 @@ def test_steps_run_in_time_order_and_a_waiting_step_holds_back_the_later_ones() 
     # the wheel step at 0.6 s waits for the braking that ends at 1.0 s; the stop at 2.0 s comes after it
     host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.3}), MissionStep(0.5, "stop"),
                           MissionStep(0.6, "wheel", {"vx_mps": 0.2}), MissionStep(2.0, "stop")])
-    _, modes, _, _ = run(host, 6.0)
+    _, modes, _, _ = run(host, 6.0, done=standing_again)
     names = [m.value for m in modes]
     # wheel -> standing -> wheel -> standing, in that order
     changes = [names[0]] + [b for a, b in zip(names, names[1:], strict=False) if a != b]
@@ -175,7 +192,7 @@ def test_steps_run_in_time_order_and_a_waiting_step_holds_back_the_later_ones() 
     # overdue steps run in order on the same tick: a wheel start and a stop right behind it
     host = standing_host([MissionStep(0.0, "wheel", {"vx_mps": 0.3}), MissionStep(0.5, "stop"),
                           MissionStep(0.6, "wheel", {"vx_mps": 0.2}), MissionStep(0.7, "stop")])
-    _, modes, _, speeds = run(host, 3.0)
+    _, modes, _, speeds = run(host, 3.0, done=standing_again)
     assert modes[-1] is RobotMode.STANDING and not host.pending and np.all(speeds[-1] == 0.0)
 
 
@@ -244,3 +261,16 @@ def test_a_host_config_value_changes_the_behaviour() -> None:
     host.footholds[2, 0] += 0.01
     host.start_walking(0.0, GaitConfig(), np.array([0.05, 0.0, 0.0]))
     assert host.mode is RobotMode.WALKING
+
+
+def test_the_docs_list_every_host_key_with_its_default() -> None:
+    import dataclasses
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "walking.md").read_text()
+    rows = dict(re.findall(r"^\| `(\w+)` \| ([0-9.e+-]+)", text, flags=re.M))
+    for f in dataclasses.fields(HostConfig):
+        assert f.name in rows, f"docs/walking.md's [host] table lacks {f.name}"
+        # the table rounds to 4 significant digits
+        assert float(rows[f.name]) == pytest.approx(f.default, rel=1e-3), f.name
