@@ -56,20 +56,10 @@ class HostController:
         config: the host's tuning (defaults when None).
     """
 
-    # read-only views of the config (the class gives the defaults)
-    load_transfer_s = _Tuning()
-    clearance_m = _Tuning()
-    clearance_s = _Tuning()
-    max_steer_rad = _Tuning()
+    # read-only views of the config (the class gives the defaults), for sim/walk.py's ramp estimate
     wheel_accel_mps2 = _Tuning()
     curvature_rate_pmps = _Tuning()
     curvature_accel_pmps2 = _Tuning()
-    level_gain_1ps = _Tuning()
-    straighten_rate_radps = _Tuning()
-    straighten_lift_mps = _Tuning()
-    load_admittance_mpns = _Tuning()
-    load_filter_s = _Tuning()
-    max_lift_m = _Tuning()
 
     def __init__(self, robot: RobotConfig, gait: GaitConfig | None = None, mission: Mission | None = None,
                  config: HostConfig | None = None) -> None:
@@ -207,8 +197,10 @@ class HostController:
         return foot_leg_from_world(self.robot, i, body, self.footholds[i])
 
     def stance_mask(self, t_s: float) -> np.ndarray:
-        """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air (see
-        :meth:`robot.host_walking.WalkingMode.stance_mask`)."""
+        """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air.
+
+        See :meth:`robot.host_walking.WalkingMode.stance_mask`.
+        """
         if self._walking is None:
             return np.ones(self.robot.n_legs)
         return self._walking.stance_mask(t_s)

@@ -78,7 +78,7 @@ class StanceStatics:
         self._key = None
 
     def wrenches(self, body: np.ndarray, stance: np.ndarray, feet: np.ndarray) -> np.ndarray:
-        """Wrenches ``(n_legs, 6)`` in leg frames for body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``."""
+        """Wrenches ``(n_legs, 6)`` in leg frames: body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``."""
         key = tuple(float(s) for s in stance)
         tol = self.refresh_m_rad
         if (self._key == key and self._body is not None and self._feet is not None

@@ -82,8 +82,11 @@ class StandingMode:
         return foot_leg_from_world(self.robot, i, body, self.state.footholds[i])
 
     def references(self, t_s: float, statics: StanceStatics) -> list[LegReference]:
-        """Every leg's reference: pose from the body reference and the foothold, rate by central
-        difference, the static ground reaction as its measured disturbance."""
+        """Every leg's reference at ``t_s``.
+
+        Pose from the body reference and the foothold, rate by central difference, the static
+        ground reaction as its measured disturbance.
+        """
         n = self.robot.n_legs
         body, body_rate = self.body_reference(t_s)
         wrenches = statics.wrenches(body, np.ones(n), self.state.footholds)

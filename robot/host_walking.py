@@ -190,8 +190,12 @@ class WalkingMode:
         return str(phase.gait), p, np.array(phase.in_swing, dtype=bool)
 
     def finished(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """After a stop, once every foot is down and its reference still: the body pose ``(6,)``
-        and the footholds ``(n_legs, 6)`` to stand on; None while the walk goes on."""
+        """Where to stand once the walk is over.
+
+        Returns:
+            After a stop, once every foot is down and its reference still: the body pose ``(6,)``
+            and the footholds ``(n_legs, 6)`` to stand on; None while the walk goes on.
+        """
         from gait.scheduler import GaitMode
 
         st = self.state
