@@ -27,6 +27,7 @@ or each node loads the same scenario by name or path (``--scenario``).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import copy
 import json
 import logging
@@ -49,6 +50,7 @@ from comms.lockstep import LockstepConfig, LockstepError, LockstepTrace
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
 from gait.config import GaitConfig
 from robot.config import RobotConfig
+from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
 from robot.start import StandingStart
 from robot.tick import RobotPlant
@@ -81,7 +83,9 @@ class RunSpec:
     duration_s: float
     """Simulated time to run (s)."""
     world: Any = None
-    """A :class:`sim.pybullet_robot.PyBulletRobotConfig` (defaults when None)."""
+    """The world's settings (a ``sim.world_config.PyBulletRobotConfig``; defaults when None)."""
+    host: HostConfig = field(default_factory=HostConfig)
+    """The host's tuning (a scenario's ``[host]`` table)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.duration_s, (int, float)) or not (math.isfinite(self.duration_s)
@@ -96,7 +100,7 @@ class RunSpec:
         """A fresh :class:`robot.host.HostController` with its own copy of the mission."""
         from robot.host import HostController
 
-        return HostController(self.robot, self.gait, copy.deepcopy(self.mission))
+        return HostController(self.robot, self.gait, copy.deepcopy(self.mission), config=self.host)
 
 
 def default_spec(duration_s: float = 1.0, walk_at_s: float = 0.2) -> RunSpec:
@@ -133,7 +137,7 @@ def load_spec(path: str | Path) -> RunSpec:
 
 def spec_with_duration(spec: RunSpec, duration_s: float | None) -> RunSpec:
     """``spec`` with another duration (s), or unchanged for None."""
-    return spec if duration_s is None else RunSpec(spec.robot, spec.gait, spec.mission, duration_s, spec.world)
+    return spec if duration_s is None else dataclasses.replace(spec, duration_s=duration_s)
 
 
 def _bar(progress: bool, total: int, desc: str) -> Any:

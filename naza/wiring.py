@@ -36,7 +36,7 @@ def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> Ru
     from sim.scenario import load_scenario
 
     sc = load_scenario(name_or_path) if isinstance(name_or_path, (str, Path)) else name_or_path
-    return RunSpec(sc.robot, sc.gait, sc.mission(), float(duration_s or sc.duration_s), sc.world)
+    return RunSpec(sc.robot, sc.gait, sc.mission(), float(duration_s or sc.duration_s), sc.world, sc.host)
 
 
 def resolve_spec(scenario: str | None, spec_file: str | None, duration_s: float | None = None) -> RunSpec:

@@ -61,7 +61,7 @@ class WalkRun:
         world_cfg = replace(scenario.world, gui=gui) if gui else scenario.world
         self.world = PyBulletRobot(scenario.robot, world_cfg, frames_dir=frames_dir)
         try:
-            host = HostController(scenario.robot, scenario.gait, scenario.mission())
+            host = HostController(scenario.robot, scenario.gait, scenario.mission(), config=scenario.host)
             self.run = RobotRun(scenario.robot, self.world, host=host)
             self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
         except BaseException:
