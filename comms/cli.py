@@ -472,7 +472,7 @@ def main_node(args: argparse.Namespace) -> int:
 @_reports_link_errors("node leg")
 def main_node_leg(args: argparse.Namespace) -> int:
     """Run ``naza node leg I``; returns the exit code."""
-    from comms.lockstep import LegNode
+    from comms.leg_node import LegNode
     from comms.node import SineReference
     from comms.session import open_session
     from legs.config import LegConfig

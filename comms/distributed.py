@@ -27,8 +27,8 @@ or each node loads the same scenario by name or path (``--scenario``).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import copy
+import dataclasses
 import json
 import logging
 import math
@@ -193,7 +193,7 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
         progress: a tqdm bar on stderr.
         leg_nodes: leg node names (default ``leg<i>``).
     """
-    from comms.lockstep import PlantNode
+    from comms.plant_node import PlantNode
 
     n = n_ticks
     trace = RobotTrace()
@@ -335,7 +335,7 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
     Returns:
         Every node's counters.
     """
-    from comms.lockstep import LegNode
+    from comms.leg_node import LegNode
 
     controllers = {i: robot_leg_controller(spec.robot, i) for i in legs}
     with open_session(conf) as session:

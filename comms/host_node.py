@@ -37,13 +37,13 @@ import numpy as np
 import zenoh
 
 from comms.keys import Keys, validate_name
-from comms.lockstep import host_cmd_message, target_message
+from comms.messages import host_cmd_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.schema import RejectCounter, encode
 from comms.session import decoding_callback
 from comms.status import DEFAULT_STATUS_RATE_HZ, StatusPublisher
 from comms.udp import UdpStatusSender
-from robot.host import HostController, RobotMode
+from robot.host import HostController
 from robot.supervisor import HostFault, HostSupervisor, SupervisorConfig
 from robot.tick import PlantState
 

@@ -2,7 +2,7 @@
 
 ``leg I [J ...] --reference target`` runs the robot's leg nodes (controllers built as in
 process, per-tick references from the host node); ``leg I`` with ``--reference sine|topic`` runs
-one :class:`comms.lockstep.LegNode` with a :class:`legs.controller.LegController` of the default
+one :class:`comms.leg_node.LegNode` with a :class:`legs.controller.LegController` of the default
 leg; both until SIGTERM / SIGINT or ``--wall-timeout``. ``plant`` runs the PyBullet robot as the
 plant node, ``host`` the host node (:mod:`comms.distributed`); ``list`` prints the live nodes;
 ``info NAME`` prints a node's version and parameters. The arguments are defined in
@@ -12,7 +12,6 @@ plant node, ``host`` the host node (:mod:`comms.distributed`); ``list`` prints t
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np

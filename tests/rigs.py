@@ -118,11 +118,11 @@ class RobotRig:
     """Plant, host and leg nodes of a robot run, each with its own session, all in this process."""
 
     plant: Any
-    """The :class:`comms.lockstep.PlantNode`."""
+    """The :class:`comms.plant_node.PlantNode`."""
     host: Any
     """The :class:`comms.host_node.HostNode`."""
     legs: list[Any]
-    """The :class:`comms.lockstep.LegNode` s, index = leg."""
+    """The :class:`comms.leg_node.LegNode` s, index = leg."""
     bullet: Any
     """The :class:`sim.bullet_plant.BulletPlant`."""
     trace: Any
@@ -139,7 +139,9 @@ def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]
     """
     from comms.distributed import HOST_NODE, PLANT_NODE, initial_state_from_plant, robot_leg_controller
     from comms.host_node import HostNode
-    from comms.lockstep import LegNode, LockstepConfig, PlantNode
+    from comms.leg_node import LegNode
+    from comms.lockstep import LockstepConfig
+    from comms.plant_node import PlantNode
     from naza.wiring import bullet_plant
     from robot.trace import RobotTrace
 

@@ -17,22 +17,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
 
 from comms.keys import Keys
-from comms.lockstep import (
-    LegNode,
-    LockstepConfig,
-    LockstepError,
-    PlantNode,
-    SafeStop,
-    max_abs_difference,
-    reference_message,
-    run_in_process,
-)
+from comms.leg_node import LegNode
+from comms.lockstep import LockstepConfig, LockstepError, SafeStop, max_abs_difference, run_in_process
+from comms.messages import reference_message
+from comms.plant_node import PlantNode
 from comms.presence import alive_nodes, package_version, query_info
 from comms.schema import encode
 from comms.status import StatusSubscriber
-from rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
 from legs.interfaces import LegReference, LegSensors
 
 N_LEGS = 2

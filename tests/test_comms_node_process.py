@@ -14,10 +14,6 @@ import time
 from pathlib import Path
 
 import pytest
-
-from comms.cli import add_node_parser
-from comms.keys import Keys
-from comms.lockstep import LockstepConfig, PlantNode, SafeStop, max_abs_difference, run_in_process
 from rigs import (
     leg_node_command,
     leg_node_processes,
@@ -26,6 +22,11 @@ from rigs import (
     standin_controllers,
     standin_robot,
 )
+
+from comms.cli import add_node_parser
+from comms.keys import Keys
+from comms.lockstep import LockstepConfig, SafeStop, max_abs_difference, run_in_process
+from comms.plant_node import PlantNode
 
 N_LEGS = 2
 N_TICKS = 200

@@ -1,0 +1,574 @@
+"""The plant node: steps a robot in lockstep with one leg node per leg (and a host node).
+
+Per tick k the :class:`PlantNode` runs :func:`robot.tick.run_tick` on its plant; the tick's
+control is the network:
+
+1. it publishes every leg's encoders with the tick number on ``naza/<robot>/leg/<i>/sensors``
+   (and, with a host node, the plant state on ``naza/<robot>/plant/state``);
+2. waits, up to ``deadline_s`` of wall time, for every leg's command *for tick k* on
+   ``naza/<robot>/leg/<i>/cmd`` (and the host's ``host_cmd``), resending to the nodes that have
+   not answered every ``resend_s`` (a node answers a repeated tick with what it already sent);
+3. applies the commands (a missing one: the leg's last safe thrust is held and the miss is
+   counted; ``max_consecutive_misses`` in a row drops the leg or stops the plant safely) and
+   advances the plant by one sample.
+
+A leg node whose liveliness token disappears (its process died, its session closed) stops the
+plant at once through the safe-stop callback, or is dropped from the barrier. Nothing here
+sleeps: waits are on conditions with deadlines.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from comms.keys import Keys, validate_name
+from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, LockstepTrace, SafeStop
+from comms.messages import hold_host_step, host_step_from_message, sensors_message
+from comms.presence import LivelinessWatch, NodePresence
+from comms.rate import RateLimiter
+from comms.schema import RejectCounter, encode
+from comms.session import decoding_callback
+from legs.interfaces import LegSensors
+from robot.tick import ControlOutput, HostStep, PlantState, RobotPlant, TickRecord, run_tick
+
+log = logging.getLogger(__name__)
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+@dataclass(frozen=True)
+class LegAnswer:
+    """A leg node's command for one tick as the plant received it."""
+
+    thrust_n: np.ndarray
+    """Actuator thrusts ``(n_actuators,)`` (N)."""
+    solve_us: float
+    """Wall time of the leg's control step (us)."""
+    ok: bool
+    """The step needed no fallback."""
+    status: str
+    """The velocity loop's status text."""
+
+
+class _Stopped(Exception):
+    """The plant stopped safely during a tick."""
+
+
+class _BarrierControl:
+    """The plant node as the tick's :class:`robot.tick.Control`: the answers come over the network."""
+
+    def __init__(self, node: PlantNode) -> None:
+        self.step = node._exchange
+
+
+class PlantNode:
+    """Steps a :class:`RobotPlant` in lockstep with one remote leg node per leg (and a host node).
+
+    Without a host node the leg nodes take their references from a function or a topic. With
+    ``host_node`` set (robot runs), the plant must have a body (``plant.state()``): every tick it
+    also publishes ``plant_state`` (contacts, body pose and twist) to the host node, and waits
+    for the host's ``host_cmd`` of the same tick (wheel commands) as well as every leg's
+    command; the host answers each leg directly with its ``leg_target`` of the tick.
+
+    Args:
+        session: the plant node's own session.
+        plant: the robot to step.
+        keys: key builder of the robot (default robot ``naza``).
+        config: timing and safety.
+        on_safe_stop: called once with a :class:`SafeStop` (from the stepping thread or a
+            Zenoh thread) when the plant stops: a leg node disappears or misses too many ticks
+            in a row (``leg_loss="stop"``), or the host node does.
+        hold_thrusts: thrust ``(n_actuators,)`` to hold for each leg before its first command
+            arrives (N); default zeros. Sent with every reading (``hold_thrust_n``).
+        leg_nodes: liveliness names of the leg nodes, index = leg; default ``leg0``, ``leg1``...
+        name: this node's name.
+        host_node: liveliness name of the host node (robot runs), or None.
+        on_leg_lost: called as ``on_leg_lost(leg, reason)`` when ``leg_loss="hold"`` drops a
+            leg from the barrier (from the stepping thread or a Zenoh thread).
+        parameters: extra parameters for the info queryable (JSON-able).
+        on_record: called with every completed tick's record (readings, the host's decisions as the
+            plant received them, commands, misses): a robot run's trace is complete at the plant.
+
+    Raises:
+        ValueError: mismatched hold_thrusts or leg_nodes.
+        TypeError: ``host_node`` given and the plant has no body.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        plant: RobotPlant,
+        keys: Keys | None = None,
+        config: LockstepConfig = LockstepConfig(),
+        on_safe_stop: Callable[[SafeStop], None] | None = None,
+        hold_thrusts: Sequence[np.ndarray] | None = None,
+        leg_nodes: Sequence[str] | None = None,
+        name: str = "plant",
+        host_node: str | None = None,
+        on_leg_lost: Callable[[int, str], None] | None = None,
+        parameters: Mapping[str, Any] | None = None,
+        on_record: Callable[[TickRecord], None] | None = None,
+    ) -> None:
+        keys = keys or Keys()
+        self.plant = plant
+        self.keys = keys
+        self.config = config
+        self.n_legs = int(plant.n_legs)
+        first = plant.read()
+        if len(first) != self.n_legs:
+            raise ValueError(f"plant.read() returned {len(first)} legs, plant.n_legs is {self.n_legs}")
+        self.n_actuators = int(np.asarray(first[0].lengths_m).size)
+        if hold_thrusts is None:
+            self._last = [np.zeros(self.n_actuators) for _ in range(self.n_legs)]
+        else:
+            if len(hold_thrusts) != self.n_legs:
+                raise ValueError(f"hold_thrusts has {len(hold_thrusts)} entries for {self.n_legs} legs")
+            self._last = [np.array(t, dtype=float) for t in hold_thrusts]
+        names = list(leg_nodes) if leg_nodes is not None else [f"leg{i}" for i in range(self.n_legs)]
+        if len(names) != self.n_legs:
+            raise ValueError(f"leg_nodes has {len(names)} names for {self.n_legs} legs")
+        self.leg_nodes = [validate_name(n, "node name") for n in names]
+        self._leg_of_node = {n: i for i, n in enumerate(self.leg_nodes)}
+        self.host_node = None if host_node is None else validate_name(host_node, "node name")
+        if self.host_node is not None and plant.state() is None:
+            raise TypeError(f"a plant node with a host node needs a plant with a body (state() not None); "
+                            f"got {type(plant).__name__}")
+        self._on_safe_stop = on_safe_stop
+        self._on_leg_lost = on_leg_lost
+        self.rejects = RejectCounter()
+        self.stats = [LegLinkStats() for _ in range(self.n_legs)]
+        self.host_stats = LegLinkStats()
+        """Counters of the host node's commands (misses: ticks whose host_cmd did not come in time)."""
+        self.tick = 0
+        """Number of the next tick."""
+        self.safe_stop: SafeStop | None = None
+        """Set once the plant stopped safely."""
+        self.absent: dict[int, str] = {}
+        """Legs dropped from the barrier (``leg_loss="hold"``): leg -> why ("lost" or "misses")."""
+        self.leg_events: list[tuple[float, int, str]] = []
+        """(``time.perf_counter()``, leg, "lost: ..." / "misses: ..." / "rejoined") of every change."""
+        self.fault = ""
+        """The last fault the plant reported to the host (repeated misses); empty when none."""
+        self._cond = threading.Condition()
+        self._pending: int | None = None
+        self._cmds: list[LegAnswer | None] = [None] * self.n_legs
+        self._n_in = 0
+        self._answered = [-1] * self.n_legs  # last tick each leg answered in time
+        self._late_tick = [-1] * self.n_legs  # last tick each leg answered too late
+        self._answering = [True] * self.n_legs
+        self._readmit: set[int] = set()
+        self._host_cmd: HostStep | None = None
+        self._host_last: HostStep | None = None
+        self._no_host = hold_host_step(self.n_legs)
+        self._control = _BarrierControl(self)
+        self._latency = 0.0
+        self.on_record = on_record
+        """Called with every completed tick's :class:`robot.tick.TickRecord` (from the stepping thread)."""
+        self._host_answered = -1
+        self._armed = False
+        self._closed = False
+        self._health_limiter = RateLimiter(config.health_rate_hz)
+        self._sensor_pubs = [
+            session.declare_publisher(keys.leg_sensors(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
+                                      express=True)
+            for i in range(self.n_legs)
+        ]
+        self._t_s = float(first[0].t_s)
+        self._matching = [pub.declare_matching_listener(self._on_matching) for pub in self._sensor_pubs]
+        self._cmd_subs = [
+            session.declare_subscriber(keys.leg_cmd(i),
+                                       decoding_callback("leg_cmd", self._cmd_handler(i), self.rejects))
+            for i in range(self.n_legs)
+        ]
+        self._state_pub: zenoh.Publisher | None = None
+        if self.host_node is not None:
+            self._state_pub = session.declare_publisher(keys.plant_state, encoding=JSON,
+                                                        priority=zenoh.Priority.REAL_TIME, express=True)
+            self._matching.append(self._state_pub.declare_matching_listener(self._on_matching))
+            self._cmd_subs.append(session.declare_subscriber(
+                keys.host_cmd, decoding_callback("host_cmd", self._on_host_cmd, self.rejects)))
+        self.presence = NodePresence(session, keys, name, {
+            "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
+            "sample_time_s": float(plant.sample_time_s), "deadline_s": config.deadline_s,
+            "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
+            "host_node": self.host_node, "leg_loss": config.leg_loss, **(parameters or {}),
+        })
+        self.watch = LivelinessWatch(session, keys, self._on_liveliness)
+        waiting = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
+        self.presence.publish_health(0.0, "starting", f"waiting for {', '.join(waiting)}")
+
+    # callbacks ------------------------------------------------------------------------
+    def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
+        limit = self.config.thrust_limit_n
+
+        def handle(key: str, msg: dict[str, Any]) -> None:
+            tick = msg["tick"]
+            thrust = np.array(msg["thrust_n"], dtype=float)
+            answer = LegAnswer(thrust, float(msg["solve_us"]), bool(msg["ok"]), str(msg["status"]))
+            if limit is not None and float(np.max(np.abs(thrust))) > limit:
+                self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
+                with self._cond:
+                    self.stats[leg].rejected += 1
+                return
+            rejoined = False
+            with self._cond:
+                st = self.stats[leg]
+                expected = self._pending
+                future = False
+                if tick == expected:
+                    if self._cmds[leg] is None:
+                        self._cmds[leg] = answer
+                        self._answered[leg] = tick
+                        if leg in self.absent:
+                            if self.absent[leg] == "misses":  # a hung leg answers in time again
+                                del self.absent[leg]
+                                rejoined = True
+                        else:
+                            self._n_in += 1
+                        self._cond.notify_all()
+                    else:
+                        st.duplicates += 1
+                elif (tick < expected) if expected is not None else (tick <= self.tick):
+                    # (between ticks, self.tick is still the tick being applied)
+                    if tick == self._answered[leg] or tick == self._late_tick[leg]:
+                        st.duplicates += 1
+                    else:
+                        st.late += 1
+                        self._late_tick[leg] = tick
+                        if self.absent.get(leg) == "misses":
+                            self._readmit.add(leg)  # it answers again: back in the barrier next tick
+                else:
+                    st.rejected += 1
+                    future = True
+            if future:
+                self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
+            if rejoined:
+                self._leg_event(leg, "rejoined")
+
+        return handle
+
+    def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
+        tick = msg["tick"]
+        try:
+            step = host_step_from_message(msg, self.n_legs)
+        except ValueError as exc:
+            self.rejects.record(key, "length", str(exc))
+            return
+        with self._cond:
+            if tick == self._pending and self._host_cmd is None:
+                self._host_cmd = step
+                self._host_answered = tick
+                self._cond.notify_all()
+            elif tick == self._host_answered:
+                self.host_stats.duplicates += 1
+            elif (tick < self._pending) if self._pending is not None else (tick <= self.tick):
+                self.host_stats.late += 1
+            else:
+                self.host_stats.rejected += 1
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def _on_liveliness(self, name: str, alive: bool) -> None:
+        if name == self.host_node:
+            if not alive and self._armed:
+                self._stop(f"host node {name!r} lost: its liveliness token was withdrawn", None)
+            return
+        leg = self._leg_of_node.get(name)
+        if leg is None or not self._armed or not self.config.watch_liveliness:
+            return
+        if alive:
+            with self._cond:
+                self._cond.notify_all()  # a lost leg may rejoin at the next tick
+            return
+        reason = f"leg node {name!r} (leg {leg}) lost: its liveliness token was withdrawn"
+        if self.config.leg_loss == "hold":
+            self._drop(leg, "lost", reason)
+        else:
+            self._stop(reason, leg)
+
+    def _leg_event(self, leg: int, what: str) -> None:
+        self.leg_events.append((time.perf_counter(), leg, what))
+        if what == "rejoined":
+            with self._cond:
+                if not any(why == "misses" for why in self.absent.values()):
+                    self.fault = ""  # the plant's fault lasts while a leg is out for missing ticks
+            log.warning("plant node: leg %d (%r) rejoined the barrier", leg, self.leg_nodes[leg])
+            self.presence.publish_health(self._t_s, "ok", f"leg {leg} ({self.leg_nodes[leg]!r}) rejoined")
+
+    def _drop(self, leg: int, why: str, reason: str) -> None:
+        """Take a leg out of the barrier: its last thrust is held and no tick waits for it."""
+        with self._cond:
+            if leg in self.absent:
+                return
+            self.absent[leg] = why
+            if self._pending is not None and self._cmds[leg] is None:
+                self._cond.notify_all()
+        self._leg_event(leg, f"{why}: {reason}")
+        log.error("plant node: %s; its last thrust is held", reason)
+        try:
+            self.presence.publish_health(self._t_s, "degraded", f"{reason}; last thrust held")
+        except Exception:  # noqa: BLE001 - reporting must not prevent the callback
+            log.warning("could not publish the degraded health message", exc_info=True)
+        if self._on_leg_lost is not None:
+            self._on_leg_lost(leg, reason)
+
+    def _stop(self, reason: str, leg: int | None) -> None:
+        with self._cond:
+            if self.safe_stop is not None:
+                return
+            self.safe_stop = SafeStop(reason, leg, self.tick, time.perf_counter())
+            self._cond.notify_all()
+        log.error("plant node safe stop: %s", reason)
+        try:
+            self.presence.publish_health(self._t_s, "error", f"safe stop: {reason}")
+        except Exception:  # noqa: BLE001 - reporting must not prevent the stop callback
+            log.warning("could not publish the safe-stop health message", exc_info=True)
+        if self._on_safe_stop is not None:
+            self._on_safe_stop(self.safe_stop)
+
+    # lifecycle ------------------------------------------------------------------------
+    def wait_for_legs(self, timeout_s: float | None = None) -> None:
+        """Block until every leg node (and the host node) is alive and subscribed, then arm the liveliness stop.
+
+        Raises:
+            LockstepError: some nodes did not show up within ``timeout_s`` (default
+                ``config.start_timeout_s``); the message names them.
+        """
+        timeout = self.config.start_timeout_s if timeout_s is None else timeout_s
+        end = time.monotonic() + timeout
+        wanted = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
+        missing = self.watch.wait_for(wanted, timeout)
+        if missing:
+            what = "leg nodes" if self.host_node is None or self.host_node not in missing else "nodes"
+            raise LockstepError(f"{what} {sorted(missing)} did not appear within {timeout} s "
+                                f"(liveliness {self.keys.any_alive})")
+        pubs = [*self._sensor_pubs, *([self._state_pub] if self._state_pub is not None else [])]
+        # the token is declared after the subscriber; still check that each key is matched
+        with self._cond:
+            self._cond.wait_for(lambda: all(p.matching_status.matching for p in pubs),
+                                max(0.0, end - time.monotonic()))
+        unmatched = [i for i, p in enumerate(self._sensor_pubs) if not p.matching_status.matching]
+        if unmatched:
+            raise LockstepError(f"no subscriber on the sensors key of legs {unmatched} within {timeout} s")
+        if self._state_pub is not None and not self._state_pub.matching_status.matching:
+            raise LockstepError(f"no subscriber on {self.keys.plant_state} within {timeout} s")
+        self._armed = True
+        self.presence.publish_health(self._t_s, "ok", "all nodes present")
+
+    def step(self, trace: LockstepTrace | None = None) -> bool:
+        """One lockstep tick: publish readings, collect commands, apply, advance.
+
+        Args:
+            trace: when given, the tick is recorded into it.
+
+        Returns:
+            False when the plant has stopped safely (nothing was applied).
+
+        Raises:
+            LockstepError: called after a safe stop.
+        """
+        if self.safe_stop is not None:
+            raise LockstepError(f"the plant node stopped safely: {self.safe_stop.reason}")
+        return self._step(trace)
+
+    def _rejoin_lost_legs(self) -> None:
+        """Dropped legs come back into the barrier.
+
+        A dead node's leg once a node is alive and subscribed again; a slow one's once a
+        command of it arrived again (even late; it is waited for from then on, and dropped
+        again after ``max_consecutive_misses``).
+        """
+        back = []
+        alive = self.watch.alive
+        with self._cond:
+            readmit, self._readmit = self._readmit, set()
+            for leg, why in list(self.absent.items()):
+                if (why == "misses" and leg in readmit) or (
+                        why == "lost" and self.leg_nodes[leg] in alive
+                        and self._sensor_pubs[leg].matching_status.matching):
+                    del self.absent[leg]
+                    self.stats[leg].consecutive_misses = 0
+                    back.append(leg)
+        for leg in back:
+            self._leg_event(leg, "rejoined")
+
+    def _state_payload(self, k: int, state: PlantState) -> bytes:
+        return encode("plant_state", {
+            "t_s": state.t_s, "tick": k, "contacts": [bool(c) for c in state.contacts], "body_pose": state.body_pose,
+            "body_twist": state.body_twist, "wheel_loads_n": [float(v) for v in state.wheel_loads_n],
+            "legs_answering": list(self._answering), "fault": self.fault[:1024]})
+
+    def _step(self, trace: LockstepTrace | None) -> bool:
+        k = self.tick
+        if self.absent:
+            self._rejoin_lost_legs()
+        try:
+            rec = run_tick(k, self.plant, self._control)
+        except _Stopped:
+            return False
+        if trace is not None:
+            trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, self._latency)
+        if self.on_record is not None:
+            self.on_record(rec)
+        self.tick = k + 1
+        return True
+
+    def _exchange(self, k: int, state: PlantState | None, sensors: Sequence[LegSensors]) -> ControlOutput:
+        """The tick's control over the network: send readings (and the plant state), collect the answers.
+
+        Raises:
+            _Stopped: the plant stopped safely during the tick (nothing is applied).
+        """
+        t_s = float(sensors[0].t_s)
+        self._t_s = t_s
+        payloads = [encode("leg_sensors", sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
+        with_host = self._state_pub is not None
+        payload_state = self._state_payload(k, state) if with_host and state is not None else None
+        n = self.n_legs
+        with self._cond:
+            self._pending = k
+            self._cmds = [None] * n
+            self._n_in = 0
+            self._host_cmd = None
+        t0 = time.perf_counter()
+        if payload_state is not None and self._state_pub is not None:
+            self._state_pub.put(payload_state, encoding=JSON)
+        for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
+            pub.put(payload, encoding=JSON)
+        deadline = t0 + self.config.deadline_s
+        resend = self.config.resend_s
+        next_resend = t0 + resend if resend is not None else math.inf
+
+        def waiting() -> bool:
+            return (self._n_in < n - len(self.absent)) or (with_host and self._host_cmd is None)
+
+        with self._cond:
+            while waiting() and self.safe_stop is None:
+                now = time.perf_counter()
+                left = deadline - now
+                if left <= 0.0:
+                    break
+                if now >= next_resend:
+                    for i in range(n):
+                        if self._cmds[i] is None and i not in self.absent:
+                            self._sensor_pubs[i].put(payloads[i], encoding=JSON)
+                            self.stats[i].resends += 1
+                    if payload_state is not None and self._state_pub is not None:
+                        # the host answers a repeated tick with its cached commands and targets
+                        self._state_pub.put(payload_state, encoding=JSON)
+                        self.host_stats.resends += 1
+                    next_resend = now + resend  # type: ignore[operator]
+                self._cond.wait(min(left, next_resend - now))
+            self._latency = time.perf_counter() - t0
+            cmds = self._cmds
+            host_cmd = self._host_cmd
+            self._pending = None
+            stopped = self.safe_stop is not None
+            absent = dict(self.absent)
+        if stopped:
+            raise _Stopped()
+        thrusts: list[np.ndarray] = []
+        solve_us = np.full(n, math.nan)
+        ok = np.ones(n, dtype=bool)
+        status = ["missed"] * n
+        missed = np.zeros(n, dtype=bool)
+        trip: tuple[str, int | None] | None = None
+        drops: list[tuple[int, str]] = []
+        for i in range(n):
+            st = self.stats[i]
+            cmd = cmds[i]
+            if cmd is None:
+                missed[i] = True
+                st.misses += 1
+                if len(st.miss_ticks) < 100:
+                    st.miss_ticks.append(k)
+                if i in absent:
+                    thrusts.append(self._last[i])
+                    continue
+                st.consecutive_misses += 1
+                if st.consecutive_misses >= self.config.max_consecutive_misses:
+                    reason = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
+                              f"(deadline {self.config.deadline_s} s, tick {k})")
+                    if self.config.leg_loss == "hold":
+                        drops.append((i, reason))
+                    elif trip is None:
+                        trip = (reason, i)
+                thrusts.append(self._last[i])
+            else:
+                st.consecutive_misses = 0
+                self._last[i] = cmd.thrust_n
+                thrusts.append(cmd.thrust_n)
+                solve_us[i], ok[i], status[i] = cmd.solve_us, cmd.ok, cmd.status
+        self._answering = [not m for m in missed]
+        if with_host:
+            hs = self.host_stats
+            if host_cmd is None:
+                hs.misses += 1
+                hs.consecutive_misses += 1
+                if len(hs.miss_ticks) < 100:
+                    hs.miss_ticks.append(k)
+                if hs.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
+                    trip = (f"host node {self.host_node!r} missed {hs.consecutive_misses} commands in a row "
+                            f"(deadline {self.config.deadline_s} s, tick {k})", None)
+            else:
+                hs.consecutive_misses = 0
+                self._host_last = host_cmd
+        if missed.any() and self._health_limiter.take(t_s):
+            late = [i for i in range(n) if missed[i] and i not in absent]
+            gone = [i for i in range(n) if i in absent]
+            text = f"tick {k}: late commands from legs {late}" if late else f"tick {k}"
+            if gone:
+                text += f"; legs {gone} out of the barrier"
+            self.presence.publish_health(t_s, "degraded", text + "; last thrust held")
+        if trip is not None:
+            self._stop(*trip)
+            raise _Stopped()
+        for i, reason in drops:
+            self.fault = reason
+            self._drop(i, "misses", reason)
+        host = self._host_last if with_host else None
+        if with_host and host is None:
+            host = self._no_host  # no host command yet: the wheels stay as they are, references unknown
+        return ControlOutput(host, np.array(thrusts, dtype=float), solve_us, ok, tuple(status), missed)
+
+    def run(self, n_ticks: int, on_tick: Callable[[int], None] | None = None) -> LockstepTrace:
+        """Run up to ``n_ticks`` ticks (fewer if the plant stops safely) and return their trace.
+
+        Args:
+            n_ticks: ticks to run.
+            on_tick: called with the tick number after each completed tick.
+        """
+        trace = LockstepTrace.allocate(n_ticks, self.n_legs, self.n_actuators)
+        for _ in range(n_ticks):
+            if self.safe_stop is not None or not self._step(trace):
+                break
+            if on_tick is not None:
+                on_tick(self.tick - 1)
+        return trace.trimmed()
+
+    def close(self) -> None:
+        """Disarm the liveliness stop, withdraw the presence and undeclare everything (idempotent)."""
+        self._armed = False
+        if self._closed:
+            return
+        self._closed = True
+        self.watch.close()
+        self.presence.close()
+        entities: list[Any] = [*self._matching, *self._cmd_subs, *self._sensor_pubs,
+                               *([self._state_pub] if self._state_pub is not None else [])]
+        for entity in entities:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
