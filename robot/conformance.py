@@ -92,15 +92,29 @@ def _name(obj: object, name: str | None) -> str:
     return name if name is not None else type(obj).__name__
 
 
-def _array(name: str, method: str, what: str, value: Any, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
-    """``value`` as a float array of ``shape``, finite when asked; else a :class:`ConformanceError`."""
+def _array(name: str, method: str, what: str, value: Any, shape: tuple[int, ...], finite: bool = True,
+           when: str = "") -> np.ndarray:
+    """``value``, a numpy array of ``shape`` (finite when asked); else a :class:`ConformanceError`.
+
+    ``when`` ends the quantity's name in the message (`` at step 3``).
+    """
     if not isinstance(value, np.ndarray):
-        raise _fail(name, method, f"{what} type", type(value).__name__, "a numpy array")
+        raise _fail(name, method, f"{what} type{when}", _type_name(value), "a numpy array")
     if value.shape != shape:
-        raise _fail(name, method, f"{what} shape", value.shape, str(shape))
+        raise _fail(name, method, f"{what} shape{when}", value.shape, str(shape))
     if finite and not np.all(np.isfinite(value)):
-        raise _fail(name, method, what, value, "finite values")
+        i = np.unravel_index(int(np.argmin(np.isfinite(value))), shape)
+        raise _fail(name, method, f"{what}{_index(i)}{when}", float(value[i]), "finite values")
     return value
+
+
+def _index(i: tuple[Any, ...]) -> str:
+    return "[" + ", ".join(str(int(v)) for v in i) + "]"
+
+
+def _type_name(value: Any) -> str:
+    t = type(value)
+    return t.__qualname__ if t.__module__ == "builtins" else f"{t.__module__}.{t.__qualname__}"
 
 
 def _finite_time(name: str, method: str, t_s: Any) -> float:
@@ -165,8 +179,13 @@ def _compare(name: str, method: str, fields: Sequence[str], first: Sequence[Sequ
     """Every step's values of ``first`` equal ``second``'s (``why``: which two runs)."""
     for k, (a_row, b_row) in enumerate(zip(first, second, strict=True)):
         for field, a, b in zip(fields, a_row, b_row, strict=True):
-            if not _same(a, b):
-                raise ConformanceError(f"{name}.{method}: {field} at step {k} is {b!r}, expected {a!r} ({why})")
+            if _same(a, b):
+                continue
+            what, found, expected = f"{field} at step {k}", b, a
+            if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape:
+                i = np.unravel_index(int(np.argmax(~((a == b) | (np.isnan(a) & np.isnan(b))))), a.shape)
+                what, found, expected = f"{field}{_index(i)} at step {k}", b[i].item(), a[i].item()
+            raise ConformanceError(f"{name}.{method}: {what} is {found!r}, expected {expected!r} ({why})")
 
 
 def _default_thrusts(leg: LegConfig) -> Callable[[int], np.ndarray]:
@@ -251,7 +270,8 @@ def _check_state(name: str, method: str, st: Any, n_legs: int, t_expected: float
     _array(name, method, "body_twist", st.body_twist, (6,))
     loads = _array(name, method, "wheel_loads_n", st.wheel_loads_n, (n_legs,))
     if np.any(loads < 0):
-        raise _fail(name, method, "wheel_loads_n", loads, "normal forces >= 0 (N)")
+        i = int(np.argmin(loads))
+        raise _fail(name, method, f"wheel_loads_n[{i}]", float(loads[i]), "a normal force >= 0 (N)")
     if st.legs_answering is not None and (not isinstance(st.legs_answering, tuple) or len(st.legs_answering) != n_legs
                                           or not all(isinstance(v, bool) for v in st.legs_answering)):
         raise _fail(name, method, "legs_answering", st.legs_answering, f"None or a tuple of {n_legs} bools")
@@ -307,7 +327,8 @@ def _drive_robot_plant(plant: RobotPlant, name: str, leg: LegConfig, thrusts: Ca
                 plant.set_wheels(cmd)
         th = np.array(thrusts(k), dtype=float)
         if th.shape != (n_legs, leg.n_actuators):
-            raise ConformanceError(f"{name}: the test thrusts have shape {th.shape}, expected {(n_legs, leg.n_actuators)}")
+            raise ConformanceError(f"{name}: the test thrusts have shape {th.shape}, "
+                                   f"expected {(n_legs, leg.n_actuators)}")
         with _calling(name, "apply"):
             plant.apply(th)
         with _calling(name, "advance"):
@@ -366,16 +387,21 @@ def check_robot_plant(make_plant: Callable[[], RobotPlant], leg: LegConfig, *, n
 
 # ------------------------------------------------------------------------------------
 # leg controllers
-def default_reference(leg: LegConfig, amplitude_m: float = 0.002, freq_hz: float = 5.0) -> Callable[[float], LegReference]:
-    """A reference of plant time: the neutral pose with a sine of ``amplitude_m`` (m) in z at ``freq_hz`` (Hz)."""
+def default_reference(leg: LegConfig, amplitude_m: float = 0.002, freq_hz: float = 5.0,
+                      start_s: float = RESET_TIME_S) -> Callable[[float], LegReference]:
+    """A reference of plant time: the neutral pose plus a z sine, ``amplitude_m`` (m) at ``freq_hz`` (Hz).
+
+    The sine starts at ``start_s`` (s) from 0 (the pose the plant is reset to), so the drive
+    tracks rather than saturates.
+    """
     neutral = leg.neutral_pose()
     w = 2.0 * math.pi * freq_hz
 
     def reference(t_s: float) -> LegReference:
         pose = neutral.copy()
         rate = np.zeros(6)
-        pose[2] += amplitude_m * math.sin(w * t_s)
-        rate[2] = amplitude_m * w * math.cos(w * t_s)
+        pose[2] += amplitude_m * math.sin(w * (t_s - start_s))
+        rate[2] = amplitude_m * w * math.cos(w * (t_s - start_s))
         return LegReference(pose, rate)
     return reference
 
@@ -385,16 +411,16 @@ def _check_command(name: str, cmd: Any, leg: LegConfig, k: int) -> list[Any]:
     method = "update"
     if not isinstance(cmd, LegCommand):
         raise _fail(name, method, "return type", type(cmd).__name__, "LegCommand")
-    thrust = _array(name, method, f"thrust_n at step {k}", cmd.thrust_n, (n,))
+    thrust = _array(name, method, "thrust_n", cmd.thrust_n, (n,), when=f" at step {k}")
     lim = leg.thrust_limit_n
     if np.any(np.abs(thrust) > lim):
         i = int(np.argmax(np.abs(thrust)))
         raise _fail(name, method, f"thrust_n[{i}] at step {k}", float(thrust[i]),
                     f"within the thrust limit +-{lim} N of the LegConfig")
     if not isinstance(cmd.status, str):
-        raise _fail(name, method, "status type", type(cmd.status).__name__, "str")
+        raise _fail(name, method, "status type", _type_name(cmd.status), "str")
     if not isinstance(cmd.ok, bool):
-        raise _fail(name, method, "ok type", type(cmd.ok).__name__, "bool")
+        raise _fail(name, method, "ok type", _type_name(cmd.ok), "bool")
     if isinstance(cmd.solve_time_us, bool) or not isinstance(cmd.solve_time_us, (int, float, np.floating)) \
             or not (math.isfinite(cmd.solve_time_us) and cmd.solve_time_us >= 0):
         raise _fail(name, method, "solve_time_us", cmd.solve_time_us, "a finite time >= 0 (us)")
