@@ -11,7 +11,7 @@ What is checked: shapes (``(n_actuators,)`` readings, ``(n_legs, ...)`` arrays, 
 :class:`robot.tick.PlantState` and :class:`legs.interfaces.LegCommand`), units and sanity
 (``sample_time_s`` finite and > 0, readings finite, actuator lengths within the stroke of the
 :class:`legs.config.LegConfig`, ``t_s`` advancing by one ``sample_time_s`` per step), determinism
-(two fresh instances driven by the same inputs answer identically, ``np.array_equal``), reset
+(two fresh instances driven by the same inputs answer identically, ``np.array_equal`` with NaN matching NaN), reset
 semantics (after a reset the same inputs give what a fresh instance gives, and ``t_s`` is the
 reset time) and finite outputs (thrusts finite and within ``thrust_limit_n``, ``status`` a str,
 ``ok`` a bool).
@@ -171,7 +171,9 @@ def _same(a: Any, b: Any) -> bool:
         return a is None and b is None
     if isinstance(a, (str, bool, tuple)) and not isinstance(a, np.ndarray):
         return bool(a == b)
-    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    a, b = np.asarray(a), np.asarray(b)
+    nan_ok = a.dtype.kind == "f" and b.dtype.kind == "f"  # a held cycle's NaN estimates agree
+    return bool(np.array_equal(a, b, equal_nan=nan_ok))
 
 
 def _compare(name: str, method: str, fields: Sequence[str], first: Sequence[Sequence[Any]],
