@@ -27,6 +27,7 @@ from comms.cli import add_node_parser
 from comms.keys import Keys
 from comms.lockstep import LockstepConfig, SafeStop, max_abs_difference, run_in_process
 from comms.plant_node import PlantNode
+from naza.wiring import node_wiring
 
 N_LEGS = 2
 N_TICKS = 200
@@ -37,7 +38,7 @@ SINE_ARGS = ["--reference", "sine", "--amp", "0.01", "--freq", "2", "--axis", "z
 def _node_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    add_node_parser(sub)
+    add_node_parser(sub, node_wiring())
     return parser.parse_args(["node", *argv])
 
 
