@@ -148,9 +148,9 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | Non
                 return yaw_rate(s) / speed(s) if s is not None and speed(s) > 0 else 0.0
 
             dk = abs(curvature(last) - curvature(prev))
-            ramp = (abs(expected - speed(prev)) / HostController.wheel_accel_mps2
-                    + (dk / HostController.curvature_rate_pmps
-                       + HostController.curvature_rate_pmps / HostController.curvature_accel_pmps2 if dk else 0.0))
+            ramp = (abs(expected - speed(prev)) / sc.host.wheel_accel_mps2
+                    + (dk / sc.host.curvature_rate_pmps
+                       + sc.host.curvature_rate_pmps / sc.host.curvature_accel_pmps2 if dk else 0.0))
         else:
             ramp = sc.gait.planner.twist_ramp_s
         t0, t1 = last.t_s + ramp, (steps[k + 1].t_s if k + 1 < len(steps) else t[-1])
