@@ -58,7 +58,7 @@ def test_short_tripod_walk_with_400_kg_meets_the_walking_targets() -> None:
     assert m["stance_slip_mm_max"] <= 5.0
     assert m["stance_periods"] >= 6
     # both tripods swung: every leg spent ticks in the air
-    w = np.asarray(walk.extras.stance_w)
+    w = np.asarray(walk.run.trace.stance_w)
     assert np.all((w <= 0.0).any(axis=0))
     # never fewer than three legs carrying load
     assert np.min((w > 0).sum(axis=1)) >= 3
