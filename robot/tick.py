@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -177,6 +177,9 @@ class RobotPlant(Protocol):
 class HostLike(Protocol):
     """What :func:`host_step` needs of a host (:class:`robot.host.HostController` fits)."""
 
+    mode: Any
+    """The robot mode: an enum whose ``value`` is its name (``robot.host.RobotMode``)."""
+
     def tick(self, t_s: float, contacts: np.ndarray | None = None, body_pose: np.ndarray | None = None,
              wheel_loads_n: np.ndarray | None = None):  # noqa: ANN201 - a robot.host.HostOutput
         """One host cycle at host time ``t_s``."""
@@ -219,11 +222,9 @@ def host_step(host: HostLike, state: PlantState, t_host_s: float | None = None) 
     """
     t = state.t_s if t_host_s is None else t_host_s
     out = host.tick(t, state.contacts, state.body_pose, state.wheel_loads_n)
-    mode = getattr(host, "mode", None)
     return HostStep(tuple(out.references),
                     WheelCommand(tuple(out.wheel_modes), tuple(float(v) for v in out.wheel_speeds_radps)),
-                    str(getattr(mode, "value", mode)), host.body_reference(t)[0],
-                    np.asarray(host.stance_mask(t), dtype=float))
+                    str(host.mode.value), host.body_reference(t)[0], np.asarray(host.stance_mask(t), dtype=float))
 
 
 def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSensors) -> LegCommand:

@@ -22,6 +22,7 @@ from robot.tick import LocalControl, TickRecord, run_tick
 from robot.trace import RobotTrace, write_trace_csv
 from sim.bullet_plant import BulletPlant
 
+
 class RobotRun:
     """One closed-loop run of the robot in process: :func:`robot.tick.run_tick` with a :class:`LocalControl`.
 

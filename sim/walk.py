@@ -28,7 +28,6 @@ import csv
 import json
 import math
 import os
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np

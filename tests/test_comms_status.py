@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import threading
+import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
+import zenoh
+from rigs import LocalNetwork, local_network
 
 from comms.cli import add_status_parser, format_status
 from comms.keys import Keys
@@ -16,7 +19,6 @@ from comms.presence import NodePresence
 from comms.rate import RateLimiter, RateMeter
 from comms.schema import MessageError
 from comms.status import StatusPublisher, StatusSubscriber
-from rigs import LocalNetwork, local_network
 
 N_LEGS = 6
 
@@ -118,21 +120,30 @@ def test_subscriber_counts_bad_payloads_and_keeps_going(net: LocalNetwork) -> No
     sub = StatusSubscriber(net.join(), keys)
     pub = StatusPublisher(net.hub, keys, N_LEGS)
     try:
-        raw = net.hub.declare_publisher(keys.body_state)
-        bad_leg = net.hub.declare_publisher(keys.leg_status(1))
+        # blocking congestion control: the 70 kB payload must not make the link drop the puts after it
+        # (what is under test is the subscriber's counting, not the sender's queue)
+        block = zenoh.CongestionControl.BLOCK
+        raw = net.hub.declare_publisher(keys.body_state, congestion_control=block)
+        bad_leg = net.hub.declare_publisher(keys.leg_status(1), congestion_control=block)
         # the subscriber may not be known to the hub yet: send until the first good message arrives
         deadline_hits = 0
         while not sub.wait_for(1, 0.05):
             pub.publish(0.0, body=body(0.0), force=True)
             deadline_hits += 1
             assert deadline_hits < 100
+        # a freshly declared publisher can lose its first puts until its route to the subscriber is
+        # matched: wait for the match on both raw publishers first
+        end = time.monotonic() + 5.0
+        while not (raw.matching_status.matching and bad_leg.matching_status.matching) and time.monotonic() < end:
+            sub.wait_for(sub.received + 1, 0.01)
+        assert raw.matching_status.matching and bad_leg.matching_status.matching
         good_before = sub.received
         raw.put(b"\x00garbage")
         raw.put(b"x" * (70 * 1024))
         raw.put(json.dumps({"schema": "naza.body_state", "v": 2}).encode())
         bad_leg.put(json.dumps({**json.loads(pub_payload(leg(0.0, 1))), "thrust_n": [1.0] * 7}).encode())
         pub.publish(1.0, body=body(1.0), force=True)
-        assert sub.rejects.wait_for_total(4, 5.0)
+        assert sub.rejects.wait_for_total(4, 5.0), sub.rejects.counts()
         assert sub.wait_for(good_before + 1, 5.0)
         assert sub.rejects.counts() == {(keys.body_state, "json"): 1, (keys.body_state, "size"): 1,
                                         (keys.body_state, "version"): 1, (keys.leg_status(1), "length"): 1}
