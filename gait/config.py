@@ -9,12 +9,11 @@ chosen above that arch's peaks (see ``docs/gait.md``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, TypeVar
 
 from legs.config import CONTROL_PERIOD_S
-from legs.errors import ConfigError
+from legs.errors import ConfigError, check_non_negative, check_number, check_positive, reject_unknown_keys
 
 GAIT_NAMES: tuple[str, ...] = ("tripod", "ripple", "wave")
 """Named gaits :func:`gait.patterns.make_gait` knows."""
@@ -22,36 +21,17 @@ GAIT_NAMES: tuple[str, ...] = ("tripod", "ripple", "wave")
 _T = TypeVar("_T")
 
 
-def _number(name: str, value: object) -> float:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _positive(name: str, value: object) -> None:
-    if _number(name, value) <= 0.0:
-        raise ConfigError(f"{name} must be > 0, got {value!r}")
-
-
-def _non_negative(name: str, value: object) -> None:
-    if _number(name, value) < 0.0:
-        raise ConfigError(f"{name} must be >= 0, got {value!r}")
-
-
 def _positive_triple(name: str, value: object) -> None:
     if not isinstance(value, tuple) or len(value) != 3:
         raise ConfigError(f"{name} must be a tuple of 3 numbers (x, y, z), got {value!r}")
     for k, v in enumerate(value):
-        _positive(f"{name}[{k}]", v)
+        check_positive(f"{name}[{k}]", v)
 
 
 def _from_mapping(cls: type[_T], data: Mapping[str, Any], what: str, tuples: tuple[str, ...] = ()) -> _T:
     if not isinstance(data, Mapping):
         raise ConfigError(f"{what} config must be a mapping (a TOML table), got {type(data).__name__}")
-    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown {what} config keys {unknown}; known keys: {sorted(known)}")
+    reject_unknown_keys(data, (f.name for f in fields(cls)), f"{what} config")  # type: ignore[arg-type]
     kwargs = dict(data)
     for name in tuples:
         if name in kwargs and isinstance(kwargs[name], list):
@@ -77,10 +57,10 @@ class CycloidConfig:
     pi/2 sideways to the left, a tangent angle when turning."""
 
     def __post_init__(self) -> None:
-        _non_negative("stride_m", self.stride_m)
-        _positive("height_m", self.height_m)
-        _positive("duration_s", self.duration_s)
-        _number("heading_rad", self.heading_rad)
+        check_non_negative("stride_m", self.stride_m)
+        check_positive("height_m", self.height_m)
+        check_positive("duration_s", self.duration_s)
+        check_number("heading_rad", self.heading_rad)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "CycloidConfig":
@@ -115,12 +95,10 @@ class SmoothingConfig:
     velocity and acceleration loops at 1x, 3x and 9x this rate."""
 
     def __post_init__(self) -> None:
-        _positive_triple("max_velocity_mps", self.max_velocity_mps)
-        _positive_triple("max_acceleration_mps2", self.max_acceleration_mps2)
-        _positive_triple("max_jerk_mps3", self.max_jerk_mps3)
-        _positive("control_period_s", self.control_period_s)
-        _positive("ruckig_period_s", self.ruckig_period_s)
-        _positive("recovery_rate_per_s", self.recovery_rate_per_s)
+        for name in ("max_velocity_mps", "max_acceleration_mps2", "max_jerk_mps3"):
+            _positive_triple(name, getattr(self, name))
+        for name in ("control_period_s", "ruckig_period_s", "recovery_rate_per_s"):
+            check_positive(name, getattr(self, name))
         ratio = self.ruckig_period_s / self.control_period_s
         if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             raise ConfigError(
@@ -157,11 +135,8 @@ class PlannerConfig:
     """Largest accepted commanded horizontal body speed (m/s); larger commands are refused."""
 
     def __post_init__(self) -> None:
-        _positive("twist_ramp_s", self.twist_ramp_s)
-        _positive("stop_tolerance_m", self.stop_tolerance_m)
-        _positive("prediction_step_s", self.prediction_step_s)
-        _positive("max_yaw_rate_radps", self.max_yaw_rate_radps)
-        _positive("max_speed_mps", self.max_speed_mps)
+        for f in fields(self):
+            check_positive(f.name, getattr(self, f.name))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "PlannerConfig":
@@ -198,10 +173,7 @@ class GaitConfig:
         """Build from a mapping with optional sub-tables ``arch``, ``smoothing``, ``planner``."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"gait config must be a mapping (a TOML table), got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown gait config keys {unknown}; known keys: {sorted(known)}")
+        reject_unknown_keys(data, (f.name for f in fields(cls)), "gait config")
         kwargs: dict[str, Any] = {}
         if "gait" in data:
             kwargs["gait"] = data["gait"]

@@ -13,7 +13,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from legs.errors import ConfigError
+from legs.errors import ConfigError, check_non_negative, check_positive, reject_unknown_keys
 
 GRAVITY_MPS2: float = 9.81
 """Magnitude of gravity (m/s^2), used everywhere in the project: one constant."""
@@ -27,20 +27,6 @@ CONTROL_PERIOD_S: float = 5e-4
 Every config that ticks with the robot (leg controller, plants, foot smoother) takes its
 default from here; a scenario whose periods disagree is refused when it is read.
 """
-
-
-def _positive(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    if value <= 0.0:
-        raise ConfigError(f"{name} must be > 0, got {value!r}")
-
-
-def _non_negative(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
-    if value < 0.0:
-        raise ConfigError(f"{name} must be >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -102,7 +88,7 @@ class LegConfig:
                 if not isinstance(value, tuple) or len(value) != 3:
                     raise ConfigError(f"platform_inertia_kgm2 must be 3 numbers, got {value!r}")
                 for k, v in enumerate(value):
-                    _positive(f"platform_inertia_kgm2[{k}]", v)
+                    check_positive(f"platform_inertia_kgm2[{k}]", v)
                 a, b, c = value
                 if a + b < c or a + c < b or b + c < a:
                     raise ConfigError(f"platform_inertia_kgm2 {value!r} violates the triangle inequality")
@@ -113,9 +99,9 @@ class LegConfig:
                 "dynamic_friction_coeff",
                 "friction_preload_n",
             ):
-                _non_negative(f.name, value)
+                check_non_negative(f.name, value)
             else:
-                _positive(f.name, value)
+                check_positive(f.name, value)
         if self.length_min_m >= self.length_max_m:
             raise ConfigError(
                 f"length_min_m ({self.length_min_m}) must be < length_max_m ({self.length_max_m})"
@@ -199,10 +185,7 @@ class LegConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "LegConfig":
         """Build from a mapping (a TOML table), refusing unknown keys by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown leg config keys {unknown}; known keys: {sorted(known)}")
+        reject_unknown_keys(data, (f.name for f in fields(cls)), "leg config")
         kwargs = dict(data)
         if "platform_inertia_kgm2" in kwargs:
             kwargs["platform_inertia_kgm2"] = tuple(kwargs["platform_inertia_kgm2"])

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from legs.config import GRAVITY_MPS2, LegConfig
-from legs.errors import ConfigError
+from legs.errors import ConfigError, check_non_negative, check_positive, reject_unknown_keys
 from legs.rotation import rpy_to_matrix
 
 LEG_NAMES: tuple[str, ...] = ("front-left", "middle-left", "rear-left", "rear-right", "middle-right", "front-right")
@@ -76,13 +76,9 @@ class RobotConfig:
             if len(p) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in p):
                 raise ConfigError(f"hip_positions_m[{i}] must be 3 finite numbers, got {p!r}")
         for name in ("body_mass_kg", "wheel_radius_m", "wheel_width_m", "wheel_mass_kg", "payload_max_kg"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
+            check_positive(name, getattr(self, name))
         for name in ("payload_height_m", "wheel_offset_m", "ground_friction", "leg_clearance_m"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
+            check_non_negative(name, getattr(self, name))
         if len(self.body_size_m) != 3 or not all(v > 0 for v in self.body_size_m):
             raise ConfigError(f"body_size_m must be 3 numbers > 0, got {self.body_size_m!r}")
         if not (math.isfinite(self.payload_kg) and 0 <= self.payload_kg <= self.payload_max_kg):
@@ -157,10 +153,7 @@ class RobotConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "RobotConfig":
         """Build from a TOML-like mapping; unknown keys are refused by name."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown robot config keys {unknown}; known keys: {sorted(known)}")
+        reject_unknown_keys(data, (f.name for f in fields(cls)), "robot config")
         kwargs = dict(data)
         if "leg" in kwargs and isinstance(kwargs["leg"], Mapping):
             kwargs["leg"] = LegConfig.from_mapping(kwargs["leg"])

@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from legs.errors import ConfigError
+from legs.errors import ConfigError, check_non_negative, check_positive, reject_unknown_keys
 
 
 @dataclass(frozen=True)
@@ -56,13 +56,8 @@ class HostConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ConfigError(f"host.{f.name} must be a finite number, got {value!r}")
-            low_ok = value >= 0.0 if f.name == "clearance_m" else value > 0.0
-            if not low_ok:
-                limit = ">= 0" if f.name == "clearance_m" else "> 0"
-                raise ConfigError(f"host.{f.name} must be {limit}, got {value!r}")
+            check = check_non_negative if f.name == "clearance_m" else check_positive
+            check(f"host.{f.name}", getattr(self, f.name))
         for name in ("max_steer_rad", "level_limit_rad"):
             value = getattr(self, name)
             if value >= math.pi / 2:
@@ -72,8 +67,5 @@ class HostConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> HostConfig:
         """Build from a ``[host]`` table; unknown keys are refused by name."""
-        known = [f.name for f in fields(cls)]
-        unknown = sorted(set(data) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown host config keys {unknown}; known keys: {sorted(known)}")
+        reject_unknown_keys(data, (f.name for f in fields(cls)), "host config")
         return cls(**data)

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from gait.config import GaitConfig
-from legs.errors import ConfigError
+from legs.errors import ConfigError, reject_unknown_keys
 from robot.config import RobotConfig
 from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
@@ -198,10 +198,7 @@ def _section(source: str, key: str, data: Mapping[str, Any], build: Any) -> Any:
 
 
 def _dataclass_from(cls: type, data: Mapping[str, Any], what: str) -> Any:
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown {what} keys {unknown}; known keys: {sorted(known)}")
+    reject_unknown_keys(data, (f.name for f in dataclasses.fields(cls)), what)
     return cls(**data)
 
 
@@ -215,9 +212,7 @@ def world_config_from_mapping(data: Mapping[str, Any]) -> Any:
     from sim.world_config import ImuNoise, PyBulletRobotConfig
 
     known = {f.name for f in dataclasses.fields(PyBulletRobotConfig)} - set(_WORLD_FIXED)
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown world keys {unknown}; known keys: {sorted(known)}")
+    reject_unknown_keys(data, known, "world")
     kwargs = dict(data)
     if "terrain" in kwargs:
         kwargs["terrain"] = terrain_from_mapping(kwargs["terrain"])

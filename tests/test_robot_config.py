@@ -21,7 +21,7 @@ def test_defaults_are_consistent() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"body_mass_kg": -10.0}, "body_mass_kg must be a finite number > 0"),
+        ({"body_mass_kg": -10.0}, "body_mass_kg must be > 0, got -10.0"),
         ({"payload_kg": 500.0}, r"payload_kg must be in \[0, 400.0\] kg"),
         ({"hip_positions_m": ((0, 0, 0), (0.3, 0, 0), (1, 1, 0)), "hip_yaw_rad": (0.0, 0.0, 0.0)},
          "legs 0 and 1 overlap"),
