@@ -113,24 +113,9 @@ class Kinematics:
                 f"stroke limit length_max_m={cfg.length_max_m} m"
             )
         # base normal in N is -z (legs hang down); platform normal is R's -z axis
-        cos_base = -ik.unit[:, 2]
-        bad = np.flatnonzero(cos_base < self._cos_base) if cos_base.min() < self._cos_base else ()
-        if len(bad):
-            i = int(bad[0])
-            angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_base[i]))))
-            raise WorkspaceError(
-                f"{self.leg_name}: actuator {i} base joint angle {angle:.2f} deg exceeds "
-                f"base_cone_limit_deg={cfg.base_cone_limit_deg}"
-            )
-        cos_plat = -(ik.unit @ ik.rotation[:, 2])
-        bad = np.flatnonzero(cos_plat < self._cos_platform) if cos_plat.min() < self._cos_platform else ()
-        if len(bad):
-            i = int(bad[0])
-            angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_plat[i]))))
-            raise WorkspaceError(
-                f"{self.leg_name}: actuator {i} platform joint angle {angle:.2f} deg exceeds "
-                f"platform_cone_limit_deg={cfg.platform_cone_limit_deg}"
-            )
+        self._check_cone("base", -ik.unit[:, 2], self._cos_base, cfg.base_cone_limit_deg)
+        self._check_cone("platform", -(ik.unit @ ik.rotation[:, 2]), self._cos_platform,
+                         cfg.platform_cone_limit_deg)
         if not condition:
             return
         jac = self.jacobian(ik) if jacobian is None else jacobian
@@ -143,6 +128,24 @@ class Kinematics:
                 f"{self.leg_name}: Jacobian condition number {cond:.1f} exceeds "
                 f"condition_limit={cfg.condition_limit}"
             )
+
+    def _check_cone(self, joint: str, cos_angles: np.ndarray, cos_limit: float, limit_deg: float) -> None:
+        """Raise :class:`WorkspaceError` naming the first actuator whose angle at a joint exceeds its cone.
+
+        Args:
+            joint: ``"base"`` or ``"platform"``, quoted with the config field ``{joint}_cone_limit_deg``.
+            cos_angles: cosines ``(6,)`` of the actuators' angles to that joint's normal.
+            cos_limit: cosine of the cone limit.
+            limit_deg: the cone limit (deg), quoted in the message.
+        """
+        if not cos_angles.min() < cos_limit:
+            return
+        i = int(np.flatnonzero(cos_angles < cos_limit)[0])
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_angles[i]))))
+        raise WorkspaceError(
+            f"{self.leg_name}: actuator {i} {joint} joint angle {angle:.2f} deg exceeds "
+            f"{joint}_cone_limit_deg={limit_deg}"
+        )
 
     def inverse_checked(self, pose: np.ndarray, condition: bool = True) -> LegIK:
         """IK of a pose ``(6,)`` that raises :class:`WorkspaceError` outside the workspace."""
