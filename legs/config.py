@@ -67,7 +67,12 @@ class LegConfig:
     platform_cone_limit_deg: float = 35.0
     """Largest angle between an actuator and the platform normal at the spherical joint (chosen)."""
     condition_limit: float = 400.0
-    """Largest accepted condition number of J_p (raw, mixed units; neutral is about 70)."""
+    """Largest accepted 1-norm condition number of J_p, raw (mixed units: rows of n_i and rho_i x n_i).
+
+    The workspace check (:meth:`legs.kinematics.Kinematics.check_workspace`) bounds
+    ||J_p||_1 ||J_p^-1||_1, about 51 at the neutral pose; the model build
+    (:meth:`legs.model.LegModel.build`) bounds the same figure of J_p^T, the infinity-norm
+    condition of J_p, about 67 at the neutral pose. (The 2-norm one there is about 34.)"""
     cylinder_mass_kg: float = 2.0
     """Mass of each cylinder housing, pivoting at the base joint (chosen; plant option)."""
     piston_mass_kg: float = 0.8
