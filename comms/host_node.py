@@ -40,7 +40,7 @@ from comms.keys import Keys, validate_name
 from comms.messages import host_cmd_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback
+from comms.session import decoding_callback, undeclare_all
 from comms.status import DEFAULT_STATUS_RATE_HZ, StatusPublisher
 from comms.udp import UdpStatusSender
 from robot.host import HostController
@@ -190,18 +190,11 @@ class HostNode:
         if self.presence is not None:
             self.presence.close()
         self.watch.close()
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
+        undeclare_all((self._sub,))
         with self._io:
             self._closed = True
             self.status.close()
-            for pub in (*self._target_pubs, self._cmd_pub):
-                try:
-                    pub.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_all((*self._target_pubs, self._cmd_pub))
 
     # faults -------------------------------------------------------------------------
     def _health(self, state: str, detail: str) -> None:

@@ -23,7 +23,7 @@ from comms.messages import leg_cmd_message, reference_from_message, sensors_from
 from comms.presence import NodePresence
 from comms.rate import RateLimiter
 from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback
+from comms.session import decoding_callback, undeclare_all
 from comms.status import leg_status_message
 from legs.interfaces import LegReference, LegSensors
 from robot.tick import leg_step
@@ -310,15 +310,7 @@ class LegNode:
     def close(self) -> None:
         """Withdraw the presence and undeclare everything (safe while callbacks still run)."""
         self.presence.close()
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare_all(self._subs)
         with self._io:
             self._closed = True
-            for pub in (self._cmd_pub, self._status_pub):
-                try:
-                    pub.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_all((self._cmd_pub, self._status_pub))

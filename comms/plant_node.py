@@ -36,7 +36,7 @@ from comms.messages import hold_host_step, host_step_from_message, sensors_messa
 from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
 from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback
+from comms.session import decoding_callback, undeclare_all
 from legs.interfaces import LegSensors
 from robot.tick import ControlOutput, HostStep, PlantState, RobotPlant, TickRecord, run_tick
 
@@ -567,8 +567,4 @@ class PlantNode:
         self.presence.close()
         entities: list[Any] = [*self._matching, *self._cmd_subs, *self._sensor_pubs,
                                *([self._state_pub] if self._state_pub is not None else [])]
-        for entity in entities:
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare_all(entities)

@@ -24,6 +24,7 @@ import zenoh
 
 from comms.keys import Keys, validate_name
 from comms.schema import decode, encode
+from comms.session import undeclare_all
 
 log = logging.getLogger(__name__)
 
@@ -95,11 +96,7 @@ class NodePresence:
             if self._closed:
                 return
             self._closed = True
-        for entity in (self._token, self._queryable, self._health):
-            try:
-                entity.undeclare()
-            except zenoh.ZError:
-                pass  # the session is already closed: everything is gone anyway
+        undeclare_all((self._token, self._queryable, self._health))
 
 
 def alive_nodes(session: zenoh.Session, keys: Keys, timeout_s: float = 1.0) -> list[str]:
@@ -200,7 +197,4 @@ class LivelinessWatch:
 
     def close(self) -> None:
         """Stop watching."""
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
+        undeclare_all((self._sub,))

@@ -19,7 +19,7 @@ import json
 import logging
 import re
 import socket
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -214,6 +214,19 @@ def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
         sock.bind((host, 0))
         port = sock.getsockname()[1]
     return f"tcp/{host}:{port}"
+
+
+def undeclare_all(entities: Iterable[Any]) -> None:
+    """Undeclare each Zenoh entity (publisher, subscriber, queryable, liveliness token) in turn.
+
+    A ``zenoh.ZError`` is passed over: it means the session is already closed, and with it
+    every entity is gone anyway.
+    """
+    for entity in entities:
+        try:
+            entity.undeclare()
+        except zenoh.ZError:
+            pass
 
 
 def decoding_callback(

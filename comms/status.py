@@ -20,7 +20,7 @@ from comms.keys import Keys
 from comms.presence import LivelinessWatch
 from comms.rate import RateLimiter, RateMeter, RateStats
 from comms.schema import MessageError, RejectCounter, encode, validate
-from comms.session import decoding_callback
+from comms.session import decoding_callback, undeclare_all
 
 JSON = zenoh.Encoding.APPLICATION_JSON
 
@@ -131,11 +131,7 @@ class StatusPublisher:
 
     def close(self) -> None:
         """Undeclare the publishers."""
-        for pub in (self._body, self._gait, *self._legs):
-            try:
-                pub.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare_all((self._body, self._gait, *self._legs))
 
 
 class StatusSubscriber:
@@ -201,8 +197,4 @@ class StatusSubscriber:
     def close(self) -> None:
         """Undeclare the subscribers."""
         self.liveliness.close()
-        for sub in self._subs:
-            try:
-                sub.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare_all(self._subs)
