@@ -20,7 +20,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Self
 
 from comms.rate import RateLimiter
 from comms.schema import MessageError, RejectCounter, decode, encode
@@ -41,7 +41,23 @@ RESTART_GAP: int = 4 * SEEN_WINDOW
 """A sequence number this far below the highest seen means the sender restarted."""
 
 
-class UdpStatusSender:
+class _UdpSocket:
+    """Owner of one UDP socket, closed by :meth:`close` or on leaving a ``with`` block."""
+
+    _sock: socket.socket
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sock.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class UdpStatusSender(_UdpSocket):
     """Sends status messages as JSON datagrams, at most ``rate_hz`` per second of the caller's clock.
 
     Args:
@@ -92,16 +108,6 @@ class UdpStatusSender:
         for msg in legs:
             self.send("leg_status", msg)
         return True
-
-    def close(self) -> None:
-        """Close the socket."""
-        self._sock.close()
-
-    def __enter__(self) -> UdpStatusSender:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 @dataclass
@@ -184,7 +190,7 @@ class Datagram:
     """"new", "out_of_order" or "duplicate"."""
 
 
-class UdpMonitor:
+class UdpMonitor(_UdpSocket):
     """Receives status datagrams and keeps sequence statistics per sender.
 
     Args:
@@ -258,16 +264,6 @@ class UdpMonitor:
         with self._lock:
             senders = {f"{h}:{p}": s.as_dict() for (h, p), s in self.senders.items()}
         return {"port": self.port, "senders": senders, "rejected": self.rejects.by_problem()}
-
-    def close(self) -> None:
-        """Close the socket."""
-        self._sock.close()
-
-    def __enter__(self) -> UdpMonitor:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def datagram_json(dg: Datagram) -> str:
