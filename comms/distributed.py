@@ -45,6 +45,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from comms.checks import check_positive
 from comms.keys import Keys
 from comms.lockstep import LockstepConfig, LockstepError, LockstepTrace
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
@@ -88,9 +89,7 @@ class RunSpec:
     """The host's tuning (a scenario's ``[host]`` table)."""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.duration_s, (int, float)) or not (math.isfinite(self.duration_s)
-                                                                and self.duration_s > 0):
-            raise ValueError(f"duration_s must be a finite number > 0, got {self.duration_s!r}")
+        check_positive("duration_s", self.duration_s)
 
     def n_ticks(self, sample_time_s: float) -> int:
         """Ticks of ``duration_s`` at ``sample_time_s`` (as ``RobotRun.run`` counts them)."""

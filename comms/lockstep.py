@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from comms.checks import check_positive
 from comms.messages import wire_sensors
 from legs.interfaces import LegPlant, LegReference, LegSensors
 from robot.tick import LocalControl, PlantState, RobotPlant, WheelCommand, run_tick
@@ -136,21 +137,12 @@ class LockstepConfig:
         if self.leg_loss not in ("stop", "hold"):
             raise ValueError(f"leg_loss must be 'stop' or 'hold', got {self.leg_loss!r}")
         for name in ("deadline_s", "start_timeout_s", "health_rate_hz"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+            check_positive(name, getattr(self, name))
         v = self.max_consecutive_misses
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"max_consecutive_misses must be an integer >= 1, got {v!r}")
-        if self.thrust_limit_n is not None and not (
-            isinstance(self.thrust_limit_n, (int, float)) and math.isfinite(self.thrust_limit_n)
-            and self.thrust_limit_n > 0
-        ):
-            raise ValueError(f"thrust_limit_n must be None or a finite number > 0, got {self.thrust_limit_n!r}")
-        if self.resend_s is not None and not (
-            isinstance(self.resend_s, (int, float)) and math.isfinite(self.resend_s) and self.resend_s > 0
-        ):
-            raise ValueError(f"resend_s must be None or a finite number > 0, got {self.resend_s!r}")
+        check_positive("thrust_limit_n", self.thrust_limit_n, optional=True)
+        check_positive("resend_s", self.resend_s, optional=True)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comms.checks import check_finite
 from legs.interfaces import AXES, LegReference
 
 
@@ -45,9 +46,7 @@ class SineReference:
         if self.axis not in AXES:
             raise ValueError(f"axis must be one of {', '.join(AXES)}, got {self.axis!r}")
         for name in ("amp", "freq_hz", "phase_per_leg_rad"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
+            check_finite(name, getattr(self, name))
         if self.freq_hz <= 0:
             raise ValueError(f"freq_hz must be > 0, got {self.freq_hz!r}")
 

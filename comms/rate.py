@@ -9,6 +9,8 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from comms.checks import check_positive
+
 
 class RateLimiter:
     """Lets an event through at most ``rate_hz`` times per second of the caller's clock.
@@ -25,10 +27,7 @@ class RateLimiter:
     """
 
     def __init__(self, rate_hz: float) -> None:
-        if not isinstance(rate_hz, (int, float)) or isinstance(rate_hz, bool) or not (
-            math.isfinite(rate_hz) and rate_hz > 0
-        ):
-            raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
+        check_positive("rate_hz", rate_hz)
         self.rate_hz = float(rate_hz)
         self.period_s = 1.0 / self.rate_hz
         self._eps = self.period_s * 1e-6
