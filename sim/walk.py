@@ -1,25 +1,38 @@
-"""Walking scenarios in PyBullet: build, run, measure, write CSV, plots and a JSON summary.
+"""Walking scenarios in PyBullet: run, measure, write CSV, plots and a JSON summary.
 
-:func:`build_walk` turns a :class:`sim.scenario.Scenario` into a standing robot with its host
-(gait settings and timeline) and six leg controllers; :func:`run_walk` runs it and returns
-:func:`walk_metrics`, the figures a robot engineer asks of a walk:
+:class:`WalkRun` builds a scenario's world and its in-process run (:class:`sim.robot_run.RobotRun`:
+the host with the scenario's gait, ``[host]`` tuning and timeline, six leg controllers), reset
+standing; :func:`run_walk` runs it to its end (or a fall) and returns the figures with the run.
+:func:`trace_metrics` computes every figure from a run's trace alone
+(:meth:`robot.trace.RobotTrace.arrays`), so ``naza walk --distributed``, whose plant records the
+same complete trace (the host's references in ``host_cmd``, the legs' solver figures in
+``leg_cmd``), is measured by the same code. The figures, and the trace fields they read:
 
-- ``distance_m`` (net horizontal displacement of the body), ``mean_speed_mps`` (over the
-  steady part of the last motion command: after its twist ramp), ``expected_speed_mps``
-  (the command) and ``speed_error_pct``;
-- ``lateral_drift_m`` (final offset of the body from its planned path, across the planned
-  heading), ``heading_error_deg`` (largest yaw error against the plan);
-- ``roll_max_deg``, ``pitch_max_deg`` and their RMS;
-- ``swing_rms_mm`` / ``stance_rms_mm``: foot position tracking error (reference vs actual, leg
-  frames) over swing and stance ticks, all legs, plus per leg;
-- ``stance_slip_mm_max``: over every stance period of every foot (walking or standing, wheels
-  locked, full load), the largest horizontal travel of the wheel's contact point from where
-  the period started;
-- ``force_max_n`` against ``force_limit_n``; ``qp_failures`` (closed-form fallbacks);
-  ``deadline_misses``: leg control steps that took longer than the 0.5 ms sample period
-  (wall time, this machine);
-- ``fell``: the body box touched the ground, or roll / pitch passed 30 deg, or the body sank
-  more than 0.2 m below its reference; ``rtf``: simulated over wall time.
+- ``distance_m`` (net horizontal displacement of ``body_pose``), ``path_length_m``,
+  ``mean_speed_mps`` (path length over time in the steady part of the last motion command:
+  after its ramp, the planner's ``twist_ramp_s`` or, on wheels, the speed and curvature ramps
+  of the scenario's ``[host]`` table), ``expected_speed_mps`` (the command) and
+  ``speed_error_pct``; the same for the yaw rate (``mean_yaw_rate_radps``,
+  ``expected_yaw_rate_radps``);
+- ``lateral_drift_m`` (offset of ``body_pose`` from ``body_ref`` across the planned heading, at
+  the last tick whose ``mode`` is walking or wheel), ``heading_error_deg`` (largest yaw error
+  against ``body_ref``);
+- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``height_error_mm_max`` (against
+  ``body_ref``);
+- ``swing_rms_mm`` / ``stance_rms_mm`` / ``swing_max_mm``: foot position tracking error
+  (``foot_ref`` vs ``foot_act``, leg frames) over the ticks where ``stance_w`` is 0 (swing) or 1
+  (full-load stance), all legs, plus per leg;
+- ``stance_slip_mm_max``: over every full-load stance period of every foot outside wheel mode
+  (wheels locked), the largest horizontal travel of the foot in the world (``body_pose`` and
+  ``foot_act``) from where the period started;
+- ``force_max_n`` (``thrust_n``) against ``force_limit_n``; ``qp_failures`` (leg control steps
+  whose ``ok`` is false: a fallback); ``deadline_misses``: leg control steps whose wall time
+  ``step_us`` exceeded the control period (0.5 ms; wall time on this machine), of
+  ``control_steps``; ``closure_mm_max`` when the run sampled ``closure_m`` (in process);
+- ``fell``: :class:`WalkRun` checks every 20 ticks whether the body box touched the ground,
+  roll or pitch passed 30 deg, or the body sank more than 0.2 m below its reference
+  (:func:`fell_from_trace`: tilt and sink from a trace alone); ``rtf``: simulated over wall
+  time; ``final_mode``.
 """
 
 from __future__ import annotations
