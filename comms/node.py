@@ -1,12 +1,9 @@
-"""References for stand-alone leg nodes (``naza node leg I --reference sine``).
+"""References for stand-alone leg nodes: :class:`SineReference` (``naza node leg I --reference sine``).
 
-``leg I [J ...] --reference target`` runs the robot's leg nodes (controllers built as in
-process, per-tick references from the host node); ``leg I`` with ``--reference sine|topic`` runs
-one :class:`comms.leg_node.LegNode` with a :class:`legs.controller.LegController` of the default
-leg; both until SIGTERM / SIGINT or ``--wall-timeout``. ``plant`` runs the PyBullet robot as the
-plant node, ``host`` the host node (:mod:`comms.distributed`); ``list`` prints the live nodes;
-``info NAME`` prints a node's version and parameters. The arguments are defined in
-:mod:`comms.cli`.
+A stand-alone leg node (:class:`comms.leg_node.LegNode` with a :class:`legs.controller.LegController`
+of the default leg) takes its references from a function of plant time: this one holds every leg's
+neutral pose plus a sine on one axis. The node commands are defined in :mod:`comms.cli` and run as
+processes by ``python -m naza.node``.
 """
 
 from __future__ import annotations

@@ -302,7 +302,8 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
 
     from comms.distributed import run_distributed
     from naza.wiring import spec_from_scenario
-    from sim.walk import fell_from_trace, trace_metrics, write_outputs, write_plant_csv
+    from robot.trace import write_trace_csv
+    from sim.walk import fell_from_trace, trace_metrics, write_outputs
 
     for flag, given in (("--gui", args.gui), ("--frames", args.frames), ("--no-zenoh", args.no_zenoh)):
         if given:
@@ -321,15 +322,14 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     dt = scenario.world.sample_time_s
     metrics = trace_metrics(scenario, arrays, fell_from_trace(arrays), result.wall_s, dt)
     stats = result.stats
-    # deadline misses (leg control steps over the 0.5 ms period) are counted by the leg nodes, in their
-    # leg_status messages, not in the plant's trace; the plant counts lockstep misses: leg commands that
-    # did not reach it within the barrier deadline (it then held the leg's last thrust)
-    metrics["deadline_misses"] = None
+    # deadline misses (leg control steps over the 0.5 ms period) come from the trace's step times, which
+    # the leg nodes send with their commands; the plant counts lockstep misses: leg commands that did not
+    # reach it within the barrier deadline (it then held the leg's last thrust)
     metrics["lockstep_misses"] = int(sum(stats.get("misses", [])))
     metrics["rtf"] = stats.get("rtf", metrics["rtf"])
     metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
-    write_plant_csv(arrays, os.path.join(out_dir, "walk.csv"), every=scenario.record.csv_every)
+    write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
     write_outputs(scenario, arrays, metrics, out_dir)
     return metrics
 

@@ -56,7 +56,7 @@ FALL_SINK_M = 0.2
 
 
 class WalkRun:
-    """A scenario ready to run: the world, the closed loop and the extra records.
+    """A scenario ready to run: the world and the closed loop, watched for a fall.
 
     Args:
         scenario: what to run.
@@ -210,11 +210,11 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | Non
     out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(feet_world_m(sc.robot, a), a, n)
     out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
     out["force_limit_n"] = sc.robot.leg.thrust_limit_n
-    if "ok" in a:                   # in process: the controllers' own records
+    if "ok" in a:                   # the legs' own records (NaN step times: commands that never came)
         out["qp_failures"] = int(np.sum(~a["ok"]))
         out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
-        out["control_steps"] = int(a["step_us"].size)
-        out["step_us_median"] = float(np.median(a["step_us"]))
+        out["control_steps"] = int(np.sum(np.isfinite(a["step_us"])))
+        out["step_us_median"] = float(np.nanmedian(a["step_us"]))
     if "closure_m" in a:
         out["closure_mm_max"] = float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan
     out["fell"] = fell_at_s is not None
@@ -402,10 +402,3 @@ def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], metrics: di
         w = csv.DictWriter(fh, fieldnames=list(metrics["per_leg"][0]))
         w.writeheader()
         w.writerows(metrics["per_leg"])
-
-
-def write_plant_csv(arrays: dict[str, np.ndarray], path: str, every: int = 10) -> str:
-    """CSV of a run known by its plant trace and the host replay (no solver columns)."""
-    from sim.robot_run import write_trace_csv
-
-    return write_trace_csv(arrays, path, every)

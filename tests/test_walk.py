@@ -232,13 +232,13 @@ def test_naza_walk_distributed_walks_the_in_process_trajectory(tmp_path) -> None
         assert proc.returncode == 0, proc.stderr[-2000:]
         outs[mode] = json.loads(proc.stdout)
     a, b = outs["in-process"], outs["distributed"]
-    # the body trajectory is bit-identical, so every figure computed from it is equal
+    # the trajectory is bit-identical and the host's references reach the plant's trace in its
+    # commands, so every figure computed from the trace is equal (wall-time figures aside)
     for key in ("distance_m", "lateral_drift_m", "roll_max_deg", "pitch_max_deg", "height_error_mm_max",
-                "force_max_n", "stance_slip_mm_max"):
+                "force_max_n", "stance_slip_mm_max", "swing_rms_mm", "stance_rms_mm", "qp_failures",
+                "control_steps", "final_mode"):
         assert a[key] == b[key], key
-    # the foot references come from replaying the host on the plant trace: the same to round-off
-    assert b["swing_rms_mm"] == pytest.approx(a["swing_rms_mm"], rel=1e-9)
-    assert b["distributed"]["misses"] == [0] * 6
+    assert b["distributed"]["misses"] == [0] * 6 and b["lockstep_misses"] == 0
 
 
 def test_trace_feet_in_the_world_match_the_frame_transform(rng) -> None:  # noqa: ANN001
