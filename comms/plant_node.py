@@ -83,7 +83,7 @@ class PlantNode:
         session: the plant node's own session.
         plant: the robot to step.
         keys: key builder of the robot (default robot ``naza``).
-        config: timing and safety.
+        config: timing and safety (defaults when None).
         on_safe_stop: called once with a :class:`SafeStop` (from the stepping thread or a
             Zenoh thread) when the plant stops: a leg node disappears or misses too many ticks
             in a row (``leg_loss="stop"``), or the host node does.
@@ -108,7 +108,7 @@ class PlantNode:
         session: zenoh.Session,
         plant: RobotPlant,
         keys: Keys | None = None,
-        config: LockstepConfig = LockstepConfig(),
+        config: LockstepConfig | None = None,
         on_safe_stop: Callable[[SafeStop], None] | None = None,
         hold_thrusts: Sequence[np.ndarray] | None = None,
         leg_nodes: Sequence[str] | None = None,
@@ -119,6 +119,7 @@ class PlantNode:
         on_record: Callable[[TickRecord], None] | None = None,
     ) -> None:
         keys = keys or Keys()
+        config = config or LockstepConfig()
         self.plant = plant
         self.keys = keys
         self.config = config

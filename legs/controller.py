@@ -23,7 +23,6 @@ from legs.mpc import MpcConfig, VelocityMpc
 from legs.pi import PiConfig, VelocityPi
 from legs.rotation import exp_so3, rpy_rate_matrix, rpy_to_matrix
 
-
 VELOCITY_LOOPS: tuple[str, ...] = ("mpc", "pi", "pi-tuned")
 """The velocity loops a leg controller can run: the MPC, the PI with the paper's gains, the tuned PI."""
 

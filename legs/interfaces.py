@@ -11,7 +11,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-
 AXES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 """Pose axes in order: index i of a pose ``(6,)`` [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad]."""
 

@@ -64,7 +64,10 @@ def bullet_plant(spec: RunSpec) -> Any:
 def serve_bullet_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, stop: threading.Event,
                        n_ticks: int | None = None, progress: bool = False,
                        leg_nodes: Sequence[str] | None = None) -> PlantResult:
-    """``naza node plant``: the PyBullet world of ``spec`` served by a plant node (``comms.distributed.serve_plant``)."""
+    """``naza node plant``: the PyBullet world of ``spec`` served by a plant node.
+
+    The node is :func:`comms.distributed.serve_plant`; the world is closed when it returns.
+    """
     plant = bullet_plant(spec)
     try:
         n = spec.n_ticks(plant.sample_time_s) if n_ticks is None else n_ticks

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
 
 from comms.keys import Keys
 from comms.leg_node import LegNode
@@ -28,6 +27,7 @@ from comms.presence import alive_nodes, package_version, query_info
 from comms.schema import encode
 from comms.status import StatusSubscriber
 from legs.interfaces import LegReference, LegSensors
+from tests.rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
 
 N_LEGS = 2
 N_TICKS = 200  # 0.1 s of plant time at 2 kHz
@@ -219,7 +219,8 @@ def test_malformed_payloads_are_rejected_and_change_nothing() -> None:
                                                   "rates_mps": [0.0] * 6, "hold_thrust_n": [0.0] * 6})),
             # (above: a wrong schema on a cmd key)
             (k.leg_cmd(1), b'{"schema":"naza.leg_cmd","v":1,"t_s":0,"tick":3,"thrust_n":[0,0,0,0,0,NaN]}'),
-            (k.leg_cmd(0), encode("leg_cmd", {"t_s": 0.0, "tick": 10**9, "thrust_n": [0.0] * 6, "solve_us": 1.0, "ok": True, "status": "solved"})),  # future tick
+            (k.leg_cmd(0), encode("leg_cmd", {"t_s": 0.0, "tick": 10**9, "thrust_n": [0.0] * 6, "solve_us": 1.0,
+                                              "ok": True, "status": "solved"})),  # future tick
             (k.leg_sensors(0), b'{"schema":"naza.leg_sensors","v":2,"t_s":0,"tick":0}'),
             (k.leg_sensors(1), b'{"schema":"naza.leg_sensors","v":7,"t_s":0,"tick":0,"lengths_m":[],"rates_mps":[]}'),
         ]

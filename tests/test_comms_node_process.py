@@ -14,7 +14,13 @@ import time
 from pathlib import Path
 
 import pytest
-from rigs import (
+
+from comms.cli import add_node_parser
+from comms.keys import Keys
+from comms.lockstep import LockstepConfig, SafeStop, max_abs_difference, run_in_process
+from comms.plant_node import PlantNode
+from naza.wiring import node_wiring
+from tests.rigs import (
     leg_node_command,
     leg_node_processes,
     local_network,
@@ -22,12 +28,6 @@ from rigs import (
     standin_controllers,
     standin_robot,
 )
-
-from comms.cli import add_node_parser
-from comms.keys import Keys
-from comms.lockstep import LockstepConfig, SafeStop, max_abs_difference, run_in_process
-from comms.plant_node import PlantNode
-from naza.wiring import node_wiring
 
 N_LEGS = 2
 N_TICKS = 200

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from comms.distributed import default_spec, leg_groups, run_distributed
-from naza.wiring import run_reference
 from comms.schema import MAX_PAYLOAD_BYTES, encode
-from rigs import robot_rig
+from naza.wiring import run_reference
 from robot.trace import trace_difference
+from tests.rigs import robot_rig
 
 
 @pytest.mark.slow

@@ -72,7 +72,8 @@ def test_floats_round_trip_exactly() -> None:
     rng = np.random.default_rng(3)
     for _ in range(200):
         thrust = rng.normal(0.0, 300.0, 6) * 10.0 ** rng.integers(-12, 6)
-        msg = decode("leg_cmd", encode("leg_cmd", {"t_s": float(rng.random()), "tick": 5, "thrust_n": thrust, "solve_us": 1.0, "ok": True, "status": "solved"}))
+        msg = decode("leg_cmd", encode("leg_cmd", {"t_s": float(rng.random()), "tick": 5, "thrust_n": thrust,
+                                                   "solve_us": 1.0, "ok": True, "status": "solved"}))
         assert np.array_equal(np.array(msg["thrust_n"]), thrust)
 
 
@@ -125,7 +126,8 @@ def test_other_rejections() -> None:
     with pytest.raises(MessageError, match="field 'parameters.bad': holds a non-finite number nan"):
         encode("node_info", {"node": "n", "version": "1", "parameters": {"bad": math.nan}})
     with pytest.raises(MessageError, match=r"field 'thrust_n\[5\]': expected a finite number, got nan"):
-        encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": np.array([0, 0, 0, 0, 0, np.nan]), "solve_us": 1.0, "ok": True, "status": "solved"})
+        encode("leg_cmd", {"t_s": 0.0, "tick": 0, "thrust_n": np.array([0, 0, 0, 0, 0, np.nan]), "solve_us": 1.0,
+                           "ok": True, "status": "solved"})
     with pytest.raises(MessageError, match="unknown message kind 'nope'"):
         encode("nope", {})
     with pytest.raises(MessageError, match="field 'mode': string length 0 outside 1..64"):

@@ -11,7 +11,6 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import zenoh
-from rigs import LocalNetwork, local_network
 
 from comms.cli import add_status_parser, format_status
 from comms.keys import Keys
@@ -19,6 +18,7 @@ from comms.presence import NodePresence
 from comms.rate import RateLimiter, RateMeter
 from comms.schema import MessageError
 from comms.status import StatusPublisher, StatusSubscriber
+from tests.rigs import LocalNetwork, local_network
 
 N_LEGS = 6
 

@@ -24,13 +24,13 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
-from robot.tick import RobotPlant
-from sim.bullet_plant import BulletPlant
 from legs.config import GRAVITY_MPS2
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics
 from robot.config import RobotConfig
+from robot.tick import RobotPlant
+from sim.bullet_plant import BulletPlant
 from sim.length_hold import LengthHold
 from sim.pybullet_robot import PyBulletRobot
 from sim.render import render_png
