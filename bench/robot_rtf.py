@@ -2,7 +2,7 @@
 
 The robot stands on flat ground, wheels locked, for N simulated seconds at 0.5 ms control
 periods (one physics step each by default) under the trivial force law of the tests:
-static thrusts plus a little actuator damping and stiffness (``sim.pybullet_robot.LengthHold``,
+static thrusts plus a little actuator damping and stiffness (``sim.length_hold.LengthHold``,
 K = 2e4 N/m, D = 1e3 N s/m), every tick: read() -> force law -> apply() -> advance(). Some
 stiffness is needed: pushing actuators under constant thrust have a negative geometric
 stiffness (-f / l each), so with K = 0 and no actuator friction the standing robot drifts off

@@ -51,7 +51,7 @@ class WalkingState:
     """The walk under way."""
 
     planner: Any
-    """The gait planner (:func:`gait.scheduler.make_planner`)."""
+    """The gait planner (:func:`gait.footholds.make_planner`)."""
     smoother: Any
     """The feet's jerk-limited smoother (:class:`gait.smoothing.FootSmoother`)."""
     targets: Any
