@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -168,7 +167,6 @@ class LegNode:
             return self._done.wait_for(lambda: self.references >= count, timeout_s)
 
     def _on_sensors(self, key: str, msg: dict[str, Any]) -> None:
-        t0 = time.perf_counter()
         tick = msg["tick"]
         with self._lock:
             if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
@@ -197,12 +195,11 @@ class LegNode:
                 self._put(self._cmd_pub, repeat)  # the plant resent: answer again
             return
         if not self.targets:
-            self._compute(t0, msg, None)
+            self._compute(msg, None)
         elif ready is not None:
-            self._compute(t0, *ready)
+            self._compute(*ready)
 
     def _on_target(self, key: str, msg: dict[str, Any]) -> None:
-        t0 = time.perf_counter()
         tick = msg["tick"]
         ref = target_from_message(msg)
         with self._lock:
@@ -213,7 +210,7 @@ class LegNode:
             self.references += 1
             ready = self._take_pair()
         if ready is not None:
-            self._compute(t0, *ready)
+            self._compute(*ready)
 
     def _take_pair(self) -> tuple[dict[str, Any], LegReference] | None:
         """Sensors and target of the same tick, once both are in (call with ``_lock`` held)."""
@@ -230,7 +227,7 @@ class LegNode:
         self._pair_target = None
         return sens, tgt[1]
 
-    def _compute(self, t0: float, msg: dict[str, Any], target: LegReference | None) -> None:
+    def _compute(self, msg: dict[str, Any], target: LegReference | None) -> None:
         tick = msg["tick"]
         if self.last_tick >= 0 and tick > self.last_tick + 1:
             self.skipped += tick - self.last_tick - 1
@@ -254,7 +251,6 @@ class LegNode:
             if ref is None:  # pragma: no cover - the constructor requires one of the two
                 raise LockstepError(f"leg {self.leg}: no reference")
             cmd = leg_step(ctrl, ref, sensors)
-            thrust = np.asarray(cmd.thrust_n, dtype=float)
             payload = encode("leg_cmd", leg_cmd_message(tick, t_s, cmd))
         except Exception as exc:  # noqa: BLE001 - report and let the plant hold the last thrust
             with self._lock:
@@ -274,7 +270,7 @@ class LegNode:
                 self.qp_failures += 1
             self._done.notify_all()
         if self._status.take(t_s):
-            self._publish_status(t_s, sensors, ref, cmd, thrust)
+            self._publish_status(t_s, sensors, ref, cmd)
 
     def _report_error(self, t_s: float, exc: Exception) -> None:
         kind = type(exc).__name__
@@ -285,8 +281,7 @@ class LegNode:
                       self.leg, kind, t_s, exc)
             self.presence.publish_health(t_s, "error", f"controller raised {kind}: {exc}")
 
-    def _publish_status(self, t_s: float, sensors: LegSensors, ref: LegReference | None, cmd: Any,
-                        thrust: np.ndarray) -> None:
+    def _publish_status(self, t_s: float, sensors: LegSensors, ref: LegReference | None, cmd: Any) -> None:
         failures = getattr(self.controller, "failures", None)
         msg = leg_status_message(t_s, self.leg, sensors, ref, cmd, self.deadline_misses,
                                  int(failures) if isinstance(failures, int) else self.qp_failures)

@@ -33,18 +33,11 @@ class LockstepError(RuntimeError):
 
 # ------------------------------------------------------------------------------------
 # contracts
-class CommandLike(Protocol):
-    """What a leg node needs of a controller's output (:class:`legs.interfaces.LegCommand` fits)."""
-
-    thrust_n: np.ndarray
-    """Actuator thrusts ``(n_actuators,)`` (N)."""
-
-
 class ControllerLike(Protocol):
     """A leg controller (:class:`legs.controller.LegController` fits)."""
 
     def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> Any:
-        """One control cycle at plant time ``t_s``; returns a :class:`CommandLike`."""
+        """One control cycle at plant time ``t_s``; returns a command with ``thrust_n`` (N)."""
         ...
 
 

@@ -64,10 +64,6 @@ class RobotRun:
         self.tick = 0
         self.last = None
 
-    def static_stance_thrusts(self) -> np.ndarray:
-        """Thrusts ``(n_legs, 6)`` that carry an equal share of the supported weight per leg (at the reset)."""
-        return self._plant().start.stance_thrust_n.copy()
-
     def _plant(self) -> BulletPlant:
         if self.plant is None:
             raise RuntimeError("RobotRun: call reset() before stepping")
