@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import numpy as np
 
@@ -32,20 +31,6 @@ from robot.posture import PostureMove
 __all__ = ["HostConfig", "HostController", "HostOutput", "HostStateError", "RobotMode"]
 
 
-class _Tuning:
-    """A :class:`HostConfig` value read through the host: its config's, or the default on the class."""
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    def __get__(self, host: Any, owner: type | None = None) -> float:
-        return getattr(HostConfig() if host is None else host.config, self.name)
-
-    def __set__(self, host: Any, value: float) -> None:
-        raise AttributeError(f"{self.name} is set by HostConfig (HostController(..., config=HostConfig("
-                             f"{self.name}={value!r}))), not on the host")
-
-
 class HostController:
     """Host of the robot (the paper's host CPU).
 
@@ -55,11 +40,6 @@ class HostController:
         mission: timeline of operator commands performed by :meth:`tick` (none when None).
         config: the host's tuning (defaults when None).
     """
-
-    # read-only views of the config (the class gives the defaults), for sim/walk.py's ramp estimate
-    wheel_accel_mps2 = _Tuning()
-    curvature_rate_pmps = _Tuning()
-    curvature_accel_pmps2 = _Tuning()
 
     def __init__(self, robot: RobotConfig, gait: GaitConfig | None = None, mission: Mission | None = None,
                  config: HostConfig | None = None) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -232,16 +233,16 @@ def test_host_config_refuses_bad_values_naming_key_value_and_limit(key: str, val
         HostConfig(**{key: value})
 
 
-def test_host_config_refuses_unknown_keys_and_is_read_only_through_the_host() -> None:
+def test_host_config_refuses_unknown_keys_and_is_read_only() -> None:
     with pytest.raises(ConfigError, match=r"unknown host config keys \['wheel_accel'\]; known keys: \["):
         HostConfig.from_mapping({"wheel_accel": 0.5})
     assert HostConfig.from_mapping({"clearance_m": 0.0}).clearance_m == 0.0
-    # the class gives the defaults, a host its own config; neither is set on the host
-    assert HostController.wheel_accel_mps2 == HostConfig().wheel_accel_mps2 == 0.25
+    # a host holds its own config, which nobody changes under it
+    assert HostConfig().wheel_accel_mps2 == 0.25
     host = standing_host([], config=HostConfig(wheel_accel_mps2=0.5))
-    assert host.wheel_accel_mps2 == 0.5
-    with pytest.raises(AttributeError, match="set by HostConfig"):
-        host.wheel_accel_mps2 = 1.0
+    assert host.config.wheel_accel_mps2 == 0.5
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        host.config.wheel_accel_mps2 = 1.0  # type: ignore[misc]
 
 
 def test_a_host_config_value_changes_the_behaviour() -> None:
