@@ -443,11 +443,14 @@ def main_node_host(args: argparse.Namespace) -> int:
     from comms.distributed import serve_host
     from comms.host_node import HostNodeConfig
     from comms.udp import UdpStatusSender
+    from robot.supervisor import SupervisorConfig
 
     spec = _spec_of(args)
     conf = session_config_from_args(args)
-    config = HostNodeConfig(status_rate_hz=args.status_hz, resume_on_rejoin=not args.no_resume,
-                            rejoin_settle_s=args.rejoin_settle, start_timeout_s=args.start_timeout)
+    config = HostNodeConfig(status_rate_hz=args.status_hz,
+                            supervisor=SupervisorConfig(resume_on_rejoin=not args.no_resume,
+                                                        rejoin_settle_s=args.rejoin_settle),
+                            start_timeout_s=args.start_timeout)
     target = udp_target(args.udp)
     udp = None if target is None else UdpStatusSender(target[0], target[1], args.status_hz)
     print(f"host: {conf.keys.root}, connect {list(conf.connect)}", file=sys.stderr, flush=True)

@@ -58,11 +58,8 @@ class HostNodeConfig:
 
     status_rate_hz: float = DEFAULT_STATUS_RATE_HZ
     """Body state and gait phase rate (Hz of plant time)."""
-    resume_on_rejoin: bool = True
-    """Leave the safe stop by itself once every leg is back (False: stay stopped)."""
-    rejoin_settle_s: float = 0.1
-    """Plant time every leg must have answered in a row before the host resumes (s): the
-    rejoined leg's controller pulls its foot back onto its (frozen) reference first."""
+    supervisor: SupervisorConfig = SupervisorConfig()
+    """When the host resumes after a safe stop (``resume_on_rejoin``, ``rejoin_settle_s``)."""
     start_timeout_s: float = 30.0
     """How long :meth:`HostNode.wait_for_links` waits for every leg's target subscriber (s)."""
 
@@ -71,8 +68,6 @@ class HostNodeConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
                 raise ValueError(f"{name} must be a number > 0, got {v!r}")
-        if not isinstance(self.rejoin_settle_s, (int, float)) or self.rejoin_settle_s < 0:
-            raise ValueError(f"rejoin_settle_s must be a number >= 0, got {self.rejoin_settle_s!r}")
 
 
 class HostNode:
@@ -132,7 +127,7 @@ class HostNode:
         self._closed = False
         self._cache: list[tuple[zenoh.Publisher, bytes]] = []
         self.supervisor = HostSupervisor(
-            host, SupervisorConfig(config.resume_on_rejoin, config.rejoin_settle_s),
+            host, config.supervisor,
             legs_alive=lambda: all(n in self.watch.alive for n in self.leg_nodes), on_fault=self._reported)
         """Safe stop, resume and the paused clock (the same supervisor an in-process run ticks)."""
         self._last_mode = host.mode
@@ -149,8 +144,8 @@ class HostNode:
         self.watch = LivelinessWatch(session, self.keys, self._on_liveliness)
         params: dict[str, Any] = {"role": "host", "n_legs": self.n_legs, "leg_nodes": self.leg_nodes,
                                   "status_rate_hz": float(config.status_rate_hz),
-                                  "resume_on_rejoin": config.resume_on_rejoin,
-                                  "rejoin_settle_s": float(config.rejoin_settle_s),
+                                  "resume_on_rejoin": config.supervisor.resume_on_rejoin,
+                                  "rejoin_settle_s": float(config.supervisor.rejoin_settle_s),
                                   "mission_steps": len(host.mission.steps)}
         params.update(parameters or {})
         self._params = params

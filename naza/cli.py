@@ -11,7 +11,6 @@ Run ``naza <command> --help`` for each command's options and units.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from dataclasses import replace
@@ -20,28 +19,11 @@ from typing import Any, Sequence
 from comms.args import DEFAULT_UDP, HelpFormatter, add_duration_arg, add_udp_arg, udp_target
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, float) and math.isnan(obj):
-        return None
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def _clean(obj: Any) -> Any:
-    """NaN -> None recursively, so the JSON output is standard JSON."""
-    if isinstance(obj, float):
-        return None if not math.isfinite(obj) else obj
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def print_json(obj: Any) -> None:
     """Print standard JSON (NaN becomes null) on stdout."""
-    print(json.dumps(_clean(obj), indent=2, default=_json_default))
+    from sim.summary import dumps
+
+    print(dumps(obj))
 
 
 # --------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ ticks (``robot.tick.LocalControl`` in process, the host node over Zenoh). Per ti
    :meth:`HostController.safe_stop` on the first: the gait freezes, every foot holds where it
    is, the body stays up;
 2. while stopped, resumes once every leg is alive (``legs_alive()``) and has answered
-   (``PlantState.legs_answering``) for ``resume_settle_s`` of plant time in a row;
+   (``PlantState.legs_answering``) for ``rejoin_settle_s`` of plant time in a row;
 3. runs :func:`robot.tick.host_step` on the host's clock: plant time minus the time spent
    stopped. The clock stands still while stopped, so a resumed walk goes on from the instant
    it froze.
@@ -39,14 +39,14 @@ class SupervisorConfig:
 
     resume_on_rejoin: bool = True
     """Leave the safe stop by itself once every leg is back (False: stay stopped)."""
-    resume_settle_s: float = 0.1
+    rejoin_settle_s: float = 0.1
     """Plant time every leg must have answered in a row before the host resumes (s): the
     rejoined leg's controller pulls its foot back onto its (frozen) reference first."""
 
     def __post_init__(self) -> None:
-        v = self.resume_settle_s
+        v = self.rejoin_settle_s
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"resume_settle_s must be a finite number >= 0 s, got {v!r}")
+            raise ValueError(f"rejoin_settle_s must be a finite number >= 0 s, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,7 @@ class HostSupervisor:
             return
         if self._answering_since is None:
             self._answering_since = t_plant
-        if not self.config.resume_on_rejoin or t_plant - self._answering_since < self.config.resume_settle_s:
+        if not self.config.resume_on_rejoin or t_plant - self._answering_since < self.config.rejoin_settle_s:
             return
         stopped_at = self._stopped_at
         if stopped_at is None:

@@ -10,7 +10,6 @@ stepped through :func:`robot.tick.run_tick` and these methods only.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -27,7 +26,7 @@ class BulletPlant:
     Args:
         world: a :class:`sim.pybullet_robot.PyBulletRobot` built for ``robot``.
         robot: the robot model.
-        sample_time_s: the control period (s); default the world's.
+        sample_time_s: the control period (s), checked against the world's (None: the world's).
         body_pose: body pose ``(6,)`` to reset to (default the world's standing pose).
         foot_poses_leg: feet ``(n_legs, 6)`` in their leg frames (default the standing feet).
     """
@@ -37,15 +36,22 @@ class BulletPlant:
         self.world = world
         self.robot = robot
         self.n_legs = int(robot.n_legs)
-        self.sample_time_s = float(world.config.sample_time_s if sample_time_s is None else sample_time_s)
+        self.sample_time_s = float(world.sample_time_s)
+        if sample_time_s is not None and float(sample_time_s) != self.sample_time_s:
+            raise ValueError(f"the control period {sample_time_s} s differs from the world's sample_time_s "
+                             f"{self.sample_time_s} s: both come from legs.config.CONTROL_PERIOD_S")
         body = world.standing_body_pose() if body_pose is None else body_pose
         feet = world.standing_foot_poses() if foot_poses_leg is None else foot_poses_leg
         world.reset(0.0, body, feet)
-        self.t_s = 0.0
         self._wheels = WheelCommand(("locked",) * self.n_legs, (0.0,) * self.n_legs)
         self._state = self._measure()
         self.start: StandingStart = standing_start(robot, self._state.body_pose, world.read())
         """Where the run starts (host reset, leg seeds, the plant node's held thrusts)."""
+
+    @property
+    def t_s(self) -> float:
+        """The run's clock (s): the world's, which :meth:`advance` moves on by ``sample_time_s``."""
+        return float(self.world.t_s)
 
     def _measure(self) -> PlantState:
         body, twist = self.world.body_state()
@@ -54,8 +60,7 @@ class BulletPlant:
 
     def read(self) -> list[LegSensors]:
         """Every leg's reading (ground truth included), stamped with the run's clock."""
-        t = self.t_s
-        return [dataclasses.replace(s, t_s=t) for s in self.world.read()]
+        return self.world.read()
 
     def state(self) -> PlantState:
         """The body, wheel contacts and loads as the last advance (or the reset) left them."""
@@ -76,7 +81,6 @@ class BulletPlant:
     def advance(self) -> None:
         """Advance the world one control period and measure it."""
         self.world.advance()
-        self.t_s = self.t_s + self.sample_time_s
         self._state = self._measure()
 
     def closure_error_m(self) -> float:

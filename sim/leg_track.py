@@ -8,7 +8,6 @@ with the trace (numpy arrays, one row per control tick) and the metrics of legs.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field, replace
@@ -22,6 +21,7 @@ from legs.errors import ConfigError
 from legs.interfaces import AXES, LegPlant, LegReference
 from legs.metrics import fit_sine, percentile_us, step_metrics
 from legs.mpc import MpcConfig
+from sim.summary import write_json
 
 AXIS_COLUMNS: tuple[str, ...] = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
 """CSV names of the pose axes with their units."""
@@ -423,8 +423,7 @@ def write_outputs(results: list[TrackResult], out_dir: str) -> list[str]:
         paths.append(csv_path)
         paths.append(plot_result(res, os.path.join(out_dir, f"{stem}.png")))
     summary = os.path.join(out_dir, "summary.json")
-    with open(summary, "w") as fh:
-        json.dump([summary_row(r) for r in results], fh, indent=2)
+    write_json([summary_row(r) for r in results], summary)
     paths.append(summary)
     return paths
 

@@ -18,6 +18,7 @@ from legs.errors import ConfigError
 from legs.interfaces import LegReference
 from robot.config import RobotConfig
 from sim.robot_run import RobotRun
+from sim.summary import write_json
 
 
 @dataclass(frozen=True)
@@ -105,10 +106,7 @@ def run_stand(case: StandCase, progress: bool = False, out_dir: str | None = Non
             os.makedirs(out_dir, exist_ok=True)
             run.write_csv(os.path.join(out_dir, "stand.csv"))
             plot_stand(run, os.path.join(out_dir, "stand.png"))
-            import json
-
-            with open(os.path.join(out_dir, "summary.json"), "w") as fh:
-                json.dump(metrics, fh, indent=2)
+            write_json(metrics, os.path.join(out_dir, "summary.json"))
         return metrics, run
     finally:
         run.world.close()

@@ -38,7 +38,6 @@ same complete trace (the host's references in ``host_cmd``, the legs' solver fig
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 from typing import Any, Callable
@@ -48,6 +47,7 @@ import numpy as np
 from robot.host import HostController, RobotMode
 from sim.robot_run import RobotRun
 from sim.scenario import Scenario
+from sim.summary import write_json
 
 FALL_TILT_DEG = 30.0
 """Roll or pitch beyond which the robot counts as fallen (deg)."""
@@ -278,18 +278,7 @@ def write_walk_csv(walk: WalkRun, path: str) -> str:
 
 def write_summary(metrics: dict[str, Any], path: str) -> str:
     """The JSON summary (NaN written as null)."""
-    def clean(v: Any) -> Any:
-        if isinstance(v, float):
-            return v if math.isfinite(v) else None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [clean(x) for x in v]
-        return v
-
-    with open(path, "w") as fh:
-        json.dump(clean(metrics), fh, indent=2)
-    return path
+    return write_json(metrics, path)
 
 
 def plot_walk(scenario: Scenario, a: dict[str, np.ndarray], out_dir: str) -> list[str]:
