@@ -20,11 +20,25 @@ the six leg MPCs); its cost is reported as ``control_us``.
 ``--robot-run`` adds the whole closed loop as the simulations run it (:class:`sim.robot_run.RobotRun`:
 host, six leg MPCs, world, trace), standing for N seconds and then walking (tripod, the paper's
 0.32 m stride) for N seconds, with the real-time factor of each phase (:func:`robot_run`).
+
+The per-tick budget table (:func:`stage_budget`, printed first; ``--stages-only`` prints it alone,
+``--no-stages`` skips it) times the same RobotRun loop, standing N seconds then walking N
+seconds, stage by stage against issue 10's budget per 0.5 ms tick: physics (the world's
+``advance``: PyBullet's stepSimulation and the world's Python around it) <= 250 us, the six leg
+controllers together <= 150 us, the host (supervisor, host and gait) <= 50 us, world glue and
+trace (read, state, the state measurement after each advance, set_wheels, apply, the
+LocalControl glue, TickRecord, RobotTrace.append, the closure sample) <= 50 us. It does not copy
+the tick: the real :func:`robot.tick.run_tick` runs on timing wrappers around the plant, the
+host stage, each leg controller and the trace (bench/stage_timing.py). Every output names the
+machine (CPU model and cores from /proc/cpuinfo).
+
+    python bench/robot_rtf.py --seconds 1 --stages-only
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import resource
 import sys
@@ -39,6 +53,11 @@ from robot.config import RobotConfig
 from sim.length_hold import LengthHold
 from sim.pybullet_robot import PyBulletRobot
 from sim.world_config import PyBulletRobotConfig
+
+try:
+    from bench import stage_timing as st
+except ImportError:  # run as a script without the project root on the path
+    import stage_timing as st  # type: ignore[no-redef]
 
 PerTick = Callable[[float, list[LegSensors], PyBulletRobot], np.ndarray]
 """Controller hook: (plant time (s), readings, the plant) -> thrusts ``(n_legs, 6)`` (N)."""
@@ -166,6 +185,133 @@ def robot_run(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, stand_
         world.close()
 
 
+STAGE_BUDGET_US: dict[str, float] = {"physics": 250.0, "legs": 150.0, "host": 50.0, "glue": 50.0}
+"""Issue 10's budget per 0.5 ms tick by stage (us)."""
+
+
+def stage_budget(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, stand_s: float,
+                 walk_s: float) -> dict[str, Any]:
+    """Time RobotRun's real tick stage by stage, standing for ``stand_s`` then walking for ``walk_s`` (s).
+
+    The run is :class:`sim.robot_run.RobotRun` as :func:`robot_run` drives it; for each phase its
+    plant, control and trace are swapped for the timing wrappers of bench/stage_timing.py (the
+    control a real :class:`robot.tick.LocalControl` on the timed host stage and timed leg
+    controllers), and the world's ``advance`` and bound ``stepSimulation`` are timed in place.
+
+    Returns:
+        Per phase the real-time factors (wall, CPU) and per stage its mean, median and p99 per
+        tick (us), its share of the tick and its budget; the timer's cost per wrapped call.
+    """
+    from gait.config import GaitConfig
+    from gait.patterns import speed_for_stride
+    from robot.tick import LocalControl
+    from sim.robot_run import RobotRun
+
+    out: dict[str, Any] = {"timer_overhead_us_per_call": st.timer_overhead_us(), "budget_us": dict(STAGE_BUDGET_US)}
+    world = PyBulletRobot(robot_config, sim_config)
+    try:
+        run = RobotRun(robot_config, world)
+        run.reset(world.standing_body_pose(), world.standing_foot_poses())
+        for phase, seconds in (("stand", stand_s), ("walk", walk_s)):
+            if phase == "walk":
+                speed = speed_for_stride(0.32, 3.0, 0.5)
+                run.host.start_walking(run.t_s, GaitConfig(), np.array([speed, 0.0, 0.0]))
+            clock = st.StageClock()
+            plant, control, trace = run.plant, run.control, run.trace
+            run.plant = st.TimedPlant(plant, clock)  # type: ignore[assignment]
+            timed_legs = [st.TimedLeg(c, clock) for c in control.controllers]
+            local = LocalControl(st.TimedHost(control.host, clock), timed_legs, control.targets)
+            run.control = st.TimedControl(local, clock)  # type: ignore[assignment]
+            run.trace = st.TimedTrace(trace, clock)  # type: ignore[assignment]
+            try:
+                with contextlib.ExitStack() as stack:
+                    stack.enter_context(st.timed_attribute(world, "advance", clock, "world.advance"))
+                    if "_step_simulation" in vars(world):
+                        stack.enter_context(st.timed_attribute(world, "_step_simulation", clock,
+                                                               "world.step_simulation"))
+                    wall0, cpu0 = time.perf_counter(), time.process_time()
+                    run.run(seconds)
+                    clock.end_s = time.perf_counter()
+                    wall_s, cpu_s = clock.end_s - wall0, time.process_time() - cpu0
+            finally:
+                run.plant, run.control, run.trace = plant, control, trace
+            out[phase] = _stage_figures(clock, run.sample_time_s, wall_s, cpu_s, sim_config.substeps)
+        return out
+    finally:
+        world.close()
+
+
+def _stage_figures(clock: st.StageClock, sample_time_s: float, wall_s: float, cpu_s: float,
+                   substeps: int) -> dict[str, Any]:
+    """The stage table of one phase from its clock."""
+    per = clock.per_tick()
+    tick = per["tick"]
+    n = tick.size
+    zero = np.zeros(n)
+
+    def g(key: str) -> np.ndarray:
+        return per.get(key, zero)
+
+    physics = g("world.advance")
+    legs, host = g("leg.update"), g("host.step")
+    parts = {
+        "read": g("plant.read"),
+        "state (before and after)": g("plant.state"),
+        "state measurement (after advance)": g("plant.advance") - physics,
+        "set_wheels": g("plant.set_wheels"),
+        "apply": g("plant.apply"),
+        "LocalControl glue (leg_step loop, ControlOutput)": g("control.step") - host - legs,
+        "RobotTrace.append": g("trace.append"),
+        "closure sample (1 tick in 20)": g("plant.closure_error_m"),
+    }
+    measured = sum(g(k) for k in ("plant.read", "plant.state", "plant.set_wheels", "plant.apply", "plant.advance",
+                                  "control.step", "trace.append", "plant.closure_error_m"))
+    parts["run_tick rest (sensor tuple, TickRecord), loop"] = tick - measured
+    glue = sum(parts.values())
+    rows: list[tuple[str, str | None, np.ndarray]] = [("physics (world.advance)", "physics", physics)]
+    if "world.step_simulation" in per:
+        step = g("world.step_simulation")
+        rows += [(f"  stepSimulation x {substeps}", None, step),
+                 ("  world around it (friction law, joint query, motor forces)", None, physics - step)]
+    rows += [("six leg controllers", "legs", legs), ("  per leg (mean of six)", None, legs / 6.0),
+             ("host (supervisor, host, gait)", "host", host), ("world glue and trace", "glue", glue)]
+    rows += [(f"  {name}", None, v) for name, v in parts.items()]
+    rows.append(("whole tick", "tick", tick))
+    mean_tick = float(tick.mean()) if n else float("nan")
+    stages = []
+    for name, budget_key, v in rows:
+        budget = sample_time_s * 1e6 if budget_key == "tick" else STAGE_BUDGET_US.get(budget_key or "")
+        mean = float(v.mean()) if n else float("nan")
+        stages.append({"stage": name, "key": budget_key, "budget_us": budget, "mean_us": mean * 1e6,
+                       "median_us": float(np.median(v)) * 1e6 if n else float("nan"),
+                       "p99_us": float(np.percentile(v, 99)) * 1e6 if n else float("nan"),
+                       "share": mean / mean_tick if n else float("nan")})
+    simulated = n * sample_time_s
+    return {"ticks": n, "simulated_s": simulated, "wall_s": wall_s, "cpu_s": cpu_s,
+            "real_time_factor": simulated / wall_s, "real_time_factor_cpu": simulated / cpu_s,
+            "wrapped_calls_per_tick": clock.calls_per_tick(), "stages": stages}
+
+
+def print_stage_table(fig: dict[str, Any]) -> None:
+    """Print the budget table of :func:`stage_budget`, standing then walking."""
+    overhead = fig["timer_overhead_us_per_call"]
+    for phase, title in (("stand", "standing"), ("walk", "walking (tripod, 0.32 m stride)")):
+        p = fig[phase]
+        print(f"\nRobotRun per 0.5 ms tick, {title}: {p['simulated_s']:.2f} s simulated ({p['ticks']} ticks) in "
+              f"{p['wall_s']:.1f} s wall, {p['cpu_s']:.1f} s CPU: RTF {p['real_time_factor']:.3f} (wall), "
+              f"{p['real_time_factor_cpu']:.3f} (CPU)   [target >= 1.0]")
+        width = max(len(s["stage"]) for s in p["stages"])
+        print(f"{'stage':<{width}}  {'budget':>6}  {'mean':>7}  {'median':>7}  {'p99':>7}  {'share':>6}  vs budget")
+        for s in p["stages"]:
+            b = s["budget_us"]
+            verdict = "" if b is None else ("within" if s["mean_us"] <= b else f"{s['mean_us'] / b:.1f}x over")
+            budget = "" if b is None else f"{b:.0f}"
+            print(f"{s['stage']:<{width}}  {budget:>6}  {s['mean_us']:>7.0f}  {s['median_us']:>7.0f}  "
+                  f"{s['p99_us']:>7.0f}  {100 * s['share']:>5.1f}%  {verdict}")
+        print(f"(us per tick; {p['wrapped_calls_per_tick']:.0f} timed calls per tick at ~{overhead:.2f} us each "
+              f"= ~{p['wrapped_calls_per_tick'] * overhead:.0f} us of timer cost, inside the whole tick)")
+
+
 def six_mpc_per_tick(robot_config: RobotConfig) -> PerTick:
     """The robot's own controllers as the hook: host references and six leg MPCs (one each)."""
     from robot.controller import RobotLegControllers
@@ -210,14 +356,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-mpc", action="store_true", help="skip the run with the six leg MPCs")
     ap.add_argument("--robot-run", action="store_true",
                     help="also time RobotRun (host + six MPCs + world) standing, then walking, --seconds each")
+    ap.add_argument("--stages-only", action="store_true",
+                    help="print the per-tick budget table alone (RobotRun standing, then walking, --seconds each)")
+    ap.add_argument("--no-stages", action="store_true", help="skip the per-tick budget table")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
         ap.error(f"--seconds must be > 0, got {args.seconds}")
+    if args.stages_only and args.no_stages:
+        ap.error("--stages-only and --no-stages exclude each other")
     robot_config = RobotConfig(payload_kg=args.payload_kg)
     sim_config = PyBulletRobotConfig(substeps=args.substeps, solver_iterations=args.iterations,
                                      friction=not args.no_friction)
-    out = run(robot_config, sim_config, args.seconds, stiffness_npm=args.stiffness, damping_nspm=args.damping)
+    out: dict[str, Any] = {"machine": st.machine()}
+    if not args.no_stages:
+        out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds)
+    if args.stages_only:
+        if args.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print(st.machine_line(out["machine"]))
+            print_stage_table(out["stages"])
+        return 0
+    out.update(run(robot_config, sim_config, args.seconds, stiffness_npm=args.stiffness,
+                   damping_nspm=args.damping))
     mpc = None
     if not args.no_mpc:
         mpc = run(robot_config, sim_config, args.seconds, per_tick=six_mpc_per_tick(robot_config))
@@ -227,6 +389,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
+    print(st.machine_line(out["machine"]))
+    if "stages" in out:
+        print_stage_table(out["stages"])
+        print()
     rows = [
         ("simulated / wall time", f"{out['simulated_s']:.2f} s / {out['wall_s']:.2f} s"),
         ("real-time factor (wall; CPU time of this process)",
