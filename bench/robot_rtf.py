@@ -190,13 +190,15 @@ STAGE_BUDGET_US: dict[str, float] = {"physics": 250.0, "legs": 150.0, "host": 50
 
 
 def stage_budget(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, stand_s: float,
-                 walk_s: float) -> dict[str, Any]:
+                 walk_s: float, clock_name: str = "wall") -> dict[str, Any]:
     """Time RobotRun's real tick stage by stage, standing for ``stand_s`` then walking for ``walk_s`` (s).
 
     The run is :class:`sim.robot_run.RobotRun` as :func:`robot_run` drives it; for each phase its
     plant, control and trace are swapped for the timing wrappers of bench/stage_timing.py (the
     control a real :class:`robot.tick.LocalControl` on the timed host stage and timed leg
     controllers), and the world's ``advance`` and bound ``stepSimulation`` are timed in place.
+    ``clock_name`` ``wall`` times the stages on ``time.perf_counter``, ``cpu`` on this thread's
+    CPU time (``time.thread_time``: what other load on a shared machine does not inflate).
 
     Returns:
         Per phase the real-time factors (wall, CPU) and per stage its mean, median and p99 per
@@ -207,7 +209,9 @@ def stage_budget(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, sta
     from robot.tick import LocalControl
     from sim.robot_run import RobotRun
 
-    out: dict[str, Any] = {"timer_overhead_us_per_call": st.timer_overhead_us(), "budget_us": dict(STAGE_BUDGET_US)}
+    now = {"wall": time.perf_counter, "cpu": time.thread_time}[clock_name]
+    out: dict[str, Any] = {"clock": clock_name, "timer_overhead_us_per_call": st.timer_overhead_us(now),
+                           "budget_us": dict(STAGE_BUDGET_US)}
     world = PyBulletRobot(robot_config, sim_config)
     try:
         run = RobotRun(robot_config, world)
@@ -216,7 +220,7 @@ def stage_budget(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, sta
             if phase == "walk":
                 speed = speed_for_stride(0.32, 3.0, 0.5)
                 run.host.start_walking(run.t_s, GaitConfig(), np.array([speed, 0.0, 0.0]))
-            clock = st.StageClock()
+            clock = st.StageClock(now)
             plant, control, trace = run.plant, run.control, run.trace
             run.plant = st.TimedPlant(plant, clock)  # type: ignore[assignment]
             timed_legs = [st.TimedLeg(c, clock) for c in control.controllers]
@@ -231,8 +235,8 @@ def stage_budget(robot_config: RobotConfig, sim_config: PyBulletRobotConfig, sta
                                                                "world.step_simulation"))
                     wall0, cpu0 = time.perf_counter(), time.process_time()
                     run.run(seconds)
-                    clock.end_s = time.perf_counter()
-                    wall_s, cpu_s = clock.end_s - wall0, time.process_time() - cpu0
+                    clock.end_s = now()
+                    wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
             finally:
                 run.plant, run.control, run.trace = plant, control, trace
             out[phase] = _stage_figures(clock, run.sample_time_s, wall_s, cpu_s, sim_config.substeps)
@@ -295,11 +299,12 @@ def _stage_figures(clock: st.StageClock, sample_time_s: float, wall_s: float, cp
 def print_stage_table(fig: dict[str, Any]) -> None:
     """Print the budget table of :func:`stage_budget`, standing then walking."""
     overhead = fig["timer_overhead_us_per_call"]
+    clock = "wall time (perf_counter)" if fig["clock"] == "wall" else "this thread's CPU time (thread_time)"
     for phase, title in (("stand", "standing"), ("walk", "walking (tripod, 0.32 m stride)")):
         p = fig[phase]
         print(f"\nRobotRun per 0.5 ms tick, {title}: {p['simulated_s']:.2f} s simulated ({p['ticks']} ticks) in "
               f"{p['wall_s']:.1f} s wall, {p['cpu_s']:.1f} s CPU: RTF {p['real_time_factor']:.3f} (wall), "
-              f"{p['real_time_factor_cpu']:.3f} (CPU)   [target >= 1.0]")
+              f"{p['real_time_factor_cpu']:.3f} (CPU)   [target >= 1.0]; stages on {clock}")
         width = max(len(s["stage"]) for s in p["stages"])
         print(f"{'stage':<{width}}  {'budget':>6}  {'mean':>7}  {'median':>7}  {'p99':>7}  {'share':>6}  vs budget")
         for s in p["stages"]:
@@ -359,6 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stages-only", action="store_true",
                     help="print the per-tick budget table alone (RobotRun standing, then walking, --seconds each)")
     ap.add_argument("--no-stages", action="store_true", help="skip the per-tick budget table")
+    ap.add_argument("--stage-clock", choices=("wall", "cpu"), default="wall",
+                    help="time the stages on wall time (default) or on this thread's CPU time (loaded machines)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
@@ -370,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
                                      friction=not args.no_friction)
     out: dict[str, Any] = {"machine": st.machine()}
     if not args.no_stages:
-        out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds)
+        out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds, args.stage_clock)
     if args.stages_only:
         if args.json:
             print(json.dumps(out, indent=2))

@@ -30,20 +30,24 @@ from typing import Any
 
 import numpy as np
 
-_now = time.perf_counter
-
 
 class StageClock:
-    """Durations of the wrapped calls: per call its key, its tick and its duration (s)."""
+    """Durations of the wrapped calls: per call its key, its tick and its duration (s).
 
-    def __init__(self) -> None:
+    Args:
+        now: the clock: ``time.perf_counter`` (wall, the default) or ``time.thread_time`` (this
+            thread's CPU time, which other processes on a loaded machine do not inflate).
+    """
+
+    def __init__(self, now: Callable[[], float] = time.perf_counter) -> None:
+        self.now = now
         self.keys: list[str] = []
         self.ticks: list[int] = []
         self.durations: list[float] = []
         self.tick_starts: list[float] = []
-        """perf_counter at the start of every tick (the start of its ``read``)."""
+        """The clock at the start of every tick (the start of its ``read``)."""
         self.end_s = float("nan")
-        """perf_counter at the end of the timed run (closes the last tick)."""
+        """The clock at the end of the timed run (closes the last tick)."""
 
     def record(self, key: str, t0: float, t1: float) -> None:
         self.keys.append(key)
@@ -52,14 +56,14 @@ class StageClock:
 
     def timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` wrapped: every call recorded under ``key``."""
-        rec = self.record
+        rec, now = self.record, self.now
 
         def call(*args: Any, **kwargs: Any) -> Any:
-            t0 = _now()
+            t0 = now()
             try:
                 return fn(*args, **kwargs)
             finally:
-                rec(key, t0, _now())
+                rec(key, t0, now())
 
         return call
 
@@ -104,37 +108,37 @@ class TimedPlant(_Delegate):
 
     def read(self) -> Any:
         clock = self.clock
-        t0 = _now()
+        t0 = clock.now()
         clock.tick_starts.append(t0)
         out = self.inner.read()
-        clock.record("plant.read", t0, _now())
+        clock.record("plant.read", t0, clock.now())
         return out
 
     def state(self) -> Any:
-        t0 = _now()
+        t0 = self.clock.now()
         out = self.inner.state()
-        self.clock.record("plant.state", t0, _now())
+        self.clock.record("plant.state", t0, self.clock.now())
         return out
 
     def set_wheels(self, wheels: Any) -> None:
-        t0 = _now()
+        t0 = self.clock.now()
         self.inner.set_wheels(wheels)
-        self.clock.record("plant.set_wheels", t0, _now())
+        self.clock.record("plant.set_wheels", t0, self.clock.now())
 
     def apply(self, thrusts: np.ndarray) -> None:
-        t0 = _now()
+        t0 = self.clock.now()
         self.inner.apply(thrusts)
-        self.clock.record("plant.apply", t0, _now())
+        self.clock.record("plant.apply", t0, self.clock.now())
 
     def advance(self) -> None:
-        t0 = _now()
+        t0 = self.clock.now()
         self.inner.advance()
-        self.clock.record("plant.advance", t0, _now())
+        self.clock.record("plant.advance", t0, self.clock.now())
 
     def closure_error_m(self) -> float:
-        t0 = _now()
+        t0 = self.clock.now()
         out = self.inner.closure_error_m()
-        self.clock.record("plant.closure_error_m", t0, _now())
+        self.clock.record("plant.closure_error_m", t0, self.clock.now())
         return out
 
 
@@ -142,9 +146,9 @@ class TimedHost(_Delegate):
     """A host stage (``step(state) -> HostStep``) timed under ``host.step``."""
 
     def step(self, state: Any) -> Any:
-        t0 = _now()
+        t0 = self.clock.now()
         out = self.inner.step(state)
-        self.clock.record("host.step", t0, _now())
+        self.clock.record("host.step", t0, self.clock.now())
         return out
 
 
@@ -152,9 +156,9 @@ class TimedLeg(_Delegate):
     """A leg controller (``update(t_s, reference, sensors)``) timed under ``leg.update``."""
 
     def update(self, t_s: float, reference: Any, sensors: Any) -> Any:
-        t0 = _now()
+        t0 = self.clock.now()
         out = self.inner.update(t_s, reference, sensors)
-        self.clock.record("leg.update", t0, _now())
+        self.clock.record("leg.update", t0, self.clock.now())
         return out
 
 
@@ -162,9 +166,9 @@ class TimedControl(_Delegate):
     """A :class:`robot.tick.Control` timed under ``control.step`` (host, legs and its own glue)."""
 
     def step(self, tick: int, state: Any, sensors: Sequence[Any]) -> Any:
-        t0 = _now()
+        t0 = self.clock.now()
         out = self.inner.step(tick, state, sensors)
-        self.clock.record("control.step", t0, _now())
+        self.clock.record("control.step", t0, self.clock.now())
         return out
 
 
@@ -172,9 +176,9 @@ class TimedTrace(_Delegate):
     """A run's trace whose ``append`` is timed under ``trace.append``."""
 
     def append(self, rec: Any) -> None:
-        t0 = _now()
+        t0 = self.clock.now()
         self.inner.append(rec)
-        self.clock.record("trace.append", t0, _now())
+        self.clock.record("trace.append", t0, self.clock.now())
 
 
 @contextlib.contextmanager
@@ -192,9 +196,9 @@ def timed_attribute(obj: Any, name: str, clock: StageClock, key: str) -> Iterato
             delattr(obj, name)
 
 
-def timer_overhead_us(n: int = 20000) -> float:
-    """Cost of timing one call (us): a wrapped no-op against the bare one, median of 5 rounds."""
-    clock = StageClock()
+def timer_overhead_us(now: Callable[[], float] = time.perf_counter, n: int = 20000) -> float:
+    """Cost of timing one call on clock ``now`` (us): a wrapped no-op against the bare one, median of 5 rounds."""
+    clock = StageClock(now)
     clock.tick_starts.append(0.0)
 
     class _Nop:
@@ -204,13 +208,13 @@ def timer_overhead_us(n: int = 20000) -> float:
     bare, wrapped = _Nop(), TimedHost(_Nop(), clock)
     rounds = []
     for _ in range(5):
-        t0 = _now()
+        t0 = time.perf_counter()
         for _ in range(n):
             bare.step(None)
-        t1 = _now()
+        t1 = time.perf_counter()
         for _ in range(n):
             wrapped.step(None)
-        t2 = _now()
+        t2 = time.perf_counter()
         rounds.append(((t2 - t1) - (t1 - t0)) / n * 1e6)
         clock.keys.clear(), clock.ticks.clear(), clock.durations.clear()
     return float(np.median(rounds))
