@@ -1,7 +1,7 @@
 """Timing wrappers for the stages of :func:`robot.tick.run_tick`, and the machine a figure came from.
 
 The tick is not copied: the bench hands the real ``run_tick`` (through ``sim.robot_run.RobotRun``)
-a plant and a control that delegate every call and record its ``time.perf_counter`` duration:
+a plant and a control that delegate every call and record its duration (wall time by default):
 
 * :class:`TimedPlant` around the plant: ``read``, ``state``, ``set_wheels``, ``apply``, ``advance``
   (and ``closure_error_m``, the runner's closure sample);
