@@ -14,14 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legs import kernels
 from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
 from legs.interfaces import LegCommand, LegReference, LegSensors
-from legs.kinematics import Kinematics
+from legs.kinematics import FK_STATUSES, Kinematics, LegIK
 from legs.model import LegModel
 from legs.mpc import MpcConfig, VelocityMpc
 from legs.pi import PiConfig, VelocityPi
-from legs.rotation import exp_so3, rpy_rate_matrix, rpy_to_matrix
+from legs.rotation import matrix_to_rpy, rpy_to_matrix
 
 
 VELOCITY_LOOPS: tuple[str, ...] = ("mpc", "pi", "pi-tuned")
@@ -105,7 +106,8 @@ class LegController:
             gains = config.pi or (PAPER_PI if config.velocity_loop == "pi" else TUNED_PI)
             self.mpc = None
             self.pi = VelocityPi(gains, leg.thrust_limit_n, ts, leg.n_actuators)
-        self._steps = np.arange(self._p, dtype=float)[:, None]
+        self._y_ref = np.empty((self._p, leg.n_actuators))   # velocity references over the horizon
+        self._jac_d = np.empty((6, leg.n_actuators))          # J_p at the desired pose (scratch)
         self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self.fk_failures = 0
         self.reset(0.0, None)
@@ -166,53 +168,50 @@ class LegController:
         # a sum is finite only if every term is (NaN and inf propagate): one cheap check
         if not math.isfinite(float(lengths.sum() + rates.sum())):
             raise NonFiniteInputError(f"{self.leg_name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
-        # ---- state estimate: FK warm-started at the last pose advanced by the last twist
-        ts = self.config.sample_time_s
-        guess_pos = self._pos + ts * self._xi[:3]
-        guess_rot = exp_so3(ts * self._xi[3:]) @ self._rot
-        fk = self.kin.forward_rt(lengths, guess_pos, guess_rot, tol_m=1e-10, max_iterations=8)
-        if not fk.converged:
+        lengths = np.asarray(lengths, dtype=float)
+        rates = np.asarray(rates, dtype=float)
+        # ---- state estimate: FK warm-started at the last pose advanced by the last twist; J_p,
+        # J_p^-T and xi = J_p^-T ldot (written into the estimate only when FK converged)
+        n = self.leg.n_actuators
+        ik = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+        jac, jt_inv = np.empty((6, n)), np.empty((6, 6))
+        code, fk_iterations, _, invertible = kernels.measure(
+            self.kin.base_m, self.kin.platform_m, lengths, rates, self.config.sample_time_s, 1e-10, 8,
+            self._pos, self._rot, self._xi, ik.lengths_m, ik.unit, ik.rho_m, jac, jt_inv)
+        if code != kernels.FK_CONVERGED:
             self.fk_failures += 1
-            return self._hold(t0, f"fk:{fk.status.value}", fk.iterations)
-        ik = fk.ik
-        jac = self.kin.jacobian(ik)
-        try:
-            jt_inv = np.linalg.inv(jac.T)
-        except np.linalg.LinAlgError as exc:
-            raise SingularJacobianError(f"{self.leg_name}: J_p is singular at the measured pose") from exc
-        xi = jt_inv @ rates
-        self._pos, self._rot, self._xi = ik.position_m, ik.rotation, xi
+            return self._hold(t0, f"fk:{FK_STATUSES[code].value}", fk_iterations)
+        if not invertible:
+            raise SingularJacobianError(f"{self.leg_name}: J_p is singular at the measured pose")
+        ik.position_m[:] = self._pos
+        ik.rotation[:] = self._rot
+        xi = self._xi
         # ---- outer loop
+        y_ref = self._y_ref
         if reference.leg_velocity_mps is not None:
             y_now = np.asarray(reference.leg_velocity_mps, dtype=float)
             if not np.all(np.isfinite(y_now)):
                 raise NonFiniteInputError(f"{self.leg_name}: leg velocity reference holds NaN/inf")
             l_d = lengths
-            y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
+            y_ref[:] = y_now
         else:
             pose_d = reference.pose
             if not math.isfinite(float(pose_d.sum() + reference.pose_rate.sum())):
                 raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
+            ik_d = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+            pcfg = self.config.position
+            y_now, ldot_d = np.empty(n), np.empty(n)
+            has_prev = self._ldot_d_prev is not None
+            kernels.position_reference(
+                self.kin.base_m, self.kin.platform_m, np.asarray(pose_d, dtype=float),
+                np.asarray(reference.pose_rate, dtype=float), lengths, pcfg.kp_per_s, pcfg.feedforward,
+                pcfg.preview, has_prev, self._ldot_d_prev if has_prev else ldot_d, ik_d.position_m,
+                ik_d.rotation, ik_d.lengths_m, ik_d.unit, ik_d.rho_m, self._jac_d, ldot_d, y_now, y_ref)
             # inverse_checked without its finiteness check (just made on the sum)
-            ik_d = self.kin.inverse_rt(np.asarray(pose_d[:3], dtype=float),
-                                       rpy_to_matrix(pose_d[3], pose_d[4], pose_d[5]))
             self.kin.check_workspace(ik_d, condition=False)
             l_d = ik_d.lengths_m
-            pcfg = self.config.position
-            y_now = pcfg.kp_per_s * (l_d - lengths)
             if pcfg.feedforward:
-                rate = reference.pose_rate
-                twist = np.concatenate([rate[:3], rpy_rate_matrix(*pose_d[3:]) @ rate[3:]])
-                ldot_d = self.kin.jacobian(ik_d).T @ twist
-                y_now = y_now + ldot_d
-                if pcfg.preview and self._ldot_d_prev is not None:
-                    change = ldot_d - self._ldot_d_prev
-                    y_ref = y_now + self._steps * change + change
-                else:
-                    y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
                 self._ldot_d_prev = ldot_d
-            else:
-                y_ref = np.broadcast_to(y_now, (self._p, y_now.size))
         # ---- inner loop
         if self.mpc is not None:
             wrench = reference.external_wrench_n
@@ -232,8 +231,11 @@ class LegController:
         else:  # pragma: no cover - the constructor always sets one loop
             raise RuntimeError("no velocity loop configured")
         self._thrust = thrust
-        return LegCommand(thrust, status, ok, (time.perf_counter() - t0) * 1e6, iters, fk.iterations,
-                          fk.pose, l_d, y_now)
+        pose = np.empty(6)
+        pose[:3] = ik.position_m
+        pose[3:] = matrix_to_rpy(ik.rotation)
+        return LegCommand(thrust, status, ok, (time.perf_counter() - t0) * 1e6, iters, fk_iterations,
+                          pose, l_d, y_now)
 
     def _hold(self, t0: float, status: str, fk_iterations: int) -> LegCommand:
         nan = np.full(self.leg.n_actuators, math.nan)

@@ -13,9 +13,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from legs import kernels
 from legs.config import LegConfig
 from legs.errors import SingularJacobianError, WorkspaceError, require_finite
-from legs.rotation import cross_rows_t, exp_so3, matrix_to_rpy, rpy_to_matrix
+from legs.rotation import matrix_to_rpy, rpy_to_matrix
 
 
 def condition_1norm(matrix: np.ndarray, inverse: np.ndarray) -> float:
@@ -52,18 +53,19 @@ class Kinematics:
     def __init__(self, config: LegConfig, leg_name: str = "leg") -> None:
         self.config = config
         self.leg_name = leg_name
-        self.base_m = config.base_joints_m()
-        self.platform_m = config.platform_joints_m()
+        self.base_m = np.ascontiguousarray(config.base_joints_m(), dtype=float)
+        self.platform_m = np.ascontiguousarray(config.platform_joints_m(), dtype=float)
         self._cos_base = math.cos(math.radians(config.base_cone_limit_deg))
         self._cos_platform = math.cos(math.radians(config.platform_cone_limit_deg))
 
     # Inverse ------------------------------------------------------------------------
     def inverse_rt(self, position_m: np.ndarray, rotation: np.ndarray) -> LegIK:
         """IK from position ``(3,)`` and rotation matrix ``(3, 3)``."""
-        rho = self.platform_m @ rotation.T
-        legs = position_m + rho - self.base_m
-        lengths = np.sqrt((legs * legs).sum(axis=1))
-        return LegIK(position_m, rotation, lengths, legs / lengths[:, None], rho)
+        n = self.base_m.shape[0]
+        lengths, unit, rho = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        kernels.inverse_kinematics(self.base_m, self.platform_m, np.asarray(position_m, dtype=float),
+                                   np.asarray(rotation, dtype=float), lengths, unit, rho)
+        return LegIK(position_m, rotation, lengths, unit, rho)
 
     def inverse(self, pose: np.ndarray) -> LegIK:
         """IK of a pose ``(6,)``: lengths, unit vectors and rho (no workspace check)."""
@@ -77,9 +79,8 @@ class Kinematics:
 
         Leg velocities: ldot = J_p^T [rdot; omega]; platform wrench of thrusts f: J_p f.
         """
-        jac = np.empty((6, 6))
-        jac[:3, :] = ik.unit.T
-        jac[3:, :] = cross_rows_t(ik.rho_m, ik.unit)
+        jac = np.empty((6, ik.unit.shape[0]))
+        kernels.jacobian(ik.unit, ik.rho_m, jac)
         return jac
 
     # Workspace ----------------------------------------------------------------------
@@ -94,28 +95,23 @@ class Kinematics:
                 up front).
         """
         cfg = self.config
-        lengths = ik.lengths_m
-        if lengths.min() >= cfg.length_min_m and lengths.max() <= cfg.length_max_m:
-            low = high = np.empty(0, dtype=int)
-        else:
-            low = np.flatnonzero(lengths < cfg.length_min_m)
-            high = np.flatnonzero(lengths > cfg.length_max_m)
-        if low.size:
-            i = int(low[0])
+        kind, i, value = kernels.workspace_violation(ik.lengths_m, ik.unit, ik.rotation, cfg.length_min_m,
+                                                     cfg.length_max_m, self._cos_base, self._cos_platform)
+        if kind == 1:
             raise WorkspaceError(
-                f"{self.leg_name}: actuator {i} length {ik.lengths_m[i]:.4f} m is below the "
+                f"{self.leg_name}: actuator {i} length {value:.4f} m is below the "
                 f"stroke limit length_min_m={cfg.length_min_m} m"
             )
-        if high.size:
-            i = int(high[0])
+        if kind == 2:
             raise WorkspaceError(
-                f"{self.leg_name}: actuator {i} length {ik.lengths_m[i]:.4f} m is above the "
+                f"{self.leg_name}: actuator {i} length {value:.4f} m is above the "
                 f"stroke limit length_max_m={cfg.length_max_m} m"
             )
         # base normal in N is -z (legs hang down); platform normal is R's -z axis
-        self._check_cone("base", -ik.unit[:, 2], self._cos_base, cfg.base_cone_limit_deg)
-        self._check_cone("platform", -(ik.unit @ ik.rotation[:, 2]), self._cos_platform,
-                         cfg.platform_cone_limit_deg)
+        if kind == 3:
+            self._raise_cone("base", i, value, cfg.base_cone_limit_deg)
+        if kind == 4:
+            self._raise_cone("platform", i, value, cfg.platform_cone_limit_deg)
         if not condition:
             return
         jac = self.jacobian(ik) if jacobian is None else jacobian
@@ -129,19 +125,16 @@ class Kinematics:
                 f"condition_limit={cfg.condition_limit}"
             )
 
-    def _check_cone(self, joint: str, cos_angles: np.ndarray, cos_limit: float, limit_deg: float) -> None:
-        """Raise :class:`WorkspaceError` naming the first actuator whose angle at a joint exceeds its cone.
+    def _raise_cone(self, joint: str, i: int, cos_angle: float, limit_deg: float) -> None:
+        """Raise :class:`WorkspaceError` for actuator ``i`` whose angle at a joint exceeds its cone.
 
         Args:
             joint: ``"base"`` or ``"platform"``, quoted with the config field ``{joint}_cone_limit_deg``.
-            cos_angles: cosines ``(6,)`` of the actuators' angles to that joint's normal.
-            cos_limit: cosine of the cone limit.
+            i: the actuator.
+            cos_angle: cosine of its angle to that joint's normal.
             limit_deg: the cone limit (deg), quoted in the message.
         """
-        if not cos_angles.min() < cos_limit:
-            return
-        i = int(np.flatnonzero(cos_angles < cos_limit)[0])
-        angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_angles[i]))))
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, cos_angle))))
         raise WorkspaceError(
             f"{self.leg_name}: actuator {i} {joint} joint angle {angle:.2f} deg exceeds "
             f"{joint}_cone_limit_deg={limit_deg}"
@@ -200,26 +193,12 @@ class Kinematics:
         """As :meth:`forward`, warm-started from a position ``(3,)`` and rotation ``(3, 3)``."""
         r = np.array(position_m, dtype=float)
         rot = np.array(rotation, dtype=float)
-        prev = math.inf
-        for it in range(max_iterations + 1):
-            ik = self.inverse_rt(r, rot)
-            residual = lengths_m - ik.lengths_m
-            err = float(np.abs(residual).max())
-            if err <= tol_m:
-                return ForwardResult(FKStatus.CONVERGED, it, err, ik)
-            if it == max_iterations:
-                break
-            if not math.isfinite(err) or (it >= 3 and err > 10.0 * prev):
-                return ForwardResult(FKStatus.DIVERGED, it, err, ik)
-            prev = err
-            jac = self.jacobian(ik)
-            try:
-                step = np.linalg.solve(jac.T, residual)
-            except np.linalg.LinAlgError:
-                return ForwardResult(FKStatus.SINGULAR, it, err, ik)
-            r = r + step[:3]
-            rot = exp_so3(step[3:]) @ rot
-        return ForwardResult(FKStatus.MAX_ITERATIONS, max_iterations, err, ik)
+        n = self.base_m.shape[0]
+        lengths, unit, rho = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        code, iterations, err = kernels.forward_kinematics(
+            self.base_m, self.platform_m, np.asarray(lengths_m, dtype=float), r, rot, float(tol_m),
+            int(max_iterations), lengths, unit, rho, np.empty((6, n)))
+        return ForwardResult(FK_STATUSES[code], iterations, err, LegIK(r, rot, lengths, unit, rho))
 
 
 class FKStatus(enum.Enum):
@@ -229,6 +208,10 @@ class FKStatus(enum.Enum):
     DIVERGED = "diverged"
     MAX_ITERATIONS = "max_iterations"
     SINGULAR = "singular"
+
+
+FK_STATUSES = {kernels.FK_CONVERGED: FKStatus.CONVERGED, kernels.FK_DIVERGED: FKStatus.DIVERGED,
+              kernels.FK_MAX_ITERATIONS: FKStatus.MAX_ITERATIONS, kernels.FK_SINGULAR: FKStatus.SINGULAR}
 
 
 @dataclass(frozen=True)

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legs import kernels
 from legs.config import GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, SingularJacobianError
-from legs.kinematics import condition_1norm
-from legs.rotation import skew
 
 
 @dataclass(frozen=True)
@@ -84,9 +83,9 @@ class LegModel:
                         else np.array(inertia_kgm2, dtype=float))
         if self._j_body.shape != (3, 3) or not np.all(np.linalg.eigvalsh(self._j_body) > 0):
             raise ConfigError(f"model inertia must be a (3, 3) positive definite matrix, got {self._j_body!r}")
-        self._j_body_inv = np.linalg.inv(self._j_body)
+        self._j_body = np.ascontiguousarray(self._j_body)
+        self._j_body_inv = np.ascontiguousarray(np.linalg.inv(self._j_body))
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
-        self._eye6 = np.eye(6)
 
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
               jacobian_t_inv: np.ndarray | None = None,
@@ -101,30 +100,24 @@ class LegModel:
         Raises:
             SingularJacobianError: cond(J_p) above the config's condition_limit.
         """
-        ts = self.sample_time_s
-        jt = jacobian.T
-        try:
-            jt_inv = np.linalg.inv(jt) if jacobian_t_inv is None else jacobian_t_inv
-        except np.linalg.LinAlgError as exc:
-            raise SingularJacobianError(f"{self.leg_name}: J_p is singular ({exc}); refusing to invert it") from exc
-        cond = condition_1norm(jt, jt_inv)
+        jac = np.ascontiguousarray(jacobian, dtype=float)
+        if jacobian_t_inv is None:
+            jt_inv = np.empty((6, 6))
+            if not kernels.inverse(jac.T, jt_inv, np.empty((6, 12))):
+                raise SingularJacobianError(f"{self.leg_name}: J_p is singular; refusing to invert it")
+        else:
+            jt_inv = jacobian_t_inv
+        cond = kernels.condition_1norm(jac.T, jt_inv)
         if not cond <= self.config.condition_limit:
             raise SingularJacobianError(
                 f"{self.leg_name}: J_p condition number {cond:.3g} exceeds "
                 f"condition_limit={self.config.condition_limit}; refusing to invert it"
             )
-        inertia_n = rotation @ self._j_body @ rotation.T            # R J R^T
-        inertia_n_inv = rotation @ self._j_body_inv @ rotation.T    # R J^-1 R^T
-        a_s = self._eye6.copy()
-        a_s[3:, 3:] -= ts * inertia_n_inv @ skew(omega_radps) @ inertia_n
-        minv_j = np.empty((6, 6))
-        minv_j[:3, :] = jacobian[:3, :] / self.mass_kg
-        minv_j[3:, :] = inertia_n_inv @ jacobian[3:, :]
-        a = jt @ a_s @ jt_inv
-        b = ts * (jt @ minv_j)
-        bv = ts * jt
-        v = self._v
-        if external_wrench_n is not None:
-            accel = np.concatenate([external_wrench_n[:3] / self.mass_kg, inertia_n_inv @ external_wrench_n[3:]])
-            v = v + accel
+        a, b, bv, v = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6)), np.empty(6)
+        has_wrench = external_wrench_n is not None
+        kernels.leg_model(jac, jt_inv, np.ascontiguousarray(rotation, dtype=float),
+                          np.asarray(omega_radps, dtype=float), self._j_body, self._j_body_inv, self.mass_kg,
+                          self.sample_time_s, self._v,
+                          np.asarray(external_wrench_n, dtype=float) if has_wrench else self._v,
+                          has_wrench, a, b, bv, v)
         return LegStateSpace(a, b, bv, v, jacobian, cond, jt_inv)

@@ -25,6 +25,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from legs import kernels
 from legs.config import LegConfig
 from legs.errors import ConfigError
 from legs.model import LegStateSpace
@@ -189,9 +190,10 @@ class VelocityMpc:
         self._ap = np.empty((p + 1, n, n))
         self._ap[0] = np.eye(n)
         self._g = np.zeros((p + 1, n, n))
-        self._r2 = np.diag(2.0 * self._rdiag)
-        self._l_u = self._l[self._r_u: self._r_yhi].reshape(m, n)   # views, written in place
-        self._u_u = self._u[self._r_u: self._r_yhi].reshape(m, n)
+        self._theta = np.zeros((n * p, n * m))
+        self._free = np.zeros((p, n))
+        self._p_x = np.zeros(self._p_rows.size)     # P's and A's values in their CSC patterns
+        self._a_x = np.zeros(self._a_rows.size)
         self._a_mask_values = np.where(a_dense != 0.0, a_dense, 1.0)
         self._p_mask = p_mask
         self._n_rows = n_rows
@@ -300,60 +302,41 @@ class VelocityMpc:
         Returns:
             The applied thrust and the solver outcome.
         """
-        n, p, m = self._n, self._p, self._m
+        m = self._m
         cfg = self.config
         self.cycles += 1
         # ---- disturbance estimate from the last one-step prediction residual
         if observe and cfg.disturbance_observer and self._x_pred is not None and self._prev_model is not None:
-            residual = x - self._x_pred
-            dv = (self._prev_model.jacobian_t_inv @ residual) / self._ts   # B_vk = Ts J^T
-            self.disturbance += self._obs_gain * dv
+            kernels.observe_disturbance(self._prev_model.jacobian_t_inv, x, self._x_pred, self._ts,  # B_vk = Ts J^T
+                                        self._obs_gain, self.disturbance)
         v_total = model.v + self.disturbance
-        a = model.a
-        # ---- powers and sums: ap[j] = A^j, g[i] = sum_{j<i} A^j (buffers from setup;
-        # ap[0] = I and g[0] = 0 never change)
-        ap, g = self._ap, self._g
-        for j in range(1, p + 1):
-            np.matmul(a, ap[j - 1], out=ap[j])
-        for j in range(1, p + 1):
-            np.add(g[j - 1], ap[j - 1], out=g[j])
+        free = self._free
+        kernels.condense(model.a, model.b, model.bv, v_total, self.u_prev, x, np.asarray(y_ref, dtype=float),
+                         m, self._n_yc, self._us, self._ys, self._qdiag, self._rdiag, cfg.slack_weight,
+                         self._theta_idx, self._ap, self._g, self._theta, self._p_dense, self._a_dense,
+                         self._r_u, self._r_yhi, self._r_ylo, self._q, self._l, self._u, free)
+        kernels.gather(self._p_dense, self._p_rows, self._p_cols, self._p_x)
+        kernels.gather(self._a_dense, self._a_rows, self._a_cols, self._a_x)
         u_prev_used = self.u_prev
-        w = model.b @ u_prev_used + model.bv @ v_total
-        free = ap[1:] @ x + g[1:] @ w                                 # (p, n)
-        gb = g @ (model.b * (self._us / self._ys))                    # (p+1, n, n) normalised
-        theta = gb[self._theta_idx].transpose(0, 2, 1, 3).reshape(n * p, n * m)
-        err = (free - y_ref).ravel() / self._ys
-        q_theta = theta * self._qdiag[:, None]
-        pd = self._p_dense
-        pd[: n * m, : n * m] = 2.0 * (theta.T @ q_theta) + self._r2
-        pd[-1, -1] = 2.0 * cfg.slack_weight
-        self._q[: n * m] = 2.0 * (q_theta.T @ err)
-        ad = self._a_dense
-        ny = n * self._n_yc
-        ad[self._r_yhi: self._r_ylo, : n * m] = theta[:ny]
-        ad[self._r_ylo: self._r_eps, : n * m] = theta[:ny]
         lim = self._us
-        self._l_u[:] = (-lim - self.u_prev) / self._us
-        self._u_u[:] = (lim - self.u_prev) / self._us
-        free_n = free.ravel()[:ny] / self._ys
-        self._u[self._r_yhi: self._r_ylo] = 1.0 - free_n            # |y| <= speed limit (normalised 1)
-        self._l[self._r_ylo: self._r_eps] = -1.0 - free_n
         t_osqp = time.perf_counter()
-        info, sol = self._solve(pd[self._p_rows, self._p_cols], ad[self._a_rows, self._a_cols])
+        info, sol = self._solve(self._p_x, self._a_x)
         self.last_osqp_us = (time.perf_counter() - t_osqp) * 1e6
         status = info.status
         ok = info.status_val in _ACCEPTED and sol is not None and math.isfinite(float(sol.sum()))
+        thrust, x_pred = np.empty(self._n), np.empty(self._n)
         if ok:
-            du = sol[:n] * self._us
-            thrust = np.minimum(np.maximum(self.u_prev + du, -lim), lim)
+            # thrust = clip(u_prev + du), and the one-step prediction for the next residual:
+            # free[0] was computed with u_prev
+            kernels.apply_move(sol, u_prev_used, lim, free[0], model.b, thrust, x_pred)
             slack = float(sol[-1])
         else:
             self.failures += 1
             thrust = self._fallback(model, x, y_ref[0], v_total)
             status = f"fallback:{status}"
             slack = math.nan
+            x_pred = free[0] + model.b @ (thrust - u_prev_used)
         self.u_prev = thrust
-        # one-step prediction for the next residual: free[0] was computed with u_prev
-        self._x_pred = free[0] + model.b @ (thrust - u_prev_used)
+        self._x_pred = x_pred
         self._prev_model = model
         return MpcResult(thrust, status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)
