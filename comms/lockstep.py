@@ -103,13 +103,38 @@ class LegPlantsRobot:
         self._sensors = [p.step(t) for p, t in zip(self.plants, self._thrusts, strict=True)]
 
 
+TIMINGS = ("deterministic", "realtime")
+"""The barrier's timing modes (:attr:`LockstepConfig.timing`)."""
+
+
 @dataclass(frozen=True)
 class LockstepConfig:
-    """Timing and safety of the plant node."""
+    """Timing and safety of the plant node.
 
+    Two timings of the barrier (``timing``):
+
+    * ``"deterministic"`` (the default; simulation runs): every tick waits for the command of
+      every leg in the barrier (and the host's) however long it takes, so the trajectory is the
+      in-process one on any machine under any load. A dead node is detected by its liveliness
+      token; a hung one (alive, silent) by ``watchdog_s`` of wall time, after which the tick
+      counts as missed and the miss logic below applies. A slow command is never a miss.
+    * ``"realtime"`` (real-time runs, fault drills): every tick waits at most ``deadline_s`` of
+      wall time; a command that comes later is a miss: the leg's last thrust is held.
+
+    Raises:
+        ValueError: a setting out of range (the message names it and its value).
+    """
+
+    timing: str = "deterministic"
+    """``"deterministic"`` (wait for every command, ``watchdog_s`` catches a hung node) or
+    ``"realtime"`` (a wall-clock ``deadline_s`` per tick; late commands are misses)."""
     deadline_s: float = 0.1
-    """Wall time the plant waits for every leg's command per tick (s). On the robot this is the
-    0.5 ms period; in simulation it only bounds how long a dead leg can stall a tick."""
+    """``timing="realtime"`` only: wall time the plant waits for every leg's command per tick
+    (s). On the robot this is the 0.5 ms period."""
+    watchdog_s: float = 30.0
+    """``timing="deterministic"`` only: wall time a tick waits for a missing command before the
+    node counts as hung and the tick as missed (s). Generous: it must never fire because the
+    machine is slow, only when a node has stopped answering."""
     max_consecutive_misses: int = 3
     """Missed commands in a row of one leg that trigger the safe stop."""
     start_timeout_s: float = 10.0
@@ -122,10 +147,10 @@ class LockstepConfig:
     """Largest rate of "degraded" health messages (Hz of plant time)."""
     resend_s: float | None = 0.02
     """Wall time after which a tick's readings are sent again to the legs whose command is
-    still missing, and again after as long, until the deadline (s); None: never. Zenoh can drop
-    the first messages on a link that was just opened (seen with zenoh 1.10 on loopback, even
-    once the publisher matches); leg nodes answer a repeated tick with the command they already
-    computed, so resending never changes the trajectory."""
+    still missing, and again after as long, until the deadline or watchdog (s); None: never.
+    Zenoh can drop the first messages on a link that was just opened (seen with zenoh 1.10 on
+    loopback, even once the publisher matches); leg nodes answer a repeated tick with the
+    command they already computed, so resending never changes the trajectory."""
 
     leg_loss: str = "stop"
     """What a lost leg (liveliness withdrawn, or ``max_consecutive_misses`` in a row) does:
@@ -134,15 +159,31 @@ class LockstepConfig:
     legs; the leg rejoins when its node is alive and subscribed again (or answers in time)."""
 
     def __post_init__(self) -> None:
+        if self.timing not in TIMINGS:
+            raise ValueError(f"timing must be 'deterministic' or 'realtime', got {self.timing!r}")
         if self.leg_loss not in ("stop", "hold"):
             raise ValueError(f"leg_loss must be 'stop' or 'hold', got {self.leg_loss!r}")
-        for name in ("deadline_s", "start_timeout_s", "health_rate_hz"):
+        for name in ("deadline_s", "watchdog_s", "start_timeout_s", "health_rate_hz"):
             check_positive(name, getattr(self, name))
         v = self.max_consecutive_misses
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ValueError(f"max_consecutive_misses must be an integer >= 1, got {v!r}")
         check_positive("thrust_limit_n", self.thrust_limit_n, optional=True)
         check_positive("resend_s", self.resend_s, optional=True)
+
+    @property
+    def realtime(self) -> bool:
+        """True for ``timing="realtime"``."""
+        return self.timing == "realtime"
+
+    @property
+    def tick_wait_s(self) -> float:
+        """The longest wall time a tick waits for its commands (s): ``deadline_s`` in real time, else ``watchdog_s``."""
+        return self.deadline_s if self.realtime else self.watchdog_s
+
+    def describe_wait(self) -> str:
+        """``"deadline 0.1 s"`` or ``"watchdog 30 s"``: the bound a missed command ran into (for messages)."""
+        return f"deadline {self.deadline_s:g} s" if self.realtime else f"watchdog {self.watchdog_s:g} s"
 
 
 @dataclass(frozen=True)
@@ -164,7 +205,8 @@ class LegLinkStats:
     """Per-leg counters of the plant node."""
 
     misses: int = 0
-    """Ticks whose command did not arrive by the deadline (last thrust held)."""
+    """Ticks whose command did not arrive by the deadline (``timing="realtime"``) or the watchdog
+    (``timing="deterministic"``), or whose leg was out of the barrier (last thrust held)."""
     consecutive_misses: int = 0
     """Current run of misses."""
     late: int = 0

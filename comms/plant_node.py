@@ -5,16 +5,19 @@ control is the network:
 
 1. it publishes every leg's encoders with the tick number on ``naza/<robot>/leg/<i>/sensors``
    (and, with a host node, the plant state on ``naza/<robot>/plant/state``);
-2. waits, up to ``deadline_s`` of wall time, for every leg's command *for tick k* on
-   ``naza/<robot>/leg/<i>/cmd`` (and the host's ``host_cmd``), resending to the nodes that have
-   not answered every ``resend_s`` (a node answers a repeated tick with what it already sent);
+2. waits for every leg's command *for tick k* on ``naza/<robot>/leg/<i>/cmd`` (and the host's
+   ``host_cmd``), resending to the nodes that have not answered every ``resend_s`` (a node
+   answers a repeated tick with what it already sent). How long is the config's ``timing``:
+   ``"deterministic"`` (default) waits however long the commands take, up to the generous
+   ``watchdog_s`` that catches a hung node, so a slow machine never changes the trajectory;
+   ``"realtime"`` waits up to ``deadline_s`` of wall time;
 3. applies the commands (a missing one: the leg's last safe thrust is held and the miss is
    counted; ``max_consecutive_misses`` in a row drops the leg or stops the plant safely) and
    advances the plant by one sample.
 
 A leg node whose liveliness token disappears (its process died, its session closed) stops the
-plant at once through the safe-stop callback, or is dropped from the barrier. Nothing here
-sleeps: waits are on conditions with deadlines.
+plant at once through the safe-stop callback, or is dropped from the barrier: in either timing
+a dead node never stalls a tick. Nothing here sleeps: waits are on conditions with deadlines.
 """
 
 from __future__ import annotations
@@ -147,7 +150,8 @@ class PlantNode:
         self.rejects = RejectCounter()
         self.stats = [LegLinkStats() for _ in range(self.n_legs)]
         self.host_stats = LegLinkStats()
-        """Counters of the host node's commands (misses: ticks whose host_cmd did not come in time)."""
+        """Counters of the host node's commands (misses: ticks whose host_cmd did not come within the
+        deadline or the watchdog)."""
         self.tick = 0
         """Number of the next tick."""
         self.safe_stop: SafeStop | None = None
@@ -198,7 +202,8 @@ class PlantNode:
                 keys.host_cmd, decoding_callback("host_cmd", self._on_host_cmd, self.rejects)))
         self.presence = NodePresence(session, keys, name, {
             "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
-            "sample_time_s": float(plant.sample_time_s), "deadline_s": config.deadline_s,
+            "sample_time_s": float(plant.sample_time_s), "timing": config.timing,
+            "deadline_s": config.deadline_s, "watchdog_s": config.watchdog_s,
             "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
             "host_node": self.host_node, "leg_loss": config.leg_loss, **(parameters or {}),
         })
@@ -446,7 +451,8 @@ class PlantNode:
             self._state_pub.put(payload_state, encoding=JSON)
         for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload, encoding=JSON)
-        deadline = t0 + self.config.deadline_s
+        # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
+        deadline = t0 + self.config.tick_wait_s
         resend = self.config.resend_s
         next_resend = t0 + resend if resend is not None else math.inf
 
@@ -499,7 +505,7 @@ class PlantNode:
                 st.consecutive_misses += 1
                 if st.consecutive_misses >= self.config.max_consecutive_misses:
                     reason = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
-                              f"(deadline {self.config.deadline_s} s, tick {k})")
+                              f"({self.config.describe_wait()}, tick {k})")
                     if self.config.leg_loss == "hold":
                         drops.append((i, reason))
                     elif trip is None:
@@ -520,10 +526,19 @@ class PlantNode:
                     hs.miss_ticks.append(k)
                 if hs.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
                     trip = (f"host node {self.host_node!r} missed {hs.consecutive_misses} commands in a row "
-                            f"(deadline {self.config.deadline_s} s, tick {k})", None)
+                            f"({self.config.describe_wait()}, tick {k})", None)
             else:
                 hs.consecutive_misses = 0
                 self._host_last = host_cmd
+        if not self.config.realtime:
+            hung = [i for i in range(n) if missed[i] and i not in absent]
+            if hung or (with_host and host_cmd is None):
+                who = f"legs {hung}" if hung else ""
+                if with_host and host_cmd is None:
+                    who += (" and " if who else "") + f"host node {self.host_node!r}"
+                log.error("plant node: tick %d: no command from %s within the %s: counted as missed, last "
+                          "thrust held (the trajectory departs from the deterministic one)",
+                          k, who, self.config.describe_wait())
         if missed.any() and self._health_limiter.take(t_s):
             late = [i for i in range(n) if missed[i] and i not in absent]
             gone = [i for i in range(n) if i in absent]

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rigs import LocalNetwork, local_network, sine_reference, standin_controllers, standin_robot
+from rigs import LocalNetwork, SlowController, local_network, sine_reference, standin_controllers, standin_robot
 
 from comms.keys import Keys
 from comms.leg_node import LegNode
@@ -119,7 +119,7 @@ def test_late_command_is_counted_and_last_thrust_held() -> None:
     deadline = 0.1
     ctrls = standin_controllers(N_LEGS)
     ctrls[1] = SlowAt(ctrls[1], tick=5, delay_s=1.3 * deadline)
-    cfg = LockstepConfig(deadline_s=deadline, max_consecutive_misses=3)
+    cfg = LockstepConfig(timing="realtime", deadline_s=deadline, max_consecutive_misses=3)
     with rig("lockstep-late", ctrls, ref, cfg) as r:
         health: list[dict] = []
         got_degraded = threading.Event()
@@ -143,12 +143,40 @@ def test_late_command_is_counted_and_last_thrust_held() -> None:
     assert any("late commands from legs [1]" in h["detail"] for h in health)
 
 
+def test_slow_commands_are_waited_for_in_deterministic_timing() -> None:
+    """A leg 0.2 s slow on three ticks (twice the realtime default deadline): no miss, the in-process trace."""
+    ref = sine_reference()
+    local = run_in_process(standin_robot(N_LEGS), standin_controllers(N_LEGS), ref, 30)
+    ctrls: list[Any] = standin_controllers(N_LEGS)
+    ctrls[1] = SlowController(ctrls[1], (5, 6, 20), 0.2)
+    with rig("lockstep-det", ctrls, ref, LockstepConfig()) as r:
+        dist = r.plant.run(30)
+        st = r.plant.stats
+    assert [s.misses for s in st] == [0, 0] and [s.late for s in st] == [0, 0] and not r.stops
+    assert not dist.missed.any() and all(dist.tick_latency_s[k] >= 0.2 for k in (5, 6, 20))
+    assert max_abs_difference(local, dist) == 0.0
+
+
+def test_hung_leg_is_caught_by_the_watchdog_in_deterministic_timing() -> None:
+    """A leg that stops answering (controller raising) is waited for ``watchdog_s``, then missed: safe stop."""
+    ctrls = standin_controllers(N_LEGS)
+    ctrls[1] = FailsFrom(ctrls[1], tick=10)
+    cfg = LockstepConfig(watchdog_s=0.05, max_consecutive_misses=2)
+    with rig("lockstep-watchdog", ctrls, sine_reference(), cfg) as r:
+        trace = r.plant.run(100)
+        assert r.stopped.wait(1.0)
+    (stop,) = r.stops
+    assert trace.n_ticks == 11 and trace.missed[10, 1] and not trace.missed[:10].any()
+    assert trace.tick_latency_s[10] >= 0.05
+    assert stop.leg == 1 and "missed 2 commands in a row (watchdog 0.05 s, tick 11)" in stop.reason
+
+
 def test_resent_readings_are_answered_without_recomputing() -> None:
     ref = sine_reference()
     local = run_in_process(standin_robot(N_LEGS), standin_controllers(N_LEGS), ref, 20)
-    cfg = LockstepConfig(deadline_s=0.2, resend_s=0.01)
+    cfg = LockstepConfig(resend_s=0.01)
     ctrls = standin_controllers(N_LEGS)
-    ctrls[1] = SlowAt(ctrls[1], tick=3, delay_s=0.035)  # slower than resend_s, within the deadline
+    ctrls[1] = SlowAt(ctrls[1], tick=3, delay_s=0.035)  # slower than resend_s
     with rig("lockstep-resend", ctrls, ref, cfg) as r:
         dist = r.plant.run(20)
         st = r.plant.stats[1]
@@ -176,7 +204,7 @@ class FailsFrom:
 def test_consecutive_misses_trigger_safe_stop() -> None:
     ctrls = standin_controllers(N_LEGS)
     ctrls[1] = FailsFrom(ctrls[1], tick=10)
-    cfg = LockstepConfig(deadline_s=0.02, max_consecutive_misses=3)
+    cfg = LockstepConfig(timing="realtime", deadline_s=0.02, max_consecutive_misses=3)
     with rig("lockstep-misses", ctrls, sine_reference(), cfg) as r:
         trace = r.plant.run(100)
         assert r.stopped.wait(1.0)
@@ -318,3 +346,10 @@ def test_start_and_argument_errors() -> None:
         LockstepConfig(deadline_s=0)
     with pytest.raises(ValueError, match="max_consecutive_misses must be an integer >= 1, got 0"):
         LockstepConfig(max_consecutive_misses=0)
+    with pytest.raises(ValueError, match="timing must be 'deterministic' or 'realtime', got 'fast'"):
+        LockstepConfig(timing="fast")
+    with pytest.raises(ValueError, match="watchdog_s must be a finite number > 0, got inf"):
+        LockstepConfig(watchdog_s=float("inf"))
+    det, rt = LockstepConfig(), LockstepConfig(timing="realtime", deadline_s=0.25)
+    assert det.timing == "deterministic" and det.tick_wait_s == det.watchdog_s == 30.0
+    assert rt.realtime and rt.tick_wait_s == 0.25 and rt.describe_wait() == "deadline 0.25 s"

@@ -55,7 +55,7 @@ def test_leg_processes_lockstep_and_kill(tmp_path: Path, capsys: pytest.CaptureF
 
     killed_at: list[float] = []
     with local_network(robot) as net:
-        plant = PlantNode(net.hub, standin_robot(N_LEGS), keys, LockstepConfig(deadline_s=0.5), on_safe_stop=on_stop)
+        plant = PlantNode(net.hub, standin_robot(N_LEGS), keys, LockstepConfig(watchdog_s=0.5), on_safe_stop=on_stop)
         commands = [leg_node_command(i, net.endpoint, robot, SINE_ARGS) for i in range(N_LEGS)]
         try:
             with leg_node_processes(commands, tmp_path) as procs:
