@@ -10,7 +10,8 @@ from __future__ import annotations
 import contextlib
 import subprocess
 import sys
-from collections.abc import Iterator, Sequence
+import time
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -44,6 +45,27 @@ def sine_reference(amp: float = 0.01, freq_hz: float = 2.0, axis: str = "z", pha
     """The :class:`SineReference` that ``naza node leg --reference sine`` builds from the same numbers."""
     cfg = leg or LegConfig()
     return SineReference(tuple(float(v) for v in cfg.neutral_pose()), axis, amp, freq_hz, phase_per_leg_rad)
+
+
+class SlowController:
+    """Wraps a leg controller; sleeps ``delay_s`` inside its update on the given calls (a slow slave CPU).
+
+    Calls count from 0; a leg node calls ``update`` once per tick (a resent tick is answered from
+    its cache), so call ``k`` is tick ``k`` as long as the node skips no tick (with a wall-clock
+    deadline it may skip one after a late answer). Every other attribute is the wrapped controller's.
+    """
+
+    def __init__(self, inner: Any, calls: Collection[int], delay_s: float) -> None:
+        self.inner, self.slow_calls, self.delay_s, self.calls = inner, frozenset(calls), delay_s, 0
+
+    def update(self, t_s: float, reference: Any, sensors: Any) -> Any:
+        if self.calls in self.slow_calls:
+            time.sleep(self.delay_s)  # the fault under test, not a wait of the test
+        self.calls += 1
+        return self.inner.update(t_s, reference, sensors)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
 
 
 @dataclass
@@ -132,10 +154,14 @@ class RobotRig:
 
 
 @contextlib.contextmanager
-def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]:
+def robot_rig(spec: Any, robot: str, lockstep: Any = None,
+              wrap_leg: Callable[[int, Any], Any] | None = None) -> Iterator[RobotRig]:
     """A :class:`RobotRig` of ``spec`` (a :class:`comms.distributed.RunSpec`) on loopback; closed on exit.
 
-    The same nodes as ``naza walk --distributed`` runs as processes, built the same way.
+    The same nodes as ``naza walk --distributed`` runs as processes, built the same way
+    (``lockstep`` default: ``LockstepConfig(leg_loss="hold")``, deterministic timing).
+    ``wrap_leg(i, controller)``, when given, returns the controller leg node ``i`` runs (e.g. a
+    :class:`SlowController`).
     """
     from comms.distributed import HOST_NODE, PLANT_NODE, initial_state_from_plant, robot_leg_controller
     from comms.host_node import HostNode
@@ -159,8 +185,11 @@ def robot_rig(spec: Any, robot: str, lockstep: Any = None) -> Iterator[RobotRig]
                                               "initial_foot_world": start.foot_world.tolist()},
                                   on_record=trace.append)
                 nodes.append(plant)
-                legs = [LegNode(net.join(), i, robot_leg_controller(spec.robot, i), keys, targets=True,
-                                seed_from_plant=True) for i in range(spec.robot.n_legs)]
+                ctrls = [robot_leg_controller(spec.robot, i) for i in range(spec.robot.n_legs)]
+                if wrap_leg is not None:
+                    ctrls = [wrap_leg(i, c) for i, c in enumerate(ctrls)]
+                legs = [LegNode(net.join(), i, c, keys, targets=True, seed_from_plant=True)
+                        for i, c in enumerate(ctrls)]
                 nodes.extend(legs)
                 host_session = net.join()
                 host = spec.make_host()

@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import json
 import os
+import time
 
 import numpy as np
 import pytest
 
 from comms.distributed import default_spec, leg_groups, run_distributed
+from comms.lockstep import LockstepConfig
 from naza.wiring import run_reference
 from comms.schema import MAX_PAYLOAD_BYTES, encode
-from rigs import robot_rig
+from rigs import SlowController, robot_rig
 from robot.trace import trace_difference
 
 
@@ -93,6 +95,59 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
         assert {(key, problem) for key, _, problem in bad} <= got
         trace = rig.trace.arrays()
     assert trace_difference(ref, trace) == dict.fromkeys(trace_difference(ref, trace), 0.0)
+
+
+SLOW_LEG = 2
+SLOW_TICKS = (25, 35, 45)   # while walking (from tick 20)
+SLOW_S = 0.2                # twice the old default deadline (0.1 s) of the robot rig
+
+
+def _run_with_a_slow_leg(lockstep: LockstepConfig, robot: str) -> tuple[dict, dict, list, object, list[float]]:
+    """60 ticks of the robot with leg 2's controller sleeping SLOW_S on SLOW_TICKS; the reference too."""
+    spec = default_spec(duration_s=0.03, walk_at_s=0.01)
+    ref, _ = run_reference(spec)
+
+    def wrap(i: int, ctrl: object) -> object:
+        return SlowController(ctrl, SLOW_TICKS, SLOW_S) if i == SLOW_LEG else ctrl
+
+    with robot_rig(spec, robot, lockstep, wrap_leg=wrap) as rig:
+        walls = []
+        for tick in range(len(ref["t_s"])):
+            t0 = time.perf_counter()
+            assert rig.plant.step(), f"tick {tick}: the plant stopped: {rig.plant.safe_stop}"
+            walls.append(time.perf_counter() - t0)
+        trace = rig.trace.arrays()
+        stats = list(rig.plant.stats)
+        host_stats = rig.plant.host_stats
+    return ref, trace, stats, host_stats, walls
+
+
+def test_a_slow_leg_changes_nothing_in_deterministic_timing() -> None:
+    """The default timing waits for a command however late: no miss, the in-process trajectory exactly."""
+    ref, trace, stats, host_stats, walls = _run_with_a_slow_leg(LockstepConfig(leg_loss="hold"),
+                                                                f"slowdet{os.getpid()}")
+    diff = trace_difference(ref, trace)
+    print(f"\ntick 0 took {walls[0]:.3f} s, the slow ticks {[round(walls[k], 3) for k in SLOW_TICKS]} s; "
+          f"max difference {max(diff.values())}")
+    assert all(walls[k] >= SLOW_S for k in SLOW_TICKS)   # the barrier did wait for the slow leg
+    assert [s.misses for s in stats] == [0] * 6 and host_stats.misses == 0
+    assert not trace["missed"].any()
+    assert diff == dict.fromkeys(diff, 0.0)
+
+
+def test_a_slow_leg_is_held_and_counted_in_realtime_timing() -> None:
+    """The same slow leg with a 0.1 s wall-clock deadline: the late ticks hold its last thrust, counted."""
+    cfg = LockstepConfig(timing="realtime", deadline_s=0.1, leg_loss="hold")
+    ref, trace, stats, _, _ = _run_with_a_slow_leg(cfg, f"slowrt{os.getpid()}")
+    missed, thrust = trace["missed"], trace["thrust_n"]
+    st = stats[SLOW_LEG]
+    print(f"\nrealtime: leg {SLOW_LEG} missed ticks {st.miss_ticks}, late {st.late}")
+    # (after a late answer the leg node may skip a tick, so its later slow calls can fall a tick later)
+    assert missed[SLOW_TICKS[0], SLOW_LEG] and st.misses >= len(SLOW_TICKS) and st.late >= 1
+    assert st.misses == int(missed[:, SLOW_LEG].sum()) == len(st.miss_ticks)
+    for k in np.flatnonzero(missed[1:, SLOW_LEG]) + 1:
+        np.testing.assert_array_equal(thrust[k, SLOW_LEG], thrust[k - 1, SLOW_LEG])   # last thrust held
+    assert trace_difference(ref, trace)["thrust_n"] > 0.0   # the held thrust departs from the reference
 
 
 def test_spec_from_a_named_scenario_carries_its_parts() -> None:
