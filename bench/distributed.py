@@ -5,14 +5,17 @@ One command, one table:
 * the default scenario (no payload, stand 0.2 s, tripod walk) in process (``RobotRun.step``) and
   distributed (a plant, a host and leg processes, ``comms.distributed.run_distributed``):
   real-time factor of each, the barrier latency per tick (sending the readings to having every
-  command: median, p99), lockstep misses (commands later than the barrier deadline) per minute
-  of wall time, the maximum difference between the two trajectories (body pose and twist, feet, thrusts, contacts);
+  command: median, p99), lockstep misses (commands later than the barrier's deadline with
+  ``--timing realtime``, or its watchdog in the default deterministic timing) per minute of
+  wall time, the maximum difference between the two trajectories (body pose and twist, feet,
+  thrusts, contacts);
 * with ``--soak-s S``: the status topics (body state, gait phase, six leg status) published at
   ``--rate`` Hz of wall time for S seconds by one session and received by another: delivered
   rate per topic against the configured rate, and messages lost (gaps in the sequence that
   each message's ``t_s`` carries). ``--soak-s 300`` is the 5-minute soak.
 
-    python bench/distributed.py [--seconds 1.0] [--legs-per-process 1] [--soak-s 10] [--json]
+    python bench/distributed.py [--seconds 1.0] [--legs-per-process 1] [--timing deterministic|realtime]
+                                [--deadline 0.5] [--soak-s 10] [--json]
 """
 
 from __future__ import annotations
@@ -26,20 +29,23 @@ import time
 from typing import Any
 
 
-def bench_run(seconds: float, legs_per_process: int, progress: bool) -> dict[str, Any]:
-    """In-process and distributed runs of the default scenario; their figures."""
+def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str = "deterministic",
+              deadline_s: float = 0.5) -> dict[str, Any]:
+    """In-process and distributed runs of the default scenario; their figures (``timing``: the plant's barrier)."""
     from comms.distributed import default_spec, run_distributed
     from naza.wiring import run_reference
     from robot.trace import trace_difference
 
     spec = default_spec(duration_s=seconds)
     ref, ref_wall = run_reference(spec, progress=progress)
-    res = run_distributed(spec, legs_per_process=legs_per_process, progress=progress)
+    res = run_distributed(spec, legs_per_process=legs_per_process, timing=timing, deadline_s=deadline_s,
+                          progress=progress)
     diff = trace_difference(ref, res.trace)
     st = res.stats
     misses = int(sum(st["misses"])) + int(st["host_misses"])
     return {
-        "sim_s": st["sim_s"], "ticks": st["ticks"], "legs_per_process": legs_per_process,
+        "sim_s": st["sim_s"], "ticks": st["ticks"], "legs_per_process": legs_per_process, "timing": timing,
+        "tick_wait_s": st["tick_wait_s"],
         "processes": 2 + math.ceil(spec.robot.n_legs / legs_per_process),
         "rtf_in_process": st["sim_s"] / ref_wall, "rtf_distributed": st["rtf"],
         "barrier_median_us": st["barrier_median_us"], "barrier_p99_us": st["barrier_p99_us"],
@@ -122,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=1.0, help="simulated time of the scenario (s)")
     p.add_argument("--legs-per-process", type=int, default=1, help="legs per leg process")
+    p.add_argument("--timing", choices=("deterministic", "realtime"), default="deterministic",
+                   help="the plant's barrier: wait for every command, or a wall-clock deadline per tick")
+    p.add_argument("--deadline", type=float, default=0.5, help="--timing realtime: the deadline (s of wall time)")
     p.add_argument("--soak-s", type=float, default=10.0, help="status soak duration (s of wall time; 0: skip)")
     p.add_argument("--rate", type=float, default=100.0, help="status rate of the soak (Hz)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs (soak only)")
@@ -130,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, Any] = {}
     progress = not args.json
     if not args.no_run:
-        out["run"] = bench_run(args.seconds, args.legs_per_process, progress)
+        out["run"] = bench_run(args.seconds, args.legs_per_process, progress, args.timing, args.deadline)
     if args.soak_s > 0:
         out["soak"] = bench_soak(args.soak_s, args.rate, progress)
     if args.json:
@@ -141,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = [
             ("scenario", f"default: stand 0.2 s, tripod walk; {r['sim_s']:.2f} s = {r['ticks']} ticks"),
             ("processes", f"{r['processes']} (plant, host, {r['legs_per_process']} leg(s) per leg process)"),
+            ("barrier timing", f"{r['timing']} (a tick waits at most {r['tick_wait_s']:g} s of wall time)"),
             ("real-time factor, in process", f"{r['rtf_in_process']:.3f}"),
             ("real-time factor, distributed", f"{r['rtf_distributed']:.3f} (target >= 0.3)"),
             ("barrier latency median / p99",

@@ -36,6 +36,7 @@ from comms.args import (
     udp_target,
 )
 from comms.keys import Keys
+from comms.lockstep import TIMINGS, LockstepConfig
 from comms.session import SessionConfig
 from comms.udp import DEFAULT_MONITOR_HOST, DEFAULT_MONITOR_PORT
 
@@ -274,6 +275,33 @@ def main_monitor(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------------
 # naza node
+REALTIME_DEADLINE_S = 0.5
+"""The plant node's ``--deadline`` with ``--timing realtime`` when none is given (s of wall time)."""
+
+
+def timing_config(timing: str, deadline_s: float | None, watchdog_s: float | None, **others: Any) -> LockstepConfig:
+    """The :class:`LockstepConfig` of ``--timing``, ``--deadline`` and ``--watchdog`` (None: not given).
+
+    ``--deadline`` is for ``--timing realtime`` only (default :data:`REALTIME_DEADLINE_S`),
+    ``--watchdog`` for ``--timing deterministic`` only: a flag given for the other timing is an
+    error rather than silently ignored.
+
+    Raises:
+        ValueError: a flag for the other timing, or a setting out of range.
+    """
+    if timing == "deterministic" and deadline_s is not None:
+        raise ValueError(f"--deadline {deadline_s:g} applies to --timing realtime; deterministic timing waits "
+                         "for every command (--watchdog S bounds how long a hung node can stall a tick)")
+    if timing == "realtime" and watchdog_s is not None:
+        raise ValueError(f"--watchdog {watchdog_s:g} applies to --timing deterministic; realtime timing waits "
+                         "--deadline S per tick")
+    if deadline_s is None:
+        deadline_s = REALTIME_DEADLINE_S
+    if watchdog_s is None:
+        watchdog_s = LockstepConfig.watchdog_s
+    return LockstepConfig(timing=timing, deadline_s=deadline_s, watchdog_s=watchdog_s, **others)
+
+
 @dataclass(frozen=True)
 class NodeWiring:
     """What the node commands need from outside comms/ (``naza.wiring`` gives the simulator's).
@@ -340,14 +368,24 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
         "plant", formatter_class=_FMT, help="run the PyBullet robot as the plant node (robot runs)",
         description="Build the scenario's PyBullet world standing, wait for the host node and every leg node, "
         "then step in lockstep: per tick publish plant/state and leg/<i>/sensors, wait for host/cmd and every "
-        "leg/<i>/cmd (up to --deadline s of wall time; a leg that dies is held at its last thrust and rejoins "
-        "when restarted), apply, advance. Exits after the scenario's duration.",
+        "leg/<i>/cmd, apply, advance. --timing deterministic (default): a tick waits for every command however "
+        "long it takes, so the trajectory is the in-process one on any machine under any load; a dead node is "
+        "noticed by its liveliness token, a hung one after --watchdog s of wall time. --timing realtime: a tick "
+        "waits up to --deadline s of wall time and a later command is a miss (the leg's last thrust held). A "
+        "leg that dies is held at its last thrust and rejoins when restarted. Exits after the scenario's "
+        "duration.",
     )
     add_session_args(plant)
     _add_spec_args(plant)
     add_duration_arg(plant, None, "the scenario's")
-    plant.add_argument("--deadline", type=positive_float, default=0.5,
-                       help="wall time a tick waits for every command (s)")
+    plant.add_argument("--timing", choices=TIMINGS, default="deterministic",
+                       help="deterministic: wait for every command (simulation); realtime: wall-clock deadline")
+    plant.add_argument("--deadline", type=positive_float, default=None, metavar="S",
+                       help=f"--timing realtime: wall time a tick waits for every command (s; default "
+                       f"{REALTIME_DEADLINE_S})")
+    plant.add_argument("--watchdog", type=positive_float, default=None, metavar="S",
+                       help=f"--timing deterministic: wall time without a command after which a node counts as "
+                       f"hung and the tick as missed (s; default {LockstepConfig.watchdog_s})")
     plant.add_argument("--max-misses", type=int, default=3, help="missed ticks in a row that drop a leg")
     plant.add_argument("--start-timeout", type=positive_float, default=120.0,
                        help="how long to wait for the host and leg nodes (s)")
@@ -412,12 +450,11 @@ def _listening_config(args: argparse.Namespace) -> SessionConfig:
 def main_node_plant(args: argparse.Namespace) -> int:
     """Run ``naza node plant``; returns the exit code (1 when the plant stopped safely)."""
     from comms.distributed import save_plant_result
-    from comms.lockstep import LockstepConfig
 
+    lockstep = timing_config(args.timing, args.deadline, args.watchdog, max_consecutive_misses=args.max_misses,
+                             start_timeout_s=args.start_timeout, leg_loss="hold")
     spec = _spec_of(args, args.duration)
     conf = _listening_config(args)
-    lockstep = LockstepConfig(deadline_s=args.deadline, max_consecutive_misses=args.max_misses,
-                              start_timeout_s=args.start_timeout, leg_loss="hold")
     print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}",
           file=sys.stderr, flush=True)
     with _stop_on_signals() as stop:

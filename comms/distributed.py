@@ -240,6 +240,7 @@ def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.nd
     wait = barrier.latency_summary_us()
     t0 = node.leg_events[0][0] if node.leg_events else 0.0
     return {
+        "timing": node.config.timing, "tick_wait_s": node.config.tick_wait_s,
         "ticks": ticks, "sim_s": sim_s, "wall_s": wall_s, "rtf": sim_s / wall_s if wall_s > 0 else math.nan,
         "tick_median_us": float(np.median(us)) if us.size else math.nan,
         "tick_p99_us": float(np.percentile(us, 99)) if us.size else math.nan,
@@ -476,8 +477,9 @@ def _workdir(path: str | Path | None) -> Iterator[Path]:
             yield Path(tmp)
 
 
-def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza", deadline_s: float = 0.5,
-                    progress: bool = False, timeout_s: float | None = None, workdir: str | Path | None = None,
+def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza", timing: str = "deterministic",
+                    deadline_s: float = 0.5, watchdog_s: float = LockstepConfig.watchdog_s, progress: bool = False,
+                    timeout_s: float | None = None, workdir: str | Path | None = None,
                     endpoint: str | None = None) -> DistributedResult:
     """Run ``spec`` as separate processes: the plant, the host and the leg nodes, on loopback.
 
@@ -489,15 +491,24 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
         spec: the scenario.
         legs_per_process: legs per leg process (1: six leg processes).
         robot: robot name of the key space.
-        deadline_s: the barrier's deadline (s of wall time).
+        timing: the barrier's timing (:class:`comms.lockstep.LockstepConfig`): ``"deterministic"``
+            (every command waited for: the in-process trajectory however loaded the machine) or
+            ``"realtime"`` (a wall-clock deadline per tick; late commands are held misses).
+        deadline_s: ``timing="realtime"``: the barrier's deadline (s of wall time).
+        watchdog_s: ``timing="deterministic"``: wall time without a command after which a node
+            counts as hung (s).
         progress: the plant's progress bar on this terminal.
         timeout_s: give up after this wall time (default: generous, from the duration).
         workdir: keep the logs, spec, trace and stats there (default a temporary directory).
         endpoint: the plant's listen endpoint.
 
     Raises:
+        ValueError: a timing setting out of range (before any process starts).
         DistributedRunError: a node exited early, the plant failed or timed out (log tails quoted).
     """
+    lockstep = LockstepConfig(timing=timing, deadline_s=deadline_s, watchdog_s=watchdog_s)
+    wait_flag = (["--deadline", repr(lockstep.deadline_s)] if lockstep.realtime
+                 else ["--watchdog", repr(lockstep.watchdog_s)])
     n_legs = spec.robot.n_legs
     groups = leg_groups(n_legs, legs_per_process)
     ep = endpoint or free_tcp_endpoint()
@@ -509,7 +520,7 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
         with NodeProcesses(wd) as procs:
             plant = procs.start("plant", node_argv("plant", ep, robot, spec_path,
                                                    ["--trace", str(trace_path), "--stats", str(stats_path),
-                                                    "--deadline", str(deadline_s),
+                                                    "--timing", lockstep.timing, *wait_flag,
                                                     *(["--progress"] if progress else [])]),
                                 stderr_to_terminal=progress)
             others = [procs.start("host", node_argv("host", ep, robot, spec_path))]

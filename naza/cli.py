@@ -17,7 +17,7 @@ import sys
 from dataclasses import replace
 from typing import Any, Sequence
 
-from comms.args import DEFAULT_UDP, HelpFormatter, add_duration_arg, add_udp_arg, udp_target
+from comms.args import DEFAULT_UDP, HelpFormatter, add_duration_arg, add_udp_arg, positive_float, udp_target
 
 
 def _json_default(obj: Any) -> Any:
@@ -238,6 +238,16 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
                    "trajectory as in process); they are started and stopped by this command")
     p.add_argument("--legs-per-process", type=int, default=1, metavar="N",
                    help="with --distributed: legs per leg process (1: six leg processes)")
+    p.add_argument("--timing", choices=("deterministic", "realtime"), default=None,
+                   help="with --distributed: the plant's barrier; deterministic (default) waits for every command "
+                   "(the in-process trajectory on any machine), realtime waits --deadline s of wall time per tick "
+                   "and holds a late leg's last thrust")
+    p.add_argument("--deadline", type=positive_float, default=None, metavar="S",
+                   help="with --distributed --timing realtime: wall time a tick waits for every command (s; "
+                   "default 0.5)")
+    p.add_argument("--watchdog", type=positive_float, default=None, metavar="S",
+                   help="with --distributed (deterministic): wall time without a command after which a node "
+                   "counts as hung (s; default 30)")
     p.set_defaults(func=main_walk)
 
 
@@ -262,6 +272,11 @@ def main_walk(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
     out_dir = args.out or os.path.join("runs", scenario.name)
     udp = udp_target(args.udp)
+    if not args.distributed:
+        for flag, given in (("--timing", args.timing), ("--deadline", args.deadline), ("--watchdog", args.watchdog)):
+            if given is not None:
+                raise ValueError(f"{flag} applies to --distributed (the plant node's barrier); an in-process "
+                                 "run has no barrier")
     if args.distributed:
         metrics = _walk_distributed(args, scenario, out_dir)
         return _print_walk(args, metrics, out_dir)
@@ -300,6 +315,7 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     """``naza walk --distributed``: the nodes as processes; metrics from the plant's trace (it is complete)."""
     import os
 
+    from comms.cli import timing_config
     from comms.distributed import run_distributed
     from naza.wiring import spec_from_scenario
     from robot.trace import write_trace_csv
@@ -309,14 +325,16 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
         if given:
             raise ValueError(f"{flag} does not apply to --distributed (the plant node owns the world and the "
                              "nodes talk over Zenoh)")
+    lockstep = timing_config(args.timing or "deterministic", args.deadline, args.watchdog)
     if args.legs_per_process < 1 or args.legs_per_process > scenario.robot.n_legs:
         raise ValueError(f"--legs-per-process must be in 1..{scenario.robot.n_legs}, got {args.legs_per_process}")
     if not args.json:
         print(f"naza walk: {scenario.name} distributed: plant, host and leg processes on loopback "
-              f"({args.legs_per_process} leg(s) per process)", file=sys.stderr)
+              f"({args.legs_per_process} leg(s) per process, {lockstep.timing} timing)", file=sys.stderr)
     os.makedirs(out_dir, exist_ok=True)
     result = run_distributed(spec_from_scenario(scenario), legs_per_process=args.legs_per_process,
-                             robot=args.robot, progress=not (args.no_progress or args.json),
+                             robot=args.robot, timing=lockstep.timing, deadline_s=lockstep.deadline_s,
+                             watchdog_s=lockstep.watchdog_s, progress=not (args.no_progress or args.json),
                              workdir=os.path.join(out_dir, "nodes"), endpoint=args.listen)
     arrays = result.trace
     dt = scenario.world.sample_time_s
@@ -324,10 +342,11 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     stats = result.stats
     # deadline misses (leg control steps over the 0.5 ms period) come from the trace's step times, which
     # the leg nodes send with their commands; the plant counts lockstep misses: leg commands that did not
-    # reach it within the barrier deadline (it then held the leg's last thrust)
+    # reach it within the barrier deadline (realtime timing) or the watchdog (deterministic timing: a hung
+    # node) and whose last thrust it held
     metrics["lockstep_misses"] = int(sum(stats.get("misses", [])))
     metrics["rtf"] = stats.get("rtf", metrics["rtf"])
-    metrics["distributed"] = {k: stats[k] for k in ("barrier_median_us", "barrier_p99_us", "tick_median_us",
+    metrics["distributed"] = {k: stats[k] for k in ("timing", "barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
     write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
     write_outputs(scenario, arrays, metrics, out_dir)

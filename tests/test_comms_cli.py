@@ -71,3 +71,21 @@ def test_robot_node_argument_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--name is for --reference sine/topic" in capsys.readouterr().err
     assert node_main(["host", "--udp", "nowhere"]) == 2
     assert "--udp must be HOST:PORT with a port in 1..65535, or 'off', got 'nowhere'" in capsys.readouterr().err
+
+
+def test_plant_timing_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    from comms.cli import timing_config
+
+    det = timing_config("deterministic", None, 5.0)
+    assert det.timing == "deterministic" and det.watchdog_s == 5.0 and det.tick_wait_s == 5.0
+    rt = timing_config("realtime", 0.2, None, leg_loss="hold")
+    assert rt.realtime and rt.deadline_s == 0.2 and rt.leg_loss == "hold"
+    assert timing_config("realtime", None, None).deadline_s == 0.5
+    args = parser().parse_args(["node", "plant"])
+    assert args.timing == "deterministic" and args.deadline is None and args.watchdog is None
+    assert node_main(["plant", "--deadline", "0.5"]) == 2
+    assert "--deadline 0.5 applies to --timing realtime" in capsys.readouterr().err
+    assert node_main(["plant", "--timing", "realtime", "--watchdog", "3"]) == 2
+    assert "--watchdog 3 applies to --timing deterministic" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parser().parse_args(["node", "plant", "--timing", "fast"])

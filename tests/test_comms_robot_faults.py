@@ -94,6 +94,7 @@ def _start(procs: NodeProcesses, spec: RunSpec, tmp: Path, groups: list[list[int
 
 @pytest.mark.slow
 def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path) -> None:
+    """The default deterministic timing: the dead leg is noticed through liveliness, not a deadline."""
     spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
     monitor = UdpMonitor(port=0)              # the host's UDP status datagrams, on loopback
     datagrams: list[Any] = []
@@ -102,7 +103,7 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
     receiver.start()
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, argvs = _start(procs, spec, tmp_path, [[0, 1], [2], [3, 4, 5]],
-                                                     ["--deadline", "0.5"],
+                                                     ["--watchdog", "0.5"],   # the default timing
                                                      ("--udp", f"127.0.0.1:{monitor.port}"))
         keys = Keys(f"fault{os.getpid()}")
         with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
@@ -171,12 +172,17 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
 
 @pytest.mark.slow
 def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(tmp_path: Path) -> None:
-    """A leg process frozen with SIGSTOP: its commands come late (really), then not at all."""
+    """A leg process frozen with SIGSTOP: its commands come late (really), then not at all.
+
+    Realtime timing (a wall-clock deadline): the deterministic default would wait for the late
+    commands instead of holding the last thrust.
+    """
     spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
     deadline_s = 0.2
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, _ = _start(procs, spec, tmp_path, [[0, 1, 2], [3], [4, 5]],
-                                                 ["--deadline", str(deadline_s), "--max-misses", "4"])
+                                                 ["--timing", "realtime", "--deadline", str(deadline_s),
+                                                  "--max-misses", "4"])
         keys = Keys(f"fault{os.getpid()}")
         victim = by_leg[3]
         with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
