@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 import pytest
+from rigs import SlowController, robot_rig
 
 from comms.distributed import default_spec, leg_groups, run_distributed
 from comms.lockstep import LockstepConfig
-from naza.wiring import run_reference
 from comms.schema import MAX_PAYLOAD_BYTES, encode
-from rigs import SlowController, robot_rig
+from naza.wiring import run_reference
 from robot.trace import trace_difference
 
 
