@@ -162,7 +162,7 @@ def rpy_to_matrix(roll: float, pitch: float, yaw: float, out: np.ndarray) -> Non
 
 @njit(cache=True)
 def matmul3(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ b for ``(3, 3)`` matrices (``out`` must not alias ``a`` or ``b``)."""
+    """Out = a @ b for ``(3, 3)`` matrices (``out`` must not alias ``a`` or ``b``)."""
     for i in range(3):
         for j in range(3):
             out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
@@ -256,8 +256,10 @@ def forward_kinematics(base: np.ndarray, platform: np.ndarray, lengths_meas: np.
 @njit(cache=True)
 def workspace_violation(lengths: np.ndarray, unit: np.ndarray, rot: np.ndarray, length_min_m: float,
                         length_max_m: float, cos_base: float, cos_platform: float) -> tuple[int, int, float]:
-    """First workspace violation: (kind, actuator, value); kind 0 none, 1 stroke low, 2 stroke high,
-    3 base cone, 4 platform cone (value: the length, or the cosine of the angle).
+    """The first workspace violation as (kind, actuator, value).
+
+    Kind 0 none, 1 stroke low, 2 stroke high, 3 base cone, 4 platform cone (value: the length, or
+    the cosine of the angle).
 
     Checked in that order, as :meth:`legs.kinematics.Kinematics.check_workspace` reports them.
     """
@@ -357,7 +359,7 @@ def leg_model(jac: np.ndarray, jt_inv: np.ndarray, rot: np.ndarray, omega: np.nd
 def condense(a: np.ndarray, b: np.ndarray, bv: np.ndarray, v_total: np.ndarray, u_prev: np.ndarray, x: np.ndarray,
              y_ref: np.ndarray, m: int, n_yc: int, us: float, ys: float, qdiag: np.ndarray, rdiag: np.ndarray,
              slack_weight: float, theta_idx: np.ndarray, ap: np.ndarray, g: np.ndarray, theta: np.ndarray,
-             pd: np.ndarray, ad: np.ndarray, r_u: int, r_yhi: int, r_ylo: int, q: np.ndarray, l: np.ndarray,
+             pd: np.ndarray, ad: np.ndarray, r_u: int, r_yhi: int, r_ylo: int, q: np.ndarray, l: np.ndarray,  # noqa: E741 - OSQP's name
              u: np.ndarray, free: np.ndarray) -> None:
     """Condense the MPC of :class:`legs.mpc.VelocityMpc` into its QP's dense P, A and q, l, u.
 
@@ -458,7 +460,7 @@ def observe_disturbance(jt_inv_prev: np.ndarray, x: np.ndarray, x_pred: np.ndarr
 @njit(cache=True)
 def apply_move(du_normalised: np.ndarray, u_prev: np.ndarray, us: float, free0: np.ndarray, b: np.ndarray,
                thrust: np.ndarray, x_pred: np.ndarray) -> None:
-    """thrust = clip(u_prev + du us, -us, us); x_pred = free0 + B (thrust - u_prev), the next residual's base."""
+    """Thrust = clip(u_prev + du us, -us, us); x_pred = free0 + B (thrust - u_prev), the next residual's base."""
     n = u_prev.shape[0]
     for i in range(n):
         t = u_prev[i] + du_normalised[i] * us

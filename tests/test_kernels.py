@@ -24,7 +24,7 @@ TS = 5e-4
 
 
 def close(a: np.ndarray, b: np.ndarray, rel: float = REL) -> bool:
-    """max |a - b| <= rel max |b| (max-norm relative agreement)."""
+    """Max |a - b| <= rel max |b| (max-norm relative agreement)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return a.shape == b.shape and float(np.max(np.abs(a - b))) <= rel * max(float(np.max(np.abs(b))), 1e-300)
 
