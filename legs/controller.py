@@ -110,6 +110,7 @@ class LegController:
         self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self.fk_failures = 0
         self.reset(0.0, None)
+        _warm_up(leg, config)
 
     @property
     def failures(self) -> int:
@@ -240,3 +241,29 @@ class LegController:
         nan = np.full(self.leg.n_actuators, math.nan)
         return LegCommand(self._thrust.copy(), status, False, (time.perf_counter() - t0) * 1e6, 0,
                           fk_iterations, np.full(6, math.nan), nan, nan)
+
+
+_WARM: set[tuple[LegConfig, ControllerConfig]] = set()
+"""The (leg, controller) settings whose compiled kernels this process has already run."""
+
+
+def _warm_up(leg: LegConfig, config: ControllerConfig) -> None:
+    """Run a throw-away controller of these settings for a few steps, once per process.
+
+    The numba kernels load from their cache (or compile) on their first call, which can take a
+    few hundred milliseconds: that belongs in setup, not in a leg's first 0.5 ms ticks (a realtime
+    lockstep would count it as late commands). The throw-away controller is its own object (its own
+    OSQP workspace): the caller's controller is untouched, so results do not depend on it.
+    """
+    key = (leg, config)
+    if key in _WARM:
+        return
+    _WARM.add(key)
+    ctrl = LegController(leg, config, "warm-up")
+    pose = leg.neutral_pose()
+    lengths = ctrl.kin.inverse(pose).lengths_m
+    sensors = LegSensors(0.0, lengths, np.zeros_like(lengths))
+    ctrl.reset(0.0, sensors)
+    for k in range(4):
+        t = k * config.sample_time_s
+        ctrl.update(t, LegReference(pose), LegSensors(t, lengths, np.zeros_like(lengths)))

@@ -200,7 +200,7 @@ def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(
                 t_mark = w.last_body()["t_s"]
                 w.wait(lambda: w.body[-1][1]["t_s"] >= t_mark + 0.01, 30.0, "ticks after the short freeze")
                 assert w.last_body()["mode"] != "safe_stop"
-                assert any("late commands from legs [3]" in h["detail"] for h in plant_health)
+                assert any("late commands from legs [3]" in h["detail"] for h in plant_health), plant_health
                 # 2. frozen for 8 deadlines: four misses in a row drop the leg, the host stops safely
                 n_health = len(w.health)
                 victim.proc.send_signal(signal.SIGSTOP)
