@@ -14,14 +14,13 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import numpy as np
 
 from comms.checks import check_positive
 from comms.messages import wire_sensors
 from legs.interfaces import LegPlant, LegReference, LegSensors
-from robot.tick import LocalControl, PlantState, RobotPlant, WheelCommand, run_tick
+from robot.tick import LegControllerLike, LocalControl, PlantState, RobotPlant, WheelCommand, run_tick
 
 ReferenceFn = Callable[[float, int], LegReference]
 """``reference_fn(t_s, leg_index) -> LegReference``: the desired motion of a leg at plant time t_s."""
@@ -33,12 +32,8 @@ class LockstepError(RuntimeError):
 
 # ------------------------------------------------------------------------------------
 # contracts
-class ControllerLike(Protocol):
-    """A leg controller (:class:`legs.controller.LegController` fits)."""
-
-    def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> Any:
-        """One control cycle at plant time ``t_s``; returns a command with ``thrust_n`` (N)."""
-        ...
+ControllerLike = LegControllerLike
+"""A leg controller as the lockstep needs it: :class:`robot.tick.LegControllerLike` (``update`` only)."""
 
 
 class LegPlantsRobot:
@@ -316,16 +311,14 @@ def run_in_process(
     n = int(plant.n_legs)
     if len(controllers) != n:
         raise ValueError(f"got {len(controllers)} controllers for {n} legs")
-    first = plant.read()
+    wire = _WireSensors(plant)
+    first = wire.read()
     trace = LockstepTrace.allocate(n_ticks, n, int(np.asarray(first[0].lengths_m).size))
     control = LocalControl(None, controllers, reference_fn)
-    wire = _WireSensors(plant)
+    for ctrl, s in zip(controllers, first, strict=True):   # a leg node resets on its first reading
+        if hasattr(ctrl, "reset"):
+            ctrl.reset(s.t_s, s)
     for k in range(n_ticks):
-        if k == 0:
-            for ctrl, s in zip(controllers, plant.read(), strict=True):
-                if hasattr(ctrl, "reset"):
-                    w = wire_sensors(s)
-                    ctrl.reset(w.t_s, w)
         t0 = time.perf_counter()
         rec = run_tick(k, wire, control)
         trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, time.perf_counter() - t0)

@@ -265,7 +265,8 @@ def main_walk(args: argparse.Namespace) -> int:
     from naza.embedded import EmbeddedStatus
     from sim.walk import run_walk
 
-    status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh)
+    status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh,
+                            n_legs=scenario.robot.n_legs)
     try:
         if not args.json:
             where = "no Zenoh" if args.no_zenoh else f"status on zenoh {status.endpoint} (robot {args.robot!r})"

@@ -38,10 +38,12 @@ class EmbeddedStatus:
         listen: Zenoh listen endpoint (loopback by default).
         rate_hz: status rate per simulated second.
         udp: ``(host, port)`` of a monitor, or None.
+        zenoh_on: open the Zenoh session (False: UDP only, or nothing).
+        n_legs: legs of the robot (the scenario's ``robot.n_legs``).
     """
 
     def __init__(self, robot_name: str = "naza", listen: str | None = None, rate_hz: float = 100.0,
-                 udp: tuple[str, int] | None = None, zenoh_on: bool = True) -> None:
+                 udp: tuple[str, int] | None = None, zenoh_on: bool = True, n_legs: int = 6) -> None:
         from comms.session import DEFAULT_LISTEN, SessionConfig, open_session
         from comms.status import StatusPublisher
 
@@ -52,13 +54,13 @@ class EmbeddedStatus:
         if zenoh_on:
             cfg = SessionConfig(mode="peer", listen=(self.endpoint,), robot=robot_name)
             self.session = open_session(cfg)
-            self.publisher = StatusPublisher(self.session, cfg.keys, 6, rate_hz=rate_hz)
+            self.publisher = StatusPublisher(self.session, cfg.keys, n_legs, rate_hz=rate_hz)
         if udp is not None:
             from comms.udp import UdpStatusSender
 
             self.udp = UdpStatusSender(udp[0], udp[1], rate_hz=rate_hz)
-        self._misses = np.zeros(6, dtype=int)
-        self._fails = np.zeros(6, dtype=int)
+        self._misses = np.zeros(n_legs, dtype=int)
+        self._fails = np.zeros(n_legs, dtype=int)
 
     def on_tick(self, run: RobotRun) -> None:
         """Count this tick's misses and failures; publish when due."""

@@ -73,7 +73,7 @@ class RobotTrace:
 
 
 def write_trace_csv(a: dict[str, np.ndarray], path: str, every: int = 10,
-                    status: list[list[str]] | None = None) -> str:
+                    status: Any = None) -> str:
     """CSV of a trace, every ``every``-th tick.
 
     Time, body pose / reference / twist, and per leg the foot reference and actual pose, the
