@@ -1,0 +1,74 @@
+"""The tick contract (robot/tick.py, robot/trace.py) and the messages that carry it: what it refuses.
+
+The tick itself is exercised by every runner's tests (in process, lockstep, distributed); here
+are the bad inputs of its pieces, each refused with a message that names the value.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from comms.messages import hold_host_step, host_cmd_message, host_step_from_message
+from robot.config import RobotConfig
+from robot.tick import LocalControl, run_tick
+from robot.trace import RobotTrace, trace_difference
+from tests.rigs import sine_reference, standin_controllers, standin_robot
+
+
+def test_local_control_needs_a_host_or_targets() -> None:
+    with pytest.raises(ValueError, match="needs a host or a targets function"):
+        LocalControl(None, standin_controllers(2))
+
+
+def test_a_host_needs_a_plant_with_a_body() -> None:
+    class Host:
+        def step(self, state):  # noqa: ANN001, ANN202 - never reached
+            raise AssertionError("a host must not be ticked without a plant state")
+
+    control = LocalControl(Host(), standin_controllers(2))
+    with pytest.raises(ValueError, match=r"plant.state\(\) returned None"):
+        run_tick(0, standin_robot(2), control)
+
+
+def test_a_robot_trace_refuses_a_tick_without_body_or_host() -> None:
+    rec = run_tick(0, standin_robot(2), LocalControl(None, standin_controllers(2), sine_reference()))
+    assert rec.before is None and rec.after is None and rec.out.host is None
+    with pytest.raises(ValueError, match="tick 0: a robot trace needs a plant with a body and a host"):
+        RobotTrace().append(rec)
+
+
+def test_host_command_round_trip_and_wrong_leg_counts() -> None:
+    n = RobotConfig().n_legs
+    step = hold_host_step(n)
+    back = host_step_from_message(host_cmd_message(7, 0.0035, step), n)
+    assert back.wheels == step.wheels and back.mode == "unknown"
+    assert np.all(np.isnan(back.body_ref)) and len(back.targets) == n
+    msg = "host command for 6 wheels, 6 stance weights and 6 feet; the robot has 4 legs"
+    with pytest.raises(ValueError, match=msg):
+        host_step_from_message(host_cmd_message(7, 0.0035, step), 4)
+
+
+def test_trace_difference_counts_shared_nans_as_equal_and_refuses_other_lengths() -> None:
+    a = {"t_s": np.array([0.0, 0.5e-3]), "body_ref": np.array([[math.nan], [1.0]])}
+    b = {"t_s": np.array([0.0, 0.5e-3]), "body_ref": np.array([[math.nan], [1.25]])}
+    assert trace_difference(a, b, ("t_s", "body_ref")) == {"t_s": 0.0, "body_ref": 0.25}
+    one_unknown = {"t_s": a["t_s"], "body_ref": np.array([[0.0], [1.0]])}
+    assert trace_difference(a, one_unknown, ("body_ref",)) == {"body_ref": math.inf}
+    with pytest.raises(ValueError, match="traces differ in length: 2 vs 1 ticks"):
+        trace_difference(a, {"t_s": np.array([0.0]), "body_ref": np.array([[0.0]])}, ("t_s",))
+
+
+def test_the_pybullet_plant_refuses_a_control_period_other_than_the_worlds() -> None:
+    from sim.bullet_plant import BulletPlant
+    from sim.pybullet_robot import PyBulletRobot
+
+    robot = RobotConfig()
+    world = PyBulletRobot(robot)
+    try:
+        with pytest.raises(ValueError, match=r"control period 0.001 s differs from the world's sample_time_s 0.0005 s"):
+            BulletPlant(world, robot, sample_time_s=1e-3)
+    finally:
+        world.close()
