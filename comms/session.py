@@ -6,6 +6,11 @@ endpoints are always written into the Zenoh config (Zenoh's own default listens 
 interface). A node that connects to another one listens on ``tcp/127.0.0.1:0`` (an ephemeral
 loopback port), so that the peers it learns of by gossip can reach it directly.
 
+A secured session (:attr:`SessionConfig.security`, :mod:`comms.security`) uses ``tls/`` for every
+endpoint (the defaults become ``tls/127.0.0.1:7447`` and ``tls/127.0.0.1:0``), mutual TLS with
+the robot's CA and Zenoh's access control by role. Listening on an address other machines can
+reach without it logs a warning naming the endpoint, unless :attr:`SessionConfig.insecure`.
+
 Usage::
 
     conf = SessionConfig(connect=("tcp/127.0.0.1:7447",))
@@ -27,6 +32,7 @@ import zenoh
 
 from comms.keys import DEFAULT_ROBOT, Keys, validate_name
 from comms.schema import MAX_PAYLOAD_BYTES, MessageError, RejectCounter, decode
+from comms.security import SecurityConfig, insecure_listen_warnings
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +47,9 @@ DEFAULT_CONNECT: str = DEFAULT_LISTEN
 
 EPHEMERAL_LISTEN: str = "tcp/127.0.0.1:0"
 """Listen endpoint of a node that connects to another one (any free loopback port)."""
+
+SECURE_PROTOCOL: str = "tls"
+"""The protocol of every endpoint of a secured session."""
 
 PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 """Endpoint protocols accepted (``<protocol>/<address>``)."""
@@ -99,6 +108,11 @@ def validate_endpoint(endpoint: object, purpose: str = "listen") -> str:
     return endpoint
 
 
+def with_protocol(endpoint: str, protocol: str) -> str:
+    """``endpoint`` with its protocol replaced (``tcp/127.0.0.1:7447`` -> ``tls/127.0.0.1:7447``)."""
+    return f"{protocol}/{endpoint.partition('/')[2]}"
+
+
 def _endpoints(value: object, purpose: str) -> tuple[str, ...]:
     if isinstance(value, str):
         raise SessionConfigError(f"{purpose} endpoints must be a sequence of strings, got the string {value!r}")
@@ -131,6 +145,11 @@ class SessionConfig:
     lease_ms: int | None = None
     """Transport lease (ms): how long a silent, not closed, link survives (a hung process);
     None keeps Zenoh's default (10 s). A killed process closes its links at once."""
+    security: SecurityConfig | None = None
+    """TLS identity and access rules (:mod:`comms.security`); None: plain links. Every endpoint
+    of a secured session is ``tls/``, and a ``tls/`` endpoint needs one."""
+    insecure: bool = False
+    """Listen on a non-loopback endpoint without TLS and without a warning (a trusted network)."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -150,6 +169,26 @@ class SessionConfig:
             not isinstance(self.lease_ms, int) or isinstance(self.lease_ms, bool) or self.lease_ms < 100
         ):
             raise SessionConfigError(f"lease_ms must be an integer >= 100 or None, got {self.lease_ms!r}")
+        if self.security is not None and not isinstance(self.security, SecurityConfig):
+            raise SessionConfigError(f"security must be a SecurityConfig or None, got {self.security!r}")
+        for ep in (*(self.listen or ()), *self.connect):
+            secure_ep = ep.partition("/")[0] == SECURE_PROTOCOL
+            if self.security is not None and not secure_ep:
+                raise SessionConfigError(f"endpoint {ep!r} is not {SECURE_PROTOCOL}/: a secured session uses "
+                                         f"{SECURE_PROTOCOL}/ on every link (e.g. {with_protocol(ep, SECURE_PROTOCOL)})")
+            if self.security is None and secure_ep:
+                raise SessionConfigError(f"endpoint {ep!r} needs a certificate: pass --secure DIR (naza certs)")
+
+    @property
+    def secure(self) -> bool:
+        """Whether every link is TLS with mutual authentication and the robot's access rules."""
+        return self.security is not None
+
+    def listen_warnings(self) -> list[str]:
+        """Warnings for plain listen endpoints other machines may reach (none when secure or insecure)."""
+        if self.secure or self.insecure:
+            return []
+        return insecure_listen_warnings(self.listen_endpoints)
 
     @property
     def keys(self) -> Keys:
@@ -163,7 +202,8 @@ class SessionConfig:
             return self.listen
         if self.mode == "client":
             return ()
-        return (EPHEMERAL_LISTEN,) if self.connect else (DEFAULT_LISTEN,)
+        ep = EPHEMERAL_LISTEN if self.connect else DEFAULT_LISTEN
+        return (with_protocol(ep, SECURE_PROTOCOL) if self.secure else ep,)
 
     def to_zenoh(self) -> zenoh.Config:
         """The :class:`zenoh.Config` of this configuration (listen endpoints always explicit)."""
@@ -174,33 +214,47 @@ class SessionConfig:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         if self.lease_ms is not None:
             conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        if self.security is not None:
+            conf.insert_json5("transport/link/tls", json.dumps(self.security.tls()))
+            conf.insert_json5("access_control", json.dumps(self.security.access_control(self.keys.root)))
         return conf
 
     @classmethod
     def connecting_to(cls, *endpoints: str, robot: str = DEFAULT_ROBOT, mode: str = "peer",
-                      lease_ms: int | None = None) -> SessionConfig:
+                      lease_ms: int | None = None, security: SecurityConfig | None = None) -> SessionConfig:
         """A node that connects to ``endpoints`` (a peer listens on an ephemeral loopback port)."""
-        return cls(mode=mode, connect=tuple(endpoints), robot=robot, lease_ms=lease_ms)
+        return cls(mode=mode, connect=tuple(endpoints), robot=robot, lease_ms=lease_ms, security=security)
 
     @classmethod
     def listening_on(cls, *endpoints: str, robot: str = DEFAULT_ROBOT, mode: str = "peer",
-                     lease_ms: int | None = None) -> SessionConfig:
+                     lease_ms: int | None = None, security: SecurityConfig | None = None) -> SessionConfig:
         """A node that listens on ``endpoints`` and connects to nothing."""
-        return cls(mode=mode, listen=tuple(endpoints), robot=robot, lease_ms=lease_ms)
+        return cls(mode=mode, listen=tuple(endpoints), robot=robot, lease_ms=lease_ms, security=security)
 
 
 def open_session(config: SessionConfig) -> zenoh.Session:
     """Open a Zenoh session (use it as a context manager, or close it).
 
+    A plain session listening where other machines can reach it logs a warning per endpoint
+    first (:meth:`SessionConfig.listen_warnings`; logging's last-resort handler prints it on
+    stderr when the program configured none).
+
     Raises:
-        SessionError: Zenoh refused (address in use, a client found nothing to connect to, ...).
+        SessionError: Zenoh refused (address in use, a client found nothing to connect to, a
+            peer that refused this node's certificate or presented none, ...).
     """
+    for text in config.listen_warnings():
+        log.warning("%s", text)
     try:
         return zenoh.open(config.to_zenoh())
     except zenoh.ZError as exc:
+        hint = ""
+        if config.secure and config.connect:
+            hint = (f" (secured as {config.security.name!r}: the peer may have refused this certificate, or "
+                    "presented one this node's CA did not sign)")
         raise SessionError(
             f"cannot open a zenoh {config.mode} session (listen {list(config.listen_endpoints)}, "
-            f"connect {list(config.connect)}): {exc}"
+            f"connect {list(config.connect)}): {exc}{hint}"
         ) from exc
 
 
