@@ -1,9 +1,9 @@
-"""Sub-commands of ``naza`` for the comms layer: ``status``, ``monitor`` and ``node``.
+"""Sub-commands of ``naza`` for the comms layer: ``status``, ``monitor``, ``node`` and ``certs``.
 
 Register them in ``naza/cli.py``::
 
-    from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
-    add_status_parser(sub); add_monitor_parser(sub); add_node_parser(sub)
+    from comms.cli import add_certs_parser, add_monitor_parser, add_node_parser, add_status_parser
+    add_status_parser(sub); add_monitor_parser(sub); add_node_parser(sub); add_certs_parser(sub)
 
 Each parser sets ``func`` to a typed ``main_x(args) -> int``. The argument helpers every command
 shares (``--duration``, ``--wall-timeout``, ``--udp``, the Zenoh session) live in :mod:`comms.args`.
@@ -32,12 +32,12 @@ from comms.args import (
     add_udp_arg,
     add_wall_timeout_arg,
     positive_float,
-    session_config_from_args,
+    session_config_from_args,  # noqa: F401 - re-exported: the plain session of add_session_args' flags
     udp_target,
 )
-from comms.keys import Keys
+from comms.keys import DEFAULT_ROBOT, Keys
 from comms.lockstep import TIMINGS, LockstepConfig
-from comms.session import SessionConfig
+from comms.session import DEFAULT_CONNECT, SECURE_PROTOCOL, SessionConfig, with_protocol
 from comms.udp import DEFAULT_MONITOR_HOST, DEFAULT_MONITOR_PORT
 
 _FMT = HelpFormatter
@@ -97,6 +97,120 @@ def _fmt(v: Any, spec: str = ".4g") -> str:
 
 
 # --------------------------------------------------------------------------------------
+# security: --secure DIR, --cert NAME, --insecure, --session FILE
+SESSION_FILE_KEYS: tuple[str, ...] = ("robot", "mode", "listen", "connect", "lease_ms", "secure", "cert", "insecure")
+"""Keys of a ``--session`` file's ``[session]`` table (each the flag of the same name)."""
+
+
+def add_security_args(p: argparse.ArgumentParser) -> None:
+    """Add ``--secure DIR``, ``--cert NAME``, ``--insecure`` and ``--session FILE``."""
+    g = p.add_argument_group("security (docs/comms.md, Security)")
+    g.add_argument("--secure", metavar="DIR", default=None,
+                   help="TLS with mutual authentication on every link and the robot's access rules, with the "
+                   "certificates of DIR (naza certs): DIR/ca.crt and this node's .crt and .key; endpoints become "
+                   "tls/ (default: plain links)")
+    g.add_argument("--cert", metavar="NAME", default=None,
+                   help="with --secure: the certificate to present (default: by role: plant, host, leg<i> / "
+                   "legs<a>-<b> for a leg process, the one monitor certificate of DIR for a read-only client)")
+    g.add_argument("--insecure", action="store_true",
+                   help="listen on a non-loopback endpoint without TLS and without the warning (trusted network)")
+    g.add_argument("--session", metavar="FILE", default=None,
+                   help="TOML file with a [session] table (robot, mode, listen, connect, lease_ms, secure, cert, "
+                   "insecure); flags given on the command line win")
+
+
+def load_session_file(path: str) -> dict[str, Any]:
+    """The ``[session]`` table of a TOML file, checked (lists of endpoints, known keys only).
+
+    Raises:
+        ValueError: the file is missing or not TOML, has no ``[session]`` table, an unknown key or
+            a value of the wrong type (the key and the value are quoted).
+    """
+    import tomllib
+    from pathlib import Path
+
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--session {path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"--session {path}: not TOML: {exc}") from None
+    unknown_top = sorted(set(data) - {"session"})
+    if unknown_top or not isinstance(data.get("session"), dict):
+        raise ValueError(f"--session {path}: expected one [session] table, got {sorted(data) or 'nothing'}")
+    table = data["session"]
+    unknown = sorted(set(table) - set(SESSION_FILE_KEYS))
+    if unknown:
+        raise ValueError(f"--session {path}: unknown key(s) {', '.join(unknown)} in [session]; known: "
+                         f"{', '.join(SESSION_FILE_KEYS)}")
+    types = {"robot": str, "mode": str, "secure": str, "cert": str, "insecure": bool, "lease_ms": int}
+    for key, value in table.items():
+        if key in ("listen", "connect"):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise ValueError(f"--session {path}: {key} must be a list of endpoint strings, got {value!r}")
+        elif not isinstance(value, types[key]) or (types[key] is int and isinstance(value, bool)):
+            raise ValueError(f"--session {path}: {key} must be a {types[key].__name__}, got {value!r}")
+    if "secure" in table and not Path(table["secure"]).is_absolute():
+        table["secure"] = str(Path(path).resolve().parent / table["secure"])   # relative to the file
+    return table
+
+
+def _merged(args: argparse.Namespace) -> dict[str, Any]:
+    """The session settings of the flags, a ``--session`` file filling in what the flags left unset."""
+    given = {"robot": args.robot if args.robot != DEFAULT_ROBOT else None,
+             "mode": args.mode if args.mode != "peer" else None, "listen": args.listen, "connect": args.connect,
+             "lease_ms": args.lease_ms, "secure": args.secure, "cert": args.cert,
+             "insecure": args.insecure or None}
+    file = load_session_file(args.session) if getattr(args, "session", None) else {}
+    out = {k: (v if v is not None else file.get(k)) for k, v in given.items()}
+    out["robot"] = out["robot"] or DEFAULT_ROBOT
+    out["mode"] = out["mode"] or "peer"
+    out["insecure"] = bool(out["insecure"])
+    return out
+
+
+def session_config(args: argparse.Namespace, role: str, legs: tuple[int, ...] = (), n_legs: int | None = None,
+                   listens: bool = False) -> SessionConfig:
+    """The session of a command: the flags (and ``--session`` file), secured with ``--secure``.
+
+    Args:
+        args: parsed flags of :func:`comms.args.add_session_args` and :func:`add_security_args`.
+        role: ``plant``, ``host``, ``leg`` or ``monitor`` (read-only clients): which certificate
+            is presented by default.
+        legs: a leg process's legs.
+        n_legs: legs of the robot (default: the default robot model's).
+        listens: the node listens by default and connects only when told (the plant); otherwise it
+            connects to ``tcp/127.0.0.1:7447`` (``tls/`` when secured) by default.
+
+    Raises:
+        comms.security.SecurityError: the certificate directory or certificate is not usable.
+        ValueError: a bad ``--session`` file, endpoint or mode.
+    """
+    from comms.security import SecurityConfig, default_cert_name, default_n_legs
+
+    m = _merged(args)
+    security = None
+    if m["secure"] is not None:
+        name = m["cert"] or default_cert_name(m["secure"], role, legs)
+        security = SecurityConfig(m["secure"], name, n_legs if n_legs is not None else default_n_legs())
+    elif m["cert"] is not None:
+        raise ValueError(f"--cert {m['cert']} needs --secure DIR")
+    listen = tuple(m["listen"]) if m["listen"] else None
+    if m["connect"]:
+        connect: tuple[str, ...] = tuple(m["connect"])
+    elif listens:
+        connect = ()
+    else:
+        connect = (with_protocol(DEFAULT_CONNECT, SECURE_PROTOCOL) if security else DEFAULT_CONNECT,)
+    return SessionConfig(mode=m["mode"], listen=listen, connect=connect, robot=m["robot"], lease_ms=m["lease_ms"],
+                         security=security, insecure=m["insecure"])
+
+
+def _secured(conf: SessionConfig) -> str:
+    return f", TLS as {conf.security.name!r}" if conf.security is not None else ""
+
+
+# --------------------------------------------------------------------------------------
 # naza status
 def add_status_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``naza status``."""
@@ -109,6 +223,7 @@ def add_status_parser(sub: argparse._SubParsersAction) -> None:
         "--wall-timeout is given and nothing arrived.",
     )
     add_session_args(p)
+    add_security_args(p)
     p.add_argument("--json", action="store_true", help="one JSON line per message (with --hz: per rate report)")
     p.add_argument("--hz", action="store_true", help="print message rates per topic every --interval seconds")
     add_wall_timeout_arg(p)
@@ -155,7 +270,7 @@ def main_status(args: argparse.Namespace) -> int:
     from comms.session import open_session
     from comms.status import StatusSubscriber
 
-    conf = session_config_from_args(args)
+    conf = session_config(args, "monitor")
     keys = conf.keys
     lines: queue.SimpleQueue[tuple[str, str, dict[str, Any]]] = queue.SimpleQueue()
     echo = args.json and not args.hz
@@ -350,6 +465,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
     )
     leg.add_argument("index", type=int, nargs="+", help="leg index (several with --reference target)")
     add_session_args(leg)
+    add_security_args(leg)
     _add_spec_args(leg)
     leg.add_argument("--name", default=None, help="node name (default leg<I>)")
     leg.add_argument("--controller", choices=CONTROLLERS, default="mpc", help="velocity loop (sine/topic)")
@@ -376,6 +492,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
         "duration.",
     )
     add_session_args(plant)
+    add_security_args(plant)
     _add_spec_args(plant)
     add_duration_arg(plant, None, "the scenario's")
     plant.add_argument("--timing", choices=TIMINGS, default="deterministic",
@@ -402,6 +519,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
         "node's liveliness (safe stop when one goes, resume once all answer again). Exits when the plant leaves.",
     )
     add_session_args(host)
+    add_security_args(host)
     _add_spec_args(host)
     host.add_argument("--status-hz", type=positive_float, default=100.0,
                       help="body state / gait phase rate (Hz of plant time)")
@@ -416,6 +534,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
 
     lst = nsub.add_parser("list", formatter_class=_FMT, help="names of the live nodes (liveliness tokens)")
     add_session_args(lst)
+    add_security_args(lst)
     lst.add_argument("--timeout", type=positive_float, default=1.0, help="how long to collect replies (s)")
     lst.add_argument("--json", action="store_true", help="print a JSON list")
     lst.set_defaults(func=main_node_list)
@@ -423,6 +542,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
     info = nsub.add_parser("info", formatter_class=_FMT, help="a node's version and parameters (its queryable)")
     info.add_argument("name", help="node name, e.g. leg0 or plant")
     add_session_args(info)
+    add_security_args(info)
     info.add_argument("--timeout", type=positive_float, default=1.0, help="how long to wait for the reply (s)")
     info.set_defaults(func=main_node_info)
 
@@ -439,13 +559,6 @@ def _spec_of(args: argparse.Namespace, duration_s: float | None = None) -> Any:
     return args.wiring.resolve_spec(args.scenario, args.spec, duration_s)
 
 
-def _listening_config(args: argparse.Namespace) -> SessionConfig:
-    """The plant's session: it listens (``--listen``, default tcp/127.0.0.1:7447) unless told to connect."""
-    listen = tuple(args.listen) if args.listen else None
-    connect = tuple(args.connect) if args.connect else ()
-    return SessionConfig(mode=args.mode, listen=listen, connect=connect, robot=args.robot, lease_ms=args.lease_ms)
-
-
 @_reports_link_errors("node plant")
 def main_node_plant(args: argparse.Namespace) -> int:
     """Run ``naza node plant``; returns the exit code (1 when the plant stopped safely)."""
@@ -454,9 +567,9 @@ def main_node_plant(args: argparse.Namespace) -> int:
     lockstep = timing_config(args.timing, args.deadline, args.watchdog, max_consecutive_misses=args.max_misses,
                              start_timeout_s=args.start_timeout, leg_loss="hold")
     spec = _spec_of(args, args.duration)
-    conf = _listening_config(args)
-    print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}",
-          file=sys.stderr, flush=True)
+    conf = session_config(args, "plant", n_legs=spec.robot.n_legs, listens=True)
+    print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}"
+          f"{_secured(conf)}", file=sys.stderr, flush=True)
     with _stop_on_signals() as stop:
         result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress)
     st = result.stats
@@ -483,14 +596,14 @@ def main_node_host(args: argparse.Namespace) -> int:
     from robot.supervisor import SupervisorConfig
 
     spec = _spec_of(args)
-    conf = session_config_from_args(args)
+    conf = session_config(args, "host", n_legs=spec.robot.n_legs)
     config = HostNodeConfig(status_rate_hz=args.status_hz,
                             supervisor=SupervisorConfig(resume_on_rejoin=not args.no_resume,
                                                         rejoin_settle_s=args.rejoin_settle),
                             start_timeout_s=args.start_timeout)
     target = udp_target(args.udp)
     udp = None if target is None else UdpStatusSender(target[0], target[1], args.status_hz)
-    print(f"host: {conf.keys.root}, connect {list(conf.connect)}", file=sys.stderr, flush=True)
+    print(f"host: {conf.keys.root}, connect {list(conf.connect)}{_secured(conf)}", file=sys.stderr, flush=True)
     try:
         with _stop_on_signals() as stop:
             counters = serve_host(conf, spec, stop, args.start_timeout, config, udp)
@@ -519,13 +632,13 @@ def main_node_leg(args: argparse.Namespace) -> int:
     from legs.controller import ControllerConfig, LegController
     from legs.interfaces import LegReference
 
-    conf = session_config_from_args(args)
     if args.reference == "target":
         from comms.distributed import serve_legs
 
         if args.name is not None:
             raise ValueError("--name is for --reference sine/topic; robot leg nodes are named leg<I>")
         spec = _spec_of(args)
+        conf = session_config(args, "leg", legs=tuple(args.index), n_legs=spec.robot.n_legs)
         with _stop_on_signals() as stop:
             counters = serve_legs(conf, spec, args.index, stop, args.wall_timeout, args.status_hz)
         if args.json:
@@ -535,6 +648,10 @@ def main_node_leg(args: argparse.Namespace) -> int:
     if len(args.index) != 1:
         raise ValueError(f"--reference {args.reference} runs one leg node; got indices {args.index}")
     args.index = args.index[0]
+    conf = session_config(args, "leg", legs=(args.index,))
+    if conf.secure and args.name is not None:
+        raise ValueError("--name does not apply with --secure: a leg node is named leg<I>, the name the access "
+                         "rules know")
     leg_cfg = LegConfig()
     controller = LegController(leg_cfg, ControllerConfig(velocity_loop=args.controller), f"leg {args.index}")
     neutral = leg_cfg.neutral_pose()
@@ -569,7 +686,7 @@ def main_node_list(args: argparse.Namespace) -> int:
     from comms.presence import alive_nodes
     from comms.session import open_session
 
-    conf = session_config_from_args(args)
+    conf = session_config(args, "monitor")
     with open_session(conf) as session:
         names = alive_nodes(session, conf.keys, args.timeout)
     if args.json:
@@ -585,7 +702,7 @@ def main_node_info(args: argparse.Namespace) -> int:
     from comms.presence import query_info
     from comms.session import open_session
 
-    conf = session_config_from_args(args)
+    conf = session_config(args, "monitor")
     with open_session(conf) as session:
         try:
             info = query_info(session, conf.keys, args.name, args.timeout)
@@ -593,4 +710,80 @@ def main_node_info(args: argparse.Namespace) -> int:
             print(f"naza node info: {exc}", file=sys.stderr)
             return 1
     print(json.dumps(info, indent=2), flush=True)
+    return 0
+
+
+# --------------------------------------------------------------------------------------
+# naza certs
+def add_certs_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``naza certs`` (``init``, ``issue``, ``show``)."""
+    from comms.certs import DEFAULT_CA_DAYS, DEFAULT_NODE_DAYS, ROLES
+
+    p = sub.add_parser(
+        "certs", formatter_class=_FMT, help="create a robot's CA and its node certificates (for --secure)",
+        description="Certificates for `--secure DIR`: a CA per robot (`init`), then one certificate per node "
+        "(`issue`): the name is the role's (host, plant, leg<i> or legs<a>-<b>; any other name for a monitor), "
+        "because the access rules match it. Keys are EC P-256, mode 0600, never printed. Copy ca.crt and a "
+        "node's .crt and .key to the machine that runs it; ca.key stays where certificates are issued.",
+    )
+    csub = p.add_subparsers(dest="certs_command", required=True, metavar="CERTS_COMMAND")
+    init = csub.add_parser("init", formatter_class=_FMT, help="create the robot's CA in DIR")
+    init.add_argument("dir", metavar="DIR", help="certificate directory (created with mode 0700)")
+    init.add_argument("--robot", default=DEFAULT_ROBOT, help="robot name (in the CA's name)")
+    init.add_argument("--days", type=positive_float, default=DEFAULT_CA_DAYS, help="validity (days)")
+    init.add_argument("--force", action="store_true", help="replace an existing CA (its certificates stop working)")
+    init.set_defaults(func=main_certs_init)
+    issue = csub.add_parser("issue", formatter_class=_FMT, help="issue a node certificate signed by DIR's CA")
+    issue.add_argument("dir", metavar="DIR", help="certificate directory holding the CA")
+    issue.add_argument("name", metavar="NAME", help="node name: host, plant, leg<i>, legs<a>-<b>, or a monitor's")
+    issue.add_argument("--role", choices=ROLES, required=True, help="what the node may do (docs/comms.md)")
+    issue.add_argument("--host", action="append", default=[], metavar="HOST",
+                       help="a DNS name or IP address the node is reached at, repeatable (127.0.0.1 and "
+                       "localhost are always in)")
+    issue.add_argument("--days", type=positive_float, default=DEFAULT_NODE_DAYS, help="validity (days)")
+    issue.add_argument("--force", action="store_true", help="replace an existing certificate of that name")
+    issue.set_defaults(func=main_certs_issue)
+    show = csub.add_parser("show", formatter_class=_FMT, help="list DIR's certificates (no key is read)")
+    show.add_argument("dir", metavar="DIR", help="certificate directory")
+    show.add_argument("--json", action="store_true", help="print a JSON list")
+    show.set_defaults(func=main_certs_show)
+
+
+def main_certs_init(args: argparse.Namespace) -> int:
+    """Run ``naza certs init DIR``; returns the exit code."""
+    from comms.certs import init_ca
+
+    made = init_ca(args.dir, args.robot, args.days, overwrite=args.force)
+    print(f"CA {made.name}: {made.cert_path} (until {made.not_after:%Y-%m-%d}), key {made.key_path} (mode 0600; "
+          f"keep it on this machine)\nsha256 {made.fingerprint}", flush=True)
+    return 0
+
+
+def main_certs_issue(args: argparse.Namespace) -> int:
+    """Run ``naza certs issue DIR NAME --role ROLE``; returns the exit code."""
+    from comms.certs import issue
+
+    made = issue(args.dir, args.name, args.role, args.host, args.days, overwrite=args.force)
+    print(f"{made.role} {made.name}: {made.cert_path}, key {made.key_path} (mode 0600), until "
+          f"{made.not_after:%Y-%m-%d}, names {', '.join(made.sans)}\nsha256 {made.fingerprint}", flush=True)
+    return 0
+
+
+def main_certs_show(args: argparse.Namespace) -> int:
+    """Run ``naza certs show DIR``; returns the exit code."""
+    from pathlib import Path
+
+    from comms.certs import describe
+
+    if not Path(args.dir).is_dir():
+        raise ValueError(f"{args.dir}: no such directory")
+    rows = describe(args.dir)
+    if args.json:
+        _print_line(rows)
+        return 0
+    for r in rows:
+        print(f"{r['file']:16s} {r['role']:8s} {r['name']:28s} until {str(r['not_after'])[:10]}  "
+              f"key {r['key']}  {', '.join(map(str, r['sans']))}", flush=True)
+    if not rows:
+        print(f"no certificate in {args.dir}", flush=True)
     return 0

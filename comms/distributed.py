@@ -362,10 +362,14 @@ NODE_MODULE = "naza.node"
 
 
 def node_argv(role: str, endpoint: str, robot: str, spec_path: Path, extra: Sequence[str] = (),
-              module: str = NODE_MODULE) -> list[str]:
-    """``python -m <module> <role> ...`` for a local run (the plant listens, the others connect)."""
+              module: str = NODE_MODULE, secure: str | Path | None = None) -> list[str]:
+    """``python -m <module> <role> ...`` for a local run (the plant listens, the others connect).
+
+    With ``secure`` (a certificate directory, :mod:`comms.certs`) every node runs ``--secure DIR``.
+    """
     link = ["--listen", endpoint] if role == "plant" else ["--connect", endpoint]
-    return [sys.executable, "-m", module, role, *extra, *link, "--robot", robot, "--spec", str(spec_path)]
+    tls = [] if secure is None else ["--secure", str(secure)]
+    return [sys.executable, "-m", module, role, *extra, *link, *tls, "--robot", robot, "--spec", str(spec_path)]
 
 
 def leg_groups(n_legs: int, legs_per_process: int) -> list[list[int]]:
@@ -480,7 +484,7 @@ def _workdir(path: str | Path | None) -> Iterator[Path]:
 def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza", timing: str = "deterministic",
                     deadline_s: float = 0.5, watchdog_s: float = LockstepConfig.watchdog_s, progress: bool = False,
                     timeout_s: float | None = None, workdir: str | Path | None = None,
-                    endpoint: str | None = None) -> DistributedResult:
+                    endpoint: str | None = None, secure: str | Path | None = None) -> DistributedResult:
     """Run ``spec`` as separate processes: the plant, the host and the leg nodes, on loopback.
 
     The plant listens on ``endpoint`` (a free ``tcp/127.0.0.1`` port by default); the host and
@@ -501,6 +505,9 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
         timeout_s: give up after this wall time (default: generous, from the duration).
         workdir: keep the logs, spec, trace and stats there (default a temporary directory).
         endpoint: the plant's listen endpoint.
+        secure: a certificate directory holding ``plant``, ``host`` and one leg certificate per leg
+            process (``leg<i>`` / ``legs<a>-<b>``): every link is TLS with mutual authentication
+            and the robot's access rules (:mod:`comms.security`); the default endpoint is ``tls/``.
 
     Raises:
         ValueError: a timing setting out of range (before any process starts).
@@ -512,6 +519,8 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
     n_legs = spec.robot.n_legs
     groups = leg_groups(n_legs, legs_per_process)
     ep = endpoint or free_tcp_endpoint()
+    if secure is not None and endpoint is None:
+        ep = "tls/" + ep.partition("/")[2]
     limit = timeout_s if timeout_s is not None else 120.0 + 200.0 * spec.duration_s
     with _workdir(workdir) as wd:
         spec_path = save_spec(spec, wd / "spec.pkl")
@@ -521,13 +530,13 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
             plant = procs.start("plant", node_argv("plant", ep, robot, spec_path,
                                                    ["--trace", str(trace_path), "--stats", str(stats_path),
                                                     "--timing", lockstep.timing, *wait_flag,
-                                                    *(["--progress"] if progress else [])]),
+                                                    *(["--progress"] if progress else [])], secure=secure),
                                 stderr_to_terminal=progress)
-            others = [procs.start("host", node_argv("host", ep, robot, spec_path))]
+            others = [procs.start("host", node_argv("host", ep, robot, spec_path, secure=secure))]
             for g in groups:
                 name = f"legs{g[0]}-{g[-1]}" if len(g) > 1 else f"leg{g[0]}"
                 others.append(procs.start(name, node_argv("leg", ep, robot, spec_path,
-                                                          [*map(str, g), "--reference", "target"])))
+                                                          [*map(str, g), "--reference", "target"], secure=secure)))
             end = time.monotonic() + limit
             while plant.proc.poll() is None:
                 # the host leaves with 0 once the plant's token is gone (the plant is saving its trace)

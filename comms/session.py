@@ -175,7 +175,8 @@ class SessionConfig:
             secure_ep = ep.partition("/")[0] == SECURE_PROTOCOL
             if self.security is not None and not secure_ep:
                 raise SessionConfigError(f"endpoint {ep!r} is not {SECURE_PROTOCOL}/: a secured session uses "
-                                         f"{SECURE_PROTOCOL}/ on every link (e.g. {with_protocol(ep, SECURE_PROTOCOL)})")
+                                         f"{SECURE_PROTOCOL}/ on every link "
+                                         f"(e.g. {with_protocol(ep, SECURE_PROTOCOL)})")
             if self.security is None and secure_ep:
                 raise SessionConfigError(f"endpoint {ep!r} needs a certificate: pass --secure DIR (naza certs)")
 

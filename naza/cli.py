@@ -218,6 +218,9 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--distributed", action="store_true",
                    help="run the plant, the host and the leg nodes as separate processes on loopback (same "
                    "trajectory as in process); they are started and stopped by this command")
+    p.add_argument("--secure", metavar="DIR", default=None,
+                   help="with --distributed: TLS with mutual authentication and the robot's access rules between "
+                   "the nodes, with DIR's certificates (naza certs: plant, host and one per leg process)")
     p.add_argument("--legs-per-process", type=int, default=1, metavar="N",
                    help="with --distributed: legs per leg process (1: six leg processes)")
     p.add_argument("--timing", choices=("deterministic", "realtime"), default=None,
@@ -255,6 +258,9 @@ def main_walk(args: argparse.Namespace) -> int:
     out_dir = args.out or os.path.join("runs", scenario.name)
     udp = udp_target(args.udp)
     if not args.distributed:
+        if args.secure is not None:
+            raise ValueError("--secure applies to --distributed (the links between the node processes); an "
+                             "in-process run has none, and its embedded peer publishes status only")
         for flag, given in (("--timing", args.timing), ("--deadline", args.deadline), ("--watchdog", args.watchdog)):
             if given is not None:
                 raise ValueError(f"{flag} applies to --distributed (the plant node's barrier); an in-process "
@@ -318,7 +324,7 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     result = run_distributed(spec_from_scenario(scenario), legs_per_process=args.legs_per_process,
                              robot=args.robot, timing=lockstep.timing, deadline_s=lockstep.deadline_s,
                              watchdog_s=lockstep.watchdog_s, progress=not (args.no_progress or args.json),
-                             workdir=os.path.join(out_dir, "nodes"), endpoint=args.listen)
+                             workdir=os.path.join(out_dir, "nodes"), endpoint=args.listen, secure=args.secure)
     arrays = result.trace
     dt = scenario.world.sample_time_s
     metrics = trace_metrics(scenario, arrays, fell_from_trace(arrays), result.wall_s, dt)
@@ -344,12 +350,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_leg_track_parser(sub)
     add_stand_parser(sub)
     add_walk_parser(sub)
-    from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
+    from comms.cli import add_certs_parser, add_monitor_parser, add_node_parser, add_status_parser
     from naza.wiring import node_wiring
 
     add_status_parser(sub)
     add_monitor_parser(sub)
     add_node_parser(sub, node_wiring())
+    add_certs_parser(sub)
     return parser
 
 
