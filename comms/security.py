@@ -47,6 +47,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cryptography.exceptions import InvalidSignature
+
 from comms.certs import CA_CERT, CertError, check_key_mode, common_name, leg_cert_name, legs_of_name, read_cert
 
 log = logging.getLogger(__name__)
@@ -95,7 +97,7 @@ def is_loopback_endpoint(endpoint: str) -> bool:
 def insecure_listen_warnings(listen: Iterable[str]) -> list[str]:
     """One warning per listen endpoint that other machines may reach over a plain (not TLS) link."""
     return [
-        f"listening on {ep} without --secure: anyone who can reach it can read the robot's bus and publish "
+        f"warning: listening on {ep} without --secure: anyone who can reach it can read the robot's bus and publish "
         "leg commands, targets and plant states into it; run every node with --secure DIR (naza certs), or "
         "pass --insecure on a network you trust"
         for ep in listen if not is_loopback_endpoint(ep)
@@ -153,8 +155,9 @@ class SecurityConfig:
             raise SecurityError(f"{self.cert_path} is issued to {common_name(cert)!r}, not {self.name!r}")
         try:
             cert.verify_directly_issued_by(ca)
-        except (ValueError, TypeError) as exc:
-            raise SecurityError(f"{self.cert_path} is not signed by the CA {self.ca_path}: {exc}") from None
+        except (ValueError, TypeError, InvalidSignature) as exc:
+            raise SecurityError(f"{self.cert_path} is not signed by the CA {self.ca_path} "
+                                f"({type(exc).__name__}{': ' + str(exc) if str(exc) else ''})") from None
         _check_valid_now(cert, self.cert_path)
         _check_valid_now(ca, self.ca_path)
 
