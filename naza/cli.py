@@ -211,6 +211,8 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", default=None, metavar="ENDPOINT",
                    help="Zenoh listen endpoint of the embedded peer (default: tcp/127.0.0.1:7447)")
     p.add_argument("--no-zenoh", action="store_true", help="no Zenoh session (nothing listens)")
+    p.add_argument("--insecure", action="store_true",
+                   help="no warning for a plain --listen endpoint other machines can reach (a trusted network)")
     p.add_argument("--status-hz", type=float, default=100.0, help="status rate per simulated second")
     add_udp_arg(p, DEFAULT_UDP)
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
@@ -272,7 +274,7 @@ def main_walk(args: argparse.Namespace) -> int:
     from sim.walk import run_walk
 
     status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh,
-                            n_legs=scenario.robot.n_legs)
+                            n_legs=scenario.robot.n_legs, insecure=args.insecure)
     try:
         if not args.json:
             where = "no Zenoh" if args.no_zenoh else f"status on zenoh {status.endpoint} (robot {args.robot!r})"

@@ -40,10 +40,12 @@ class EmbeddedStatus:
         udp: ``(host, port)`` of a monitor, or None.
         zenoh_on: open the Zenoh session (False: UDP only, or nothing).
         n_legs: legs of the robot (the scenario's ``robot.n_legs``).
+        insecure: no warning for a plain non-loopback ``listen`` (``naza walk --insecure``).
     """
 
     def __init__(self, robot_name: str = "naza", listen: str | None = None, rate_hz: float = 100.0,
-                 udp: tuple[str, int] | None = None, zenoh_on: bool = True, n_legs: int = 6) -> None:
+                 udp: tuple[str, int] | None = None, zenoh_on: bool = True, n_legs: int = 6,
+                 insecure: bool = False) -> None:
         from comms.session import DEFAULT_LISTEN, SessionConfig, open_session
         from comms.status import StatusPublisher
 
@@ -52,7 +54,7 @@ class EmbeddedStatus:
         self.udp = None
         self.endpoint = listen or DEFAULT_LISTEN
         if zenoh_on:
-            cfg = SessionConfig(mode="peer", listen=(self.endpoint,), robot=robot_name)
+            cfg = SessionConfig(mode="peer", listen=(self.endpoint,), robot=robot_name, insecure=insecure)
             self.session = open_session(cfg)
             self.publisher = StatusPublisher(self.session, cfg.keys, n_legs, rate_hz=rate_hz)
         if udp is not None:
