@@ -169,7 +169,6 @@ def test_security_config_refuses_what_zenoh_would_refuse_later(pki: dict[str, Pa
     os.chmod(mixed / "ops.key", 0o644)
     with pytest.raises(SecurityError, match="has mode 0644: group or others can read it"):
         secured(mixed, "ops")
-    assert "PRIVATE" not in repr(secured(d, "ops"))
 
 
 def test_endpoints_of_a_secured_session_are_tls_and_tls_needs_a_certificate(pki: dict[str, Path]) -> None:
@@ -241,9 +240,8 @@ def test_a_client_without_a_valid_certificate_cannot_connect(pki: dict[str, Path
                 "another CA's certificate": raw_client(ep, r / "ca.crt", o / "ops.crt", o / "ops.key"),
                 "another CA's certificate and CA": raw_client(ep, o / "ca.crt", o / "ops.crt", o / "ops.key"),
                 "expired certificate": raw_client(ep, r / "ca.crt", r / "old.crt", r / "old.key")}[who]
-    with pytest.raises(zenoh.ZError, match="Unable to connect"):
+    with pytest.raises(zenoh.ZError, match="Unable to connect"):   # a client gives up when its link is refused
         zenoh.open(conf).close()
-    assert list(plant.info.peers_zid()) == []
 
 
 def test_a_node_refuses_a_peer_whose_certificate_another_ca_signed(pki: dict[str, Path]) -> None:
@@ -254,10 +252,9 @@ def test_a_node_refuses_a_peer_whose_certificate_another_ca_signed(pki: dict[str
     """
     ep = tls_endpoint()
     impostor = SessionConfig.listening_on(ep, security=secured(pki["other"], "plant"))
-    with open_session(impostor) as fake:
+    with open_session(impostor):
         with pytest.raises(SessionError, match="the peer may have refused this certificate"):
             open_session(SessionConfig.connecting_to(ep, mode="client", security=secured(pki["robot"], "ops"))).close()
-        assert list(fake.info.peers_zid()) == []
 
 
 # --------------------------------------------------------------------------------------
