@@ -22,11 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import statistics
 import sys
 import tempfile
 import threading
 import time
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -175,23 +177,24 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.ticks < 1 or args.rounds < 1 or args.legs < 1:
         raise SystemExit(f"--ticks, --rounds and --legs must be >= 1, got {args.ticks}, {args.rounds}, {args.legs}")
-    import zenoh
-
     from comms.distributed import leg_groups
 
     with tempfile.TemporaryDirectory(prefix="naza-tls-bench-") as tmp:
         groups = leg_groups(args.legs, min(args.legs_per_process, args.legs))
         pki = make_pki(Path(tmp) / "pki", args.legs, groups)
         samples: dict[str, list[float]] = {"plain": [], "tls": []}
+        round_medians: dict[str, list[float]] = {"plain": [], "tls": []}
         for r in range(args.rounds):
             for mode in ("plain", "tls") if r % 2 == 0 else ("tls", "plain"):
                 if not args.json:
                     print(f"round {r + 1}/{args.rounds}: {mode} ...", file=sys.stderr, flush=True)
-                samples[mode] += barrier_round(str(pki) if mode == "tls" else None, args.ticks, args.legs,
-                                               f"tlsbench{r}")
-        result: dict[str, Any] = {"zenoh": zenoh.__version__ if hasattr(zenoh, "__version__") else "?",
+                got = barrier_round(str(pki) if mode == "tls" else None, args.ticks, args.legs, f"tlsbench{r}")
+                samples[mode] += got
+                round_medians[mode].append(statistics.median(got) * 1e6)
+        result: dict[str, Any] = {"zenoh": version("eclipse-zenoh"), "load_average": os.getloadavg(),
                                   "legs": args.legs, "ticks_per_round": args.ticks, "rounds": args.rounds,
-                                  "plain": _summary(samples["plain"]), "tls": _summary(samples["tls"])}
+                                  "plain": _summary(samples["plain"]), "tls": _summary(samples["tls"]),
+                                  "round_medians_us": round_medians}
         result["ratio_median"] = result["tls"]["median_us"] / result["plain"]["median_us"]
         result["added_median_us"] = result["tls"]["median_us"] - result["plain"]["median_us"]
         if args.robot_s > 0:
@@ -207,6 +210,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'plain tcp':10s} {p['median_us']:12.0f} {p['p99_us']:10.0f} {p['mean_us']:10.0f}")
     print(f"{'tls + acl':10s} {t['median_us']:12.0f} {t['p99_us']:10.0f} {t['mean_us']:10.0f}")
     print(f"TLS adds {result['added_median_us']:.0f} us to the median barrier (x{result['ratio_median']:.2f})")
+    for mode, meds in round_medians.items():
+        print(f"  {mode} median per round (us): {' '.join(f'{m:.0f}' for m in meds)}")
+    load = result["load_average"]
+    print(f"zenoh {result['zenoh']}, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} at the end")
     if "robot" in result:
         print(f"distributed robot ({args.robot_s:g} s, {args.legs_per_process} legs per process):")
         for mode, r in result["robot"].items():
