@@ -738,8 +738,8 @@ def add_certs_parser(sub: argparse._SubParsersAction) -> None:
     issue.add_argument("name", metavar="NAME", help="node name: host, plant, leg<i>, legs<a>-<b>, or a monitor's")
     issue.add_argument("--role", choices=ROLES, required=True, help="what the node may do (docs/comms.md)")
     issue.add_argument("--host", action="append", default=[], metavar="HOST",
-                       help="a DNS name or IP address the node is reached at, repeatable (127.0.0.1 and "
-                       "localhost are always in)")
+                       help="a DNS name or IP address the node is reached at, repeatable (by default only "
+                       "127.0.0.1 and localhost, which are always in)")
     issue.add_argument("--days", type=positive_float, default=DEFAULT_NODE_DAYS, help="validity (days)")
     issue.add_argument("--force", action="store_true", help="replace an existing certificate of that name")
     issue.set_defaults(func=main_certs_issue)

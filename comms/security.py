@@ -49,7 +49,16 @@ from typing import Any
 
 from cryptography.exceptions import InvalidSignature
 
-from comms.certs import CA_CERT, CertError, check_key_mode, common_name, leg_cert_name, legs_of_name, read_cert
+from comms.certs import (
+    CA_CERT,
+    CertError,
+    check_key_mode,
+    common_name,
+    leg_cert_name,
+    legs_of_name,
+    read_cert,
+    role_of_name,
+)
 
 log = logging.getLogger(__name__)
 
@@ -111,8 +120,10 @@ def _check_valid_now(cert: Any, path: Path) -> None:
     if now < cert.not_valid_before_utc:
         raise SecurityError(f"certificate {path} is not valid before {cert.not_valid_before_utc.isoformat()}")
     if now > cert.not_valid_after_utc:
-        raise SecurityError(f"certificate {path} expired on {cert.not_valid_after_utc.isoformat()}; issue a new "
-                            f"one with `naza certs issue {path.parent} {path.stem} --role ... --force`")
+        renew = (f"`naza certs init {path.parent} --force` and every node certificate again" if path.name == CA_CERT
+                 else f"`naza certs issue {path.parent} {path.stem} --role {role_of_name(path.stem)} --force`")
+        raise SecurityError(f"certificate {path} expired on {cert.not_valid_after_utc.isoformat()}; renew it with "
+                            f"{renew}")
 
 
 @dataclass(frozen=True)
@@ -144,7 +155,8 @@ class SecurityConfig:
         for path in (self.ca_path, self.cert_path, self.key_path):
             if not path.is_file():
                 raise SecurityError(f"--secure {d}: {path.name} is missing (issue it with `naza certs issue {d} "
-                                    f"{self.name} --role ...` on the machine that holds the CA, and copy "
+                                    f"{self.name} --role {role_of_name(self.name)}` on the machine that holds the "
+                                    f"CA, and copy "
                                     f"{CA_CERT}, {self.name}.crt and {self.name}.key here)")
         try:
             check_key_mode(self.key_path)
