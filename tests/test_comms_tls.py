@@ -418,3 +418,21 @@ def test_session_flags_and_file(pki: dict[str, Path], tmp_path: Path) -> None:
         load_session_file(str(file))
     with pytest.raises(ValueError, match="--cert ops needs --secure DIR"):
         session_config(build_parser().parse_args(["status", "--cert", "ops"]), "monitor")
+
+
+def test_a_node_is_reached_only_at_the_names_its_certificate_carries(tmp_path: Path) -> None:
+    """``--host`` matters: a plant listening on 127.0.0.2 (loopback) is refused there until its
+    certificate names 127.0.0.2, as a machine's address must be named for the others to reach it.
+    """
+    certs.init_ca(tmp_path)
+    certs.issue(tmp_path, "plant", "plant")                       # 127.0.0.1 and localhost only
+    certs.issue(tmp_path, "ops", "monitor")
+    ep = "tls/127.0.0.2:" + free_tcp_endpoint("127.0.0.2").rsplit(":", 1)[1]
+    client = SessionConfig.connecting_to(ep, mode="client", security=secured(tmp_path, "ops"))
+    with open_session(SessionConfig.listening_on(ep, security=secured(tmp_path, "plant"))):
+        with pytest.raises(SessionError, match="Unable to connect"):
+            open_session(client).close()
+    certs.issue(tmp_path, "plant", "plant", hosts=["127.0.0.2"], overwrite=True)
+    with open_session(SessionConfig.listening_on(ep, security=secured(tmp_path, "plant"))) as plant:
+        with open_session(client) as s:
+            assert list(s.info.peers_zid()) == [plant.info.zid()]
