@@ -32,8 +32,9 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-SENSORS_BYTES = 420   # about a leg_sensors message (6 lengths, 6 rates, 6 held thrusts, tick, time) in JSON
-CMD_BYTES = 260       # about a leg_cmd message (6 thrusts, solver figures, tick, time) in JSON
+SENSORS_BYTES = 420   # + an 8-byte tick tag: near a leg_sensors message in JSON (about 450 B: 6 lengths, 6 rates,
+                      # 6 held thrusts at full float precision, tick, time)
+CMD_BYTES = 260       # + the tag: near a leg_cmd message (about 230 B: 6 thrusts, solver figures, tick, time)
 WARMUP_TICKS = 100    # first ticks of a round left out (links and caches warming up)
 
 
