@@ -139,7 +139,10 @@ def test_a_monitor_and_a_wrong_leg_node_cannot_touch_a_secured_run(pki: Path) ->
     diff = trace_difference(ref, trace)
     assert diff == dict.fromkeys(diff, 0.0)
     assert counted == {"plant": 0, "host": 0, "leg0": 0}
-    assert (stats.misses, stats.late, stats.resends) == (0, 0, 0)
+    # nor did a well-formed command for an old tick arrive (it would count as late); resends and duplicates
+    # are left out: the plant resends a reading whose answer takes over 20 ms, which load alone causes, and
+    # the leg answers the resent reading again (a duplicate)
+    assert (stats.misses, stats.late, stats.rejected) == (0, 0, 0)
 
 
 @pytest.mark.slow
