@@ -436,3 +436,28 @@ def test_a_node_is_reached_only_at_the_names_its_certificate_carries(tmp_path: P
     with open_session(SessionConfig.listening_on(ep, security=secured(tmp_path, "plant"))) as plant:
         with open_session(client) as s:
             assert list(s.info.peers_zid()) == [plant.info.zid()]
+
+
+def test_a_link_closes_when_the_peer_certificate_expires(tmp_path: Path) -> None:
+    """``close_link_on_expiration``: a host whose certificate lasts 4 s is dropped when it expires."""
+    certs.init_ca(tmp_path)
+    certs.issue(tmp_path, "plant", "plant")
+    issued = dt.datetime.now(dt.timezone.utc)
+    certs.issue(tmp_path, "host", "host", days=4 / 86400, not_before=issued)
+    ep = tls_endpoint()
+    with open_session(SessionConfig.listening_on(ep, security=secured(tmp_path, "plant"))) as plant, \
+            open_session(SessionConfig.connecting_to(ep, security=secured(tmp_path, "host"))) as host:
+        linked = threading.Event()
+        while not linked.wait(0.05):                       # linked before the certificate expires
+            if list(plant.info.peers_zid()) == [host.info.zid()]:
+                linked.set()
+            assert dt.datetime.now(dt.timezone.utc) < issued + dt.timedelta(seconds=4), "never linked"
+        gone = threading.Event()
+        end = issued + dt.timedelta(seconds=4 + WAIT_S)
+        while not gone.wait(0.05) and dt.datetime.now(dt.timezone.utc) < end:
+            if not list(plant.info.peers_zid()):
+                gone.set()
+        closed_at = dt.datetime.now(dt.timezone.utc)
+    assert gone.is_set(), "the link outlived the certificate"
+    # not before the expiry (one second of slack: validity is stored to the second)
+    assert closed_at >= issued + dt.timedelta(seconds=3)
