@@ -4,6 +4,7 @@
     naza leg-track [...]     single-leg tracking tests (the paper's Tables 2, 3, Fig. 7, arch)
     naza stand [...]         the whole robot standing, posture commands
     naza status|monitor|node the Zenoh / UDP runtime
+    naza view RUN_DIR        a recorded run replayed in a 3D view in the browser
 
 Run ``naza <command> --help`` for each command's options and units.
 """
@@ -215,6 +216,9 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     add_udp_arg(p, DEFAULT_UDP)
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames (headless)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
+    from naza.view.cli import add_view_args
+
+    add_view_args(p, walk=True)
     p.add_argument("--distributed", action="store_true",
                    help="run the plant, the host and the leg nodes as separate processes on loopback (same "
                    "trajectory as in process); they are started and stopped by this command")
@@ -259,14 +263,22 @@ def main_walk(args: argparse.Namespace) -> int:
             if given is not None:
                 raise ValueError(f"{flag} applies to --distributed (the plant node's barrier); an in-process "
                                  "run has no barrier")
+    from naza.view.cli import chain_ticks, open_live_view
+
+    view = open_live_view(args, scenario)
     if args.distributed:
         metrics = _walk_distributed(args, scenario, out_dir)
         return _print_walk(args, metrics, out_dir)
     from naza.embedded import EmbeddedStatus
     from sim.walk import run_walk
 
-    status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh,
-                            n_legs=scenario.robot.n_legs)
+    try:
+        status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh,
+                                n_legs=scenario.robot.n_legs)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
     try:
         if not args.json:
             where = "no Zenoh" if args.no_zenoh else f"status on zenoh {status.endpoint} (robot {args.robot!r})"
@@ -275,9 +287,12 @@ def main_walk(args: argparse.Namespace) -> int:
             print(f"naza walk: {scenario.name}: {scenario.description} [{scenario.duration_s:g} s, "
                   f"{scenario.robot.payload_kg:g} kg; {where}]", file=sys.stderr)
         metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
-                              gui=args.gui, frames_dir=args.frames, on_tick=status.on_tick)
+                              gui=args.gui, frames_dir=args.frames,
+                              on_tick=chain_ticks(status.on_tick, view and view.on_tick))
     finally:
         status.close()
+        if view is not None:
+            view.close()
     return _print_walk(args, metrics, out_dir)
 
 
@@ -350,6 +365,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_status_parser(sub)
     add_monitor_parser(sub)
     add_node_parser(sub, node_wiring())
+    from naza.view.cli import add_view_parser
+    from sim.scenario import load_scenario
+
+    add_view_parser(sub, load_scenario, HelpFormatter)
     return parser
 
 
