@@ -167,7 +167,7 @@ class RobotView {
     const body = new THREE.Matrix4().copy(rotMatrix(f.body_rot)).setPosition(f.body[0], f.body[1], f.body[2]);
     this.body.matrix.copy(body);
     this.body.matrixWorldNeedsUpdate = true;
-    const dir = new THREE.Vector3(), tmp = new THREE.Vector3();
+    const dir = new THREE.Vector3();
     const lim = s.thrust_limit_n;
     for (let i = 0; i < this.legs.length; i++) {
       const leg = this.legs[i], L = f.legs[i];
@@ -186,10 +186,13 @@ class RobotView {
       leg.foot.matrixWorldNeedsUpdate = true;
       leg.ref.visible = L.ref !== null;
       if (L.ref !== null) leg.ref.position.set(...L.ref);
-      tmp.set(0, 0, 0);
     }
     const p = new THREE.Vector3(f.body[0], f.body[1], f.body[2]);
-    if (this.follow === null) this.follow = p.clone();
+    if (this.follow === null) {                       // first frame: look at the robot from front left, above
+      this.follow = p.clone();
+      this.controls.target.set(p.x, p.y, 0.55 * p.z);
+      this.camera.position.set(p.x - 4.4, p.y - 4.8, 0.55 * p.z + 2.6);
+    }
     const d = p.clone().sub(this.follow);           // keep the user's view, move it with the body
     this.camera.position.add(d);
     this.controls.target.add(d);
