@@ -8,6 +8,7 @@ so no port is opened and no client library is needed. One page, one session::
         page = b.new_page(1280, 800)
         page.goto("http://127.0.0.1:8765/")
         page.wait_for("window.nazaView && window.nazaView.ready", 20.0)
+        page.requested()               # every address it loaded
         png = page.screenshot()
         page.console_errors()          # console.error calls, exceptions, failed loads
 
@@ -154,11 +155,11 @@ class Browser:
         return reply.get("result", {})
 
     def new_page(self, width: int = 1280, height: int = 800) -> "Page":
-        """Open a tab of ``width`` x ``height`` CSS pixels, attached, with console and log events on."""
+        """Open a tab of ``width`` x ``height`` CSS pixels, attached, with console, log and network events on."""
         target = self.call("Target.createTarget", {"url": "about:blank"})
         session = self.call("Target.attachToTarget", {"targetId": target["targetId"], "flatten": True})["sessionId"]
         page = Page(self, session)
-        for domain in ("Page", "Runtime", "Log"):
+        for domain in ("Page", "Runtime", "Log", "Network"):
             self.call(f"{domain}.enable", session=session)
         self.call("Emulation.setDeviceMetricsOverride", {"width": width, "height": height, "deviceScaleFactor": 1,
                                                          "mobile": False}, session=session)
@@ -195,6 +196,8 @@ class Page:
         self.session = session
         self.console: list[dict[str, Any]] = []
         """Every console message, exception and log entry seen so far ({"level", "text"})."""
+        self.requests: list[str] = []
+        """The address of every request the page made."""
 
     def call(self, method: str, params: dict[str, Any] | None = None, timeout_s: float = 30.0) -> dict[str, Any]:
         """A command in this page's session."""
@@ -216,9 +219,16 @@ class Page:
                 d = p.get("exceptionDetails", {})
                 self.console.append({"level": "exception",
                                      "text": d.get("exception", {}).get("description", d.get("text", ""))})
+            elif method == "Network.requestWillBeSent":
+                self.requests.append(p.get("request", {}).get("url", ""))
             elif method == "Log.entryAdded":
                 e = p.get("entry", {})
                 self.console.append({"level": e.get("level"), "text": f"{e.get('text')} {e.get('url', '')}"})
+
+    def requested(self) -> list[str]:
+        """Every address the page requested so far."""
+        self._drain()
+        return list(self.requests)
 
     def console_errors(self) -> list[str]:
         """Console errors, uncaught exceptions and failed loads seen so far."""
