@@ -214,7 +214,7 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
     """A real ``naza walk --view``: the page follows the simulation; its run directory replays."""
     out = str(tmp_path / "walk")
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
-    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "1.2", "--view",
+    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "1.4", "--view",
                              "--view-port", "0", "--no-zenoh", "--udp", "off", "--no-progress", "--out", out],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     page = None
@@ -231,14 +231,17 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
         page = _open(browser, url)
         t_first = page.evaluate("window.nazaView.shown.t")
         page.wait_for(f"window.nazaView.shown.t > {t_first} + 0.05", 240.0)   # the simulation goes on
-        page.wait_for("window.nazaView.shown.t > 0.7", 240.0)                  # walking: legs in swing
+        page.wait_for("window.nazaView.shown.t > 0.8", 240.0)                  # walking: legs in swing
         first = _image(page.screenshot())
-        seq = page.evaluate("window.nazaView.shown.seq")
-        page.wait_for(f"window.nazaView.shown.seq > {seq}", 60.0)
-        time.sleep(0.3)
+        t_a = page.evaluate("window.nazaView.shown.t")
+        # the page draws what the simulation reached: wait for 0.25 s of it (the swing feet move ~3 cm),
+        # however slowly the machine runs it
+        page.wait_for(f"window.nazaView.shown.t > {t_a} + 0.25", 240.0)
+        time.sleep(0.1)
         second = _image(page.screenshot())
         box = _bbox(page, _leg_points(page))
-        assert _changed(first, second, box) > 0.005
+        moved = _changed(first, second, box)
+        assert moved > 0.01, f"the legs' region changed in {moved:.1%} of its pixels over 0.25 s of simulated time"
         _, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, err
         page.wait_for("window.nazaView.ended !== null", 10.0)
@@ -261,3 +264,17 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
             assert page.console_errors() == []
         finally:
             page.call("Page.close")
+
+
+def test_naza_view_screenshot_writes_the_page_at_a_time(tmp_path, capsys):
+    """``naza view RUN_DIR --at S --screenshot PNG`` (the README's and docs/view.md's command)."""
+    from naza.cli import main
+
+    run = str(tmp_path / "run")
+    write_run_dir(run, ROBOT, duration_s=2.0)
+    png = str(tmp_path / "view.png")
+    assert main(["view", run, "--at", "1.5", "--screenshot", png, "--size", "900x600"]) == 0
+    assert "t = 1.500 s" in capsys.readouterr().err
+    img = _image(open(png, "rb").read())
+    assert img.shape == (600, 900, 3)
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200        # a drawn scene, not a blank page

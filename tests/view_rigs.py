@@ -43,7 +43,8 @@ def motion(robot: RobotConfig, t: np.ndarray) -> dict[str, np.ndarray]:
     foot_ref = foot + 0.001
     thrust = np.where(swing[:, :, None], 60.0, 900.0) * (1.0 + 0.1 * np.arange(robot.leg.n_actuators))[None, None, :]
     twist = np.gradient(body, t, axis=0) if n > 1 else np.zeros_like(body)
-    return {"t_s": t, "body_pose": body, "body_twist": twist, "body_ref": ref, "foot_ref": foot_ref, "foot_act": foot, "thrust_n": thrust,
+    return {"t_s": t, "body_pose": body, "body_twist": twist, "body_ref": ref, "foot_ref": foot_ref, "foot_act": foot,
+            "thrust_n": thrust,
             "contact": ~swing, "stance_w": (~swing).astype(float)}
 
 

@@ -51,7 +51,7 @@ class RobotView {
     const groundMat = new THREE.MeshLambertMaterial({ color: 0x9aa58f });
     const ground = new THREE.Mesh(new THREE.PlaneGeometry(60, 60), groundMat);
     this.scene.add(ground);
-    const grid = new THREE.GridHelper(60, 120, 0x59634f, 0x7c876f);
+    const grid = new THREE.GridHelper(60, 120, 0x4a5342, 0x6f7a63);
     grid.rotation.x = Math.PI / 2;
     grid.position.z = 0.002;
     this.scene.add(grid);
@@ -191,7 +191,7 @@ class RobotView {
     if (this.follow === null) {                       // first frame: look at the robot from front left, above
       this.follow = p.clone();
       this.controls.target.set(p.x, p.y, 0.55 * p.z);
-      this.camera.position.set(p.x - 4.4, p.y - 4.8, 0.55 * p.z + 2.6);
+      this.camera.position.set(p.x - 3.7, p.y - 4.1, 0.55 * p.z + 2.2);
     }
     const d = p.clone().sub(this.follow);           // keep the user's view, move it with the body
     this.camera.position.add(d);
