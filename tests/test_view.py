@@ -148,3 +148,40 @@ def test_replay_server_serves_the_page_its_files_and_frames(tmp_path):
             _get(server.url + "static/../server.py")
         with pytest.raises(urllib.error.HTTPError, match="400"):
             _get(server.url + "api/frame?i=x")
+
+
+@pytest.mark.parametrize(("argv", "want"), [
+    ([], None),
+    (["--view"], ("127.0.0.1", 8765, False)),
+    (["--view", "9000"], ("127.0.0.1", 9000, False)),
+    (["--view", "127.0.0.2:9001"], ("127.0.0.2", 9001, False)),
+    (["--view-port", "0"], ("127.0.0.1", 0, False)),
+    (["--view", "--view-host", "0.0.0.0"], ("0.0.0.0", 8765, True)),
+    (["--view", "0.0.0.0:9002", "--view-host", "0.0.0.0"], ("0.0.0.0", 9002, True)),
+])
+def test_view_flags(argv, want):
+    import argparse
+
+    from naza.view.cli import add_view_args, view_address
+
+    p = argparse.ArgumentParser()
+    add_view_args(p, walk=True)
+    assert view_address(p.parse_args(argv)) == want
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--view", "0.0.0.0:9000"], "0.0.0.0 is not a loopback address"),
+    (["--view", "10.1.2.3:80"], "10.1.2.3 is not a loopback address"),
+    (["--view", "127.0.0.1:9000", "--view-host", "0.0.0.0"], "name different hosts"),
+    (["--view", "x"], "numeric port"),
+    (["--view-port", "70000"], "0..65535, got 70000"),
+])
+def test_view_flags_refused(argv, match):
+    import argparse
+
+    from naza.view.cli import add_view_args, view_address
+
+    p = argparse.ArgumentParser()
+    add_view_args(p, walk=True)
+    with pytest.raises(ViewError, match=match):
+        view_address(p.parse_args(argv))

@@ -42,14 +42,12 @@ def view_address(args: argparse.Namespace) -> tuple[str, int, bool] | None:
     spec = getattr(args, "view", "")
     if spec is None and args.view_port is None and args.view_host is None:
         return None
-    host, port = DEFAULT_HOST, DEFAULT_PORT
-    spec = spec or ""
+    host, port, spec_host = DEFAULT_HOST, DEFAULT_PORT, None
     if spec:
         h, sep, p = spec.rpartition(":")
         if not sep:
             h, p = "", spec
-        if h:
-            host = h.strip("[]")
+        spec_host = h.strip("[]") or None
         try:
             port = int(p)
         except ValueError:
@@ -58,11 +56,13 @@ def view_address(args: argparse.Namespace) -> tuple[str, int, bool] | None:
         port = args.view_port
     if not 0 <= port <= 65535:
         raise ViewError(f"view port must be in 0..65535, got {port}")
+    host = spec_host or host
     allow = False
     if args.view_host is not None:
-        if spec and ":" in spec and host != args.view_host.strip("[]") and spec.rpartition(":")[0]:
+        named = args.view_host.strip("[]")
+        if spec_host is not None and spec_host != named:
             raise ViewError(f"--view {spec!r} and --view-host {args.view_host!r} name different hosts")
-        host, allow = args.view_host.strip("[]"), True
+        host, allow = named, True
     check_host(host, allow)
     return host, port, allow
 

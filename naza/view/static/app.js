@@ -51,7 +51,7 @@ class RobotView {
     const groundMat = new THREE.MeshLambertMaterial({ color: 0x9aa58f });
     const ground = new THREE.Mesh(new THREE.PlaneGeometry(60, 60), groundMat);
     this.scene.add(ground);
-    const grid = new THREE.GridHelper(60, 120, 0x4a5342, 0x6f7a63);
+    const grid = new THREE.GridHelper(60, 120, 0x3a4233, 0x55604b);
     grid.rotation.x = Math.PI / 2;
     grid.position.z = 0.002;
     this.scene.add(grid);
