@@ -185,3 +185,37 @@ def test_view_flags_refused(argv, match):
     add_view_args(p, walk=True)
     with pytest.raises(ViewError, match=match):
         view_address(p.parse_args(argv))
+
+
+def test_live_stream_sends_the_rows_a_late_page_missed_and_ends(tmp_path):
+    src = LiveSource(SceneSpec(ROBOT, "tripod"), history_rows=50)
+    framer = src.framer
+    feet = np.tile(ROBOT.leg.neutral_pose(), (ROBOT.n_legs, 1))
+    zeros = np.zeros((ROBOT.n_legs, ROBOT.leg.n_actuators))
+
+    def publish(t: float) -> None:
+        body = np.array([0.1 * t, 0, 1.4, 0, 0, 0])
+        src.publish(framer.frame(t, body, body, feet, feet, zeros, np.ones(ROBOT.n_legs)),
+                    framer.series_row(t, body, body, zeros, np.ones(ROBOT.n_legs)))
+
+    with ViewServer(src, "127.0.0.1", 0) as server:
+        for k in range(60):                 # more than the history keeps: memory stays bounded
+            publish(0.01 * k)
+        series = json.loads(_get(server.url + "api/series")[2])
+        assert len(series["rows"]) == 50 and series["seq"] == 60
+        assert series["rows"][-1][0] == pytest.approx(0.59)
+        for k in range(60, 63):             # published while the page builds its scene
+            publish(0.01 * k)
+        with urllib.request.urlopen(server.url + f"api/stream?after={series['seq']}", timeout=10) as r:
+            event = []
+            for raw in r:
+                line = raw.decode().rstrip("\n")
+                if line == "" and event:
+                    break
+                event.append(line)
+            assert event[0] == "event: frame"
+            msg = json.loads(event[1][len("data: "):])
+            assert msg["frame"]["seq"] == 63 and [row[0] for row in msg["rows"]] == pytest.approx([0.60, 0.61, 0.62])
+            src.end("finished")
+            rest = r.read().decode()
+        assert "event: end" in rest and '"finished"' in rest

@@ -7,9 +7,10 @@ nothing is loaded from elsewhere. Routes (GET only)::
     /                 the page (static/index.html)
     /static/NAME      the page's files (a fixed list)
     /api/scene        the scene (naza.view.scene.scene_json): geometry, terrain, limits, mode
-    /api/series       the plot series: {"columns": [...], "rows": [[...], ...]}
+    /api/series       the plot series: {"columns": [...], "rows": [[...], ...]} (live: and "seq", the newest)
     /api/frame?i=K    replay: frame K (naza.view.scene); live: the latest frame
-    /api/stream       live: "frame" events (a frame and its series row), "end" when the run ends
+    /api/stream       live: "frame" events (the newest frame, the series rows since the last event;
+                      ?after=SEQ starts from the rows after frame SEQ), "end" when the run ends
 
 The server listens on loopback unless told otherwise (:func:`check_host`).
 """
@@ -161,12 +162,18 @@ class LiveSource:
     def series(self) -> dict[str, Any]:
         """The history of series rows."""
         with self._cond:
-            return {"columns": series_columns(self.spec.robot.n_legs), "rows": [r for _, r in self._rows]}
+            return {"columns": series_columns(self.spec.robot.n_legs), "rows": [r for _, r in self._rows],
+                    "seq": self._seq}
 
     def frame(self, i: int | None = None) -> dict[str, Any] | None:
         """The latest frame (None before the first)."""
         with self._cond:
             return self._frame
+
+    def latest_seq(self) -> int:
+        """Number of the newest frame (0 before the first)."""
+        with self._cond:
+            return self._seq
 
     def publish(self, frame: dict[str, Any], row: list[Any]) -> None:
         """A new frame and its series row (wakes every stream)."""
@@ -226,7 +233,8 @@ class _Handler(BaseHTTPRequestHandler):
                 else:
                     self._json(f)
             elif path == "/api/stream" and isinstance(src, LiveSource):
-                self._stream(src)
+                after = parse_qs(url.query).get("after", [""])[0]
+                self._stream(src, int(after) if after.isdigit() else None)
             else:
                 self._error(HTTPStatus.NOT_FOUND, f"no such page: {path}")
         except (BrokenPipeError, ConnectionResetError):
@@ -255,16 +263,17 @@ class _Handler(BaseHTTPRequestHandler):
         self.end_headers()
         self.wfile.write(body)
 
-    def _stream(self, src: LiveSource) -> None:
+    def _stream(self, src: LiveSource, after: int | None) -> None:
         self.send_response(HTTPStatus.OK)
         self.send_header("Content-Type", "text/event-stream")
         self.send_header("Cache-Control", "no-store")
         self.send_header("Connection", "close")
         self.end_headers()
         self.close_connection = True
-        seq = 0
-        with src._cond:                      # a page that connects late starts from the newest frame
-            seq = max(0, src._seq - 1)
+        # from the page's last series row (``after``: the rows it missed since, as far as kept), else from
+        # the newest frame
+        seq = src.latest_seq()
+        seq = max(0, seq - 1) if after is None else min(after, max(0, seq - 1))
         while not self.server.closing:
             seq, frame, rows, ended = src.wait(seq, timeout_s=1.0)
             if frame is not None:

@@ -273,7 +273,7 @@ async function main() {
   if (scene.mode === 'live') {
     document.body.classList.add('live');
     view.setPaths(plots.rows, col);
-    const es = new EventSource('/api/stream');
+    const es = new EventSource(`/api/stream?after=${series.seq}`);   // the rows since the history too
     es.addEventListener('frame', (ev) => {
       const msg = JSON.parse(ev.data);
       plots.addRows(msg.rows);
