@@ -10,6 +10,7 @@ import urllib.request
 import numpy as np
 import pytest
 
+from legs.errors import ConfigError
 from legs.rotation import rpy_to_matrix
 from naza.cli import main
 from naza.view.runs import RunDirError, load_run
@@ -219,3 +220,22 @@ def test_live_stream_sends_the_rows_a_late_page_missed_and_ends(tmp_path):
             src.end("finished")
             rest = r.read().decode()
         assert "event: end" in rest and '"finished"' in rest
+
+
+def test_replay_scene_from_the_summary_scenario_or_the_default_robot(tmp_path):
+    from naza.view.cli import replay_scene
+
+    run = tmp_path / "run"
+    write_run_dir(str(run), ROBOT, duration_s=0.1)
+    spec, note = replay_scene(load_run(str(run)), load_scenario, None)
+    assert note == "" and spec.name == "tripod" and spec.robot.leg.thrust_limit_n == ROBOT.leg.thrust_limit_n
+    uneven, _ = replay_scene(load_run(str(run)), load_scenario, "uneven")
+    assert uneven.terrain["kind"] == "heightfield" and len(uneven.terrain["heights_m"]) > 2
+    summary = json.loads((run / "summary.json").read_text())
+    summary.update(scenario="not-a-scenario", payload_kg=123.0, force_limit_n=999.0)
+    (run / "summary.json").write_text(json.dumps(summary))
+    spec, note = replay_scene(load_run(str(run)), load_scenario, None)
+    assert "'not-a-scenario' of summary.json not found" in note and "default robot" in note
+    assert spec.robot.payload_kg == 123.0 and spec.robot.leg.thrust_limit_n == 999.0
+    with pytest.raises(ConfigError, match="no scenario .not-a-scenario-either."):
+        replay_scene(load_run(str(run)), load_scenario, "not-a-scenario-either")

@@ -147,7 +147,11 @@ class RobotView {
   }
 
   setPaths(rows, col) {
-    // the body path and its plan on the ground, from series rows (at most 20000 points: every k-th)
+    // the body path and its plan just above the ground's highest point, from series rows (at most
+    // 20000 points: every k-th)
+    const t = this.sceneDesc.terrain;
+    const top = t.kind === 'heightfield' ? Math.max(...t.heights_m.map((r) => Math.max(...r)))
+      : t.kind === 'steps' ? Math.max(...t.steps.map((s) => s.height_m)) : 0;
     const k = Math.max(1, Math.ceil(rows.length / 20000));
     for (const [line, cx, cy] of [[this.path, col.x, col.y], [this.plan, col.x_ref, col.y_ref]]) {
       const a = line.geometry.attributes.position;
@@ -155,7 +159,7 @@ class RobotView {
       for (let r = 0; r < rows.length; r += k) {
         const x = rows[r][cx], y = rows[r][cy];
         if (x === null || y === null) continue;
-        a.setXYZ(n++, x, y, 0.01);
+        a.setXYZ(n++, x, y, top + 0.01);
       }
       a.needsUpdate = true;
       line.geometry.setDrawRange(0, n);
