@@ -214,7 +214,7 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
     """A real ``naza walk --view``: the page follows the simulation; its run directory replays."""
     out = str(tmp_path / "walk")
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
-    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "1.4", "--view",
+    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "1.9", "--view",
                              "--view-port", "0", "--no-zenoh", "--udp", "off", "--no-progress", "--out", out],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     page = None
@@ -231,17 +231,17 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
         page = _open(browser, url)
         t_first = page.evaluate("window.nazaView.shown.t")
         page.wait_for(f"window.nazaView.shown.t > {t_first} + 0.05", 240.0)   # the simulation goes on
-        page.wait_for("window.nazaView.shown.t > 0.8", 240.0)                  # walking: legs in swing
+        page.wait_for("window.nazaView.shown.t > 1.3", 300.0)                  # legs 0, 2, 4 mid-swing
         first = _image(page.screenshot())
         t_a = page.evaluate("window.nazaView.shown.t")
-        # the page draws what the simulation reached: wait for 0.25 s of it (the swing feet move ~3 cm),
-        # however slowly the machine runs it
-        page.wait_for(f"window.nazaView.shown.t > {t_a} + 0.25", 240.0)
+        # the page draws what the simulation reached: wait for 0.4 s of it, however slowly the machine runs
+        # it (the swing feet, a quarter into their 3 s arch, move ~7 cm forward and ~2 cm up)
+        page.wait_for(f"window.nazaView.shown.t > {t_a} + 0.4", 300.0)
         time.sleep(0.1)
         second = _image(page.screenshot())
         box = _bbox(page, _leg_points(page))
         moved = _changed(first, second, box)
-        assert moved > 0.01, f"the legs' region changed in {moved:.1%} of its pixels over 0.25 s of simulated time"
+        assert moved > 0.01, f"the legs' region changed in {moved:.1%} of its pixels over 0.4 s of simulated time"
         _, err = proc.communicate(timeout=600)
         assert proc.returncode == 0, err
         page.wait_for("window.nazaView.ended !== null", 10.0)

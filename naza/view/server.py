@@ -239,6 +239,8 @@ class _Handler(BaseHTTPRequestHandler):
                 self._error(HTTPStatus.NOT_FOUND, f"no such page: {path}")
         except (BrokenPipeError, ConnectionResetError):
             pass
+        except (ValueError, OSError) as exc:     # a record the page cannot be shown: say so, keep serving
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"{path}: {type(exc).__name__}: {exc}")
 
     def _file(self, name: str) -> None:
         ctype = STATIC_FILES.get(name)
