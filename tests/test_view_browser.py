@@ -195,6 +195,12 @@ def test_replay_scrubs_to_a_time_and_shows_the_recorded_pose(browser, tmp_path):
                 row = _csv_row(os.path.join(run, "walk.csv"), k)
                 assert page.evaluate("document.getElementById('tlabel').textContent") == f"{row['t_s']:.3f} s"
                 _check_drawn(page.evaluate("window.nazaView.drawn()"), _expected_pose(row))
+            # the arrow keys step one sample
+            page.call("Input.dispatchKeyEvent", {"type": "keyDown", "key": "ArrowRight", "code": "ArrowRight",
+                                                 "windowsVirtualKeyCode": 39})
+            page.call("Input.dispatchKeyEvent", {"type": "keyUp", "key": "ArrowRight", "code": "ArrowRight",
+                                                 "windowsVirtualKeyCode": 39})
+            page.wait_for("window.nazaView.shown.i === 1", 10.0)
             # play moves on, pause holds
             page.evaluate("document.getElementById('play').click()")
             page.wait_for("window.nazaView.shown.i > 20", 10.0)

@@ -315,7 +315,7 @@ async function main() {
       inFlight = true;
       const i = wanted;
       try { show(await getJSON(`/api/frame?i=${i}`), playing ? '  playing' : '  paused'); } finally { inFlight = false; }
-      if (current.i !== wanted) request();
+      if (current && current.i !== wanted) request();
     };
     const seekIndex = (i) => {
       wanted = Math.max(0, Math.min(times.length - 1, i));
@@ -331,6 +331,16 @@ async function main() {
       play.textContent = playing ? 'pause' : 'play';
       if (playing && wanted >= times.length - 1) seekIndex(0);
       lastWall = null;
+    });
+    window.addEventListener('keydown', (ev) => {   // space: play / pause; arrows: one sample (shift: 100)
+      if (ev.target instanceof HTMLSelectElement) return;
+      if (ev.key === ' ') { ev.preventDefault(); play.click(); }
+      const step = ev.shiftKey ? 100 : 1;
+      if (ev.key === 'ArrowRight' || ev.key === 'ArrowLeft') {
+        ev.preventDefault();
+        playing = false; play.textContent = 'play';
+        seekIndex(wanted + (ev.key === 'ArrowRight' ? step : -step));
+      }
     });
     api.seek = (t) => seekIndex(indexAt(t));
     api.play = () => { if (!playing) play.click(); };
