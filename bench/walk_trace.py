@@ -1,6 +1,6 @@
 """Capture a walk's whole trace and compare two captures: the before/after check of a change.
 
-    python bench/walk_trace.py capture tripod --duration 60 --out runs/trace/new
+    python bench/walk_trace.py capture tripod --duration 60 --out runs/trace/new [--physics reference]
     python bench/walk_trace.py compare runs/trace/old runs/trace/new
 
 ``capture`` runs a scenario in process (``sim.walk.WalkRun``, the same run as ``naza walk``)
@@ -28,13 +28,13 @@ WALL_TIME_METRICS = ("rtf", "step_us_median", "deadline_misses")
 """Metrics that are wall time (never compared)."""
 
 
-def capture(scenario: str, duration_s: float | None, prefix: str) -> None:
-    """Run ``scenario`` and write ``prefix.npz`` and ``prefix.json``."""
+def capture(scenario: str, duration_s: float | None, prefix: str, physics: str | None = None) -> None:
+    """Run ``scenario`` (in the physics profile ``physics``, the scenario's when None); write ``prefix.npz``/``.json``."""
     from sim.scenario import load_scenario
     from sim.summary import write_json
     from sim.walk import WalkRun, walk_metrics
 
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario).with_overrides(physics=physics)
     if duration_s is not None:
         sc = dataclasses.replace(sc, duration_s=duration_s)
     Path(prefix).parent.mkdir(parents=True, exist_ok=True)
@@ -90,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     cap.add_argument("scenario", help="shipped scenario name or TOML path")
     cap.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the "
                      "scenario's)")
+    cap.add_argument("--physics", default=None, metavar="NAME", help="physics profile (default: the scenario's)")
     cap.add_argument("--out", required=True, metavar="PREFIX", help="output path without extension")
     cmp = sub.add_parser("compare", help="compare two captures (exit 1 when a trace field differs)")
     cmp.add_argument("first", metavar="PREFIX_A")
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "capture":
         if args.duration is not None and not args.duration > 0:
             parser.error(f"--duration must be > 0 s, got {args.duration}")
-        capture(args.scenario, args.duration, args.out)
+        capture(args.scenario, args.duration, args.out, args.physics)
         return 0
     return compare(args.first, args.second)
 

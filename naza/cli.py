@@ -147,6 +147,18 @@ def _finite(v: Any) -> bool:
 
 # --------------------------------------------------------------------------------------
 # stand
+def add_physics_arg(p: argparse.ArgumentParser, default: str | None, shown: str) -> None:
+    """``--physics NAME``: the PyBullet world's physics profile (sim.world_config.PHYSICS_PROFILES).
+
+    The name is checked where it is used (an unknown one is refused naming it and the choices).
+    """
+    from sim.world_config import PHYSICS_PROFILES
+
+    names = ", ".join(f"{k} ({v.substeps} sub-step(s) x {v.solver_iterations} solver iterations)"
+                      for k, v in PHYSICS_PROFILES.items())
+    p.add_argument("--physics", default=default, metavar="NAME", help=f"physics profile: {names} (default: {shown})")
+
+
 def add_stand_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``naza stand``."""
     from sim.stand import StandCase
@@ -163,6 +175,7 @@ def add_stand_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pitch", type=float, default=0.0, help="posture: body pitch (deg)")
     p.add_argument("--no-ground-disturbance", action="store_true",
                    help="do not give the stance MPCs the ground reaction as a measured disturbance")
+    add_physics_arg(p, d.physics, d.physics)
     p.add_argument("--out", metavar="DIR", default=None, help="write stand.csv, stand.png, summary.json here")
     p.add_argument("--frames", metavar="DIR", default=None, help="write PNG frames of the run here (no display needed)")
     p.add_argument("--gui", action="store_true", help="open PyBullet's GUI (needs a display)")
@@ -177,7 +190,7 @@ def main_stand(args: argparse.Namespace) -> int:
 
     case = StandCase(duration_s=args.duration, payload_kg=args.payload_kg, raise_m=args.raise_m,
                      roll_deg=args.roll, pitch_deg=args.pitch, ground_disturbance=not args.no_ground_disturbance,
-                     frames_dir=args.frames, gui=args.gui)
+                     frames_dir=args.frames, gui=args.gui, physics=args.physics)
     metrics, _ = run_stand(case, progress=not (args.no_progress or args.json), out_dir=args.out)
     if args.json:
         print_json(metrics)
@@ -204,6 +217,7 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     add_duration_arg(p, None, "the scenario's")
     p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
+    add_physics_arg(p, None, "the scenario's [world] physics key, else fast")
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: runs/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -251,7 +265,7 @@ def main_walk(args: argparse.Namespace) -> int:
             sc = load_scenario(name)
             print(f"{name:14s} {sc.duration_s:5.0f} s  {sc.description}")
         return 0
-    scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
+    scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg, args.physics)
     out_dir = args.out or os.path.join("runs", scenario.name)
     udp = udp_target(args.udp)
     if not args.distributed:

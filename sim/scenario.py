@@ -87,9 +87,15 @@ class Scenario:
         """A fresh timeline (missions are consumed as they run)."""
         return Mission(self.steps)
 
-    def with_overrides(self, duration_s: float | None = None, payload_kg: float | None = None) -> "Scenario":
-        """The same scenario with another duration or payload (validated)."""
+    def with_overrides(self, duration_s: float | None = None, payload_kg: float | None = None,
+                       physics: str | None = None) -> "Scenario":
+        """The same scenario with another duration, payload or physics profile (validated)."""
         out = self
+        if physics is not None:
+            try:
+                out = dataclasses.replace(out, world=out.world.with_physics(physics))
+            except ConfigError as exc:
+                raise ScenarioError(f"--physics {physics}: {exc}") from None
         if duration_s is not None:
             _check_duration(duration_s, "--duration")
             out = dataclasses.replace(out, duration_s=float(duration_s))
@@ -208,12 +214,19 @@ _WORLD_FIXED = ("sample_time_s", "gui")      # set by the leg controller / the c
 
 
 def world_config_from_mapping(data: Mapping[str, Any]) -> Any:
-    """A PyBulletRobotConfig from ``[world]`` (``terrain`` and ``imu_noise`` sub-tables)."""
-    from sim.world_config import ImuNoise, PyBulletRobotConfig
+    """A PyBulletRobotConfig from ``[world]`` (``terrain`` and ``imu_noise`` sub-tables).
+
+    ``physics`` names the profile (:data:`sim.world_config.PHYSICS_PROFILES`, default
+    :data:`sim.world_config.DEFAULT_PHYSICS_PROFILE`) that sets ``substeps`` and
+    ``solver_iterations``; either key given as well overrides the profile's value.
+    """
+    from sim.world_config import DEFAULT_PHYSICS_PROFILE, ImuNoise, PyBulletRobotConfig, physics_profile
 
     known = {f.name for f in dataclasses.fields(PyBulletRobotConfig)} - set(_WORLD_FIXED)
     reject_unknown_keys(data, known, "world")
-    kwargs = dict(data)
+    profile = physics_profile(data.get("physics", DEFAULT_PHYSICS_PROFILE))
+    kwargs = {"substeps": profile.substeps, "solver_iterations": profile.solver_iterations, **data,
+              "physics": profile.name}
     if "terrain" in kwargs:
         kwargs["terrain"] = terrain_from_mapping(kwargs["terrain"])
     if "imu_noise" in kwargs:

@@ -19,6 +19,7 @@ from legs.interfaces import LegReference
 from robot.config import RobotConfig
 from sim.robot_run import RobotRun
 from sim.summary import write_json
+from sim.world_config import DEFAULT_PHYSICS_PROFILE, PyBulletRobotConfig, physics_profile
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,11 @@ class StandCase:
     """Write PNG frames of the run here (TinyRenderer, no display needed)."""
     gui: bool = False
     """Open PyBullet's GUI (needs a display)."""
+    physics: str = DEFAULT_PHYSICS_PROFILE
+    """Physics profile of the world (:data:`sim.world_config.PHYSICS_PROFILES`)."""
 
     def __post_init__(self) -> None:
+        physics_profile(self.physics)
         for name in ("duration_s", "move_duration_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -69,7 +73,8 @@ def build_stand(case: StandCase, robot: RobotConfig | None = None) -> RobotRun:
     robot = robot or RobotConfig(payload_kg=case.payload_kg)
     if case.frames_dir:
         os.makedirs(case.frames_dir, exist_ok=True)
-    world = PyBulletRobot(robot, frames_dir=case.frames_dir, gui=case.gui)
+    world = PyBulletRobot(robot, PyBulletRobotConfig().with_physics(case.physics), frames_dir=case.frames_dir,
+                          gui=case.gui)
     try:
         run = RobotRun(robot, world)
         start = world.standing_body_pose()
@@ -102,6 +107,7 @@ def run_stand(case: StandCase, progress: bool = False, out_dir: str | None = Non
         run.run(case.duration_s, progress=progress)
         metrics = run.standing_metrics()
         metrics["payload_kg"] = case.payload_kg
+        metrics.update(run.world.config.physics_summary())
         if out_dir:
             os.makedirs(out_dir, exist_ok=True)
             run.write_csv(os.path.join(out_dir, "stand.csv"))

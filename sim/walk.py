@@ -136,6 +136,7 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | Non
     n = len(t)
     pose, ref = a["body_pose"], a["body_ref"]
     out: dict[str, Any] = {"scenario": sc.name, "duration_s": n * dt, "payload_kg": sc.robot.payload_kg}
+    out.update(sc.world.physics_summary())
     disp = pose[-1, :2] - pose[0, :2]
     out["distance_m"] = float(np.hypot(*disp))
     out["path_length_m"] = _path_length(t, pose)

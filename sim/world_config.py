@@ -10,7 +10,8 @@ ground that :func:`sim.terrain.build_terrain` builds; :class:`ImuNoise` the nois
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +21,39 @@ from sim.bullet_common import BulletSettings, check_number, check_unit_interval
 
 TERRAIN_KINDS: tuple[str, ...] = ("flat", "steps", "heightfield")
 """Kinds of :class:`Terrain`."""
+
+
+@dataclass(frozen=True)
+class PhysicsProfile:
+    """A named set of solver settings of the robot's world (``naza walk --physics NAME``, ``[world] physics``)."""
+
+    name: str
+    """The profile's name."""
+    substeps: int
+    """Physics steps per 0.5 ms control period."""
+    solver_iterations: int
+    """Constraint solver iterations per physics step."""
+    description: str
+    """What it is for, one line."""
+
+
+PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
+    "reference": PhysicsProfile("reference", 2, 50, "two 0.25 ms steps x 50 solver iterations, articulated legs "
+                                "with their 36 closures (the settings every figure before the profiles came from)"),
+    "fast": PhysicsProfile("fast", 1, 20, "one 0.5 ms step x 20 solver iterations, the same articulated legs and "
+                           "closures (within the fidelity guard of the reference: docs/robot.md)"),
+}
+"""The physics profiles by name (docs/robot.md: what each costs and how far they differ)."""
+DEFAULT_PHYSICS_PROFILE = "fast"
+"""The profile the scenarios and the robot commands use unless told otherwise."""
+
+
+def physics_profile(name: object) -> PhysicsProfile:
+    """The profile called ``name``; ConfigError naming the value and the choices otherwise."""
+    profile = PHYSICS_PROFILES.get(name) if isinstance(name, str) else None
+    if profile is None:
+        raise ConfigError(f"unknown physics profile {name!r}; choose one of {sorted(PHYSICS_PROFILES)}")
+    return profile
 
 
 @dataclass(frozen=True)
@@ -165,9 +199,15 @@ class PyBulletRobotConfig(BulletSettings):
     """Camera yaw about the world z axis (deg)."""
     camera_pitch_deg: float = -20.0
     """Camera pitch (deg, negative looks down)."""
+    physics: str = "reference"
+    """Name of the physics profile the solver settings came from (:data:`PHYSICS_PROFILES`); set
+    :attr:`substeps` and :attr:`solver_iterations` with it through :meth:`with_physics`. The
+    class defaults are the ``reference`` profile's; scenarios and the robot commands use
+    :data:`DEFAULT_PHYSICS_PROFILE`."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        physics_profile(self.physics)
         for name in ("sample_time_s", "wheel_torque_limit_nm", "brake_torque_nm", "frame_period_s",
                      "camera_distance_m"):
             check_number(name, getattr(self, name), 0.0, strict=True)
@@ -185,5 +225,16 @@ class PyBulletRobotConfig(BulletSettings):
         if len(size) != 2 or not all(isinstance(v, int) and v >= 8 for v in size):
             raise ConfigError(f"frame_size_px must be two integers >= 8, got {size!r}")
 
+    def with_physics(self, name: str) -> "PyBulletRobotConfig":
+        """These options with the solver settings of the profile ``name`` (ConfigError if unknown)."""
+        profile = physics_profile(name)
+        return replace(self, physics=profile.name, substeps=profile.substeps,
+                       solver_iterations=profile.solver_iterations)
 
-__all__ = ["TERRAIN_KINDS", "ImuNoise", "PyBulletRobotConfig", "Terrain", "TerrainStep"]
+    def physics_summary(self) -> dict[str, Any]:
+        """The profile and the solver settings in use, for a run's summary."""
+        return {"physics": self.physics, "substeps": self.substeps, "solver_iterations": self.solver_iterations}
+
+
+__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "ImuNoise", "PhysicsProfile",
+           "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]
