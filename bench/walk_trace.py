@@ -29,7 +29,7 @@ WALL_TIME_METRICS = ("rtf", "step_us_median", "deadline_misses")
 
 
 def capture(scenario: str, duration_s: float | None, prefix: str, physics: str | None = None) -> None:
-    """Run ``scenario`` (in the physics profile ``physics``, the scenario's when None); write ``prefix.npz``/``.json``."""
+    """Run ``scenario`` (physics profile ``physics``, the scenario's when None); write ``prefix.npz`` and ``.json``."""
     from sim.scenario import load_scenario
     from sim.summary import write_json
     from sim.walk import WalkRun, walk_metrics
