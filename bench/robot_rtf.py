@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import resource
 import sys
@@ -48,11 +49,12 @@ from typing import Any
 
 import numpy as np
 
+from legs.errors import ConfigError
 from legs.interfaces import LegSensors
 from robot.config import RobotConfig
 from sim.length_hold import LengthHold
 from sim.pybullet_robot import PyBulletRobot
-from sim.world_config import PyBulletRobotConfig
+from sim.world_config import DEFAULT_PHYSICS_PROFILE, PHYSICS_PROFILES, PyBulletRobotConfig
 
 try:
     from bench import stage_timing as st
@@ -351,10 +353,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated time (s, default 5)")
     ap.add_argument("--payload-kg", type=float, default=0.0, help="payload on the body (kg, 0 to 400; default 0)")
-    ap.add_argument("--substeps", type=int, default=PyBulletRobotConfig.substeps,
-                    help="physics steps per 0.5 ms control period (default 2)")
-    ap.add_argument("--iterations", type=int, default=PyBulletRobotConfig.solver_iterations,
-                    help="constraint solver iterations per physics step (default 50)")
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS_PROFILE, metavar="NAME",
+                    help=f"physics profile, one of {sorted(PHYSICS_PROFILES)} (default {DEFAULT_PHYSICS_PROFILE})")
+    ap.add_argument("--substeps", type=int, default=None,
+                    help="physics steps per 0.5 ms control period (default: the profile's)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="constraint solver iterations per physics step (default: the profile's)")
     ap.add_argument("--no-friction", action="store_true", help="switch actuator friction off")
     ap.add_argument("--stiffness", type=float, default=2e4, help="force law's length stiffness K (N/m, default 2e4)")
     ap.add_argument("--damping", type=float, default=1e3, help="force law's damping D (N s/m, default 1e3)")
@@ -366,15 +370,39 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stages", action="store_true", help="skip the per-tick budget table")
     ap.add_argument("--stage-clock", choices=("wall", "cpu"), default="wall",
                     help="time the stages on wall time (default) or on this thread's CPU time (loaded machines)")
+    ap.add_argument("--compare-profiles", action="store_true",
+                    help="the fidelity guard: the default scenario in both profiles side by side, then the budget "
+                    "table of each (standing and walking, --seconds each)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="with --compare-profiles: simulated seconds of the scenario (default: its own, 60)")
+    ap.add_argument("--out", default="runs/profiles", metavar="DIR",
+                    help="with --compare-profiles: where the captures go (DIR/fast, DIR/reference)")
+    ap.add_argument("--reuse", action="store_true", help="with --compare-profiles: reuse captures found in --out")
+    ap.add_argument("--jobs", type=int, default=1, choices=(1, 2),
+                    help="with --compare-profiles: captures run at once (2 on an idle 2-core machine)")
+    ap.add_argument("--floor", action="store_true",
+                    help="the physics floor: step cost per solver iteration, sub-step, closure and motor row, and "
+                    "the lighter leg model's estimate (bench/physics_floor.py)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
         ap.error(f"--seconds must be > 0, got {args.seconds}")
     if args.stages_only and args.no_stages:
         ap.error("--stages-only and --no-stages exclude each other")
+    if args.duration is not None and not args.duration > 0.0:
+        ap.error(f"--duration must be > 0 s, got {args.duration}")
+    try:
+        base = PyBulletRobotConfig(friction=not args.no_friction).with_physics(args.physics)
+        overrides = {k: v for k, v in (("substeps", args.substeps), ("solver_iterations", args.iterations))
+                     if v is not None}
+        sim_config = dataclasses.replace(base, **overrides)
+    except ConfigError as exc:
+        ap.error(str(exc))
     robot_config = RobotConfig(payload_kg=args.payload_kg)
-    sim_config = PyBulletRobotConfig(substeps=args.substeps, solver_iterations=args.iterations,
-                                     friction=not args.no_friction)
+    if args.compare_profiles:
+        return _compare_profiles(args, robot_config)
+    if args.floor:
+        return _floor(args)
     out: dict[str, Any] = {"machine": st.machine()}
     if not args.no_stages:
         out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds, args.stage_clock)
@@ -437,6 +465,57 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:
         print(f"{name:<{width}}  {value}")
+    return 0
+
+
+def _compare_profiles(args: argparse.Namespace, robot_config: RobotConfig) -> int:
+    """``--compare-profiles``: the guard's comparison, then each profile's budget table."""
+    try:
+        from bench import profile_compare as pc
+    except ImportError:  # run as a script without the project root on the path
+        import profile_compare as pc  # type: ignore[no-redef]
+
+    prefixes = pc.capture(args.duration, args.out, args.reuse, args.jobs)
+    fig: dict[str, Any] = {"machine": st.machine(), "comparison": pc.compare(prefixes), "stages": {}}
+    for profile in pc.PROFILES:
+        cfg = PyBulletRobotConfig(friction=not args.no_friction).with_physics(profile)
+        fig["stages"][profile] = stage_budget(robot_config, cfg, args.seconds, args.seconds, args.stage_clock)
+    if args.json:
+        print(json.dumps(fig, indent=2, default=str))
+        return 0 if fig["comparison"]["guard_held"] else 1
+    print(st.machine_line(fig["machine"]))
+    pc.print_comparison(fig["comparison"])
+    try:
+        from bench import walk_trace
+    except ImportError:
+        import walk_trace  # type: ignore[no-redef]
+    print("\nper trace field (bench/walk_trace.py compare fast reference):")
+    walk_trace.compare(prefixes["fast"], prefixes["reference"])
+    for profile in pc.PROFILES:
+        p = PHYSICS_PROFILES[profile]
+        print(f"\n=== budget table, physics profile {profile} ({p.substeps} x {p.solver_iterations} iterations) ===")
+        print_stage_table(fig["stages"][profile])
+    return 0 if fig["comparison"]["guard_held"] else 1
+
+
+def _floor(args: argparse.Namespace) -> int:
+    """``--floor``: the physics floor tables (standing, 400 kg)."""
+    try:
+        from bench import physics_floor as pf
+    except ImportError:  # run as a script without the project root on the path
+        import physics_floor as pf  # type: ignore[no-redef]
+
+    robot_config = RobotConfig(payload_kg=400.0)
+    fast = PyBulletRobotConfig(friction=not args.no_friction).with_physics("fast")
+    reference = PyBulletRobotConfig(friction=not args.no_friction).with_physics("reference")
+    fig = pf.physics_floor(robot_config, fast, reference,
+                           progress=None if args.json else lambda m: print(f"  {m}", file=sys.stderr))
+    fig["machine"] = st.machine()
+    if args.json:
+        print(json.dumps(fig, indent=2))
+        return 0
+    print(st.machine_line(fig["machine"]))
+    pf.print_floor(fig, robot_config.n_legs * robot_config.leg.n_actuators)
     return 0
 
 

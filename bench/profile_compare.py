@@ -1,0 +1,178 @@
+"""The fidelity guard of the physics profiles: the default scenario in both, side by side.
+
+Called by ``python bench/robot_rtf.py --compare-profiles``. Each profile's run is a capture of
+bench/walk_trace.py (``capture tripod --physics NAME``: the whole trace and the walking
+metrics), run as its own process (two at once with ``--jobs 2``), or reused from an earlier run
+with ``--reuse``. The comparison prints every walking metric of both with its difference and
+the guard's verdict, the walking targets, the swing loop's period-2 oscillation
+(:func:`sim.physics_check.swing_oscillation`), the largest foot-trajectory and body-pose
+difference over the run, and walk_trace's per-field table.
+
+The guard (the fast profile against the reference): every walking target held, no QP
+fallback added, closure error <= 1 um, and every metric within 5 % of the reference, or, for
+figures too small for a relative test, within an absolute floor: 0.01 mm for sub-millimetre
+lengths (1e-5 m), and for angles the tilt that moves a point 1 m away by 0.01 mm
+(1e-5 rad = 5.7e-4 deg; 1e-5 rad/s for rates). Counts and flags must be equal; figures of wall
+time (rtf, step time, deadline misses) are shown, not judged.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+RELATIVE_TOLERANCE = 0.05
+"""Largest relative difference of a metric from the reference."""
+ABSOLUTE_FLOOR = {"mm": 0.01, "m": 1e-5, "deg": math.degrees(1e-5), "radps": 1e-5, "pct": None}
+"""Absolute floors by unit (see the module docstring); ``pct`` figures follow their base metric."""
+WALL_TIME = ("rtf", "step_us_median", "deadline_misses", "deadline_kind")
+"""Metrics of wall time (shown, not judged)."""
+CLOSURE_LIMIT_MM = 1e-3
+"""Largest closure error of a profile (mm): 1 um."""
+PROFILES = ("fast", "reference")
+"""The compared profiles, the candidate first."""
+
+
+def walking_targets(m: dict[str, Any]) -> list[tuple[str, bool]]:
+    """The walking targets (tests/test_walk_targets.py, the default scenario's) against metrics ``m``."""
+    return [
+        ("did not fall", not m["fell"]),
+        ("no QP fallback", m["qp_failures"] == 0),
+        ("force below the limit", m["force_max_n"] < m["force_limit_n"]),
+        ("mean speed within 10 % of the command", abs(m["mean_speed_mps"] / m["expected_speed_mps"] - 1.0) <= 0.10),
+        ("lateral drift <= 2 % of distance", m["lateral_drift_m"] <= 0.02 * m["distance_m"]),
+        ("roll and pitch <= 1 deg", m["roll_max_deg"] <= 1.0 and m["pitch_max_deg"] <= 1.0),
+        ("swing RMS <= 1 mm", m["swing_rms_mm"] <= 1.0),
+        ("stance slip <= 5 mm per step", m["stance_slip_mm_max"] <= 5.0),
+        ("closure error <= 1 um", m["closure_mm_max"] <= CLOSURE_LIMIT_MM),
+    ]
+
+
+def _unit(key: str) -> str | None:
+    for unit in ("mm", "deg", "radps", "pct"):
+        if f"_{unit}" in key:
+            return unit
+    return "m" if key.endswith("_m") else None
+
+
+def judge(key: str, fast: Any, ref: Any) -> tuple[str, bool | None]:
+    """The guard's verdict on one metric: (how it was judged, passed or None when not judged)."""
+    if key in WALL_TIME:
+        return "wall time", None
+    if isinstance(ref, bool) or isinstance(ref, str) or ref is None or isinstance(ref, int):
+        if key == "qp_failures":
+            return "no more than the reference", fast <= ref
+        return "equal", fast == ref
+    if key == "closure_mm_max":
+        return f"<= {CLOSURE_LIMIT_MM} mm", fast <= CLOSURE_LIMIT_MM
+    unit = _unit(key)
+    if unit == "pct":
+        return "follows its base metric", None
+    diff = abs(fast - ref)
+    floor = ABSOLUTE_FLOOR.get(unit or "")
+    small = {"mm": 1.0, "m": 1e-3, "deg": 0.1, "radps": 1e-3}.get(unit or "", 0.0)
+    if floor is not None and max(abs(ref), abs(fast)) < small:
+        return f"abs <= {floor:.2g}", diff <= floor
+    return f"rel <= {RELATIVE_TOLERANCE:.0%}", diff <= RELATIVE_TOLERANCE * abs(ref)
+
+
+def capture(duration_s: float | None, out_dir: str, reuse: bool, jobs: int) -> dict[str, str]:
+    """The two captures' prefixes; runs bench/walk_trace.py for each missing one (``jobs`` at once)."""
+    os.makedirs(out_dir, exist_ok=True)
+    prefixes = {p: os.path.join(out_dir, p) for p in PROFILES}
+    script = str(Path(__file__).resolve().parent / "walk_trace.py")
+    todo = [p for p in PROFILES if not (reuse and Path(prefixes[p] + ".npz").is_file()
+                                        and Path(prefixes[p] + ".json").is_file())]
+    running: list[tuple[str, subprocess.Popen[bytes]]] = []
+    for profile in todo:
+        cmd = [sys.executable, script, "capture", "tripod", "--physics", profile, "--out", prefixes[profile]]
+        if duration_s is not None:
+            cmd += ["--duration", repr(duration_s)]
+        print("running: " + " ".join(cmd), file=sys.stderr)
+        running.append((profile, subprocess.Popen(cmd)))
+        if len(running) >= jobs:
+            _wait(*running.pop(0))
+    for item in running:
+        _wait(*item)
+    return prefixes
+
+
+def _wait(profile: str, proc: subprocess.Popen[bytes]) -> None:
+    if proc.wait() != 0:
+        raise RuntimeError(f"the {profile} capture failed (exit {proc.returncode})")
+
+
+def compare(prefixes: dict[str, str]) -> dict[str, Any]:
+    """Metrics, targets, oscillation and the largest trajectory differences of the two captures."""
+    from sim.physics_check import swing_oscillation
+
+    metrics = {p: json.loads(Path(prefixes[p] + ".json").read_text()) for p in PROFILES}
+    arrays = {}
+    for p in PROFILES:
+        with np.load(prefixes[p] + ".npz") as f:
+            arrays[p] = {k: f[k] for k in ("t_s", "body_pose", "foot_act", "thrust_n", "contact")}
+    fast, ref = metrics["fast"], metrics["reference"]
+    rows = []
+    for key, rv in ref.items():
+        if key == "per_leg" or key not in fast:
+            continue
+        how, ok = judge(key, fast[key], rv)
+        rows.append({"metric": key, "fast": fast[key], "reference": rv, "judged": how, "ok": ok})
+    a, b = arrays["fast"], arrays["reference"]
+    n = min(len(a["t_s"]), len(b["t_s"]))
+    foot = np.abs(a["foot_act"][:n] - b["foot_act"][:n])
+    body = np.abs(a["body_pose"][:n] - b["body_pose"][:n])
+    worst = int(np.unravel_index(np.argmax(foot[..., :3]), foot[..., :3].shape)[0])
+    diff = {"foot_position_mm": float(foot[..., :3].max() * 1e3),
+            "foot_angle_deg": float(np.degrees(foot[..., 3:].max())),
+            "body_position_mm": float(body[:, :3].max() * 1e3),
+            "body_angle_deg": float(np.degrees(body[:, 3:].max())),
+            "foot_position_mm_at_s": float(a["t_s"][worst]), "ticks": n}
+    osc = {p: swing_oscillation(arrays[p]) for p in PROFILES}
+    targets = {p: walking_targets(metrics[p]) for p in PROFILES}
+    guard = all(r["ok"] is not False for r in rows) and all(ok for _, ok in targets["fast"])
+    return {"prefixes": prefixes, "rows": rows, "difference": diff, "oscillation": osc, "targets": targets,
+            "guard_held": guard}
+
+
+def print_comparison(fig: dict[str, Any]) -> None:
+    """Print :func:`compare`'s figures."""
+    def fmt(v: Any) -> str:
+        return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+    print("\nDefault scenario in both physics profiles (fast vs reference):")
+    width = max(len(r["metric"]) for r in fig["rows"])
+    print(f"{'metric':<{width}}  {'fast':>14}  {'reference':>14}  {'difference':>11}  {'guard':<26} verdict")
+    for r in fig["rows"]:
+        f, v = r["fast"], r["reference"]
+        d = f"{f - v:+.3g}" if isinstance(f, float) and isinstance(v, float) else ""
+        verdict = {True: "ok", False: "OUTSIDE", None: "-"}[r["ok"]]
+        print(f"{r['metric']:<{width}}  {fmt(f):>14}  {fmt(v):>14}  {d:>11}  {r['judged']:<26} {verdict}")
+    print("\nwalking targets:              fast   reference")
+    for (name, ok_f), (_, ok_r) in zip(fig["targets"]["fast"], fig["targets"]["reference"], strict=True):
+        print(f"  {name:<38} {'held' if ok_f else 'MISSED':>6} {'held' if ok_r else 'MISSED':>9}")
+    print("\nswing loop, period-2 amplitude over swing windows of 8 ms (sim/physics_check.py):")
+    for p in PROFILES:
+        o = fig["oscillation"][p]
+        if o["swing_osc_thrust_n_max"] is None:
+            print(f"  {p:<9} no swing windows")
+            continue
+        print(f"  {p:<9} thrust max {o['swing_osc_thrust_n_max']:.3g} N (at {o['swing_osc_thrust_n_max_t_s']:.3f} s), "
+              f"p99 {o['swing_osc_thrust_n_p99']:.3g} N; foot max {o['swing_osc_foot_um_max']:.3g} um, "
+              f"p99 {o['swing_osc_foot_um_p99']:.3g} um ({o['swing_windows']} leg-windows)")
+    d = fig["difference"]
+    print(f"\nlargest difference over the run ({d['ticks']} ticks): foot pose in its leg frame, position "
+          f"{d['foot_position_mm']:.4g} mm "
+          f"(at {d['foot_position_mm_at_s']:.3f} s), foot angle {d['foot_angle_deg']:.3g} deg; body position "
+          f"{d['body_position_mm']:.4g} mm, body angle {d['body_angle_deg']:.3g} deg")
+    print(f"fidelity guard: {'held' if fig['guard_held'] else 'NOT held'}")
+
+
+__all__ = ["PROFILES", "capture", "compare", "judge", "print_comparison", "walking_targets"]
