@@ -55,9 +55,9 @@ def test_the_profiles_and_their_settings() -> None:
     # the class defaults are the reference profile: every world built without a profile is unchanged
     assert PyBulletRobotConfig().with_physics("reference") == PyBulletRobotConfig()
     fast = PyBulletRobotConfig().with_physics("fast")
-    assert (fast.physics, fast.substeps, fast.solver_iterations) == ("fast", 1, PHYSICS_PROFILES["fast"].solver_iterations)
-    assert fast.physics_summary() == {"physics": "fast", "substeps": 1,
-                                      "solver_iterations": PHYSICS_PROFILES["fast"].solver_iterations}
+    iterations = PHYSICS_PROFILES["fast"].solver_iterations
+    assert (fast.physics, fast.substeps, fast.solver_iterations) == ("fast", 1, iterations)
+    assert fast.physics_summary() == {"physics": "fast", "substeps": 1, "solver_iterations": iterations}
 
 
 @pytest.mark.parametrize("bad", ["turbo", "", "Fast", 3, None])
