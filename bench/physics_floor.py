@@ -4,7 +4,8 @@ Called by ``python bench/robot_rtf.py --floor``. The robot stands on flat ground
 default scenario's 400 kg payload under the bench's force law (``sim.length_hold.LengthHold``,
 K = 2e4 N/m, D = 1e3 N s/m); after a settling period every ``stepSimulation`` is timed alone
 (median over the steps, on this thread's CPU time by default: other processes on a shared
-machine inflate wall time, not CPU time). The world's Python around the step (the friction law,
+machine inflate wall time, not CPU time), every case built first and timed round-robin so that
+the machine's load falls on all alike. The world's Python around the step (the friction law,
 the joint query and the six motor-force calls) is not in these figures: the per-tick stage table
 (``--stages-only``) shows it.
 
@@ -44,59 +45,85 @@ ROWS_PER_CLOSURE = 3
 """A point-to-point constraint has three rows."""
 
 
-def _time_steps(robot: PyBulletRobot, law: LengthHold, steps: int, now: Callable[[], float]) -> float:
-    """Median time (us) of one stepSimulation, the thrusts of ``law`` set before each."""
-    pb = robot.client
-    out = np.empty(steps)
-    for k in range(steps):
-        robot.apply(law.update(robot.read()))
-        forces = robot.actuator_forces_n().tolist()
-        for leg, foot in enumerate(robot._foot_ids):
-            pb.setJointMotorControlArray(foot, robot._pr, pybullet.TORQUE_CONTROL, forces=forces[leg])
-        t0 = now()
-        pb.stepSimulation()
-        out[k] = now() - t0
-        robot._state_cache.clear()
-    return float(np.median(out) * 1e6)
+class _Case:
+    """One standing robot, settled, with rows removed or added, ready to time its steps."""
 
-
-def step_cost_us(robot_config: RobotConfig, config: PyBulletRobotConfig, steps: int = 300, settle: int = 100,
-                 closures: bool = True, motor_force_n: float = 0.0,
-                 now: Callable[[], float] = time.thread_time) -> dict[str, Any]:
-    """Median cost of one physics step (us) of the standing robot, with rows removed or added.
-
-    Args:
-        robot_config: the robot.
-        config: the world (its ``substeps`` sets the step, ``solver_iterations`` the iterations).
-        steps: timed steps after ``settle`` untimed ones.
-        settle: control periods run first (``advance``, the world's own loop).
-        closures: False removes the 36 loop closures after the settling.
-        motor_force_n: force limit of every chain joint's default velocity motor (0: no rows).
-        now: the clock.
-    """
-    robot = PyBulletRobot(robot_config, config)
-    try:
+    def __init__(self, robot_config: RobotConfig, config: PyBulletRobotConfig, settle: int = 100,
+                 closures: bool = True, motor_force_n: float = 0.0) -> None:
+        self.robot = robot = PyBulletRobot(robot_config, config)
         pb = robot.client
         sensors = robot.read()
-        law = LengthHold(robot.static_thrusts_n(), np.array([s.lengths_m for s in sensors]), stiffness_npm=2e4,
-                         damping_nspm=1e3)
+        self.law = LengthHold(robot.static_thrusts_n(), np.array([s.lengths_m for s in sensors]),
+                              stiffness_npm=2e4, damping_nspm=1e3)
         for _ in range(settle):
-            robot.apply(law.update(robot.read()))
+            robot.apply(self.law.update(robot.read()))
             robot.advance()
         if motor_force_n:
             for foot in robot._foot_ids:
                 joints = [j for j in range(pb.getNumJoints(foot)) if j != robot._wheel]
                 pb.setJointMotorControlArray(foot, joints, pybullet.VELOCITY_CONTROL,
                                              forces=[motor_force_n] * len(joints))
+        self.closures = closures
         if not closures:
             for cid in robot._constraint_ids:
                 pb.removeConstraint(cid)
-        contacts = len(pb.getContactPoints())
-        us = _time_steps(robot, law, steps, now)
-        closure = robot.closure_error_m() if closures else float("nan")
-        return {"step_us": us, "contact_points": contacts, "closure_m": closure}
+        self.contact_points = len(pb.getContactPoints())
+        self.times: list[float] = []
+
+    def time_steps(self, steps: int, now: Callable[[], float]) -> None:
+        """Time ``steps`` stepSimulation calls, the force law's thrusts set before each."""
+        robot = self.robot
+        pb = robot.client
+        for _ in range(steps):
+            robot.apply(self.law.update(robot.read()))
+            forces = robot.actuator_forces_n().tolist()
+            for leg, foot in enumerate(robot._foot_ids):
+                pb.setJointMotorControlArray(foot, robot._pr, pybullet.TORQUE_CONTROL, forces=forces[leg])
+            t0 = now()
+            pb.stepSimulation()
+            self.times.append(now() - t0)
+            robot._state_cache.clear()
+
+    def figures(self) -> dict[str, Any]:
+        closure = self.robot.closure_error_m() if self.closures else float("nan")
+        return {"step_us": float(np.median(self.times) * 1e6), "contact_points": self.contact_points,
+                "closure_m": closure, "steps": len(self.times)}
+
+
+def step_costs_us(robot_config: RobotConfig, cases: dict[str, dict[str, Any]], steps: int = 300,
+                  rounds: int = 10, now: Callable[[], float] = time.thread_time,
+                  progress: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:
+    """Median cost of one physics step (us) of the standing robot, per case, timed round-robin.
+
+    Every case is built and settled first; then ``rounds`` rounds time ``steps / rounds`` steps
+    of each case in turn, so that the load of a shared machine falls on all cases alike.
+
+    Args:
+        robot_config: the robot.
+        cases: per name the keywords of a case: ``config`` (the world: its ``substeps`` sets the
+            step, ``solver_iterations`` the iterations), optionally ``closures=False`` (the 36
+            loop closures removed after the settling) and ``motor_force_n`` (force limit of
+            every chain joint's default velocity motor; 0 makes no rows).
+        steps: timed steps per case.
+        rounds: rounds of the round-robin.
+        now: the clock.
+        progress: called with a line per phase.
+    """
+    say = progress or (lambda _msg: None)
+    built: dict[str, _Case] = {}
+    try:
+        for name, kwargs in cases.items():
+            say(f"building {name}")
+            built[name] = _Case(robot_config, **kwargs)
+        per_round = max(1, steps // rounds)
+        for r in range(rounds):
+            say(f"round {r + 1} of {rounds}")
+            for case in built.values():
+                case.time_steps(per_round, now)
+        return {name: case.figures() for name, case in built.items()}
     finally:
-        robot.close()
+        for case in built.values():
+            case.robot.close()
 
 
 def light_model_cost_us(robot_config: RobotConfig, config: PyBulletRobotConfig, steps: int = 300,
@@ -213,41 +240,46 @@ def physics_floor(robot_config: RobotConfig, fast: PyBulletRobotConfig, referenc
                   iterations: tuple[int, ...] = (1, 5, 10, 15, 20, 30, 50), steps: int = 300,
                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Every case of the module docstring; per case the median step (us) and, per tick, the physics (us)."""
-    say = progress or (lambda _msg: None)
-    out: dict[str, Any] = {"steps": steps, "iterations": list(iterations), "sweep": {}, "rows": {}}
-    for label, base in (("0.5 ms step", replace(fast, substeps=1)), ("0.25 ms step", replace(fast, substeps=2))):
-        sweep = []
+    steps_of = {"0.5 ms step": 1, "0.25 ms step": 2}
+    cases: dict[str, dict[str, Any]] = {}
+    for label, substeps in steps_of.items():
         for n in iterations:
-            say(f"{label}, {n} iterations")
-            fig = step_cost_us(robot_config, replace(base, solver_iterations=n), steps)
-            sweep.append({"iterations": n, **fig, "tick_us": fig["step_us"] * base.substeps})
-        out["sweep"][label] = sweep
-    for n in (1, 20, 50):
+            cases[f"{label}/{n}"] = {"config": replace(fast, substeps=substeps, solver_iterations=n)}
+    row_iterations = (1, 20, 50)
+    for n in row_iterations:
         cfg = replace(fast, substeps=1, solver_iterations=n)
-        say(f"closures removed, {n} iterations")
-        without = step_cost_us(robot_config, cfg, steps, closures=False)
-        say(f"108 motor rows added, {n} iterations")
-        motors = step_cost_us(robot_config, cfg, steps, motor_force_n=1e-12)
-        out["rows"][n] = {"closures_removed_us": without["step_us"], "motor_rows_added_us": motors["step_us"]}
-    say("lighter leg model")
+        cases[f"closures removed/{n}"] = {"config": cfg, "closures": False}
+        cases[f"motor rows added/{n}"] = {"config": cfg, "motor_force_n": 1e-12}
+    cases["reference"] = {"config": reference}
+    got = step_costs_us(robot_config, cases, steps, progress=progress)
+    out: dict[str, Any] = {"steps": steps, "iterations": list(iterations), "sweep": {}, "rows": {}}
+    for label, substeps in steps_of.items():
+        out["sweep"][label] = [{"iterations": n, **got[f"{label}/{n}"],
+                                "tick_us": got[f"{label}/{n}"]["step_us"] * substeps} for n in iterations]
+    for n in row_iterations:
+        out["rows"][n] = {"closures_removed_us": got[f"closures removed/{n}"]["step_us"],
+                          "motor_rows_added_us": got[f"motor rows added/{n}"]["step_us"]}
+    if progress:
+        progress("lighter leg model")
     out["light"] = light_model_cost_us(robot_config, replace(fast, substeps=1), steps)
-    out["reference_tick_us"] = step_cost_us(robot_config, reference, steps)["step_us"] * reference.substeps
+    out["reference_tick_us"] = got["reference"]["step_us"] * reference.substeps
     return out
 
 
 def print_floor(fig: dict[str, Any], closures: int) -> None:
     """Print the floor tables of :func:`physics_floor`."""
     rows = closures * ROWS_PER_CLOSURE
-    print(f"\nPhysics floor: one stepSimulation of the standing robot (400 kg), median of {fig['steps']} steps, "
-          "this thread's CPU time")
-    print(f"{'iterations':>10}  " + "  ".join(f"{label:>26}" for label in fig["sweep"]))
+    print(f"\nPhysics floor: one stepSimulation of the standing robot (400 kg), median of {fig['steps']} steps "
+          "per case (cases timed round-robin), this thread's CPU time")
+    print(f"{'iterations':>10}  " + "  ".join(f"{label:>42}" for label in fig["sweep"]))
     labels = list(fig["sweep"])
     for j, n in enumerate(fig["iterations"]):
         cells = []
         for label in labels:
             s = fig["sweep"][label][j]
-            cells.append(f"{s['step_us']:>7.0f} us/step {s['tick_us']:>6.0f} us/tick")
-        print(f"{n:>10}  " + "  ".join(f"{c:>26}" for c in cells))
+            cells.append(f"{s['step_us']:>5.0f} us/step {s['tick_us']:>5.0f} us/tick "
+                         f"closure {s['closure_m'] * 1e6:5.2f} um")
+        print(f"{n:>10}  " + "  ".join(f"{c:>42}" for c in cells))
     half = fig["sweep"][labels[0]]
     first, last = half[0], half[-1]
     per_iter = (last["step_us"] - first["step_us"]) / (last["iterations"] - first["iterations"])
@@ -270,4 +302,4 @@ def print_floor(fig: dict[str, Any], closures: int) -> None:
     print(f"reference profile, physics steps per tick: {fig['reference_tick_us']:.0f} us")
 
 
-__all__ = ["light_model_cost_us", "physics_floor", "print_floor", "step_cost_us"]
+__all__ = ["light_model_cost_us", "physics_floor", "print_floor", "step_costs_us"]

@@ -1,7 +1,7 @@
 """Benchmark: real-time factor of the whole PyBullet robot (sim/pybullet_robot.py).
 
 The robot stands on flat ground, wheels locked, for N simulated seconds at 0.5 ms control
-periods (one physics step each by default) under the trivial force law of the tests:
+periods under the trivial force law of the tests:
 static thrusts plus a little actuator damping and stiffness (``sim.length_hold.LengthHold``,
 K = 2e4 N/m, D = 1e3 N s/m), every tick: read() -> force law -> apply() -> advance(). Some
 stiffness is needed: pushing actuators under constant thrust have a negative geometric
@@ -11,7 +11,12 @@ process's CPU time, which other load on a shared machine does not inflate), the 
 of the physics (advance) and of the sensing (read), the closure drift, the body drift, the
 statics and the peak resident memory.
 
-    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--substeps 1] [--robot-run] [--json]
+    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--physics fast|reference] [--substeps 1]
+                              [--iterations 20] [--robot-run] [--json]
+
+The world's solver settings come from the physics profile (``--physics``, default ``fast``:
+one 0.5 ms step of 20 iterations; ``reference``: two 0.25 ms steps of 50), ``--substeps`` and
+``--iterations`` override one of them.
 
 A controller can replace the force law: :func:`run` takes ``per_tick``, a callable
 ``(t_s, sensors, robot) -> thrusts (n_legs, 6)`` called once per control period (the hook for
@@ -33,6 +38,17 @@ host stage, each leg controller and the trace (bench/stage_timing.py). Every out
 machine (CPU model and cores from /proc/cpuinfo).
 
     python bench/robot_rtf.py --seconds 1 --stages-only
+
+``--compare-profiles`` is the fidelity guard of the profiles (bench/profile_compare.py): the
+default scenario (60 s unless ``--duration``) in both profiles, every walking metric side by side
+with the guard's verdict, the walking targets, the swing loop's period-2 oscillation, the
+largest foot-trajectory and body-pose difference, walk_trace's per-field table, then the budget
+table of each profile (standing and walking, ``--seconds`` each). ``--floor`` measures the
+floor of a physics step (bench/physics_floor.py): per solver iteration, per sub-step, per
+closure and motor row, and the lighter leg model's estimate.
+
+    python bench/robot_rtf.py --compare-profiles [--jobs 2] [--reuse] [--out runs/profiles]
+    python bench/robot_rtf.py --floor
 """
 
 from __future__ import annotations
