@@ -38,8 +38,10 @@ class PhysicsProfile:
 
 
 PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
-    "reference": PhysicsProfile("reference", 2, 50, "two 0.25 ms steps x 50 solver iterations, articulated legs "
-                                "with their 36 closures (the settings every figure before the profiles came from)"),
+    # the reference is BulletSettings' defaults: a world built without a profile is the reference
+    "reference": PhysicsProfile("reference", BulletSettings.substeps, BulletSettings.solver_iterations,
+                                "two 0.25 ms steps x 50 solver iterations, articulated legs with their 36 "
+                                "closures (the settings every figure before the profiles came from)"),
     "fast": PhysicsProfile("fast", 1, 20, "one 0.5 ms step x 20 solver iterations, the same articulated legs and "
                            "closures (within the fidelity guard of the reference: docs/robot.md)"),
 }
