@@ -160,6 +160,41 @@ def test_the_fast_profile_closes_the_loops_and_its_swing_loop_does_not_oscillate
     assert osc["swing_osc_thrust_n_max"] <= sc.robot.leg.friction_preload_n
 
 
+def test_one_step_oscillates_with_a_tenth_of_the_legs_input_rate_weight() -> None:
+    """The measure's negative control on real physics: R = 1e-4 (the single leg's) at one 0.5 ms step.
+
+    docs/robot.md: with R = 1e-4 the swing loop at one physics step is a period-2 oscillation that
+    grows until the thrusts saturate (measured: 350 N of amplitude 0.12 s into the walk, the
+    1500 N limit reached); the robot's R = 1e-3 removes it. Bound: ten times the friction
+    preload (100 N), ten times the fast profile's own bound and far above what a stable loop
+    shows (1.5 N over 60 s).
+    """
+    import dataclasses
+
+    from gait.config import GaitConfig
+    from gait.patterns import speed_for_stride
+    from legs.controller import ControllerConfig
+    from legs.mpc import MpcConfig
+    from robot.config import RobotConfig
+    from robot.controller import RobotControllerConfig
+    from sim.physics_check import swing_oscillation
+    from sim.pybullet_robot import PyBulletRobot
+    from sim.robot_run import RobotRun
+    from sim.world_config import PyBulletRobotConfig
+
+    robot = RobotConfig(payload_kg=400.0, leg=dataclasses.replace(RobotConfig().leg, thrust_limit_n=1500.0))
+    legs = RobotControllerConfig(leg=ControllerConfig(mpc=MpcConfig(disturbance_observer=False,
+                                                                    input_rate_weight=1e-4)))
+    with PyBulletRobot(robot, PyBulletRobotConfig().with_physics("fast")) as world:
+        run = RobotRun(robot, world, controller=legs)
+        run.reset(world.standing_body_pose(), world.standing_foot_poses())
+        run.run(0.3)
+        run.host.start_walking(run.t_s, GaitConfig(), np.array([speed_for_stride(0.32, 3.0, 0.5), 0.0, 0.0]))
+        run.run(0.25)
+        osc = swing_oscillation(run.trace.arrays())
+    assert osc["swing_osc_thrust_n_max"] > 10.0 * robot.leg.friction_preload_n
+
+
 def test_the_oscillation_measure_finds_a_period_two_component() -> None:
     """A smooth swing plus a 2 N alternation is measured as 2 N; the smooth part alone as ~0."""
     from sim.physics_check import nyquist_amplitude
