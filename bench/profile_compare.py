@@ -176,3 +176,38 @@ def print_comparison(fig: dict[str, Any]) -> None:
 
 
 __all__ = ["PROFILES", "capture", "compare", "judge", "print_comparison", "walking_targets"]
+
+
+def swing_margin(profile: str, input_rate_weight: float, stand_s: float = 0.3, walk_s: float = 1.5) -> dict[str, Any]:
+    """The swing loop under a leg input-rate weight R other than the robot's, in one profile.
+
+    The robot (400 kg, 1500 N cylinders) stands ``stand_s`` and walks the tripod ``walk_s``
+    (0.32 m stride) under RobotRun with every leg's R replaced; returns the swing-oscillation
+    figures (:func:`sim.physics_check.swing_oscillation`), the largest thrust and the QP
+    fallbacks. docs/robot.md: one 0.5 ms step oscillates at R = 1e-4, two sub-steps do not.
+    """
+    import dataclasses
+
+    from gait.config import GaitConfig
+    from gait.patterns import speed_for_stride
+    from legs.controller import ControllerConfig
+    from legs.mpc import MpcConfig
+    from robot.config import RobotConfig
+    from robot.controller import RobotControllerConfig
+    from sim.physics_check import swing_oscillation
+    from sim.pybullet_robot import PyBulletRobot
+    from sim.robot_run import RobotRun
+    from sim.world_config import PyBulletRobotConfig
+
+    robot = RobotConfig(payload_kg=400.0, leg=dataclasses.replace(RobotConfig().leg, thrust_limit_n=1500.0))
+    legs = RobotControllerConfig(leg=ControllerConfig(mpc=MpcConfig(disturbance_observer=False,
+                                                                    input_rate_weight=input_rate_weight)))
+    with PyBulletRobot(robot, PyBulletRobotConfig().with_physics(profile)) as world:
+        run = RobotRun(robot, world, controller=legs)
+        run.reset(world.standing_body_pose(), world.standing_foot_poses())
+        run.run(stand_s)
+        run.host.start_walking(run.t_s, GaitConfig(), np.array([speed_for_stride(0.32, 3.0, 0.5), 0.0, 0.0]))
+        run.run(walk_s)
+        a = run.trace.arrays()
+    return {"physics": profile, "input_rate_weight": input_rate_weight, **swing_oscillation(a),
+            "thrust_max_n": float(np.abs(a["thrust_n"]).max()), "qp_failures": int(np.sum(~a["ok"].astype(bool)))}

@@ -49,6 +49,7 @@ closure and motor row, and the lighter leg model's estimate.
 
     python bench/robot_rtf.py --compare-profiles [--jobs 2] [--reuse] [--out runs/profiles]
     python bench/robot_rtf.py --floor
+    python bench/robot_rtf.py --swing-margin
 """
 
 from __future__ import annotations
@@ -399,6 +400,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--floor", action="store_true",
                     help="the physics floor: step cost per solver iteration, sub-step, closure and motor row, and "
                     "the lighter leg model's estimate (bench/physics_floor.py)")
+    ap.add_argument("--swing-margin", action="store_true",
+                    help="the swing loop with the legs' input-rate weight R lowered (5e-4 .. 1e-4) in both profiles: "
+                    "where one physics step starts to oscillate (bench/profile_compare.py)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
@@ -419,6 +423,8 @@ def main(argv: list[str] | None = None) -> int:
         return _compare_profiles(args, robot_config)
     if args.floor:
         return _floor(args)
+    if args.swing_margin:
+        return _swing_margin(args)
     out: dict[str, Any] = {"machine": st.machine()}
     if not args.no_stages:
         out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds, args.stage_clock)
@@ -512,6 +518,32 @@ def _compare_profiles(args: argparse.Namespace, robot_config: RobotConfig) -> in
         print(f"\n=== budget table, physics profile {profile} ({p.substeps} x {p.solver_iterations} iterations) ===")
         print_stage_table(fig["stages"][profile])
     return 0 if fig["comparison"]["guard_held"] else 1
+
+
+def _swing_margin(args: argparse.Namespace) -> int:
+    """``--swing-margin``: the swing loop's period-2 amplitude against the legs' input-rate weight."""
+    try:
+        from bench import profile_compare as pc
+    except ImportError:  # run as a script without the project root on the path
+        import profile_compare as pc  # type: ignore[no-redef]
+
+    rows = []
+    for profile, weight in (("fast", 5e-4), ("fast", 3e-4), ("fast", 2e-4), ("fast", 1e-4), ("reference", 1e-4)):
+        if not args.json:
+            print(f"  {profile}, R = {weight:g}", file=sys.stderr)
+        rows.append(pc.swing_margin(profile, weight))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print("swing loop, 0.3 s standing then 1.5 s tripod walking (400 kg), legs' input-rate weight R lowered "
+          "(the robot's: 1e-3)")
+    print(f"{'profile':>9}  {'R':>6}  {'period-2 thrust max':>19}  {'p99':>8}  {'foot max':>9}  {'thrust max':>10}  "
+          "QP fallbacks")
+    for r in rows:
+        print(f"{r['physics']:>9}  {r['input_rate_weight']:>6g}  {r['swing_osc_thrust_n_max']:>17.3g} N  "
+              f"{r['swing_osc_thrust_n_p99']:>6.3g} N  {r['swing_osc_foot_um_max']:>6.3g} um  "
+              f"{r['thrust_max_n']:>8.0f} N  {r['qp_failures']}")
+    return 0
 
 
 def _floor(args: argparse.Namespace) -> int:
