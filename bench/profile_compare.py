@@ -117,7 +117,7 @@ def compare(prefixes: dict[str, str]) -> dict[str, Any]:
     arrays = {}
     for p in PROFILES:
         with np.load(prefixes[p] + ".npz") as f:
-            arrays[p] = {k: f[k] for k in ("t_s", "body_pose", "foot_act", "thrust_n", "contact")}
+            arrays[p] = {k: f[k] for k in ("t_s", "body_pose", "foot_act", "thrust_n", "contact", "contact_n")}
     fast, ref = metrics["fast"], metrics["reference"]
     rows = []
     for key, rv in ref.items():
@@ -135,6 +135,12 @@ def compare(prefixes: dict[str, str]) -> dict[str, Any]:
             "body_position_mm": float(body[:, :3].max() * 1e3),
             "body_angle_deg": float(np.degrees(body[:, 3:].max())),
             "foot_position_mm_at_s": float(a["t_s"][worst]), "ticks": n}
+    # the forces: the most different actuator per tick, and the wheels' ground loads
+    thrust = np.abs(a["thrust_n"][:n] - b["thrust_n"][:n]).max(axis=(1, 2))
+    load = np.abs(a["contact_n"][:n] - b["contact_n"][:n]).max(axis=1)
+    diff |= {"thrust_n_median": float(np.median(thrust)), "thrust_n_p99": float(np.percentile(thrust, 99)),
+             "thrust_n_max": float(thrust.max()), "wheel_load_n_median": float(np.median(load)),
+             "contact_flags_differing": int(np.sum((a["contact"][:n] != b["contact"][:n]).any(axis=1)))}
     osc = {p: swing_oscillation(arrays[p]) for p in PROFILES}
     targets = {p: walking_targets(metrics[p]) for p in PROFILES}
     guard = all(r["ok"] is not False for r in rows) and all(ok for _, ok in targets["fast"])
@@ -172,6 +178,9 @@ def print_comparison(fig: dict[str, Any]) -> None:
           f"{d['foot_position_mm']:.4g} mm "
           f"(at {d['foot_position_mm_at_s']:.3f} s), foot angle {d['foot_angle_deg']:.3g} deg; body position "
           f"{d['body_position_mm']:.4g} mm, body angle {d['body_angle_deg']:.3g} deg")
+    print(f"forces, per tick: the most different actuator's thrust median {d['thrust_n_median']:.3g} N, p99 "
+          f"{d['thrust_n_p99']:.3g} N, max {d['thrust_n_max']:.3g} N; a wheel's ground load median "
+          f"{d['wheel_load_n_median']:.3g} N; ticks with a contact flag differing {d['contact_flags_differing']}")
     print(f"fidelity guard: {'held' if fig['guard_held'] else 'NOT held'}")
 
 
