@@ -1,7 +1,7 @@
 """Benchmark: real-time factor of the whole PyBullet robot (sim/pybullet_robot.py).
 
 The robot stands on flat ground, wheels locked, for N simulated seconds at 0.5 ms control
-periods (one physics step each by default) under the trivial force law of the tests:
+periods under the trivial force law of the tests:
 static thrusts plus a little actuator damping and stiffness (``sim.length_hold.LengthHold``,
 K = 2e4 N/m, D = 1e3 N s/m), every tick: read() -> force law -> apply() -> advance(). Some
 stiffness is needed: pushing actuators under constant thrust have a negative geometric
@@ -11,7 +11,12 @@ process's CPU time, which other load on a shared machine does not inflate), the 
 of the physics (advance) and of the sensing (read), the closure drift, the body drift, the
 statics and the peak resident memory.
 
-    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--substeps 1] [--robot-run] [--json]
+    python bench/robot_rtf.py [--seconds 5] [--payload-kg 0] [--physics fast|reference] [--substeps 1]
+                              [--iterations 20] [--robot-run] [--json]
+
+The world's solver settings come from the physics profile (``--physics``, default ``fast``:
+one 0.5 ms step of 20 iterations; ``reference``: two 0.25 ms steps of 50), ``--substeps`` and
+``--iterations`` override one of them.
 
 A controller can replace the force law: :func:`run` takes ``per_tick``, a callable
 ``(t_s, sensors, robot) -> thrusts (n_legs, 6)`` called once per control period (the hook for
@@ -33,12 +38,25 @@ host stage, each leg controller and the trace (bench/stage_timing.py). Every out
 machine (CPU model and cores from /proc/cpuinfo).
 
     python bench/robot_rtf.py --seconds 1 --stages-only
+
+``--compare-profiles`` is the fidelity guard of the profiles (bench/profile_compare.py): the
+default scenario (60 s unless ``--duration``) in both profiles, every walking metric side by side
+with the guard's verdict, the walking targets, the swing loop's period-2 oscillation, the
+largest foot-trajectory and body-pose difference, walk_trace's per-field table, then the budget
+table of each profile (standing and walking, ``--seconds`` each). ``--floor`` measures the
+floor of a physics step (bench/physics_floor.py): per solver iteration, per sub-step, per
+closure and motor row, and the lighter leg model's estimate.
+
+    python bench/robot_rtf.py --compare-profiles [--jobs 2] [--reuse] [--out runs/profiles]
+    python bench/robot_rtf.py --floor
+    python bench/robot_rtf.py --swing-margin
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import resource
 import sys
@@ -48,11 +66,12 @@ from typing import Any
 
 import numpy as np
 
+from legs.errors import ConfigError
 from legs.interfaces import LegSensors
 from robot.config import RobotConfig
 from sim.length_hold import LengthHold
 from sim.pybullet_robot import PyBulletRobot
-from sim.world_config import PyBulletRobotConfig
+from sim.world_config import DEFAULT_PHYSICS_PROFILE, PHYSICS_PROFILES, PyBulletRobotConfig
 
 try:
     from bench import stage_timing as st
@@ -351,10 +370,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated time (s, default 5)")
     ap.add_argument("--payload-kg", type=float, default=0.0, help="payload on the body (kg, 0 to 400; default 0)")
-    ap.add_argument("--substeps", type=int, default=PyBulletRobotConfig.substeps,
-                    help="physics steps per 0.5 ms control period (default 2)")
-    ap.add_argument("--iterations", type=int, default=PyBulletRobotConfig.solver_iterations,
-                    help="constraint solver iterations per physics step (default 50)")
+    ap.add_argument("--physics", default=DEFAULT_PHYSICS_PROFILE, metavar="NAME",
+                    help=f"physics profile, one of {sorted(PHYSICS_PROFILES)} (default {DEFAULT_PHYSICS_PROFILE})")
+    ap.add_argument("--substeps", type=int, default=None,
+                    help="physics steps per 0.5 ms control period (default: the profile's)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="constraint solver iterations per physics step (default: the profile's)")
     ap.add_argument("--no-friction", action="store_true", help="switch actuator friction off")
     ap.add_argument("--stiffness", type=float, default=2e4, help="force law's length stiffness K (N/m, default 2e4)")
     ap.add_argument("--damping", type=float, default=1e3, help="force law's damping D (N s/m, default 1e3)")
@@ -366,15 +387,44 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-stages", action="store_true", help="skip the per-tick budget table")
     ap.add_argument("--stage-clock", choices=("wall", "cpu"), default="wall",
                     help="time the stages on wall time (default) or on this thread's CPU time (loaded machines)")
+    ap.add_argument("--compare-profiles", action="store_true",
+                    help="the fidelity guard: the default scenario in both profiles side by side, then the budget "
+                    "table of each (standing and walking, --seconds each)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="with --compare-profiles: simulated seconds of the scenario (default: its own, 60)")
+    ap.add_argument("--out", default="runs/profiles", metavar="DIR",
+                    help="with --compare-profiles: where the captures go (DIR/fast, DIR/reference)")
+    ap.add_argument("--reuse", action="store_true", help="with --compare-profiles: reuse captures found in --out")
+    ap.add_argument("--jobs", type=int, default=1, choices=(1, 2),
+                    help="with --compare-profiles: captures run at once (2 on an idle 2-core machine)")
+    ap.add_argument("--floor", action="store_true",
+                    help="the physics floor: step cost per solver iteration, sub-step, closure and motor row, and "
+                    "the lighter leg model's estimate (bench/physics_floor.py)")
+    ap.add_argument("--swing-margin", action="store_true",
+                    help="the swing loop with the legs' input-rate weight R lowered (5e-4 .. 1e-4) in both profiles: "
+                    "where one physics step starts to oscillate (bench/profile_compare.py)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args(argv)
     if not args.seconds > 0.0:
         ap.error(f"--seconds must be > 0, got {args.seconds}")
     if args.stages_only and args.no_stages:
         ap.error("--stages-only and --no-stages exclude each other")
+    if args.duration is not None and not args.duration > 0.0:
+        ap.error(f"--duration must be > 0 s, got {args.duration}")
+    try:
+        base = PyBulletRobotConfig(friction=not args.no_friction).with_physics(args.physics)
+        overrides = {k: v for k, v in (("substeps", args.substeps), ("solver_iterations", args.iterations))
+                     if v is not None}
+        sim_config = dataclasses.replace(base, **overrides)
+    except ConfigError as exc:
+        ap.error(str(exc))
     robot_config = RobotConfig(payload_kg=args.payload_kg)
-    sim_config = PyBulletRobotConfig(substeps=args.substeps, solver_iterations=args.iterations,
-                                     friction=not args.no_friction)
+    if args.compare_profiles:
+        return _compare_profiles(args, robot_config)
+    if args.floor:
+        return _floor(args)
+    if args.swing_margin:
+        return _swing_margin(args)
     out: dict[str, Any] = {"machine": st.machine()}
     if not args.no_stages:
         out["stages"] = stage_budget(robot_config, sim_config, args.seconds, args.seconds, args.stage_clock)
@@ -437,6 +487,83 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(name) for name, _ in rows)
     for name, value in rows:
         print(f"{name:<{width}}  {value}")
+    return 0
+
+
+def _compare_profiles(args: argparse.Namespace, robot_config: RobotConfig) -> int:
+    """``--compare-profiles``: the guard's comparison, then each profile's budget table."""
+    try:
+        from bench import profile_compare as pc
+    except ImportError:  # run as a script without the project root on the path
+        import profile_compare as pc  # type: ignore[no-redef]
+
+    prefixes = pc.capture(args.duration, args.out, args.reuse, args.jobs)
+    fig: dict[str, Any] = {"machine": st.machine(), "comparison": pc.compare(prefixes), "stages": {}}
+    for profile in pc.PROFILES:
+        cfg = PyBulletRobotConfig(friction=not args.no_friction).with_physics(profile)
+        fig["stages"][profile] = stage_budget(robot_config, cfg, args.seconds, args.seconds, args.stage_clock)
+    if args.json:
+        print(json.dumps(fig, indent=2, default=str))
+        return 0 if fig["comparison"]["guard_held"] else 1
+    print(st.machine_line(fig["machine"]))
+    pc.print_comparison(fig["comparison"])
+    try:
+        from bench import walk_trace
+    except ImportError:
+        import walk_trace  # type: ignore[no-redef]
+    print("\nper trace field (bench/walk_trace.py compare fast reference):")
+    walk_trace.compare(prefixes["fast"], prefixes["reference"])
+    for profile in pc.PROFILES:
+        p = PHYSICS_PROFILES[profile]
+        print(f"\n=== budget table, physics profile {profile} ({p.substeps} x {p.solver_iterations} iterations) ===")
+        print_stage_table(fig["stages"][profile])
+    return 0 if fig["comparison"]["guard_held"] else 1
+
+
+def _swing_margin(args: argparse.Namespace) -> int:
+    """``--swing-margin``: the swing loop's period-2 amplitude against the legs' input-rate weight."""
+    try:
+        from bench import profile_compare as pc
+    except ImportError:  # run as a script without the project root on the path
+        import profile_compare as pc  # type: ignore[no-redef]
+
+    rows = []
+    for profile, weight in (("fast", 5e-4), ("fast", 3e-4), ("fast", 2e-4), ("fast", 1e-4), ("reference", 1e-4)):
+        if not args.json:
+            print(f"  {profile}, R = {weight:g}", file=sys.stderr)
+        rows.append(pc.swing_margin(profile, weight))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print("swing loop, 0.3 s standing then 1.5 s tripod walking (400 kg), legs' input-rate weight R lowered "
+          "(the robot's: 1e-3)")
+    print(f"{'profile':>9}  {'R':>6}  {'period-2 thrust max':>19}  {'p99':>8}  {'foot max':>9}  {'thrust max':>10}  "
+          "QP fallbacks")
+    for r in rows:
+        print(f"{r['physics']:>9}  {r['input_rate_weight']:>6g}  {r['swing_osc_thrust_n_max']:>17.3g} N  "
+              f"{r['swing_osc_thrust_n_p99']:>6.3g} N  {r['swing_osc_foot_um_max']:>6.3g} um  "
+              f"{r['thrust_max_n']:>8.0f} N  {r['qp_failures']}")
+    return 0
+
+
+def _floor(args: argparse.Namespace) -> int:
+    """``--floor``: the physics floor tables (standing, 400 kg)."""
+    try:
+        from bench import physics_floor as pf
+    except ImportError:  # run as a script without the project root on the path
+        import physics_floor as pf  # type: ignore[no-redef]
+
+    robot_config = RobotConfig(payload_kg=400.0)
+    fast = PyBulletRobotConfig(friction=not args.no_friction).with_physics("fast")
+    reference = PyBulletRobotConfig(friction=not args.no_friction).with_physics("reference")
+    fig = pf.physics_floor(robot_config, fast, reference,
+                           progress=None if args.json else lambda m: print(f"  {m}", file=sys.stderr))
+    fig["machine"] = st.machine()
+    if args.json:
+        print(json.dumps(fig, indent=2))
+        return 0
+    print(st.machine_line(fig["machine"]))
+    pf.print_floor(fig, robot_config.n_legs * robot_config.leg.n_actuators)
     return 0
 
 
