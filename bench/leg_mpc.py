@@ -91,10 +91,12 @@ class CvxpyVelocityMpc:
 
 
 def _loop(ctl: LegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0, amp: float = 0.0873,
-          osqp_us: list[float] | None = None) -> np.ndarray:
+          osqp_us: list[float] | None = None, paths: list[int] | None = None) -> np.ndarray:
     """Closed-loop run; returns the wall time of each control step (us).
 
-    With ``osqp_us`` given, the OSQP share of each step (update + solve) is appended to it.
+    With ``osqp_us`` given, the OSQP share of each step that called OSQP (update + solve) is
+    appended to it; with ``paths`` given, the block's dense-path and OSQP cycle counts are added
+    to ``paths[0]`` and ``paths[1]``.
     """
     plant = NumpyLegPlant(leg)
     neutral = leg.neutral_pose()
@@ -112,9 +114,12 @@ def _loop(ctl: LegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0,
         t0 = time.perf_counter()
         cmd = ctl.update(t, LegReference(pose, rate), s)
         times[k] = (time.perf_counter() - t0) * 1e6
-        if osqp_us is not None and k >= 10:
+        if osqp_us is not None and k >= 10 and math.isfinite(ctl.mpc.last_osqp_us):  # type: ignore[union-attr]
             osqp_us.append(ctl.mpc.last_osqp_us)  # type: ignore[union-attr]
         s = plant.step(cmd.thrust_n)
+    if paths is not None:
+        paths[0] += ctl.mpc.dense_steps  # type: ignore[union-attr]
+        paths[1] += ctl.mpc.osqp_steps  # type: ignore[union-attr]
     return times
 
 
@@ -155,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     blocks = 4
     t_ours, t_cvx = [], []
     t_osqp: list[float] = []
+    paths = [0, 0]
     try:
         from tqdm import tqdm
 
@@ -162,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:  # pragma: no cover
         it = range(blocks)
     for _ in it:
-        t_ours.append(_loop(ours, leg, args.cycles // blocks, osqp_us=t_osqp)[10:])
+        t_ours.append(_loop(ours, leg, args.cycles // blocks, osqp_us=t_osqp, paths=paths)[10:])
         t_cvx.append(_loop(theirs, leg, max(20, args.cvxpy_cycles // blocks))[10:])
     a, b = np.concatenate(t_ours), np.concatenate(t_cvx)
     fk_it, fk_res = _fk_iterations(leg, 2000)
@@ -170,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         "median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
         "cvxpy_median_us": float(np.median(b)), "cvxpy_p99_us": float(np.percentile(b, 99)),
         "ratio": float(np.median(b) / np.median(a)),
-        "osqp_median_us": float(np.median(t_osqp)),
+        "osqp_median_us": float(np.median(t_osqp)) if t_osqp else math.nan,
+        "dense_steps": paths[0], "osqp_steps": paths[1],
+        "dense_share": paths[0] / max(1, paths[0] + paths[1]),
         "fk_max_iterations_warm": fk_it, "fk_max_residual_m": fk_res,
         "cycles": int(a.size), "cvxpy_cycles": int(b.size),
         "targets": {"median_us": 50.0, "p99_us": 200.0, "ratio": 10.0, "fk_max_iterations_warm": 3},
@@ -182,7 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'project MPC (OSQP direct)':28s}{out['median_us']:14.1f}{out['p99_us']:12.1f}")
         print(f"{'cvxpy MPC (OSQP via cvxpy)':28s}{out['cvxpy_median_us']:14.1f}{out['cvxpy_p99_us']:12.1f}")
         print(f"ratio cvxpy/project (medians): {out['ratio']:.1f}x   [targets: median <= 50 us, p99 <= 200 us, >= 10x]")
-        print(f"of the project's step, OSQP (in-place update + solve): median {out['osqp_median_us']:.1f} us")
+        print(f"QP path: {out['dense_steps']} cycles dense (unconstrained minimiser feasible), {out['osqp_steps']} "
+              f"by OSQP ({100 * out['dense_share']:.1f} % dense)")
+        print(f"of the project's step, OSQP (in-place update + solve) where it ran: "
+              f"median {out['osqp_median_us']:.1f} us")
         print(f"FK warm-started at 2 kHz (4 Hz pitch sine): max {fk_it} iterations to {fk_res:.1e} m [target <= 3]")
     return 0
 

@@ -118,6 +118,13 @@ class LegController:
         loop = self.mpc or self.pi
         return self.fk_failures + (loop.failures if loop is not None else 0)
 
+    @property
+    def qp_steps(self) -> tuple[int, int]:
+        """MPC cycles since the last reset answered by the dense path and by OSQP ((0, 0) for a PI loop)."""
+        if self.mpc is None:
+            return 0, 0
+        return self.mpc.dense_steps, self.mpc.osqp_steps
+
     def reset(self, t_s: float, sensors: LegSensors | None) -> None:
         """Forget history and align with the reading (or the neutral pose when None).
 

@@ -1,4 +1,4 @@
-"""Compiled kernels of the leg's hot loop: IK, J_p, FK Newton, 6x6 solves, model, MPC condensing.
+"""Compiled kernels of the leg's hot loop: IK, J_p, FK Newton, 6x6 solves, model, MPC condensing, dense QP.
 
 The one implementation of this maths: :class:`legs.kinematics.Kinematics`,
 :class:`legs.model.LegModel`, :class:`legs.mpc.VelocityMpc` and
@@ -433,6 +433,60 @@ def condense(a: np.ndarray, b: np.ndarray, bv: np.ndarray, v_total: np.ndarray, 
         f = free[t // n, t % n] / ys
         u[r_yhi + t] = 1.0 - f
         l[r_ylo + t] = -1.0 - f
+
+
+@njit(cache=True)
+def dense_qp(pd: np.ndarray, q: np.ndarray, ad: np.ndarray, l: np.ndarray, u: np.ndarray, nm: int,  # noqa: E741
+             z: np.ndarray, chol: np.ndarray) -> bool:
+    """The condensed QP's unconstrained minimiser, and whether it satisfies every bound.
+
+    The QP is min 0.5 z^T P z + q^T z s.t. l <= A z <= u with P ``(nz, nz)`` given by its upper
+    triangle ``pd`` and block diagonal: the first ``nm`` rows and columns (the input moves) and
+    the slack's own diagonal entry. The minimiser without constraints solves P z = -q: a
+    Cholesky factorisation of the moves' block into ``chol`` ``(nm, nm)`` (lower), the slack
+    z = -q / P. Written into ``z`` ``(nz,)``. Returns True when P's moves block is positive
+    definite and l <= A z <= u holds for every row of the dense ``ad`` ``(rows, nz)`` (no
+    tolerance: a bound met with equality counts as met, any violation or NaN as not). Then ``z``
+    is the QP's optimum: for a convex QP a feasible unconstrained minimiser is optimal, with all
+    multipliers zero. False: the caller solves the QP with its constraints.
+    """
+    nz = z.shape[0]
+    # Cholesky P_uu = L L^T from the upper triangle (P[i, j] = pd[j, i] for i > j)
+    for j in range(nm):
+        s = pd[j, j]
+        for k in range(j):
+            s -= chol[j, k] * chol[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        chol[j, j] = d
+        for i in range(j + 1, nm):
+            t = pd[j, i]
+            for k in range(j):
+                t -= chol[i, k] * chol[j, k]
+            chol[i, j] = t / d
+    # L w = -q, then L^T z = w
+    for i in range(nm):
+        s = -q[i]
+        for k in range(i):
+            s -= chol[i, k] * z[k]
+        z[i] = s / chol[i, i]
+    for i in range(nm - 1, -1, -1):
+        s = z[i]
+        for k in range(i + 1, nm):
+            s -= chol[k, i] * z[k]
+        z[i] = s / chol[i, i]
+    for i in range(nm, nz):
+        if not pd[i, i] > 0.0:
+            return False
+        z[i] = -q[i] / pd[i, i]
+    for r in range(ad.shape[0]):
+        s = 0.0
+        for c in range(nz):
+            s += ad[r, c] * z[c]
+        if not (l[r] <= s and s <= u[r]):
+            return False
+    return True
 
 
 @njit(cache=True)

@@ -8,6 +8,12 @@ started. Cost (normalised units, errors by the leg speed limit):
 
 subject to |u| <= thrust limit, |du| <= du limit, y_min - eps <= y <= y_max + eps, eps >= 0.
 
+Every cycle first solves the QP without its constraints, densely (a Cholesky factorisation of
+the moves' block of P, :func:`legs.kernels.dense_qp`): when that minimiser meets every bound it
+is the QP's optimum (a convex QP; every multiplier zero) and the cycle is answered with status
+:data:`DENSE_STATUS`; otherwise OSQP solves the constrained QP as the solver of record. Both
+outcomes are counted (``dense_steps``, ``osqp_steps``).
+
 Offset-free: a disturbance acceleration d (twist space, m/s^2 and rad/s^2) is estimated
 from the one-step prediction residual, d += gain * J_p^-T (x_meas - x_pred) / Ts, and
 added to v(k) = [g; 0] over the horizon, so unmodelled friction, cylinder masses, payload
@@ -94,11 +100,12 @@ class MpcResult:
 
     Attributes:
         thrust_n: thrust applied ``(6,)`` (always within limits, never garbage).
-        status: OSQP status text, or ``"fallback:<status>"`` when the plan was rejected and
+        status: :data:`DENSE_STATUS` when the unconstrained minimiser met every bound, else
+            OSQP's status text, or ``"fallback:<status>"`` when OSQP's plan was rejected and
             the closed-form one-step law of :meth:`VelocityMpc._fallback` was applied.
         ok: True when the QP solution was used.
-        iterations: OSQP iterations.
-        solve_time_us: OSQP's own solve time (microseconds).
+        iterations: OSQP iterations (0 on the dense path).
+        solve_time_us: OSQP's own solve time (microseconds; 0 on the dense path).
         slack: normalised slack eps of the soft output bounds.
     """
 
@@ -110,7 +117,28 @@ class MpcResult:
     slack: float
 
 
+DENSE_STATUS = "dense"
+"""Status of a cycle answered by the QP's unconstrained minimiser (it met every bound: the optimum)."""
+QP_PATH_NONE, QP_PATH_DENSE, QP_PATH_OSQP = 0, 1, 2
+"""Codes of :func:`qp_path`: no QP this cycle (PI loop, FK hold, missed command), the dense path, OSQP."""
+
+
+def qp_path(status: str) -> int:
+    """Which solver answered a leg's cycle, from its status text (:data:`QP_PATH_DENSE` ...).
+
+    OSQP's accepted statuses and every ``fallback:<OSQP status>`` count as OSQP; anything else
+    (``pi``, ``fk:...``, ``missed``) as no QP.
+    """
+    if status == DENSE_STATUS:
+        return QP_PATH_DENSE
+    if status in _ACCEPTED_TEXT or status.startswith("fallback:"):
+        return QP_PATH_OSQP
+    return QP_PATH_NONE
+
+
 _ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
+_ACCEPTED_TEXT = ("solved", "solved inaccurate")
+"""OSQP's status texts of the accepted statuses."""
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))
 """OSQP's infinity: the bounds are stored clipped to it, as osqp.OSQP.update would clip them."""
 _OSQP_CORE = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
@@ -197,6 +225,10 @@ class VelocityMpc:
         self._a_mask_values = np.where(a_dense != 0.0, a_dense, 1.0)
         self._p_mask = p_mask
         self._n_rows = n_rows
+        self._z_try = np.zeros(nz)                   # the dense path's minimiser of this cycle
+        self._z_last = np.zeros(nz)                  # ... of the last cycle it answered
+        self._chol = np.zeros((n * m, n * m))        # Cholesky factor of P's moves block
+        self._y_zero = np.zeros(n_rows)              # the multipliers of a dense answer
         self._ts = self.sample_time_s
         self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
         self.reset()
@@ -283,8 +315,14 @@ class VelocityMpc:
         self._prev_model: LegStateSpace | None = None
         self.failures = 0
         self.cycles = 0
+        self.dense_steps = 0
+        """Cycles answered by the unconstrained minimiser (it met every bound)."""
+        self.osqp_steps = 0
+        """Cycles solved by OSQP (a bound was active), fallbacks included: dense + osqp = cycles."""
+        self._warm_from_dense = False
         self.last_osqp_us = math.nan
-        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us)."""
+        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us); NaN when the
+        dense path answered the cycle."""
         # a fresh OSQP workspace too (warm start and adapted rho): a reset controller repeats a
         # fresh one's trajectory exactly
         self._setup_solver()
@@ -315,16 +353,34 @@ class VelocityMpc:
                          m, self._n_yc, self._us, self._ys, self._qdiag, self._rdiag, cfg.slack_weight,
                          self._theta_idx, self._ap, self._g, self._theta, self._p_dense, self._a_dense,
                          self._r_u, self._r_yhi, self._r_ylo, self._q, self._l, self._u, free)
-        kernels.gather(self._p_dense, self._p_rows, self._p_cols, self._p_x)
-        kernels.gather(self._a_dense, self._a_rows, self._a_cols, self._a_x)
         u_prev_used = self.u_prev
         lim = self._us
+        thrust, x_pred = np.empty(self._n), np.empty(self._n)
+        z = self._z_try
+        if kernels.dense_qp(self._p_dense, self._q, self._a_dense, self._l, self._u, self._n * m, z, self._chol):
+            # the unconstrained minimiser meets every bound: the QP's optimum
+            self.dense_steps += 1
+            self._z_try, self._z_last = self._z_last, z
+            self._warm_from_dense = True
+            self.last_osqp_us = math.nan
+            kernels.apply_move(z, u_prev_used, lim, free[0], model.b, thrust, x_pred)
+            self.u_prev = thrust
+            self._x_pred = x_pred
+            self._prev_model = model
+            return MpcResult(thrust, DENSE_STATUS, True, 0, 0.0, float(z[-1]))
+        self.osqp_steps += 1
+        kernels.gather(self._p_dense, self._p_rows, self._p_cols, self._p_x)
+        kernels.gather(self._a_dense, self._a_rows, self._a_cols, self._a_x)
         t_osqp = time.perf_counter()
+        if self._warm_from_dense:
+            # OSQP warm starts from its own last solution; the cycles since were answered
+            # densely: start from the last of those instead (its multipliers are zero)
+            self._solver.warm_start(x=self._z_last, y=self._y_zero)
+            self._warm_from_dense = False
         info, sol = self._solve(self._p_x, self._a_x)
         self.last_osqp_us = (time.perf_counter() - t_osqp) * 1e6
         status = info.status
         ok = info.status_val in _ACCEPTED and sol is not None and math.isfinite(float(sol.sum()))
-        thrust, x_pred = np.empty(self._n), np.empty(self._n)
         if ok:
             # thrust = clip(u_prev + du), and the one-step prediction for the next residual:
             # free[0] was computed with u_prev

@@ -99,3 +99,8 @@ class RobotLegControllers:
     def failures(self) -> list[int]:
         """Fallback cycles per leg."""
         return [leg.failures for leg in self.legs]
+
+    @property
+    def qp_steps(self) -> list[tuple[int, int]]:
+        """Per leg, MPC cycles answered by the dense path and by OSQP since the last reset."""
+        return [leg.qp_steps for leg in self.legs]

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from legs.mpc import qp_path
 from robot.tick import TickRecord
 
 BODY_COLUMNS = ("body_x_m", "body_y_m", "body_z_m", "body_roll_rad", "body_pitch_rad", "body_yaw_rad")
@@ -26,7 +27,8 @@ class RobotTrace:
     ``body_pose``, ``body_twist``, ``contact`` and ``contact_n`` are the plant's state after the
     tick's advance; ``foot_act`` the feet's true poses (leg frames) the tick read; ``body_ref``,
     ``foot_ref``, ``stance_w`` and ``mode`` the host's decisions; ``thrust_n``, ``step_us``, ``ok``,
-    ``status`` and ``missed`` the legs' commands.
+    ``status`` and ``missed`` the legs' commands, ``qp_path`` which solver answered each leg
+    (:func:`legs.mpc.qp_path` of its status: 1 the dense path, 2 OSQP, 0 no QP).
     """
 
     t_s: list[float] = field(default_factory=list)
@@ -45,6 +47,7 @@ class RobotTrace:
     mode: list[str] = field(default_factory=list)
     closure_m: list[float] = field(default_factory=list)
     status: list[tuple[str, ...]] = field(default_factory=list)
+    qp_path: list[np.ndarray] = field(default_factory=list)
 
     def append(self, rec: TickRecord) -> None:
         """Record one tick of a robot with a host and a body."""
@@ -62,6 +65,7 @@ class RobotTrace:
         self.ok.append(out.ok)
         self.missed.append(out.missed)
         self.status.append(out.status)
+        self.qp_path.append(np.array([qp_path(s) for s in out.status], dtype=np.int8))
         self.contact.append(after.contacts)
         self.contact_n.append(after.wheel_loads_n)
         self.stance_w.append(host.stance_w)
@@ -107,7 +111,8 @@ def write_trace_csv(a: dict[str, np.ndarray], path: str, every: int = 10,
 
 
 DETERMINISTIC_FIELDS: tuple[str, ...] = ("t_s", "body_pose", "body_twist", "body_ref", "foot_ref", "foot_act",
-                                         "thrust_n", "ok", "missed", "contact", "contact_n", "stance_w")
+                                         "thrust_n", "ok", "missed", "contact", "contact_n", "stance_w",
+                                         "qp_path")
 """The numeric :class:`RobotTrace` fields that two runs of the same scenario must share bit for bit
 (``step_us`` is wall time; ``closure_m`` is sampled by the in-process runner only)."""
 

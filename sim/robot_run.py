@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from legs.mpc import QP_PATH_DENSE, QP_PATH_OSQP
 from robot.config import RobotConfig
 from robot.controller import RobotControllerConfig, RobotLegControllers
 from robot.host import HostController
@@ -122,6 +123,8 @@ class RobotRun:
             "force_limit_n": lim,
             "closure_mm_max": float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan,
             "qp_failures": int(np.sum(~a["ok"])),
+            "qp_dense_steps": int(np.sum(a["qp_path"] == QP_PATH_DENSE)),
+            "qp_osqp_steps": int(np.sum(a["qp_path"] == QP_PATH_OSQP)),
             "step_us_median": float(np.median(a["step_us"])),
             "rtf": sim_s / self.wall_s if self.wall_s > 0 else math.nan,
         }

@@ -26,7 +26,9 @@ same complete trace (the host's references in ``host_cmd``, the legs' solver fig
   (wheels locked), the largest horizontal travel of the foot in the world (``body_pose`` and
   ``foot_act``) from where the period started;
 - ``force_max_n`` (``thrust_n``) against ``force_limit_n``; ``qp_failures`` (leg control steps
-  whose ``ok`` is false: a fallback); ``deadline_misses``: leg control steps whose wall time
+  whose ``ok`` is false: a fallback); ``qp_dense_steps`` / ``qp_osqp_steps`` (leg MPC cycles
+  answered by the QP's unconstrained minimiser, which met every bound, and those OSQP solved:
+  ``qp_path``); ``deadline_misses``: leg control steps whose wall time
   ``step_us`` exceeded the control period (0.5 ms; wall time on this machine), of
   ``control_steps``; ``closure_mm_max`` when the run sampled ``closure_m`` (in process);
 - ``fell``: :class:`WalkRun` checks every 20 ticks whether the body box touched the ground,
@@ -44,6 +46,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from legs.mpc import QP_PATH_DENSE, QP_PATH_OSQP
 from robot.host import HostController, RobotMode
 from sim.robot_run import RobotRun
 from sim.scenario import Scenario
@@ -212,6 +215,9 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | Non
     out["force_limit_n"] = sc.robot.leg.thrust_limit_n
     if "ok" in a:                   # the legs' own records (NaN step times: commands that never came)
         out["qp_failures"] = int(np.sum(~a["ok"]))
+        if "qp_path" in a:
+            out["qp_dense_steps"] = int(np.sum(a["qp_path"] == QP_PATH_DENSE))
+            out["qp_osqp_steps"] = int(np.sum(a["qp_path"] == QP_PATH_OSQP))
         out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
         out["control_steps"] = int(np.sum(np.isfinite(a["step_us"])))
         out["step_us_median"] = float(np.nanmedian(a["step_us"]))

@@ -238,3 +238,45 @@ def test_measure_and_position_reference(kin: Kinematics, leg: LegConfig, rng: np
         y_now_ref = 240.0 * (out[2] - lengths_m) + ldot_ref
         change = ldot_ref - prev
         assert close(out[7], y_now_ref) and close(out[8], y_now_ref + np.arange(5.0)[:, None] * change + change)
+
+
+def test_dense_qp_solves_and_checks_the_bounds(rng: np.random.Generator) -> None:
+    """The unconstrained minimiser against numpy's solve of P z = -q, and its bound check against numpy's.
+
+    Random block-diagonal P (moves block plus one slack entry) with a condition number near 10, so
+    that two backward-stable solves agree to round-off (1e-12 relative); bounds drawn at least 1e-3
+    from A z (met or violated, never within round-off of equality).
+    """
+    nm, nz, rows = 12, 13, 49
+    chol, z = np.empty((nm, nm)), np.empty(nz)
+    met = violated = 0
+    for _ in range(random_count(50)):
+        m = rng.normal(size=(nm, nm))
+        p = np.zeros((nz, nz))
+        p[:nm, :nm] = m @ m.T / nm + np.eye(nm)
+        p[nm, nm] = rng.uniform(0.5, 2.0)
+        q = rng.normal(size=nz)
+        a = rng.normal(size=(rows, nz))
+        expected = np.linalg.solve(p, -q)
+        az = a @ expected
+        margin = rng.uniform(1e-3, 1.0, rows)
+        lo, hi = az - margin, az + margin
+        if rng.uniform() < 0.5:                       # one bound violated
+            r = int(rng.integers(rows))
+            hi[r] = az[r] - margin[r]
+            lo[r] = hi[r] - 1.0
+        feasible = bool(np.all((lo <= az) & (az <= hi)))
+        got = kernels.dense_qp(np.triu(p), q, a, lo, hi, nm, z, chol)
+        assert got == feasible
+        assert close(z, expected)
+        assert close(np.tril(chol), np.linalg.cholesky(p[:nm, :nm]))
+        met += feasible
+        violated += not feasible
+    assert met > 0 and violated > 0
+    # an indefinite moves block is refused (no minimiser), and a NaN never passes the bound check
+    p = np.eye(nz)
+    p[3, 3] = -1.0
+    assert not kernels.dense_qp(p, np.ones(nz), np.eye(nz), -np.full(nz, 10.0), np.full(nz, 10.0), nm, z, chol)
+    q = np.ones(nz)
+    q[0] = math.nan
+    assert not kernels.dense_qp(np.eye(nz), q, np.eye(nz), -np.full(nz, 10.0), np.full(nz, 10.0), nm, z, chol)

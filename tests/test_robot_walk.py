@@ -12,6 +12,7 @@ import pytest
 
 from gait.config import GaitConfig
 from gait.patterns import speed_for_stride
+from legs.mpc import QP_PATH_DENSE, QP_PATH_OSQP
 from robot.config import RobotConfig
 from sim.robot_run import RobotRun
 
@@ -31,6 +32,10 @@ def test_tripod_walk_starts_cleanly() -> None:
         run.run(1.3)
         a = run.trace.arrays()
         assert np.all(a["ok"])                                    # every QP solved
+        # every leg cycle went to the dense path or to OSQP, counted alike by the trace and the controllers
+        dense, solved = (sum(c[j] for c in run.legs.qp_steps) for j in (0, 1))
+        assert np.sum(a["qp_path"] == QP_PATH_DENSE) == dense and np.sum(a["qp_path"] == QP_PATH_OSQP) == solved
+        assert dense + solved == a["ok"].size and dense > 0
         assert np.max(np.abs(a["thrust_n"])) < robot.leg.thrust_limit_n
         pose, plan = a["body_pose"][-1], run.host.walk_body_pose()
         assert pose[0] > 0.005                                    # it advances (the twist ramps up over 3 s)

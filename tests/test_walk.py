@@ -120,6 +120,7 @@ def test_naza_walk_writes_csv_json_and_plots_and_publishes_status_on_zenoh(tmp_p
     for key in CONTRACT_KEYS:
         assert key in summary, key
     assert summary["fell"] is False
+    assert summary["qp_dense_steps"] + summary["qp_osqp_steps"] == summary["control_steps"]
     assert json.loads((out / "summary.json").read_text())["distance_m"] == summary["distance_m"]
     with open(out / "walk.csv") as fh:
         header = next(csv.reader(fh))
