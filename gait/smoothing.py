@@ -57,14 +57,11 @@ from typing import Sequence
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization, Trajectory
 
+from gait import kernels
 from gait.config import SmoothingConfig
 from gait.errors import GaitStateError, GaitTimeError, SmoothingError
 from legs.errors import ConfigError, require_finite
 
-_MARGIN: float = 1e-9
-"""Relative margin that keeps Ruckig target states strictly inside the limits."""
-_RECOVERY_MARGIN: float = 1e-2
-"""Recovery segments use at most 99 % of the jerk limit, so Ruckig finds them in one segment."""
 _OK_RESULTS = (Result.Working, Result.Finished)
 
 
@@ -127,100 +124,9 @@ class SmoothedFeet:
                             self.accelerations_mps2.copy(), self.jerks_mps3.copy(), self.limited.copy())
 
 
-def clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocity_mps: float,
-                      max_acceleration_mps2: float, max_jerk_mps3: float,
-                      braking_margin: float = 1e-2) -> tuple[float, float, bool]:
-    """Clip one DoF's target (v, a) so that Ruckig accepts it.
-
-    Ruckig refuses |a| > a_max, |v| > v_max and a target from which the velocity limit would
-    inevitably be crossed; |v| + a^2 / (2 j_b) <= v_max (1 - 1e-9) covers both directions, with
-    j_b = (1 - braking_margin) j_max, by default the jerk a recovery segment brakes with
-    (see :func:`recovery_jerk`).
-
-    Returns:
-        The clipped velocity (m/s), acceleration (m/s^2) and whether anything changed.
-    """
-    v_cap = max_velocity_mps * (1.0 - _MARGIN)
-    j_brake = max_jerk_mps3 * (1.0 - braking_margin)
-    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * j_brake * v_cap)) * (1.0 - _MARGIN)
-    a = min(max(acceleration_mps2, -a_lim), a_lim)
-    v_lim = v_cap - a * a / (2.0 * j_brake)
-    v = min(max(velocity_mps, -v_lim), v_lim)
-    return v, a, (v != velocity_mps or a != acceleration_mps2)
-
-
-def recovery_jerk(p_m: float, v_mps: float, a_mps2: float, p_nom_m: float, v_nom_mps: float, a_nom_mps2: float,
-                  j_ff_mps3: float, segment_s: float, max_velocity_mps: float, max_acceleration_mps2: float,
-                  max_jerk_mps3: float, rate_per_s: float) -> float:
-    """Constant jerk for one segment that steers one axis back towards the nominal.
-
-    A cascade with saturated set-points, on the errors at the segment end between the
-    nominal there and the state the axis would reach with the feed-forward jerk j_ff alone
-    (so j = j_ff exactly on the nominal): v_d = v_nom + sat(rate e_p, v_max / 2),
-    a_d = a_nom + sat(3 rate (v_d - v), a_max / 2), j = j_ff + 9 rate (a_d - a); then j is
-    clipped to what keeps the segment's end state inside Ruckig's limits with the braking
-    margin of :func:`clip_target_state` (|j| <= 0.99 j_max, |a| <= a_max,
-    |v| + a^2 / (2 * 0.99 j_max) <= v_max, solved exactly as two quadratics in j), so the
-    constant-jerk end state is a valid Ruckig target that Ruckig reaches in exactly one
-    segment (at the full jerk limit it sometimes needs longer). A state that only the full
-    jerk can still turn in time gets the full jerk.
-
-    Returns:
-        The jerk (m/s^3).
-    """
-    t = segment_s
-    # end of the segment under the feed-forward jerk alone: on the nominal it is the nominal
-    pf = p_m + t * (v_mps + t * (0.5 * a_mps2 + t * j_ff_mps3 / 6.0))
-    vf = v_mps + t * (a_mps2 + 0.5 * t * j_ff_mps3)
-    af = a_mps2 + t * j_ff_mps3
-    half_v, half_a = 0.5 * max_velocity_mps, 0.5 * max_acceleration_mps2
-    v_d = v_nom_mps + min(max(rate_per_s * (p_nom_m - pf), -half_v), half_v)
-    a_d = a_nom_mps2 + min(max(3.0 * rate_per_s * (v_d - vf), -half_a), half_a)
-    j_d = j_ff_mps3 + 9.0 * rate_per_s * (a_d - af)
-    v_cap = max_velocity_mps * (1.0 - _MARGIN)
-    # first with the braking margin; a state that only the full jerk can still turn in time
-    # (sampled inside a coarse segment, where Ruckig brakes at the full limit) gets the full jerk
-    for j_cap in (max_jerk_mps3 * (1.0 - _RECOVERY_MARGIN), max_jerk_mps3):
-        bounds = _recovery_bounds(v_mps, a_mps2, t, v_cap, max_acceleration_mps2, j_cap)
-        if bounds is not None:
-            return min(max(j_d, bounds[0]), bounds[1])
-    # outside what any jerk can keep: turn the acceleration (or, at zero, the velocity) back
-    turning_down = a_mps2 > 0.0 or (a_mps2 == 0.0 and v_mps > 0.0)
-    return -max_jerk_mps3 if turning_down else max_jerk_mps3
-
-
-def _recovery_bounds(v_mps: float, a_mps2: float, t: float, v_cap: float, max_acceleration_mps2: float,
-                     j_cap: float) -> tuple[float, float] | None:
-    """Jerks in [-j_cap, j_cap] whose segment end keeps |a| <= a_cap, |v| + a^2 / (2 j_cap) <= v_cap."""
-    a_cap = min(max_acceleration_mps2, math.sqrt(2.0 * j_cap * v_cap)) * (1.0 - _MARGIN)
-    lo = max(-j_cap, (-a_cap - a_mps2) / t)
-    hi = min(j_cap, (a_cap - a_mps2) / t)
-    if lo > hi:
-        return None
-    # |v_end| + a_end^2 / (2 j_cap) <= v_cap, with v_end = v + a t + j t^2 / 2, a_end = a + j t:
-    # two convex quadratics in j, each <= 0 on an interval
-    q2 = t * t / (2.0 * j_cap)
-    q1 = a_mps2 * t / j_cap
-    q0 = a_mps2 * a_mps2 / (2.0 * j_cap) - v_cap
-    for sign in (1.0, -1.0):
-        interval = _quadratic_le_zero(q2, q1 + sign * 0.5 * t * t, q0 + sign * (v_mps + a_mps2 * t))
-        if interval is None or interval[1] < lo or interval[0] > hi:
-            return None
-        lo, hi = max(lo, interval[0]), min(hi, interval[1])
-    return lo, hi
-
-
-def _quadratic_le_zero(a: float, b: float, c: float) -> tuple[float, float] | None:
-    """The interval where a x^2 + b x + c <= 0 for a > 0, or None if nowhere."""
-    disc = b * b - 4.0 * a * c
-    if disc < 0.0:
-        return None
-    root = math.sqrt(disc)
-    q = -0.5 * (b + math.copysign(root, b))
-    if q == 0.0:
-        return (0.0, 0.0)
-    x1, x2 = q / a, c / q
-    return (min(x1, x2), max(x1, x2))
+clip_target_state = kernels.clip_target_state
+recovery_jerk = kernels.recovery_jerk
+"""The smoother's scalar maths, compiled (:mod:`gait.kernels` documents them)."""
 
 
 class FootSmoother:
@@ -251,6 +157,7 @@ class FootSmoother:
         self._v_max = [float(v) for v in cfg.max_velocity_mps]
         self._a_max = [float(a) for a in cfg.max_acceleration_mps2]
         self._j_max = [float(j) for j in cfg.max_jerk_mps3]
+        self._limits = tuple(np.array(x, dtype=float) for x in (self._v_max, self._a_max, self._j_max))
         self._m = cfg.ticks_per_segment
         self._dt = cfg.control_period_s
         self.lookahead_s: float = (self._m - 1) * self._dt
@@ -273,9 +180,9 @@ class FootSmoother:
         self._nominal_acc = np.zeros((n_legs, 3))
         self._have_nominal = False
         self._limited = np.zeros(n_legs, dtype=bool)
-        self._target_p = [0.0, 0.0, 0.0]
-        self._target_v = [0.0, 0.0, 0.0]
-        self._target_a = [0.0, 0.0, 0.0]
+        self._target_p = np.zeros(3)
+        self._target_v = np.zeros(3)
+        self._target_a = np.zeros(3)
         self.stats = SmootherStats()
         self._t_prev_s = math.nan
         self._tick = 0
@@ -377,8 +284,8 @@ class FootSmoother:
                 require_finite("nominal foot positions_m", positions_m)
                 require_finite("nominal foot velocities_mps", velocities_mps)
                 require_finite("nominal foot accelerations_mps2", accelerations_mps2)
-            self._new_segments(float(t_s), positions_m.tolist(), velocities_mps.tolist(),
-                               accelerations_mps2.tolist())
+            self._new_segments(float(t_s), np.asarray(positions_m, dtype=float),
+                               np.asarray(velocities_mps, dtype=float), np.asarray(accelerations_mps2, dtype=float))
         else:
             offset_s = (phase + 1) * self._dt
             for i in range(self.n_legs):
@@ -413,10 +320,10 @@ class FootSmoother:
         return self._sample(float(t_s))
 
     # Internals ------------------------------------------------------------------------
-    def _new_segments(self, t_s: float, pos: list[list[float]], vel: list[list[float]],
-                      acc: list[list[float]]) -> None:
+    def _new_segments(self, t_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
         stats = self.stats
         tp, tv, ta = self._target_p, self._target_v, self._target_a
+        v_max, a_max, j_max = self._limits
         single = self._m == 1
         for i in range(self.n_legs):
             inp, out = self._inp[i], self._out[i]
@@ -427,44 +334,25 @@ class FootSmoother:
                 inp.current_velocity = self._vel[i].tolist()
                 inp.current_acceleration = self._acc[i].tolist()
             p, v, a = pos[i], vel[i], acc[i]
-            clipped = False
-            for k in range(3):
-                vk, ak, changed = clip_target_state(v[k], a[k], self._v_max[k], self._a_max[k], self._j_max[k])
-                clipped = clipped or changed
-                tp[k] = p[k]
-                tv[k] = vk
-                ta[k] = ak
+            clipped, moving = kernels.clip_targets(v, a, v_max, a_max, j_max, tv, ta)
             if clipped:
                 stats.clipped_targets += 1
-            inp.target_position = tp
-            inp.target_velocity = tv
-            inp.target_acceleration = ta
+            inp.target_position = p.tolist()
+            inp.target_velocity = tv.tolist()
+            inp.target_acceleration = ta.tolist()
             inp.minimum_duration = self._segment_s
             self._run(i, t_s)
             limited = self._is_limited(out)
-            moving = any(abs(v[k]) > 1e-9 or abs(a[k]) > 1e-9 for k in range(3))
             if limited and moving:
                 # a moving nominal cannot be reached in one segment: aim at the recovery state
                 # (towards a nominal at rest, Ruckig's time-optimal segment is the answer)
-                seg = self._segment_s
-                cur_p, cur_v, cur_a = self._pos[i], self._vel[i], self._acc[i]
-                for k in range(3):
-                    j_ff = (a[k] - self._nominal_acc[i, k]) / seg if self._have_nominal else 0.0
-                    pk, vk, ak = float(cur_p[k]), float(cur_v[k]), float(cur_a[k])
-                    jk = recovery_jerk(pk, vk, ak, p[k], v[k], a[k], j_ff, seg, self._v_max[k], self._a_max[k],
-                                       self._j_max[k], self.config.recovery_rate_per_s)
-                    tp[k] = pk + seg * (vk + seg * (0.5 * ak + seg * jk / 6.0))
-                    # valid for Ruckig by construction; the clip (full-jerk braking) only guards
-                    # the last resort of recovery_jerk
-                    tv[k], ta[k], changed = clip_target_state(
-                        vk + seg * (ak + 0.5 * seg * jk), ak + seg * jk, self._v_max[k], self._a_max[k],
-                        self._j_max[k], braking_margin=0.0)
-                    if changed:
-                        stats.clipped_targets += 1
-                inp.target_position = tp
-                inp.target_velocity = tv
-                inp.target_acceleration = ta
-                inp.minimum_duration = seg
+                stats.clipped_targets += kernels.recovery_target(
+                    self._pos[i], self._vel[i], self._acc[i], p, v, a, self._nominal_acc[i], self._have_nominal,
+                    self._segment_s, v_max, a_max, j_max, self.config.recovery_rate_per_s, tp, tv, ta)
+                inp.target_position = tp.tolist()
+                inp.target_velocity = tv.tolist()
+                inp.target_acceleration = ta.tolist()
+                inp.minimum_duration = self._segment_s
                 self._run(i, t_s)
                 stats.recovery_segments += 1
             if limited:

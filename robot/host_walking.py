@@ -115,6 +115,10 @@ class WalkingMode:
         # odometry frame = the body frame at the start
         self.state = WalkingState(planner=planner, smoother=smoother, targets=first, origin=body.copy(), feet=None,
                                   feet_t_s=-math.inf, yaw=yaw)
+        # the last stance weights and body pose, with the targets and time they were computed
+        # for: a tick asks for each several times (the host, its references, the tick record)
+        self._mask_memo: tuple[float, Any, np.ndarray] | None = None
+        self._body_memo: tuple[Any, np.ndarray] | None = None
 
     def _check_turn(self, t_s: float, planner: Any, yaw_rate: float) -> None:
         """Refuse a yaw rate that twists a stance foot past the steering limit within one stance."""
@@ -154,10 +158,16 @@ class WalkingMode:
     # Where things are ----------------------------------------------------------------
     def body_pose(self) -> np.ndarray:
         """Planned body pose ``(6,)`` in the world (odometry composed with the start)."""
-        x, y, yaw = self.state.targets.body_pose
+        targets = self.state.targets
+        memo = self._body_memo
+        if memo is not None and memo[0] is targets:
+            return memo[1].copy()
+        x, y, yaw = targets.body_pose
         o = self.state.origin
         c, s = np.cos(o[5]), np.sin(o[5])
-        return np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
+        pose = np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
+        self._body_memo = (targets, pose)
+        return pose.copy()
 
     def stance_mask(self, t_s: float) -> np.ndarray:
         """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air.
@@ -167,7 +177,11 @@ class WalkingMode:
         micrometres of the ground then: the arch starts and ends with zero velocity,
         acceleration and jerk), so the load moves between legs smoothly.
         """
-        phase = self.state.targets.phase
+        targets = self.state.targets
+        memo = self._mask_memo
+        if memo is not None and memo[0] == t_s and memo[1] is targets:
+            return memo[2].copy()
+        phase = targets.phase
         # the weights follow the plan; the measured contacts do not gate them: a swing foot
         # within micrometres of the ground at touchdown reads as out of contact while it is
         # already taking its share
@@ -180,7 +194,8 @@ class WalkingMode:
                 w[i] = max(w[i], smoothstep(1.0 - since / tr))
             if until < tr:
                 w[i] = max(w[i], smoothstep(1.0 - until / tr))
-        return w
+        self._mask_memo = (t_s, targets, w)
+        return w.copy()
 
     def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
         """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``."""

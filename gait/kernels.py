@@ -1,0 +1,172 @@
+"""Compiled scalar maths of the foot smoother (:mod:`gait.smoothing`): target clipping, recovery jerk.
+
+The one implementation of this maths: :class:`gait.smoothing.FootSmoother` calls these kernels
+every control tick (and :func:`gait.smoothing.clip_target_state` / :func:`gait.smoothing.recovery_jerk`
+are these functions). Plain scalar code compiled by numba (``cache=True``), IEEE arithmetic (no
+fastmath): the same operations in the same order as the Python they replaced, so the results
+are the same bits; tests/test_gait_kernels.py checks each against its plain-Python form
+(``.py_func``) on seeded random inputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+MARGIN: float = 1e-9
+"""Relative margin that keeps Ruckig target states strictly inside the limits."""
+RECOVERY_MARGIN: float = 1e-2
+"""Recovery segments use at most 99 % of the jerk limit, so Ruckig finds them in one segment."""
+
+
+@njit(cache=True)
+def clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocity_mps: float,
+                      max_acceleration_mps2: float, max_jerk_mps3: float,
+                      braking_margin: float = 1e-2) -> tuple[float, float, bool]:
+    """Clip one DoF's target (v, a) so that Ruckig accepts it.
+
+    Ruckig refuses |a| > a_max, |v| > v_max and a target from which the velocity limit would
+    inevitably be crossed; |v| + a^2 / (2 j_b) <= v_max (1 - 1e-9) covers both directions, with
+    j_b = (1 - braking_margin) j_max, by default the jerk a recovery segment brakes with
+    (see :func:`recovery_jerk`).
+
+    Returns:
+        The clipped velocity (m/s), acceleration (m/s^2) and whether anything changed.
+    """
+    v_cap = max_velocity_mps * (1.0 - MARGIN)
+    j_brake = max_jerk_mps3 * (1.0 - braking_margin)
+    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * j_brake * v_cap)) * (1.0 - MARGIN)
+    a = min(max(acceleration_mps2, -a_lim), a_lim)
+    v_lim = v_cap - a * a / (2.0 * j_brake)
+    v = min(max(velocity_mps, -v_lim), v_lim)
+    return v, a, (v != velocity_mps or a != acceleration_mps2)
+
+
+@njit(cache=True)
+def quadratic_le_zero(a: float, b: float, c: float) -> tuple[bool, float, float]:
+    """The interval where a x^2 + b x + c <= 0 for a > 0: (found, low, high); found False if nowhere."""
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return False, 0.0, 0.0
+    root = math.sqrt(disc)
+    q = -0.5 * (b + math.copysign(root, b))
+    if q == 0.0:
+        return True, 0.0, 0.0
+    x1, x2 = q / a, c / q
+    return True, min(x1, x2), max(x1, x2)
+
+
+@njit(cache=True)
+def recovery_bounds(v_mps: float, a_mps2: float, t: float, v_cap: float, max_acceleration_mps2: float,
+                    j_cap: float) -> tuple[bool, float, float]:
+    """Jerks in [-j_cap, j_cap] whose segment end keeps |a| <= a_cap, |v| + a^2 / (2 j_cap) <= v_cap.
+
+    Returns:
+        (found, low, high); found False when no jerk does.
+    """
+    a_cap = min(max_acceleration_mps2, math.sqrt(2.0 * j_cap * v_cap)) * (1.0 - MARGIN)
+    lo = max(-j_cap, (-a_cap - a_mps2) / t)
+    hi = min(j_cap, (a_cap - a_mps2) / t)
+    if lo > hi:
+        return False, lo, hi
+    # |v_end| + a_end^2 / (2 j_cap) <= v_cap, with v_end = v + a t + j t^2 / 2, a_end = a + j t:
+    # two convex quadratics in j, each <= 0 on an interval
+    q2 = t * t / (2.0 * j_cap)
+    q1 = a_mps2 * t / j_cap
+    q0 = a_mps2 * a_mps2 / (2.0 * j_cap) - v_cap
+    for sign in (1.0, -1.0):
+        found, i_lo, i_hi = quadratic_le_zero(q2, q1 + sign * 0.5 * t * t, q0 + sign * (v_mps + a_mps2 * t))
+        if not found or i_hi < lo or i_lo > hi:
+            return False, lo, hi
+        lo, hi = max(lo, i_lo), min(hi, i_hi)
+    return True, lo, hi
+
+
+@njit(cache=True)
+def recovery_jerk(p_m: float, v_mps: float, a_mps2: float, p_nom_m: float, v_nom_mps: float, a_nom_mps2: float,
+                  j_ff_mps3: float, segment_s: float, max_velocity_mps: float, max_acceleration_mps2: float,
+                  max_jerk_mps3: float, rate_per_s: float) -> float:
+    """Constant jerk for one segment that steers one axis back towards the nominal.
+
+    A cascade with saturated set-points, on the errors at the segment end between the
+    nominal there and the state the axis would reach with the feed-forward jerk j_ff alone
+    (so j = j_ff exactly on the nominal): v_d = v_nom + sat(rate e_p, v_max / 2),
+    a_d = a_nom + sat(3 rate (v_d - v), a_max / 2), j = j_ff + 9 rate (a_d - a); then j is
+    clipped to what keeps the segment's end state inside Ruckig's limits with the braking
+    margin of :func:`clip_target_state` (|j| <= 0.99 j_max, |a| <= a_max,
+    |v| + a^2 / (2 * 0.99 j_max) <= v_max, solved exactly as two quadratics in j), so the
+    constant-jerk end state is a valid Ruckig target that Ruckig reaches in exactly one
+    segment (at the full jerk limit it sometimes needs longer). A state that only the full
+    jerk can still turn in time gets the full jerk.
+
+    Returns:
+        The jerk (m/s^3).
+    """
+    t = segment_s
+    # end of the segment under the feed-forward jerk alone: on the nominal it is the nominal
+    pf = p_m + t * (v_mps + t * (0.5 * a_mps2 + t * j_ff_mps3 / 6.0))
+    vf = v_mps + t * (a_mps2 + 0.5 * t * j_ff_mps3)
+    af = a_mps2 + t * j_ff_mps3
+    half_v, half_a = 0.5 * max_velocity_mps, 0.5 * max_acceleration_mps2
+    v_d = v_nom_mps + min(max(rate_per_s * (p_nom_m - pf), -half_v), half_v)
+    a_d = a_nom_mps2 + min(max(3.0 * rate_per_s * (v_d - vf), -half_a), half_a)
+    j_d = j_ff_mps3 + 9.0 * rate_per_s * (a_d - af)
+    v_cap = max_velocity_mps * (1.0 - MARGIN)
+    # first with the braking margin; a state that only the full jerk can still turn in time
+    # (sampled inside a coarse segment, where Ruckig brakes at the full limit) gets the full jerk
+    for j_cap in (max_jerk_mps3 * (1.0 - RECOVERY_MARGIN), max_jerk_mps3):
+        found, lo, hi = recovery_bounds(v_mps, a_mps2, t, v_cap, max_acceleration_mps2, j_cap)
+        if found:
+            return min(max(j_d, lo), hi)
+    # outside what any jerk can keep: turn the acceleration (or, at zero, the velocity) back
+    turning_down = a_mps2 > 0.0 or (a_mps2 == 0.0 and v_mps > 0.0)
+    return -max_jerk_mps3 if turning_down else max_jerk_mps3
+
+
+@njit(cache=True)
+def clip_targets(velocity: np.ndarray, acceleration: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
+                 j_max: np.ndarray, tv: np.ndarray, ta: np.ndarray) -> tuple[bool, bool]:
+    """:func:`clip_target_state` on every axis of one foot ``(3,)`` into ``tv``, ``ta``.
+
+    Returns:
+        Whether any axis changed, and whether the nominal moves (|v| or |a| above 1e-9 on any axis).
+    """
+    clipped = False
+    moving = False
+    for k in range(velocity.shape[0]):
+        vk, ak, changed = clip_target_state(velocity[k], acceleration[k], v_max[k], a_max[k], j_max[k])
+        clipped = clipped or changed
+        moving = moving or abs(velocity[k]) > 1e-9 or abs(acceleration[k]) > 1e-9
+        tv[k] = vk
+        ta[k] = ak
+    return clipped, moving
+
+
+@njit(cache=True)
+def recovery_target(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: np.ndarray, v: np.ndarray,
+                    a: np.ndarray, nominal_acc_prev: np.ndarray, have_nominal: bool, segment_s: float,
+                    v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, rate_per_s: float, tp: np.ndarray,
+                    tv: np.ndarray, ta: np.ndarray) -> int:
+    """One foot's recovery target ``(3,)`` into ``tp``, ``tv``, ``ta``: the end of a constant-jerk segment.
+
+    Per axis: the feed-forward jerk (the nominal acceleration's change over the last segment,
+    0 without a previous nominal), :func:`recovery_jerk`, the segment's end state, its (v, a)
+    clipped with no braking margin (a guard: valid by construction). Returns the number of axes
+    the clip changed.
+    """
+    seg = segment_s
+    clipped = 0
+    for k in range(cur_p.shape[0]):
+        j_ff = (a[k] - nominal_acc_prev[k]) / seg if have_nominal else 0.0
+        pk, vk, ak = cur_p[k], cur_v[k], cur_a[k]
+        jk = recovery_jerk(pk, vk, ak, p[k], v[k], a[k], j_ff, seg, v_max[k], a_max[k], j_max[k], rate_per_s)
+        tp[k] = pk + seg * (vk + seg * (0.5 * ak + seg * jk / 6.0))
+        tv_k, ta_k, changed = clip_target_state(vk + seg * (ak + 0.5 * seg * jk), ak + seg * jk, v_max[k],
+                                                a_max[k], j_max[k], 0.0)
+        tv[k] = tv_k
+        ta[k] = ta_k
+        if changed:
+            clipped += 1
+    return clipped

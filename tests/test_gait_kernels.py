@@ -1,0 +1,202 @@
+"""The compiled smoother maths of gait/kernels.py against the plain Python it replaced, on seeded random inputs.
+
+The references below are the smoother's scalar functions as they were written in Python (the
+code the kernels replaced). Same operations in the same order, IEEE arithmetic: the kernels
+must give the same bits; asserted to 1e-12 relative (round-off) all the same.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gait import kernels
+from tests.conftest import random_count
+
+_MARGIN = kernels.MARGIN
+_RECOVERY_MARGIN = kernels.RECOVERY_MARGIN
+REL = 1e-12
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= REL * max(abs(b), 1e-300)
+
+
+# ---- plain Python references ------------------------------------------------------------------
+def ref_clip_target_state(velocity_mps: float, acceleration_mps2: float, max_velocity_mps: float,
+                      max_acceleration_mps2: float, max_jerk_mps3: float,
+                      braking_margin: float = 1e-2) -> tuple[float, float, bool]:
+    """Clip one DoF's target (v, a) so that Ruckig accepts it.
+
+    Ruckig refuses |a| > a_max, |v| > v_max and a target from which the velocity limit would
+    inevitably be crossed; |v| + a^2 / (2 j_b) <= v_max (1 - 1e-9) covers both directions, with
+    j_b = (1 - braking_margin) j_max, by default the jerk a recovery segment brakes with
+    (see :func:`recovery_jerk`).
+
+    Returns:
+        The clipped velocity (m/s), acceleration (m/s^2) and whether anything changed.
+    """
+    v_cap = max_velocity_mps * (1.0 - _MARGIN)
+    j_brake = max_jerk_mps3 * (1.0 - braking_margin)
+    a_lim = min(max_acceleration_mps2, math.sqrt(2.0 * j_brake * v_cap)) * (1.0 - _MARGIN)
+    a = min(max(acceleration_mps2, -a_lim), a_lim)
+    v_lim = v_cap - a * a / (2.0 * j_brake)
+    v = min(max(velocity_mps, -v_lim), v_lim)
+    return v, a, (v != velocity_mps or a != acceleration_mps2)
+
+
+def ref_recovery_jerk(p_m: float, v_mps: float, a_mps2: float, p_nom_m: float, v_nom_mps: float, a_nom_mps2: float,
+                  j_ff_mps3: float, segment_s: float, max_velocity_mps: float, max_acceleration_mps2: float,
+                  max_jerk_mps3: float, rate_per_s: float) -> float:
+    """Constant jerk for one segment that steers one axis back towards the nominal.
+
+    A cascade with saturated set-points, on the errors at the segment end between the
+    nominal there and the state the axis would reach with the feed-forward jerk j_ff alone
+    (so j = j_ff exactly on the nominal): v_d = v_nom + sat(rate e_p, v_max / 2),
+    a_d = a_nom + sat(3 rate (v_d - v), a_max / 2), j = j_ff + 9 rate (a_d - a); then j is
+    clipped to what keeps the segment's end state inside Ruckig's limits with the braking
+    margin of :func:`clip_target_state` (|j| <= 0.99 j_max, |a| <= a_max,
+    |v| + a^2 / (2 * 0.99 j_max) <= v_max, solved exactly as two quadratics in j), so the
+    constant-jerk end state is a valid Ruckig target that Ruckig reaches in exactly one
+    segment (at the full jerk limit it sometimes needs longer). A state that only the full
+    jerk can still turn in time gets the full jerk.
+
+    Returns:
+        The jerk (m/s^3).
+    """
+    t = segment_s
+    # end of the segment under the feed-forward jerk alone: on the nominal it is the nominal
+    pf = p_m + t * (v_mps + t * (0.5 * a_mps2 + t * j_ff_mps3 / 6.0))
+    vf = v_mps + t * (a_mps2 + 0.5 * t * j_ff_mps3)
+    af = a_mps2 + t * j_ff_mps3
+    half_v, half_a = 0.5 * max_velocity_mps, 0.5 * max_acceleration_mps2
+    v_d = v_nom_mps + min(max(rate_per_s * (p_nom_m - pf), -half_v), half_v)
+    a_d = a_nom_mps2 + min(max(3.0 * rate_per_s * (v_d - vf), -half_a), half_a)
+    j_d = j_ff_mps3 + 9.0 * rate_per_s * (a_d - af)
+    v_cap = max_velocity_mps * (1.0 - _MARGIN)
+    # first with the braking margin; a state that only the full jerk can still turn in time
+    # (sampled inside a coarse segment, where Ruckig brakes at the full limit) gets the full jerk
+    for j_cap in (max_jerk_mps3 * (1.0 - _RECOVERY_MARGIN), max_jerk_mps3):
+        bounds = ref_recovery_bounds(v_mps, a_mps2, t, v_cap, max_acceleration_mps2, j_cap)
+        if bounds is not None:
+            return min(max(j_d, bounds[0]), bounds[1])
+    # outside what any jerk can keep: turn the acceleration (or, at zero, the velocity) back
+    turning_down = a_mps2 > 0.0 or (a_mps2 == 0.0 and v_mps > 0.0)
+    return -max_jerk_mps3 if turning_down else max_jerk_mps3
+
+
+def ref_recovery_bounds(v_mps: float, a_mps2: float, t: float, v_cap: float, max_acceleration_mps2: float,
+                     j_cap: float) -> tuple[float, float] | None:
+    """Jerks in [-j_cap, j_cap] whose segment end keeps |a| <= a_cap, |v| + a^2 / (2 j_cap) <= v_cap."""
+    a_cap = min(max_acceleration_mps2, math.sqrt(2.0 * j_cap * v_cap)) * (1.0 - _MARGIN)
+    lo = max(-j_cap, (-a_cap - a_mps2) / t)
+    hi = min(j_cap, (a_cap - a_mps2) / t)
+    if lo > hi:
+        return None
+    # |v_end| + a_end^2 / (2 j_cap) <= v_cap, with v_end = v + a t + j t^2 / 2, a_end = a + j t:
+    # two convex quadratics in j, each <= 0 on an interval
+    q2 = t * t / (2.0 * j_cap)
+    q1 = a_mps2 * t / j_cap
+    q0 = a_mps2 * a_mps2 / (2.0 * j_cap) - v_cap
+    for sign in (1.0, -1.0):
+        interval = ref_quadratic_le_zero(q2, q1 + sign * 0.5 * t * t, q0 + sign * (v_mps + a_mps2 * t))
+        if interval is None or interval[1] < lo or interval[0] > hi:
+            return None
+        lo, hi = max(lo, interval[0]), min(hi, interval[1])
+    return lo, hi
+
+
+def ref_quadratic_le_zero(a: float, b: float, c: float) -> tuple[float, float] | None:
+    """The interval where a x^2 + b x + c <= 0 for a > 0, or None if nowhere."""
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return None
+    root = math.sqrt(disc)
+    q = -0.5 * (b + math.copysign(root, b))
+    if q == 0.0:
+        return (0.0, 0.0)
+    x1, x2 = q / a, c / q
+    return (min(x1, x2), max(x1, x2))
+
+
+
+# ---- the tests ----------------------------------------------------------------------------------
+def _limits(rng: np.random.Generator) -> tuple[float, float, float]:
+    return rng.uniform(0.05, 1.0), rng.uniform(0.1, 5.0), rng.uniform(0.5, 50.0)
+
+
+def test_clip_target_state_matches_the_reference(rng: np.random.Generator) -> None:
+    changed = 0
+    for _ in range(random_count(2000)):
+        v_max, a_max, j_max = _limits(rng)
+        v, a = rng.uniform(-1.5, 1.5) * v_max, rng.uniform(-1.5, 1.5) * a_max
+        margin = float(rng.choice([1e-2, 0.0]))
+        got, ref = kernels.clip_target_state(v, a, v_max, a_max, j_max, margin), \
+            ref_clip_target_state(v, a, v_max, a_max, j_max, margin)
+        assert _close(got[0], ref[0]) and _close(got[1], ref[1]) and got[2] == ref[2]
+        changed += ref[2]
+    assert 0 < changed < random_count(2000)          # both branches drawn
+
+
+def test_recovery_jerk_matches_the_reference(rng: np.random.Generator) -> None:
+    saturated = 0
+    for _ in range(random_count(2000)):
+        v_max, a_max, j_max = _limits(rng)
+        args = (rng.normal() * 0.01, rng.uniform(-0.9, 0.9) * v_max, rng.uniform(-0.9, 0.9) * a_max,
+                rng.normal() * 0.01, rng.uniform(-0.5, 0.5) * v_max, rng.uniform(-0.5, 0.5) * a_max,
+                rng.normal() * j_max * 0.3, float(rng.choice([5e-4, 2e-3, 0.05])), v_max, a_max, j_max,
+                rng.uniform(1.0, 200.0))
+        got, ref = kernels.recovery_jerk(*args), ref_recovery_jerk(*args)
+        assert _close(got, ref), (args, got, ref)
+        saturated += abs(ref) >= j_max * (1.0 - _RECOVERY_MARGIN) * (1.0 - 1e-12)
+    assert saturated > 0                               # the clipped branches drawn too
+
+
+def test_recovery_bounds_and_quadratic_match_the_reference(rng: np.random.Generator) -> None:
+    found = 0
+    for _ in range(random_count(2000)):
+        v_max, a_max, j_max = _limits(rng)
+        v, a, t = rng.uniform(-1.0, 1.0) * v_max, rng.uniform(-1.0, 1.0) * a_max, float(rng.choice([5e-4, 0.05]))
+        ok, lo, hi = kernels.recovery_bounds(v, a, t, v_max * (1.0 - _MARGIN), a_max, j_max)
+        ref = ref_recovery_bounds(v, a, t, v_max * (1.0 - _MARGIN), a_max, j_max)
+        assert ok == (ref is not None)
+        if ref is not None:
+            assert _close(lo, ref[0]) and _close(hi, ref[1])
+            found += 1
+        qa, qb, qc = rng.uniform(0.1, 2.0), rng.normal(), rng.normal()
+        ok, lo, hi = kernels.quadratic_le_zero(qa, qb, qc)
+        ref = ref_quadratic_le_zero(qa, qb, qc)
+        assert ok == (ref is not None) and (ref is None or (_close(lo, ref[0]) and _close(hi, ref[1])))
+    assert 0 < found < random_count(2000)
+
+
+def test_foot_kernels_are_the_per_axis_maths(rng: np.random.Generator) -> None:
+    """clip_targets and recovery_target against the per-axis reference loop the smoother ran."""
+    v_max, a_max, j_max = np.array([0.5, 0.5, 0.4]), np.array([2.0, 2.0, 3.0]), np.array([30.0, 30.0, 40.0])
+    tv, ta, tp = np.empty(3), np.empty(3), np.empty(3)
+    for _ in range(random_count(300)):
+        v, a = rng.uniform(-1.2, 1.2, 3) * v_max, rng.uniform(-1.2, 1.2, 3) * a_max
+        clipped, moving = kernels.clip_targets(v, a, v_max, a_max, j_max, tv, ta)
+        refs = [ref_clip_target_state(v[k], a[k], v_max[k], a_max[k], j_max[k]) for k in range(3)]
+        assert clipped == any(r[2] for r in refs)
+        assert moving == any(abs(v[k]) > 1e-9 or abs(a[k]) > 1e-9 for k in range(3))
+        assert all(_close(tv[k], refs[k][0]) and _close(ta[k], refs[k][1]) for k in range(3))
+        cur_p, cur_v, cur_a = rng.normal(size=3) * 0.01, rng.uniform(-0.8, 0.8, 3) * v_max, \
+            rng.uniform(-0.8, 0.8, 3) * a_max
+        p, prev_acc = rng.normal(size=3) * 0.01, rng.uniform(-0.5, 0.5, 3) * a_max
+        have, seg, rate = bool(rng.integers(2)), 5e-4, 60.0
+        n_clip = kernels.recovery_target(cur_p, cur_v, cur_a, p, v, a, prev_acc, have, seg, v_max, a_max, j_max,
+                                         rate, tp, tv, ta)
+        expected = 0
+        for k in range(3):
+            j_ff = (a[k] - prev_acc[k]) / seg if have else 0.0
+            pk, vk, ak = float(cur_p[k]), float(cur_v[k]), float(cur_a[k])
+            jk = ref_recovery_jerk(pk, vk, ak, p[k], v[k], a[k], j_ff, seg, v_max[k], a_max[k], j_max[k], rate)
+            tv_k, ta_k, changed = ref_clip_target_state(vk + seg * (ak + 0.5 * seg * jk), ak + seg * jk, v_max[k],
+                                                        a_max[k], j_max[k], braking_margin=0.0)
+            assert _close(tp[k], pk + seg * (vk + seg * (0.5 * ak + seg * jk / 6.0)))
+            assert _close(tv[k], tv_k) and _close(ta[k], ta_k)
+            expected += changed
+        assert n_clip == expected
+        assert all(math.isfinite(x) for x in (*tp, *tv, *ta))
