@@ -41,7 +41,7 @@ import numpy as np
 from legs.errors import ConfigError, NonFiniteInputError, WorkspaceError, require_finite
 from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
-from legs.rotation import cross_rows, matrix_to_rpy, rpy_to_matrix
+from legs.rotation import matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
 from sim._quiet import pybullet
 from sim.bullet_common import (
@@ -59,6 +59,7 @@ from sim.bullet_common import (
 )
 from sim.pybullet_leg import LegMechanism
 from sim.render import FrameRecorder, colour_robot
+from sim.sensor_kernels import leg_frame_states
 from sim.terrain import build_terrain
 from sim.urdf import urdf_texts, wheel_axle_m
 from sim.world_config import PyBulletRobotConfig
@@ -377,17 +378,8 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         dq = dq.copy()
         p_b, r_b, v_b, w_b = self._body_frame()
         p_f, r_f, v_f, w_f = self._feet()
-        r_nt = (r_b @ self._hip_rot_arr).transpose(0, 2, 1)     # world -> N_k, (n, 3, 3)
-        rel = p_f - p_b                                          # (n, 3) world
-        v_rel = v_f - v_b - cross_rows(np.broadcast_to(w_b, rel.shape), rel)   # foot velocity seen from the body
-        r_rel = r_nt @ r_f                                       # B_k -> N_k
-        out = np.empty((self.n_legs, 12))
-        out[:, 0:3] = np.einsum("kij,kj->ki", r_nt, rel) - self._hip_in_leg
-        out[:, 3] = np.arctan2(r_rel[:, 2, 1], r_rel[:, 2, 2])
-        out[:, 4] = np.arcsin(np.clip(-r_rel[:, 2, 0], -1.0, 1.0))
-        out[:, 5] = np.arctan2(r_rel[:, 1, 0], r_rel[:, 0, 0])
-        out[:, 6:9] = np.einsum("kij,kj->ki", r_nt, v_rel)
-        out[:, 9:12] = np.einsum("kij,kj->ki", r_nt, w_f - w_b)
+        out = np.empty((self.n_legs, 12))                        # feet in their leg frames (sim/sensor_kernels.py)
+        leg_frame_states(p_b, r_b, v_b, w_b, p_f, r_f, v_f, w_f, self._hip_rot_arr, self._hip_in_leg, out)
         t_s = self.t_s
         return [LegSensors(t_s, lengths[k], dq[k], out[k, :6], out[k, 6:]) for k in range(self.n_legs)]
 
