@@ -24,6 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gait import kernels
 from gait.body_motion import TwistFilter, se2_compose, se2_step
 from gait.config import CycloidConfig, GaitConfig, PlannerConfig
 from gait.cycloid import arch_profile
@@ -308,39 +309,13 @@ class FootPlanner:
         tau[~swing] = 0.0
         tau /= phase.swing_duration_s
         prof = arch_profile(tau, phase.swing_duration_s, jerk=False)
-        dx, dy = self._disp_w[:, 0], self._disp_w[:, 1]
-        height = self.arch.height_m
         w, dw, _ = self._twist.evaluate(t)
         self._body_twist[:] = w
-        x0, y0, yaw = self._pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        # world foot position, velocity, acceleration relative to the body origin
-        rx = self._foot_w[:, 0] + dx * prof.c - x0
-        ry = self._foot_w[:, 1] + dy * prof.c - y0
-        qdx, qdy = dx * prof.c_d, dy * prof.c_d
-        qddx, qddy = dx * prof.c_dd, dy * prof.c_dd
-        # into the body frame: p_b = R^T r, g = R^T qd, h = R^T qdd
-        pbx, pby = c * rx + s * ry, c * ry - s * rx
-        gx, gy = c * qdx + s * qdy, c * qdy - s * qdx
-        hx, hy = c * qddx + s * qddy, c * qddy - s * qddx
-        om, al = w[2], dw[2]
-        # pdot = g - v - w x p ;  pddot = h - alpha x p - w x pdot - w x g - vdot
-        vbx = gx - w[0] + om * pby
-        vby = gy - w[1] - om * pbx
-        abx = hx + al * pby + om * vby + om * gy - dw[0]
-        aby = hy - al * pbx - om * vbx - om * gx - dw[1]
-        # into each leg frame N_i, yawed by leg_yaw_rad[i] about z from the body frame
-        lc, ls = self._leg_cos, self._leg_sin
-        dxb, dyb = pbx - self._hip_xy[:, 0], pby - self._hip_xy[:, 1]
-        self._pos[:, 0] = lc * dxb + ls * dyb
-        self._pos[:, 1] = lc * dyb - ls * dxb
-        self._pos[:, 2] = self._z0 + height * prof.b
-        self._vel[:, 0] = lc * vbx + ls * vby
-        self._vel[:, 1] = lc * vby - ls * vbx
-        self._vel[:, 2] = height * prof.b_d
-        self._acc[:, 0] = lc * abx + ls * aby
-        self._acc[:, 1] = lc * aby - ls * abx
-        self._acc[:, 2] = height * prof.b_dd
+        # world foot positions relative to the body, into the body frame, into each leg frame N_i
+        # (yawed by leg_yaw_rad[i] about z from the body frame): gait/kernels.py
+        kernels.foot_references(self._foot_w, self._disp_w, prof.c, prof.c_d, prof.c_dd, prof.b, prof.b_d, prof.b_dd,
+                                self.arch.height_m, self._z0, w, dw, self._pose, self._hip_xy, self._leg_cos,
+                                self._leg_sin, self._pos, self._vel, self._acc)
 
     def _targets(self) -> FootTargets:
         if self._phase is None:  # pragma: no cover - reset sets it before any computation

@@ -170,3 +170,46 @@ def recovery_target(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: 
         if changed:
             clipped += 1
     return clipped
+
+
+@njit(cache=True)
+def foot_references(foot_w: np.ndarray, disp_w: np.ndarray, c: np.ndarray, c_d: np.ndarray, c_dd: np.ndarray,
+                    b: np.ndarray, b_d: np.ndarray, b_dd: np.ndarray, height_m: float, z0_m: float, w: np.ndarray,
+                    dw: np.ndarray, pose: np.ndarray, hip_xy: np.ndarray, leg_cos: np.ndarray, leg_sin: np.ndarray,
+                    pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+    """The planner's nominal feet in their leg frames into pos, vel, acc ``(n, 3)`` (``FootPlanner._compute``).
+
+    Per foot: the world position relative to the body origin r = foot_w + disp c - p_body and its
+    rates (disp c_d, disp c_dd), into the body frame (p_b = R^T r, g, h), pdot = g - v - w x p,
+    pddot = h - alpha x p - w x pdot - w x g - vdot, then into the leg frame (yawed by
+    leg_cos/leg_sin); z = z0 + height b with its rates. ``c``... ``b_dd`` ``(n,)`` are the arch
+    profiles (:func:`gait.cycloid.arch_profile`), ``w``, ``dw`` ``(3,)`` the body twist and its rate,
+    ``pose`` ``(3,)`` [x, y, yaw] the body pose (odometry frame).
+    """
+    x0, y0, yaw = pose[0], pose[1], pose[2]
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    om, al = w[2], dw[2]
+    for i in range(foot_w.shape[0]):
+        dx, dy = disp_w[i, 0], disp_w[i, 1]
+        rx = foot_w[i, 0] + dx * c[i] - x0
+        ry = foot_w[i, 1] + dy * c[i] - y0
+        qdx, qdy = dx * c_d[i], dy * c_d[i]
+        qddx, qddy = dx * c_dd[i], dy * c_dd[i]
+        pbx, pby = cy * rx + sy * ry, cy * ry - sy * rx
+        gx, gy = cy * qdx + sy * qdy, cy * qdy - sy * qdx
+        hx, hy = cy * qddx + sy * qddy, cy * qddy - sy * qddx
+        vbx = gx - w[0] + om * pby
+        vby = gy - w[1] - om * pbx
+        abx = hx + al * pby + om * vby + om * gy - dw[0]
+        aby = hy - al * pbx - om * vbx - om * gx - dw[1]
+        lc, ls = leg_cos[i], leg_sin[i]
+        dxb, dyb = pbx - hip_xy[i, 0], pby - hip_xy[i, 1]
+        pos[i, 0] = lc * dxb + ls * dyb
+        pos[i, 1] = lc * dyb - ls * dxb
+        pos[i, 2] = z0_m + height_m * b[i]
+        vel[i, 0] = lc * vbx + ls * vby
+        vel[i, 1] = lc * vby - ls * vbx
+        vel[i, 2] = height_m * b_d[i]
+        acc[i, 0] = lc * abx + ls * aby
+        acc[i, 1] = lc * aby - ls * abx
+        acc[i, 2] = height_m * b_dd[i]

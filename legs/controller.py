@@ -105,8 +105,18 @@ class LegController:
             gains = config.pi or (PAPER_PI if config.velocity_loop == "pi" else TUNED_PI)
             self.mpc = None
             self.pi = VelocityPi(gains, leg.thrust_limit_n, ts, leg.n_actuators)
-        self._y_ref = np.empty((self._p, leg.n_actuators))   # velocity references over the horizon
-        self._jac_d = np.empty((6, leg.n_actuators))          # J_p at the desired pose (scratch)
+        n = leg.n_actuators
+        self._y_ref = np.empty((self._p, n))   # velocity references over the horizon
+        self._jac_d = np.empty((6, n))          # J_p at the desired pose (scratch)
+        # scratch of the measured and the desired pose's IK (the desired lengths are fresh every
+        # cycle: they leave in the command); J_p, J_p^-T and dl_d/dt in two alternating sets,
+        # because the MPC and the feedforward preview read the previous cycle's
+        self._ik = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+        self._ik_d = (np.empty(3), np.empty((3, 3)), np.empty((n, 3)), np.empty((n, 3)))
+        self._jac = (np.empty((6, n)), np.empty((6, n)))
+        self._jt_inv = (np.empty((6, 6)), np.empty((6, 6)))
+        self._ldot_d = (np.empty(n), np.empty(n))
+        self._set = 0
         self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self.fk_failures = 0
         self.reset(0.0, None)
@@ -180,8 +190,8 @@ class LegController:
         # ---- state estimate: FK warm-started at the last pose advanced by the last twist; J_p,
         # J_p^-T and xi = J_p^-T ldot (written into the estimate only when FK converged)
         n = self.leg.n_actuators
-        ik = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
-        jac, jt_inv = np.empty((6, n)), np.empty((6, 6))
+        k = 1 - self._set                      # not the set the last completed cycle left to the MPC
+        ik, jac, jt_inv = self._ik, self._jac[k], self._jt_inv[k]
         code, fk_iterations, _, invertible = kernels.measure(
             self.kin.base_m, self.kin.platform_m, lengths, rates, self.config.sample_time_s, 1e-10, 8,
             self._pos, self._rot, self._xi, ik.lengths_m, ik.unit, ik.rho_m, jac, jt_inv)
@@ -190,6 +200,7 @@ class LegController:
             return self._hold(t0, f"fk:{FK_STATUSES[code].value}", fk_iterations)
         if not invertible:
             raise SingularJacobianError(f"{self.leg_name}: J_p is singular at the measured pose")
+        self._set = k
         ik.position_m[:] = self._pos
         ik.rotation[:] = self._rot
         xi = self._xi
@@ -205,9 +216,11 @@ class LegController:
             pose_d = reference.pose
             if not math.isfinite(float(pose_d.sum() + reference.pose_rate.sum())):
                 raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
-            ik_d = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+            pos_d, rot_d, unit_d, rho_d = self._ik_d
+            ik_d = LegIK(pos_d, rot_d, np.empty(n), unit_d, rho_d)
             pcfg = self.config.position
-            y_now, ldot_d = np.empty(n), np.empty(n)
+            ldot_d = self._ldot_d[0] if self._ldot_d_prev is not self._ldot_d[0] else self._ldot_d[1]
+            y_now = np.empty(n)
             has_prev = self._ldot_d_prev is not None
             kernels.position_reference(
                 self.kin.base_m, self.kin.platform_m, np.asarray(pose_d, dtype=float),

@@ -200,3 +200,54 @@ def test_foot_kernels_are_the_per_axis_maths(rng: np.random.Generator) -> None:
             expected += changed
         assert n_clip == expected
         assert all(math.isfinite(x) for x in (*tp, *tv, *ta))
+
+
+def ref_foot_references(foot_w, disp_w, prof, height, z0, w, dw, pose, hip_xy, leg_cos, leg_sin):  # noqa: ANN001, ANN201
+    """FootPlanner._compute's numpy block as it was written before the kernel."""
+    n = foot_w.shape[0]
+    pos, vel, acc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    dx, dy = disp_w[:, 0], disp_w[:, 1]
+    x0, y0, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    rx = foot_w[:, 0] + dx * prof.c - x0
+    ry = foot_w[:, 1] + dy * prof.c - y0
+    qdx, qdy = dx * prof.c_d, dy * prof.c_d
+    qddx, qddy = dx * prof.c_dd, dy * prof.c_dd
+    pbx, pby = c * rx + s * ry, c * ry - s * rx
+    gx, gy = c * qdx + s * qdy, c * qdy - s * qdx
+    hx, hy = c * qddx + s * qddy, c * qddy - s * qddx
+    om, al = w[2], dw[2]
+    vbx = gx - w[0] + om * pby
+    vby = gy - w[1] - om * pbx
+    abx = hx + al * pby + om * vby + om * gy - dw[0]
+    aby = hy - al * pbx - om * vbx - om * gx - dw[1]
+    lc, ls = leg_cos, leg_sin
+    dxb, dyb = pbx - hip_xy[:, 0], pby - hip_xy[:, 1]
+    pos[:, 0] = lc * dxb + ls * dyb
+    pos[:, 1] = lc * dyb - ls * dxb
+    pos[:, 2] = z0 + height * prof.b
+    vel[:, 0] = lc * vbx + ls * vby
+    vel[:, 1] = lc * vby - ls * vbx
+    vel[:, 2] = height * prof.b_d
+    acc[:, 0] = lc * abx + ls * aby
+    acc[:, 1] = lc * aby - ls * abx
+    acc[:, 2] = height * prof.b_dd
+    return pos, vel, acc
+
+
+def test_foot_references_match_the_planners_numpy(rng: np.random.Generator) -> None:
+    from gait.cycloid import arch_profile
+
+    n = 6
+    pos, vel, acc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    for _ in range(random_count(300)):
+        tau = np.where(rng.uniform(size=n) < 0.5, 0.0, rng.uniform(0.0, 1.0, n))
+        prof = arch_profile(tau, 3.0, jerk=False)
+        foot_w, disp_w = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)) * 0.3
+        w, dw, pose = rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.1, rng.normal(size=3)
+        hip_xy, yaw = rng.normal(size=(n, 2)), rng.uniform(-np.pi, np.pi, n)
+        args = (foot_w, disp_w, prof, 0.08, -0.9, w, dw, pose, hip_xy, np.cos(yaw), np.sin(yaw))
+        kernels.foot_references(foot_w, disp_w, prof.c, prof.c_d, prof.c_dd, prof.b, prof.b_d, prof.b_dd, 0.08, -0.9,
+                                w, dw, pose, hip_xy, np.cos(yaw), np.sin(yaw), pos, vel, acc)
+        for got, ref in zip((pos, vel, acc), ref_foot_references(*args), strict=True):
+            assert float(np.max(np.abs(got - ref))) <= REL * float(np.max(np.abs(ref)))
