@@ -213,3 +213,26 @@ def foot_references(foot_w: np.ndarray, disp_w: np.ndarray, c: np.ndarray, c_d: 
         acc[i, 0] = lc * abx + ls * aby
         acc[i, 1] = lc * aby - ls * abx
         acc[i, 2] = height_m * b_dd[i]
+
+
+@njit(cache=True)
+def segment_targets(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: np.ndarray, v: np.ndarray,
+                    a: np.ndarray, nominal_acc_prev: np.ndarray, have_nominal: bool, segment_s: float,
+                    v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, rate_per_s: float, tv: np.ndarray,
+                    ta: np.ndarray, rp: np.ndarray, rv: np.ndarray, ra: np.ndarray, clipped: np.ndarray,
+                    moving: np.ndarray, recovery_clips: np.ndarray) -> None:
+    """Every foot's segment targets ``(n, 3)`` at once: :func:`clip_targets` and :func:`recovery_target` per foot.
+
+    ``tv``, ``ta``: the nominal's clipped (v, a) (the position target is the nominal's);
+    ``clipped`` and ``moving`` ``(n,)`` bool as :func:`clip_targets` returns them; ``rp``, ``rv``,
+    ``ra``: the recovery target a limited segment towards a moving nominal aims at instead, with
+    ``recovery_clips`` ``(n,)`` its clipped axes. Each foot reads only its own rows: the same
+    numbers as the per-foot calls.
+    """
+    for i in range(cur_p.shape[0]):
+        c, m = clip_targets(v[i], a[i], v_max, a_max, j_max, tv[i], ta[i])
+        clipped[i] = c
+        moving[i] = m
+        recovery_clips[i] = recovery_target(cur_p[i], cur_v[i], cur_a[i], p[i], v[i], a[i], nominal_acc_prev[i],
+                                            have_nominal, segment_s, v_max, a_max, j_max, rate_per_s, rp[i], rv[i],
+                                            ra[i])

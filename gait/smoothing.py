@@ -180,9 +180,9 @@ class FootSmoother:
         self._nominal_acc = np.zeros((n_legs, 3))
         self._have_nominal = False
         self._limited = np.zeros(n_legs, dtype=bool)
-        self._target_p = np.zeros(3)
-        self._target_v = np.zeros(3)
-        self._target_a = np.zeros(3)
+        self._targets = tuple(np.zeros((n_legs, 3)) for _ in range(5))     # tv, ta, recovery p, v, a
+        self._target_flags = (np.zeros(n_legs, dtype=bool), np.zeros(n_legs, dtype=bool),
+                              np.zeros(n_legs, dtype=np.int64))          # clipped, moving, recovery clips
         self.stats = SmootherStats()
         self._t_prev_s = math.nan
         self._tick = 0
@@ -322,9 +322,18 @@ class FootSmoother:
     # Internals ------------------------------------------------------------------------
     def _new_segments(self, t_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
         stats = self.stats
-        tp, tv, ta = self._target_p, self._target_v, self._target_a
         v_max, a_max, j_max = self._limits
+        seg = self._segment_s
         single = self._m == 1
+        # every foot's targets in one call (each foot's only reads its own state and nominal):
+        # the nominal's, clipped, and the recovery target a limited segment aims at instead
+        tv, ta, rp, rv, ra = self._targets
+        clipped, moving, recovery_clips = self._target_flags
+        kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal,
+                                seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra,
+                                clipped, moving, recovery_clips)
+        p_l, tv_l, ta_l, rp_l, rv_l, ra_l = (x.tolist() for x in (pos, tv, ta, rp, rv, ra))
+        new_p, new_v, new_a = [], [], []
         for i in range(self.n_legs):
             inp, out = self._inp[i], self._out[i]
             if single and not self._fresh:
@@ -333,38 +342,37 @@ class FootSmoother:
                 inp.current_position = self._pos[i].tolist()
                 inp.current_velocity = self._vel[i].tolist()
                 inp.current_acceleration = self._acc[i].tolist()
-            p, v, a = pos[i], vel[i], acc[i]
-            clipped, moving = kernels.clip_targets(v, a, v_max, a_max, j_max, tv, ta)
-            if clipped:
+            if clipped[i]:
                 stats.clipped_targets += 1
-            inp.target_position = p.tolist()
-            inp.target_velocity = tv.tolist()
-            inp.target_acceleration = ta.tolist()
-            inp.minimum_duration = self._segment_s
+            inp.target_position = p_l[i]
+            inp.target_velocity = tv_l[i]
+            inp.target_acceleration = ta_l[i]
+            inp.minimum_duration = seg
             self._run(i, t_s)
             limited = self._is_limited(out)
-            if limited and moving:
+            if limited and moving[i]:
                 # a moving nominal cannot be reached in one segment: aim at the recovery state
                 # (towards a nominal at rest, Ruckig's time-optimal segment is the answer)
-                stats.clipped_targets += kernels.recovery_target(
-                    self._pos[i], self._vel[i], self._acc[i], p, v, a, self._nominal_acc[i], self._have_nominal,
-                    self._segment_s, v_max, a_max, j_max, self.config.recovery_rate_per_s, tp, tv, ta)
-                inp.target_position = tp.tolist()
-                inp.target_velocity = tv.tolist()
-                inp.target_acceleration = ta.tolist()
-                inp.minimum_duration = self._segment_s
+                stats.clipped_targets += int(recovery_clips[i])
+                inp.target_position = rp_l[i]
+                inp.target_velocity = rv_l[i]
+                inp.target_acceleration = ra_l[i]
+                inp.minimum_duration = seg
                 self._run(i, t_s)
                 stats.recovery_segments += 1
             if limited:
                 stats.limited_segments += 1
             self._limited[i] = limited
-            self._nominal_acc[i] = a
             stats.segments += 1
             if not single:
                 self._traj[i] = out.trajectory
-            self._pos[i] = out.new_position
-            self._vel[i] = out.new_velocity
-            self._acc[i] = out.new_acceleration
+            new_p.append(out.new_position)
+            new_v.append(out.new_velocity)
+            new_a.append(out.new_acceleration)
+        self._nominal_acc[:] = acc
+        self._pos[:] = new_p
+        self._vel[:] = new_v
+        self._acc[:] = new_a
         self._have_nominal = True
 
     def _is_limited(self, out: OutputParameter) -> bool:
