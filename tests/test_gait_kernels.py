@@ -251,3 +251,27 @@ def test_foot_references_match_the_planners_numpy(rng: np.random.Generator) -> N
                                 w, dw, pose, hip_xy, np.cos(yaw), np.sin(yaw), pos, vel, acc)
         for got, ref in zip((pos, vel, acc), ref_foot_references(*args), strict=True):
             assert float(np.max(np.abs(got - ref))) <= REL * float(np.max(np.abs(ref)))
+
+
+def test_segment_targets_are_the_per_foot_calls(rng: np.random.Generator) -> None:
+    """All feet at once gives each foot the numbers of its own clip_targets and recovery_target calls."""
+    n = 6
+    v_max, a_max, j_max = np.array([0.5, 0.5, 0.4]), np.array([2.0, 2.0, 3.0]), np.array([30.0, 30.0, 40.0])
+    bufs = [np.empty((n, 3)) for _ in range(5)]
+    clipped, moving, clips = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n, dtype=np.int64)
+    one = [np.empty(3) for _ in range(5)]
+    for _ in range(random_count(100)):
+        cur = [rng.normal(size=(n, 3)) * s for s in (0.01, 0.3, 1.0)]
+        p, v, a = rng.normal(size=(n, 3)) * 0.01, rng.uniform(-1.2, 1.2, (n, 3)) * v_max, \
+            rng.uniform(-1.2, 1.2, (n, 3)) * a_max
+        v[rng.integers(n)] = 0.0                      # a foot at rest
+        a[rng.integers(n)] = 0.0
+        prev, have = rng.uniform(-0.5, 0.5, (n, 3)) * a_max, bool(rng.integers(2))
+        kernels.segment_targets(*cur, p, v, a, prev, have, 5e-4, v_max, a_max, j_max, 60.0, *bufs, clipped, moving,
+                                clips)
+        for i in range(n):
+            c, m = kernels.clip_targets(v[i], a[i], v_max, a_max, j_max, one[0], one[1])
+            k = kernels.recovery_target(cur[0][i], cur[1][i], cur[2][i], p[i], v[i], a[i], prev[i], have, 5e-4,
+                                        v_max, a_max, j_max, 60.0, one[2], one[3], one[4])
+            assert (c, m, k) == (clipped[i], moving[i], clips[i])
+            assert all(np.array_equal(one[j], bufs[j][i]) for j in range(5))
