@@ -32,13 +32,14 @@ import dataclasses
 import json
 import logging
 import math
+import os
 import pickle
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -193,7 +194,9 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
         leg_nodes: leg node names (default ``leg<i>``).
     """
     from comms.plant_node import PlantNode
+    from comms.stage_log import stage_log_from_env
 
+    stages, stage_dir = stage_log_from_env()
     n = n_ticks
     trace = RobotTrace()
     params = {"initial_body_pose": start.body_pose.tolist(), "initial_foot_world": start.foot_world.tolist(),
@@ -201,7 +204,7 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
     with open_session(conf) as session:
         node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(start.stance_thrust_n),
                          leg_nodes=leg_nodes, name=PLANT_NODE, host_node=HOST_NODE, parameters=params,
-                         on_record=trace.append)
+                         on_record=trace.append, stages=stages)
         try:
             print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
                   file=sys.stderr, flush=True)
@@ -228,6 +231,8 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
             stats = _plant_stats(node, plant, done, wall, lat[:done], barrier.trimmed())
         finally:
             node.close()
+            if stage_dir is not None:
+                stages.save(stage_dir / f"{PLANT_NODE}.json")
     arrays = trace.arrays()
     arrays["barrier_s"] = barrier.tick_latency_s[:done].copy()
     return PlantResult(arrays, stats, list(trace.status))
@@ -293,12 +298,15 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
     """
     from comms.host_node import HostNode, HostNodeConfig
     from comms.presence import LivelinessWatch
+    from comms.stage_log import stage_log_from_env
 
+    stages, stage_dir = stage_log_from_env()
     host = spec.make_host()
     with open_session(conf) as session:
         body, feet = initial_state_from_plant(session, conf.keys, start_timeout_s)
         host.reset(0.0, body, feet)
-        node = HostNode(session, host, conf.keys, leg_nodes, config or HostNodeConfig(), name=HOST_NODE, udp=udp)
+        node = HostNode(session, host, conf.keys, leg_nodes, config or HostNodeConfig(), name=HOST_NODE, udp=udp,
+                        stages=stages)
         plant_gone = threading.Event()
 
         def on_change(name: str, alive: bool) -> None:
@@ -322,6 +330,8 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
         finally:
             watch.close()
             node.close()
+            if stage_dir is not None:
+                stages.save(stage_dir / f"{HOST_NODE}.json")
 
 
 def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: threading.Event,
@@ -336,11 +346,14 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
         Every node's counters.
     """
     from comms.leg_node import LegNode
+    from comms.stage_log import stage_log_from_env
 
+    stages, stage_dir = stage_log_from_env()
     controllers = {i: robot_leg_controller(spec.robot, i) for i in legs}
     with open_session(conf) as session:
         nodes = [LegNode(session, i, controllers[i], conf.keys, targets=True, seed_from_plant=True,
-                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}) for i in legs]
+                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}, stages=stages)
+                 for i in legs]
         try:
             names = ", ".join(n.name for n in nodes)
             print(f"legs: {names} ready ({conf.keys.root}/leg/<i>/sensors + target -> cmd)", file=sys.stderr,
@@ -353,6 +366,8 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
         finally:
             for n in nodes:
                 n.close()
+            if stage_dir is not None:
+                stages.save(stage_dir / f"legs{legs[0]}-{legs[-1]}.json")
 
 
 # ------------------------------------------------------------------------------------
@@ -410,12 +425,17 @@ class NodeProcesses:
         self.log_dir = Path(log_dir)
         self.nodes: list[NodeProcess] = []
 
-    def start(self, name: str, argv: Sequence[str], stderr_to_terminal: bool = False) -> NodeProcess:
-        """Start one process (stderr to ``<log_dir>/<name>.log`` unless ``stderr_to_terminal``)."""
+    def start(self, name: str, argv: Sequence[str], stderr_to_terminal: bool = False,
+              env: Mapping[str, str] | None = None) -> NodeProcess:
+        """Start one process (stderr to ``<log_dir>/<name>.log`` unless ``stderr_to_terminal``).
+
+        ``env`` is its environment (default this process's).
+        """
         path = self.log_dir / f"{name}.log"
         fh: IO[bytes] = open(path, "ab")  # noqa: SIM115 - closed in stop()
         try:
-            proc = subprocess.Popen(list(argv), stdout=fh, stderr=None if stderr_to_terminal else fh)
+            proc = subprocess.Popen(list(argv), stdout=fh, stderr=None if stderr_to_terminal else fh,
+                                    env=None if env is None else dict(env))
         except BaseException:
             fh.close()
             raise
@@ -480,7 +500,7 @@ def _workdir(path: str | Path | None) -> Iterator[Path]:
 def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza", timing: str = "deterministic",
                     deadline_s: float = 0.5, watchdog_s: float = LockstepConfig.watchdog_s, progress: bool = False,
                     timeout_s: float | None = None, workdir: str | Path | None = None,
-                    endpoint: str | None = None) -> DistributedResult:
+                    endpoint: str | None = None, stage_log_dir: str | Path | None = None) -> DistributedResult:
     """Run ``spec`` as separate processes: the plant, the host and the leg nodes, on loopback.
 
     The plant listens on ``endpoint`` (a free ``tcp/127.0.0.1`` port by default); the host and
@@ -501,6 +521,8 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
         timeout_s: give up after this wall time (default: generous, from the duration).
         workdir: keep the logs, spec, trace and stats there (default a temporary directory).
         endpoint: the plant's listen endpoint.
+        stage_log_dir: when given, every node process writes its per-tick stage marks there
+            (:mod:`comms.stage_log`; ``bench/distributed.py`` splits the barrier with them).
 
     Raises:
         ValueError: a timing setting out of range (before any process starts).
@@ -513,6 +535,12 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
     groups = leg_groups(n_legs, legs_per_process)
     ep = endpoint or free_tcp_endpoint()
     limit = timeout_s if timeout_s is not None else 120.0 + 200.0 * spec.duration_s
+    env = None
+    if stage_log_dir is not None:
+        from comms.stage_log import STAGE_LOG_ENV
+
+        Path(stage_log_dir).mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, STAGE_LOG_ENV: str(Path(stage_log_dir).resolve())}
     with _workdir(workdir) as wd:
         spec_path = save_spec(spec, wd / "spec.pkl")
         trace_path, stats_path = wd / "trace.npz", wd / "stats.json"
@@ -522,12 +550,12 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
                                                    ["--trace", str(trace_path), "--stats", str(stats_path),
                                                     "--timing", lockstep.timing, *wait_flag,
                                                     *(["--progress"] if progress else [])]),
-                                stderr_to_terminal=progress)
-            others = [procs.start("host", node_argv("host", ep, robot, spec_path))]
+                                stderr_to_terminal=progress, env=env)
+            others = [procs.start("host", node_argv("host", ep, robot, spec_path), env=env)]
             for g in groups:
                 name = f"legs{g[0]}-{g[-1]}" if len(g) > 1 else f"leg{g[0]}"
                 others.append(procs.start(name, node_argv("leg", ep, robot, spec_path,
-                                                          [*map(str, g), "--reference", "target"])))
+                                                          [*map(str, g), "--reference", "target"]), env=env))
             end = time.monotonic() + limit
             while plant.proc.poll() is None:
                 # the host leaves with 0 once the plant's token is gone (the plant is saving its trace)

@@ -39,10 +39,12 @@ import zenoh
 from comms.keys import Keys, validate_name
 from comms.messages import host_cmd_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
-from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback, undeclare_all
+from comms.schema import RejectCounter
+from comms.session import undeclare_all
+from comms.stage_log import StageLog
 from comms.status import DEFAULT_STATUS_RATE_HZ, StatusPublisher
 from comms.udp import UdpStatusSender
+from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from robot.host import HostController
 from robot.supervisor import HostFault, HostSupervisor, SupervisorConfig
 from robot.tick import PlantState
@@ -84,6 +86,7 @@ class HostNode:
         name: this node's name (default ``host``).
         parameters: extra parameters for the info queryable.
         udp: when given, body state and gait phase also go to the UDP monitor (its own rate).
+        stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
     """
 
     def __init__(
@@ -96,8 +99,10 @@ class HostNode:
         name: str = "host",
         parameters: Mapping[str, Any] | None = None,
         udp: UdpStatusSender | None = None,
+        stages: StageLog | None = None,
     ) -> None:
         self.host = host
+        self.stages = stages if stages is not None else StageLog(enabled=False)
         self.udp = udp
         self.keys = keys or Keys()
         self.config = config
@@ -131,16 +136,12 @@ class HostNode:
             legs_alive=lambda: all(n in self.watch.alive for n in self.leg_nodes), on_fault=self._reported)
         """Safe stop, resume and the paused clock (the same supervisor an in-process run ticks)."""
         self._last_mode = host.mode
-        self._target_pubs = [
-            session.declare_publisher(self.keys.leg_target(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
-                                      express=True)
-            for i in range(self.n_legs)
-        ]
-        self._cmd_pub = session.declare_publisher(self.keys.host_cmd, encoding=JSON,
-                                                  priority=zenoh.Priority.REAL_TIME, express=True)
+        self._target_codec, self._cmd_codec = codec("leg_target"), codec("host_cmd")
+        self._target_pubs = [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)]
+        self._cmd_pub = lockstep_publisher(session, self.keys.host_cmd)
         self.status = StatusPublisher(session, self.keys, self.n_legs, config.status_rate_hz)
-        self._sub = session.declare_subscriber(self.keys.plant_state,
-                                               decoding_callback("plant_state", self._on_state, self.rejects))
+        self._sub = session.declare_subscriber(self.keys.plant_state, direct(self.stages.wrap(
+            lockstep_callback("plant_state", self._on_state, self.rejects))))
         self.watch = LivelinessWatch(session, self.keys, self._on_liveliness)
         params: dict[str, Any] = {"role": "host", "n_legs": self.n_legs, "leg_nodes": self.leg_nodes,
                                   "status_rate_hz": float(config.status_rate_hz),
@@ -229,6 +230,8 @@ class HostNode:
     # the tick -----------------------------------------------------------------------
     def _on_state(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
+        self.stages.mark("host.rx", tick, rx=True)
+        self.stages.mark("host.in", tick)
         with self._lock:
             if tick == self.last_tick and self._cache:
                 self.repeats += 1
@@ -257,6 +260,7 @@ class HostNode:
                 self._health("error", f"host raised {type(exc).__name__}: {exc}")
             return
         self._send(out)
+        self.stages.mark("host.sent", tick)
 
     def _tick(self, msg: dict[str, Any]) -> list[tuple[zenoh.Publisher, bytes]]:
         tick = msg["tick"]
@@ -267,12 +271,14 @@ class HostNode:
                            tuple(bool(v) for v in msg["legs_answering"]), msg["fault"])
         resumes = len(self.supervisor.resumes)
         step = self.supervisor.step(state)
+        self.stages.mark("host.stepped", tick)
         if len(self.supervisor.resumes) > resumes:
             self._health("ok", f"resumed: {step.mode} (every leg node answers again)")
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
         for i, ref in enumerate(step.targets):
-            payloads.append((self._target_pubs[i], encode("leg_target", target_message(tick, t_plant, ref))))
-        payloads.append((self._cmd_pub, encode("host_cmd", host_cmd_message(tick, t_plant, step))))
+            payloads.append((self._target_pubs[i], self._target_codec.encode(target_message(tick, t_plant, ref))))
+        payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+        self.stages.mark("host.encoded", tick)
         host = self.host
         changed = host.mode is not self._last_mode
         self._last_mode = host.mode
@@ -298,4 +304,4 @@ class HostNode:
             if self._closed:
                 return
             for pub, payload in payloads:
-                pub.put(payload, encoding=JSON)
+                pub.put(payload)

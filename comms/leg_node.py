@@ -23,7 +23,9 @@ from comms.presence import NodePresence
 from comms.rate import RateLimiter
 from comms.schema import RejectCounter, encode
 from comms.session import decoding_callback, undeclare_all
+from comms.stage_log import StageLog
 from comms.status import leg_status_message
+from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from legs.interfaces import LegReference, LegSensors
 from robot.tick import leg_step
 
@@ -57,6 +59,9 @@ class LegNode:
         sample_time_s: control period (s) for counting deadline misses; default the
             controller's ``config.sample_time_s`` when it has one.
         parameters: extra parameters for the info queryable.
+        targets: take the references per tick from the host node (``leg_target``).
+        seed_from_plant: on (re)start, seed the controller with the plant's held thrust.
+        stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
 
     Raises:
         ValueError: neither reference_fn nor initial_reference.
@@ -76,8 +81,11 @@ class LegNode:
         parameters: Mapping[str, Any] | None = None,
         targets: bool = False,
         seed_from_plant: bool = False,
+        stages: StageLog | None = None,
     ) -> None:
         self.leg = validate_leg_index(leg)
+        self.stages = stages if stages is not None else StageLog(enabled=False)
+        self._marks = {m: f"leg{leg}.{m}" for m in ("sensors_rx", "target_rx", "start", "stepped", "encoded", "sent")}
         keys = keys or Keys()
         self.targets = bool(targets)
         """References come per tick from the host node (``leg_target``), paired with the readings by tick."""
@@ -131,15 +139,17 @@ class LegNode:
         self._done = threading.Condition(self._lock)
         self._io = threading.Lock()
         self._closed = False
-        self._cmd_pub = session.declare_publisher(keys.leg_cmd(leg), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
-                                                  express=True)
+        self._cmd_pub = lockstep_publisher(session, keys.leg_cmd(leg))
         self._status_pub = session.declare_publisher(keys.leg_status(leg), encoding=JSON)
-        self._subs = [session.declare_subscriber(keys.leg_sensors(leg),
-                                                 decoding_callback("leg_sensors", self._on_sensors, self.rejects))]
+        def wrap(cb: Any) -> Any:
+            return direct(self.stages.wrap(cb))
+
+        self._subs = [session.declare_subscriber(
+            keys.leg_sensors(leg), wrap(lockstep_callback("leg_sensors", self._on_sensors, self.rejects)))]
         if targets:
             self._subs.append(session.declare_subscriber(keys.leg_target(leg),
-                                                         decoding_callback("leg_target", self._on_target,
-                                                                           self.rejects)))
+                                                         wrap(lockstep_callback("leg_target", self._on_target,
+                                                                                self.rejects))))
         elif reference_fn is None:
             self._subs.append(session.declare_subscriber(keys.leg_ref(leg),
                                                          decoding_callback("leg_ref", self._on_ref, self.rejects)))
@@ -168,6 +178,7 @@ class LegNode:
 
     def _on_sensors(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
+        self.stages.mark(self._marks["sensors_rx"], tick, rx=True)
         with self._lock:
             if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
                 self.last_tick = -1
@@ -201,6 +212,7 @@ class LegNode:
 
     def _on_target(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
+        self.stages.mark(self._marks["target_rx"], tick, rx=True)
         ref = target_from_message(msg)
         with self._lock:
             if tick <= self.last_tick or tick == self._computing:
@@ -231,6 +243,8 @@ class LegNode:
         tick = msg["tick"]
         if self.last_tick >= 0 and tick > self.last_tick + 1:
             self.skipped += tick - self.last_tick - 1
+        marks, stages = self._marks, self.stages
+        stages.mark(marks["start"], tick)
         sensors = sensors_from_message(msg)
         t_s = sensors.t_s
         ctrl = self.controller
@@ -251,7 +265,9 @@ class LegNode:
             if ref is None:  # pragma: no cover - the constructor requires one of the two
                 raise LockstepError(f"leg {self.leg}: no reference")
             cmd = leg_step(ctrl, ref, sensors)
-            payload = encode("leg_cmd", leg_cmd_message(tick, t_s, cmd))
+            stages.mark(marks["stepped"], tick)
+            payload = codec("leg_cmd").encode(leg_cmd_message(tick, t_s, cmd))
+            stages.mark(marks["encoded"], tick)
         except Exception as exc:  # noqa: BLE001 - report and let the plant hold the last thrust
             with self._lock:
                 self.last_tick = tick
@@ -260,6 +276,7 @@ class LegNode:
             self._report_error(t_s, exc)
             return
         self._put(self._cmd_pub, payload)
+        stages.mark(marks["sent"], tick)
         with self._done:
             self.last_tick = tick
             self._last_payload = payload
@@ -295,7 +312,7 @@ class LegNode:
         # "Already borrowed"): puts and close() serialise on _io
         with self._io:
             if not self._closed:
-                pub.put(payload, encoding=JSON)
+                pub.put(payload)
 
     def wait_for_tick(self, tick: int, timeout_s: float) -> bool:
         """Block until the command of ``tick`` was sent; False on timeout."""

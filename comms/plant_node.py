@@ -38,8 +38,10 @@ from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, Lockstep
 from comms.messages import hold_host_step, host_step_from_message, sensors_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
-from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback, undeclare_all
+from comms.schema import RejectCounter
+from comms.session import undeclare_all
+from comms.stage_log import StageLog
+from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from legs.interfaces import LegSensors
 from robot.tick import ControlOutput, HostStep, PlantState, RobotPlant, TickRecord, run_tick
 
@@ -100,6 +102,7 @@ class PlantNode:
         parameters: extra parameters for the info queryable (JSON-able).
         on_record: called with every completed tick's record (readings, the host's decisions as the
             plant received them, commands, misses): a robot run's trace is complete at the plant.
+        stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
 
     Raises:
         ValueError: mismatched hold_thrusts or leg_nodes.
@@ -120,8 +123,10 @@ class PlantNode:
         on_leg_lost: Callable[[int, str], None] | None = None,
         parameters: Mapping[str, Any] | None = None,
         on_record: Callable[[TickRecord], None] | None = None,
+        stages: StageLog | None = None,
     ) -> None:
         keys = keys or Keys()
+        self.stages = stages if stages is not None else StageLog(enabled=False)
         config = config or LockstepConfig()
         self.plant = plant
         self.keys = keys
@@ -182,25 +187,22 @@ class PlantNode:
         self._armed = False
         self._closed = False
         self._health_limiter = RateLimiter(config.health_rate_hz)
-        self._sensor_pubs = [
-            session.declare_publisher(keys.leg_sensors(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
-                                      express=True)
-            for i in range(self.n_legs)
-        ]
+        self._sensor_pubs = [lockstep_publisher(session, keys.leg_sensors(i)) for i in range(self.n_legs)]
+        self._sensors_codec = codec("leg_sensors")
         self._t_s = float(first[0].t_s)
         self._matching = [pub.declare_matching_listener(self._on_matching) for pub in self._sensor_pubs]
         self._cmd_subs = [
-            session.declare_subscriber(keys.leg_cmd(i),
-                                       decoding_callback("leg_cmd", self._cmd_handler(i), self.rejects))
+            session.declare_subscriber(keys.leg_cmd(i), direct(self.stages.wrap(
+                lockstep_callback("leg_cmd", self._cmd_handler(i), self.rejects))))
             for i in range(self.n_legs)
         ]
         self._state_pub: zenoh.Publisher | None = None
         if self.host_node is not None:
-            self._state_pub = session.declare_publisher(keys.plant_state, encoding=JSON,
-                                                        priority=zenoh.Priority.REAL_TIME, express=True)
+            self._state_pub = lockstep_publisher(session, keys.plant_state)
             self._matching.append(self._state_pub.declare_matching_listener(self._on_matching))
             self._cmd_subs.append(session.declare_subscriber(
-                keys.host_cmd, decoding_callback("host_cmd", self._on_host_cmd, self.rejects)))
+                keys.host_cmd, direct(self.stages.wrap(lockstep_callback("host_cmd", self._on_host_cmd,
+                                                                         self.rejects)))))
         self.presence = NodePresence(session, keys, name, {
             "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
             "sample_time_s": float(plant.sample_time_s), "timing": config.timing,
@@ -215,9 +217,12 @@ class PlantNode:
     # callbacks ------------------------------------------------------------------------
     def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
         limit = self.config.thrust_limit_n
+        stages = self.stages
+        rx_mark, in_mark = f"plant.leg{leg}_rx", f"plant.leg{leg}_in"
 
         def handle(key: str, msg: dict[str, Any]) -> None:
             tick = msg["tick"]
+            stages.mark(rx_mark, tick, rx=True)
             thrust = np.array(msg["thrust_n"], dtype=float)
             answer = LegAnswer(thrust, float(msg["solve_us"]), bool(msg["ok"]), str(msg["status"]))
             if limit is not None and float(np.max(np.abs(thrust))) > limit:
@@ -226,6 +231,7 @@ class PlantNode:
                     self.stats[leg].rejected += 1
                 return
             rejoined = False
+            stages.mark(in_mark, tick)
             with self._cond:
                 st = self.stats[leg]
                 expected = self._pending
@@ -264,11 +270,13 @@ class PlantNode:
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
+        self.stages.mark("plant.host_rx", tick, rx=True)
         try:
             step = host_step_from_message(msg, self.n_legs)
         except ValueError as exc:
             self.rejects.record(key, "length", str(exc))
             return
+        self.stages.mark("plant.host_in", tick)
         with self._cond:
             if tick == self._pending and self._host_cmd is None:
                 self._host_cmd = step
@@ -410,7 +418,7 @@ class PlantNode:
             self._leg_event(leg, "rejoined")
 
     def _state_payload(self, k: int, state: PlantState) -> bytes:
-        return encode("plant_state", {
+        return codec("plant_state").encode({
             "t_s": state.t_s, "tick": k, "contacts": [bool(c) for c in state.contacts], "body_pose": state.body_pose,
             "body_twist": state.body_twist, "wheel_loads_n": [float(v) for v in state.wheel_loads_n],
             "legs_answering": list(self._answering), "fault": self.fault[:1024]})
@@ -438,7 +446,7 @@ class PlantNode:
         """
         t_s = float(sensors[0].t_s)
         self._t_s = t_s
-        payloads = [encode("leg_sensors", sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
+        self.stages.mark("plant.begin", k)
         with_host = self._state_pub is not None
         payload_state = self._state_payload(k, state) if with_host and state is not None else None
         n = self.n_legs
@@ -448,10 +456,17 @@ class PlantNode:
             self._n_in = 0
             self._host_cmd = None
         t0 = time.perf_counter()
+        # the plant state first: the host's step (which the legs' targets wait for) starts while the
+        # readings are being encoded and sent
         if payload_state is not None and self._state_pub is not None:
-            self._state_pub.put(payload_state, encoding=JSON)
-        for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
-            pub.put(payload, encoding=JSON)
+            self._state_pub.put(payload_state)
+        enc = self._sensors_codec.encode
+        payloads = []
+        for i, s in enumerate(sensors):
+            payload = enc(sensors_message(k, s, self._last[i]))
+            self._sensor_pubs[i].put(payload)
+            payloads.append(payload)
+        self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
         deadline = t0 + self.config.tick_wait_s
         resend = self.config.resend_s
@@ -469,15 +484,16 @@ class PlantNode:
                 if now >= next_resend:
                     for i in range(n):
                         if self._cmds[i] is None and i not in self.absent:
-                            self._sensor_pubs[i].put(payloads[i], encoding=JSON)
+                            self._sensor_pubs[i].put(payloads[i])
                             self.stats[i].resends += 1
                     if payload_state is not None and self._state_pub is not None:
                         # the host answers a repeated tick with its cached commands and targets
-                        self._state_pub.put(payload_state, encoding=JSON)
+                        self._state_pub.put(payload_state)
                         self.host_stats.resends += 1
                     next_resend = now + resend  # type: ignore[operator]
                 self._cond.wait(min(left, next_resend - now))
             self._latency = time.perf_counter() - t0
+            self.stages.mark("plant.wake", k)
             cmds = self._cmds
             host_cmd = self._host_cmd
             self._pending = None
