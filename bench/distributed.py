@@ -3,19 +3,32 @@
 One command, one table:
 
 * the default scenario (no payload, stand 0.2 s, tripod walk) in process (``RobotRun.step``) and
-  distributed (a plant, a host and leg processes, ``comms.distributed.run_distributed``):
-  real-time factor of each, the barrier latency per tick (sending the readings to having every
-  command: median, p99), lockstep misses (commands later than the barrier's deadline with
-  ``--timing realtime``, or its watchdog in the default deterministic timing) per minute of
-  wall time, the maximum difference between the two trajectories (body pose and twist, feet,
-  thrusts, contacts);
+  distributed (a plant, a host and leg processes, ``comms.distributed.run_distributed``), for each
+  leg grouping of ``--legs-per-process`` (6: the six legs in one process; 3: two processes):
+  real-time factor of each and their ratio, the barrier latency per tick (from the plant's first
+  message of the tick to having every command: median, p99), the whole tick, lockstep misses,
+  the maximum difference between the two trajectories (body pose and twist, feet, thrusts,
+  contacts: 0.0 is bit for bit);
+* ``--baseline DIR``: the same runs of the code in ``DIR`` (a ``git worktree`` of the commit
+  before a change, running its own ``bench/distributed.py --json``), alternated with this code's
+  runs and printed side by side;
+* ``--hog N``: every run again with N busy processes (``while True: pass``) competing for the
+  cores: the deterministic lockstep must still give the in-process trajectory (difference 0.0);
+* the stage table (this code's runs): where a tick's barrier time goes, from the per-tick marks
+  every node keeps (:mod:`comms.stage_log`): plant state out, transit to the host, the host's
+  decode / step / encode / puts, transit to the legs, each leg's wait, control step, encode and
+  put, transit back, the plant's decode and wake-up;
+* ``--kill-drill N``: N times, two stand-alone leg node processes (``naza node leg I --reference
+  sine``) in lockstep with a plant node of numpy leg plants; one is killed (SIGKILL) and the time
+  until the plant's safe stop through liveliness is measured (median, max; target < 100 ms);
 * with ``--soak-s S``: the status topics (body state, gait phase, six leg status) published at
   ``--rate`` Hz of wall time for S seconds by one session and received by another: delivered
   rate per topic against the configured rate, and messages lost (gaps in the sequence that
   each message's ``t_s`` carries). ``--soak-s 300`` is the 5-minute soak.
 
-    python bench/distributed.py [--seconds 1.0] [--legs-per-process 1] [--timing deterministic|realtime]
-                                [--deadline 0.5] [--soak-s 10] [--json]
+    python bench/distributed.py [--seconds 0.5] [--legs-per-process 6,3] [--baseline DIR] [--hog 2]
+                                [--timing deterministic|realtime] [--deadline 0.5] [--kill-drill 3]
+                                [--soak-s 10] [--json]
 """
 
 from __future__ import annotations
@@ -23,14 +36,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+try:
+    from bench import stage_timing as st
+except ImportError:  # run as a script without the project root on the path
+    import stage_timing as st  # type: ignore[no-redef]
 
 
 def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str = "deterministic",
-              deadline_s: float = 0.5) -> dict[str, Any]:
+              deadline_s: float = 0.5, stage_dir: str | None = None) -> dict[str, Any]:
     """In-process and distributed runs of the default scenario; their figures (``timing``: the plant's barrier)."""
     from comms.distributed import default_spec, run_distributed
     from naza.wiring import run_reference
@@ -39,21 +65,176 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str
     spec = default_spec(duration_s=seconds)
     ref, ref_wall = run_reference(spec, progress=progress)
     res = run_distributed(spec, legs_per_process=legs_per_process, timing=timing, deadline_s=deadline_s,
-                          progress=progress)
+                          progress=progress, stage_log_dir=stage_dir)
     diff = trace_difference(ref, res.trace)
-    st = res.stats
-    misses = int(sum(st["misses"])) + int(st["host_misses"])
-    return {
-        "sim_s": st["sim_s"], "ticks": st["ticks"], "legs_per_process": legs_per_process, "timing": timing,
-        "tick_wait_s": st["tick_wait_s"],
+    st_ = res.stats
+    misses = int(sum(st_["misses"])) + int(st_["host_misses"])
+    out = {
+        "sim_s": st_["sim_s"], "ticks": st_["ticks"], "legs_per_process": legs_per_process, "timing": timing,
+        "tick_wait_s": st_["tick_wait_s"],
         "processes": 2 + math.ceil(spec.robot.n_legs / legs_per_process),
-        "rtf_in_process": st["sim_s"] / ref_wall, "rtf_distributed": st["rtf"],
-        "barrier_median_us": st["barrier_median_us"], "barrier_p99_us": st["barrier_p99_us"],
-        "tick_median_us": st["tick_median_us"], "tick_p99_us": st["tick_p99_us"],
-        "lockstep_misses": misses, "misses_per_min": misses / (st["wall_s"] / 60.0),
-        "resends": int(sum(st["resends"])) + int(st["host_resends"]),
-        "startup_s": res.wall_s - st["wall_s"], "max_difference": max(diff.values()), "difference": diff,
+        "rtf_in_process": st_["sim_s"] / ref_wall, "rtf_distributed": st_["rtf"],
+        "barrier_median_us": st_["barrier_median_us"], "barrier_p99_us": st_["barrier_p99_us"],
+        "tick_median_us": st_["tick_median_us"], "tick_p99_us": st_["tick_p99_us"],
+        "lockstep_misses": misses, "misses_per_min": misses / (st_["wall_s"] / 60.0),
+        "resends": int(sum(st_["resends"])) + int(st_["host_resends"]),
+        "startup_s": res.wall_s - st_["wall_s"], "max_difference": max(diff.values()), "difference": diff,
     }
+    if stage_dir is not None:
+        out["stages"] = stage_summary(stage_dir, spec.robot.n_legs, legs_per_process)
+    return out
+
+
+# ------------------------------------------------------------------------------------
+# where the barrier's time goes
+WARMUP_TICKS = 50
+"""Ticks left out of the stage figures (first links, first solver calls)."""
+
+
+def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> dict[str, Any]:
+    """Median and p90 (us) of every stage of a tick, from the marks of every node of a run."""
+    from comms.distributed import leg_groups
+    from comms.stage_log import load_stage_logs, mark_array
+
+    marks = load_stage_logs(stage_dir)
+    ticks = np.array(sorted(marks.get("plant.begin", {})))[WARMUP_TICKS:]
+    if ticks.size == 0:
+        return {}
+
+    def m(name: str) -> np.ndarray:
+        return mark_array(marks, name, ticks)
+
+    legs = range(n_legs)
+    per_leg = {name: np.array([m(f"leg{i}.{name}") for i in legs])
+               for name in ("sensors_rx", "target_rx", "start", "stepped", "encoded", "sent")}
+    p_rx = np.array([m(f"plant.leg{i}_rx") for i in legs])
+    p_in = np.array([m(f"plant.leg{i}_in") for i in legs])
+    begin, state_sent, sent, wake = m("plant.begin"), m("plant.state_sent"), m("plant.sent"), m("plant.wake")
+    h = {name: m(f"host.{name}") for name in ("rx", "in", "stepped", "encoded", "sent")}
+    host_in_plant = m("plant.host_in")
+    last_in = np.fmax(np.nanmax(p_in, axis=0), host_in_plant)
+    ready = np.fmax(per_leg["target_rx"], per_leg["sensors_rx"])
+    groups = leg_groups(n_legs, legs_per_process)
+    group_span = np.array([np.nanmax(per_leg["sent"][g], axis=0) - np.nanmin(per_leg["start"][g], axis=0)
+                           for g in groups])
+    stages: list[tuple[str, np.ndarray]] = [
+        ("plant: encode the plant state", state_sent - begin),
+        ("transit plant -> host", h["rx"] - state_sent),
+        ("host: decode the plant state", h["in"] - h["rx"]),
+        ("host: step (supervisor, host, gait)", h["stepped"] - h["in"]),
+        ("host: encode the targets and host_cmd", h["encoded"] - h["stepped"]),
+        ("host: put them (7 puts)", h["sent"] - h["encoded"]),
+        ("plant: encode and put the readings", sent - state_sent),
+        ("transit host -> first leg target", np.nanmin(per_leg["target_rx"], axis=0) - h["encoded"]),
+        ("leg: wait (decode, legs before it)", (per_leg["start"] - ready).ravel()),
+        ("leg: control step (one leg)", (per_leg["stepped"] - per_leg["start"]).ravel()),
+        ("leg: encode the command", (per_leg["encoded"] - per_leg["stepped"]).ravel()),
+        ("leg: put the command", (per_leg["sent"] - per_leg["encoded"]).ravel()),
+        ("leg process: first start to last put", group_span.ravel()),
+        ("transit leg -> plant", (p_rx - per_leg["sent"]).ravel()),
+        ("plant: decode a command", (p_in - p_rx).ravel()),
+        ("plant: wake-up after the last answer", wake - last_in),
+    ]
+    timeline: list[tuple[str, np.ndarray]] = [
+        ("host has the plant state", h["rx"] - state_sent),
+        ("host has sent every target", h["sent"] - state_sent),
+        ("last leg command put", np.nanmax(per_leg["sent"], axis=0) - state_sent),
+        ("plant has every answer decoded", last_in - state_sent),
+        ("plant awake: barrier over", wake - state_sent),
+    ]
+
+    def fig(v: np.ndarray) -> dict[str, float]:
+        v = v[np.isfinite(v)] * 1e6
+        if v.size == 0:
+            return {"median_us": math.nan, "p90_us": math.nan}
+        return {"median_us": float(np.median(v)), "p90_us": float(np.percentile(v, 90))}
+
+    return {"ticks": int(ticks.size), "stages": {k: fig(v) for k, v in stages},
+            "timeline": {k: fig(v) for k, v in timeline}}
+
+
+# ------------------------------------------------------------------------------------
+# load, baseline
+@contextmanager
+def cpu_hogs(n: int) -> Iterator[list[subprocess.Popen[bytes]]]:
+    """``n`` busy processes for the duration of the block, each stopped by its own handle."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def baseline_run(root: Path, seconds: float, legs_per_process: int, timing: str, deadline_s: float) -> dict[str, Any]:
+    """The same runs by the code in ``root`` (its own ``bench/distributed.py --json``)."""
+    argv = [sys.executable, str(root / "bench" / "distributed.py"), "--json", "--seconds", repr(seconds),
+            "--legs-per-process", str(legs_per_process), "--soak-s", "0", "--timing", timing,
+            "--deadline", repr(deadline_s)]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"the baseline bench in {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout)["run"]
+
+
+# ------------------------------------------------------------------------------------
+# a killed leg process, noticed through liveliness
+def kill_drill(repeats: int, n_ticks: int = 200) -> dict[str, Any]:
+    """Kill one of two stand-alone leg node processes, ``repeats`` times: time to the plant's safe stop (ms)."""
+    latencies = [_kill_once(f"drill{r}", n_ticks) for r in range(repeats)]
+    return {"repeats": repeats, "latency_ms": latencies, "median_ms": float(np.median(latencies)),
+            "max_ms": float(np.max(latencies))}
+
+
+def _kill_once(robot: str, n_ticks: int) -> float:
+    from comms.keys import Keys
+    from comms.lockstep import LegPlantsRobot, LockstepConfig, SafeStop
+    from comms.plant_node import PlantNode
+    from comms.session import SessionConfig, free_tcp_endpoint, open_session
+    from legs.config import LegConfig
+    from sim.leg_plant import NumpyLegPlant
+
+    cfg = LegConfig()
+    ep = free_tcp_endpoint()
+    stops: list[SafeStop] = []
+    killed: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="naza-drill-") as tmp, \
+            open_session(SessionConfig.listening_on(ep, robot=robot)) as session:
+        plant = PlantNode(session, LegPlantsRobot([NumpyLegPlant(cfg) for _ in range(2)], [cfg.neutral_pose()] * 2),
+                          Keys(robot), LockstepConfig(), on_safe_stop=stops.append)
+        logs = [open(Path(tmp) / f"leg{i}.log", "wb") for i in range(2)]  # noqa: SIM115 - closed below
+        procs = [subprocess.Popen([sys.executable, "-m", "naza.node", "leg", str(i), "--connect", ep, "--robot",
+                                   robot, "--reference", "sine", "--amp", "0.01"], stdout=subprocess.DEVNULL,
+                                  stderr=logs[i]) for i in range(2)]
+
+        def on_tick(tick: int) -> None:
+            if tick == n_ticks + 10:
+                killed.append(time.perf_counter())
+                procs[1].kill()  # SIGKILL: no goodbye
+
+        try:
+            plant.wait_for_legs(60.0)
+            plant.run(n_ticks)
+            plant.run(n_ticks, on_tick)  # the tick after the kill waits until liveliness stops the plant
+        finally:
+            plant.close()
+            for p in procs:
+                if p.poll() is None:
+                    p.terminate()
+            for p in procs:
+                try:
+                    p.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+            for fh in logs:
+                fh.close()
+    if not stops or not killed or "liveliness" not in stops[0].reason:
+        raise RuntimeError(f"kill drill {robot}: no liveliness stop ({[s.reason for s in stops]})")
+    return (stops[0].detected_s - killed[0]) * 1e3
 
 
 def bench_soak(soak_s: float, rate_hz: float, progress: bool) -> dict[str, Any]:
@@ -124,44 +305,49 @@ def bench_soak(soak_s: float, rate_hz: float, progress: bool) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print the table (or JSON)."""
+    """Run the benchmark and print the tables (or JSON)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seconds", type=float, default=1.0, help="simulated time of the scenario (s)")
-    p.add_argument("--legs-per-process", type=int, default=1, help="legs per leg process")
+    p.add_argument("--seconds", type=float, default=0.5, help="simulated time of the scenario (s)")
+    p.add_argument("--legs-per-process", default="6,3",
+                   help="legs per leg process, one grouping or a comma list (6: one leg process, 3: two, 1: six)")
+    p.add_argument("--baseline", type=Path, default=None,
+                   help="a worktree of the commit before the change: its runs side by side with this code's")
+    p.add_argument("--hog", type=int, default=0, help="also run every case with this many busy processes")
     p.add_argument("--timing", choices=("deterministic", "realtime"), default="deterministic",
                    help="the plant's barrier: wait for every command, or a wall-clock deadline per tick")
     p.add_argument("--deadline", type=float, default=0.5, help="--timing realtime: the deadline (s of wall time)")
-    p.add_argument("--soak-s", type=float, default=10.0, help="status soak duration (s of wall time; 0: skip)")
+    p.add_argument("--kill-drill", type=int, default=0, help="repetitions of the killed-leg drill (0: skip)")
+    p.add_argument("--soak-s", type=float, default=0.0, help="status soak duration (s of wall time; 0: skip)")
     p.add_argument("--rate", type=float, default=100.0, help="status rate of the soak (Hz)")
-    p.add_argument("--no-run", action="store_true", help="skip the robot runs (soak only)")
+    p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    out: dict[str, Any] = {}
+    groupings = _groupings(args.legs_per_process)
+    if args.hog < 0:
+        p.error(f"--hog must be >= 0, got {args.hog}")
+    if args.baseline is not None and not (args.baseline / "bench" / "distributed.py").is_file():
+        p.error(f"--baseline {args.baseline}: no bench/distributed.py there")
+    out: dict[str, Any] = {"machine": st.machine()}
     progress = not args.json
     if not args.no_run:
-        out["run"] = bench_run(args.seconds, args.legs_per_process, progress, args.timing, args.deadline)
+        if args.json and args.baseline is None and args.hog == 0 and len(groupings) == 1:
+            out["run"] = bench_run(args.seconds, groupings[0], False, args.timing, args.deadline)  # the baseline's form
+        else:
+            out["runs"] = _runs(args, groupings, progress)
+    if args.kill_drill > 0:
+        out["kill_drill"] = kill_drill(args.kill_drill)
     if args.soak_s > 0:
         out["soak"] = bench_soak(args.soak_s, args.rate, progress)
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    if "run" in out:
-        r = out["run"]
-        rows = [
-            ("scenario", f"default: stand 0.2 s, tripod walk; {r['sim_s']:.2f} s = {r['ticks']} ticks"),
-            ("processes", f"{r['processes']} (plant, host, {r['legs_per_process']} leg(s) per leg process)"),
-            ("barrier timing", f"{r['timing']} (a tick waits at most {r['tick_wait_s']:g} s of wall time)"),
-            ("real-time factor, in process", f"{r['rtf_in_process']:.3f}"),
-            ("real-time factor, distributed", f"{r['rtf_distributed']:.3f} (target >= 0.3)"),
-            ("barrier latency median / p99",
-             f"{r['barrier_median_us'] / 1e3:.2f} ms / {r['barrier_p99_us'] / 1e3:.2f} ms"),
-            ("whole tick median / p99", f"{r['tick_median_us'] / 1e3:.2f} ms / {r['tick_p99_us'] / 1e3:.2f} ms"),
-            ("lockstep misses", f"{r['lockstep_misses']} ({r['misses_per_min']:.2f} per minute), "
-                                f"{r['resends']} resends"),
-            ("start-up (processes, worlds, links)", f"{r['startup_s']:.1f} s"),
-            ("max |in-process - distributed|", f"{r['max_difference']:.3g}"),
-        ]
-        _table(rows)
+    print(st.machine_line(out["machine"]))
+    if "runs" in out:
+        _print_runs(out["runs"], args)
+    if "kill_drill" in out:
+        k = out["kill_drill"]
+        print(f"\nkilled leg process -> plant safe stop through liveliness: median {k['median_ms']:.1f} ms, "
+              f"max {k['max_ms']:.1f} ms over {k['repeats']} kills (target < 100 ms)")
     if "soak" in out:
         s = out["soak"]
         print(f"\nstatus soak: {s['soak_s']:.1f} s at {s['configured_hz']:g} Hz per topic, "
@@ -169,6 +355,66 @@ def main(argv: list[str] | None = None) -> int:
         _table([(k, f"{t['rate_hz']:.2f} Hz, received {t['received']}, lost {t['lost']}, dup {t['duplicates']}")
                 for k, t in s["topics"].items()])
     return 0
+
+
+def _groupings(text: str) -> list[int]:
+    try:
+        out = [int(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise SystemExit(f"--legs-per-process must be integers separated by commas, got {text!r}") from None
+    if not out or any(not 1 <= v <= 6 for v in out):
+        raise SystemExit(f"--legs-per-process values must be in 1..6 (the robot's legs), got {text!r}")
+    return out
+
+
+def _runs(args: argparse.Namespace, groupings: Sequence[int], progress: bool) -> list[dict[str, Any]]:
+    """Every (load, grouping) case: the baseline's run then this code's, alternated."""
+    runs: list[dict[str, Any]] = []
+    loads = [0, args.hog] if args.hog > 0 else [0]
+    for hogs in loads:
+        for lpp in groupings:
+            with cpu_hogs(hogs):
+                if args.baseline is not None:
+                    if progress:
+                        print(f"baseline ({args.baseline}): {lpp} leg(s) per process, {hogs} hog(s)", file=sys.stderr)
+                    b = baseline_run(args.baseline, args.seconds, lpp, args.timing, args.deadline)
+                    runs.append({"code": "baseline", "hogs": hogs, "load_1min": os.getloadavg()[0], **b})
+                if progress:
+                    print(f"this code: {lpp} leg(s) per process, {hogs} hog(s)", file=sys.stderr)
+                with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
+                    r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp)
+                runs.append({"code": "this", "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
+    return runs
+
+
+def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
+    r0 = runs[0]
+    print(f"scenario: default (stand 0.2 s, tripod walk), {r0['sim_s']:.2f} s = {r0['ticks']} ticks; barrier "
+          f"{args.timing} (a tick waits at most {r0['tick_wait_s']:g} s)")
+    print("barrier: wall time from the plant's first message of a tick to having every answer (host and legs)")
+    head = ("code", "hogs", "legs/proc", "procs", "barrier med", "barrier p99", "tick med", "RTF in-proc",
+            "RTF distrib", "ratio", "misses", "max |diff|")
+    rows = [head]
+    for r in runs:
+        rows.append((r["code"], str(r["hogs"]), str(r["legs_per_process"]), str(r["processes"]),
+                     f"{r['barrier_median_us'] / 1e3:.2f} ms", f"{r['barrier_p99_us'] / 1e3:.2f} ms",
+                     f"{r['tick_median_us'] / 1e3:.2f} ms", f"{r['rtf_in_process']:.3f}", f"{r['rtf_distributed']:.3f}",
+                     f"{r['rtf_distributed'] / r['rtf_in_process']:.2f}x", str(r["lockstep_misses"]),
+                     f"{r['max_difference']:.3g}"))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
+    for k, row in enumerate(rows):
+        print("  ".join(c.rjust(w) if i > 0 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))))
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+    for r in runs:
+        if r["code"] != "this" or not r.get("stages"):
+            continue
+        s = r["stages"]
+        print(f"\nwhere the tick goes (this code, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
+              f"{s['ticks']} ticks; medians and p90 in us)")
+        _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["stages"].items()]
+               + [("-- timeline from the plant state's put --", "")]
+               + [(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["timeline"].items()])
 
 
 def _table(rows: list[tuple[str, str]]) -> None:

@@ -244,9 +244,11 @@ class PlantNode:
                             if self.absent[leg] == "misses":  # a hung leg answers in time again
                                 del self.absent[leg]
                                 rejoined = True
+                                self._n_in += 1  # back in the barrier, and its answer is in
                         else:
                             self._n_in += 1
-                        self._cond.notify_all()
+                        if self._all_in():  # wake the stepping thread once, for the last answer
+                            self._cond.notify_all()
                     else:
                         st.duplicates += 1
                 elif (tick < expected) if expected is not None else (tick <= self.tick):
@@ -281,13 +283,18 @@ class PlantNode:
             if tick == self._pending and self._host_cmd is None:
                 self._host_cmd = step
                 self._host_answered = tick
-                self._cond.notify_all()
+                if self._all_in():
+                    self._cond.notify_all()
             elif tick == self._host_answered:
                 self.host_stats.duplicates += 1
             elif (tick < self._pending) if self._pending is not None else (tick <= self.tick):
                 self.host_stats.late += 1
             else:
                 self.host_stats.rejected += 1
+
+    def _all_in(self) -> bool:
+        """Every command of the pending tick is in: each leg in the barrier's, and the host's (hold ``_cond``)."""
+        return self._n_in >= self.n_legs - len(self.absent) and (self._state_pub is None or self._host_cmd is not None)
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         with self._cond:
@@ -460,6 +467,7 @@ class PlantNode:
         # readings are being encoded and sent
         if payload_state is not None and self._state_pub is not None:
             self._state_pub.put(payload_state)
+            self.stages.mark("plant.state_sent", k)
         enc = self._sensors_codec.encode
         payloads = []
         for i, s in enumerate(sensors):
@@ -472,11 +480,8 @@ class PlantNode:
         resend = self.config.resend_s
         next_resend = t0 + resend if resend is not None else math.inf
 
-        def waiting() -> bool:
-            return (self._n_in < n - len(self.absent)) or (with_host and self._host_cmd is None)
-
         with self._cond:
-            while waiting() and self.safe_stop is None:
+            while not self._all_in() and self.safe_stop is None:
                 now = time.perf_counter()
                 left = deadline - now
                 if left <= 0.0:

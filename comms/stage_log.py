@@ -11,8 +11,9 @@ Marks are named ``<node>.<stage>``; the nodes of :mod:`comms.plant_node`, :mod:`
 and :mod:`comms.leg_node` mark these stages (``rx``: the subscriber callback was entered, before
 decoding; ``in``: the message was decoded and validated)::
 
-    plant.begin     the tick's exchange starts (readings to encode)
-    plant.sent      readings and plant state put (the barrier's wait starts)
+    plant.begin     the tick's exchange starts (plant state to encode)
+    plant.state_sent                      the plant state put (the barrier's wait starts)
+    plant.sent      every leg's readings encoded and put
     plant.host_rx / plant.host_in         the host's command arrived / was decoded
     plant.leg<i>_rx / plant.leg<i>_in     leg i's command arrived / was decoded
     plant.wake      the stepping thread has every answer (the barrier's wait ends)
