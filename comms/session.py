@@ -42,6 +42,11 @@ DEFAULT_CONNECT: str = DEFAULT_LISTEN
 EPHEMERAL_LISTEN: str = "tcp/127.0.0.1:0"
 """Listen endpoint of a node that connects to another one (any free loopback port)."""
 
+REAL_TIME_QUEUE_BATCHES: int = 16
+"""Batches of a link's real-time transmission queue (Zenoh's default: 2, its maximum: 16). Every
+lockstep message is express (sent alone, one batch each), so with two batches the third message of
+a tick's burst waits for the link to send the first one back (or is dropped after 1 ms)."""
+
 PROTOCOLS: tuple[str, ...] = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 """Endpoint protocols accepted (``<protocol>/<address>``)."""
 
@@ -172,6 +177,7 @@ class SessionConfig:
         conf.insert_json5("listen/endpoints", json.dumps(list(self.listen_endpoints)))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        conf.insert_json5("transport/link/tx/queue/size/real_time", json.dumps(REAL_TIME_QUEUE_BATCHES))
         if self.lease_ms is not None:
             conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
         return conf

@@ -1,7 +1,8 @@
 """The lockstep's hot path on Zenoh: how its per-tick messages are published and received.
 
 Every lockstep message (readings, plant state, targets, commands) goes out on a publisher with
-``priority=REAL_TIME`` and ``express=True`` (sent at once, not batched with later messages), and
+``priority=REAL_TIME``, ``express=True`` (sent at once, not batched with later messages) and
+``congestion_control=BLOCK`` (never dropped), and
 is received by a *direct* callback: zenoh-python runs a plain Python callable on a Python thread
 of its own per subscriber, fed through a channel (``indirect``), so every message would cost a
 thread wake-up and a hand-over of the GIL between those threads; a direct callback runs on the
@@ -30,8 +31,15 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 
 
 def lockstep_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """A publisher for one lockstep key: JSON, real-time priority, express (never batched)."""
-    return session.declare_publisher(key, encoding=JSON, priority=zenoh.Priority.REAL_TIME, express=True)
+    """A publisher for one lockstep key: JSON, real-time priority, express (never batched), blocking.
+
+    ``CongestionControl.BLOCK``: when the link's real-time queue is full, a put waits for a free
+    batch instead of dropping the message after 1 ms (Zenoh's default, ``DROP``); a dropped
+    reading or command would cost the tick a resend (``LockstepConfig.resend_s``). The session
+    gives that queue :data:`comms.session.REAL_TIME_QUEUE_BATCHES` batches.
+    """
+    return session.declare_publisher(key, encoding=JSON, priority=zenoh.Priority.REAL_TIME, express=True,
+                                     congestion_control=zenoh.CongestionControl.BLOCK)
 
 
 def direct(callback: Callable[[Any], None]) -> Any:
