@@ -391,16 +391,17 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
     r0 = runs[0]
     print(f"scenario: default (stand 0.2 s, tripod walk), {r0['sim_s']:.2f} s = {r0['ticks']} ticks; barrier "
           f"{args.timing} (a tick waits at most {r0['tick_wait_s']:g} s)")
-    print("barrier: wall time from the plant's first message of a tick to having every answer (host and legs)")
+    print("barrier: wall time from the plant's first message of a tick to having every answer (host and legs); "
+          "ratio: RTF distributed / in process (the in-process run uses one core, the processes share both)")
     head = ("code", "hogs", "legs/proc", "procs", "barrier med", "barrier p99", "tick med", "RTF in-proc",
-            "RTF distrib", "ratio", "misses", "max |diff|")
+            "RTF distrib", "ratio", "misses", "resends", "max |diff|")
     rows = [head]
     for r in runs:
         rows.append((r["code"], str(r["hogs"]), str(r["legs_per_process"]), str(r["processes"]),
                      f"{r['barrier_median_us'] / 1e3:.2f} ms", f"{r['barrier_p99_us'] / 1e3:.2f} ms",
                      f"{r['tick_median_us'] / 1e3:.2f} ms", f"{r['rtf_in_process']:.3f}", f"{r['rtf_distributed']:.3f}",
                      f"{r['rtf_distributed'] / r['rtf_in_process']:.2f}x", str(r["lockstep_misses"]),
-                     f"{r['max_difference']:.3g}"))
+                     str(r["resends"]), f"{r['max_difference']:.3g}"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
     for k, row in enumerate(rows):
         print("  ".join(c.rjust(w) if i > 0 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))))
