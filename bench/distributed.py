@@ -110,7 +110,7 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
     p_rx = np.array([m(f"plant.leg{i}_rx") for i in legs])
     p_in = np.array([m(f"plant.leg{i}_in") for i in legs])
     begin, state_sent, sent, wake = m("plant.begin"), m("plant.state_sent"), m("plant.sent"), m("plant.wake")
-    h = {name: m(f"host.{name}") for name in ("rx", "in", "stepped", "encoded", "sent")}
+    h = {name: m(f"host.{name}") for name in ("rx", "in", "stepped", "first_sent", "sent")}
     host_in_plant = m("plant.host_in")
     last_in = np.fmax(np.nanmax(p_in, axis=0), host_in_plant)
     ready = np.fmax(per_leg["target_rx"], per_leg["sensors_rx"])
@@ -122,10 +122,10 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("transit plant -> host", h["rx"] - state_sent),
         ("host: decode the plant state", h["in"] - h["rx"]),
         ("host: step (supervisor, host, gait)", h["stepped"] - h["in"]),
-        ("host: encode the targets and host_cmd", h["encoded"] - h["stepped"]),
-        ("host: put them (7 puts)", h["sent"] - h["encoded"]),
+        ("host: encode and put leg 0's target", h["first_sent"] - h["stepped"]),
+        ("host: encode and put every target and host_cmd", h["sent"] - h["stepped"]),
         ("plant: encode and put the readings", sent - state_sent),
-        ("transit host -> first leg target", np.nanmin(per_leg["target_rx"], axis=0) - h["encoded"]),
+        ("transit host -> leg 0's target", per_leg["target_rx"][0] - h["first_sent"]),
         ("leg: wait (decode, legs before it)", (per_leg["start"] - ready).ravel()),
         ("leg: control step (one leg)", (per_leg["stepped"] - per_leg["start"]).ravel()),
         ("leg: encode the command", (per_leg["encoded"] - per_leg["stepped"]).ravel()),

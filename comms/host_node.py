@@ -250,7 +250,7 @@ class HostNode:
                                 f"the robot has {self.n_legs}")
             return
         try:
-            out = self._tick(msg)
+            self._tick(msg)  # sends the tick's targets and host_cmd itself
         except Exception as exc:  # noqa: BLE001 - report, let the plant hold, count
             with self._lock:
                 self.errors += 1
@@ -259,10 +259,9 @@ class HostNode:
                 log.error("host node: the host raised %s at tick %d: %s", type(exc).__name__, tick, exc)
                 self._health("error", f"host raised {type(exc).__name__}: {exc}")
             return
-        self._send(out)
-        self.stages.mark("host.sent", tick)
 
     def _tick(self, msg: dict[str, Any]) -> list[tuple[zenoh.Publisher, bytes]]:
+        """Step the host on a plant state, send its answers, cache them (for a resent tick), publish status."""
         tick = msg["tick"]
         t_plant = msg["t_s"]
         self.t_plant_s = t_plant
@@ -274,11 +273,26 @@ class HostNode:
         self.stages.mark("host.stepped", tick)
         if len(self.supervisor.resumes) > resumes:
             self._health("ok", f"resumed: {step.mode} (every leg node answers again)")
+        # each target goes out as soon as it is encoded: leg 0 starts its step while the host
+        # encodes the others; the status (best effort) only after every answer is out
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
-        for i, ref in enumerate(step.targets):
-            payloads.append((self._target_pubs[i], self._target_codec.encode(target_message(tick, t_plant, ref))))
-        payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
-        self.stages.mark("host.encoded", tick)
+        enc = self._target_codec.encode
+        with self._io:
+            for i, ref in enumerate(step.targets):
+                payloads.append((self._target_pubs[i], enc(target_message(tick, t_plant, ref))))
+                if not self._closed:
+                    self._target_pubs[i].put(payloads[-1][1])
+                if i == 0:
+                    self.stages.mark("host.first_sent", tick)
+            payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+            if not self._closed:
+                self._cmd_pub.put(payloads[-1][1])
+        self.stages.mark("host.sent", tick)
+        with self._done:
+            self.last_tick = tick
+            self._cache = payloads
+            self.ticks += 1
+            self._done.notify_all()
         host = self.host
         changed = host.mode is not self._last_mode
         self._last_mode = host.mode
@@ -292,11 +306,6 @@ class HostNode:
                     self.udp.publish(t_plant, body=body, gait=gait_msg)
                 except OSError:
                     self.rejects.record("udp", "send", "the monitor socket refused a datagram")
-        with self._done:
-            self.last_tick = tick
-            self._cache = payloads
-            self.ticks += 1
-            self._done.notify_all()
         return payloads
 
     def _send(self, payloads: list[tuple[zenoh.Publisher, bytes]]) -> None:

@@ -17,7 +17,8 @@ decoding; ``in``: the message was decoded and validated)::
     plant.host_rx / plant.host_in         the host's command arrived / was decoded
     plant.leg<i>_rx / plant.leg<i>_in     leg i's command arrived / was decoded
     plant.wake      the stepping thread has every answer (the barrier's wait ends)
-    host.rx / host.in / host.stepped / host.encoded / host.sent
+    host.rx / host.in / host.stepped      the plant state arrived / was decoded / the host stepped
+    host.first_sent / host.sent           leg 0's target / every target and host_cmd encoded and put
     leg<i>.sensors_rx / leg<i>.target_rx  the readings / the target arrived
     leg<i>.start / leg<i>.stepped / leg<i>.encoded / leg<i>.sent
 
