@@ -135,7 +135,8 @@ class LockstepConfig:
     """Largest rate of "degraded" health messages (Hz of plant time)."""
     resend_s: float | None = 0.02
     """Wall time after which a tick's readings are sent again to the legs whose command is
-    still missing, and again after as long, until the deadline or watchdog (s); None: never.
+    still missing, and again after twice the previous gap each time (at most
+    ``comms.plant_node.RESEND_MAX_S``), until the deadline or watchdog (s); None: never.
     Zenoh can drop the first messages on a link that was just opened (seen with zenoh 1.10 on
     loopback, even once the publisher matches); leg nodes answer a repeated tick with the
     command they already computed, so resending never changes the trajectory."""

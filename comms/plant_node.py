@@ -50,6 +50,11 @@ log = logging.getLogger(__name__)
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 
+RESEND_MAX_S = 1.0
+"""Longest wall time between two resends of a tick's readings (s); the first comes after
+``LockstepConfig.resend_s``, each next one after twice the previous gap."""
+
+
 @dataclass(frozen=True)
 class LegAnswer:
     """A leg node's command for one tick as the plant received it."""
@@ -477,8 +482,8 @@ class PlantNode:
         self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
         deadline = t0 + self.config.tick_wait_s
-        resend = self.config.resend_s
-        next_resend = t0 + resend if resend is not None else math.inf
+        gap = self.config.resend_s
+        next_resend = t0 + gap if gap is not None else math.inf
 
         with self._cond:
             while not self._all_in() and self.safe_stop is None:
@@ -495,7 +500,10 @@ class PlantNode:
                         # the host answers a repeated tick with its cached commands and targets
                         self._state_pub.put(payload_state)
                         self.host_stats.resends += 1
-                    next_resend = now + resend  # type: ignore[operator]
+                    # each resend waits twice as long as the one before (at most RESEND_MAX_S): a tick
+                    # that is slow because the machine is loaded is not made slower by a flood of resends
+                    gap = min(2.0 * gap, max(RESEND_MAX_S, self.config.resend_s))  # type: ignore[operator]
+                    next_resend = now + gap
                 self._cond.wait(min(left, next_resend - now))
             self._latency = time.perf_counter() - t0
             self.stages.mark("plant.wake", k)
