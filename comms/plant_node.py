@@ -6,8 +6,9 @@ control is the network:
 1. it publishes every leg's encoders with the tick number on ``naza/<robot>/leg/<i>/sensors``
    (and, with a host node, the plant state on ``naza/<robot>/plant/state``);
 2. waits for every leg's command *for tick k* on ``naza/<robot>/leg/<i>/cmd`` (and the host's
-   ``host_cmd``), resending to the nodes that have not answered every ``resend_s`` (a node
-   answers a repeated tick with what it already sent). How long is the config's ``timing``:
+   ``host_cmd``), resending to the nodes that have not answered after ``resend_s``, then after
+   twice the previous gap each time (a node answers a repeated tick with what it already sent).
+   How long is the config's ``timing``:
    ``"deterministic"`` (default) waits however long the commands take, up to the generous
    ``watchdog_s`` that catches a hung node, so a slow machine never changes the trajectory;
    ``"realtime"`` waits up to ``deadline_s`` of wall time;
