@@ -6,8 +6,9 @@ control is the network:
 1. it publishes every leg's encoders with the tick number on ``naza/<robot>/leg/<i>/sensors``
    (and, with a host node, the plant state on ``naza/<robot>/plant/state``);
 2. waits for every leg's command *for tick k* on ``naza/<robot>/leg/<i>/cmd`` (and the host's
-   ``host_cmd``), resending to the nodes that have not answered every ``resend_s`` (a node
-   answers a repeated tick with what it already sent). How long is the config's ``timing``:
+   ``host_cmd``), resending to the nodes that have not answered after ``resend_s``, then after
+   twice the previous gap each time (a node answers a repeated tick with what it already sent).
+   How long is the config's ``timing``:
    ``"deterministic"`` (default) waits however long the commands take, up to the generous
    ``watchdog_s`` that catches a hung node, so a slow machine never changes the trajectory;
    ``"realtime"`` waits up to ``deadline_s`` of wall time;
@@ -38,14 +39,21 @@ from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, Lockstep
 from comms.messages import hold_host_step, host_step_from_message, sensors_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
-from comms.schema import RejectCounter, encode
-from comms.session import decoding_callback, undeclare_all
+from comms.schema import RejectCounter
+from comms.session import undeclare_all
+from comms.stage_log import StageLog
+from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from legs.interfaces import LegSensors
 from robot.tick import ControlOutput, HostStep, PlantState, RobotPlant, TickRecord, run_tick
 
 log = logging.getLogger(__name__)
 
 JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+RESEND_MAX_S = 1.0
+"""Longest wall time between two resends of a tick's readings (s); the first comes after
+``LockstepConfig.resend_s``, each next one after twice the previous gap."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +108,7 @@ class PlantNode:
         parameters: extra parameters for the info queryable (JSON-able).
         on_record: called with every completed tick's record (readings, the host's decisions as the
             plant received them, commands, misses): a robot run's trace is complete at the plant.
+        stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
 
     Raises:
         ValueError: mismatched hold_thrusts or leg_nodes.
@@ -120,8 +129,10 @@ class PlantNode:
         on_leg_lost: Callable[[int, str], None] | None = None,
         parameters: Mapping[str, Any] | None = None,
         on_record: Callable[[TickRecord], None] | None = None,
+        stages: StageLog | None = None,
     ) -> None:
         keys = keys or Keys()
+        self.stages = stages if stages is not None else StageLog(enabled=False)
         config = config or LockstepConfig()
         self.plant = plant
         self.keys = keys
@@ -182,25 +193,22 @@ class PlantNode:
         self._armed = False
         self._closed = False
         self._health_limiter = RateLimiter(config.health_rate_hz)
-        self._sensor_pubs = [
-            session.declare_publisher(keys.leg_sensors(i), encoding=JSON, priority=zenoh.Priority.REAL_TIME,
-                                      express=True)
-            for i in range(self.n_legs)
-        ]
+        self._sensor_pubs = [lockstep_publisher(session, keys.leg_sensors(i)) for i in range(self.n_legs)]
+        self._sensors_codec = codec("leg_sensors")
         self._t_s = float(first[0].t_s)
         self._matching = [pub.declare_matching_listener(self._on_matching) for pub in self._sensor_pubs]
         self._cmd_subs = [
-            session.declare_subscriber(keys.leg_cmd(i),
-                                       decoding_callback("leg_cmd", self._cmd_handler(i), self.rejects))
+            session.declare_subscriber(keys.leg_cmd(i), direct(self.stages.wrap(
+                lockstep_callback("leg_cmd", self._cmd_handler(i), self.rejects))))
             for i in range(self.n_legs)
         ]
         self._state_pub: zenoh.Publisher | None = None
         if self.host_node is not None:
-            self._state_pub = session.declare_publisher(keys.plant_state, encoding=JSON,
-                                                        priority=zenoh.Priority.REAL_TIME, express=True)
+            self._state_pub = lockstep_publisher(session, keys.plant_state)
             self._matching.append(self._state_pub.declare_matching_listener(self._on_matching))
             self._cmd_subs.append(session.declare_subscriber(
-                keys.host_cmd, decoding_callback("host_cmd", self._on_host_cmd, self.rejects)))
+                keys.host_cmd, direct(self.stages.wrap(lockstep_callback("host_cmd", self._on_host_cmd,
+                                                                         self.rejects)))))
         self.presence = NodePresence(session, keys, name, {
             "role": "plant", "n_legs": self.n_legs, "n_actuators": self.n_actuators,
             "sample_time_s": float(plant.sample_time_s), "timing": config.timing,
@@ -215,9 +223,12 @@ class PlantNode:
     # callbacks ------------------------------------------------------------------------
     def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
         limit = self.config.thrust_limit_n
+        stages = self.stages
+        rx_mark, in_mark = f"plant.leg{leg}_rx", f"plant.leg{leg}_in"
 
         def handle(key: str, msg: dict[str, Any]) -> None:
             tick = msg["tick"]
+            stages.mark(rx_mark, tick, rx=True)
             thrust = np.array(msg["thrust_n"], dtype=float)
             answer = LegAnswer(thrust, float(msg["solve_us"]), bool(msg["ok"]), str(msg["status"]))
             if limit is not None and float(np.max(np.abs(thrust))) > limit:
@@ -226,6 +237,7 @@ class PlantNode:
                     self.stats[leg].rejected += 1
                 return
             rejoined = False
+            stages.mark(in_mark, tick)
             with self._cond:
                 st = self.stats[leg]
                 expected = self._pending
@@ -238,9 +250,11 @@ class PlantNode:
                             if self.absent[leg] == "misses":  # a hung leg answers in time again
                                 del self.absent[leg]
                                 rejoined = True
+                                self._n_in += 1  # back in the barrier, and its answer is in
                         else:
                             self._n_in += 1
-                        self._cond.notify_all()
+                        if self._all_in():  # wake the stepping thread once, for the last answer
+                            self._cond.notify_all()
                     else:
                         st.duplicates += 1
                 elif (tick < expected) if expected is not None else (tick <= self.tick):
@@ -264,22 +278,29 @@ class PlantNode:
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
+        self.stages.mark("plant.host_rx", tick, rx=True)
         try:
             step = host_step_from_message(msg, self.n_legs)
         except ValueError as exc:
             self.rejects.record(key, "length", str(exc))
             return
+        self.stages.mark("plant.host_in", tick)
         with self._cond:
             if tick == self._pending and self._host_cmd is None:
                 self._host_cmd = step
                 self._host_answered = tick
-                self._cond.notify_all()
+                if self._all_in():
+                    self._cond.notify_all()
             elif tick == self._host_answered:
                 self.host_stats.duplicates += 1
             elif (tick < self._pending) if self._pending is not None else (tick <= self.tick):
                 self.host_stats.late += 1
             else:
                 self.host_stats.rejected += 1
+
+    def _all_in(self) -> bool:
+        """Every command of the pending tick is in: each leg in the barrier's, and the host's (hold ``_cond``)."""
+        return self._n_in >= self.n_legs - len(self.absent) and (self._state_pub is None or self._host_cmd is not None)
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         with self._cond:
@@ -410,7 +431,7 @@ class PlantNode:
             self._leg_event(leg, "rejoined")
 
     def _state_payload(self, k: int, state: PlantState) -> bytes:
-        return encode("plant_state", {
+        return codec("plant_state").encode({
             "t_s": state.t_s, "tick": k, "contacts": [bool(c) for c in state.contacts], "body_pose": state.body_pose,
             "body_twist": state.body_twist, "wheel_loads_n": [float(v) for v in state.wheel_loads_n],
             "legs_answering": list(self._answering), "fault": self.fault[:1024]})
@@ -438,7 +459,7 @@ class PlantNode:
         """
         t_s = float(sensors[0].t_s)
         self._t_s = t_s
-        payloads = [encode("leg_sensors", sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
+        self.stages.mark("plant.begin", k)
         with_host = self._state_pub is not None
         payload_state = self._state_payload(k, state) if with_host and state is not None else None
         n = self.n_legs
@@ -448,20 +469,25 @@ class PlantNode:
             self._n_in = 0
             self._host_cmd = None
         t0 = time.perf_counter()
+        # the plant state first: the host's step (which the legs' targets wait for) starts while the
+        # readings are being encoded and sent
         if payload_state is not None and self._state_pub is not None:
-            self._state_pub.put(payload_state, encoding=JSON)
-        for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
-            pub.put(payload, encoding=JSON)
+            self._state_pub.put(payload_state)
+            self.stages.mark("plant.state_sent", k)
+        enc = self._sensors_codec.encode
+        payloads = []
+        for i, s in enumerate(sensors):
+            payload = enc(sensors_message(k, s, self._last[i]))
+            self._sensor_pubs[i].put(payload)
+            payloads.append(payload)
+        self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
         deadline = t0 + self.config.tick_wait_s
-        resend = self.config.resend_s
-        next_resend = t0 + resend if resend is not None else math.inf
-
-        def waiting() -> bool:
-            return (self._n_in < n - len(self.absent)) or (with_host and self._host_cmd is None)
+        gap = self.config.resend_s
+        next_resend = t0 + gap if gap is not None else math.inf
 
         with self._cond:
-            while waiting() and self.safe_stop is None:
+            while not self._all_in() and self.safe_stop is None:
                 now = time.perf_counter()
                 left = deadline - now
                 if left <= 0.0:
@@ -469,15 +495,19 @@ class PlantNode:
                 if now >= next_resend:
                     for i in range(n):
                         if self._cmds[i] is None and i not in self.absent:
-                            self._sensor_pubs[i].put(payloads[i], encoding=JSON)
+                            self._sensor_pubs[i].put(payloads[i])
                             self.stats[i].resends += 1
                     if payload_state is not None and self._state_pub is not None:
                         # the host answers a repeated tick with its cached commands and targets
-                        self._state_pub.put(payload_state, encoding=JSON)
+                        self._state_pub.put(payload_state)
                         self.host_stats.resends += 1
-                    next_resend = now + resend  # type: ignore[operator]
+                    # each resend waits twice as long as the one before (at most RESEND_MAX_S): a tick
+                    # that is slow because the machine is loaded is not made slower by a flood of resends
+                    gap = min(2.0 * gap, max(RESEND_MAX_S, self.config.resend_s))  # type: ignore[operator]
+                    next_resend = now + gap
                 self._cond.wait(min(left, next_resend - now))
             self._latency = time.perf_counter() - t0
+            self.stages.mark("plant.wake", k)
             cmds = self._cmds
             host_cmd = self._host_cmd
             self._pending = None
