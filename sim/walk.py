@@ -1,38 +1,25 @@
-"""Walking scenarios in PyBullet: run, measure, write CSV, plots and a JSON summary.
+"""Walking scenarios in PyBullet: run, measure, and write the run directory as the run goes.
 
 :class:`WalkRun` builds a scenario's world and its in-process run (:class:`sim.robot_run.RobotRun`:
 the host with the scenario's gait, ``[host]`` tuning and timeline, six leg controllers), reset
-standing; :func:`run_walk` runs it to its end (or a fall) and returns the figures with the run.
-:func:`trace_metrics` computes every figure from a run's trace alone
-(:meth:`robot.trace.RobotTrace.arrays`), so ``naza walk --distributed``, whose plant records the
-same complete trace (the host's references in ``host_cmd``, the legs' solver figures in
-``leg_cmd``), is measured by the same code. The figures, and the trace fields they read:
+standing, and hands the trace on in chunks of :data:`CHUNK_TICKS` ticks to the figures
+(:class:`sim.walk_metrics.WalkMetrics`, which lists every figure) and to the run directory
+(:class:`WalkOutputs`). :func:`run_walk` runs it to its end (or a fall, a signal, an exception)
+and returns the figures with the run.
 
-- ``distance_m`` (net horizontal displacement of ``body_pose``), ``path_length_m``,
-  ``mean_speed_mps`` (path length over time in the steady part of the last motion command:
-  after its ramp, the planner's ``twist_ramp_s`` or, on wheels, the speed and curvature ramps
-  of the scenario's ``[host]`` table), ``expected_speed_mps`` (the command) and
-  ``speed_error_pct``; the same for the yaw rate (``mean_yaw_rate_radps``,
-  ``expected_yaw_rate_radps``);
-- ``lateral_drift_m`` (offset of ``body_pose`` from ``body_ref`` across the planned heading, at
-  the last tick whose ``mode`` is walking or wheel), ``heading_error_deg`` (largest yaw error
-  against ``body_ref``);
-- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``height_error_mm_max`` (against
-  ``body_ref``);
-- ``swing_rms_mm`` / ``stance_rms_mm`` / ``swing_max_mm``: foot position tracking error
-  (``foot_ref`` vs ``foot_act``, leg frames) over the ticks where ``stance_w`` is 0 (swing) or 1
-  (full-load stance), all legs, plus per leg;
-- ``stance_slip_mm_max``: over every full-load stance period of every foot outside wheel mode
-  (wheels locked), the largest horizontal travel of the foot in the world (``body_pose`` and
-  ``foot_act``) from where the period started;
-- ``force_max_n`` (``thrust_n``) against ``force_limit_n``; ``qp_failures`` (leg control steps
-  whose ``ok`` is false: a fallback); ``deadline_misses``: leg control steps whose wall time
-  ``step_us`` exceeded the control period (0.5 ms; wall time on this machine), of
-  ``control_steps``; ``closure_mm_max`` when the run sampled ``closure_m`` (in process);
-- ``fell``: :class:`WalkRun` checks every 20 ticks whether the body box touched the ground,
-  roll or pitch passed 30 deg, or the body sank more than 0.2 m below its reference
-  (:func:`fell_from_trace`: tilt and sink from a trace alone); ``rtf``: simulated over wall
-  time; ``final_mode``.
+The run directory (``--out``), written while the run runs:
+
+- ``walk.csv``: every ``record.csv_every``-th tick (columns: :func:`robot.trace.trace_csv_header`),
+  appended and flushed chunk by chunk;
+- ``summary.json``: the figures, with ``complete`` (the scenario ran to its end or stopped itself
+  on a fall), ``reason`` (``finished``, ``fell``, ``SIGINT``, ``SIGTERM`` or ``error: ...``),
+  ``t_reached_s`` and ``duration_planned_s``; written at the start with ``complete`` false and
+  ``reason`` ``running`` (what a killed process leaves), and again at the end;
+- ``per_leg.csv``, the PNG plots (of the ticks run, from a decimated copy of at most
+  :data:`PLOT_ROWS_MAX` rows), and ``scenario.toml`` (a copy of the scenario file run).
+
+An interrupted or failed run writes the same files for the time reached. ``naza walk`` adds the
+MCAP log (``naza.record``) as a tick sink (:class:`TickSink`).
 """
 
 from __future__ import annotations
@@ -40,19 +27,42 @@ from __future__ import annotations
 import csv
 import math
 import os
-from typing import Any, Callable
+import shutil
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
-from robot.host import HostController, RobotMode
+from robot.host import HostController
+from robot.trace import TraceCsvWriter
 from sim.robot_run import RobotRun
+from sim.run_control import RunFailed, RunInterrupted, SimProgress, StopRequested, StopSignals
 from sim.scenario import Scenario
 from sim.summary import write_json
+from sim.walk_metrics import (  # noqa: F401  (re-exported: the figures' home was this module)
+    FALL_SINK_M,
+    FALL_TILT_DEG,
+    WalkMetrics,
+    feet_world_m,
+    fell_from_trace,
+    trace_metrics,
+)
 
-FALL_TILT_DEG = 30.0
-"""Roll or pitch beyond which the robot counts as fallen (deg)."""
-FALL_SINK_M = 0.2
-"""Body this far below its reference counts as fallen (m)."""
+CHUNK_TICKS = 500
+"""Ticks handed on at a time (0.25 s of a 0.5 ms control period): the trace in memory never holds more."""
+PLOT_ROWS_MAX = 20_000
+"""Rows of the decimated copy the plots are drawn from (halved, every other row, when it would grow past)."""
+FALL_CHECK_EVERY = 20
+"""Ticks between two fall checks (the body contact query costs a PyBullet call)."""
+
+
+class TickSink(Protocol):
+    """Something that follows a run tick by tick and is closed when the run ends (an MCAP log)."""
+
+    def on_tick(self, run: RobotRun) -> None:
+        """After every tick (``run.last`` is the tick)."""
+
+    def close(self) -> None:
+        """The run ended (finished, fell, stopped or failed): flush and close."""
 
 
 class WalkRun:
@@ -62,9 +72,12 @@ class WalkRun:
         scenario: what to run.
         gui: open PyBullet's GUI (needs a display).
         frames_dir: write PNG frames here (headless TinyRenderer).
+        keep_trace: keep the whole trace in ``run.trace`` (for callers that read it after the
+            run); False drains it every chunk, so memory stays flat however long the run.
     """
 
-    def __init__(self, scenario: Scenario, gui: bool = False, frames_dir: str | None = None) -> None:
+    def __init__(self, scenario: Scenario, gui: bool = False, frames_dir: str | None = None,
+                 keep_trace: bool = True) -> None:
         from dataclasses import replace
 
         from sim.pybullet_robot import PyBulletRobot
@@ -80,30 +93,72 @@ class WalkRun:
             self.world.close()
             raise
         self.fell_at_s: float | None = None
+        self.keep_trace = keep_trace
+        self.metrics = WalkMetrics(scenario, self.run.sample_time_s)
+        """The figures so far (fed every chunk)."""
+        self.chunk_sinks: list[Callable[[dict[str, np.ndarray]], None]] = []
+        """Called with every chunk of the trace after the figures took it (the run directory's CSV)."""
+        self._handed = (0, 0)        # ticks and closure samples of a kept trace already handed on
 
-    def _record(self, run: RobotRun) -> None:
-        tr = run.trace
-        body = tr.body_pose[-1]
-        if len(tr.t_s) % 20 == 1:
-            contact = float(self.world.body_contact_n())
-            tilt = math.degrees(max(abs(body[3]), abs(body[4])))
-            sink = tr.body_ref[-1][2] - body[2]
-            if self.fell_at_s is None and (contact > 0.0 or tilt > FALL_TILT_DEG or sink > FALL_SINK_M):
-                self.fell_at_s = tr.t_s[-1]
+    def _check_fall(self, run: RobotRun) -> None:
+        rec = run.last
+        if rec is None or rec.after is None or rec.out.host is None or rec.tick % FALL_CHECK_EVERY:
+            return
+        body = rec.after.body_pose
+        contact = float(self.world.body_contact_n())
+        tilt = math.degrees(max(abs(body[3]), abs(body[4])))
+        sink = rec.out.host.body_ref[2] - body[2]
+        if self.fell_at_s is None and (contact > 0.0 or tilt > FALL_TILT_DEG or sink > FALL_SINK_M):
+            self.fell_at_s = rec.t_s
 
-    def execute(self, progress: bool = False, on_tick: Callable[[RobotRun], None] | None = None) -> None:
-        """Run the scenario to its end (or until the robot falls)."""
+    def flush(self) -> None:
+        """Hand the ticks recorded since the last flush to the figures and the chunk sinks."""
+        tr = self.run.trace
+        if self.keep_trace:
+            chunk = tr.since(*self._handed)
+            self._handed = (self._handed[0] + len(chunk["t_s"]), len(tr.closure_m))
+        else:
+            chunk = tr.drain()
+        if len(chunk["t_s"]) == 0 and not np.size(chunk.get("closure_m", ())):
+            return
+        self.metrics.add(chunk)
+        for sink in self.chunk_sinks:
+            sink(chunk)
+
+    def execute(self, progress: bool = False, on_tick: Callable[[RobotRun], None] | None = None,
+                stop: StopSignals | None = None) -> None:
+        """Run the scenario to its end (or until the robot falls, or ``stop`` is requested).
+
+        Raises:
+            StopRequested: a signal came (``stop``); the ticks run so far are flushed.
+        """
+        bar = SimProgress(self.scenario.duration_s, self.scenario.name) if progress else None
+
         def tick(run: RobotRun) -> None:
-            self._record(run)
+            self._check_fall(run)
             if on_tick is not None:
                 on_tick(run)
+            if run.tick % CHUNK_TICKS == 0:
+                self.flush()
+            if bar is not None:
+                bar.update(run.t_s)
             if self.fell_at_s is not None:
                 raise _Fell()
+            if stop is not None:
+                stop.check()
 
         try:
-            self.run.run(self.scenario.duration_s, progress=progress, on_tick=tick)
+            self.run.run(self.scenario.duration_s, on_tick=tick)
         except _Fell:
             pass
+        finally:
+            if bar is not None:
+                bar.close()
+            self.flush()
+
+    def result(self) -> dict[str, Any]:
+        """The figures of the ticks run (see :mod:`sim.walk_metrics`)."""
+        return self.metrics.result(self.fell_at_s, self.run.wall_s)
 
     def close(self) -> None:
         """Release the world."""
@@ -115,163 +170,99 @@ class _Fell(Exception):
 
 
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:
-    """The walk's figures (see the module docstring)."""
-    run = walk.run
-    return trace_metrics(walk.scenario, run.trace.arrays(), walk.fell_at_s, run.wall_s,
-                         run.sample_time_s)
-
-
-def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
-    """First time the trace shows a fall by tilt or sink (a body contact is not in a plant trace)."""
-    pose, ref = arrays["body_pose"], arrays["body_ref"]
-    tilt = np.degrees(np.max(np.abs(pose[:, 3:5]), axis=1))
-    bad = np.flatnonzero((tilt > FALL_TILT_DEG) | (ref[:, 2] - pose[:, 2] > FALL_SINK_M))
-    return float(arrays["t_s"][bad[0]]) if bad.size else None
-
-
-def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | None, wall_s: float,
-                  dt: float) -> dict[str, Any]:
-    """The walk's figures from its trace arrays and host records."""
-    t = a["t_s"]
-    n = len(t)
-    pose, ref = a["body_pose"], a["body_ref"]
-    out: dict[str, Any] = {"scenario": sc.name, "duration_s": n * dt, "payload_kg": sc.robot.payload_kg}
-    disp = pose[-1, :2] - pose[0, :2]
-    out["distance_m"] = float(np.hypot(*disp))
-    out["path_length_m"] = _path_length(t, pose)
-    # steady window of the last motion command: after its ramp, up to the next command or the end
-    steps = sorted((s for s in sc.steps if s.action in ("walk", "twist", "wheel", "stop")), key=lambda s: s.t_s)
-    moving = [k for k, s in enumerate(steps) if s.action != "stop"]
-    expected = expected_yaw = mean_speed = mean_yaw = math.nan
-    if moving:
-        k = moving[-1]
-        last = steps[k]
-        prev = steps[k - 1] if k > 0 and steps[k - 1].action != "stop" else None
-
-        def speed(s: Any) -> float:
-            return 0.0 if s is None else math.hypot(s.number("vx_mps"), s.number("vy_mps"))
-
-        def yaw_rate(s: Any) -> float:
-            return 0.0 if s is None else s.number("yaw_rate_radps")
-
-        expected, expected_yaw = speed(last), yaw_rate(last)
-        if last.action == "wheel":
-            def curvature(s: Any) -> float:
-                return yaw_rate(s) / speed(s) if s is not None and speed(s) > 0 else 0.0
-
-            dk = abs(curvature(last) - curvature(prev))
-            ramp = (abs(expected - speed(prev)) / sc.host.wheel_accel_mps2
-                    + (dk / sc.host.curvature_rate_pmps
-                       + sc.host.curvature_rate_pmps / sc.host.curvature_accel_pmps2 if dk else 0.0))
-        else:
-            ramp = sc.gait.planner.twist_ramp_s
-        t0, t1 = last.t_s + ramp, (steps[k + 1].t_s if k + 1 < len(steps) else t[-1])
-        win = (t >= t0) & (t <= t1)
-        if np.count_nonzero(win) > 1 and t1 - t0 > 1.0:
-            span = t[win][-1] - t[win][0]
-            mean_speed = _path_length(t[win], pose[win]) / span
-            mean_yaw = float(np.unwrap(pose[win, 5])[-1] - np.unwrap(pose[win, 5])[0]) / span
-    out["mean_speed_mps"] = mean_speed
-    out["expected_speed_mps"] = expected
-    out["mean_yaw_rate_radps"] = mean_yaw
-    out["expected_yaw_rate_radps"] = expected_yaw
-    out["speed_error_pct"] = (100.0 * (mean_speed - expected) / expected
-                              if expected and math.isfinite(mean_speed) else math.nan)
-    # drift across the planned heading, at the last tick the robot was still walking or rolling
-    # (once it stands after a stop, the host anchors its reference on the measured body)
-    going = [k for k, m in enumerate(a["mode"][:n]) if m in ("walking", "wheel")]
-    k_end = going[-1] if going else n - 1
-    err = pose[k_end, :2] - ref[k_end, :2]
-    yaw_ref = ref[k_end, 5]
-    out["lateral_drift_m"] = float(abs(-math.sin(yaw_ref) * err[0] + math.cos(yaw_ref) * err[1]))
-    out["lateral_drift_pct"] = (100.0 * out["lateral_drift_m"] / out["distance_m"]
-                                if out["distance_m"] > 0.05 else math.nan)
-    yaw_err = np.angle(np.exp(1j * (pose[:, 5] - ref[:, 5])))
-    out["heading_error_deg"] = float(np.degrees(np.max(np.abs(yaw_err))))
-    out["roll_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 3]))))
-    out["pitch_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 4]))))
-    out["roll_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 3] ** 2))))
-    out["pitch_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 4] ** 2))))
-    out["height_error_mm_max"] = float(np.max(np.abs(pose[:, 2] - ref[:, 2])) * 1e3)
-    # foot tracking
-    w = np.asarray(a["stance_w"])[:n]
-    foot_err = np.linalg.norm(a["foot_ref"][:n, :, :3] - a["foot_act"][:n, :, :3], axis=2)   # (n, legs)
-    swing, stance = w <= 0.0, w >= 1.0
-
-    def rms(mask: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(foot_err[mask] ** 2)) * 1e3) if np.any(mask) else math.nan
-
-    out["swing_rms_mm"] = rms(swing)
-    out["stance_rms_mm"] = rms(stance)
-    out["swing_max_mm"] = float(np.max(foot_err[swing]) * 1e3) if np.any(swing) else math.nan
-    out["per_leg"] = [{"leg": i, "swing_rms_mm": rms(swing & (np.arange(w.shape[1]) == i)[None, :]),
-                       "stance_rms_mm": rms(stance & (np.arange(w.shape[1]) == i)[None, :]),
-                       "force_max_n": float(np.max(np.abs(a["thrust_n"][:, i])))} for i in range(w.shape[1])]
-    out["stance_slip_mm_max"], out["stance_periods"] = _stance_slip_mm(feet_world_m(sc.robot, a), a, n)
-    out["force_max_n"] = float(np.max(np.abs(a["thrust_n"])))
-    out["force_limit_n"] = sc.robot.leg.thrust_limit_n
-    if "ok" in a:                   # the legs' own records (NaN step times: commands that never came)
-        out["qp_failures"] = int(np.sum(~a["ok"]))
-        out["deadline_misses"] = int(np.sum(a["step_us"] > dt * 1e6))
-        out["control_steps"] = int(np.sum(np.isfinite(a["step_us"])))
-        out["step_us_median"] = float(np.nanmedian(a["step_us"]))
-    if "closure_m" in a:
-        out["closure_mm_max"] = float(np.max(a["closure_m"]) * 1e3) if a["closure_m"].size else math.nan
-    out["fell"] = fell_at_s is not None
-    out["fell_at_s"] = fell_at_s
-    out["rtf"] = n * dt / wall_s if wall_s > 0 else math.nan
-    out["final_mode"] = str(a["mode"][-1]) if len(a["mode"]) else ""
-    return out
-
-
-def _path_length(t: np.ndarray, pose: np.ndarray, every_s: float = 0.5) -> float:
-    """Horizontal path length of the body (m), sampled every ``every_s`` (steps and sway averaged out)."""
-    if len(t) < 2:
-        return 0.0
-    idx = np.unique(np.concatenate([np.searchsorted(t, np.arange(t[0], t[-1], every_s)), [len(t) - 1]]))
-    return float(np.sum(np.linalg.norm(np.diff(pose[idx, :2], axis=0), axis=1)))
-
-
-def feet_world_m(robot: Any, a: dict[str, np.ndarray]) -> np.ndarray:
-    """World positions ``(ticks, n_legs, 3)`` of the actual feet (actual body pose, measured foot poses).
-
-    ``robot.frames.foot_world_from_leg`` over a whole trace at once:
-    p = p_body + R_body (hip_i + R_hip_i p_foot_leg), R = Rz(yaw) Ry(pitch) Rx(roll).
-    """
-    body, foot = a["body_pose"], a["foot_act"][:, :, :3]
-    cr, sr = np.cos(body[:, 3]), np.sin(body[:, 3])
-    cp, sp = np.cos(body[:, 4]), np.sin(body[:, 4])
-    cy, sy = np.cos(body[:, 5]), np.sin(body[:, 5])
-    r_b = np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-                    np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-                    np.stack([-sp, cp * sr, cp * cr], axis=-1)], axis=1)          # (ticks, 3, 3)
-    r_h = np.array([robot.hip_rotation(i) for i in range(robot.n_legs)])         # (legs, 3, 3)
-    in_body = robot.hips_m()[None, :, :] + np.einsum("lij,tlj->tli", r_h, foot)
-    return body[:, None, :3] + np.einsum("tij,tlj->tli", r_b, in_body)
-
-
-def _stance_slip_mm(feet: np.ndarray, a: dict[str, np.ndarray], n: int) -> tuple[float, int]:
-    """Largest horizontal contact-point travel within one full-load stance period (mm), and the count."""
-    w = np.asarray(a["stance_w"])[:n]
-    feet = feet[:n]
-    held = np.array([m != RobotMode.WHEEL.value for m in a["mode"][:n]])
-    worst, periods = 0.0, 0
-    for i in range(w.shape[1]):
-        on = (w[:, i] >= 1.0) & held
-        # start and end of each run of True
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
-        for s, e in zip(edges[::2], edges[1::2], strict=True):
-            if e - s < 2:
-                continue
-            travel = np.linalg.norm(feet[s:e, i, :2] - feet[s, i, :2], axis=1)
-            worst = max(worst, float(np.max(travel)))
-            periods += 1
-    return worst * 1e3, periods
+    """The walk's figures (see :mod:`sim.walk_metrics`); the run's whole trace when it kept it."""
+    walk.flush()
+    return walk.result()
 
 
 # Output ------------------------------------------------------------------------------
+class PlotSeries:
+    """A decimated copy of the trace for the plots: every ``every``-th tick, at most ``max_rows`` rows.
+
+    When it would grow past ``max_rows`` it keeps every other row and doubles its stride, so a run
+    of any length is plotted from a bounded copy (the first hour of a run at 200 Hz rows: 20 000
+    rows of about 1 kB).
+    """
+
+    FIELDS = ("t_s", "body_pose", "body_ref", "foot_ref", "foot_act", "thrust_n")
+
+    def __init__(self, every: int, max_rows: int = PLOT_ROWS_MAX) -> None:
+        self.every = every
+        self.max_rows = max_rows
+        self._ticks = 0
+        self._parts: list[dict[str, np.ndarray]] = []
+        self._rows = 0
+
+    def add(self, a: dict[str, np.ndarray]) -> None:
+        """Take one chunk of the trace."""
+        n = len(a["t_s"])
+        idx = np.arange(self._ticks, self._ticks + n)
+        keep = np.flatnonzero(idx % self.every == 0)
+        self._ticks += n
+        if keep.size == 0:
+            return
+        self._parts.append({"tick": idx[keep], **{k: np.asarray(a[k])[keep] for k in self.FIELDS}})
+        self._rows += keep.size
+        while self._rows > self.max_rows:
+            whole = self.arrays()
+            self.every *= 2
+            keep = np.flatnonzero(whole["tick"] % self.every == 0)
+            self._parts = [{k: v[keep] for k, v in whole.items()}]
+            self._rows = keep.size
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The rows kept, as one dict of arrays (``tick``: their run-wide tick index)."""
+        if not self._parts:
+            return {}
+        return {k: np.concatenate([p[k] for p in self._parts]) for k in self._parts[0]}
+
+
+class WalkOutputs:
+    """The run directory of a walk, written as the run goes (the module docstring lists the files).
+
+    Args:
+        scenario: the scenario run.
+        out_dir: the run directory (created).
+    """
+
+    def __init__(self, scenario: Scenario, out_dir: str) -> None:
+        self.scenario = scenario
+        self.out_dir = out_dir
+        os.makedirs(out_dir, exist_ok=True)
+        robot = scenario.robot
+        every = scenario.record.csv_every
+        self.csv = TraceCsvWriter(os.path.join(out_dir, "walk.csv"), robot.n_legs, robot.leg.n_actuators, every)
+        self.plots = PlotSeries(every)
+        if scenario.source and os.path.isfile(scenario.source):
+            shutil.copyfile(scenario.source, os.path.join(out_dir, "scenario.toml"))
+        write_summary({"scenario": scenario.name, **self._status(False, "running", 0.0)},
+                      os.path.join(out_dir, "summary.json"))
+
+    def _status(self, complete: bool, reason: str, t_s: float) -> dict[str, Any]:
+        return {"complete": complete, "reason": reason, "t_reached_s": t_s,
+                "duration_planned_s": self.scenario.duration_s, "payload_kg": self.scenario.robot.payload_kg,
+                "csv_every": self.scenario.record.csv_every}
+
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
+        """Append one chunk of the trace (CSV rows, plot rows)."""
+        if len(chunk["t_s"]):
+            self.csv.write(chunk)
+            self.plots.add(chunk)
+
+    def finish(self, metrics: dict[str, Any] | None, complete: bool, reason: str, t_s: float) -> dict[str, Any]:
+        """Close the CSV; write the plots, ``per_leg.csv`` and ``summary.json``; return the summary."""
+        self.csv.close()
+        summary = {**(metrics or {"scenario": self.scenario.name}), **self._status(complete, reason, t_s)}
+        arrays = self.plots.arrays()
+        if metrics is not None:
+            write_outputs(self.scenario, arrays, summary, self.out_dir, plots=bool(arrays))
+        else:
+            write_summary(summary, os.path.join(self.out_dir, "summary.json"))
+        return summary
+
+
 def write_walk_csv(walk: WalkRun, path: str) -> str:
-    """The run's CSV (every ``record.csv_every``-th tick): body pose/twist, feet, thrusts, MPC."""
+    """The CSV of a run that kept its trace (every ``record.csv_every``-th tick)."""
     walk.run.write_csv(path, every=walk.scenario.record.csv_every)
     return path
 
@@ -364,27 +355,74 @@ def _save(fig: Any, path: str) -> str:
 
 
 def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = False, gui: bool = False,
-             frames_dir: str | None = None,
-             on_tick: Callable[[RobotRun], None] | None = None) -> tuple[dict[str, Any], WalkRun]:
-    """Run a scenario; write ``walk.csv``, the plots and ``summary.json`` into ``out_dir``."""
-    walk = WalkRun(scenario, gui=gui, frames_dir=frames_dir)
+             frames_dir: str | None = None, on_tick: Callable[[RobotRun], None] | None = None,
+             sinks: Sequence[TickSink] = (), stop: StopSignals | None = None,
+             keep_trace: bool = True) -> tuple[dict[str, Any], WalkRun]:
+    """Run a scenario, writing the run directory ``out_dir`` as it goes (module docstring).
+
+    Args:
+        scenario: what to run.
+        out_dir: the run directory (None: write nothing).
+        progress: show the progress line (simulated time, RTF, time left) on stderr.
+        gui: open PyBullet's GUI.
+        frames_dir: write PNG frames here.
+        on_tick: called after every tick.
+        sinks: followers of every tick, closed when the run ends however it ends.
+        stop: stop requests (signals) honoured at tick boundaries.
+        keep_trace: keep the whole trace in ``walk.run.trace`` (False: memory stays flat).
+
+    Returns:
+        The figures (with ``complete``, ``reason``, ``t_reached_s`` when ``out_dir`` is given) and the run.
+
+    Raises:
+        RunInterrupted: a signal (``stop``) or Ctrl-C ended the run; the files are written.
+        RunFailed: an exception inside the simulation ended it (its cause); the files are written.
+    """
+    walk = WalkRun(scenario, gui=gui, frames_dir=frames_dir, keep_trace=keep_trace)
+    ended: BaseException | None = None
     try:
-        walk.execute(progress=progress, on_tick=on_tick)
-        metrics = walk_metrics(walk)
-        if out_dir:
-            os.makedirs(out_dir, exist_ok=True)
-            write_walk_csv(walk, os.path.join(out_dir, "walk.csv"))
-            write_outputs(scenario, walk.run.trace.arrays(), metrics, out_dir)
-        return metrics, walk
+        outputs = WalkOutputs(scenario, out_dir) if out_dir else None
+        if outputs is not None:
+            walk.chunk_sinks.append(outputs.add)
+
+        def tick(run: RobotRun) -> None:
+            for sink in sinks:
+                sink.on_tick(run)
+            if on_tick is not None:
+                on_tick(run)
+
+        try:
+            walk.execute(progress=progress, on_tick=tick, stop=stop)
+            reason = "fell" if walk.fell_at_s is not None else "finished"
+        except StopRequested as exc:
+            ended, reason = exc, exc.signal_name
+        except KeyboardInterrupt as exc:          # no StopSignals, or a second signal
+            ended, reason = exc, "SIGINT"
+        except Exception as exc:  # noqa: BLE001  (any failure inside the simulation: recorded, then raised)
+            ended, reason = exc, f"error: {type(exc).__name__}: {exc}"
+        walk.flush()
+        for sink in sinks:
+            sink.close()
+        t_s = walk.run.t_s
+        metrics = walk.result() if walk.metrics.ticks else None
+        if outputs is not None:
+            metrics = outputs.finish(metrics, ended is None, reason, t_s)
     finally:
         walk.close()
+    if isinstance(ended, (StopRequested, KeyboardInterrupt)):
+        raise RunInterrupted(reason, t_s, metrics) from None
+    if ended is not None:
+        raise RunFailed(reason.removeprefix("error: "), t_s, metrics) from ended
+    if metrics is None:
+        raise RunFailed("the run recorded no tick", t_s, None)
+    return metrics, walk
 
 
 def write_outputs(scenario: Scenario, arrays: dict[str, np.ndarray], metrics: dict[str, Any],
-                  out_dir: str) -> None:
+                  out_dir: str, plots: bool = True) -> None:
     """Plots, ``summary.json`` and ``per_leg.csv`` into ``out_dir``."""
     os.makedirs(out_dir, exist_ok=True)
-    if scenario.record.plots:
+    if scenario.record.plots and plots:
         plot_walk(scenario, arrays, out_dir)
     write_summary(metrics, os.path.join(out_dir, "summary.json"))
     with open(os.path.join(out_dir, "per_leg.csv"), "w", newline="") as fh:
