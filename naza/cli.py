@@ -263,6 +263,8 @@ def main_walk(args: argparse.Namespace) -> int:
         metrics = _walk_distributed(args, scenario, out_dir)
         return _print_walk(args, metrics, out_dir)
     from naza.embedded import EmbeddedStatus
+    from naza.record import WALK_MCAP, WalkMcap
+    from sim.run_control import StopSignals
     from sim.walk import run_walk
 
     status = EmbeddedStatus(args.robot, args.listen, args.status_hz, udp, zenoh_on=not args.no_zenoh,
@@ -273,9 +275,13 @@ def main_walk(args: argparse.Namespace) -> int:
             if udp is not None:
                 where += f", UDP status to {udp[0]}:{udp[1]}"
             print(f"naza walk: {scenario.name}: {scenario.description} [{scenario.duration_s:g} s, "
-                  f"{scenario.robot.payload_kg:g} kg; {where}]", file=sys.stderr)
-        metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
-                              gui=args.gui, frames_dir=args.frames, on_tick=status.on_tick)
+                  f"{scenario.robot.payload_kg:g} kg; {where}; writing {out_dir}/]", file=sys.stderr)
+        os.makedirs(out_dir, exist_ok=True)
+        mcap = WalkMcap(os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
+        with StopSignals() as stop:
+            metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
+                                  gui=args.gui, frames_dir=args.frames, on_tick=status.on_tick, sinks=[mcap],
+                                  stop=stop, keep_trace=False)
     finally:
         status.close()
     return _print_walk(args, metrics, out_dir)
@@ -290,7 +296,7 @@ def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str)
             if v is None:                # not measured by this kind of run
                 continue
             print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
-        print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
+        print(f"wrote {out_dir}/walk.csv, walk.mcap, per_leg.csv, summary.json and the plots")
     return 1 if metrics["fell"] else 0
 
 
@@ -355,12 +361,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``naza`` console script."""
-    from legs.errors import ConfigError
+    from legs.errors import ConfigError, WorkspaceError
+    from robot.host_common import HostStateError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    from sim.run_control import RunFailed, RunInterrupted
+
     try:
         return int(args.func(args))
+    except RunInterrupted as exc:     # the run directory holds what was run (summary.json: complete false)
+        print(f"naza {args.command}: interrupted ({exc.signal_name}) at t = {exc.t_s:.3f} s; what was run is "
+              "written (summary.json: complete false)", file=sys.stderr)
+        return exc.exit_code
+    except RunFailed as exc:
+        cause = exc.__cause__
+        written = "what was run is written (summary.json: complete false)"
+        if isinstance(cause, (ConfigError, HostStateError, WorkspaceError)):
+            # the scenario asked for what the robot refuses (the message names it): a user error
+            print(f"naza {args.command}: error: {cause}; {written}", file=sys.stderr)
+            return 2
+        import traceback  # anything else failing inside the simulation: a failure
+
+        if cause is not None:
+            traceback.print_exception(cause, file=sys.stderr)
+        print(f"naza {args.command}: error: {exc}; {written}", file=sys.stderr)
+        return 1
     except (ConfigError, ValueError) as exc:
         print(f"naza {args.command}: error: {exc}", file=sys.stderr)
         return 2
