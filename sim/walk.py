@@ -385,7 +385,10 @@ def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = Fa
         if outputs is not None:
             walk.chunk_sinks.append(outputs.add)
 
+        seen = [-1]
+
         def tick(run: RobotRun) -> None:
+            seen[0] = run.tick
             for sink in sinks:
                 sink.on_tick(run)
             if on_tick is not None:
@@ -400,6 +403,11 @@ def run_walk(scenario: Scenario, out_dir: str | None = None, progress: bool = Fa
             ended, reason = exc, "SIGINT"
         except Exception as exc:  # noqa: BLE001  (any failure inside the simulation: recorded, then raised)
             ended, reason = exc, f"error: {type(exc).__name__}: {exc}"
+        if ended is not None and walk.run.tick > seen[0]:
+            # the trace holds a tick the sinks did not see (the run failed between its advance and
+            # the tick callbacks): they see it too, so the MCAP and the CSV hold the same ticks
+            for sink in sinks:
+                sink.on_tick(walk.run)
         walk.flush()
         for sink in sinks:
             sink.close()
