@@ -82,7 +82,7 @@ def _default_duration(case: Any) -> float:
 
 def main_leg_track(args: argparse.Namespace) -> int:
     """Run ``naza leg-track``; returns the exit code."""
-    from sim.leg_track import TrackCase, preset_cases, run_case, summary_row, write_outputs
+    from sim.leg_track import TrackCase, preset_cases, summary_row
 
     base = TrackCase(
         controller=args.controller, signal=args.signal or "sine", axis=args.axis, amp=args.amp, freq_hz=args.freq,
@@ -98,20 +98,57 @@ def main_leg_track(args: argparse.Namespace) -> int:
     else:
         name = f"{base.signal} {base.controller}"
         cases = [replace(base, name=name, duration_s=args.duration or _default_duration(base))]
-    results = []
     progress = not (args.no_progress or args.json)
-    for case in cases:
-        results.append(run_case(case, progress=progress))
+    results = _run_cases(cases, args.out, progress)
     rows = [summary_row(r) for r in results]
-    if args.out:
-        paths = write_outputs(results, args.out)
-        if not args.json:
-            print(f"wrote {len(paths)} files to {args.out}", file=sys.stderr)
+    if args.out and not args.json:
+        print(f"wrote {len(results)} case(s) (CSV, MCAP, PNG) and summary.json to {args.out}", file=sys.stderr)
     if args.json:
         print_json(rows if preset else rows[0])
     else:
         print(format_table(rows))
     return 0
+
+
+def _run_cases(cases: list[Any], out: str | None, progress: bool) -> list[Any]:
+    """Run the cases one after the other, writing each one's CSV, MCAP and plot to ``out`` when it ends.
+
+    ``summary.json`` is rewritten after every case: the cases run, then the cases not run yet
+    (``complete`` false, ``reason`` "not run"). A signal or a failure inside a case writes that
+    case's ticks so far, then raises :class:`sim.run_control.RunInterrupted` / ``RunFailed``.
+    """
+    import os
+
+    from naza.record import write_track_mcap
+    from sim.leg_track import CaseEnded, case_stem, pending_row, run_case, summary_row, write_case, write_summary
+    from sim.run_control import RunFailed, RunInterrupted, StopSignals
+
+    results: list[Any] = []
+
+    def save(res: Any, reason: str | None = None) -> None:
+        if out is None:
+            return
+        write_case(res, out)
+        write_track_mcap(res, os.path.join(out, f"{case_stem(res.case)}.mcap"))
+        rows = [summary_row(r) for r in results]
+        if reason is not None:
+            rows[-1]["reason"] = reason
+        later = cases[len(results):]
+        write_summary(rows + [pending_row(c) for c in later], out)
+
+    with StopSignals() as stop:
+        for case in cases:
+            try:
+                res = run_case(case, progress=progress, stop=stop)
+            except CaseEnded as exc:
+                results.append(exc.result)
+                save(exc.result, exc.reason)
+                if exc.reason.startswith("error: "):
+                    raise RunFailed(exc.reason.removeprefix("error: "), exc.result.t_reached_s) from exc.__cause__
+                raise RunInterrupted(exc.reason, exc.result.t_reached_s) from None
+            results.append(res)
+            save(res)
+    return results
 
 
 _TABLE_KEYS = (

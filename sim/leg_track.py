@@ -198,6 +198,11 @@ class TrackResult:
     fk_iterations: np.ndarray
     metrics: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def t_reached_s(self) -> float:
+        """Simulated time run (s): the ticks recorded times the control period."""
+        return len(self.t_s) * self.case.sample_time_s
+
     def write_csv(self, path: str) -> None:
         """Write the trace: t_s, ref_/act_ per axis, per-actuator lengths, rates, thrusts, status."""
         n = self.lengths_m.shape[1]
@@ -239,8 +244,22 @@ def validate_reference(case: TrackCase, leg: LegConfig, step_s: float = 0.005) -
                 f"reference of case '{case.name}' at t={t:.3f} s leaves the workspace: {exc}") from None
 
 
+class CaseEnded(Exception):
+    """A case ended before its duration: a stop request (a signal) or an exception inside the run.
+
+    Attributes:
+        result: the case's ticks so far, with the metrics that could be computed from them.
+        reason: ``SIGINT``, ``SIGTERM`` or ``error: <type>: <message>``.
+    """
+
+    def __init__(self, result: "TrackResult", reason: str) -> None:
+        self.result = result
+        self.reason = reason
+        super().__init__(f"case {result.case.name!r} ended at t = {result.t_reached_s:.4f} s: {reason}")
+
+
 def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = False,
-             on_tick: Callable[[int, int], None] | None = None) -> TrackResult:
+             on_tick: Callable[[int, int], None] | None = None, stop: Any = None) -> TrackResult:
     """Run one case and compute its metrics.
 
     Args:
@@ -248,6 +267,11 @@ def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = Fal
         leg: leg configuration (default: the BIT-NAZA leg).
         progress: show a tqdm bar on stderr.
         on_tick: optional callback (tick, total) for other progress displays.
+        stop: a :class:`sim.run_control.StopSignals` checked every tick (None: none).
+
+    Raises:
+        CaseEnded: a stop request, Ctrl-C or an exception inside the run ended the case early
+            (its ``result`` holds the ticks run; the exception is its cause).
     """
     leg = leg or LegConfig()
     validate_reference(case, leg)
@@ -271,26 +295,26 @@ def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = Fal
             from tqdm import tqdm
 
             bar = tqdm(total=n_ticks, desc=case.name, unit="tick", leave=False, mininterval=0.5)
-        for k in range(n_ticks):
-            t = k * case.sample_time_s
-            ref = reference_at(case, neutral, t)
-            cmd = ctl.update(t, ref, sensors)
-            tr["ref"][k] = ref.pose
-            tr["act"][k] = sensors.true_pose if sensors.true_pose is not None else cmd.pose_estimate
-            arrs["l"][k] = sensors.lengths_m
-            arrs["r"][k] = sensors.rates_mps
-            arrs["ld"][k] = cmd.length_ref_m
-            arrs["rr"][k] = cmd.velocity_ref_mps
-            arrs["f"][k] = cmd.thrust_n
-            status.append(cmd.status)
-            step_us[k] = cmd.solve_time_us
-            qp_it[k] = cmd.qp_iterations
-            fk_it[k] = cmd.fk_iterations
-            sensors = plant.step(cmd.thrust_n)
-            if bar is not None and k % 200 == 0:
-                bar.update(min(200, n_ticks - k))
-            if on_tick is not None:
-                on_tick(k, n_ticks)
+        try:
+            _track_loop(case, ctl, plant, sensors, neutral, n_ticks, tr, arrs, status, step_us, qp_it, fk_it,
+                               bar, on_tick, stop)
+        except (KeyboardInterrupt, Exception) as exc:
+            from sim.run_control import StopRequested
+
+            if bar is not None:
+                bar.close()
+            done = len(status)
+            reason = (exc.signal_name if isinstance(exc, StopRequested) else "SIGINT"
+                      if isinstance(exc, KeyboardInterrupt) else f"error: {type(exc).__name__}: {exc}")
+            result = TrackResult(case, np.arange(done) * case.sample_time_s, tr["ref"][:done], tr["act"][:done],
+                                 arrs["l"][:done], arrs["r"][:done], arrs["ld"][:done], arrs["rr"][:done],
+                                 arrs["f"][:done], status, step_us[:done], qp_it[:done], fk_it[:done])
+            try:
+                result.metrics = compute_metrics(result, ctl.failures)
+            except (ValueError, IndexError, ArithmeticError):     # too few ticks for a figure (a fit, a step)
+                result.metrics = {"case": case.name, "controller": case.controller, "signal": case.signal,
+                                  "plant": case.plant}
+            raise CaseEnded(result, reason) from exc
         if bar is not None:
             bar.close()
         result = TrackResult(case, np.arange(n_ticks) * case.sample_time_s, tr["ref"], tr["act"], arrs["l"],
@@ -301,6 +325,39 @@ def run_case(case: TrackCase, leg: LegConfig | None = None, progress: bool = Fal
         close = getattr(plant, "close", None)
         if close is not None:
             close()
+
+
+def _track_loop(case: TrackCase, ctl: LegController, plant: LegPlant, sensors: Any, neutral: np.ndarray,
+                n_ticks: int, tr: dict[str, np.ndarray], arrs: dict[str, np.ndarray], status: list[str],
+                step_us: np.ndarray, qp_it: np.ndarray, fk_it: np.ndarray, bar: Any,
+                on_tick: Callable[[int, int], None] | None, stop: Any) -> int:
+    """The closed loop of :func:`run_case`: fills the arrays tick by tick, ``status`` last.
+
+    The length of ``status`` counts the whole ticks.
+    """
+    for k in range(n_ticks):
+        if stop is not None:
+            stop.check()
+        t = k * case.sample_time_s
+        ref = reference_at(case, neutral, t)
+        cmd = ctl.update(t, ref, sensors)
+        tr["ref"][k] = ref.pose
+        tr["act"][k] = sensors.true_pose if sensors.true_pose is not None else cmd.pose_estimate
+        arrs["l"][k] = sensors.lengths_m
+        arrs["r"][k] = sensors.rates_mps
+        arrs["ld"][k] = cmd.length_ref_m
+        arrs["rr"][k] = cmd.velocity_ref_mps
+        arrs["f"][k] = cmd.thrust_n
+        step_us[k] = cmd.solve_time_us
+        qp_it[k] = cmd.qp_iterations
+        fk_it[k] = cmd.fk_iterations
+        status.append(cmd.status)
+        sensors = plant.step(cmd.thrust_n)
+        if bar is not None and k % 200 == 0:
+            bar.update(min(200, n_ticks - k))
+        if on_tick is not None:
+            on_tick(k, n_ticks)
+    return n_ticks
 
 
 def compute_metrics(res: TrackResult, failures: int) -> dict[str, Any]:
@@ -412,19 +469,40 @@ def paper_value(case_name: str, key: str) -> float | None:
     return None
 
 
+def case_stem(case: TrackCase) -> str:
+    """File name stem of a case's outputs (``table3_1Hz_mpc``)."""
+    return case.name.replace(" ", "_").replace("=", "")
+
+
+def write_case(res: TrackResult, out_dir: str) -> list[str]:
+    """Write one case's CSV and PNG plot into ``out_dir`` (as soon as the case has run); return the paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    stem = case_stem(res.case)
+    csv_path = os.path.join(out_dir, f"{stem}.csv")
+    res.write_csv(csv_path)
+    paths = [csv_path]
+    if res.t_s.size >= 2:
+        paths.append(plot_result(res, os.path.join(out_dir, f"{stem}.png")))
+    return paths
+
+
+def write_summary(rows: list[dict[str, Any]], out_dir: str) -> str:
+    """``summary.json``: one row per case (:func:`summary_row`, or :func:`pending_row` for one not run)."""
+    return write_json(rows, os.path.join(out_dir, "summary.json"))
+
+
+def pending_row(case: TrackCase, reason: str = "not run") -> dict[str, Any]:
+    """The summary row of a case that did not run (yet)."""
+    return {"case": case.name, "complete": False, "reason": reason, "t_reached_s": 0.0,
+            "duration_planned_s": case.duration_s}
+
+
 def write_outputs(results: list[TrackResult], out_dir: str) -> list[str]:
     """Write per-case CSV and PNG plots plus summary.json into ``out_dir``; return the paths."""
-    os.makedirs(out_dir, exist_ok=True)
     paths = []
     for res in results:
-        stem = res.case.name.replace(" ", "_").replace("=", "")
-        csv_path = os.path.join(out_dir, f"{stem}.csv")
-        res.write_csv(csv_path)
-        paths.append(csv_path)
-        paths.append(plot_result(res, os.path.join(out_dir, f"{stem}.png")))
-    summary = os.path.join(out_dir, "summary.json")
-    write_json([summary_row(r) for r in results], summary)
-    paths.append(summary)
+        paths += write_case(res, out_dir)
+    paths.append(write_summary([summary_row(r) for r in results], out_dir))
     return paths
 
 
@@ -433,6 +511,9 @@ def summary_row(res: TrackResult) -> dict[str, Any]:
     row = dict(res.metrics)
     paper = {k: v for k in row if (v := paper_value(res.case.name, k)) is not None}
     row["paper"] = paper
+    complete = res.t_s.size == int(round(res.case.duration_s / res.case.sample_time_s))
+    row.update(complete=complete, reason="finished" if complete else "stopped", t_reached_s=res.t_reached_s,
+               duration_planned_s=res.case.duration_s)
     row["settings"] = {k: v for k, v in asdict(res.case).items() if k != "name"}
     return row
 

@@ -142,3 +142,43 @@ def test_signals_are_requests_honoured_at_a_tick_boundary() -> None:
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)
     assert signal.getsignal(signal.SIGTERM) is not stop._handle     # handlers restored
+
+
+def test_sigint_during_leg_track_keeps_the_cases_run(tmp_path: Path) -> None:
+    """`naza leg-track --preset table3` stopped in its second case or later: the cases run are written whole,
+    the case under way up to the signal, the rest listed as not run."""
+    import csv
+
+    from naza.record import read_mcap
+
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "naza.cli", "leg-track", "--preset", "table3", "--no-progress",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_default_sigint)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not list(out.glob("*.mcap")) and time.monotonic() < deadline:     # the first case is written
+            assert p.poll() is None, p.communicate()[1][-2000:]
+            time.sleep(0.1)
+        assert list(out.glob("*.mcap")), f"no case written within {START_TIMEOUT_S} s"
+        time.sleep(1.0)                                     # into the next case (2 s simulated, ~1 s wall quiet)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=END_TIMEOUT_S)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130, err[-2000:]
+    rows = json.loads((out / "summary.json").read_text())
+    assert len(rows) == 9                                   # the preset's nine cases, run or not
+    done = [r for r in rows if r["complete"]]
+    stopped = [r for r in rows if r["reason"] == "SIGINT"]
+    assert len(done) >= 1 and len(stopped) == 1 and rows.index(stopped[0]) == len(done)
+    assert all(r["reason"] == "not run" for r in rows[len(done) + 1:])
+    cut = stopped[0]
+    assert 0.0 <= cut["t_reached_s"] < cut["duration_planned_s"]    # 0: stopped before its first tick
+    stem = cut["case"].replace(" ", "_").replace("=", "")
+    with open(out / f"{stem}.csv") as fh:
+        n = sum(1 for _ in csv.DictReader(fh))
+    assert n == round(cut["t_reached_s"] / DT_S)
+    assert {len(v) for v in read_mcap(str(out / f"{stem}.mcap")).values()} == ({n} if n else set())

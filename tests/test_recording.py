@@ -238,3 +238,39 @@ def test_plot_copy_stays_bounded() -> None:
     a = ps.arrays()
     assert ps.every == 320 and np.all(a["tick"] % ps.every == 0)   # 10 doubled five times: 2000 rows -> 63
     assert a["tick"][0] == 0 and a["tick"][-1] == 19_840             # the whole run, evenly
+
+
+def test_leg_track_writes_an_mcap_per_case_equal_to_its_csv(tmp_path: Path) -> None:
+    import csv
+
+    from comms.schema import decode
+    from naza.cli import main
+    from naza.record import read_mcap
+
+    assert main(["leg-track", "--controller", "mpc", "--signal", "sine", "--axis", "roll", "--amp", "0.05",
+                 "--freq", "4", "--duration", "0.5", "--no-progress", "--out", str(tmp_path)]) == 0
+    (mcap,) = tmp_path.glob("*.mcap")
+    with open(mcap.with_suffix(".csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    log = read_mcap(str(mcap))
+    assert set(log) == {"naza/naza/leg/0/status", "naza/naza/leg/0/ref", "naza/naza/leg/0/cmd", "naza/naza/tf"}
+    assert {len(v) for v in log.values()} == {len(rows)} and len(rows) == 1000
+    t = np.array([float(r["t_s"]) for r in rows])
+    for topic, kind in (("naza/naza/leg/0/status", "leg_status"), ("naza/naza/leg/0/ref", "leg_ref"),
+                        ("naza/naza/leg/0/cmd", "leg_cmd")):
+        np.testing.assert_allclose([ns * 1e-9 for ns, _ in log[topic]], t, atol=5e-7)   # CSV t_s: 6 decimals
+        for _, m in log[topic][::97]:
+            decode(kind, json.dumps(m).encode())
+    # the CSV prints 9 significant digits
+    thrust = np.array([[float(r[f"thrust_{j}_n"]) for j in range(6)] for r in rows])
+    np.testing.assert_allclose([m["thrust_n"] for _, m in log["naza/naza/leg/0/cmd"]], thrust, rtol=5e-9, atol=1e-9)
+    lengths = np.array([[float(r[f"length_{j}_m"]) for j in range(6)] for r in rows])
+    np.testing.assert_allclose([m["lengths_m"] for _, m in log["naza/naza/leg/0/status"]], lengths, rtol=5e-9)
+    ref = np.array([[float(r[f"ref_{c}"]) for c in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
+                    for r in rows])
+    np.testing.assert_allclose([m["pose"] for _, m in log["naza/naza/leg/0/ref"]], ref, rtol=5e-9, atol=1e-12)
+    act_x = np.array([float(r["act_x_m"]) for r in rows])
+    np.testing.assert_allclose([m["transforms"][0]["translation"]["x"] for _, m in log["naza/naza/tf"]], act_x,
+                               rtol=5e-9)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary[0]["complete"] is True and summary[0]["t_reached_s"] == pytest.approx(0.5)
