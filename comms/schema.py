@@ -268,12 +268,17 @@ MESSAGES: dict[str, MessageSpec] = {
             Field("version", "str", "-", "bit-naza package version", min_length=1, max_length=64),
             Field("parameters", "object", "-", "the node's parameters (JSON object, SI units in the names)"),
         )),
-        MessageSpec("udp_envelope", 1, "One UDP monitor datagram wrapping one of the messages above.", (
+        MessageSpec("udp_envelope", 2, "One UDP monitor datagram wrapping one of the messages above; PlotJuggler's "
+                    "UDP server (JSON) reads it as it is: `timestamp` on its time axis, the `plot` fields as series.", (
             Field("seq", "int", "-", "datagram sequence number, +1 per datagram of this sender", minimum=0),
+            _f("timestamp", "s", "time of the wrapped message (its t_s: simulated time in simulation), for "
+               "PlotJuggler's \"use field [timestamp]\""),
             _f("wall_time_s", "s", "sender's wall clock (Unix time) when sent"),
             Field("kind", "str", "-", "message kind of msg", choices=("body_state", "gait_phase", "leg_status",
                                                                           "node_health")),
             Field("msg", "object", "-", "the wrapped message, validated against its own schema"),
+            Field("plot", "object", "-", "the wrapped message's numbers as flat fields named <source>/<field> "
+                  "(body/x_m, gait/phase, leg2/thrust_0_n: comms.udp.plot_fields), booleans as 0 or 1"),
         )),
     )
 }

@@ -8,6 +8,12 @@ message. :class:`UdpMonitor` counts, per sender, lost datagrams (gaps in the seq
 out-of-order ones (a number below the highest seen that was not seen yet: it had been counted
 lost, and is then counted back) and duplicates.
 
+The datagrams are also what PlotJuggler's UDP server reads as it is (protocol JSON, "use field
+[timestamp]"): ``timestamp`` is the message's own time (simulated time in simulation), and
+``plot`` holds the message's numbers as flat named fields (:func:`plot_fields`: ``body/roll_rad``,
+``gait/phase``, ``leg2/thrust_0_n``), so the series of six legs do not mix; docs/comms.md has the
+setup.
+
 Port :data:`DEFAULT_MONITOR_PORT` (47447, UDP) on 127.0.0.1 unless told otherwise.
 """
 
@@ -39,6 +45,45 @@ SEEN_WINDOW: int = 4096
 
 RESTART_GAP: int = 4 * SEEN_WINDOW
 """A sequence number this far below the highest seen means the sender restarted."""
+
+
+_AXES = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+_TWIST = ("vx_mps", "vy_mps", "vz_mps", "wx_radps", "wy_radps", "wz_radps")
+_ELEMENT_NAMES: dict[str, tuple[str, ...] | str] = {
+    "pose": _AXES, "twist": _TWIST, "lengths_m": "length_{}_m", "rates_mps": "rate_{}_mps",
+    "thrust_n": "thrust_{}_n", "in_swing": "swing_{}",
+}
+"""How the elements of an array field are named in :func:`plot_fields` (a format takes the index)."""
+
+
+def plot_fields(kind: str, message: Mapping[str, Any]) -> dict[str, float]:
+    """The numbers of a status message as flat fields for plotting tools: ``<source>/<name>``.
+
+    The source is ``body`` (``body_state``), ``gait`` (``gait_phase``), ``leg<i>`` (``leg_status``)
+    or ``node_<name>`` (``node_health``); arrays give one field per element (``body/roll_rad``,
+    ``leg2/thrust_0_n``, ``gait/swing_3``; others ``<field>_<i>``), booleans 0 or 1; strings,
+    nulls and ``t_s`` (the datagram's ``timestamp``) are left out.
+    """
+    if kind == "leg_status":
+        source = f"leg{int(message['leg'])}"
+    elif kind == "node_health":
+        source = f"node_{message['node']}"
+    else:
+        source = {"body_state": "body", "gait_phase": "gait"}.get(kind, kind)
+    out: dict[str, float] = {}
+    for name, value in message.items():
+        if name in ("t_s", "leg") or value is None or isinstance(value, str):
+            continue
+        if isinstance(value, (bool, int, float)):
+            out[f"{source}/{name}"] = float(value)
+            continue
+        names = _ELEMENT_NAMES.get(name)
+        for i, v in enumerate(value):
+            if isinstance(v, str) or v is None:
+                continue
+            label = names[i] if isinstance(names, tuple) else (names.format(i) if names else f"{name}_{i}")
+            out[f"{source}/{label}"] = float(v)
+    return out
 
 
 class _UdpSocket:
@@ -86,8 +131,10 @@ class UdpStatusSender(_UdpSocket):
             MessageError: the message does not match its schema, or the datagram is too big.
             OSError: the socket refused (e.g. no route).
         """
-        payload = encode("udp_envelope", {"seq": self.seq, "wall_time_s": time.time(), "kind": kind,
-                                          "msg": message})
+        t_s = message.get("t_s")
+        plot = plot_fields(kind, {k: _to_list(v) for k, v in message.items()})
+        payload = encode("udp_envelope", {"seq": self.seq, "timestamp": float(t_s) if t_s is not None else time.time(),
+                                          "wall_time_s": time.time(), "kind": kind, "msg": message, "plot": plot})
         if len(payload) > MAX_DATAGRAM_BYTES:
             raise MessageError("udp_envelope", "", "size",
                                f"{len(payload)} bytes exceed the UDP limit of {MAX_DATAGRAM_BYTES} bytes")
@@ -108,6 +155,11 @@ class UdpStatusSender(_UdpSocket):
         for msg in legs:
             self.send("leg_status", msg)
         return True
+
+
+def _to_list(value: Any) -> Any:
+    tolist = getattr(value, "tolist", None)
+    return tolist() if tolist is not None else value
 
 
 @dataclass

@@ -35,8 +35,9 @@ EXAMPLES: dict[str, dict] = {
     "node_health": {"t_s": 3.0, "node": "leg0", "state": "degraded", "detail": "late command"},
     "node_info": {"node": "plant", "version": "0.1.0", "parameters": {"n_legs": 6, "deadline_s": 0.1,
                                                                         "names": ["a", "b"], "nested": {"x": None}}},
-    "udp_envelope": {"seq": 7, "wall_time_s": 1.7e9, "kind": "body_state",
-                     "msg": {"t_s": 1.0, "pose": [0.0] * 6, "twist": [0.0] * 6, "mode": "stand"}},
+    "udp_envelope": {"seq": 7, "timestamp": 1.0, "wall_time_s": 1.7e9, "kind": "body_state",
+                     "msg": {"t_s": 1.0, "pose": [0.0] * 6, "twist": [0.0] * 6, "mode": "stand"},
+                     "plot": {"body/x_m": 0.0}},
 }
 
 

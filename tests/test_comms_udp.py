@@ -20,7 +20,8 @@ def body(t_s: float) -> dict:
 
 
 def datagram(seq: int) -> bytes:
-    return encode("udp_envelope", {"seq": seq, "wall_time_s": 1.0, "kind": "body_state", "msg": body(0.0)})
+    return encode("udp_envelope", {"seq": seq, "timestamp": 0.0, "wall_time_s": 1.0, "kind": "body_state",
+                                   "msg": body(0.0), "plot": {}})
 
 
 def test_default_port_is_documented() -> None:
@@ -58,7 +59,7 @@ def test_monitor_counts_loss_reordering_duplicates_and_rejects() -> None:
         for seq in (0, 1, 3, 2, 2, 6):
             raw.sendto(datagram(seq), ("127.0.0.1", mon.port))
         raw.sendto(b"not json", ("127.0.0.1", mon.port))
-        raw.sendto(json.dumps({"schema": "naza.udp_envelope", "v": 1, "seq": 7}).encode(), ("127.0.0.1", mon.port))
+        raw.sendto(json.dumps({"schema": "naza.udp_envelope", "v": 2, "seq": 7}).encode(), ("127.0.0.1", mon.port))
         valid = sum(mon.receive(2.0) is not None for _ in range(8))  # one datagram per call, loopback
         assert valid == 6 and mon.rejects.total == 2
         (s,) = mon.senders.values()

@@ -145,8 +145,10 @@ def test_signals_are_requests_honoured_at_a_tick_boundary() -> None:
 
 
 def test_sigint_during_leg_track_keeps_the_cases_run(tmp_path: Path) -> None:
-    """`naza leg-track --preset table3` stopped in its second case or later: the cases run are written whole,
-    the case under way up to the signal, the rest listed as not run."""
+    """`naza leg-track --preset table3` stopped after its first case: the cases run are written whole.
+
+    The case under way is written up to the signal, the rest are listed as not run.
+    """
     import csv
 
     from naza.record import read_mcap
