@@ -2,6 +2,8 @@
 
     python bench/memory.py --duration 60                       # this checkout's naza walk
     python bench/memory.py --duration 20 --repo /path/to/other  # another checkout, side by side
+    python bench/memory.py --trace-cost                         # memory of a trace held whole, per minute
+    python bench/memory.py --overhead 1                         # wall time of the recording, share of the run
 
 Runs ``naza walk SCENARIO --duration S --out DIR --no-zenoh --udp off --no-progress`` as a child
 process (the real command, with its CSV, MCAP and plots), samples the child's VmRSS from
@@ -9,6 +11,11 @@ process (the real command, with its CSV, MCAP and plots), samples the child's Vm
 (the last row of ``walk.csv``, which a streaming run appends as it goes; a run that writes at the
 end shows none), and prints a table: samples, the peak (VmHWM), and the slope of RSS over the
 second half of the run in MB per simulated minute (flat memory: about 0). Linux only.
+
+``--trace-cost`` measures what a run that holds its whole trace in memory (``keep_trace=True``,
+and every run before the trace was streamed) costs per simulated minute: one real tick of the
+robot, then its record appended again with fresh arrays (as every tick brings) 20 000 times,
+RSS before and after.
 """
 
 from __future__ import annotations
@@ -49,6 +56,96 @@ def _last_t(csv_path: str) -> float | None:
     return None
 
 
+def trace_cost(ticks: int = 20_000) -> int:
+    """Print the RSS growth per tick of a :class:`robot.trace.RobotTrace` held whole, and per simulated minute."""
+    import dataclasses
+    import gc
+
+    import numpy as np
+
+    from sim.scenario import load_scenario
+    from sim.walk import WalkRun
+
+    walk = WalkRun(load_scenario("tripod"))
+    try:
+        rec = walk.run.step()
+        trace = walk.run.trace
+        dt = walk.run.sample_time_s
+
+        def fresh(obj: object) -> object:          # the same record with its own arrays, as a new tick has
+            if isinstance(obj, np.ndarray):
+                return obj.copy()
+            if isinstance(obj, tuple):
+                return tuple(fresh(v) for v in obj)
+            if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+                return dataclasses.replace(obj, **{f.name: fresh(getattr(obj, f.name))
+                                                   for f in dataclasses.fields(obj) if f.init})
+            return obj
+
+        gc.collect()
+        before = _status_kb(os.getpid(), "VmRSS") or 0
+        for _ in range(ticks):
+            trace.append(fresh(rec))  # type: ignore[arg-type]
+        gc.collect()
+        after = _status_kb(os.getpid(), "VmRSS") or 0
+    finally:
+        walk.close()
+    per_tick = (after - before) * 1024 / ticks
+    per_min = per_tick * 60.0 / dt / 2**20
+    print(f"a trace held whole: {per_tick:.0f} bytes per tick, {per_min:.0f} MB per simulated minute "
+          f"({ticks} ticks appended, RSS {before / 1024:.0f} -> {after / 1024:.0f} MB); "
+          f"10 min of simulated time: {10 * per_min / 1024:.2f} GB")
+    return 0
+
+
+def overhead(duration_s: float) -> int:
+    """Run ``tripod`` for ``duration_s`` in process as ``naza walk`` does; time the recording's parts."""
+    import shutil
+
+    from naza.record import WALK_MCAP, WalkMcap
+    from sim.scenario import load_scenario
+    from sim.walk import WalkOutputs, WalkRun, run_walk
+
+    sc = load_scenario("tripod").with_overrides(duration_s)
+    out = tempfile.mkdtemp(prefix="naza-overhead-")
+    spent = {"MCAP (WalkMcap.on_tick, close)": 0.0, "CSV + plot copy (WalkOutputs.add)": 0.0,
+             "figures (WalkMetrics.add) + drain": 0.0, "end: plots, summary (WalkOutputs.finish)": 0.0}
+
+    def timed(fn, key):  # noqa: ANN001, ANN202
+        def wrapper(*a, **k):  # noqa: ANN002, ANN003, ANN202
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t0
+        return wrapper
+
+    mcap = WalkMcap(os.path.join(out, WALK_MCAP), sc.robot, sc.record.csv_every)
+    mcap.on_tick = timed(mcap.on_tick, "MCAP (WalkMcap.on_tick, close)")  # type: ignore[method-assign]
+    mcap.close = timed(mcap.close, "MCAP (WalkMcap.close)")  # type: ignore[method-assign]
+    spent["MCAP (WalkMcap.close)"] = 0.0
+    add, finish, flush = WalkOutputs.add, WalkOutputs.finish, WalkRun.flush
+    WalkOutputs.add = timed(add, "CSV + plot copy (WalkOutputs.add)")  # type: ignore[method-assign]
+    WalkOutputs.finish = timed(finish, "end: plots, summary (WalkOutputs.finish)")  # type: ignore[method-assign]
+    WalkRun.flush = timed(flush, "figures (WalkMetrics.add) + drain")  # type: ignore[method-assign]
+    t0 = time.perf_counter()
+    try:
+        _, walk = run_walk(sc, out_dir=out, sinks=[mcap], keep_trace=False)
+    finally:
+        WalkOutputs.add, WalkOutputs.finish, WalkRun.flush = add, finish, flush  # type: ignore[method-assign]
+    total = time.perf_counter() - t0
+    spent["figures (WalkMetrics.add) + drain"] -= spent["CSV + plot copy (WalkOutputs.add)"]   # flush calls add
+    run_wall = walk.run.wall_s
+    print(f"tripod {duration_s:g} s in process: {total:.1f} s wall, the loop {run_wall:.1f} s "
+          f"(RTF {duration_s / run_wall:.3f})")
+    print(f"{'part':45s} {'wall (s)':>9} {'of the loop':>12}")
+    for k, v in spent.items():
+        share = f"{100 * v / run_wall:.1f} %" if not k.startswith("end") else "(after it)"
+        print(f"{k:45s} {v:9.2f} {share:>12}")
+    shutil.rmtree(out, ignore_errors=True)
+    return 0
+
+
 def main() -> int:
     """Run the command, sample, print the table."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -57,7 +154,14 @@ def main() -> int:
     p.add_argument("--every", type=float, default=5.0, help="wall seconds between samples")
     p.add_argument("--repo", default=None, help="run the naza of this checkout (default: this one)")
     p.add_argument("--out", default=None, help="run directory (default: a temporary one)")
+    p.add_argument("--trace-cost", action="store_true", help="measure a trace held whole instead (in process)")
+    p.add_argument("--overhead", type=float, default=None, metavar="S",
+                   help="time the recording's parts over S simulated seconds instead (in process)")
     args = p.parse_args()
+    if args.trace_cost:
+        return trace_cost()
+    if args.overhead is not None:
+        return overhead(args.overhead)
     repo = os.path.abspath(args.repo or os.path.join(os.path.dirname(__file__), ".."))
     out = args.out or tempfile.mkdtemp(prefix="naza-memory-")
     cmd = [sys.executable, "-m", "naza.cli", "walk", args.scenario, "--duration", str(args.duration), "--out", out,

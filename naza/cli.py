@@ -343,6 +343,7 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
 
     from comms.cli import timing_config
     from comms.distributed import run_distributed
+    from naza.record import WALK_MCAP, write_trace_mcap
     from naza.wiring import spec_from_scenario
     from robot.trace import write_trace_csv
     from sim.walk import fell_from_trace, trace_metrics, write_outputs
@@ -375,6 +376,9 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     metrics["distributed"] = {k: stats[k] for k in ("timing", "barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
     write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
+    write_trace_mcap(arrays, os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
+    metrics.update(complete=True, reason="fell" if metrics["fell"] else "finished", t_reached_s=metrics["duration_s"],
+                   duration_planned_s=scenario.duration_s)
     write_outputs(scenario, arrays, metrics, out_dir)
     return metrics
 

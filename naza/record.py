@@ -67,6 +67,9 @@ RUN_FILES = ("walk.csv", "summary.json")
 TF_SCHEMA = "foxglove.FrameTransforms"
 """Schema name of the transforms channel (Foxglove's well-known schema, read by its 3D panel)."""
 
+VALIDATE_EVERY = 100
+"""A channel's messages validated against their schema: the first and every this many after it."""
+
 _JSON_TYPES = {"float": "number", "int": "integer", "str": "string", "bool": "boolean", "object": "object"}
 
 
@@ -154,6 +157,7 @@ class McapLog:
         self._w.start(profile="", library="bit-naza naza.record")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._counts: dict[int, int] = {}
         self.messages = 0
         """Messages written."""
 
@@ -170,12 +174,24 @@ class McapLog:
         return cid
 
     def message(self, topic: str, kind: str, t_s: float, fields: dict[str, Any]) -> None:
-        """Write one message of :data:`comms.schema.MESSAGES` kind ``kind`` (validated) at simulated ``t_s``."""
+        """Write one message of :data:`comms.schema.MESSAGES` kind ``kind`` at simulated ``t_s``.
+
+        The first message of a channel, and every :data:`VALIDATE_EVERY`-th after it, is validated
+        by :func:`comms.schema.encode` (a mismatch raises :class:`comms.schema.MessageError`); the
+        others, built by the same code, are serialised directly (validation is most of the cost).
+        """
         spec = MESSAGES[kind]
         cid = self._channels.get(topic)
         if cid is None:
             cid = self.channel(topic, spec.schema, json_schema(spec))
-        self._add(cid, t_s, encode(kind, fields))
+        n = self._counts.get(cid, 0)
+        self._counts[cid] = n + 1
+        if n % VALIDATE_EVERY == 0:
+            data = encode(kind, fields)
+        else:
+            wire = {"schema": spec.schema, "v": spec.version, **{f.name: _plain(fields[f.name]) for f in spec.fields}}
+            data = json.dumps(wire, allow_nan=False, separators=(",", ":")).encode()
+        self._add(cid, t_s, data)
 
     def transforms(self, topic: str, t_s: float, tfs: list[dict[str, Any]]) -> None:
         """Write one ``foxglove.FrameTransforms`` message at simulated ``t_s``."""
@@ -195,6 +211,16 @@ class McapLog:
             self._w.finish()
             self._fh.close()
             self._fh = None
+
+
+def _plain(value: Any) -> Any:
+    """Numpy arrays and scalars as Python lists and numbers (JSON-ready)."""
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _stamp(t_s: float) -> dict[str, int]:
@@ -280,6 +306,45 @@ def _quaternion_of_matrix(r: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     return Rotation.from_matrix(np.asarray(r, dtype=float)).as_quat()
+
+
+def write_trace_mcap(a: dict[str, np.ndarray], path: str, robot: Any, every: int = 10,
+                     robot_name: str = "naza") -> str:
+    """The MCAP log of a whole trace (``naza walk --distributed``: the plant node's record), every ``every``-th tick.
+
+    A plant's trace holds the body, the host's references and the legs' commands but not the
+    encoder readings or the gait phase, so its log has ``body/state``, ``leg/<i>/cmd`` (a command
+    that never came, NaN step time, has none that tick) and ``tf`` only.
+    """
+    keys = Keys(robot_name)
+    status = a.get("status")
+    log = McapLog(path)
+    n_legs = robot.n_legs
+    hips, hip_q = robot.hips_m(), np.array([_quaternion_of_matrix(robot.hip_rotation(i)) for i in range(n_legs)])
+    try:
+        for k in range(0, len(a["t_s"]), every):
+            t = float(a["t_s"][k])
+            log.message(keys.body_state, "body_state", t, {"t_s": t, "pose": a["body_pose"][k],
+                                                            "twist": a["body_twist"][k], "mode": str(a["mode"][k])})
+            for i in range(n_legs):
+                step = float(a["step_us"][k, i])
+                if not math.isfinite(step):
+                    continue
+                log.message(keys.leg_cmd(i), "leg_cmd", t, {"t_s": t, "tick": k, "thrust_n": a["thrust_n"][k, i],
+                                                             "solve_us": max(0.0, step), "ok": bool(a["ok"][k, i]),
+                                                             "status": "" if status is None else
+                                                             str(status[k][i])[:128]})
+            q = _quaternions(np.vstack([a["body_pose"][k, 3:6], a["foot_act"][k, :, 3:6], a["foot_ref"][k, :, 3:6]]))
+            st = _stamp(t)
+            tfs = [_tf(st, "world", "body", a["body_pose"][k, :3], q[0])]
+            for i in range(n_legs):
+                tfs += [_tf(st, "body", f"leg{i}", hips[i], hip_q[i]),
+                        _tf(st, f"leg{i}", f"foot{i}", a["foot_act"][k, i, :3], q[1 + i]),
+                        _tf(st, f"leg{i}", f"foot{i}_ref", a["foot_ref"][k, i, :3], q[1 + n_legs + i])]
+            log.transforms(f"{keys.root}/tf", t, tfs)
+    finally:
+        log.close()
+    return path
 
 
 # ------------------------------------------------------------------------------------------

@@ -49,8 +49,9 @@ from sim.walk_metrics import (  # noqa: F401  (re-exported: the figures' home wa
 
 CHUNK_TICKS = 500
 """Ticks handed on at a time (0.25 s of a 0.5 ms control period): the trace in memory never holds more."""
-PLOT_ROWS_MAX = 20_000
-"""Rows of the decimated copy the plots are drawn from (halved, every other row, when it would grow past)."""
+PLOT_ROWS_MAX = 8_000
+"""Rows of the decimated copy the plots are drawn from (halved, every other row, when it would grow past):
+about 1 kB a row, 8 MB at most; 40 s of a run at 200 rows a second before the first halving."""
 FALL_CHECK_EVERY = 20
 """Ticks between two fall checks (the body contact query costs a PyBullet call)."""
 
@@ -180,8 +181,7 @@ class PlotSeries:
     """A decimated copy of the trace for the plots: every ``every``-th tick, at most ``max_rows`` rows.
 
     When it would grow past ``max_rows`` it keeps every other row and doubles its stride, so a run
-    of any length is plotted from a bounded copy (the first hour of a run at 200 Hz rows: 20 000
-    rows of about 1 kB).
+    of any length is plotted from a bounded copy (:data:`PLOT_ROWS_MAX` rows of about 1 kB).
     """
 
     FIELDS = ("t_s", "body_pose", "body_ref", "foot_ref", "foot_act", "thrust_n")

@@ -274,3 +274,17 @@ def test_leg_track_writes_an_mcap_per_case_equal_to_its_csv(tmp_path: Path) -> N
                                rtol=5e-9)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary[0]["complete"] is True and summary[0]["t_reached_s"] == pytest.approx(0.5)
+
+
+def test_a_whole_trace_gives_the_same_body_and_commands_as_the_live_log(recorded: tuple, mcap_messages: dict,
+                                                                        tmp_path: Path) -> None:
+    """``naza walk --distributed`` logs its plant's trace at the end: the same messages where the trace has them."""
+    from naza.record import read_mcap, write_trace_mcap
+
+    _, sc, _, walk = recorded
+    a = walk.run.trace.arrays()
+    a["status"] = np.asarray(walk.run.trace.status, dtype=str)
+    log = read_mcap(write_trace_mcap(a, str(tmp_path / "trace.mcap"), sc.robot, EVERY))
+    assert set(log) == {"naza/naza/body/state", "naza/naza/tf"} | {f"naza/naza/leg/{i}/cmd" for i in range(N_LEGS)}
+    for topic in log:
+        assert log[topic] == mcap_messages[topic], topic        # same ticks, same payloads, same stamps
