@@ -33,8 +33,10 @@ fields they read:
 - ``fell`` and ``fell_at_s`` (given by the runner: :class:`sim.walk.WalkRun` checks the body
   contact, or :func:`fell_from_trace`); ``rtf``: simulated over wall time; ``final_mode``.
 
-Sums are added chunk by chunk, so an RMS differs from a one-pass ``numpy.mean`` by round-off
-(1e-15 relative); maxima, counts and the sampled path are the same numbers.
+Sums add the ticks one after the other (the same bits however the trace is cut into chunks), so
+an RMS differs from a one-pass ``numpy.mean`` (pairwise sums) by round-off only (1e-15 relative);
+maxima, counts and the sampled path are the same numbers. The path length sums a handful of
+samples per chunk in order too.
 """
 
 from __future__ import annotations
@@ -58,6 +60,17 @@ STEP_US_BIN = 0.1
 """Resolution of the step-time histogram behind ``step_us_median`` (us)."""
 STEP_US_TOP = 50_000.0
 """Step times above this (us) share the histogram's top bin."""
+
+
+def _running_sum(total: Any, x: np.ndarray) -> Any:
+    """``total`` plus the rows of ``x`` added one after the other (per column for a 2-D ``x``).
+
+    Sequential addition (``numpy.cumsum``) gives the same bits however the ticks are cut into chunks,
+    so a streamed run and a one-pass computation over its whole trace agree exactly.
+    """
+    if x.ndim == 1:
+        return float(np.cumsum(np.concatenate([[total], x]))[-1])
+    return np.cumsum(np.vstack([np.asarray(total)[None, :], x]), axis=0)[-1]
 
 
 def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
@@ -276,15 +289,15 @@ class WalkMetrics:
         mx["roll"] = max(mx["roll"], float(np.max(np.abs(pose[:, 3]))))
         mx["pitch"] = max(mx["pitch"], float(np.max(np.abs(pose[:, 4]))))
         mx["height"] = max(mx["height"], float(np.max(np.abs(pose[:, 2] - ref[:, 2]))))
-        self._sq["roll"] += float(np.sum(pose[:, 3] ** 2))
-        self._sq["pitch"] += float(np.sum(pose[:, 4] ** 2))
+        self._sq["roll"] = _running_sum(self._sq["roll"], pose[:, 3] ** 2)
+        self._sq["pitch"] = _running_sum(self._sq["pitch"], pose[:, 4] ** 2)
         # foot tracking
         w = np.asarray(a["stance_w"])[:n]
         foot_err = np.linalg.norm(a["foot_ref"][:n, :, :3] - a["foot_act"][:n, :, :3], axis=2)   # (n, legs)
         swing, stance = w <= 0.0, w >= 1.0
-        self._swing_sq += np.sum(np.where(swing, foot_err**2, 0.0), axis=0)
+        self._swing_sq = _running_sum(self._swing_sq, np.where(swing, foot_err**2, 0.0))
         self._swing_n += np.sum(swing, axis=0)
-        self._stance_sq += np.sum(np.where(stance, foot_err**2, 0.0), axis=0)
+        self._stance_sq = _running_sum(self._stance_sq, np.where(stance, foot_err**2, 0.0))
         self._stance_n += np.sum(stance, axis=0)
         if np.any(swing):
             mx["swing"] = max(mx["swing"], float(np.max(foot_err[swing])))

@@ -181,11 +181,10 @@ def test_streamed_figures_and_csv_equal_a_one_pass_over_the_whole_trace(recorded
         odd.add({k: (v[s:s + 137] if k != "closure_m" else (v if s == 0 else v[:0])) for k, v in a.items()})
     for other in (odd.result(walk.fell_at_s, walk.run.wall_s), metrics):
         for k, v in whole.items():
-            if isinstance(v, float) and math.isfinite(v):
-                # sums are added chunk by chunk: round-off apart, the same figures
-                assert other[k] == pytest.approx(v, rel=1e-12, abs=1e-300), k
-            elif k != "per_leg":
-                assert (other[k] == v) or (isinstance(v, float) and math.isnan(other[k])), k
+            if k == "rtf":
+                continue                    # the streamed run's own wall time
+            # sums add the ticks one after the other: the same bits however the trace is chunked
+            assert other[k] == v or (isinstance(v, float) and math.isnan(v) and math.isnan(other[k])), k
     assert whole["swing_rms_mm"] > 0 and whole["stance_periods"] > 0
     write_trace_csv(a, str(tmp_path / "whole.csv"), EVERY, walk.run.trace.status)
     assert (tmp_path / "whole.csv").read_bytes() == (out / "walk.csv").read_bytes()
