@@ -118,7 +118,8 @@ class SimProgress:
         self.total_s = total_s
         self.every_s = every_s
         self.desc = desc
-        self._bar = tqdm(total=total_s, unit="s", leave=False, mininterval=0.5, bar_format="{desc} |{bar}|")
+        self._bar = tqdm(total=total_s, unit="s", leave=False, mininterval=0.5, bar_format="{desc} |{bar}|",
+                         desc=f"{desc} 0.00/{total_s:.2f} s simulated, RTF -, ? left")
         self._t0 = time.perf_counter()
         self._last_s = 0.0
         self._rtf = math.nan
@@ -135,7 +136,7 @@ class SimProgress:
             # smoothed over about 20 refreshes: one slow tick (a plot, a flush) does not swing it
             self._rtf = rtf if math.isnan(self._rtf) else 0.95 * self._rtf + 0.05 * rtf
         self._t0, self._last_s = now, t_s
-        left = (self.total_s - t_s) / self._rtf if self._rtf and self._rtf > 0 else math.nan
+        left = max(0.0, self.total_s - t_s) / self._rtf if self._rtf and self._rtf > 0 else math.nan
         self._bar.set_description_str(f"{self.desc} {t_s:.2f}/{self.total_s:.2f} s simulated, RTF {self._rtf:.3f}, "
                                       f"{format_wall(left)} left", refresh=False)
         shown = min(t_s, self.total_s)

@@ -287,3 +287,23 @@ def test_a_whole_trace_gives_the_same_body_and_commands_as_the_live_log(recorded
     assert set(log) == {"naza/naza/body/state", "naza/naza/tf"} | {f"naza/naza/leg/{i}/cmd" for i in range(N_LEGS)}
     for topic in log:
         assert log[topic] == mcap_messages[topic], topic        # same ticks, same payloads, same stamps
+
+
+def test_progress_shows_simulated_time_rtf_and_time_left() -> None:
+    import time
+
+    from sim.run_control import SimProgress, format_wall
+
+    bar = SimProgress(10.0, "tripod", every_s=0.05)
+    try:
+        time.sleep(0.05)
+        bar.update(1.0)
+        time.sleep(0.05)
+        bar.update(2.0)
+        text = bar._bar.desc
+    finally:
+        bar.close()
+    assert text.startswith("tripod 2.00/10.00 s simulated, RTF ") and text.endswith(" left")
+    rtf = float(text.split("RTF ")[1].split(",")[0])
+    assert 1.0 < rtf < 1000.0                  # 1 s simulated per ~0.05 s of wall time here: far above 1
+    assert format_wall(3725.0) == "1:02:05" and format_wall(65.0) == "1:05" and format_wall(math.nan) == "?"
