@@ -4,6 +4,7 @@
     python bench/memory.py --duration 20 --repo /path/to/other  # another checkout, side by side
     python bench/memory.py --trace-cost                         # memory of a trace held whole, per minute
     python bench/memory.py --overhead 1                         # wall time of the recording, share of the run
+    python bench/memory.py --recorder-minutes 10                # the recorder alone over 10 simulated minutes
 
 Runs ``naza walk SCENARIO --duration S --out DIR --no-zenoh --udp off --no-progress`` as a child
 process (the real command, with its CSV, MCAP and plots), samples the child's VmRSS from
@@ -11,6 +12,11 @@ process (the real command, with its CSV, MCAP and plots), samples the child's Vm
 (the last row of ``walk.csv``, which a streaming run appends as it goes; a run that writes at the
 end shows none), and prints a table: samples, the peak (VmHWM), and the slope of RSS over the
 second half of the run in MB per simulated minute (flat memory: about 0). Linux only.
+
+``--recorder-minutes M`` feeds the recorder of ``naza walk`` (the CSV, the figures, the plot copy,
+the MCAP log; no physics) with M minutes of simulated time: the ticks of a real 0.5 s run repeated,
+time and tick shifted, and samples RSS each simulated minute (the physics' memory is fixed: the
+first mode shows it flat).
 
 ``--trace-cost`` measures what a run that holds its whole trace in memory (``keep_trace=True``,
 and every run before the trace was streamed) costs per simulated minute: one real tick of the
@@ -146,6 +152,67 @@ def overhead(duration_s: float) -> int:
     return 0
 
 
+def recorder_minutes(minutes: float) -> int:
+    """The recorder's RSS over ``minutes`` of simulated time (a real 0.5 s run's ticks repeated)."""
+    import dataclasses
+    import resource
+    import shutil
+
+    import numpy as np
+
+    from naza.record import WALK_MCAP, WalkMcap
+    from sim.scenario import load_scenario
+    from sim.walk import CHUNK_TICKS, WalkOutputs, WalkRun
+
+    sc = load_scenario("tripod").with_overrides(minutes * 60.0)
+    out = tempfile.mkdtemp(prefix="naza-recorder-")
+    walk = WalkRun(sc, keep_trace=True)
+    recs = []
+    try:
+        for _ in range(2 * CHUNK_TICKS):         # 0.5 s of a real run: two chunks, records kept
+            recs.append(walk.run.step())
+        base = walk.run.trace.since(0, 0)
+        mcap = WalkMcap(os.path.join(out, WALK_MCAP), sc.robot, sc.record.csv_every)
+        outputs = WalkOutputs(sc, out)
+        metrics = walk.metrics.__class__(sc, walk.run.sample_time_s)
+        dt = walk.run.sample_time_s
+        n_base = len(recs)
+        total = int(round(minutes * 60.0 / dt))
+        rows = []
+        t0 = time.perf_counter()
+        for start in range(0, total, n_base):
+            shift = start * dt
+            chunk = {k: (v + shift if k == "t_s" else v) for k, v in base.items()}
+            for j in range(0, n_base, CHUNK_TICKS):
+                part = {k: (v[j:j + CHUNK_TICKS] if k != "closure_m" else v[:0]) for k, v in chunk.items()}
+                metrics.add(part)
+                outputs.add(part)
+            for k, rec in enumerate(recs):
+                walk.run.last = dataclasses.replace(rec, tick=start + k, t_s=rec.t_s + shift)
+                mcap.on_tick(walk.run)
+            if (start // n_base) % int(round(60.0 / (n_base * dt))) == 0:
+                rows.append((start * dt, _status_kb(os.getpid(), "VmRSS") or 0, time.perf_counter() - t0))
+        mcap.close()
+        outputs.finish(metrics.result(None, 1.0), True, "finished", total * dt)
+        rows.append((total * dt, _status_kb(os.getpid(), "VmRSS") or 0, time.perf_counter() - t0))
+        sizes = {f: os.path.getsize(os.path.join(out, f)) for f in ("walk.csv", WALK_MCAP)}
+    finally:
+        walk.close()
+    print(f"the recorder over {minutes:g} simulated minutes ({total} ticks; walk.csv "
+          f"{sizes['walk.csv'] / 2**20:.0f} MB, walk.mcap {sizes[WALK_MCAP] / 2**20:.0f} MB)")
+    print(f"{'sim (s)':>9} {'RSS (MB)':>9} {'wall (s)':>9}")
+    for t, rss, wall in rows:
+        print(f"{t:9.0f} {rss / 1024:9.1f} {wall:9.0f}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    later = [r for r in rows if r[0] >= 60.0]
+    if len(later) >= 2:
+        tt, rr = np.array([(t, rss) for t, rss, _ in later], dtype=float).T
+        print(f"RSS slope after the first minute: {np.polyfit(tt / 60.0, rr / 1024.0, 1)[0]:+.2f} MB per simulated "
+              f"minute; peak RSS {peak:.1f} MB")
+    shutil.rmtree(out, ignore_errors=True)
+    return 0
+
+
 def main() -> int:
     """Run the command, sample, print the table."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -157,7 +224,11 @@ def main() -> int:
     p.add_argument("--trace-cost", action="store_true", help="measure a trace held whole instead (in process)")
     p.add_argument("--overhead", type=float, default=None, metavar="S",
                    help="time the recording's parts over S simulated seconds instead (in process)")
+    p.add_argument("--recorder-minutes", type=float, default=None, metavar="M",
+                   help="feed the recorder M simulated minutes (no physics) instead (in process)")
     args = p.parse_args()
+    if args.recorder_minutes is not None:
+        return recorder_minutes(args.recorder_minutes)
     if args.trace_cost:
         return trace_cost()
     if args.overhead is not None:
