@@ -192,9 +192,11 @@ def recorder_minutes(minutes: float) -> int:
                 mcap.on_tick(walk.run)
             if (start // n_base) % int(round(60.0 / (n_base * dt))) == 0:
                 rows.append((start * dt, _status_kb(os.getpid(), "VmRSS") or 0, time.perf_counter() - t0))
+        rows.append((total * dt, _status_kb(os.getpid(), "VmRSS") or 0, time.perf_counter() - t0))
+        during = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         mcap.close()
         outputs.finish(metrics.result(None, 1.0), True, "finished", total * dt)
-        rows.append((total * dt, _status_kb(os.getpid(), "VmRSS") or 0, time.perf_counter() - t0))
+        end_rss = (_status_kb(os.getpid(), "VmRSS") or 0) / 1024
         sizes = {f: os.path.getsize(os.path.join(out, f)) for f in ("walk.csv", WALK_MCAP)}
     finally:
         walk.close()
@@ -204,11 +206,13 @@ def recorder_minutes(minutes: float) -> int:
     for t, rss, wall in rows:
         print(f"{t:9.0f} {rss / 1024:9.1f} {wall:9.0f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    later = [r for r in rows if r[0] >= 60.0]
+    print(f"peak RSS while recording {during:.1f} MB; after the plots and summary (matplotlib loaded) "
+          f"{end_rss:.1f} MB, peak {peak:.1f} MB")
+    later = [r for r in rows if r[0] >= 120.0]
     if len(later) >= 2:
         tt, rr = np.array([(t, rss) for t, rss, _ in later], dtype=float).T
-        print(f"RSS slope after the first minute: {np.polyfit(tt / 60.0, rr / 1024.0, 1)[0]:+.2f} MB per simulated "
-              f"minute; peak RSS {peak:.1f} MB")
+        print(f"RSS slope from the second minute on: {np.polyfit(tt / 60.0, rr / 1024.0, 1)[0]:+.2f} MB per "
+              "simulated minute")
     shutil.rmtree(out, ignore_errors=True)
     return 0
 

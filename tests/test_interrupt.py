@@ -65,6 +65,7 @@ def _check_partial(out: Path, reason: str) -> None:
     assert (out / "per_leg.csv").is_file()
 
 
+@pytest.mark.slow
 def test_sigint_and_sigterm_mid_run_leave_the_run_directory(tmp_path: Path) -> None:
     scenario = tmp_path / "long.toml"
     scenario.write_text(LONG)
@@ -144,6 +145,7 @@ def test_signals_are_requests_honoured_at_a_tick_boundary() -> None:
     assert signal.getsignal(signal.SIGTERM) is not stop._handle     # handlers restored
 
 
+@pytest.mark.slow
 def test_sigint_during_leg_track_keeps_the_cases_run(tmp_path: Path) -> None:
     """`naza leg-track --preset table3` stopped after its first case: the cases run are written whole.
 
