@@ -83,7 +83,7 @@ def _default_duration(case: Any) -> float:
 
 def main_leg_track(args: argparse.Namespace) -> int:
     """Run ``naza leg-track``; returns the exit code."""
-    from sim.leg_track import TrackCase, preset_cases, run_case, summary_row, write_outputs
+    from sim.leg_track import TrackCase, preset_cases, summary_row
 
     base = TrackCase(
         controller=args.controller, signal=args.signal or "sine", axis=args.axis, amp=args.amp, freq_hz=args.freq,
@@ -99,20 +99,57 @@ def main_leg_track(args: argparse.Namespace) -> int:
     else:
         name = f"{base.signal} {base.controller}"
         cases = [replace(base, name=name, duration_s=args.duration or _default_duration(base))]
-    results = []
     progress = not (args.no_progress or args.json)
-    for case in cases:
-        results.append(run_case(case, progress=progress))
+    results = _run_cases(cases, args.out, progress)
     rows = [summary_row(r) for r in results]
-    if args.out:
-        paths = write_outputs(results, args.out)
-        if not args.json:
-            print(f"wrote {len(paths)} files to {args.out}", file=sys.stderr)
+    if args.out and not args.json:
+        print(f"wrote {len(results)} case(s) (CSV, MCAP, PNG) and summary.json to {args.out}", file=sys.stderr)
     if args.json:
         print_json(rows if preset else rows[0])
     else:
         print(format_table(rows))
     return 0
+
+
+def _run_cases(cases: list[Any], out: str | None, progress: bool) -> list[Any]:
+    """Run the cases one after the other, writing each one's CSV, MCAP and plot to ``out`` when it ends.
+
+    ``summary.json`` is rewritten after every case: the cases run, then the cases not run yet
+    (``complete`` false, ``reason`` "not run"). A signal or a failure inside a case writes that
+    case's ticks so far, then raises :class:`sim.run_control.RunInterrupted` / ``RunFailed``.
+    """
+    import os
+
+    from naza.record import write_track_mcap
+    from sim.leg_track import CaseEnded, case_stem, pending_row, run_case, summary_row, write_case, write_summary
+    from sim.run_control import RunFailed, RunInterrupted, StopSignals
+
+    results: list[Any] = []
+
+    def save(res: Any, reason: str | None = None) -> None:
+        if out is None:
+            return
+        write_case(res, out)
+        write_track_mcap(res, os.path.join(out, f"{case_stem(res.case)}.mcap"))
+        rows = [summary_row(r) for r in results]
+        if reason is not None:
+            rows[-1]["reason"] = reason
+        later = cases[len(results):]
+        write_summary(rows + [pending_row(c) for c in later], out)
+
+    with StopSignals() as stop:
+        for case in cases:
+            try:
+                res = run_case(case, progress=progress, stop=stop)
+            except CaseEnded as exc:
+                results.append(exc.result)
+                save(exc.result, exc.reason)
+                if exc.reason.startswith("error: "):
+                    raise RunFailed(exc.reason.removeprefix("error: "), exc.result.t_reached_s) from exc.__cause__
+                raise RunInterrupted(exc.reason, exc.result.t_reached_s) from None
+            results.append(res)
+            save(res)
+    return results
 
 
 _TABLE_KEYS = (
@@ -292,6 +329,8 @@ def main_walk(args: argparse.Namespace) -> int:
         metrics = _walk_distributed(args, scenario, out_dir)
         return _print_walk(args, metrics, out_dir)
     from naza.embedded import EmbeddedStatus
+    from naza.record import WALK_MCAP, WalkMcap
+    from sim.run_control import StopSignals
     from sim.walk import run_walk
 
     try:
@@ -307,10 +346,14 @@ def main_walk(args: argparse.Namespace) -> int:
             if udp is not None:
                 where += f", UDP status to {udp[0]}:{udp[1]}"
             print(f"naza walk: {scenario.name}: {scenario.description} [{scenario.duration_s:g} s, "
-                  f"{scenario.robot.payload_kg:g} kg; {where}]", file=sys.stderr)
-        metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
-                              gui=args.gui, frames_dir=args.frames,
-                              on_tick=chain_ticks(status.on_tick, view and view.on_tick))
+                  f"{scenario.robot.payload_kg:g} kg; {where}; writing {out_dir}/]", file=sys.stderr)
+        os.makedirs(out_dir, exist_ok=True)
+        mcap = WalkMcap(os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
+        with StopSignals() as stop:
+            metrics, _ = run_walk(scenario, out_dir=out_dir, progress=not (args.no_progress or args.json),
+                                  gui=args.gui, frames_dir=args.frames,
+                                  on_tick=chain_ticks(status.on_tick, view and view.on_tick), sinks=[mcap],
+                                  stop=stop, keep_trace=False)
     finally:
         status.close()
         if view is not None:
@@ -327,7 +370,7 @@ def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str)
             if v is None:                # not measured by this kind of run
                 continue
             print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
-        print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
+        print(f"wrote {out_dir}/walk.csv, walk.mcap, per_leg.csv, summary.json and the plots")
     return 1 if metrics["fell"] else 0
 
 
@@ -337,6 +380,7 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
 
     from comms.cli import timing_config
     from comms.distributed import run_distributed
+    from naza.record import WALK_MCAP, write_trace_mcap
     from naza.wiring import spec_from_scenario
     from robot.trace import write_trace_csv
     from sim.walk import fell_from_trace, trace_metrics, write_outputs
@@ -369,6 +413,9 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     metrics["distributed"] = {k: stats[k] for k in ("timing", "barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
     write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
+    write_trace_mcap(arrays, os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
+    metrics.update(complete=True, reason="fell" if metrics["fell"] else "finished", t_reached_s=metrics["duration_s"],
+                   duration_planned_s=scenario.duration_s)
     write_outputs(scenario, arrays, metrics, out_dir)
     return metrics
 
@@ -397,12 +444,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``naza`` console script."""
-    from legs.errors import ConfigError
+    from legs.errors import ConfigError, WorkspaceError
+    from robot.host_common import HostStateError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    from sim.run_control import RunFailed, RunInterrupted
+
     try:
         return int(args.func(args))
+    except RunInterrupted as exc:     # the run directory holds what was run (summary.json: complete false)
+        print(f"naza {args.command}: interrupted ({exc.signal_name}) at t = {exc.t_s:.3f} s; what was run is "
+              "written (summary.json: complete false)", file=sys.stderr)
+        return exc.exit_code
+    except RunFailed as exc:
+        cause = exc.__cause__
+        written = "what was run is written (summary.json: complete false)"
+        if isinstance(cause, (ConfigError, HostStateError, WorkspaceError)):
+            # the scenario asked for what the robot refuses (the message names it): a user error
+            print(f"naza {args.command}: error: {cause}; {written}", file=sys.stderr)
+            return 2
+        import traceback  # anything else failing inside the simulation: a failure
+
+        if cause is not None:
+            traceback.print_exception(cause, file=sys.stderr)
+        print(f"naza {args.command}: error: {exc}; {written}", file=sys.stderr)
+        return 1
     except (ConfigError, ValueError) as exc:
         print(f"naza {args.command}: error: {exc}", file=sys.stderr)
         return 2
