@@ -3,6 +3,7 @@
     naza walk [SCENARIO]     walking scenarios in PyBullet (the main job)
     naza leg-track [...]     single-leg tracking tests (the paper's Tables 2, 3, Fig. 7, arch)
     naza stand [...]         the whole robot standing, posture commands
+    naza sweep SPEC          a grid of walking scenarios in parallel (local pool or Ray)
     naza status|monitor|node the Zenoh / UDP runtime
 
 Run ``naza <command> --help`` for each command's options and units.
@@ -344,6 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_leg_track_parser(sub)
     add_stand_parser(sub)
     add_walk_parser(sub)
+    from naza.sweep.cli import add_sweep_parser
+
+    add_sweep_parser(sub)
     from comms.cli import add_monitor_parser, add_node_parser, add_status_parser
     from naza.wiring import node_wiring
 
