@@ -74,7 +74,8 @@ def test_timeline_and_nested_keys() -> None:
     (sweep(), r"nothing to sweep"),
     ({"name": "t", "grid": {"robot.payload_kg": [1.0]}}, r"scenario \(the base scenario.*\) is required"),
     (sweep(case=[{}]), r"\[\[case\]\] entry 0 is empty"),
-    (sweep(grid={"robot.payload_kg": [1.0]}, case=[{"robot.payload_kg": 1.0}]), r"case 001 .*same scenario as case 000"),
+    (sweep(grid={"robot.payload_kg": [1.0]}, case=[{"robot.payload_kg": 1.0}]),
+     r"case 001 .*same scenario as case 000"),
 ])
 def test_bad_sweeps_are_refused_naming_the_case_and_the_key(data: dict, match: str) -> None:
     with pytest.raises(SweepError, match=match):
@@ -139,3 +140,50 @@ def test_dry_run_lists_the_cases(capsys: pytest.CaptureFixture) -> None:
     assert main(["sweep", "payload-capacity", "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "15 cases, all valid" in out and "robot.payload_kg=400 scenario=wave  [24 s]" in out
+
+
+def test_extra_limits_are_checked() -> None:
+    spec = parse_sweep(sweep(grid={"robot.payload_kg": [1.0]}, limits={"force_max_n": [700.0, 1000]}))
+    assert spec.extra_limits == {"force_max_n": (700.0, 1000.0)}
+    with pytest.raises(SweepError, match=r"limits.force_max_n must be a finite number or an array of them, got 'x'"):
+        parse_sweep(sweep(grid={"robot.payload_kg": [1.0]}, limits={"force_max_n": "x"}), "bad.toml")
+
+
+def test_limits_table_finds_the_largest_value_under_each_limit() -> None:
+    """Figures on a line f = 300 + 2 x (N per kg): under 1500 N up to the last case; 700 N crossed at 200 kg."""
+    from naza.sweep.results import limits_rows
+    from naza.sweep.run import CaseRecord
+
+    spec = parse_sweep(sweep(grid={"robot.payload_kg": [0.0, 100.0, 300.0, 400.0]}, limits={"force_max_n": 700.0}))
+    records = [CaseRecord(id=c.id, params=c.params, digest=c.digest, status="ok",
+                          metrics={"force_max_n": 300.0 + 2.0 * c.params["robot.payload_kg"], "force_limit_n": 1500.0})
+               for c in spec.cases]
+    from naza.sweep.results import table_rows
+
+    rows = limits_rows(spec, table_rows(spec, records))
+    own, paper = rows
+    assert own["limit_from"] == "force_limit_n" and own["largest_under_limit"] == 400.0
+    assert own["margin"] == pytest.approx(1500.0 - 1100.0)
+    assert own["fit_crossing"] == pytest.approx(600.0) and own["fit_crossing_where"] == "beyond"
+    assert paper["limit"] == 700.0 and paper["largest_under_limit"] == 100.0 and paper["margin"] == pytest.approx(200.0)
+    assert paper["fit_crossing"] == pytest.approx(200.0) and paper["fit_crossing_where"] == "within"
+    # a case that fell ends its line's capacity there, whatever its thrust
+    records[2].status = "fell"
+    own = limits_rows(spec, table_rows(spec, records))[0]
+    assert own["largest_under_limit"] == 100.0
+
+
+def test_case_fraction_reads_the_walks_progress_bar(tmp_path: Path) -> None:
+    from tqdm import tqdm
+
+    from naza.sweep.run import case_fraction
+
+    assert case_fraction(tmp_path) is None                     # no log yet
+    with open(tmp_path / "walk.log", "w") as fh:
+        bar = tqdm(total=4000, unit="tick", desc="robot", file=fh, mininterval=0)
+        bar.update(1000)
+        bar.update(500)
+        bar.refresh()                                          # what its next timed display writes
+        fh.flush()
+        assert case_fraction(tmp_path) == pytest.approx(1500 / 4000)
+        bar.close()

@@ -4,7 +4,8 @@ The sweep's directory (``--out``, default ``runs/sweeps/<name>``)::
 
     sweep.json                 the sweep as run: its cases, their parameters and scenario hashes
     cases/<id>_<params>/       one case: scenario.toml (what ran), walk.csv, per_leg.csv, the walk's
-                               plots, summary.json, walk.json (its stdout), walk.log (stderr), case.json
+                               plots, summary.json, walk.out (its printed summary), walk.log (its
+                               progress and messages), case.json (its outcome)
     results.csv, results.json  the table (naza.sweep.results), limits.csv, plots/*.png
 
 A directory that already holds a sweep is refused unless ``--resume`` is given; ``--resume``
@@ -20,10 +21,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Callable
 
 from naza.sweep.results import format_summary, write_results
-from naza.sweep.run import CaseRecord, finished_record
+from naza.sweep.run import CaseRecord, case_fraction, finished_record
 from naza.sweep.spec import Case, SweepError, SweepSpec
 
 
@@ -45,6 +46,8 @@ class Progress:
     failed: int = 0
     fell: int = 0
     running: dict[str, tuple[Case, float]] = field(default_factory=dict)
+    fraction: Callable[[Case], float | None] = lambda case: None
+    """How far a running case is (0..1), when known."""
     queued_s: float = 0.0
     """Simulated seconds of the cases not started yet."""
     _wall_s: float = 0.0
@@ -89,7 +92,14 @@ class Progress:
             return "time left: after the first case"
         rate = self._wall_s / self._sim_s
         now = time.monotonic()
-        running = sum(max(0.0, c.duration_s * rate - (now - t0)) for c, t0 in self.running.values())
+        running = 0.0
+        for case, t0 in self.running.values():
+            f, elapsed = self.fraction(case), now - t0
+            # a case's own progress once it is under way (its start-up is in the rate, not in its ticks)
+            if f is not None and f >= 0.05:
+                running += elapsed * (1 - f) / f
+            else:
+                running += max(0.0, case.duration_s * rate - elapsed)
         left = (self.queued_s * rate + running) / max(1, self.workers)
         return f"~{_hms(left)} left"
 
@@ -127,7 +137,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, pool: Any, resume: bool = Fa
     # longest first: the last cases to finish are short ones, so the workers end together
     todo = sorted((c for c in spec.cases if c.id not in records), key=lambda c: -c.duration_s)
     _write_marker(marker, spec, dirs)
-    bar = Progress(total=len(spec.cases), workers=pool.workers, stream=sys.stderr if progress else None)
+    bar = Progress(total=len(spec.cases), workers=pool.workers, stream=sys.stderr if progress else None,
+                   fraction=lambda c: case_fraction(dirs[c.id]))
     bar.done = len(records)
     bar.fell = sum(r.status == "fell" for r in records.values())
     bar.queued_s = sum(c.duration_s for c in todo)
@@ -142,7 +153,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, pool: Any, resume: bool = Fa
                 records[item.id] = item
                 bar.finished(item)
             else:
-                running = ", ".join(sorted(bar.running))
+                running = ", ".join(_percent(c, bar.fraction(c)) for c, _ in sorted(bar.running.values(),
+                                                                                       key=lambda v: v[0].id))
                 bar.say(f"{bar.status()} running: {running}")
     except KeyboardInterrupt:
         done = [records[c.id] for c in spec.cases if c.id in records]
@@ -157,6 +169,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, pool: Any, resume: bool = Fa
     bar.say(f"wrote {out}/results.csv, results.json" + (", limits.csv" if doc["limits"] else "")
             + (f" and {len(doc['plots'])} plot(s) in {out}/plots" if doc["plots"] else ""))
     return ordered, doc
+
+
+def _percent(case: Case, fraction: float | None) -> str:
+    return case.id if fraction is None else f"{case.id} ({100 * fraction:.0f} %)"
 
 
 def _count_finished(spec: SweepSpec, out: Path) -> int:

@@ -7,11 +7,12 @@ figure of the case's ``summary.json`` (docs/walking.md; ``per_leg`` flattened to
 :data:`TIMING_COLUMNS` are wall-time figures of the machine that ran the case; every other
 column is a property of the simulated robot, the same whichever executor ran it.
 
-Limits (``limits.csv``): for each figure that has a limit (``force_max_n`` against
-``force_limit_n``) and each numeric swept parameter, per line (each value of the other
-parameters): the largest value for which every case up to it ran without a fall and stayed
-under the limit, the margin there, and where a straight-line fit of the figure over the line
-crosses the limit (``beyond`` the swept range: an extrapolation).
+Limits (``limits.csv``): for each figure that has a limit (``force_max_n`` against each case's
+``force_limit_n``, and any value the sweep file's ``[limits]`` gives) and each numeric swept
+parameter, per line (each value of the other parameters): the largest value for which every
+case up to it ran without a fall and stayed under the limit, the margin there, and where a
+straight-line fit of the figure over the line crosses the limit (``beyond`` the swept range: an
+extrapolation).
 
 Plots (``plots/<figure>_vs_<parameter>.png``): each chosen figure against each swept parameter,
 one line per value of the others, the limit drawn, falls marked with a cross.
@@ -90,42 +91,59 @@ def robot_columns(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
 
 
-def limits_rows(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per line, the largest swept value under each figure's limit, the margin and the fit's crossing."""
-    out = []
-    for metric, limit_col in METRIC_LIMITS.items():
-        if not any(_num(r.get(metric)) for r in rows):
-            continue
-        for x in spec.plot_x:
-            if not all(_num(r.get(x)) for r in rows):
-                continue
-            others = [p for p in spec.parameters if p != x]
-            for group, members in _groups(rows, others):
-                members = sorted(members, key=lambda r: r[x])
-                carried, at = None, None
-                for r in members:
-                    if r["status"] != "ok" or not _num(r.get(metric)) or not _num(r.get(limit_col)) \
-                            or r[metric] > r[limit_col]:
-                        break
-                    carried, at = r[x], r
-                fit = _crossing(members, x, metric, limit_col)
-                row: dict[str, Any] = dict(group)
-                row.update({"parameter": x, "figure": metric, "limit": at[limit_col] if at else
-                            next((r[limit_col] for r in members if _num(r.get(limit_col))), None),
-                            "largest_under_limit": carried, "figure_there": at[metric] if at else None,
-                            "margin": (at[limit_col] - at[metric]) if at else None,
-                            "margin_pct": (100.0 * (at[limit_col] - at[metric]) / at[limit_col]) if at else None,
-                            "fit_crossing": fit,
-                            "fit_crossing_where": ("" if fit is None else "within" if fit <= members[-1][x]
-                                                   else "beyond")})
-                out.append(row)
+def limit_sources(spec: SweepSpec, metric: str) -> list[tuple[str, Any]]:
+    """The limits a figure is held against: ``(name, row -> limit or None)``.
+
+    Its limit column (:data:`METRIC_LIMITS`), and each value of the sweep file's ``[limits]``.
+    """
+    out: list[tuple[str, Any]] = []
+    if metric in METRIC_LIMITS:
+        col = METRIC_LIMITS[metric]
+        out.append((col, lambda r, col=col: r.get(col) if _num(r.get(col)) else None))
+    for value in spec.extra_limits.get(metric, ()):
+        out.append(("sweep file", lambda r, value=value: value))
     return out
 
 
-def _crossing(members: list[dict[str, Any]], x: str, metric: str, limit_col: str) -> float | None:
-    """Where a least-squares line of ``metric`` over ``x`` (cases that ran) reaches the limit."""
-    pts = [(float(r[x]), float(r[metric]), float(r[limit_col])) for r in members
-           if r["status"] == "ok" and _num(r.get(metric)) and _num(r.get(limit_col))]
+def limits_rows(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per line and limit, the largest swept value under the limit, the margin and the fit's crossing."""
+    out = []
+    metrics = list(dict.fromkeys([*METRIC_LIMITS, *spec.extra_limits]))
+    for metric in metrics:
+        if not any(_num(r.get(metric)) for r in rows):
+            continue
+        for limit_name, limit_of in limit_sources(spec, metric):
+            for x in spec.plot_x:
+                if not all(_num(r.get(x)) for r in rows):
+                    continue
+                others = [p for p in spec.parameters if p != x]
+                for group, members in _groups(rows, others):
+                    members = sorted(members, key=lambda r: r[x])
+                    carried, at = None, None
+                    for r in members:
+                        lim = limit_of(r)
+                        if r["status"] != "ok" or not _num(r.get(metric)) or lim is None or r[metric] > lim:
+                            break
+                        carried, at = r[x], r
+                    fit = _crossing(members, x, metric, limit_of)
+                    limits = [limit_of(r) for r in members if limit_of(r) is not None]
+                    limit = limit_of(at) if at else (limits[0] if limits else None)
+                    row: dict[str, Any] = dict(group)
+                    row.update({"parameter": x, "figure": metric, "limit": limit, "limit_from": limit_name,
+                                "largest_under_limit": carried, "figure_there": at[metric] if at else None,
+                                "margin": (limit - at[metric]) if at else None,
+                                "margin_pct": (100.0 * (limit - at[metric]) / limit) if at else None,
+                                "fit_crossing": fit,
+                                "fit_crossing_where": ("" if fit is None else "within" if fit <= members[-1][x]
+                                                       else "beyond")})
+                    out.append(row)
+    return out
+
+
+def _crossing(members: list[dict[str, Any]], x: str, metric: str, limit_of: Any) -> float | None:
+    """Where a least-squares line of ``metric`` over ``x`` (the cases that ran) reaches the limit."""
+    pts = [(float(r[x]), float(r[metric]), float(limit_of(r))) for r in members
+           if r["status"] == "ok" and _num(r.get(metric)) and limit_of(r) is not None]
     if len({p[0] for p in pts}) < 2 or len({p[2] for p in pts}) != 1:
         return None
     n = len(pts)
@@ -202,7 +220,6 @@ def plot_results(spec: SweepSpec, rows: Sequence[dict[str, Any]], plot_dir: Path
     for metric in spec.plot_metrics:
         if not any(_num(r.get(metric)) for r in rows):
             continue
-        limit_col = METRIC_LIMITS.get(metric)
         for x in spec.plot_x:
             numeric = all(_num(r.get(x)) for r in rows)
             cats = [] if numeric else list(dict.fromkeys(str(r.get(x)) for r in rows))
@@ -212,7 +229,9 @@ def plot_results(spec: SweepSpec, rows: Sequence[dict[str, Any]], plot_dir: Path
 
             fig, ax = plt.subplots(figsize=(7.5, 4.8))
             others = [p for p in spec.parameters if p != x]
-            limits = {r.get(limit_col) for r in rows if limit_col and _num(r.get(limit_col))}
+            sources = limit_sources(spec, metric)
+            col_limit = sources[0][1] if sources and sources[0][0] != "sweep file" else None
+            limits = {col_limit(r) for r in rows if col_limit and col_limit(r) is not None}
             for group, members in _groups(rows, others):
                 members = sorted((r for r in members if _num(r.get(metric))), key=lambda r: pos(r[x]))
                 if not members:
@@ -224,14 +243,18 @@ def plot_results(spec: SweepSpec, rows: Sequence[dict[str, Any]], plot_dir: Path
                 if fell:
                     ax.plot([pos(r[x]) for r in fell], [r[metric] for r in fell], "x", color="k", ms=9, mew=2)
                 if len(limits) > 1:
-                    ax.plot(xs, [r.get(limit_col) for r in members], "--", color=line.get_color(), lw=1)
+                    ax.plot(xs, [col_limit(r) for r in members], "--", color=line.get_color(), lw=1)
             if len(limits) == 1:
                 value = limits.pop()
-                ax.axhline(value, color="r", lw=1.2, ls="--", label=f"limit {_fmt(value)}")
+                ax.axhline(value, color="r", lw=1.2, ls="--", label=f"limit {_fmt(value)} ({sources[0][0]})")
+            for name, limit_of in sources:
+                if name == "sweep file":
+                    value = limit_of({})
+                    ax.axhline(value, color="0.4", lw=1.0, ls=":", label=f"limit {_fmt(value)} (sweep file)")
             if not numeric:
                 ax.set_xticks(range(len(cats)), cats)
-            ax.set_xlabel(x)
-            ax.set_ylabel(metric)
+            ax.set_xlabel(with_unit(x))
+            ax.set_ylabel(with_unit(metric))
             title = f"{spec.name}: {metric} against {x}"
             if any(r["status"] == "fell" for r in rows):
                 title += " (x: fell)"
@@ -244,6 +267,19 @@ def plot_results(spec: SweepSpec, rows: Sequence[dict[str, Any]], plot_dir: Path
             plt.close(fig)
             paths.append(path)
     return paths
+
+
+_UNITS = {"_kg": "kg", "_n": "N", "_mps": "m/s", "_radps": "rad/s", "_deg": "deg", "_mm": "mm", "_m": "m",
+          "_s": "s", "_rad": "rad", "_pct": "%", "_us": "us"}
+
+
+def with_unit(key: str) -> str:
+    """``robot.payload_kg`` -> ``robot.payload_kg (kg)`` (the unit from the name's suffix)."""
+    last = key.rsplit(".", 1)[-1]
+    for suffix, unit in _UNITS.items():
+        if last.endswith(suffix):
+            return f"{key} ({unit})"
+    return key
 
 
 def _fmt(v: Any) -> str:

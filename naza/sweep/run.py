@@ -1,8 +1,10 @@
 """Running a sweep's cases: each a full ``naza walk`` in its own process, on a local pool or on Ray.
 
-A case is one ``naza walk <case>/scenario.toml --out <case> --json`` process (no Zenoh peer and
-no UDP status: cases run side by side), with its numeric libraries held to one thread each so a
-case computes the same bits whichever executor, machine load or neighbour it runs beside.
+A case is one ``naza walk <case>/scenario.toml --out <case>`` process (no Zenoh peer and no
+UDP status: cases run side by side; its summary in ``walk.out``, its progress bar in
+``walk.log``, from which :func:`case_fraction` reads how far it is), with its numeric libraries
+held to one thread each so a case computes the same bits whichever executor, machine load or
+neighbour it runs beside.
 
 - :class:`LocalPool`: ``--workers N`` cases at a time on this machine (threads that each wait
   on one ``naza walk`` process).
@@ -23,6 +25,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -113,8 +116,26 @@ def _outcome(metrics: dict[str, Any]) -> tuple[str, str]:
 
 def walk_command(scenario_file: Path, out_dir: Path) -> list[str]:
     """The ``naza walk`` command line of one case."""
-    return [sys.executable, "-m", "naza.cli", "walk", str(scenario_file), "--out", str(out_dir), "--json",
-            "--no-zenoh", "--udp", "off", "--no-progress"]
+    return [sys.executable, "-m", "naza.cli", "walk", str(scenario_file), "--out", str(out_dir), "--no-zenoh",
+            "--udp", "off"]
+
+
+_TICKS = re.compile(rb"(\d+)/(\d+) \[")
+
+
+def case_fraction(case_dir: Path) -> float | None:
+    """How far a running case is (0..1), from the last progress update in its ``walk.log``, or None."""
+    try:
+        with open(case_dir / "walk.log", "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, fh.tell() - 400))
+            tail = fh.read()
+    except OSError:
+        return None
+    hits = _TICKS.findall(tail)
+    if not hits or int(hits[-1][1]) <= 0:
+        return None
+    return min(1.0, int(hits[-1][0]) / int(hits[-1][1]))
 
 
 def run_case(case_id: str, params: dict[str, Any], scenario_toml: str, out_dir: str, timeout_s: float | None,
@@ -137,7 +158,7 @@ def run_case(case_id: str, params: dict[str, Any], scenario_toml: str, out_dir: 
     digest = scenario_digest(scenario_toml)
     env = {**os.environ, **ONE_THREAD}
     t0 = time.monotonic()
-    with open(out / "walk.json", "w") as stdout, open(out / "walk.log", "w") as stderr:
+    with open(out / "walk.out", "w") as stdout, open(out / "walk.log", "w") as stderr:
         proc = subprocess.Popen(walk_command(scenario_file, out), stdout=stdout, stderr=stderr, env=env,
                                 start_new_session=True)
         if started is not None:

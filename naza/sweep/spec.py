@@ -20,6 +20,9 @@ A sweep file (TOML) names a base scenario and the scenario keys to vary::
     [plot]
     metrics = ["force_max_n"]      # plotted against every swept parameter (default: force_max_n)
 
+    [limits]                       # more limits to hold a figure against (drawn and tabled)
+    force_max_n = [700.0]          # the paper's cylinders, beside each case's own thrust_limit_n
+
 A key is a dotted path into the scenario file: ``robot.payload_kg``, ``robot.leg.thrust_limit_n``,
 ``gait.arch.height_m``, ``host.<key>``, ``world.terrain.kind``, ``duration_s``; a timeline entry is
 ``timeline.<index>.<key>`` (``timeline.0.vx_mps``). ``scenario`` is the base scenario itself. A grid
@@ -42,7 +45,7 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
 from typing import Any
@@ -55,7 +58,7 @@ SWEEP_DIR = Path(__file__).resolve().parents[2] / "sim" / "sweeps"
 BASE_KEY = "scenario"
 """The parameter that names the base scenario."""
 
-_TOP_KEYS = ("name", "description", "scenario", "duration_s", "set", "grid", "case", "plot")
+_TOP_KEYS = ("name", "description", "scenario", "duration_s", "set", "grid", "case", "plot", "limits")
 _PLOT_KEYS = ("metrics", "x")
 DEFAULT_PLOT_METRICS = ("force_max_n",)
 
@@ -106,6 +109,8 @@ class SweepSpec:
     plot_metrics: tuple[str, ...]
     plot_x: tuple[str, ...]
     """Parameters the metrics are plotted against (default: every swept parameter)."""
+    extra_limits: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    """More limits per figure (``[limits]``), besides the cases' own limit columns."""
 
     @property
     def total_duration_s(self) -> float:
@@ -238,7 +243,22 @@ def parse_sweep(data: Mapping[str, Any], source: str = "<sweep>", base_dir: Path
         if not re.fullmatch(r"[A-Za-z0-9_]+", m):
             raise SweepError(f"{source}: plot.metrics {m!r} is not a metric name (letters, digits, _)")
     return SweepSpec(name=name, description=description, source=source, parameters=tuple(parameters),
-                     cases=tuple(cases), plot_metrics=tuple(metrics), plot_x=tuple(plot_x))
+                     cases=tuple(cases), plot_metrics=tuple(metrics), plot_x=tuple(plot_x),
+                     extra_limits=_limits(source, data.get("limits", {})))
+
+
+def _limits(source: str, table: Any) -> dict[str, tuple[float, ...]]:
+    if not isinstance(table, Mapping):
+        raise SweepError(f"{source}: [limits] must be a table of figure = [limits], got {type(table).__name__}")
+    out = {}
+    for metric, values in table.items():
+        values = values if isinstance(values, list) else [values]
+        if not values or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                 for v in values):
+            raise SweepError(f"{source}: limits.{metric} must be a finite number or an array of them, got "
+                             f"{table[metric]!r}")
+        out[metric] = tuple(float(v) for v in values)
+    return out
 
 
 def _grid(source: str, grid: Any) -> list[tuple[str, list[Any]]]:
