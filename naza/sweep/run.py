@@ -362,7 +362,10 @@ class RayPool:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").unlink(missing_ok=True)
         with tarfile.open(fileobj=io.BytesIO(blob), mode="r:gz") as tar:
-            tar.extractall(out, filter="data")
+            if hasattr(tarfile, "data_filter"):          # Python >= 3.11.4: no path outside ``out``
+                tar.extractall(out, filter="data")
+            else:
+                tar.extractall(out)
         return record
 
     def stop(self) -> None:

@@ -51,9 +51,10 @@ from pathlib import Path
 from typing import Any
 
 from legs.errors import ConfigError
+from sim.scenario import SCENARIO_DIR
 
-SWEEP_DIR = Path(__file__).resolve().parents[2] / "sim" / "sweeps"
-"""Where the shipped sweeps live."""
+SWEEP_DIR = SCENARIO_DIR.parent / "sweeps"
+"""Where the shipped sweeps live (``sim/sweeps/``, beside ``sim/scenarios/``)."""
 
 BASE_KEY = "scenario"
 """The parameter that names the base scenario."""
