@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from typing import Any
 
@@ -71,14 +72,21 @@ def main_sweep(args: argparse.Namespace) -> int:
     from sim.summary import dumps
 
     out = args.out or os.path.join("runs", "sweeps", spec.name)
+    # a SIGTERM stops the sweep as Ctrl-C does: the running cases are stopped, the finished ones tabled
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         records, doc = run_sweep(spec, out, pool, resume=args.resume,
                                  progress=not (args.no_progress or args.json), plots=not args.no_plots)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         pool.close()
     if args.json:
         print(dumps(doc))
     return 1 if any(r.status == "failed" for r in records) else 0
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def _pool(args: argparse.Namespace) -> Any:
