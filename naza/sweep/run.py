@@ -170,6 +170,10 @@ def run_case(case_id: str, params: dict[str, Any], scenario_toml: str, out_dir: 
             timed_out = True
             _kill(proc)
             rc = proc.wait()
+        except BaseException:                # Ctrl-C, a cancelled Ray task: the walk goes with it
+            _kill(proc)
+            proc.wait()
+            raise
     wall = time.monotonic() - t0
     record = CaseRecord(id=case_id, params=params, digest=digest, status="failed", wall_s=wall, returncode=rc,
                         host=socket.gethostname())
@@ -351,7 +355,7 @@ class RayPool:
                     yield "done", self._collect(ref, case, case_dir(case))
         finally:
             for ref in refs:
-                ray.cancel(ref, force=True)
+                ray.cancel(ref)                  # interrupts the task, which stops its walk
 
     def _collect(self, ref: Any, case: Case, out: Path) -> CaseRecord:
         try:
