@@ -20,7 +20,7 @@ import pytest
 
 from naza.sweep.driver import case_dir_name, run_sweep
 from naza.sweep.results import TIMING_COLUMNS, robot_columns
-from naza.sweep.run import RAY_MISSING, LocalPool, read_summary
+from naza.sweep.run import RAY_MISSING, LocalPool, finished_record, read_summary
 from naza.sweep.spec import SweepError, load_sweep
 from sim.scenario import scenario_path
 
@@ -125,19 +125,24 @@ def test_resume_runs_only_the_unfinished_cases(local_run: tuple[Path, dict], gri
     shutil.copytree(local_run[0], out)
     spec = load_sweep(grid_file)
     dirs = [out / "cases" / case_dir_name(c) for c in spec.cases]
-    # case 002 was cut short (its summary half written), case 003 never started
-    text = (dirs[2] / "summary.json").read_text()
-    (dirs[2] / "summary.json").write_text(text[: len(text) // 2])
+    # what is not finished: a summary cut short, a summary of another scenario text, no summary
+    assert finished_record(spec.cases[1], dirs[1]) is not None
+    text = (dirs[1] / "summary.json").read_text()
+    (dirs[1] / "summary.json").write_text(text[: len(text) // 2])
+    assert finished_record(spec.cases[1], dirs[1]) is None
+    (dirs[1] / "summary.json").write_text(text)
+    assert finished_record(spec.cases[2], dirs[1]) is None
+    # case 003 never started
     shutil.rmtree(dirs[3])
-    kept = {d: (d / "summary.json").stat().st_mtime_ns for d in dirs[:2]}
+    kept = {d: (d / "summary.json").stat().st_mtime_ns for d in dirs[:3]}
     # without --resume the directory is refused
-    with pytest.raises(SweepError, match=r"already holds a sweep \(2 of 4 cases finished\): --resume"):
+    with pytest.raises(SweepError, match=r"already holds a sweep \(3 of 4 cases finished\): --resume"):
         run_sweep(spec, out, LocalPool(2), progress=False)
     records, doc = run_sweep(spec, out, LocalPool(2), resume=True, progress=True)
     err = capsys.readouterr().err
-    assert "2 finished before (kept), 2 to run" in err
-    assert f"case 000 {spec.cases[0].label}:" not in err and f"case 002 {spec.cases[2].label}: ok" in err
-    assert {d: (d / "summary.json").stat().st_mtime_ns for d in dirs[:2]} == kept
+    assert "3 finished before (kept), 1 to run" in err
+    assert f"case 000 {spec.cases[0].label}:" not in err and f"case 003 {spec.cases[3].label}: ok" in err
+    assert {d: (d / "summary.json").stat().st_mtime_ns for d in dirs[:3]} == kept
     # the re-run cases give the figures of the first run: each case is deterministic
     assert robot_columns(doc["cases"]) == robot_columns(local_run[1]["cases"])
     # a resume with nothing left runs nothing
@@ -164,6 +169,17 @@ def test_a_failing_case_is_recorded_and_the_others_finish(env: None, tmp_path: P
     assert doc["counts"] == {"ok": 1, "fell": 0, "failed": 1}
     with open(out / "results.csv") as fh:
         assert [r["status"] for r in csv.DictReader(fh)] == ["ok", "failed"]
+
+
+def test_a_case_over_its_wall_time_is_stopped_and_recorded(env: None, grid_file: Path, tmp_path: Path) -> None:
+    """--timeout 2: no case starts its walk in 2 s of wall time here (imports and kernels take longer)."""
+    spec = load_sweep(grid_file)
+    pool = LocalPool(2, timeout_s=2.0)
+    records, doc = run_sweep(spec, tmp_path / "out", pool, progress=False, plots=False)
+    assert {r.status for r in records} == {"failed"}
+    assert all(r.reason == "timed out after 2 s of wall time (killed)" for r in records)
+    assert all(r.returncode == -9 for r in records)
+    assert doc["counts"]["failed"] == 4
 
 
 def test_without_ray_the_command_says_how_to_install_it(grid_file: Path, tmp_path: Path) -> None:
