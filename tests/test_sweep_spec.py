@@ -167,10 +167,16 @@ def test_limits_table_finds_the_largest_value_under_each_limit() -> None:
     assert own["fit_crossing"] == pytest.approx(600.0) and own["fit_crossing_where"] == "beyond"
     assert paper["limit"] == 700.0 and paper["largest_under_limit"] == 100.0 and paper["margin"] == pytest.approx(200.0)
     assert paper["fit_crossing"] == pytest.approx(200.0) and paper["fit_crossing_where"] == "within"
-    # a case that fell ends its line's capacity there, whatever its thrust
+    assert own["not_under_at"] == [] and paper["not_under_at"] == [300.0, 400.0]
+    # a case that fell or reached the limit (saturated) is not under it, and is left out of the fit
     records[2].status = "fell"
+    records[3].metrics["force_max_n"] = 1500.0
     own = limits_rows(spec, table_rows(spec, records))[0]
-    assert own["largest_under_limit"] == 100.0
+    assert own["largest_under_limit"] == 100.0 and own["not_under_at"] == [300.0, 400.0]
+    assert own["fit_crossing"] == pytest.approx(600.0)          # the line through the cases at 0 and 100 kg
+    # a lower limit's fit runs through every unsaturated case, above that limit too
+    paper = limits_rows(spec, table_rows(spec, records))[1]
+    assert paper["largest_under_limit"] == 100.0 and paper["fit_crossing"] == pytest.approx(200.0)
 
 
 def test_case_fraction_reads_the_walks_progress_bar(tmp_path: Path) -> None:

@@ -9,10 +9,11 @@ column is a property of the simulated robot, the same whichever executor ran it.
 
 Limits (``limits.csv``): for each figure that has a limit (``force_max_n`` against each case's
 ``force_limit_n``, and any value the sweep file's ``[limits]`` gives) and each numeric swept
-parameter, per line (each value of the other parameters): the largest value for which every
-case up to it ran without a fall and stayed under the limit, the margin there, and where a
-straight-line fit of the figure over the line crosses the limit (``beyond`` the swept range: an
-extrapolation).
+parameter, per line (each value of the other parameters): the largest value whose case ran
+without a fall with the figure below the limit, the margin there, the values whose cases did
+not (reached the limit, fell or failed), and where a straight-line fit of the figure reaches
+the limit (``beyond`` the swept range: an extrapolation). The fit runs through every case that
+ran without a fall with its figure below the case's own limit: a measurement, not a saturation.
 
 Plots (``plots/<figure>_vs_<parameter>.png``): each chosen figure against each swept parameter,
 one line per value of the others, the limit drawn, falls marked with a cross.
@@ -112,25 +113,26 @@ def limits_rows(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[dict[st
     for metric in metrics:
         if not any(_num(r.get(metric)) for r in rows):
             continue
-        for limit_name, limit_of in limit_sources(spec, metric):
+        sources = limit_sources(spec, metric)
+        own = sources[0][1] if sources and sources[0][0] != "sweep file" else (lambda r: math.inf)
+        for limit_name, limit_of in sources:
             for x in spec.plot_x:
                 if not all(_num(r.get(x)) for r in rows):
                     continue
                 others = [p for p in spec.parameters if p != x]
                 for group, members in _groups(rows, others):
                     members = sorted(members, key=lambda r: r[x])
-                    carried, at = None, None
-                    for r in members:
-                        lim = limit_of(r)
-                        if r["status"] != "ok" or not _num(r.get(metric)) or lim is None or r[metric] > lim:
-                            break
-                        carried, at = r[x], r
-                    fit = _crossing(members, x, metric, limit_of)
+                    under = [r for r in members if _under(r, metric, limit_of)]
+                    at = under[-1] if under else None
+                    # the fit: every case whose figure is a measurement, not a saturation at its own limit
+                    fit = _crossing([r for r in members if _under(r, metric, own)], x, metric, limit_of)
                     limits = [limit_of(r) for r in members if limit_of(r) is not None]
                     limit = limit_of(at) if at else (limits[0] if limits else None)
                     row: dict[str, Any] = dict(group)
                     row.update({"parameter": x, "figure": metric, "limit": limit, "limit_from": limit_name,
-                                "largest_under_limit": carried, "figure_there": at[metric] if at else None,
+                                "largest_under_limit": at[x] if at else None,
+                                "not_under_at": [r[x] for r in members if r not in under],
+                                "figure_there": at[metric] if at else None,
                                 "margin": (limit - at[metric]) if at else None,
                                 "margin_pct": (100.0 * (limit - at[metric]) / limit) if at else None,
                                 "fit_crossing": fit,
@@ -140,10 +142,15 @@ def limits_rows(spec: SweepSpec, rows: Sequence[dict[str, Any]]) -> list[dict[st
     return out
 
 
-def _crossing(members: list[dict[str, Any]], x: str, metric: str, limit_of: Any) -> float | None:
-    """Where a least-squares line of ``metric`` over ``x`` (the cases that ran) reaches the limit."""
-    pts = [(float(r[x]), float(r[metric]), float(limit_of(r))) for r in members
-           if r["status"] == "ok" and _num(r.get(metric)) and limit_of(r) is not None]
+def _under(r: dict[str, Any], metric: str, limit_of: Any) -> bool:
+    """The case ran without a fall and its figure stayed below the limit (reaching it is saturating)."""
+    lim = limit_of(r)
+    return r["status"] == "ok" and _num(r.get(metric)) and lim is not None and r[metric] < lim
+
+
+def _crossing(cases: list[dict[str, Any]], x: str, metric: str, limit_of: Any) -> float | None:
+    """Where a least-squares line of ``metric`` over ``x`` through ``cases`` reaches the limit."""
+    pts = [(float(r[x]), float(r[metric]), float(limit_of(r))) for r in cases if limit_of(r) is not None]
     if len({p[0] for p in pts}) < 2 or len({p[2] for p in pts}) != 1:
         return None
     n = len(pts)
@@ -185,6 +192,8 @@ def _cell(v: Any) -> Any:
         return ""
     if isinstance(v, bool):
         return "true" if v else "false"
+    if isinstance(v, (list, dict)):
+        return json.dumps(v)
     return v
 
 
@@ -283,6 +292,8 @@ def with_unit(key: str) -> str:
 
 
 def _fmt(v: Any) -> str:
+    if isinstance(v, list):
+        return ", ".join(_fmt(u) for u in v) or "-"
     if isinstance(v, float):
         return f"{v:.4g}"
     return str(v)
