@@ -61,7 +61,7 @@ def test_timeline_and_nested_keys() -> None:
     (sweep(grid={"timeline.3.vx_mps": [0.1]}), r"case 000 .*'timeline.3.vx_mps'.*index 3 is out of range.*1 entries"),
     (sweep(grid={"timeline.x.vx_mps": [0.1]}), r"'timeline.x.vx_mps'.*index it by number"),
     (sweep(grid={"robot.payload_kg.x": [1.0]}), r"'robot.payload_kg.x': robot.payload_kg is the value"),
-    (sweep(grid={"payload_kg": [1.0]}), r"key 'payload_kg': 'payload_kg' is not a scenario key"),
+    (sweep(grid={"payload_kg": [1.0]}), r"case 000 \(payload_kg=1\).*unknown keys \['payload_kg'\]; known keys"),
     (sweep(grid={"duration_s": [0.0]}), r"case 000 \(duration_s=0\).*duration_s must be .*> 0, got 0"),
     (sweep(grid={"scenario": ["no-such"]}), r"case 000 \(scenario=no-such\).*no scenario"),
     (sweep(grid={"robot.payload_kg": 100.0}), r"grid 'robot.payload_kg' must be a non-empty array"),

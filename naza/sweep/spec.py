@@ -317,13 +317,11 @@ def _base_mapping(where: str, name_or_path: str, base_dir: Path) -> dict[str, An
 
 
 def _set_key(mapping: dict[str, Any], key: str, value: Any, where: str) -> None:
-    """Set a dotted scenario key (``robot.leg.thrust_limit_n``, ``timeline.0.vx_mps``) in place."""
-    from sim.scenario import _TOP_KEYS as SCENARIO_KEYS
+    """Set a dotted scenario key (``robot.leg.thrust_limit_n``, ``timeline.0.vx_mps``) in place.
 
+    A key the scenario does not know is left to the scenario loader, which refuses it by name.
+    """
     parts = key.split(".")
-    if parts[0] not in SCENARIO_KEYS or parts[0] == "name":
-        raise SweepError(f"{where}: key {key!r}: {parts[0]!r} is not a scenario key; known: "
-                         f"{[k for k in SCENARIO_KEYS if k != 'name']} and scenario (the base)")
     if isinstance(value, Mapping):
         raise SweepError(f"{where}: key {key!r} must be a single value or an array, got a table {dict(value)!r}")
     node: Any = mapping
