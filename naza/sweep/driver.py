@@ -87,11 +87,16 @@ class Progress:
                 f"{self.time_left()}]")
 
     def time_left(self) -> str:
-        """Estimate from the wall time per simulated second of the cases done so far."""
-        if self._sim_s <= 0:
-            return "time left: after the first case"
-        rate = self._wall_s / self._sim_s
+        """Estimate from the wall time per simulated second of the cases done so far (or under way)."""
         now = time.monotonic()
+        if self._sim_s > 0:
+            rate = self._wall_s / self._sim_s
+        else:                                    # nothing done yet: how fast the running cases go
+            seen = [(now - t0) / (f * c.duration_s) for c, t0 in self.running.values()
+                    if (f := self.fraction(c)) is not None and f >= 0.05]
+            if not seen:
+                return "time left: after the first case"
+            rate = sum(seen) / len(seen)
         running = 0.0
         for case, t0 in self.running.values():
             f, elapsed = self.fraction(case), now - t0
