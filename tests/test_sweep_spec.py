@@ -193,3 +193,19 @@ def test_case_fraction_reads_the_walks_progress_bar(tmp_path: Path) -> None:
         fh.flush()
         assert case_fraction(tmp_path) == pytest.approx(1500 / 4000)
         bar.close()
+
+
+def test_case_fraction_reads_naza_walks_own_progress_line(tmp_path: Path) -> None:
+    import contextlib
+    import time
+
+    from naza.sweep.run import case_fraction
+    from sim.run_control import SimProgress
+
+    with open(tmp_path / "walk.log", "w") as fh, contextlib.redirect_stderr(fh):
+        progress = SimProgress(4.0, desc="tripod")
+        time.sleep(0.6)                                        # past the bar's 0.5 s display interval
+        progress.update(1.5)
+        fh.flush()
+        assert case_fraction(tmp_path) == pytest.approx(1.5 / 4.0)
+        progress.close()

@@ -120,7 +120,8 @@ def walk_command(scenario_file: Path, out_dir: Path) -> list[str]:
             "--udp", "off"]
 
 
-_TICKS = re.compile(rb"(\d+)/(\d+) \[")
+_PROGRESS = re.compile(rb"(\d+(?:\.\d+)?)/(\d+(?:\.\d+)?) (?:s simulated|\[)")
+"""A progress update of ``naza walk`` (``1.25/60.00 s simulated, ...``) or a tqdm counter (``n/total [``)."""
 
 
 def case_fraction(case_dir: Path) -> float | None:
@@ -132,10 +133,10 @@ def case_fraction(case_dir: Path) -> float | None:
             tail = fh.read()
     except OSError:
         return None
-    hits = _TICKS.findall(tail)
-    if not hits or int(hits[-1][1]) <= 0:
+    hits = _PROGRESS.findall(tail)
+    if not hits or float(hits[-1][1]) <= 0:
         return None
-    return min(1.0, int(hits[-1][0]) / int(hits[-1][1]))
+    return min(1.0, float(hits[-1][0]) / float(hits[-1][1]))
 
 
 def run_case(case_id: str, params: dict[str, Any], scenario_toml: str, out_dir: str, timeout_s: float | None,
