@@ -438,7 +438,8 @@ def load_run(run_dir: str) -> RunRecord:
 
     Raises:
         RunDirError: ``run_dir`` is not a directory, or misses ``walk.csv`` or ``summary.json``
-            (the message names the file), or one of them cannot be read as what it should be.
+            (the message names the file), or one of them cannot be read as what it should be (a
+            column missing from ``walk.csv`` is named).
     """
     if not os.path.isdir(run_dir):
         raise RunDirError(f"{run_dir}: no such run directory")
@@ -454,10 +455,15 @@ def load_run(run_dir: str) -> RunRecord:
         raise RunDirError(f"{path}: not readable as JSON: {exc}") from None
     if not isinstance(summary, dict):
         raise RunDirError(f"{path}: expected a JSON object, got {type(summary).__name__}")
+    csv_path = os.path.join(run_dir, "walk.csv")
     try:
-        trace = read_trace_csv(os.path.join(run_dir, "walk.csv"))
+        trace = read_trace_csv(csv_path)
     except TraceFileError as exc:
         raise RunDirError(str(exc)) from None
+    except KeyError as exc:              # a column the header's others imply (leg<i>_act_z_m, ...)
+        raise RunDirError(f"{csv_path}: missing column {exc.args[0]}") from None
+    except ValueError as exc:            # a cell that is not a number
+        raise RunDirError(f"{csv_path}: a cell that is not a number ({exc})") from None
     scenario = os.path.join(run_dir, "scenario.toml")
     mcap = os.path.join(run_dir, WALK_MCAP)
     return RunRecord(run_dir, summary, trace, scenario if os.path.isfile(scenario) else None,

@@ -67,7 +67,9 @@ def test_load_run_reads_what_the_trace_writer_wrote(tmp_path):
     np.testing.assert_allclose(r.foot_act, a["foot_act"], rtol=5e-6, atol=1e-9)
     np.testing.assert_allclose(r.thrust_n, a["thrust_n"], rtol=5e-5)
     np.testing.assert_array_equal(r.stance, a["contact"].astype(float))
-    assert r.stance_source == "contact"
+    assert r.stance_source == "contact" and r.mode == ("",) * len(r)
+    # the recorder's reader read it: the replay's arrays are the run's trace
+    assert r.body_pose is r.run.trace["body_pose"] and r.summary["scenario"] == "tripod"
     assert r.index_at(0.5025) == 100 and r.index_at(-1.0) == 0 and r.index_at(99.0) == len(r) - 1
 
 
@@ -90,10 +92,27 @@ def test_run_dir_that_does_not_exist_and_a_csv_without_a_column(tmp_path, capsys
     write_run_dir(str(run), ROBOT, duration_s=0.1)
     lines = (run / "walk.csv").read_text().splitlines()
     head = lines[0].split(",")
-    k = head.index("body_z_m")
-    (run / "walk.csv").write_text("\n".join(",".join(c for j, c in enumerate(r.split(",")) if j != k)
-                                            for r in lines) + "\n")
-    with pytest.raises(RunDirError, match="missing column body_z_m"):
+    for column, message in (("body_z_m", "walk.csv: not a trace CSV"),
+                            ("leg2_act_z_m", "walk.csv: missing column leg2_act_z_m")):
+        k = head.index(column)
+        (run / "walk.csv").write_text("\n".join(",".join(c for j, c in enumerate(r.split(",")) if j != k)
+                                                for r in lines) + "\n")
+        with pytest.raises(RunDirError, match=message):
+            load_run(str(run))
+        assert main(["view", str(run)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err
+
+
+def test_empty_trace_and_times_that_do_not_increase_are_refused(tmp_path):
+    run = tmp_path / "run"
+    write_run_dir(str(run), ROBOT, duration_s=0.1)
+    lines = (run / "walk.csv").read_text().splitlines()
+    (run / "walk.csv").write_text(lines[0] + "\n")
+    with pytest.raises(RunDirError, match="walk.csv: no samples"):
+        load_run(str(run))
+    (run / "walk.csv").write_text("\n".join([lines[0], lines[2], lines[1], *lines[3:]]) + "\n")
+    with pytest.raises(RunDirError, match="walk.csv: t_s does not increase"):
         load_run(str(run))
 
 

@@ -1,64 +1,82 @@
 """A recorded run as the replay needs it: :func:`load_run` reads a run directory.
 
-A run directory (``naza walk --out DIR``) holds ``walk.csv`` (every ``record.csv_every``-th tick:
-time, body pose and reference, every foot's reference and measured pose in its leg frame, thrusts,
-wheel contacts; ``robot.trace.write_trace_csv``) and ``summary.json`` (the scenario's name, the
-payload, the thrust limit). The CSV carries no stance weights: the replay's gait phase is the
-wheels' ground contact there.
+The run directory (``naza walk --out DIR``) is read by :func:`naza.record.load_run` (``walk.csv``
+through ``robot.trace.read_trace_csv``, ``summary.json``); this module adds what the replay needs
+beyond the trace: at least one sample, increasing times, the stance per leg (the recorded stance
+weights, else the wheels' ground contact) and the mode per sample, and an error the command line
+reports as a user error (a :class:`ValueError`).
 """
 
 from __future__ import annotations
 
-import csv
-import json
-import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from robot.trace import BODY_COLUMNS
-
-RUN_FILES: tuple[str, ...] = ("walk.csv", "summary.json")
-"""The files a run directory must hold for the replay."""
-
-_AXES = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+from naza import record
 
 
 class RunDirError(ValueError):
-    """A run directory the replay cannot read (a missing file, a column missing from the CSV)."""
+    """A run directory the replay cannot read (a missing file or column, no samples); the message names it."""
 
 
 @dataclass(frozen=True)
 class RunRecord:
-    """A recorded run, rows are samples (see docs/conventions.md for the layouts).
+    """A recorded run as the replay draws it; rows are samples (see docs/conventions.md for the layouts).
 
-    Attributes:
-        run_dir: where it was read from.
-        t_s: plant time ``(n,)`` (s).
-        body_pose: body pose ``(n, 6)`` (world).
-        body_ref: body pose reference ``(n, 6)``.
-        foot_ref: foot references in leg frames ``(n, n_legs, 6)``.
-        foot_act: measured feet in leg frames ``(n, n_legs, 6)``.
-        thrust_n: thrusts ``(n, n_legs, n_actuators)`` (N).
-        stance: per leg, 1 carrying, 0 swinging ``(n, n_legs)`` (the wheel contact where the record
-            has no stance weights).
-        stance_source: ``stance_w`` or ``contact``: what :attr:`stance` is.
-        mode: the robot mode per sample (empty strings where not recorded).
-        summary: the run's ``summary.json``.
+    The arrays are those of :attr:`run`'s trace (:func:`robot.trace.read_trace_csv`).
     """
 
-    run_dir: str
-    t_s: np.ndarray
-    body_pose: np.ndarray
-    body_ref: np.ndarray
-    foot_ref: np.ndarray
-    foot_act: np.ndarray
-    thrust_n: np.ndarray
+    run: record.RunRecord
+    """The run directory as :func:`naza.record.load_run` read it."""
     stance: np.ndarray
+    """Per leg, 1 carrying, 0 swinging ``(n, n_legs)``: the stance weights, or the wheel contact where
+    the record has none."""
     stance_source: str
+    """``stance_w`` or ``contact``: what :attr:`stance` is."""
     mode: tuple[str, ...]
-    summary: dict[str, Any] = field(default_factory=dict)
+    """The robot mode per sample (empty strings where not recorded)."""
+
+    @property
+    def run_dir(self) -> str:
+        """Where it was read from."""
+        return self.run.run_dir
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The run's ``summary.json``."""
+        return self.run.summary
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Plant time ``(n,)`` (s)."""
+        return self.run.trace["t_s"]
+
+    @property
+    def body_pose(self) -> np.ndarray:
+        """Body pose ``(n, 6)`` (world)."""
+        return self.run.trace["body_pose"]
+
+    @property
+    def body_ref(self) -> np.ndarray:
+        """Body pose reference ``(n, 6)``."""
+        return self.run.trace["body_ref"]
+
+    @property
+    def foot_ref(self) -> np.ndarray:
+        """Foot references in leg frames ``(n, n_legs, 6)``."""
+        return self.run.trace["foot_ref"]
+
+    @property
+    def foot_act(self) -> np.ndarray:
+        """Measured feet in leg frames ``(n, n_legs, 6)``."""
+        return self.run.trace["foot_act"]
+
+    @property
+    def thrust_n(self) -> np.ndarray:
+        """Thrusts ``(n, n_legs, n_actuators)`` (N)."""
+        return self.run.trace["thrust_n"]
 
     @property
     def n_legs(self) -> int:
@@ -73,68 +91,28 @@ class RunRecord:
         return int(np.clip(np.searchsorted(self.t_s, t_s, side="right") - 1, 0, len(self) - 1))
 
 
-def check_run_dir(run_dir: str) -> None:
-    """Refuse a path that is not a run directory, naming what is missing.
-
-    Raises:
-        RunDirError: not a directory, or a file of :data:`RUN_FILES` missing.
-    """
-    if not os.path.isdir(run_dir):
-        raise RunDirError(f"{run_dir}: no such run directory (naza walk --out DIR writes one)")
-    for name in RUN_FILES:
-        path = os.path.join(run_dir, name)
-        if not os.path.isfile(path):
-            raise RunDirError(f"{run_dir}: missing {name} (a run directory holds {', '.join(RUN_FILES)}; "
-                              "naza walk --out DIR writes them)")
-
-
 def load_run(run_dir: str) -> RunRecord:
-    """Read a run directory (see the module docstring).
+    """Read a run directory for the replay (see the module docstring).
 
     Raises:
-        RunDirError: a missing file, an empty or malformed CSV (naming the file and the column).
+        RunDirError: what :func:`naza.record.load_run` refuses (no such directory, a missing file,
+            a CSV that is not a trace, naming the file and the column), an empty trace, times that
+            do not increase.
     """
-    check_run_dir(run_dir)
-    csv_path = os.path.join(run_dir, "walk.csv")
-    with open(os.path.join(run_dir, "summary.json")) as fh:
-        try:
-            summary = json.load(fh)
-        except json.JSONDecodeError as exc:
-            raise RunDirError(f"{run_dir}/summary.json: not valid JSON: {exc}") from None
-    with open(csv_path, newline="") as fh:
-        reader = csv.reader(fh)
-        head = next(reader, None)
-        rows = list(reader)
-    if not head or not rows:
+    try:
+        run = record.load_run(run_dir)
+    except record.RunDirError as exc:
+        raise RunDirError(str(exc)) from None
+    trace = run.trace
+    csv_path = f"{run_dir}/walk.csv"
+    n = len(trace["t_s"])
+    if n == 0:
         raise RunDirError(f"{csv_path}: no samples (an empty trace)")
-    col = {name: k for k, name in enumerate(head)}
-    n_legs = sum(1 for name in head if name.endswith("_contact") and name.startswith("leg"))
-    n_act = sum(1 for name in head if name.startswith("leg0_thrust_"))
-    if n_legs == 0 or n_act == 0:
-        raise RunDirError(f"{csv_path}: no leg columns (leg<i>_contact, leg0_thrust_<j>_n)")
-
-    def take(names: list[str]) -> np.ndarray:
-        missing = [n for n in names if n not in col]
-        if missing:
-            raise RunDirError(f"{csv_path}: missing column {missing[0]}")
-        idx = [col[n] for n in names]
-        try:
-            return np.array([[float(r[k]) if r[k] != "" else np.nan for k in idx] for r in rows], dtype=float)
-        except (ValueError, IndexError) as exc:
-            raise RunDirError(f"{csv_path}: a row that is not numbers in {names[0]}..: {exc}") from None
-
-    n = len(rows)
-    t = take(["t_s"])[:, 0]
-    body = take(list(BODY_COLUMNS))
-    body_ref = take([f"body_{c}_ref" for c in _AXES])
-    foot_ref = take([f"leg{i}_ref_{c}" for i in range(n_legs) for c in _AXES]).reshape(n, n_legs, 6)
-    foot_act = take([f"leg{i}_act_{c}" for i in range(n_legs) for c in _AXES]).reshape(n, n_legs, 6)
-    thrust = take([f"leg{i}_thrust_{j}_n" for i in range(n_legs) for j in range(n_act)]).reshape(n, n_legs, n_act)
-    if "leg0_stance_w" in col:
-        stance, source = take([f"leg{i}_stance_w" for i in range(n_legs)]), "stance_w"
-    else:
-        stance, source = take([f"leg{i}_contact" for i in range(n_legs)]), "contact"
-    mode = tuple(r[col["mode"]] for r in rows) if "mode" in col else ("",) * n
-    if np.any(np.diff(t) <= 0):
+    if np.any(np.diff(trace["t_s"]) <= 0):
         raise RunDirError(f"{csv_path}: t_s does not increase")
-    return RunRecord(run_dir, t, body, body_ref, foot_ref, foot_act, thrust, stance, source, mode, summary)
+    if "stance_w" in trace:
+        stance, source = trace["stance_w"], "stance_w"
+    else:
+        stance, source = trace["contact"].astype(float), "contact"
+    mode = tuple(trace["mode"].tolist()) if "mode" in trace else ("",) * n
+    return RunRecord(run, stance, source, mode)
