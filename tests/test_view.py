@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import socket
+import subprocess
+import sys
 import urllib.request
 
 import numpy as np
@@ -114,6 +116,14 @@ def test_empty_trace_and_times_that_do_not_increase_are_refused(tmp_path):
     (run / "walk.csv").write_text("\n".join([lines[0], lines[2], lines[1], *lines[3:]]) + "\n")
     with pytest.raises(RunDirError, match="walk.csv: t_s does not increase"):
         load_run(str(run))
+
+
+def test_the_view_imports_no_sim_nor_comms_until_a_run_is_loaded():
+    code = ("import sys, naza.view.cli, naza.view.live, naza.view.runs, naza.view.scene, naza.view.server; "
+            "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in ('sim', 'comms', 'zenoh', "
+            "'pybullet'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.strip() == ""
 
 
 def test_non_loopback_address_refused_unless_named_with_view_host(capsys):

@@ -7,6 +7,7 @@
 - :mod:`naza.view.live`: the tick callback that publishes a running simulation's frames;
 - :mod:`naza.view.browser`: headless Chromium driven over the DevTools protocol (screenshots, tests).
 
-It imports ``robot``, ``legs`` and ``naza.record`` (the run directory's reader) only: the callers
-(``naza.cli``) give it the scenario's robot and terrain.
+It imports ``robot`` and ``legs`` only (the replay's :func:`naza.view.runs.load_run` imports
+:mod:`naza.record`, the run directory's reader, when it loads a run): the callers (``naza.cli``)
+give it the scenario's robot and terrain.
 """

@@ -5,16 +5,20 @@ through ``robot.trace.read_trace_csv``, ``summary.json``); this module adds what
 beyond the trace: at least one sample, increasing times, the stance per leg (the recorded stance
 weights, else the wheels' ground contact) and the mode per sample, and an error the command line
 reports as a user error (a :class:`ValueError`).
+
+:mod:`naza.record` (which reads the message schemas of ``comms``, no Zenoh) is imported when a run
+is loaded, so that importing the view (``naza walk --view``) imports ``robot`` and ``legs`` only.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from naza import record
+if TYPE_CHECKING:
+    from naza import record
 
 
 class RunDirError(ValueError):
@@ -99,6 +103,8 @@ def load_run(run_dir: str) -> RunRecord:
             a CSV that is not a trace, naming the file and the column), an empty trace, times that
             do not increase.
     """
+    from naza import record
+
     try:
         run = record.load_run(run_dir)
     except record.RunDirError as exc:
