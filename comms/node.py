@@ -2,7 +2,7 @@
 
 A stand-alone leg node (:class:`comms.leg_node.LegNode` with a :class:`legs.controller.LegController`
 of the default leg) takes its references from a function of plant time: this one holds every leg's
-neutral pose plus a sine on one axis. The node commands are defined in :mod:`comms.cli` and run as
+neutral pose plus a sine on one axis. The node commands are defined in :mod:`comms.node_cli` and run as
 processes by ``python -m naza.node``.
 """
 

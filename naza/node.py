@@ -1,6 +1,6 @@
 """``python -m naza.node leg|plant|host|list|info ...``: one node of a distributed run, as its own process.
 
-The same sub-commands as ``naza node`` (defined in :mod:`comms.cli`, joined to the simulator by
+The same sub-commands as ``naza node`` (defined in :mod:`comms.node_cli`, joined to the simulator by
 :mod:`naza.wiring`); :func:`comms.distributed.run_distributed` starts its node processes this way.
 """
 
