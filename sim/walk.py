@@ -233,8 +233,11 @@ class WalkOutputs:
         every = scenario.record.csv_every
         self.csv = TraceCsvWriter(os.path.join(out_dir, "walk.csv"), robot.n_legs, robot.leg.n_actuators, every)
         self.plots = PlotSeries(every)
-        if scenario.source and os.path.isfile(scenario.source):
-            shutil.copyfile(scenario.source, os.path.join(out_dir, "scenario.toml"))
+        copy_to = os.path.join(out_dir, "scenario.toml")
+        # a scenario run from its own run directory (a sweep's case) is already there
+        if (scenario.source and os.path.isfile(scenario.source)
+                and not (os.path.exists(copy_to) and os.path.samefile(scenario.source, copy_to))):
+            shutil.copyfile(scenario.source, copy_to)
         write_summary({"scenario": scenario.name, **self._status(False, "running", 0.0)},
                       os.path.join(out_dir, "summary.json"))
 

@@ -46,7 +46,7 @@ PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
                            "closures (within the fidelity guard of the reference: docs/robot.md)"),
 }
 """The physics profiles by name (docs/robot.md: what each costs and how far they differ)."""
-DEFAULT_PHYSICS_PROFILE = "fast"
+DEFAULT_PHYSICS_PROFILE = "reference"
 """The profile the scenarios and the robot commands use unless told otherwise."""
 
 

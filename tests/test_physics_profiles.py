@@ -49,7 +49,7 @@ def stand_record(config: object | None = None, ticks: int = STAND_TICKS) -> dict
 def test_the_profiles_and_their_settings() -> None:
     from sim.world_config import DEFAULT_PHYSICS_PROFILE, PHYSICS_PROFILES, PyBulletRobotConfig
 
-    assert sorted(PHYSICS_PROFILES) == ["fast", "reference"] and DEFAULT_PHYSICS_PROFILE == "fast"
+    assert sorted(PHYSICS_PROFILES) == ["fast", "reference"] and DEFAULT_PHYSICS_PROFILE == "reference"
     ref = PHYSICS_PROFILES["reference"]
     assert (ref.substeps, ref.solver_iterations) == (2, 50)
     # the class defaults are the reference profile: every world built without a profile is unchanged
@@ -78,9 +78,9 @@ def test_scenarios_take_the_profile_from_world_physics() -> None:
     from sim.scenario import ScenarioError, load_scenario, parse_scenario
 
     sc = load_scenario("tripod")
-    assert (sc.world.physics, sc.world.substeps) == ("fast", 1)
-    ref = parse_scenario({"name": "x", "duration_s": 1.0, "world": {"physics": "reference"}}, "x.toml")
-    assert (ref.world.physics, ref.world.substeps, ref.world.solver_iterations) == ("reference", 2, 50)
+    assert (sc.world.physics, sc.world.substeps) == ("reference", 2)
+    fast = parse_scenario({"name": "x", "duration_s": 1.0, "world": {"physics": "fast"}}, "x.toml")
+    assert (fast.world.physics, fast.world.substeps, fast.world.solver_iterations) == ("fast", 1, 20)
     # a key given beside the profile overrides it
     own = parse_scenario({"name": "x", "duration_s": 1.0, "world": {"physics": "fast", "solver_iterations": 30}},
                          "x.toml")
@@ -109,7 +109,7 @@ def test_a_stand_case_refuses_a_bad_profile() -> None:
     from legs.errors import ConfigError
     from sim.stand import StandCase
 
-    assert StandCase().physics == "fast"
+    assert StandCase().physics == "reference"
     with pytest.raises(ConfigError, match="unknown physics profile 'turbo'"):
         StandCase(physics="turbo")
 

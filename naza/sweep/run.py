@@ -76,13 +76,17 @@ class CaseRecord:
 
 
 def read_summary(case_dir: Path) -> dict[str, Any] | None:
-    """The case's ``summary.json`` if it is complete (parses, holds :data:`SUMMARY_KEYS`), else None."""
+    """The case's ``summary.json`` if it is complete, else None.
+
+    Complete: it parses, holds :data:`SUMMARY_KEYS`, and its ``complete`` is true (``naza walk``
+    writes the summary of an interrupted or failed run too, with ``complete`` false and the reason).
+    """
     path = case_dir / "summary.json"
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(data, dict) or any(k not in data for k in SUMMARY_KEYS):
+    if not isinstance(data, dict) or any(k not in data for k in SUMMARY_KEYS) or data.get("complete", True) is not True:
         return None
     return data
 
