@@ -67,8 +67,15 @@ class ControllerConfig:
     """Inertia (3 x 3, frame B, kg m^2) the model assumes; None: from the leg config."""
     model_actuator_masses: bool = True
     """Model the actuators' lumped masses (beyond the paper; False gives the paper's model)."""
+    input_delay_ticks: int = 0
+    """Ticks between a reading and the thrust computed from it acting (the robot's bus). The MPC
+    then acts on the velocities its model predicts once the commands still in flight have acted
+    (a Smith predictor on the leg model); 0: no delay, the paper's loop."""
 
     def __post_init__(self) -> None:
+        if (not isinstance(self.input_delay_ticks, int) or isinstance(self.input_delay_ticks, bool)
+                or not 0 <= self.input_delay_ticks <= 100):
+            raise ConfigError(f"input_delay_ticks must be an integer in [0, 100], got {self.input_delay_ticks!r}")
         if not isinstance(self.sample_time_s, (int, float)) or not self.sample_time_s > 0:
             raise ConfigError(f"sample_time_s must be > 0, got {self.sample_time_s!r}")
         if self.velocity_loop not in VELOCITY_LOOPS:
@@ -139,6 +146,7 @@ class LegController:
         self._ldot_d_prev: np.ndarray | None = None
         self._thrust = np.clip(hold, -self.leg.thrust_limit_n, self.leg.thrust_limit_n)
         self.fk_failures = 0
+        self._in_flight = [self._thrust.copy() for _ in range(self.config.input_delay_ticks)]
         if self.mpc is not None:
             self.mpc.reset(self._thrust)
         if self.pi is not None:
@@ -152,6 +160,7 @@ class LegController:
         """
         lim = self.leg.thrust_limit_n
         self._thrust = np.clip(np.asarray(thrust_n, dtype=float), -lim, lim)
+        self._in_flight = [self._thrust.copy() for _ in range(self.config.input_delay_ticks)]
         if self.mpc is not None:
             self.mpc.reset(self._thrust)
 
@@ -222,8 +231,14 @@ class LegController:
                 self.mpc.reset_disturbance()
                 self._stance = stance
             model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, wrench)
-            res = self.mpc.update(model, rates, y_ref, observe=not stance or self.config.stance_observer)
+            x = rates
+            if self._in_flight:             # the velocities once the commands in flight have acted
+                for u in self._in_flight:
+                    x = model.predict(x, u, self.mpc.disturbance)
+            res = self.mpc.update(model, x, y_ref, observe=not stance or self.config.stance_observer)
             thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
+            if self._in_flight:
+                self._in_flight = [*self._in_flight[1:], thrust.copy()]
         elif self.pi is not None:
             ff = np.linalg.solve(jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
             thrust = self.pi.update(y_now - rates, ff)

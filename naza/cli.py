@@ -67,6 +67,10 @@ def add_leg_track_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-friction", action="store_true", help="plant without actuator friction")
     p.add_argument("--no-actuator-masses", action="store_true",
                    help="plant and model without cylinder/piston masses (the paper's bare platform)")
+    p.add_argument("--sensors", choices=("ideal", "realistic"), default=d.sensors,
+                   help="ideal: exact encoders and rates, thrust as commanded; realistic: encoder resolution and "
+                        "noise, differentiated rates, a one-tick thrust delay, the cylinders' 150 Hz thrust "
+                        "bandwidth (docs/sensors.md)")
     p.add_argument("--out", metavar="DIR", default=None, help="write CSV traces, PNG plots and summary.json here")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -91,7 +95,8 @@ def main_leg_track(args: argparse.Namespace) -> int:
         arch_period_s=args.arch_period, plant=args.plant, payload_kg=args.payload_kg, horizon=args.horizon,
         control_horizon=args.control_horizon, kp_per_s=args.kp, offset_free=not args.no_offset_free,
         friction=not args.no_friction, actuator_masses=not args.no_actuator_masses,
-        model_actuator_masses=not args.no_actuator_masses, duration_s=10.0,  # placeholder, set below
+        model_actuator_masses=not args.no_actuator_masses, sensors=args.sensors,
+        duration_s=10.0,  # placeholder, set below
     )
     preset = args.preset or (None if args.signal else "table3")
     if preset:
@@ -205,6 +210,10 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     add_duration_arg(p, None, "the scenario's")
     p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
+    p.add_argument("--sensors", choices=("ideal", "realistic"), default=None,
+                   help="sensor profile (default: the scenario's [sensors] table, ideal when it has none): ideal "
+                        "is the true state, realistic the robot's encoders, load cells, IMU, latencies and "
+                        "cylinder dynamics with the host on the state estimate (docs/sensors.md)")
     p.add_argument("--out", metavar="DIR", default=None, help="output directory (default: runs/<scenario>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -260,7 +269,7 @@ def main_walk(args: argparse.Namespace) -> int:
             sc = load_scenario(name)
             print(f"{name:14s} {sc.duration_s:5.0f} s  {sc.description}")
         return 0
-    scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg)
+    scenario = load_scenario(args.scenario).with_overrides(args.duration, args.payload_kg, args.sensors)
     out_dir = args.out or os.path.join("runs", scenario.name)
     udp = udp_target(args.udp)
     if not args.distributed:
@@ -331,6 +340,9 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
         if given:
             raise ValueError(f"{flag} does not apply to --distributed (the plant node owns the world and the "
                              "nodes talk over Zenoh)")
+    if not scenario.sensors.ideal:
+        raise ValueError(f"--distributed runs the ideal sensors only; scenario {scenario.name!r} asks for the "
+                         f"{scenario.sensors.profile!r} profile (use --sensors ideal, or run it in process)")
     lockstep = timing_config(args.timing or "deterministic", args.deadline, args.watchdog)
     if args.legs_per_process < 1 or args.legs_per_process > scenario.robot.n_legs:
         raise ValueError(f"--legs-per-process must be in 1..{scenario.robot.n_legs}, got {args.legs_per_process}")

@@ -10,7 +10,7 @@ One tick k of the robot (0.5 ms)::
     plant.set_wheels(out.host.wheels)  (robots with a host)
     plant.apply(out.thrust_n)
     plant.advance()
-    after   = plant.state()
+    after   = plant.state()            (the true state where the plant has sensor models)
     -> TickRecord(k, sensors, before, out, after)
 
 :func:`run_tick` is that sequence, the only place it is written. Who computes ``out`` is the
@@ -127,7 +127,7 @@ class TickRecord:
         sensors: every leg's reading (ground truth included where the plant knows it).
         before: the plant state the host read (None: no body).
         out: what the control answered.
-        after: the plant state after the advance (None: no body).
+        after: the plant's true state after the advance (:func:`true_state`; None: no body).
     """
 
     tick: int
@@ -293,4 +293,14 @@ def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:
         plant.set_wheels(out.host.wheels)
     plant.apply(out.thrust_n)
     plant.advance()
-    return TickRecord(tick, float(sensors[0].t_s), sensors, before, out, plant.state())
+    return TickRecord(tick, float(sensors[0].t_s), sensors, before, out, true_state(plant))
+
+
+def true_state(plant: RobotPlant) -> PlantState | None:
+    """The plant's true state (what a trace records).
+
+    ``plant.true_state()`` where the plant measures through sensor models
+    (:class:`robot.sensing.SensingPlant`), else ``plant.state()``.
+    """
+    truth = getattr(plant, "true_state", None)
+    return plant.state() if truth is None else truth()

@@ -80,6 +80,9 @@ class TrackCase:
     """Control period (s)."""
     settle_periods: float = 1.0
     """Sine periods dropped before the fit (at least one)."""
+    sensors: str = "ideal"
+    """Sensor profile of the leg (robot.sensors.PROFILES): ``realistic`` adds the encoders' resolution and
+    noise, differentiated rates, the thrust delay and the cylinders' dynamics (docs/sensors.md)."""
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -90,6 +93,10 @@ class TrackCase:
             raise ConfigError(f"axis must be one of {AXES}, got {self.axis!r}")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant must be one of {PLANTS}, got {self.plant!r}")
+        from robot.sensors import PROFILES
+
+        if self.sensors not in PROFILES:
+            raise ConfigError(f"sensors must be one of {PROFILES}, got {self.sensors!r}")
         for name in ("duration_s", "freq_hz", "sample_time_s", "arch_period_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -150,7 +157,16 @@ def reference_at(case: TrackCase, neutral: np.ndarray, t_s: float) -> LegReferen
 
 # ------------------------------------------------------------------------------------------
 def make_plant(case: TrackCase, leg: LegConfig) -> LegPlant:
-    """Build the plant a case asks for."""
+    """Build the plant a case asks for, behind the sensor models of ``case.sensors`` when not ideal."""
+    plant = _true_plant(case, leg)
+    if case.sensors == "ideal":
+        return plant
+    from robot.sensing import SensingLegPlant
+
+    return SensingLegPlant(plant, _sensor_config(case), leg.thrust_limit_n)  # type: ignore[return-value]
+
+
+def _true_plant(case: TrackCase, leg: LegConfig) -> LegPlant:
     if case.plant == "model":
         from sim.leg_plant import LegPlantConfig, NumpyLegPlant
 
@@ -175,8 +191,15 @@ def make_controller(case: TrackCase, leg: LegConfig) -> LegController:
         mpc=MpcConfig(prediction_horizon=case.horizon, control_horizon=case.control_horizon,
                       disturbance_observer=case.offset_free),
         model_actuator_masses=case.model_actuator_masses,
+        input_delay_ticks=_sensor_config(case).latency.leg_thrust_ticks,
     )
     return LegController(leg, cfg)
+
+
+def _sensor_config(case: TrackCase) -> Any:
+    from robot.sensors import SensorConfig
+
+    return SensorConfig.preset(case.sensors)
 
 
 @dataclass

@@ -6,7 +6,9 @@ A scenario names the robot (``[robot]``, :class:`robot.config.RobotConfig` keys,
 the world (``[world]``: :class:`sim.pybullet_robot.PyBulletRobotConfig` keys, with
 ``[world.terrain]`` and ``[world.imu_noise]``), the host's tuning (``[host]``,
 :class:`robot.host_config.HostConfig` keys), what to record (``[record]``) and a timeline
-of operator commands (``[[timeline]]`` entries, :mod:`robot.mission`). Every key is checked:
+of operator commands (``[[timeline]]`` entries, :mod:`robot.mission`) and the sensors
+(``[sensors]``, :class:`robot.sensors.SensorConfig`: ``profile = "ideal"`` by default, or
+``"realistic"``, with overrides; docs/sensors.md). Every key is checked:
 an unknown key or a value of the wrong type or range is refused with the file, the key and
 what was expected.
 
@@ -31,6 +33,7 @@ from legs.errors import ConfigError, reject_unknown_keys
 from robot.config import RobotConfig
 from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
+from robot.sensors import PROFILES, SensorConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 """Where the shipped scenarios live."""
@@ -38,7 +41,8 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "tripod"
 """The scenario ``naza walk`` runs when none is named."""
 
-_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline")
+_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline",
+             "sensors")
 
 
 class ScenarioError(ConfigError):
@@ -82,14 +86,25 @@ class Scenario:
     """Where it was read from."""
     host: HostConfig = field(default_factory=HostConfig)
     """The host's tuning (``[host]``)."""
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    """The sensors, latencies and actuator dynamics (``[sensors]``; ideal by default)."""
 
     def mission(self) -> Mission:
         """A fresh timeline (missions are consumed as they run)."""
         return Mission(self.steps)
 
-    def with_overrides(self, duration_s: float | None = None, payload_kg: float | None = None) -> "Scenario":
-        """The same scenario with another duration or payload (validated)."""
+    def with_overrides(self, duration_s: float | None = None, payload_kg: float | None = None,
+                       sensors: str | None = None) -> "Scenario":
+        """The same scenario with another duration, payload or sensor profile (validated).
+
+        ``sensors`` names a profile (``ideal``, ``realistic``): the scenario's own ``[sensors]``
+        table stands when it names the same profile, else the profile's values with its seed.
+        """
         out = self
+        if sensors is not None:
+            if sensors not in PROFILES:
+                raise ScenarioError(f"--sensors must be one of {list(PROFILES)}, got {sensors!r}")
+            out = dataclasses.replace(out, sensors=out.sensors.with_profile(sensors))
         if duration_s is not None:
             _check_duration(duration_s, "--duration")
             out = dataclasses.replace(out, duration_s=float(duration_s))
@@ -157,6 +172,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
     host = _section(source, "host", data, HostConfig.from_mapping)
     world = _section(source, "world", data, world_config_from_mapping)
     record = _section(source, "record", data, lambda d: _dataclass_from(RecordConfig, d, "record"))
+    sensors = _section(source, "sensors", data, SensorConfig.from_mapping)
     timeline = data.get("timeline", [])
     if not isinstance(timeline, list):
         raise ScenarioError(f"{source}: timeline must be an array of tables ([[timeline]]), got "
@@ -184,7 +200,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
                             "sample_time_s); leave control_period_s out to use the robot's")
     return Scenario(name=name, description=description, duration_s=float(data["duration_s"]), robot=robot,
                     gait=gait, world=world, steps=tuple(steps), record=record, source=source,
-                    host=host)
+                    host=host, sensors=sensors)
 
 
 def _section(source: str, key: str, data: Mapping[str, Any], build: Any) -> Any:

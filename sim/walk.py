@@ -74,8 +74,14 @@ class WalkRun:
         self.world = PyBulletRobot(scenario.robot, world_cfg, frames_dir=frames_dir)
         try:
             host = HostController(scenario.robot, scenario.gait, scenario.mission(), config=scenario.host)
-            self.run = RobotRun(scenario.robot, self.world, host=host)
+            self.run = RobotRun(scenario.robot, self.world, controller=leg_controllers_for(scenario.sensors),
+                                host=host)
             self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
+            if not scenario.sensors.ideal:      # the robot's sensors, latencies and cylinders (docs/sensors.md)
+                from robot.sensing import SensingPlant
+
+                self.run.plant = SensingPlant(self.run.plant, scenario.robot, scenario.sensors,
+                                              self.run.plant.start.stance_thrust_n)
         except BaseException:
             self.world.close()
             raise
@@ -112,6 +118,17 @@ class WalkRun:
 
 class _Fell(Exception):
     pass
+
+
+def leg_controllers_for(sensors: Any) -> Any:
+    """The robot's leg controller settings for a sensor config: the MPC predicts over the thrust delay."""
+    from dataclasses import replace
+
+    from robot.controller import RobotControllerConfig
+
+    base = RobotControllerConfig()
+    ticks = sensors.latency.leg_thrust_ticks
+    return base if ticks == 0 else replace(base, leg=replace(base.leg, input_delay_ticks=ticks))
 
 
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:
