@@ -100,6 +100,10 @@ class SensingPlant:
             from robot.estimation import BodyEstimator
 
             self.estimator = BodyEstimator(robot, config, truth.body_pose, truth.body_twist, self.sample_time_s)
+        from robot.estimation import EstimationLog
+
+        self.log = EstimationLog()
+        """The estimates beside the truth, every tick (metrics only; empty without an estimator)."""
         self._tick = 0
         self._read_tick = -1
         self._reading: list[LegSensors] = []
@@ -150,8 +154,14 @@ class SensingPlant:
         return self.inner.state()
 
     def set_wheels(self, wheels: WheelCommand) -> None:
-        """Wheel commands pass straight on."""
+        """Wheel commands pass straight on (the estimator hears them: rolling wheels carry its anchors)."""
+        if self.estimator is not None:
+            self.estimator.set_wheels(wheels.modes, wheels.speeds_radps)
         self.inner.set_wheels(wheels)
+
+    def estimation_errors(self) -> dict[str, float]:
+        """The estimator's error figures against the truth (:meth:`robot.estimation.EstimationLog.errors`)."""
+        return self.log.errors()
 
     def apply(self, thrusts: np.ndarray) -> None:
         """Thrust commands through the delay and the cylinders' dynamics, then to the inner plant."""
@@ -184,6 +194,7 @@ class SensingPlant:
             sample = self.imu.last
             est = self.estimator.update(truth.t_s, sample if self.imu.fresh else None, self.read(), contacts, loads)
             pose, twist = est.body_pose, est.body_twist
+            self.log.append(pose, twist, truth.body_pose, truth.body_twist)
         return PlantState(truth.t_s, contacts, np.array(pose, dtype=float), np.array(twist, dtype=float), loads,
                           truth.legs_answering, truth.fault)
 

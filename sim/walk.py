@@ -134,8 +134,12 @@ def leg_controllers_for(sensors: Any) -> Any:
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:
     """The walk's figures (see the module docstring)."""
     run = walk.run
-    return trace_metrics(walk.scenario, run.trace.arrays(), walk.fell_at_s, run.wall_s,
-                         run.sample_time_s)
+    out = trace_metrics(walk.scenario, run.trace.arrays(), walk.fell_at_s, run.wall_s, run.sample_time_s)
+    errors = getattr(run.plant, "estimation_errors", None)     # a robot behind its sensors (docs/sensors.md)
+    if errors is not None:
+        out["sensors"] = walk.scenario.sensors.profile
+        out["estimation"] = errors()
+    return out
 
 
 def fell_from_trace(arrays: dict[str, np.ndarray]) -> float | None:
