@@ -246,6 +246,8 @@ _TERRAIN_KEYS = {
     "flat": ("kind",),
     "steps": ("kind", "steps"),
     "heightfield": ("kind", "amplitude_m", "wavelength_m", "cell_size_m", "size_m", "flat_radius_m", "seed"),
+    "slope": ("kind", "grade_deg", "direction", "start_m", "length_m", "size_m", "cell_size_m"),
+    "rough": ("kind", "amplitude_m", "correlation_m", "cell_size_m", "size_m", "flat_radius_m", "seed"),
 }
 
 
@@ -256,7 +258,10 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
     yaw_rad = 0}, ...]``. ``kind = "heightfield"`` generates rolling ground: a sum of random
     sine waves of ``wavelength_m`` and peak-to-peak ``amplitude_m`` over ``size_m`` with grid
     ``cell_size_m``, flat within ``flat_radius_m`` of the origin (where the robot starts),
-    reproducible by ``seed``.
+    reproducible by ``seed``. ``kind = "slope"`` (:func:`sim.terrain.slope_heights`): ``grade_deg``
+    (0..10), ``direction`` (``up``, ``down``, ``across``), ``start_m``, ``length_m``. ``kind = "rough"``
+    (:func:`sim.terrain.rough_heights`): random ground within +-``amplitude_m`` (0..0.05 m) of its
+    mean with bumps of ``correlation_m``, level within ``flat_radius_m`` of the start, ``seed``.
     """
     from sim.world_config import Terrain, TerrainStep
 
@@ -289,8 +294,52 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
             except KeyError as exc:
                 raise ConfigError(f"world.terrain.steps[{k}] needs {exc.args[0]!r}") from None
         return Terrain(kind="steps", steps=tuple(boxes))
+    if kind in ("slope", "rough"):
+        return _generated_terrain(kind, data)
     return Terrain(kind="heightfield", heights_m=_rolling_heights(data),
                    cell_size_m=float(data.get("cell_size_m", 0.1)))
+
+
+def _number_in(data: Mapping[str, Any], key: str, default: float, low: float, high: float, strict_low: bool) -> float:
+    v = data.get(key, default)
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not ok or (v <= low if strict_low else v < low) or v > high:
+        lo = ">" if strict_low else ">="
+        raise ConfigError(f"world.terrain.{key} must be a finite number {lo} {low:g} and <= {high:g}, got {v!r}")
+    return float(v)
+
+
+def _generated_terrain(kind: str, data: Mapping[str, Any]) -> Any:
+    """A ``slope`` or ``rough`` table as the height field it describes."""
+    from sim.terrain import ROUGH_MAX_M, SLOPE_DIRECTIONS, SLOPE_MAX_DEG, rough_heights, slope_heights
+    from sim.world_config import Terrain
+
+    cell = _number_in(data, "cell_size_m", 0.05 if kind == "rough" else 0.1, 0.0, 1.0, True)
+    size = data.get("size_m", [12.0, 4.0])
+    if not isinstance(size, list) or len(size) != 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in size):
+        raise ConfigError(f"world.terrain.size_m must be [length_x, width_y] in m, both > 0, got {size!r}")
+    nx, ny = int(round(size[0] / cell)) + 1, int(round(size[1] / cell)) + 1
+    if nx * ny > 1_000_000:
+        raise ConfigError(f"world.terrain: {nx} x {ny} grid points exceed 1e6; use a larger cell_size_m")
+    if kind == "slope":
+        grade = _number_in(data, "grade_deg", 5.0, 0.0, SLOPE_MAX_DEG, True)
+        direction = data.get("direction", "up")
+        if direction not in SLOPE_DIRECTIONS:
+            raise ConfigError(f"world.terrain.direction must be one of {list(SLOPE_DIRECTIONS)}, got {direction!r}")
+        start = _number_in(data, "start_m", 1.0, 0.0, 0.5 * size[0], False)
+        length = _number_in(data, "length_m", 3.0, 0.0, 0.5 * size[0], True)
+        heights = slope_heights(grade, direction, start, length, (size[0], size[1]), cell)
+    else:
+        amp = _number_in(data, "amplitude_m", 0.03, 0.0, ROUGH_MAX_M, True)
+        corr = _number_in(data, "correlation_m", 0.3, 0.0, 5.0, True)
+        flat = _number_in(data, "flat_radius_m", 1.5, 0.0, 0.5 * min(size), False)
+        seed = data.get("seed", 1)
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise ConfigError(f"world.terrain.seed must be an integer, got {seed!r}")
+        heights = rough_heights(amp, corr, (size[0], size[1]), cell, flat, seed)
+    return Terrain(kind="heightfield", heights_m=tuple(tuple(float(v) for v in row) for row in heights),
+                   cell_size_m=cell)
 
 
 def _rolling_heights(data: Mapping[str, Any]) -> tuple[tuple[float, ...], ...]:

@@ -1,6 +1,13 @@
-"""The ground of the PyBullet robot's world, built from a :class:`sim.world_config.Terrain`."""
+"""The ground of the PyBullet robot's world: built from a :class:`sim.world_config.Terrain`, generated.
+
+:func:`build_terrain` builds it in PyBullet; :func:`slope_heights` and :func:`rough_heights`
+generate the height fields of the ``[world.terrain]`` kinds ``slope`` and ``rough``
+(docs/walking.md); :func:`ground_height_m` is the ground's height at a point (where a robot starts).
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -45,4 +52,99 @@ def build_terrain(pb: bullet_client.BulletClient, terrain: Terrain) -> list[int]
     return ids
 
 
-__all__ = ["build_terrain"]
+
+
+# ------------------------------------------------------------------------------------
+# generated ground: slopes and rough ground as height fields (pure numpy)
+SLOPE_DIRECTIONS: tuple[str, ...] = ("up", "down", "across")
+"""Which way a slope runs for a robot walking along +x: rising, falling, or rising to its left (+y)."""
+SLOPE_MAX_DEG = 10.0
+"""Steepest slope the scenarios accept (deg)."""
+ROUGH_MAX_M = 0.05
+"""Largest rough-ground amplitude accepted (m): within the legs' stroke with room for the swing."""
+
+
+def _grid(size_m: tuple[float, float], cell_m: float) -> tuple[np.ndarray, np.ndarray]:
+    nx, ny = int(round(size_m[0] / cell_m)) + 1, int(round(size_m[1] / cell_m)) + 1
+    x = (np.arange(nx) - (nx - 1) / 2) * cell_m
+    y = (np.arange(ny) - (ny - 1) / 2) * cell_m
+    return np.meshgrid(x, y)
+
+
+def slope_heights(grade_deg: float, direction: str, start_m: float, length_m: float, size_m: tuple[float, float],
+                  cell_size_m: float) -> np.ndarray:
+    """Heights ``(ny, nx)`` (m, >= 0) of flat ground, a plane slope, flat ground again.
+
+    ``up``: flat at 0 until ``x = start_m``, rising at ``grade_deg`` over ``length_m``, then a
+    plateau. ``down``: a plateau at the slope's height until ``start_m``, falling to 0 over
+    ``length_m``. ``across``: beyond ``x = start_m`` (faded in over ``length_m``) the ground
+    rises toward +y at ``grade_deg`` through the level of the start at ``y = 0``; the whole field
+    is lifted by half its width times the grade so it stays >= 0 (the robot starts on that level:
+    :func:`ground_height_m`).
+    """
+    if direction not in SLOPE_DIRECTIONS:
+        raise ValueError(f"slope direction must be one of {list(SLOPE_DIRECTIONS)}, got {direction!r}")
+    xx, yy = _grid(size_m, cell_size_m)
+    g = math.tan(math.radians(grade_deg))
+    ramp = np.clip((xx - start_m) / length_m, 0.0, 1.0)            # 0 before, 1 after
+    if direction == "up":
+        return g * length_m * ramp
+    if direction == "down":
+        return g * length_m * (1.0 - ramp)
+    half = 0.5 * size_m[1]
+    return g * half + g * yy * ramp
+
+
+def rough_heights(amplitude_m: float, correlation_m: float, size_m: tuple[float, float], cell_size_m: float,
+                  flat_radius_m: float, seed: int) -> np.ndarray:
+    """Heights ``(ny, nx)`` (m) of random rough ground within +-``amplitude_m`` of a mean level.
+
+    White noise on the grid smoothed by a Gaussian of ``correlation_m`` (the size of a bump),
+    scaled to a peak deviation of ``amplitude_m`` and lifted by ``amplitude_m`` so it is >= 0;
+    the ground is level at that mean (``amplitude_m``) within ``flat_radius_m`` of the origin
+    (the start), blended over one correlation length. Reproducible by ``seed``.
+    """
+    xx, yy = _grid(size_m, cell_size_m)
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal(xx.shape)
+    sigma = max(correlation_m / cell_size_m, 1e-9)
+    half = int(math.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    k /= k.sum()
+    # separable Gaussian smoothing, reflecting at the edges
+    pad = np.pad(noise, half, mode="reflect")
+    pad = np.apply_along_axis(lambda r: np.convolve(r, k, mode="valid"), 1, pad)
+    smooth = np.apply_along_axis(lambda c: np.convolve(c, k, mode="valid"), 0, pad)
+    smooth = smooth / max(float(np.max(np.abs(smooth))), 1e-12) * amplitude_m
+    r = np.hypot(xx, yy)
+    fade = np.clip((r - flat_radius_m) / max(correlation_m, 1e-9), 0.0, 1.0)
+    fade = fade * fade * (3 - 2 * fade)
+    return amplitude_m + smooth * fade
+
+
+def ground_height_m(terrain: Terrain, x_m: float, y_m: float) -> float:
+    """Height of the ground (m) at world ``(x_m, y_m)``: the plane, the boxes, the height field (bilinear)."""
+    z = 0.0
+    for step in terrain.steps:
+        c, s_ = math.cos(-step.yaw_rad), math.sin(-step.yaw_rad)
+        dx, dy = x_m - step.centre_m[0], y_m - step.centre_m[1]
+        u, v = c * dx - s_ * dy, s_ * dx + c * dy
+        if abs(u) <= 0.5 * step.size_m[0] and abs(v) <= 0.5 * step.size_m[1]:
+            z = max(z, step.height_m)
+    if terrain.kind == "heightfield":
+        h = np.asarray(terrain.heights_m, dtype=float)
+        ny, nx = h.shape
+        cell = terrain.cell_size_m
+        fx = (x_m - terrain.origin_m[0]) / cell + (nx - 1) / 2
+        fy = (y_m - terrain.origin_m[1]) / cell + (ny - 1) / 2
+        if 0 <= fx <= nx - 1 and 0 <= fy <= ny - 1:
+            i0, j0 = min(int(fx), nx - 2), min(int(fy), ny - 2)
+            a, b = fx - i0, fy - j0
+            hz = ((1 - a) * (1 - b) * h[j0, i0] + a * (1 - b) * h[j0, i0 + 1] + (1 - a) * b * h[j0 + 1, i0]
+                  + a * b * h[j0 + 1, i0 + 1])
+            z = max(z, float(hz))
+    return z
+
+
+__all__ = ["ROUGH_MAX_M", "SLOPE_DIRECTIONS", "SLOPE_MAX_DEG", "build_terrain", "ground_height_m", "rough_heights",
+           "slope_heights"]

@@ -48,6 +48,7 @@ from robot.host import HostController, RobotMode
 from sim.robot_run import RobotRun
 from sim.scenario import Scenario
 from sim.summary import write_json
+from sim.terrain import ground_height_m
 
 FALL_TILT_DEG = 30.0
 """Roll or pitch beyond which the robot counts as fallen (deg)."""
@@ -76,7 +77,9 @@ class WalkRun:
             host = HostController(scenario.robot, scenario.gait, scenario.mission(), config=scenario.host)
             self.run = RobotRun(scenario.robot, self.world, controller=leg_controllers_for(scenario.sensors),
                                 host=host)
-            self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
+            body = self.world.standing_body_pose()
+            body[2] += ground_height_m(scenario.world.terrain, body[0], body[1])    # a start on raised ground
+            self.run.reset(body, self.world.standing_foot_poses())
             if not scenario.sensors.ideal:      # the robot's sensors, latencies and cylinders (docs/sensors.md)
                 from robot.sensing import SensingPlant
 
