@@ -182,14 +182,17 @@ class SensorConfig:
     """Thrust dynamics of the cylinders."""
     estimate: bool = False
     """The host acts on the estimator's body state (True) or on the true one (False, ideal)."""
+    adapt_gait: bool = False
+    """The host adapts the walking gait to the ground its feet find (robot.host_terrain)."""
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:
             raise ConfigError(f"sensors.profile must be one of {list(PROFILES)}, got {self.profile!r}")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise ConfigError(f"sensors.seed must be an integer >= 0, got {self.seed!r}")
-        if not isinstance(self.estimate, bool):
-            raise ConfigError(f"sensors.estimate must be true or false, got {self.estimate!r}")
+        for name in ("estimate", "adapt_gait"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"sensors.{name} must be true or false, got {getattr(self, name)!r}")
         for name, cls in _TABLES.items():
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"sensors.{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
@@ -208,16 +211,14 @@ class SensorConfig:
             return cls(seed=seed)
         return cls(profile="realistic", seed=seed, encoder=REALISTIC_ENCODER, rate=REALISTIC_RATE,
                    load_cell=REALISTIC_LOAD_CELL, imu=REALISTIC_IMU, latency=REALISTIC_LATENCY,
-                   actuator=REALISTIC_ACTUATOR, estimate=True)
+                   actuator=REALISTIC_ACTUATOR, estimate=True, adapt_gait=True)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "SensorConfig":
         """A SensorConfig from a ``[sensors]`` table: ``profile``, ``seed``, ``estimate`` and sub-tables."""
-        reject_unknown_keys(data, ("profile", "seed", "estimate", *_TABLES), "sensors")
+        reject_unknown_keys(data, ("profile", "seed", "estimate", "adapt_gait", *_TABLES), "sensors")
         base = cls.preset(data.get("profile", "ideal"), data.get("seed", 0))
-        changes: dict[str, Any] = {}
-        if "estimate" in data:
-            changes["estimate"] = data["estimate"]
+        changes: dict[str, Any] = {k: data[k] for k in ("estimate", "adapt_gait") if k in data}
         for name, table_cls in _TABLES.items():
             if name not in data:
                 continue

@@ -17,8 +17,9 @@ same complete trace (the host's references in ``host_cmd``, the legs' solver fig
 - ``lateral_drift_m`` (offset of ``body_pose`` from ``body_ref`` across the planned heading, at
   the last tick whose ``mode`` is walking or wheel), ``heading_error_deg`` (largest yaw error
   against ``body_ref``);
-- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``height_error_mm_max`` (against
-  ``body_ref``);
+- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``roll_error_deg_max`` and
+  ``pitch_error_deg_max`` (against ``body_ref``: what the host intends, which follows the
+  ground where the gait adapts to it); ``height_error_mm_max`` (against ``body_ref``);
 - ``swing_rms_mm`` / ``stance_rms_mm`` / ``swing_max_mm``: foot position tracking error
   (``foot_ref`` vs ``foot_act``, leg frames) over the ticks where ``stance_w`` is 0 (swing) or 1
   (full-load stance), all legs, plus per leg;
@@ -85,10 +86,19 @@ class WalkRun:
 
                 self.run.plant = SensingPlant(self.run.plant, scenario.robot, scenario.sensors,
                                               self.run.plant.start.stance_thrust_n)
+            if scenario.sensors.adapt_gait:     # the host adapts the gait to the ground found (docs/walking.md)
+                from robot.host_terrain import TerrainAdaptiveHost
+                from robot.tick import LocalControl
+
+                self.adapt = TerrainAdaptiveHost(self.run.supervisor, scenario.robot, self.run.sample_time_s)
+                self.run.control = LocalControl(self.adapt, self.run.legs.legs)
         except BaseException:
             self.world.close()
             raise
         self.fell_at_s: float | None = None
+
+    adapt: Any = None
+    """The gait adaptation stage (:class:`robot.host_terrain.TerrainAdaptiveHost`) when the sensors ask for it."""
 
     def _record(self, run: RobotRun) -> None:
         tr = run.trace
@@ -142,6 +152,8 @@ def walk_metrics(walk: WalkRun) -> dict[str, Any]:
     if errors is not None:
         out["sensors"] = walk.scenario.sensors.profile
         out["estimation"] = errors()
+    if walk.adapt is not None:
+        out["touchdowns"] = walk.adapt.figures()
     return out
 
 
@@ -214,6 +226,8 @@ def trace_metrics(sc: Scenario, a: dict[str, np.ndarray], fell_at_s: float | Non
     out["heading_error_deg"] = float(np.degrees(np.max(np.abs(yaw_err))))
     out["roll_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 3]))))
     out["pitch_max_deg"] = float(np.degrees(np.max(np.abs(pose[:, 4]))))
+    out["roll_error_deg_max"] = float(np.degrees(np.max(np.abs(np.angle(np.exp(1j * (pose[:, 3] - ref[:, 3])))))))
+    out["pitch_error_deg_max"] = float(np.degrees(np.max(np.abs(np.angle(np.exp(1j * (pose[:, 4] - ref[:, 4])))))))
     out["roll_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 3] ** 2))))
     out["pitch_rms_deg"] = float(np.degrees(np.sqrt(np.mean(pose[:, 4] ** 2))))
     out["height_error_mm_max"] = float(np.max(np.abs(pose[:, 2] - ref[:, 2])) * 1e3)

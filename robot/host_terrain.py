@@ -1,0 +1,250 @@
+"""Gait adaptation to the ground the feet find: a host stage around the walking host.
+
+:class:`TerrainAdaptiveHost` wraps a host stage (:class:`robot.supervisor.HostSupervisor`) and
+rewrites the leg references of each tick while the robot walks; it reads only what the plant
+state gives the host (the estimated body pose, the contacts detected on the load cells):
+
+- **Touchdown detection.** A swing foot in the descending half of its arch that is detected in
+  contact stops there: the ground it found (its height in the plan's frame) becomes its
+  foothold, and the rest of the descent is dropped. A foot that reaches the end of its planned
+  descent without contact keeps reaching down at ``reach_speed_mps`` until it finds the ground or
+  has reached ``reach_limit_m`` below the ground it left: then the step is counted missed and
+  the foot holds there.
+- **Footholds that follow the ground.** In stance a foot stays on the ground it found; its next
+  arch starts from there and is aimed at the ground height the other feet predict there (a plane
+  through the found footholds).
+- **Load transfer on detected contact.** A leg the plan loads but that has not found the ground
+  carries no ground reaction in its reference (its MPC treats it as swinging).
+- **Body height and attitude.** The body follows the ground: its height over the mean of the found
+  footholds stays the standing height, and its roll and pitch follow the plane through them
+  (``follow_slope``; docs/walking.md says why: on a 10 deg slope a level body would ask the front
+  and rear legs for 0.28 m of stroke between them, more than the cylinders have with a swing
+  arch on top). The estimate closes the loop: the difference between the intended and the
+  estimated height and attitude is integrated (``feedback_1ps``) into the commanded body.
+
+In wheel or standing modes the references pass through unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from legs.errors import ConfigError
+from legs.rotation import rpy_to_matrix
+from robot.config import RobotConfig
+from robot.frames import foot_leg_from_world, foot_world_from_leg
+from robot.tick import HostStage, HostStep, PlantState
+
+
+@dataclass(frozen=True)
+class TerrainAdaptConfig:
+    """Settings of :class:`TerrainAdaptiveHost`."""
+
+    reach_speed_mps: float = 0.04
+    """Speed at which a late foot keeps reaching down for the ground (m/s)."""
+    reach_limit_m: float = 0.12
+    """How far below the ground it left a foot may reach before the step is missed (m)."""
+    follow_slope: float = 1.0
+    """Fraction of the footholds' plane the body's roll and pitch follow (0: level, 1: parallel)."""
+    body_rate_mps: float = 0.03
+    """Largest rate of the body's height correction (m/s); its attitude follows at the same pace
+    over the hip span."""
+    feedback_1ps: float = 0.5
+    """Integral gain on the intended-minus-estimated body height and attitude (1/s)."""
+    feedback_limit_m: float = 0.03
+    """Bound of the integrated height correction (m); the attitude's is this over 1 m (rad)."""
+
+    def __post_init__(self) -> None:
+        for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
+                     "feedback_limit_m"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
+        if self.follow_slope > 1.0:
+            raise ConfigError(f"terrain adaptation follow_slope must be in [0, 1], got {self.follow_slope!r}")
+
+
+class TerrainAdaptiveHost:
+    """A :class:`robot.tick.HostStage` that adapts the walking host's references to the ground.
+
+    Args:
+        inner: the host stage (its ``step`` answers a :class:`robot.tick.HostStep`).
+        robot: the robot model.
+        sample_time_s: the tick (s).
+        config: the settings.
+    """
+
+    def __init__(self, inner: HostStage, robot: RobotConfig, sample_time_s: float,
+                 config: TerrainAdaptConfig | None = None) -> None:
+        self.inner = inner
+        self.robot = robot
+        self.dt = float(sample_time_s)
+        self.config = config or TerrainAdaptConfig()
+        n = int(robot.n_legs)
+        self.n_legs = n
+        self.ground_m = np.zeros(n)
+        """Ground height each foot stands on (or left from), in the plan's frame ``(n_legs,)`` (m)."""
+        self.found = np.zeros(n, dtype=bool)
+        """The foot is on the ground it found (False: in the air or still reaching) ``(n_legs,)``."""
+        self.missed_steps = 0
+        """Steps whose foot reached ``reach_limit_m`` without finding the ground."""
+        self.early_touchdowns = 0
+        """Swing feet that found the ground before the end of their descent."""
+        self.late_touchdowns = 0
+        """Feet that found the ground only after reaching below their planned descent."""
+        self._swing_target = np.zeros(n)
+        self._lift_ground = np.zeros(n)
+        self._apex = np.full(n, math.nan)
+        self._reach = np.zeros(n)
+        self._prev_plan_z = np.full(n, math.nan)
+        self._in_swing = np.zeros(n, dtype=bool)
+        self._late = np.zeros(n, dtype=bool)
+        self._missed = np.zeros(n, dtype=bool)
+        self._body_dz = 0.0
+        self._body_tilt = np.zeros(2)             # roll, pitch (rad)
+        self._fb = np.zeros(3)                    # height (m), roll, pitch (rad)
+        self._prev_leg: np.ndarray | None = None
+        self.active = False
+        """The last tick was adapted (walking)."""
+
+    # ---- the plane through the footholds
+    def _plane(self, feet_xy: np.ndarray) -> tuple[float, float, float]:
+        """Least-squares ground plane z = c + a x + b y through the found footholds (plan frame)."""
+        use = self.found | ~self._in_swing
+        if np.count_nonzero(use) < 3:
+            return float(np.mean(self.ground_m)), 0.0, 0.0
+        a_mat = np.column_stack([np.ones(np.count_nonzero(use)), feet_xy[use, 0], feet_xy[use, 1]])
+        sol, *_ = np.linalg.lstsq(a_mat, self.ground_m[use], rcond=None)
+        return float(sol[0]), float(sol[1]), float(sol[2])
+
+    def step(self, state: PlantState) -> HostStep:
+        """The inner host's step, its references adapted while walking."""
+        hs = self.inner.step(state)
+        if hs.mode != "walking":
+            self.active = False
+            self._prev_leg = None
+            return hs
+        cfg, dt, n, robot = self.config, self.dt, self.n_legs, self.robot
+        body_plan = np.asarray(hs.body_ref, dtype=float)
+        plan_world = np.array([foot_world_from_leg(robot, i, body_plan, hs.targets[i].pose) for i in range(n)])
+        plan_z = plan_world[:, 2]
+        stance_plan = np.asarray(hs.stance_w) > 0.0
+        contacts = np.asarray(state.contacts, dtype=bool)
+        # the plan's flat stance height of each foot: where it stands when loaded
+        if not self.active:
+            self._stance_z = plan_z.copy()
+            self._prev_plan_z = plan_z.copy()
+            self.found[:] = True
+            self._in_swing[:] = False
+        descending = plan_z < self._prev_plan_z - 1e-9
+        # ground height predicted under every foot by the plane through the found footholds
+        c0, ax, by = self._plane(plan_world[:, :2])
+        predicted = c0 + ax * plan_world[:, 0] + by * plan_world[:, 1]
+        target_z = np.empty(n)
+        for i in range(n):
+            rel = plan_z[i] - self._stance_z[i]              # the plan's height above its flat ground
+            if not stance_plan[i]:
+                if not self._in_swing[i]:                    # lift-off
+                    self._in_swing[i], self.found[i], self._late[i], self._missed[i] = True, False, False, False
+                    self._reach[i] = 0.0
+                    self._lift_ground[i] = self.ground_m[i]
+                    self._apex[i] = math.nan
+                lift = self._lift_ground[i]
+                aim = self._aim_ground(i, predicted)
+                top = max(lift, aim)
+                if not descending[i]:
+                    ground = top                             # rise over the higher of the two grounds
+                else:
+                    if not math.isfinite(self._apex[i]):
+                        self._apex[i] = max(rel, 1e-6)
+                    ground = aim + (top - aim) * min(max(rel / self._apex[i], 0.0), 1.0)
+                z = self._stance_z[i] + ground + rel
+                if self.found[i]:
+                    z = self._stance_z[i] + self.ground_m[i]
+                elif descending[i] and contacts[i]:
+                    self.found[i] = True                     # an early touchdown: the foot stays there
+                    self.early_touchdowns += 1
+                    self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
+                    z = self._swing_target[i]
+                target_z[i] = z
+            else:
+                if self._in_swing[i] and not self.found[i]:
+                    # the plan has landed this foot: it reaches on down until it finds the ground
+                    if contacts[i]:
+                        self.found[i] = True
+                        self.late_touchdowns += self._late[i]
+                        self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
+                    elif not self._missed[i]:
+                        self._late[i] = True
+                        self._reach[i] += cfg.reach_speed_mps * dt
+                        floor = self._lift_ground[i] - cfg.reach_limit_m
+                        g = max(self._aim_ground(i, predicted) - self._reach[i], floor)
+                        if g <= floor:
+                            self._missed[i] = True
+                            self.missed_steps += 1
+                        self.ground_m[i] = g
+                if self.found[i] or self._missed[i]:
+                    self._in_swing[i] = False
+                target_z[i] = self._stance_z[i] + self.ground_m[i] + rel
+            self._swing_target[i] = target_z[i]
+        self._prev_plan_z = plan_z
+        # the body follows the footholds: height over their mean, attitude along their plane
+        c0, ax, by = self._plane(plan_world[:, :2])
+        want_dz = float(np.mean(self.ground_m))
+        want_tilt = cfg.follow_slope * np.array([math.atan(by), -math.atan(ax)])   # roll, pitch
+        step_z = cfg.body_rate_mps * dt
+        self._body_dz += min(max(want_dz - self._body_dz, -step_z), step_z)
+        span = float(np.max(np.linalg.norm(robot.hips_m()[:, :2], axis=1)))
+        step_a = step_z / max(span, 1e-6)
+        self._body_tilt += np.clip(want_tilt - self._body_tilt, -step_a, step_a)
+        body_int = body_plan.copy()
+        body_int[2] += self._body_dz
+        body_int[3:5] += self._body_tilt
+        # the estimate closes the loop on height and attitude
+        est = np.asarray(state.body_pose, dtype=float)
+        err = np.array([body_int[2] - est[2], body_int[3] - est[3], body_int[4] - est[4]])
+        lim = np.array([cfg.feedback_limit_m, cfg.feedback_limit_m, cfg.feedback_limit_m])
+        self._fb = np.clip(self._fb + cfg.feedback_1ps * err * dt, -lim, lim)
+        body_cmd = body_int.copy()
+        body_cmd[2] += self._fb[0]
+        body_cmd[3:5] += self._fb[1:]
+        r_rel = rpy_to_matrix(*body_cmd[3:]).T @ rpy_to_matrix(*body_plan[3:])
+        targets = []
+        legs_now = np.empty((n, 6))
+        for i in range(n):
+            world = plan_world[i].copy()
+            world[2] = target_z[i]
+            leg = foot_leg_from_world(robot, i, body_cmd, world)
+            legs_now[i] = leg
+            ref = hs.targets[i]
+            rate = np.array(ref.pose_rate, dtype=float)
+            if self._prev_leg is not None:
+                rate[:3] = (leg[:3] - self._prev_leg[i, :3]) / dt
+            wrench = ref.external_wrench_n
+            if wrench is not None:
+                if not (self.found[i] or contacts[i]):
+                    wrench = None                           # not on the ground yet: no ground reaction
+                else:
+                    w = np.asarray(wrench, dtype=float)
+                    r_h = robot.hip_rotation(i)
+                    rot = r_h.T @ r_rel @ r_h                # the plan's leg frame to the adapted one
+                    wrench = np.concatenate([rot @ w[:3], rot @ w[3:]])
+            targets.append(replace(ref, pose=leg, pose_rate=rate, external_wrench_n=wrench))
+        self._prev_leg = legs_now
+        self.active = True
+        stance_w = np.where(self.found | ~self._in_swing, np.asarray(hs.stance_w), 0.0)
+        return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
+
+    def _aim_ground(self, i: int, predicted: np.ndarray) -> float:
+        return float(max(predicted[i], self._lift_ground[i] - self.config.reach_limit_m))
+
+    def figures(self) -> dict[str, int]:
+        """Touchdown counts of the run."""
+        return {"early_touchdowns": int(self.early_touchdowns), "late_touchdowns": int(self.late_touchdowns),
+                "missed_steps": int(self.missed_steps)}
+
+
+__all__ = ["TerrainAdaptConfig", "TerrainAdaptiveHost"]

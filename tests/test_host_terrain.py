@@ -1,0 +1,75 @@
+"""Gait adaptation (robot.host_terrain) on the real walking host, with the contacts chosen by the test.
+
+The host (HostController under a HostSupervisor) walks a tripod without a simulator; the test
+plays the load cells' detected contacts: early (the ground 3 cm above the plan where a foot
+descends), late (the ground 2 cm below) and never (a hole deeper than the reach limit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gait.config import GaitConfig
+from legs.errors import ConfigError
+from robot.config import RobotConfig
+from robot.frames import foot_world_from_leg
+from robot.host import HostController
+from robot.host_terrain import TerrainAdaptConfig, TerrainAdaptiveHost
+from robot.mission import Mission, MissionStep
+from robot.supervisor import HostSupervisor
+from robot.tick import PlantState
+
+DT = 5e-4
+ROBOT = RobotConfig()
+
+
+CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0)
+"""A fast reach (a short test) and no estimate feedback: the test's body state is the plan's."""
+GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
+"""Ground under the first tripod's feet (legs 0, 2, 4 swing from 0.2 s to 3.0 s) against the plan's (m):
+leg 4 lands early, leg 0 late, leg 2 finds a hole deeper than the reach limit."""
+
+
+def _walk(seconds: float) -> tuple[TerrainAdaptiveHost, np.ndarray]:
+    """Walk with the played contacts; the stage and every foot's adapted world z per tick ``(ticks, n_legs)``."""
+    body = np.array([0.0, 0.0, ROBOT.standing_height_m(), 0.0, 0.0, 0.0])
+    feet = np.array([foot_world_from_leg(ROBOT, i, body, ROBOT.leg.neutral_pose()) for i in range(ROBOT.n_legs)])
+    host = HostController(ROBOT, GaitConfig(), Mission([MissionStep(0.1, "walk", {"vx_mps": 0.0533})]))
+    host.reset(0.0, body, feet)
+    stage = TerrainAdaptiveHost(HostSupervisor(host), ROBOT, DT, CFG)
+    ground = feet[:, 2] + np.array([GROUND.get(i, 0.0) for i in range(ROBOT.n_legs)])
+    contacts = np.ones(ROBOT.n_legs, dtype=bool)
+    out = []
+    for k in range(int(round(seconds / DT))):
+        state = PlantState(k * DT, contacts.copy(), body, np.zeros(6), np.full(ROBOT.n_legs, 1000.0))
+        hs = stage.step(state)
+        z = np.array([foot_world_from_leg(ROBOT, i, hs.body_ref, hs.targets[i].pose)[2] for i in range(ROBOT.n_legs)])
+        out.append(z)
+        contacts = z <= ground + 1e-4          # the played load cells: a foot touches at its ground
+    return stage, np.array(out)
+
+
+def test_early_late_and_missed_touchdowns() -> None:
+    stage, z = _walk(3.7)
+    z0 = z[0]
+    assert stage.early_touchdowns == 1 and stage.late_touchdowns == 1 and stage.missed_steps == 1
+    # early: the descent ended on the raised ground (the plan's stance height + 3 cm), never below it
+    assert z[-1, 4] == pytest.approx(z0[4] + 0.03, abs=2e-3)
+    assert stage.ground_m[4] == pytest.approx(0.03, abs=2e-3)
+    # late: the foot reached down to the lower ground and stopped there
+    assert z[-1, 0] == pytest.approx(z0[0] - 0.02, abs=2e-3)
+    assert np.min(z[:, 0]) > z0[0] - 0.02 - 2e-3
+    # missed: it reached to the limit below the ground it left, and holds there
+    assert z[-1, 2] == pytest.approx(z0[2] - CFG.reach_limit_m, abs=2e-3)
+    assert np.min(z[:, 2]) > z0[2] - CFG.reach_limit_m - 2e-3
+    # the other tripod stayed on the plan's ground until its own lift-off (3.2 s)
+    before = int(3.1 / DT)
+    assert np.allclose(z[:before][:, [1, 3, 5]], z0[[1, 3, 5]], atol=1e-6)
+
+
+def test_adaptation_settings_are_checked() -> None:
+    with pytest.raises(ConfigError, match=r"follow_slope must be in \[0, 1\], got 2"):
+        TerrainAdaptConfig(follow_slope=2)
+    with pytest.raises(ConfigError, match=r"reach_limit_m must be a finite number >= 0, got -0.1"):
+        TerrainAdaptConfig(reach_limit_m=-0.1)
