@@ -38,6 +38,12 @@ from robot.config import RobotConfig
 from robot.frames import foot_leg_from_world, foot_world_from_leg
 from robot.tick import HostStage, HostStep, PlantState
 
+RISE_BLEND_M = 0.03
+"""Height of the arch over which a rising foot's ground moves from the ground it left to the higher
+ground it will land on (m): no step in the reference at lift-off."""
+EARLY_M = 0.005
+"""A touchdown this far (m) or more above the plan's end of descent counts as early."""
+
 
 @dataclass(frozen=True)
 class TerrainAdaptConfig:
@@ -131,7 +137,8 @@ class TerrainAdaptiveHost:
         body_plan = np.asarray(hs.body_ref, dtype=float)
         plan_world = np.array([foot_world_from_leg(robot, i, body_plan, hs.targets[i].pose) for i in range(n)])
         plan_z = plan_world[:, 2]
-        stance_plan = np.asarray(hs.stance_w) > 0.0
+        # a foot is landed in the plan once it carries its full share (the touchdown load transfer over)
+        stance_plan = np.asarray(hs.stance_w) >= 1.0
         contacts = np.asarray(state.contacts, dtype=bool)
         # the plan's flat stance height of each foot: where it stands when loaded
         if not self.active:
@@ -156,7 +163,9 @@ class TerrainAdaptiveHost:
                 aim = self._aim_ground(i, predicted)
                 top = max(lift, aim)
                 if not descending[i]:
-                    ground = top                             # rise over the higher of the two grounds
+                    # rise over the higher of the two grounds, reached over the arch's first RISE_BLEND_M
+                    x = min(max(rel / RISE_BLEND_M, 0.0), 1.0)
+                    ground = lift + (top - lift) * x * x * (3.0 - 2.0 * x)
                 else:
                     if not math.isfinite(self._apex[i]):
                         self._apex[i] = max(rel, 1e-6)
@@ -165,8 +174,8 @@ class TerrainAdaptiveHost:
                 if self.found[i]:
                     z = self._stance_z[i] + self.ground_m[i]
                 elif descending[i] and contacts[i]:
-                    self.found[i] = True                     # an early touchdown: the foot stays there
-                    self.early_touchdowns += 1
+                    self.found[i] = True                     # a touchdown: the foot stays where it is
+                    self.early_touchdowns += int(rel > EARLY_M)
                     self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
                     z = self._swing_target[i]
                 target_z[i] = z

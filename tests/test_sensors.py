@@ -271,3 +271,19 @@ def test_scenario_sensors_table_and_the_command_line_profile() -> None:
         parse_scenario({"duration_s": 1.0, "sensors": {"latency": {"host_ticks": 1}}}, "x.toml")
     with pytest.raises(ScenarioError, match=r"--sensors must be one of \['ideal', 'realistic'\], got 'noisy'"):
         base.with_overrides(sensors="noisy")
+
+
+def test_leg_track_with_realistic_sensors_keeps_the_mpc_on_its_step() -> None:
+    """The paper's velocity step on the lone leg behind the realistic sensors (a 1-tick delay the MPC
+    predicts over, 500 Hz cylinders, micrometre encoders, a 0.2 mm/s rate sensor)."""
+    from sim.leg_track import TrackCase, run_case
+
+    with pytest.raises(ConfigError, match=r"sensors must be one of \('ideal', 'realistic'\), got 'noisy'"):
+        TrackCase(sensors="noisy")
+    case = TrackCase(name="step", controller="mpc", signal="step", duration_s=0.05, sensors="realistic")
+    m = run_case(case).metrics
+    # the ideal run reaches 90 % of 0.15 m/s in 0.63 ms (README); a tick of delay and the 0.3 ms
+    # time constant of the thrust add about a tick and a half
+    assert m["rise_time_s"] < 0.63e-3 + 1.5e-3
+    assert abs(m["steady_state_error_pct"]) < 1.0         # the rate sensor's noise: 0.2 mm/s of 150 mm/s
+    assert m["qp_failures"] <= 1
