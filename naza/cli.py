@@ -253,7 +253,8 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
 
 _WALK_SUMMARY = ("scenario", "duration_s", "payload_kg", "distance_m", "mean_speed_mps", "expected_speed_mps",
                  "speed_error_pct", "lateral_drift_m", "lateral_drift_pct", "heading_error_deg", "roll_max_deg",
-                 "pitch_max_deg", "height_error_mm_max", "swing_rms_mm", "stance_rms_mm", "stance_slip_mm_max",
+                 "pitch_max_deg", "roll_error_deg_max", "pitch_error_deg_max", "height_error_mm_max", "swing_rms_mm",
+                 "stance_rms_mm", "stance_slip_mm_max",
                  "force_max_n", "force_limit_n", "qp_failures", "deadline_misses", "control_steps",
                  "lockstep_misses", "fell", "rtf", "final_mode")
 
@@ -322,6 +323,9 @@ def _print_walk(args: argparse.Namespace, metrics: dict[str, Any], out_dir: str)
             if v is None:                # not measured by this kind of run
                 continue
             print(f"{k:22s} {v:.4g}" if isinstance(v, float) else f"{k:22s} {v}")
+        for table in ("estimation", "touchdowns"):     # runs behind the robot's sensors (docs/sensors.md)
+            for k, v in metrics.get(table, {}).items():
+                print(f"{table[:3]}.{k:18s} {v:.4g}" if isinstance(v, float) else f"{table[:3]}.{k:18s} {v}")
         print(f"wrote {out_dir}/walk.csv, per_leg.csv, summary.json and the plots")
     return 1 if metrics["fell"] else 0
 

@@ -287,3 +287,27 @@ def test_leg_track_with_realistic_sensors_keeps_the_mpc_on_its_step() -> None:
     assert m["rise_time_s"] < 0.63e-3 + 1.5e-3
     assert abs(m["steady_state_error_pct"]) < 1.0         # the rate sensor's noise: 0.2 mm/s of 150 mm/s
     assert m["qp_failures"] <= 1
+
+
+@pytest.mark.slow
+def test_a_realistic_walk_is_deterministic_by_its_seed() -> None:
+    """Two runs with one seed step to identical states; another seed gives other sensor noise."""
+    import dataclasses
+
+    from robot.trace import trace_difference
+    from sim.scenario import load_scenario
+    from sim.walk import WalkRun
+
+    def run(seed: int) -> dict:
+        sc = load_scenario("tripod").with_overrides(duration_s=0.1, sensors="realistic")
+        sc = dataclasses.replace(sc, sensors=dataclasses.replace(sc.sensors, seed=seed))
+        walk = WalkRun(sc)
+        try:
+            walk.execute()
+            return walk.run.trace.arrays()
+        finally:
+            walk.close()
+
+    a, b, c = run(3), run(3), run(4)
+    assert max(trace_difference(a, b).values()) == 0.0
+    assert trace_difference(a, c)["thrust_n"] > 0.0
