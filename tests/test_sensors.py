@@ -275,7 +275,8 @@ def test_scenario_sensors_table_and_the_command_line_profile() -> None:
 
 def test_leg_track_with_realistic_sensors_keeps_the_mpc_on_its_step() -> None:
     """The paper's velocity step on the lone leg behind the realistic sensors (a 1-tick delay the MPC
-    predicts over, 500 Hz cylinders, micrometre encoders, a 0.2 mm/s rate sensor)."""
+    predicts over, 500 Hz cylinders, micrometre encoders, a 0.2 mm/s rate sensor).
+    """
     from sim.leg_track import TrackCase, run_case
 
     with pytest.raises(ConfigError, match=r"sensors must be one of \('ideal', 'realistic'\), got 'noisy'"):
