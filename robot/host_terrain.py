@@ -55,7 +55,7 @@ class TerrainAdaptConfig:
     """How far below the ground it left a foot may reach before the step is missed (m)."""
     follow_slope: float = 1.0
     """Fraction of the footholds' plane the body's roll and pitch follow (0: level, 1: parallel)."""
-    body_rate_mps: float = 0.03
+    body_rate_mps: float = 0.015
     """Largest rate of the body's height correction (m/s); its attitude follows at the same pace
     over the hip span."""
     feedback_1ps: float = 0.5
@@ -118,12 +118,13 @@ class TerrainAdaptiveHost:
 
     # ---- the plane through the footholds
     def _plane(self, feet_xy: np.ndarray) -> tuple[float, float, float]:
-        """Least-squares ground plane z = c + a x + b y through the found footholds (plan frame)."""
-        use = self.found | ~self._in_swing
-        if np.count_nonzero(use) < 3:
-            return float(np.mean(self.ground_m)), 0.0, 0.0
-        a_mat = np.column_stack([np.ones(np.count_nonzero(use)), feet_xy[use, 0], feet_xy[use, 1]])
-        sol, *_ = np.linalg.lstsq(a_mat, self.ground_m[use], rcond=None)
+        """Least-squares ground plane z = c + a x + b y through every foot's latest foothold (plan frame).
+
+        A foot in the air counts with the ground it left until it finds its next one, so the plane
+        moves only at touchdowns.
+        """
+        a_mat = np.column_stack([np.ones(self.n_legs), feet_xy[:, 0], feet_xy[:, 1]])
+        sol, *_ = np.linalg.lstsq(a_mat, self.ground_m, rcond=None)
         return float(sol[0]), float(sol[1]), float(sol[2])
 
     def step(self, state: PlantState) -> HostStep:
