@@ -30,6 +30,10 @@ same complete trace (the host's references in ``host_cmd``, the legs' solver fig
   whose ``ok`` is false: a fallback); ``deadline_misses``: leg control steps whose wall time
   ``step_us`` exceeded the control period (0.5 ms; wall time on this machine), of
   ``control_steps``; ``closure_mm_max`` when the run sampled ``closure_m`` (in process);
+- behind the robot's sensors (``[sensors]`` not ideal): ``sensors`` (the profile) and
+  ``estimation`` (the state estimator's errors against the truth, RMS and max:
+  :meth:`robot.estimation.EstimationLog.errors`); with the gait adaptation, ``touchdowns``
+  (early, late and missed: :meth:`robot.host_terrain.TerrainAdaptiveHost.figures`);
 - ``fell``: :class:`WalkRun` checks every 20 ticks whether the body box touched the ground,
   roll or pitch passed 30 deg, or the body sank more than 0.2 m below its reference
   (:func:`fell_from_trace`: tilt and sink from a trace alone); ``rtf``: simulated over wall
