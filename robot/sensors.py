@@ -183,7 +183,7 @@ class SensorConfig:
     estimate: bool = False
     """The host acts on the estimator's body state (True) or on the true one (False, ideal)."""
     adapt_gait: bool = False
-    """The host adapts the walking gait to the ground its feet find (robot.host_terrain)."""
+    """The host adapts the walking gait to the ground its feet find (robot.terrain_gait)."""
 
     def __post_init__(self) -> None:
         if self.profile not in PROFILES:

@@ -33,7 +33,7 @@ same complete trace (the host's references in ``host_cmd``, the legs' solver fig
 - behind the robot's sensors (``[sensors]`` not ideal): ``sensors`` (the profile) and
   ``estimation`` (the state estimator's errors against the truth, RMS and max:
   :meth:`robot.estimation.EstimationLog.errors`); with the gait adaptation, ``touchdowns``
-  (early, late and missed: :meth:`robot.host_terrain.TerrainAdaptiveHost.figures`);
+  (early, late and missed: :meth:`robot.terrain_gait.TerrainAdaptiveHost.figures`);
 - ``fell``: :class:`WalkRun` checks every 20 ticks whether the body box touched the ground,
   roll or pitch passed 30 deg, or the body sank more than 0.2 m below its reference
   (:func:`fell_from_trace`: tilt and sink from a trace alone); ``rtf``: simulated over wall
@@ -91,7 +91,7 @@ class WalkRun:
                 self.run.plant = SensingPlant(self.run.plant, scenario.robot, scenario.sensors,
                                               self.run.plant.start.stance_thrust_n)
             if scenario.sensors.adapt_gait:     # the host adapts the gait to the ground found (docs/walking.md)
-                from robot.host_terrain import TerrainAdaptiveHost
+                from robot.terrain_gait import TerrainAdaptiveHost
                 from robot.tick import LocalControl
 
                 self.adapt = TerrainAdaptiveHost(self.run.supervisor, scenario.robot, self.run.sample_time_s)
@@ -102,7 +102,7 @@ class WalkRun:
         self.fell_at_s: float | None = None
 
     adapt: Any = None
-    """The gait adaptation stage (:class:`robot.host_terrain.TerrainAdaptiveHost`) when the sensors ask for it."""
+    """The gait adaptation stage (:class:`robot.terrain_gait.TerrainAdaptiveHost`) when the sensors ask for it."""
 
     def _record(self, run: RobotRun) -> None:
         tr = run.trace

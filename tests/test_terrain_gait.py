@@ -1,4 +1,4 @@
-"""Gait adaptation (robot.host_terrain) on the real walking host, with the contacts chosen by the test.
+"""Gait adaptation (robot.terrain_gait) on the real walking host, with the contacts chosen by the test.
 
 The host (HostController under a HostSupervisor) walks a tripod without a simulator; the test
 plays the load cells' detected contacts: early (the ground 3 cm above the plan where a foot
@@ -15,7 +15,7 @@ from legs.errors import ConfigError
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
 from robot.host import HostController
-from robot.host_terrain import TerrainAdaptConfig, TerrainAdaptiveHost
+from robot.terrain_gait import TerrainAdaptConfig, TerrainAdaptiveHost
 from robot.mission import Mission, MissionStep
 from robot.supervisor import HostSupervisor
 from robot.tick import PlantState
