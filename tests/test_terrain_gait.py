@@ -15,9 +15,9 @@ from legs.errors import ConfigError
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
 from robot.host import HostController
-from robot.terrain_gait import TerrainAdaptConfig, TerrainAdaptiveHost
 from robot.mission import Mission, MissionStep
 from robot.supervisor import HostSupervisor
+from robot.terrain_gait import TerrainAdaptConfig, TerrainAdaptiveHost
 from robot.tick import PlantState
 
 DT = 5e-4
