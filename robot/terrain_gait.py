@@ -41,6 +41,8 @@ from robot.tick import HostStage, HostStep, PlantState
 RISE_BLEND_M = 0.03
 """Height of the arch over which a rising foot's ground moves from the ground it left to the higher
 ground it will land on (m): no step in the reference at lift-off."""
+LATE_LOAD_S = 0.1
+"""Time over which a foot that found the ground late takes its load (s): no step of ground reaction."""
 EARLY_M = 0.005
 """A touchdown this far (m) or more above the plan's end of descent counts as early."""
 
@@ -102,6 +104,7 @@ class TerrainAdaptiveHost:
         self.late_touchdowns = 0
         """Feet that found the ground only after reaching below their planned descent."""
         self._swing_target = np.zeros(n)
+        self._found_t = np.full(n, -math.inf)
         self._lift_ground = np.zeros(n)
         self._apex = np.full(n, math.nan)
         self._reach = np.zeros(n)
@@ -186,6 +189,8 @@ class TerrainAdaptiveHost:
                     if contacts[i]:
                         self.found[i] = True
                         self.late_touchdowns += self._late[i]
+                        if self._late[i]:
+                            self._found_t[i] = state.t_s
                         self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
                     elif not self._missed[i]:
                         self._late[i] = True
@@ -222,6 +227,7 @@ class TerrainAdaptiveHost:
         body_cmd[2] += self._fb[0]
         body_cmd[3:5] += self._fb[1:]
         r_rel = rpy_to_matrix(*body_cmd[3:]).T @ rpy_to_matrix(*body_plan[3:])
+        reaching = stance_plan & self._in_swing & ~self.found
         targets = []
         legs_now = np.empty((n, 6))
         for i in range(n):
@@ -235,17 +241,20 @@ class TerrainAdaptiveHost:
                 rate[:3] = (leg[:3] - self._prev_leg[i, :3]) / dt
             wrench = ref.external_wrench_n
             if wrench is not None:
-                if not (self.found[i] or contacts[i]):
-                    wrench = None                           # not on the ground yet: no ground reaction
+                if reaching[i]:
+                    wrench = None                           # landed in the plan, not on the ground: no reaction
                 else:
-                    w = np.asarray(wrench, dtype=float)
+                    # a late foot takes its share over LATE_LOAD_S from the tick it found the ground (the
+                    # plan's own touchdown ramp is over by then); an on-time foot follows the plan's ramp
+                    share = min(1.0, (state.t_s - self._found_t[i]) / LATE_LOAD_S)
+                    w = np.asarray(wrench, dtype=float) * share
                     r_h = robot.hip_rotation(i)
                     rot = r_h.T @ r_rel @ r_h                # the plan's leg frame to the adapted one
                     wrench = np.concatenate([rot @ w[:3], rot @ w[3:]])
             targets.append(replace(ref, pose=leg, pose_rate=rate, external_wrench_n=wrench))
         self._prev_leg = legs_now
         self.active = True
-        stance_w = np.where(self.found | ~self._in_swing, np.asarray(hs.stance_w), 0.0)
+        stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
 
     def _aim_ground(self, i: int, predicted: np.ndarray) -> float:
