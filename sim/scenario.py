@@ -6,7 +6,9 @@ A scenario names the robot (``[robot]``, :class:`robot.config.RobotConfig` keys,
 the world (``[world]``: :class:`sim.pybullet_robot.PyBulletRobotConfig` keys, with
 ``[world.terrain]`` and ``[world.imu_noise]``), the host's tuning (``[host]``,
 :class:`robot.host_config.HostConfig` keys), what to record (``[record]``) and a timeline
-of operator commands (``[[timeline]]`` entries, :mod:`robot.mission`). Every key is checked:
+of operator commands (``[[timeline]]`` entries, :mod:`robot.mission`) and the sensors
+(``[sensors]``, :class:`robot.sensors.SensorConfig`: ``profile = "ideal"`` by default, or
+``"realistic"``, with overrides; docs/sensors.md). Every key is checked:
 an unknown key or a value of the wrong type or range is refused with the file, the key and
 what was expected.
 
@@ -31,6 +33,7 @@ from legs.errors import ConfigError, reject_unknown_keys
 from robot.config import RobotConfig
 from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
+from robot.sensors import PROFILES, SensorConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 """Where the shipped scenarios live."""
@@ -38,7 +41,8 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 DEFAULT_SCENARIO = "tripod"
 """The scenario ``naza walk`` runs when none is named."""
 
-_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline")
+_TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline",
+             "sensors")
 
 
 class ScenarioError(ConfigError):
@@ -82,20 +86,30 @@ class Scenario:
     """Where it was read from."""
     host: HostConfig = field(default_factory=HostConfig)
     """The host's tuning (``[host]``)."""
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    """The sensors, latencies and actuator dynamics (``[sensors]``; ideal by default)."""
 
     def mission(self) -> Mission:
         """A fresh timeline (missions are consumed as they run)."""
         return Mission(self.steps)
 
     def with_overrides(self, duration_s: float | None = None, payload_kg: float | None = None,
-                       physics: str | None = None) -> "Scenario":
-        """The same scenario with another duration, payload or physics profile (validated)."""
+                       physics: str | None = None, sensors: str | None = None) -> "Scenario":
+        """The same scenario with another duration, payload, physics profile or sensor profile (validated).
+
+        ``sensors`` names a profile (``ideal``, ``realistic``): the scenario's own ``[sensors]``
+        table stands when it names the same profile, else the profile's values with its seed.
+        """
         out = self
         if physics is not None:
             try:
                 out = dataclasses.replace(out, world=out.world.with_physics(physics))
             except ConfigError as exc:
                 raise ScenarioError(f"--physics {physics}: {exc}") from None
+        if sensors is not None:
+            if sensors not in PROFILES:
+                raise ScenarioError(f"--sensors must be one of {list(PROFILES)}, got {sensors!r}")
+            out = dataclasses.replace(out, sensors=out.sensors.with_profile(sensors))
         if duration_s is not None:
             _check_duration(duration_s, "--duration")
             out = dataclasses.replace(out, duration_s=float(duration_s))
@@ -163,6 +177,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
     host = _section(source, "host", data, HostConfig.from_mapping)
     world = _section(source, "world", data, world_config_from_mapping)
     record = _section(source, "record", data, lambda d: _dataclass_from(RecordConfig, d, "record"))
+    sensors = _section(source, "sensors", data, SensorConfig.from_mapping)
     timeline = data.get("timeline", [])
     if not isinstance(timeline, list):
         raise ScenarioError(f"{source}: timeline must be an array of tables ([[timeline]]), got "
@@ -190,7 +205,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
                             "sample_time_s); leave control_period_s out to use the robot's")
     return Scenario(name=name, description=description, duration_s=float(data["duration_s"]), robot=robot,
                     gait=gait, world=world, steps=tuple(steps), record=record, source=source,
-                    host=host)
+                    host=host, sensors=sensors)
 
 
 def _section(source: str, key: str, data: Mapping[str, Any], build: Any) -> Any:
@@ -243,6 +258,8 @@ _TERRAIN_KEYS = {
     "flat": ("kind",),
     "steps": ("kind", "steps"),
     "heightfield": ("kind", "amplitude_m", "wavelength_m", "cell_size_m", "size_m", "flat_radius_m", "seed"),
+    "slope": ("kind", "grade_deg", "direction", "start_m", "length_m", "size_m", "cell_size_m"),
+    "rough": ("kind", "amplitude_m", "correlation_m", "cell_size_m", "size_m", "flat_radius_m", "seed"),
 }
 
 
@@ -253,7 +270,10 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
     yaw_rad = 0}, ...]``. ``kind = "heightfield"`` generates rolling ground: a sum of random
     sine waves of ``wavelength_m`` and peak-to-peak ``amplitude_m`` over ``size_m`` with grid
     ``cell_size_m``, flat within ``flat_radius_m`` of the origin (where the robot starts),
-    reproducible by ``seed``.
+    reproducible by ``seed``. ``kind = "slope"`` (:func:`sim.terrain.slope_heights`): ``grade_deg``
+    (0..10), ``direction`` (``up``, ``down``, ``across``), ``start_m``, ``length_m``. ``kind = "rough"``
+    (:func:`sim.terrain.rough_heights`): random ground within +-``amplitude_m`` (0..0.05 m) of its
+    mean with bumps of ``correlation_m``, level within ``flat_radius_m`` of the start, ``seed``.
     """
     from sim.world_config import Terrain, TerrainStep
 
@@ -286,8 +306,52 @@ def terrain_from_mapping(data: Mapping[str, Any]) -> Any:
             except KeyError as exc:
                 raise ConfigError(f"world.terrain.steps[{k}] needs {exc.args[0]!r}") from None
         return Terrain(kind="steps", steps=tuple(boxes))
+    if kind in ("slope", "rough"):
+        return _generated_terrain(kind, data)
     return Terrain(kind="heightfield", heights_m=_rolling_heights(data),
                    cell_size_m=float(data.get("cell_size_m", 0.1)))
+
+
+def _number_in(data: Mapping[str, Any], key: str, default: float, low: float, high: float, strict_low: bool) -> float:
+    v = data.get(key, default)
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not ok or (v <= low if strict_low else v < low) or v > high:
+        lo = ">" if strict_low else ">="
+        raise ConfigError(f"world.terrain.{key} must be a finite number {lo} {low:g} and <= {high:g}, got {v!r}")
+    return float(v)
+
+
+def _generated_terrain(kind: str, data: Mapping[str, Any]) -> Any:
+    """A ``slope`` or ``rough`` table as the height field it describes."""
+    from sim.terrain import ROUGH_MAX_M, SLOPE_DIRECTIONS, SLOPE_MAX_DEG, rough_heights, slope_heights
+    from sim.world_config import Terrain
+
+    cell = _number_in(data, "cell_size_m", 0.05 if kind == "rough" else 0.1, 0.0, 1.0, True)
+    size = data.get("size_m", [12.0, 4.0])
+    if not isinstance(size, list) or len(size) != 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in size):
+        raise ConfigError(f"world.terrain.size_m must be [length_x, width_y] in m, both > 0, got {size!r}")
+    nx, ny = int(round(size[0] / cell)) + 1, int(round(size[1] / cell)) + 1
+    if nx * ny > 1_000_000:
+        raise ConfigError(f"world.terrain: {nx} x {ny} grid points exceed 1e6; use a larger cell_size_m")
+    if kind == "slope":
+        grade = _number_in(data, "grade_deg", 5.0, 0.0, SLOPE_MAX_DEG, True)
+        direction = data.get("direction", "up")
+        if direction not in SLOPE_DIRECTIONS:
+            raise ConfigError(f"world.terrain.direction must be one of {list(SLOPE_DIRECTIONS)}, got {direction!r}")
+        start = _number_in(data, "start_m", 1.0, 0.0, 0.5 * size[0], False)
+        length = _number_in(data, "length_m", 3.0, 0.0, 0.5 * size[0], True)
+        heights = slope_heights(grade, direction, start, length, (size[0], size[1]), cell)
+    else:
+        amp = _number_in(data, "amplitude_m", 0.03, 0.0, ROUGH_MAX_M, True)
+        corr = _number_in(data, "correlation_m", 0.3, 0.0, 5.0, True)
+        flat = _number_in(data, "flat_radius_m", 1.5, 0.0, 0.5 * min(size), False)
+        seed = data.get("seed", 1)
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise ConfigError(f"world.terrain.seed must be an integer, got {seed!r}")
+        heights = rough_heights(amp, corr, (size[0], size[1]), cell, flat, seed)
+    return Terrain(kind="heightfield", heights_m=tuple(tuple(float(v) for v in row) for row in heights),
+                   cell_size_m=cell)
 
 
 def _rolling_heights(data: Mapping[str, Any]) -> tuple[tuple[float, ...], ...]:

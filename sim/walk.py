@@ -38,6 +38,7 @@ from sim.robot_run import RobotRun
 from sim.run_control import RunFailed, RunInterrupted, SimProgress, StopRequested, StopSignals
 from sim.scenario import Scenario
 from sim.summary import write_json
+from sim.terrain import ground_height_m
 from sim.walk_metrics import (  # noqa: F401  (re-exported: the figures' home was this module)
     FALL_SINK_M,
     FALL_TILT_DEG,
@@ -88,8 +89,22 @@ class WalkRun:
         self.world = PyBulletRobot(scenario.robot, world_cfg, frames_dir=frames_dir)
         try:
             host = HostController(scenario.robot, scenario.gait, scenario.mission(), config=scenario.host)
-            self.run = RobotRun(scenario.robot, self.world, host=host)
-            self.run.reset(self.world.standing_body_pose(), self.world.standing_foot_poses())
+            self.run = RobotRun(scenario.robot, self.world, controller=leg_controllers_for(scenario.sensors),
+                                host=host)
+            body = self.world.standing_body_pose()
+            body[2] += ground_height_m(scenario.world.terrain, body[0], body[1])    # a start on raised ground
+            self.run.reset(body, self.world.standing_foot_poses())
+            if not scenario.sensors.ideal:      # the robot's sensors, latencies and cylinders (docs/sensors.md)
+                from robot.sensing import SensingPlant
+
+                self.run.plant = SensingPlant(self.run.plant, scenario.robot, scenario.sensors,
+                                              self.run.plant.start.stance_thrust_n)
+            if scenario.sensors.adapt_gait:     # the host adapts the gait to the ground found (docs/walking.md)
+                from robot.terrain_gait import TerrainAdaptiveHost
+                from robot.tick import LocalControl
+
+                self.adapt = TerrainAdaptiveHost(self.run.supervisor, scenario.robot, self.run.sample_time_s)
+                self.run.control = LocalControl(self.adapt, self.run.legs.legs)
         except BaseException:
             self.world.close()
             raise
@@ -100,6 +115,9 @@ class WalkRun:
         self.chunk_sinks: list[Callable[[dict[str, np.ndarray]], None]] = []
         """Called with every chunk of the trace after the figures took it (the run directory's CSV)."""
         self._handed = (0, 0)        # ticks and closure samples of a kept trace already handed on
+
+    adapt: Any = None
+    """The gait adaptation stage (:class:`robot.terrain_gait.TerrainAdaptiveHost`) when the sensors ask for it."""
 
     def _check_fall(self, run: RobotRun) -> None:
         rec = run.last
@@ -158,8 +176,15 @@ class WalkRun:
             self.flush()
 
     def result(self) -> dict[str, Any]:
-        """The figures of the ticks run (see :mod:`sim.walk_metrics`)."""
-        return self.metrics.result(self.fell_at_s, self.run.wall_s)
+        """The figures of the ticks run (see :mod:`sim.walk_metrics`), with the sensors' where the robot has them."""
+        out = self.metrics.result(self.fell_at_s, self.run.wall_s)
+        errors = getattr(self.run.plant, "estimation_errors", None)     # a robot behind its sensors (docs/sensors.md)
+        if errors is not None:
+            out["sensors"] = self.scenario.sensors.profile
+            out["estimation"] = errors()
+        if self.adapt is not None:
+            out["touchdowns"] = self.adapt.figures()
+        return out
 
     def close(self) -> None:
         """Release the world."""
@@ -168,6 +193,17 @@ class WalkRun:
 
 class _Fell(Exception):
     pass
+
+
+def leg_controllers_for(sensors: Any) -> Any:
+    """The robot's leg controller settings for a sensor config: the MPC predicts over the thrust delay."""
+    from dataclasses import replace
+
+    from robot.controller import RobotControllerConfig
+
+    base = RobotControllerConfig()
+    ticks = sensors.latency.leg_thrust_ticks
+    return base if ticks == 0 else replace(base, leg=replace(base.leg, input_delay_ticks=ticks))
 
 
 def walk_metrics(walk: WalkRun) -> dict[str, Any]:

@@ -17,7 +17,9 @@ fields they read:
 - ``lateral_drift_m`` (offset of ``body_pose`` from ``body_ref`` across the planned heading, at
   the last tick whose ``mode`` is walking or wheel), ``heading_error_deg`` (largest yaw error
   against ``body_ref``);
-- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``height_error_mm_max`` (against
+- ``roll_max_deg``, ``pitch_max_deg`` and their RMS; ``roll_error_deg_max`` and
+  ``pitch_error_deg_max`` (against ``body_ref``: what the host intends, which follows the
+  ground where the gait adapts to it); ``height_error_mm_max`` (against
   ``body_ref``);
 - ``swing_rms_mm`` / ``stance_rms_mm`` / ``swing_max_mm``: foot position tracking error
   (``foot_ref`` vs ``foot_act``, leg frames) over the ticks where ``stance_w`` is 0 (swing) or 1
@@ -32,6 +34,10 @@ fields they read:
   ``step_us`` exceeded the control period (0.5 ms; wall time on this machine), of
   ``control_steps``; ``step_us_median`` (to :data:`STEP_US_BIN` us: a histogram, not the
   samples, is kept); ``closure_mm_max`` when the run sampled ``closure_m`` (in process);
+- behind the robot's sensors (``[sensors]`` not ideal), added by :meth:`sim.walk.WalkRun.result`:
+  ``sensors`` (the profile) and ``estimation`` (the state estimator's errors against the truth,
+  RMS and max: :meth:`robot.estimation.EstimationLog.errors`); with the gait adaptation,
+  ``touchdowns`` (early, late and missed: :meth:`robot.terrain_gait.TerrainAdaptiveHost.figures`);
 - ``fell`` and ``fell_at_s`` (given by the runner: :class:`sim.walk.WalkRun` checks the body
   contact, or :func:`fell_from_trace`); ``rtf``: simulated over wall time; ``final_mode``.
 
@@ -215,7 +221,8 @@ class WalkMetrics:
         self._win_yaw_first = math.nan
         self._win_yaw_last = math.nan
         self._win_yaw_corr = 0.0
-        self._max = {k: 0.0 for k in ("heading", "roll", "pitch", "height", "force", "swing", "closure")}
+        self._max = {k: 0.0 for k in ("heading", "roll", "pitch", "roll_error", "pitch_error", "height", "force",
+                                             "swing", "closure")}
         self._closure_n = 0
         self._closure_seen = False
         self._sq = {"roll": 0.0, "pitch": 0.0}
@@ -292,6 +299,9 @@ class WalkMetrics:
         mx["heading"] = max(mx["heading"], float(np.max(np.abs(yaw_err))))
         mx["roll"] = max(mx["roll"], float(np.max(np.abs(pose[:, 3]))))
         mx["pitch"] = max(mx["pitch"], float(np.max(np.abs(pose[:, 4]))))
+        for key, axis in (("roll_error", 3), ("pitch_error", 4)):      # against what the host intends
+            wrapped = np.angle(np.exp(1j * (pose[:, axis] - ref[:, axis])))
+            mx[key] = max(mx[key], float(np.max(np.abs(wrapped))))
         mx["height"] = max(mx["height"], float(np.max(np.abs(pose[:, 2] - ref[:, 2]))))
         self._sq["roll"] = _running_sum(self._sq["roll"], pose[:, 3] ** 2)
         self._sq["pitch"] = _running_sum(self._sq["pitch"], pose[:, 4] ** 2)
@@ -403,6 +413,8 @@ class WalkMetrics:
         out["heading_error_deg"] = math.degrees(mx["heading"])
         out["roll_max_deg"] = math.degrees(mx["roll"])
         out["pitch_max_deg"] = math.degrees(mx["pitch"])
+        out["roll_error_deg_max"] = math.degrees(mx["roll_error"])
+        out["pitch_error_deg_max"] = math.degrees(mx["pitch_error"])
         out["roll_rms_deg"] = math.degrees(math.sqrt(self._sq["roll"] / n))
         out["pitch_rms_deg"] = math.degrees(math.sqrt(self._sq["pitch"] / n))
         out["height_error_mm_max"] = mx["height"] * 1e3
