@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -170,6 +171,12 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
     assert trace_path.exists()
 
 
+def late_legs(detail: str) -> list[int]:
+    """The legs a plant health report names as late (``tick k: late commands from legs [3, 4]; ...``)."""
+    m = re.search(r"late commands from legs \[([0-9, ]*)\]", detail)
+    return [int(x) for x in m.group(1).split(",") if x.strip()] if m else []
+
+
 @pytest.mark.slow
 def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(tmp_path: Path) -> None:
     """A leg process frozen with SIGSTOP: its commands come late (really), then not at all.
@@ -200,7 +207,15 @@ def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(
                 t_mark = w.last_body()["t_s"]
                 w.wait(lambda: w.body[-1][1]["t_s"] >= t_mark + 0.01, 30.0, "ticks after the short freeze")
                 assert w.last_body()["mode"] != "safe_stop"
-                assert any("late commands from legs [3]" in h["detail"] for h in plant_health), plant_health
+                # the health report travels on its own key and subscriber thread: it may land after
+                # the body states that followed it, so it is waited for (generously), not raced
+                def reports_leg_3_late() -> bool:
+                    return any(3 in late_legs(h["detail"]) for h in list(plant_health))
+
+                until = time.monotonic() + 10.0
+                while not reports_leg_3_late() and time.monotonic() < until:
+                    pace.wait(0.02)
+                assert reports_leg_3_late(), plant_health
                 # 2. frozen for 8 deadlines: four misses in a row drop the leg, the host stops safely
                 n_health = len(w.health)
                 victim.proc.send_signal(signal.SIGSTOP)
