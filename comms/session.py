@@ -295,6 +295,7 @@ def decoding_callback(
     handler: Callable[[str, dict[str, Any]], None],
     rejects: RejectCounter,
     max_bytes: int = MAX_PAYLOAD_BYTES,
+    decoder: Callable[[bytes], dict[str, Any]] | None = None,
 ) -> Callable[[zenoh.Sample], None]:
     """A subscriber callback that decodes ``kind`` messages and never raises into Zenoh.
 
@@ -306,14 +307,19 @@ def decoding_callback(
         handler: called as ``handler(key, fields)`` for every valid message.
         rejects: the rejection counter.
         max_bytes: largest accepted payload (bytes).
+        decoder: decodes a payload as ``comms.schema.decode(kind, payload, max_bytes)`` does
+            (same verdicts; :func:`comms.wire.lockstep_callback` passes its fast codec).
     """
+    if decoder is None:
+        def decoder(payload: bytes) -> dict[str, Any]:
+            return decode(kind, payload, max_bytes)
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         try:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
-            msg = decode(kind, sample.payload.to_bytes(), max_bytes)
+            msg = decoder(sample.payload.to_bytes())
         except MessageError as exc:
             rejects.reject(key, exc)
             return

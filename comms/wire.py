@@ -14,7 +14,6 @@ not do.
 from __future__ import annotations
 
 import json
-import logging
 from collections.abc import Callable
 from math import isfinite
 from typing import Any
@@ -22,9 +21,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms.schema import MAX_PAYLOAD_BYTES, MESSAGES, Field, MessageError, RejectCounter, decode, encode
-
-log = logging.getLogger(__name__)
+from comms.schema import MAX_PAYLOAD_BYTES, MESSAGES, Field, RejectCounter, decode, encode
 
 JSON = zenoh.Encoding.APPLICATION_JSON
 """Encoding of every payload (:mod:`comms.schema`: one JSON object)."""
@@ -200,24 +197,6 @@ def lockstep_callback(kind: str, handler: Callable[[str, dict[str, Any]], None],
     a malformed payload is counted in ``rejects`` by its problem, an exception of the handler as
     ``handler``.
     """
-    dec = codec(kind).decode
+    from comms.session import decoding_callback
 
-    def on_sample(sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            if sample.kind != zenoh.SampleKind.PUT:
-                return
-            msg = dec(sample.payload.to_bytes())
-        except MessageError as exc:
-            rejects.reject(key, exc)
-            return
-        except Exception as exc:  # noqa: BLE001 - a callback must never raise into zenoh
-            rejects.record(key, "payload", f"{type(exc).__name__}: {exc}")
-            return
-        try:
-            handler(key, msg)
-        except Exception as exc:  # noqa: BLE001 - a callback must never raise into zenoh
-            rejects.record(key, "handler", f"{type(exc).__name__}: {exc}")
-            log.debug("handler failed on %s", key, exc_info=True)
-
-    return on_sample
+    return decoding_callback(kind, handler, rejects, decoder=codec(kind).decode)
