@@ -185,7 +185,9 @@ def test_late_leg_commands_hold_the_last_thrust_and_repeated_misses_stop_safely(
     commands instead of holding the last thrust.
     """
     spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
-    deadline_s = 0.2
+    # wall clock: above a loaded machine's slowest ticks (tick p99 0.2 s with two busy processes beside
+    # the run: at a 0.2 s deadline every leg missed commands before the freeze and leg 3 was dropped by it)
+    deadline_s = 0.6
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, _ = _start(procs, spec, tmp_path, [[0, 1, 2], [3], [4, 5]],
                                                  ["--timing", "realtime", "--deadline", str(deadline_s),
