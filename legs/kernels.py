@@ -25,6 +25,27 @@ FK_CONVERGED, FK_DIVERGED, FK_MAX_ITERATIONS, FK_SINGULAR = 0, 1, 2, 3
 
 # ---- small dense linear algebra -----------------------------------------------------------
 @njit(cache=True)
+def _pivot(work: np.ndarray, k: int, n: int, j0: int, j1: int) -> bool:
+    """Partial pivoting of column ``k``; False on an exactly zero pivot.
+
+    The row of the largest ``|work[i, k]|``, ``i >= k``, is swapped into row ``k`` (columns ``j0:j1``).
+    """
+    piv, big = k, abs(work[k, k])
+    for i in range(k + 1, n):
+        v = abs(work[i, k])
+        if v > big:
+            piv, big = i, v
+    if big == 0.0:
+        return False
+    if piv != k:
+        for j in range(j0, j1):
+            t = work[k, j]
+            work[k, j] = work[piv, j]
+            work[piv, j] = t
+    return True
+
+
+@njit(cache=True)
 def solve(a: np.ndarray, rhs: np.ndarray, out: np.ndarray, work: np.ndarray) -> bool:
     """Solve a x = rhs ``(n, n)``, ``(n,)`` by LU with partial pivoting into ``out``.
 
@@ -37,18 +58,8 @@ def solve(a: np.ndarray, rhs: np.ndarray, out: np.ndarray, work: np.ndarray) -> 
             work[i, j] = a[i, j]
         work[i, n] = rhs[i]
     for k in range(n):
-        piv, big = k, abs(work[k, k])
-        for i in range(k + 1, n):
-            v = abs(work[i, k])
-            if v > big:
-                piv, big = i, v
-        if big == 0.0:
+        if not _pivot(work, k, n, k, n + 1):
             return False
-        if piv != k:
-            for j in range(k, n + 1):
-                t = work[k, j]
-                work[k, j] = work[piv, j]
-                work[piv, j] = t
         inv_p = 1.0 / work[k, k]
         for i in range(k + 1, n):
             f = work[i, k] * inv_p
@@ -76,18 +87,8 @@ def inverse(a: np.ndarray, out: np.ndarray, work: np.ndarray) -> bool:
             work[i, j] = a[i, j]
             work[i, n + j] = 1.0 if i == j else 0.0
     for k in range(n):
-        piv, big = k, abs(work[k, k])
-        for i in range(k + 1, n):
-            v = abs(work[i, k])
-            if v > big:
-                piv, big = i, v
-        if big == 0.0:
+        if not _pivot(work, k, n, 0, 2 * n):
             return False
-        if piv != k:
-            for j in range(2 * n):
-                t = work[k, j]
-                work[k, j] = work[piv, j]
-                work[piv, j] = t
         inv_p = 1.0 / work[k, k]
         for j in range(2 * n):
             work[k, j] *= inv_p

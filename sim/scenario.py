@@ -132,17 +132,27 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def scenario_path(name_or_path: str | Path) -> Path:
-    """The file of a shipped scenario name, or the given path."""
+def shipped_or_path(name_or_path: str | Path, directory: Path, what: str,
+                    error: type[Exception]) -> Path:
+    """The file of a name shipped in ``directory`` (``<name>.toml``), or the given path.
+
+    Raises:
+        error: neither a file nor a shipped name (the message names ``what`` and the shipped ones).
+    """
     text = str(name_or_path)
-    shipped = SCENARIO_DIR / f"{text}.toml"
+    shipped = directory / f"{text}.toml"
     if "/" not in text and not text.endswith(".toml") and shipped.is_file():
         return shipped
     path = Path(text)
     if not path.is_file():
-        raise ScenarioError(f"no scenario {text!r}: not a file, and not one of the shipped scenarios "
-                            f"{list_scenarios()}")
+        names = sorted(p.stem for p in directory.glob("*.toml"))
+        raise error(f"no {what} {text!r}: not a file, and not one of the shipped {what}s {names}")
     return path
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The file of a shipped scenario name, or the given path."""
+    return shipped_or_path(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
 
 
 def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:

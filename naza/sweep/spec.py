@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from legs.errors import ConfigError
-from sim.scenario import SCENARIO_DIR
+from sim.scenario import SCENARIO_DIR, shipped_or_path
 
 SWEEP_DIR = SCENARIO_DIR.parent / "sweeps"
 """Where the shipped sweeps live (``sim/sweeps/``, beside ``sim/scenarios/``)."""
@@ -126,14 +126,7 @@ def list_sweeps() -> list[str]:
 
 def sweep_path(name_or_path: str | Path) -> Path:
     """The file of a shipped sweep name, or the given path."""
-    text = str(name_or_path)
-    shipped = SWEEP_DIR / f"{text}.toml"
-    if "/" not in text and not text.endswith(".toml") and shipped.is_file():
-        return shipped
-    path = Path(text)
-    if not path.is_file():
-        raise SweepError(f"no sweep {text!r}: not a file, and not one of the shipped sweeps {list_sweeps()}")
-    return path
+    return shipped_or_path(name_or_path, SWEEP_DIR, "sweep", SweepError)
 
 
 def load_sweep(name_or_path: str | Path, duration_s: float | None = None) -> SweepSpec:
