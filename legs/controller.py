@@ -19,10 +19,10 @@ from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
 from legs.interfaces import LegCommand, LegReference, LegSensors
 from legs.kinematics import FK_STATUSES, Kinematics, LegIK
-from legs.model import LegModel
-from legs.mpc import MpcConfig, VelocityMpc
+from legs.model import LegModel, LegStateSpace
+from legs.mpc import DENSE_STATUS, MpcConfig, VelocityMpc
 from legs.pi import PiConfig, VelocityPi
-from legs.rotation import matrix_to_rpy, rpy_to_matrix
+from legs.rotation import rpy_to_matrix
 
 VELOCITY_LOOPS: tuple[str, ...] = ("mpc", "pi", "pi-tuned")
 """The velocity loops a leg controller can run: the MPC, the PI with the paper's gains, the tuned PI."""
@@ -85,6 +85,11 @@ class ControllerConfig:
 class LegController:
     """Position loop + velocity loop for one leg; one instance (and OSQP workspace) per leg.
 
+    A cycle is one compiled call, :func:`legs.kernels.leg_cycle` (FK, the position loop, the model,
+    the MPC to its dense path), on arrays allocated here once (``self.work``, layout
+    :func:`legs.kernels.leg_views`, and the MPC's own workspace); OSQP is entered only when the
+    dense path refuses the cycle, the PI loop after the kernel's outer loop.
+
     Args:
         leg: leg geometry and limits.
         config: controller settings.
@@ -113,17 +118,31 @@ class LegController:
             self.mpc = None
             self.pi = VelocityPi(gains, leg.thrust_limit_n, ts, leg.n_actuators)
         n = leg.n_actuators
-        self._y_ref = np.empty((self._p, n))   # velocity references over the horizon
-        self._jac_d = np.empty((6, n))          # J_p at the desired pose (scratch)
-        # scratch of the measured and the desired pose's IK (the desired lengths are fresh every
-        # cycle: they leave in the command); J_p, J_p^-T and dl_d/dt in two alternating sets,
-        # because the MPC and the feedforward preview read the previous cycle's
-        self._ik = LegIK(np.empty(3), np.empty((3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
-        self._ik_d = (np.empty(3), np.empty((3, 3)), np.empty((n, 3)), np.empty((n, 3)))
-        self._jac = (np.empty((6, n)), np.empty((6, n)))
-        self._jt_inv = (np.empty((6, 6)), np.empty((6, 6)))
-        self._ldot_d = (np.empty(n), np.empty(n))
-        self._set = 0
+        delay = config.input_delay_ticks
+        self.work = np.zeros(kernels.leg_size(n, self._p, delay))
+        """Every array of a cycle, one flat buffer (layout: :func:`legs.kernels.leg_views`)."""
+        (base, platform, self._pos, self._rot, self._xi, lengths, unit, rho, self._jac, self._jt_inv, _, _, _, _, _,
+         _, _, self._y_ref, _, _, _, _, _, self._in_flight, j_body, j_body_inv, v_nominal,
+         self._thrust) = kernels.leg_views(self.work, n, self._p, delay)
+        base[:] = self.kin.base_m
+        platform[:] = self.kin.platform_m
+        j_body[:] = self.model._j_body
+        j_body_inv[:] = self.model._j_body_inv
+        v_nominal[:] = self.model._v
+        self._ik = LegIK(self._pos, self._rot, lengths, unit, rho)
+        pcfg = config.position
+        kin = self.kin
+        self._cpar = np.array([ts, 1e-10, pcfg.kp_per_s, leg.condition_limit, leg.length_min_m, leg.length_max_m,
+                               kin._cos_base, kin._cos_platform, self.model.mass_kg])
+        self._cipar = np.array([8, int(pcfg.feedforward), int(pcfg.preview), int(self.mpc is not None),
+                                int(config.stance_observer), delay, self._p], dtype=np.int64)
+        self._cstate = np.zeros(2, dtype=np.int64)
+        self._iout = np.zeros(4, dtype=np.int64)
+        self._fout = np.zeros(2)
+        mpc = self.mpc if self.mpc is not None else VelocityMpc(leg, config.mpc, ts, leg_name)
+        # the kernel's MPC arguments (a PI loop passes a never-used MPC's: one signature)
+        self._mpc_args = (mpc.mpar, mpc.mipar, mpc.mstate, mpc.work, mpc._theta_idx)
+        self._none = np.zeros(6)                  # stands for an absent velocity reference or wrench
         self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self.fk_failures = 0
         self.reset(0.0, None)
@@ -150,24 +169,19 @@ class LegController:
         """
         del t_s
         pose = self.leg.neutral_pose()
-        self._pos = pose[:3].copy()
-        self._rot = rpy_to_matrix(*pose[3:])
+        pos, rot = pose[:3].copy(), rpy_to_matrix(*pose[3:])
         if sensors is not None:
             fk = self.kin.forward(sensors.lengths_m, pose)
             if fk.converged:
-                self._pos, self._rot = fk.ik.position_m, fk.ik.rotation
+                pos, rot = fk.ik.position_m, fk.ik.rotation
+        self._pos[:] = pos
+        self._rot[:] = rot
         jac = self.kin.jacobian(self.kin.inverse_rt(self._pos, self._rot))
         hold = np.linalg.solve(jac, self._weight_wrench)
-        self._xi = np.zeros(6)
-        self._stance = False
-        self._ldot_d_prev: np.ndarray | None = None
-        self._thrust = np.clip(hold, -self.leg.thrust_limit_n, self.leg.thrust_limit_n)
+        self._xi[:] = 0.0
+        self._cstate[:] = 0
         self.fk_failures = 0
-        self._in_flight = [self._thrust.copy() for _ in range(self.config.input_delay_ticks)]
-        if self.mpc is not None:
-            self.mpc.reset(self._thrust)
-        if self.pi is not None:
-            self.pi.reset()
+        self.seed_thrust(hold)
 
     def seed_thrust(self, thrust_n: np.ndarray) -> None:
         """Start the velocity loop from these thrusts ``(6,)``.
@@ -176,10 +190,12 @@ class LegController:
         platform's own hold thrusts.
         """
         lim = self.leg.thrust_limit_n
-        self._thrust = np.clip(np.asarray(thrust_n, dtype=float), -lim, lim)
-        self._in_flight = [self._thrust.copy() for _ in range(self.config.input_delay_ticks)]
+        self._thrust[:] = np.clip(np.asarray(thrust_n, dtype=float), -lim, lim)
+        self._in_flight[:] = self._thrust
         if self.mpc is not None:
             self.mpc.reset(self._thrust)
+        if self.pi is not None:
+            self.pi.reset()
 
     def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> LegCommand:
         """One control cycle: FK, position loop, model rebuild, velocity loop.
@@ -190,92 +206,72 @@ class LegController:
             SingularJacobianError: the measured pose has a singular J_p.
         """
         t0 = time.perf_counter()
-        lengths, rates = sensors.lengths_m, sensors.rates_mps
-        # a sum is finite only if every term is (NaN and inf propagate): one cheap check
-        if not math.isfinite(float(lengths.sum() + rates.sum())):
-            raise NonFiniteInputError(f"{self.leg_name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
-        lengths = np.asarray(lengths, dtype=float)
-        rates = np.asarray(rates, dtype=float)
-        # ---- state estimate: FK warm-started at the last pose advanced by the last twist; J_p,
-        # J_p^-T and xi = J_p^-T ldot (written into the estimate only when FK converged)
-        n = self.leg.n_actuators
-        k = 1 - self._set                      # not the set the last completed cycle left to the MPC
-        ik, jac, jt_inv = self._ik, self._jac[k], self._jt_inv[k]
-        code, fk_iterations, _, invertible = kernels.measure(
-            self.kin.base_m, self.kin.platform_m, lengths, rates, self.config.sample_time_s, 1e-10, 8,
-            self._pos, self._rot, self._xi, ik.lengths_m, ik.unit, ik.rho_m, jac, jt_inv)
-        if code != kernels.FK_CONVERGED:
-            self.fk_failures += 1
-            return self._hold(t0, f"fk:{FK_STATUSES[code].value}", fk_iterations)
-        if not invertible:
-            raise SingularJacobianError(f"{self.leg_name}: J_p is singular at the measured pose")
-        self._set = k
-        ik.position_m[:] = self._pos
-        ik.rotation[:] = self._rot
-        xi = self._xi
-        # ---- outer loop
-        y_ref = self._y_ref
-        if reference.leg_velocity_mps is not None:
-            y_now = np.asarray(reference.leg_velocity_mps, dtype=float)
-            if not np.all(np.isfinite(y_now)):
-                raise NonFiniteInputError(f"{self.leg_name}: leg velocity reference holds NaN/inf")
-            l_d = lengths
-            y_ref[:] = y_now
-        else:
-            pose_d = reference.pose
-            if not math.isfinite(float(pose_d.sum() + reference.pose_rate.sum())):
-                raise NonFiniteInputError(f"{self.leg_name}: pose reference holds NaN/inf at t={t_s:.4f} s")
-            pos_d, rot_d, unit_d, rho_d = self._ik_d
-            ik_d = LegIK(pos_d, rot_d, np.empty(n), unit_d, rho_d)
-            pcfg = self.config.position
-            ldot_d = self._ldot_d[0] if self._ldot_d_prev is not self._ldot_d[0] else self._ldot_d[1]
-            y_now = np.empty(n)
-            has_prev = self._ldot_d_prev is not None
-            kernels.position_reference(
-                self.kin.base_m, self.kin.platform_m, np.asarray(pose_d, dtype=float),
-                np.asarray(reference.pose_rate, dtype=float), lengths, pcfg.kp_per_s, pcfg.feedforward,
-                pcfg.preview, has_prev, self._ldot_d_prev if has_prev else ldot_d, ik_d.position_m,
-                ik_d.rotation, ik_d.lengths_m, ik_d.unit, ik_d.rho_m, self._jac_d, ldot_d, y_now, y_ref)
-            # inverse_checked without its finiteness check (just made on the sum)
-            self.kin.check_workspace(ik_d, condition=False)
-            l_d = ik_d.lengths_m
-            if pcfg.feedforward:
-                self._ldot_d_prev = ldot_d
-        # ---- inner loop
-        if self.mpc is not None:
-            wrench = reference.external_wrench_n
-            if wrench is not None and not math.isfinite(float(np.sum(wrench))):
-                raise NonFiniteInputError(f"{self.leg_name}: external wrench holds NaN/inf at t={t_s:.4f} s: {wrench}")
-            stance = wrench is not None
-            if stance != self._stance:
-                self.mpc.reset_disturbance()
-                self._stance = stance
-            model = self.model.build(jac, ik.rotation, xi[3:], jt_inv, wrench)
-            x = rates
-            if self._in_flight:             # the velocities once the commands in flight have acted
-                for u in self._in_flight:
-                    x = model.predict(x, u, self.mpc.disturbance)
-            res = self.mpc.update(model, x, y_ref, observe=not stance or self.config.stance_observer)
-            thrust, status, ok, iters = res.thrust_n, res.status, res.ok, res.iterations
-            if self._in_flight:
-                self._in_flight = [*self._in_flight[1:], thrust.copy()]
-        elif self.pi is not None:
-            ff = np.linalg.solve(jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
-            thrust = self.pi.update(y_now - rates, ff)
-            status, ok, iters = self.pi.name, True, 0
-        else:  # pragma: no cover - the constructor always sets one loop
-            raise RuntimeError("no velocity loop configured")
-        self._thrust = thrust
-        pose = np.empty(6)
-        pose[:3] = ik.position_m
-        pose[3:] = matrix_to_rpy(ik.rotation)
-        return LegCommand(thrust, status, ok, (time.perf_counter() - t0) * 1e6, iters, fk_iterations,
-                          pose, l_d, y_now)
+        vel, wrench = reference.leg_velocity_mps, reference.external_wrench_n
+        out = np.empty((4, self.leg.n_actuators))
+        code = kernels.leg_cycle(
+            self._cpar, self._cipar, self._cstate, self.work, sensors.lengths_m, sensors.rates_mps,
+            reference.pose, reference.pose_rate, self._none if vel is None else vel, vel is not None,
+            self._none if wrench is None else wrench, wrench is not None, out, self._iout, self._fout,
+            *self._mpc_args)
+        if code == kernels.LC_OK:
+            return LegCommand(out[0], DENSE_STATUS, True, (time.perf_counter() - t0) * 1e6, 0,
+                              int(self._iout[kernels.IO_FK_ITER]), out[1], out[2], out[3])
+        return self._finish(t_s, code, out, t0, sensors, reference)
 
-    def _hold(self, t0: float, status: str, fk_iterations: int) -> LegCommand:
-        nan = np.full(self.leg.n_actuators, math.nan)
-        return LegCommand(self._thrust.copy(), status, False, (time.perf_counter() - t0) * 1e6, 0,
-                          fk_iterations, np.full(6, math.nan), nan, nan)
+    def _finish(self, t_s: float, code: int, out: np.ndarray, t0: float, sensors: LegSensors,
+                reference: LegReference) -> LegCommand:
+        """A cycle the kernel did not answer: OSQP, the PI loop, an FK hold, or the error it found."""
+        fk_iterations = int(self._iout[kernels.IO_FK_ITER])
+        if code == kernels.LC_OSQP:
+            res = self.mpc._finish_osqp(*self._model_arrays(), np.ascontiguousarray(self._y_ref))  # type: ignore[union-attr]
+            kernels.leg_commit(self._cipar, self.work, self.leg.n_actuators, self._p, res.thrust_n, out)
+            return LegCommand(out[0], res.status, res.ok, (time.perf_counter() - t0) * 1e6, res.iterations,
+                              fk_iterations, out[1], out[2], out[3])
+        if code == kernels.LC_OUTER and self.pi is not None:
+            ff = np.linalg.solve(self._jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
+            thrust = self.pi.update(out[3] - np.asarray(sensors.rates_mps, dtype=float), ff)
+            self._thrust[:] = thrust
+            return LegCommand(thrust, self.pi.name, True, (time.perf_counter() - t0) * 1e6, 0, fk_iterations,
+                              out[1], out[2], out[3])
+        if code == kernels.LC_FK:
+            self.fk_failures += 1
+            nan = np.full(self.leg.n_actuators, math.nan)
+            status = f"fk:{FK_STATUSES[int(self._iout[kernels.IO_FK_CODE])].value}"
+            return LegCommand(self._thrust.copy(), status, False, (time.perf_counter() - t0) * 1e6, 0,
+                              fk_iterations, np.full(6, math.nan), nan, nan.copy())
+        name = self.leg_name
+        if code == kernels.LC_SENSORS:
+            raise NonFiniteInputError(f"{name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
+        if code == kernels.LC_SINGULAR:
+            raise SingularJacobianError(f"{name}: J_p is singular at the measured pose")
+        if code == kernels.LC_VELOCITY_REF:
+            raise NonFiniteInputError(f"{name}: leg velocity reference holds NaN/inf")
+        if code == kernels.LC_POSE_REF:
+            raise NonFiniteInputError(f"{name}: pose reference holds NaN/inf at t={t_s:.4f} s")
+        if code == kernels.LC_WORKSPACE:
+            views = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
+            self.kin.check_workspace(LegIK(views[10], views[11], out[2], views[12], views[13]), condition=False)
+        if code == kernels.LC_WRENCH:
+            raise NonFiniteInputError(f"{name}: external wrench holds NaN/inf at t={t_s:.4f} s: "
+                                      f"{reference.external_wrench_n}")
+        if code == kernels.LC_CONDITION:
+            raise SingularJacobianError(
+                f"{name}: J_p condition number {self._fout[kernels.FO_CONDITION]:.3g} exceeds "
+                f"condition_limit={self.leg.condition_limit}; refusing to invert it")
+        raise RuntimeError(f"{name}: leg_cycle returned code {code}")  # pragma: no cover - every code is handled
+
+    def _model_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This cycle's A, B, B_v, J_p^-T and the velocities x the MPC acted on (views of the workspace)."""
+        v = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
+        return v[18], v[19], v[20], v[9], v[22]
+
+    def model_now(self) -> LegStateSpace:
+        """The leg model of the last cycle (copies; for benchmarks and inspection)."""
+        a, b, bv, jt_inv, _ = self._model_arrays()
+        v = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)[21]
+        jac = self._jac.copy()
+        return LegStateSpace(a.copy(), b.copy(), bv.copy(), v.copy(), jac,
+                             float(kernels.condition_1norm(jac.T, jt_inv)), jt_inv.copy())
 
 
 _WARM: set[tuple[LegConfig, ControllerConfig]] = set()

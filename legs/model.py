@@ -49,8 +49,10 @@ class LegStateSpace:
 
     def predict(self, x: np.ndarray, u: np.ndarray, dv: np.ndarray | None = None) -> np.ndarray:
         """One-step prediction x(k+1) ``(6,)`` from x(k), thrusts u(k) and extra disturbance dv."""
-        v = self.v if dv is None else self.v + dv
-        return self.a @ x + self.b @ u + self.bv @ v
+        out = np.empty(self.a.shape[0])
+        kernels.predict(self.a, self.b, self.bv, self.v, np.zeros(self.v.shape[0]) if dv is None else
+                        np.asarray(dv, dtype=float), np.asarray(x, dtype=float), np.asarray(u, dtype=float), out)
+        return out
 
 
 class LegModel:

@@ -148,6 +148,11 @@ _OSQP_CORE = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
 class VelocityMpc:
     """The paper's MPC velocity loop for one leg, one OSQP workspace set up at construction.
 
+    Every array of a cycle lives in one flat buffer (``self.work``; its layout is
+    :func:`legs.kernels.mpc_views`), so that a cycle is one compiled call
+    (:func:`legs.kernels.mpc_cycle`, or :func:`legs.kernels.leg_cycle` for the whole leg controller)
+    and OSQP is entered only when the dense path refuses the cycle (:meth:`_finish_osqp`).
+
     Args:
         leg: leg configuration (thrust and speed limits).
         config: MPC settings.
@@ -170,7 +175,7 @@ class VelocityMpc:
         nz = n * m + 1
         self._nz = nz
         # block map of Theta: block (i, l) = G[i + 1 - l] B for i + 1 > l, else the zero block
-        idx = np.zeros((p, m), dtype=int)
+        idx = np.zeros((p, m), dtype=np.int64)
         for i in range(p):
             for l_ in range(m):
                 idx[i, l_] = i + 1 - l_ if i + 1 > l_ else 0
@@ -186,7 +191,14 @@ class VelocityMpc:
         self._r_yhi = rows_du + rows_u
         self._r_ylo = self._r_yhi + rows_y
         self._r_eps = self._r_ylo + rows_y
-        a_dense = np.zeros((n_rows, nz))
+        self._n_rows = n_rows
+        self.work = np.zeros(kernels.mpc_size(n, p, m, n_rows))
+        """Every array of a cycle, one flat buffer (layout: :func:`legs.kernels.mpc_views`)."""
+        (self._ap, self._g, self._theta, self._p_dense, self._a_dense, self._q, self._l, self._u, self._free,
+         self._qdiag, self._rdiag, self._z_try, self._z_last, self._chol, self._u_prev, self._thrust,
+         self._x_pred, self._disturbance, self._v_total, self._jt_prev,
+         self._last_osqp) = kernels.mpc_views(self.work, n, p, m, n_rows)
+        a_dense = self._a_dense
         a_dense[:rows_du, : n * m] = np.eye(n * m)
         for i in range(m):
             for l_ in range(i + 1):
@@ -198,40 +210,80 @@ class VelocityMpc:
         theta_mask = np.kron(idx[:n_yc] > 0, np.ones((n, n), dtype=bool))
         a_mask[self._r_yhi: self._r_ylo, : n * m] |= theta_mask
         a_mask[self._r_ylo: self._r_eps, : n * m] |= theta_mask
-        self._a_dense = a_dense
         self._a_cols, self._a_rows = np.nonzero(a_mask.T)   # CSC order: by column, then row
         p_mask = np.zeros((nz, nz), dtype=bool)
         p_mask[: n * m, : n * m] = np.triu(np.ones((n * m, n * m), dtype=bool))
         p_mask[nz - 1, nz - 1] = True
         self._p_cols, self._p_rows = np.nonzero(p_mask.T)
-        self._p_dense = np.zeros((nz, nz))
-        self._q = np.zeros(nz)
-        self._l = np.full(n_rows, -_OSQP_INFTY)
-        self._u = np.full(n_rows, _OSQP_INFTY)
+        self._l[:] = -_OSQP_INFTY
+        self._u[:] = _OSQP_INFTY
         du = config.thrust_rate_limit_n / self._us
         self._l[:rows_du] = -du
         self._u[:rows_du] = du
         self._l[self._r_eps] = 0.0
-        self._qdiag = np.full(n * p, config.output_weight)
-        self._rdiag = np.full(n * m, config.input_rate_weight)
-
-        self._ap = np.empty((p + 1, n, n))
+        self._qdiag[:] = config.output_weight
+        self._rdiag[:] = config.input_rate_weight
         self._ap[0] = np.eye(n)
-        self._g = np.zeros((p + 1, n, n))
-        self._theta = np.zeros((n * p, n * m))
-        self._free = np.zeros((p, n))
         self._p_x = np.zeros(self._p_rows.size)     # P's and A's values in their CSC patterns
         self._a_x = np.zeros(self._a_rows.size)
         self._a_mask_values = np.where(a_dense != 0.0, a_dense, 1.0)
         self._p_mask = p_mask
-        self._n_rows = n_rows
-        self._z_try = np.zeros(nz)                   # the dense path's minimiser of this cycle
-        self._z_last = np.zeros(nz)                  # ... of the last cycle it answered
-        self._chol = np.zeros((n * m, n * m))        # Cholesky factor of P's moves block
         self._y_zero = np.zeros(n_rows)              # the multipliers of a dense answer
         self._ts = self.sample_time_s
         self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
+        self.mpar = np.array([self._us, self._ys, config.slack_weight, self._obs_gain, self._ts])
+        """Float settings of the compiled cycle (indices ``legs.kernels.MP_*``)."""
+        self.mipar = np.array([m, n_yc, self._r_u, self._r_yhi, self._r_ylo, int(config.disturbance_observer),
+                               n_rows], dtype=np.int64)
+        """Integer settings of the compiled cycle (indices ``legs.kernels.MI_*``)."""
+        self.mstate = np.zeros(kernels.MS_SIZE, dtype=np.int64)
+        """Integer state and counters of the compiled cycle (indices ``legs.kernels.MS_*``)."""
         self.reset()
+
+    # ---- state kept in the workspace, read and written as before ---------------------------
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The last applied thrust ``(6,)`` (N); assigning writes into the workspace."""
+        return self._u_prev
+
+    @u_prev.setter
+    def u_prev(self, value: np.ndarray) -> None:
+        self._u_prev[:] = value
+
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The disturbance acceleration estimate ``(6,)`` (m/s^2, rad/s^2)."""
+        return self._disturbance
+
+    @disturbance.setter
+    def disturbance(self, value: np.ndarray) -> None:
+        self._disturbance[:] = value
+
+    @property
+    def cycles(self) -> int:
+        """Cycles since the last reset."""
+        return int(self.mstate[kernels.MS_CYCLES])
+
+    @property
+    def dense_steps(self) -> int:
+        """Cycles answered by the unconstrained minimiser (it met every bound)."""
+        return int(self.mstate[kernels.MS_DENSE])
+
+    @property
+    def osqp_steps(self) -> int:
+        """Cycles solved by OSQP (a bound was active), fallbacks included: dense + osqp = cycles."""
+        return int(self.mstate[kernels.MS_OSQP])
+
+    @property
+    def failures(self) -> int:
+        """Cycles whose OSQP plan was rejected and the fallback applied."""
+        return int(self.mstate[kernels.MS_FAILURES])
+
+    @property
+    def last_osqp_us(self) -> float:
+        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us); NaN when the
+        dense path answered the cycle."""
+        return float(self._last_osqp[0])
 
     def _setup_solver(self) -> None:
         """Build the OSQP workspace (fixed sparsity pattern) from scratch."""
@@ -284,7 +336,8 @@ class VelocityMpc:
         indptr = np.concatenate([[0], np.cumsum(counts)])
         return sp.csc_matrix((dense[rows, cols], rows, indptr), shape=(n_rows, n_cols))
 
-    def _fallback(self, model: LegStateSpace, x: np.ndarray, y_next: np.ndarray, v_total: np.ndarray) -> np.ndarray:
+    def _fallback(self, a: np.ndarray, b: np.ndarray, bv: np.ndarray, x: np.ndarray, y_next: np.ndarray,
+                  v_total: np.ndarray) -> np.ndarray:
         """Thrust used when the QP is rejected: never the solver's unverified x.
 
         The unconstrained one-step (p = m = 1) law of the same model, u = B^-1 (y_r - A x - B_v v),
@@ -293,7 +346,7 @@ class VelocityMpc:
         wherever the model could be built.)
         """
         try:
-            u = np.linalg.solve(model.b, y_next - model.a @ x - model.bv @ v_total)
+            u = np.linalg.solve(b, y_next - a @ x - bv @ v_total)
         except np.linalg.LinAlgError:
             u = self.u_prev
         rate = self.config.thrust_rate_limit_n
@@ -303,26 +356,15 @@ class VelocityMpc:
     # ------------------------------------------------------------------------------
     def reset_disturbance(self) -> None:
         """Zero the disturbance estimate (at a stance/swing switch the disturbance changes kind)."""
-        self.disturbance = np.zeros(6)
-        self._x_pred = None
+        self._disturbance[:] = 0.0
+        self.mstate[kernels.MS_X_PRED] = 0
 
     def reset(self, thrust_n: np.ndarray | None = None) -> None:
         """Forget history: last thrust (default zero), disturbance estimate, counters."""
-        self.u_prev = np.zeros(self._n) if thrust_n is None else np.clip(
-            np.asarray(thrust_n, dtype=float), -self._us, self._us)
-        self.disturbance = np.zeros(6)
-        self._x_pred: np.ndarray | None = None
-        self._prev_model: LegStateSpace | None = None
-        self.failures = 0
-        self.cycles = 0
-        self.dense_steps = 0
-        """Cycles answered by the unconstrained minimiser (it met every bound)."""
-        self.osqp_steps = 0
-        """Cycles solved by OSQP (a bound was active), fallbacks included: dense + osqp = cycles."""
-        self._warm_from_dense = False
-        self.last_osqp_us = math.nan
-        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us); NaN when the
-        dense path answered the cycle."""
+        self._u_prev[:] = 0.0 if thrust_n is None else np.clip(np.asarray(thrust_n, dtype=float), -self._us, self._us)
+        self._disturbance[:] = 0.0
+        self.mstate[:] = 0
+        self._last_osqp[0] = math.nan
         # a fresh OSQP workspace too (warm start and adapted rho): a reset controller repeats a
         # fresh one's trajectory exactly
         self._setup_solver()
@@ -340,59 +382,49 @@ class VelocityMpc:
         Returns:
             The applied thrust and the solver outcome.
         """
-        m = self._m
-        cfg = self.config
-        self.cycles += 1
-        # ---- disturbance estimate from the last one-step prediction residual
-        if observe and cfg.disturbance_observer and self._x_pred is not None and self._prev_model is not None:
-            kernels.observe_disturbance(self._prev_model.jacobian_t_inv, x, self._x_pred, self._ts,  # B_vk = Ts J^T
-                                        self._obs_gain, self.disturbance)
-        v_total = model.v + self.disturbance
-        free = self._free
-        kernels.condense(model.a, model.b, model.bv, v_total, self.u_prev, x, np.asarray(y_ref, dtype=float),
-                         m, self._n_yc, self._us, self._ys, self._qdiag, self._rdiag, cfg.slack_weight,
-                         self._theta_idx, self._ap, self._g, self._theta, self._p_dense, self._a_dense,
-                         self._r_u, self._r_yhi, self._r_ylo, self._q, self._l, self._u, free)
-        u_prev_used = self.u_prev
-        lim = self._us
-        thrust, x_pred = np.empty(self._n), np.empty(self._n)
-        z = self._z_try
-        if kernels.dense_qp(self._p_dense, self._q, self._a_dense, self._l, self._u, self._n * m, z, self._chol):
-            # the unconstrained minimiser meets every bound: the QP's optimum
-            self.dense_steps += 1
-            self._z_try, self._z_last = self._z_last, z
-            self._warm_from_dense = True
-            self.last_osqp_us = math.nan
-            kernels.apply_move(z, u_prev_used, lim, free[0], model.b, thrust, x_pred)
-            self.u_prev = thrust
-            self._x_pred = x_pred
-            self._prev_model = model
-            return MpcResult(thrust, DENSE_STATUS, True, 0, 0.0, float(z[-1]))
-        self.osqp_steps += 1
+        a, b, bv = (np.ascontiguousarray(model.a, dtype=float), np.ascontiguousarray(model.b, dtype=float),
+                    np.ascontiguousarray(model.bv, dtype=float))
+        x = np.ascontiguousarray(x, dtype=float)
+        jt_inv = np.ascontiguousarray(model.jacobian_t_inv, dtype=float)
+        y_ref = np.ascontiguousarray(y_ref, dtype=float)
+        if kernels.mpc_cycle(self.mpar, self.mipar, self.mstate, self.work, self._theta_idx, a, b, bv,
+                             np.ascontiguousarray(model.v, dtype=float), jt_inv, x, y_ref, observe):
+            return MpcResult(self._thrust.copy(), DENSE_STATUS, True, 0, 0.0, float(self._z_last[-1]))
+        return self._finish_osqp(a, b, bv, jt_inv, x, y_ref)
+
+    def _finish_osqp(self, a: np.ndarray, b: np.ndarray, bv: np.ndarray, jt_inv: np.ndarray, x: np.ndarray,
+                     y_ref: np.ndarray) -> MpcResult:
+        """The cycle the dense path refused: OSQP on the condensed QP in the workspace, or the fallback.
+
+        The thrust is left in the workspace (``_thrust``, u_prev) and returned as a fresh array.
+        """
+        mstate = self.mstate
+        mstate[kernels.MS_OSQP] += 1
         kernels.gather(self._p_dense, self._p_rows, self._p_cols, self._p_x)
         kernels.gather(self._a_dense, self._a_rows, self._a_cols, self._a_x)
         t_osqp = time.perf_counter()
-        if self._warm_from_dense:
+        if mstate[kernels.MS_WARM_FROM_DENSE]:
             # OSQP warm starts from its own last solution; the cycles since were answered
             # densely: start from the last of those instead (its multipliers are zero)
             self._solver.warm_start(x=self._z_last, y=self._y_zero)
-            self._warm_from_dense = False
+            mstate[kernels.MS_WARM_FROM_DENSE] = 0
         info, sol = self._solve(self._p_x, self._a_x)
-        self.last_osqp_us = (time.perf_counter() - t_osqp) * 1e6
+        self._last_osqp[0] = (time.perf_counter() - t_osqp) * 1e6
         status = info.status
         ok = info.status_val in _ACCEPTED and sol is not None and math.isfinite(float(sol.sum()))
+        u_prev_used, free0 = self._u_prev, self._free[0]
         if ok:
             # thrust = clip(u_prev + du), and the one-step prediction for the next residual:
             # free[0] was computed with u_prev
-            kernels.apply_move(sol, u_prev_used, lim, free[0], model.b, thrust, x_pred)
+            kernels.apply_move(np.ascontiguousarray(sol, dtype=float), u_prev_used, self._us, free0, b,
+                               self._thrust, self._x_pred)
             slack = float(sol[-1])
         else:
-            self.failures += 1
-            thrust = self._fallback(model, x, y_ref[0], v_total)
+            mstate[kernels.MS_FAILURES] += 1
+            thrust = self._fallback(a, b, bv, x, y_ref[0], self._v_total)
+            self._x_pred[:] = free0 + b @ (thrust - u_prev_used)
+            self._thrust[:] = thrust
             status = f"fallback:{status}"
             slack = math.nan
-            x_pred = free[0] + model.b @ (thrust - u_prev_used)
-        self.u_prev = thrust
-        self._x_pred = x_pred
-        self._prev_model = model
-        return MpcResult(thrust, status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)
+        kernels.mpc_commit(mstate, self.work, self._n, self._p, self._m, self._n_rows, jt_inv)
+        return MpcResult(self._thrust.copy(), status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)
