@@ -399,27 +399,42 @@ def condense(a: np.ndarray, b: np.ndarray, bv: np.ndarray, v_total: np.ndarray, 
                 s2 += g[i + 1, r, t] * w[t]
             free[i, r] = s1 + s2
     scale = us / ys
-    # Theta (n p, n m) from the blocks g[j] B scale
+    # Theta (n p, n m) from the blocks g[j] B scale (each product g[j] B scale formed once)
+    bs = np.empty((n, n))
+    for t in range(n):
+        for c in range(n):
+            bs[t, c] = b[t, c] * scale
+    gb = np.empty((p + 1, n, n))
+    for j in range(1, p + 1):
+        for r in range(n):
+            for c in range(n):
+                s = 0.0
+                for t in range(n):
+                    s += g[j, r, t] * bs[t, c]
+                gb[j, r, c] = s
     for i in range(p):
         for l_ in range(m):
             j = theta_idx[i, l_]
             for r in range(n):
                 for c in range(n):
-                    s = 0.0
-                    if j > 0:
-                        for t in range(n):
-                            s += g[j, r, t] * (b[t, c] * scale)
-                    theta[n * i + r, n * l_ + c] = s
+                    theta[n * i + r, n * l_ + c] = gb[j, r, c] if j > 0 else 0.0
     npr = n * p
+    tq = np.empty((npr, nm))                  # Q Theta (Q diagonal)
+    for t in range(npr):
+        for c in range(nm):
+            tq[t, c] = theta[t, c] * qdiag[t]
+    err = np.empty(npr)
+    for t in range(npr):
+        err[t] = (free[t // n, t % n] - y_ref[t // n, t % n]) / ys
     for r in range(nm):
         for c in range(r, nm):
             s = 0.0
             for t in range(npr):
-                s += theta[t, r] * (theta[t, c] * qdiag[t])
+                s += theta[t, r] * tq[t, c]
             pd[r, c] = 2.0 * s + (2.0 * rdiag[r] if r == c else 0.0)
         s = 0.0
         for t in range(npr):
-            s += (theta[t, r] * qdiag[t]) * ((free[t // n, t % n] - y_ref[t // n, t % n]) / ys)
+            s += tq[t, r] * err[t]
         q[r] = 2.0 * s
     pd[nm, nm] = 2.0 * slack_weight
     for i in range(m):
