@@ -3,7 +3,9 @@
 Runs the Table 3 case (pitch sine 0.0873 rad, 2 Hz) in closed loop on the numpy plant and
 times every control step of the project's MPC (OSQP set up once, updated in place) and, in
 the same run, of the same MPC problem written in cvxpy (solved by OSQP through cvxpy's
-parameters), interleaved block by block so that machine noise hits both alike.
+parameters), interleaved block by block so that machine noise hits both alike. The cvxpy
+side (:class:`CvxpyLegController`) runs the project's step too and then cvxpy's QP on its model,
+so its time includes the project's: the ratio printed is a lower bound.
 
     python bench/leg_mpc.py [--cycles N] [--json]
 
@@ -13,6 +15,7 @@ Needs the bench extra (cvxpy): pip install -e ".[bench]".
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -22,7 +25,7 @@ import numpy as np
 
 from legs.config import LegConfig
 from legs.controller import ControllerConfig, LegController
-from legs.interfaces import LegReference
+from legs.interfaces import LegCommand, LegReference, LegSensors
 from legs.model import LegStateSpace
 from legs.mpc import MpcConfig, MpcResult
 from sim.leg_plant import NumpyLegPlant
@@ -90,7 +93,35 @@ class CvxpyVelocityMpc:
         return MpcResult(thrust, str(self.prob.status), ok, 0, math.nan, 0.0)
 
 
-def _loop(ctl: LegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0, amp: float = 0.0873,
+class CvxpyLegController:
+    """The leg controller with its velocity loop's QP solved by :class:`CvxpyVelocityMpc` instead.
+
+    A cycle runs the project's whole step first (FK, position loop, model: the one compiled
+    call, and its own QP), then the cvxpy QP on that cycle's model, whose thrust is applied and
+    becomes the project MPC's last thrust. The cvxpy side's time therefore includes the project's
+    step: the ratio it gives is a lower bound of cvxpy's cost over the project's.
+    """
+
+    name = "mpc-cvxpy"
+
+    def __init__(self, leg: LegConfig, config: ControllerConfig) -> None:
+        self.front = LegController(leg, config)
+        self.config = config
+        self.qp = CvxpyVelocityMpc(leg, config.mpc, config.sample_time_s)
+
+    def reset(self, t_s: float, sensors: LegSensors) -> None:
+        self.front.reset(t_s, sensors)
+        self.qp.reset(self.front.mpc.u_prev)  # type: ignore[union-attr]
+
+    def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> LegCommand:
+        cmd = self.front.update(t_s, reference, sensors)
+        model = self.front.model_now()
+        res = self.qp.update(model, np.asarray(sensors.rates_mps, dtype=float), self.front._y_ref)
+        self.front.mpc.u_prev = res.thrust_n  # type: ignore[union-attr]
+        return dataclasses.replace(cmd, thrust_n=res.thrust_n, status=res.status, ok=res.ok)
+
+
+def _loop(ctl: LegController | CvxpyLegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0, amp: float = 0.0873,
           osqp_us: list[float] | None = None, paths: list[int] | None = None) -> np.ndarray:
     """Closed-loop run; returns the wall time of each control step (us).
 
@@ -150,9 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     leg = LegConfig()
     ours = LegController(leg, ControllerConfig())
-    theirs = LegController(leg, ControllerConfig())
     try:
-        theirs.mpc = CvxpyVelocityMpc(leg, ours.config.mpc, ours.config.sample_time_s)  # type: ignore[assignment]
+        theirs = CvxpyLegController(leg, ControllerConfig())
     except ImportError:
         print("cvxpy is not installed: pip install -e '.[bench]'", file=sys.stderr)
         return 2

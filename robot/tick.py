@@ -234,11 +234,9 @@ def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSe
 
 def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> ControlOutput:
     """The :class:`ControlOutput` of a host step and every leg's command (none missed)."""
-    n = len(commands)
-    return ControlOutput(host, np.array([c.thrust_n for c in commands], dtype=float),
-                         np.array([c.solve_time_us for c in commands], dtype=float),
-                         np.array([c.ok for c in commands], dtype=bool), tuple(c.status for c in commands),
-                         np.zeros(n, dtype=bool), tuple(commands))
+    thrust, solve_us, ok, status = zip(*[(c.thrust_n, c.solve_time_us, c.ok, c.status) for c in commands])
+    return ControlOutput(host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
+                         np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
 
 
 class HostStage(Protocol):
@@ -280,8 +278,10 @@ class LocalControl:
             targets: Sequence[LegReference] = hs.targets
         elif self.targets is not None:
             targets = [self.targets(s.t_s, i) for i, s in enumerate(sensors)]
-        cmds = [leg_step(c, targets[i], sensors[i]) for i, c in enumerate(self.controllers)]
-        return control_output(hs, cmds)
+        n = len(self.controllers)
+        if len(targets) < n or len(sensors) < n:
+            raise ValueError(f"{n} leg controllers, but {len(targets)} targets and {len(sensors)} readings")
+        return control_output(hs, [leg_step(c, r, s) for c, r, s in zip(self.controllers, targets, sensors)])
 
 
 def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:

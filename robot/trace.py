@@ -70,7 +70,7 @@ class RobotTrace:
         self.ok.append(out.ok)
         self.missed.append(out.missed)
         self.status.append(out.status)
-        self.qp_path.append(np.array([qp_path(s) for s in out.status], dtype=np.int8))
+        self.qp_path.append(_qp_paths(out.status))
         self.contact.append(after.contacts)
         self.contact_n.append(after.wheel_loads_n)
         self.stance_w.append(host.stance_w)
@@ -102,6 +102,23 @@ class RobotTrace:
             if isinstance(v, list):
                 v.clear()
         return out
+
+
+_QP_PATHS: dict[tuple[str, ...], np.ndarray] = {}
+"""The qp_path row of every status tuple seen so far (read-only arrays; the statuses are few)."""
+_QP_PATHS_MAX = 4096
+"""Entries kept at most (a run whose statuses vary more recomputes the rest)."""
+
+
+def _qp_paths(status: tuple[str, ...]) -> np.ndarray:
+    """Per leg, :func:`legs.mpc.qp_path` of its status ``(n_legs,)`` int8 (shared read-only rows)."""
+    row = _QP_PATHS.get(status)
+    if row is None:
+        row = np.array([qp_path(s) for s in status], dtype=np.int8)
+        row.flags.writeable = False
+        if len(_QP_PATHS) < _QP_PATHS_MAX:
+            _QP_PATHS[status] = row
+    return row
 
 
 AXIS_SUFFIXES = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
