@@ -17,7 +17,7 @@ import numpy as np
 from legs import kernels
 from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
-from legs.interfaces import LegCommand, LegReference, LegSensors
+from legs.interfaces import LegCommand, LegReference, LegSensors, record
 from legs.kinematics import FK_STATUSES, Kinematics, LegIK
 from legs.model import LegModel, LegStateSpace
 from legs.mpc import DENSE_STATUS, MpcConfig, VelocityMpc
@@ -214,8 +214,8 @@ class LegController:
             self._none if wrench is None else wrench, wrench is not None, out, self._iout, self._fout,
             *self._mpc_args)
         if code == kernels.LC_OK:
-            return LegCommand(out[0], DENSE_STATUS, True, (time.perf_counter() - t0) * 1e6, 0,
-                              int(self._iout[kernels.IO_FK_ITER]), out[1], out[2], out[3])
+            return record(LegCommand, out[0], DENSE_STATUS, True, (time.perf_counter() - t0) * 1e6, 0,
+                          int(self._iout[kernels.IO_FK_ITER]), out[1], out[2], out[3])
         return self._finish(t_s, code, out, t0, sensors, reference)
 
     def _finish(self, t_s: float, code: int, out: np.ndarray, t0: float, sensors: LegSensors,

@@ -6,8 +6,8 @@ Every periodic part has the same lifecycle: ``reset(t_s, ...)`` then ``update(t_
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from dataclasses import dataclass, field, fields
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -79,6 +79,32 @@ class LegCommand:
     pose_estimate: np.ndarray
     length_ref_m: np.ndarray
     velocity_ref_mps: np.ndarray
+
+
+R = TypeVar("R")
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def record(cls: type[R], *values: Any) -> R:
+    """``cls(*values)`` for a frozen dataclass without ``__post_init__``, built for the hot loop.
+
+    The same object as the constructor's (every field given, in order), without the frozen
+    dataclass's per-field ``object.__setattr__`` (about 0.7 us less for a :class:`LegCommand`).
+
+    Raises:
+        TypeError: not as many values as ``cls`` has fields, or ``cls`` has a ``__post_init__``.
+    """
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        if hasattr(cls, "__post_init__") or hasattr(cls, "__slots__"):
+            raise TypeError(f"record() builds plain frozen dataclasses only; {cls.__name__} has a "
+                            "__post_init__ or __slots__")
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+    if len(values) != len(names):
+        raise TypeError(f"{cls.__name__} has {len(names)} fields, got {len(values)} values")
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(names, values))
+    return obj
 
 
 @runtime_checkable

@@ -32,7 +32,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from legs.interfaces import LegCommand, LegReference, LegSensors
+from legs.interfaces import LegCommand, LegReference, LegSensors, record
 
 
 # ------------------------------------------------------------------------------------
@@ -235,8 +235,8 @@ def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSe
 def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> ControlOutput:
     """The :class:`ControlOutput` of a host step and every leg's command (none missed)."""
     thrust, solve_us, ok, status = zip(*[(c.thrust_n, c.solve_time_us, c.ok, c.status) for c in commands])
-    return ControlOutput(host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
-                         np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
+    return record(ControlOutput, host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
+                  np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
 
 
 class HostStage(Protocol):
@@ -293,7 +293,7 @@ def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:
         plant.set_wheels(out.host.wheels)
     plant.apply(out.thrust_n)
     plant.advance()
-    return TickRecord(tick, float(sensors[0].t_s), sensors, before, out, true_state(plant))
+    return record(TickRecord, tick, float(sensors[0].t_s), sensors, before, out, true_state(plant))
 
 
 def true_state(plant: RobotPlant) -> PlantState | None:

@@ -6,6 +6,7 @@ are the bad inputs of its pieces, each refused with a message that names the val
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -72,3 +73,26 @@ def test_the_pybullet_plant_refuses_a_control_period_other_than_the_worlds() -> 
             BulletPlant(world, robot, sample_time_s=1e-3)
     finally:
         world.close()
+
+
+def test_record_builds_the_constructors_object_and_refuses_what_it_cannot() -> None:
+    from legs.config import LegConfig
+    from legs.interfaces import LegCommand, record
+
+    values = (np.ones(6), "dense", True, 12.5, 0, 1, np.zeros(6), np.ones(6), np.full(6, 2.0))
+    fast, slow = record(LegCommand, *values), LegCommand(*values)
+    assert type(fast) is LegCommand and fast.__dict__.keys() == slow.__dict__.keys()
+    assert all(a is b for a, b in zip(fast.__dict__.values(), slow.__dict__.values(), strict=True))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.status = "solved"  # type: ignore[misc]
+    assert dataclasses.replace(fast, status="solved").status == "solved"
+    with pytest.raises(TypeError, match="LegCommand has 9 fields, got 8 values"):
+        record(LegCommand, *values[:8])
+    with pytest.raises(TypeError, match="__post_init__"):
+        record(LegConfig)
+
+
+def test_local_control_refuses_fewer_readings_than_legs() -> None:
+    control = LocalControl(None, standin_controllers(2), sine_reference())
+    with pytest.raises(ValueError, match="2 leg controllers, but 1 targets and 1 readings"):
+        control.step(0, None, standin_robot(2).read()[:1])
