@@ -182,6 +182,8 @@ class LegController:
         self._cstate[:] = 0
         self.fk_failures = 0
         self.seed_thrust(hold)
+        if self.pi is not None:
+            self.pi.reset()
 
     def seed_thrust(self, thrust_n: np.ndarray) -> None:
         """Start the velocity loop from these thrusts ``(6,)``.
@@ -194,8 +196,6 @@ class LegController:
         self._in_flight[:] = self._thrust
         if self.mpc is not None:
             self.mpc.reset(self._thrust)
-        if self.pi is not None:
-            self.pi.reset()
 
     def update(self, t_s: float, reference: LegReference, sensors: LegSensors) -> LegCommand:
         """One control cycle: FK, position loop, model rebuild, velocity loop.
