@@ -121,8 +121,8 @@ class CvxpyLegController:
         return dataclasses.replace(cmd, thrust_n=res.thrust_n, status=res.status, ok=res.ok)
 
 
-def _loop(ctl: LegController | CvxpyLegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0, amp: float = 0.0873,
-          osqp_us: list[float] | None = None, paths: list[int] | None = None) -> np.ndarray:
+def _loop(ctl: LegController | CvxpyLegController, leg: LegConfig, cycles: int, freq_hz: float = 2.0,
+          amp: float = 0.0873, osqp_us: list[float] | None = None, paths: list[int] | None = None) -> np.ndarray:
     """Closed-loop run; returns the wall time of each control step (us).
 
     With ``osqp_us`` given, the OSQP share of each step that called OSQP (update + solve) is

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legs import kernels
+from legs import cycle, kernels
 from legs.config import CONTROL_PERIOD_S, GRAVITY_MPS2, LegConfig
 from legs.errors import ConfigError, NonFiniteInputError, SingularJacobianError
 from legs.interfaces import LegCommand, LegReference, LegSensors, record
@@ -85,9 +85,9 @@ class ControllerConfig:
 class LegController:
     """Position loop + velocity loop for one leg; one instance (and OSQP workspace) per leg.
 
-    A cycle is one compiled call, :func:`legs.kernels.leg_cycle` (FK, the position loop, the model,
+    A cycle is one compiled call, :func:`legs.cycle.leg_cycle` (FK, the position loop, the model,
     the MPC to its dense path), on arrays allocated here once (``self.work``, layout
-    :func:`legs.kernels.leg_views`, and the MPC's own workspace); OSQP is entered only when the
+    :func:`legs.cycle.leg_views`, and the MPC's own workspace); OSQP is entered only when the
     dense path refuses the cycle, the PI loop after the kernel's outer loop.
 
     Args:
@@ -119,11 +119,11 @@ class LegController:
             self.pi = VelocityPi(gains, leg.thrust_limit_n, ts, leg.n_actuators)
         n = leg.n_actuators
         delay = config.input_delay_ticks
-        self.work = np.zeros(kernels.leg_size(n, self._p, delay))
-        """Every array of a cycle, one flat buffer (layout: :func:`legs.kernels.leg_views`)."""
+        self.work = np.zeros(cycle.leg_size(n, self._p, delay))
+        """Every array of a cycle, one flat buffer (layout: :func:`legs.cycle.leg_views`)."""
         (base, platform, self._pos, self._rot, self._xi, lengths, unit, rho, self._jac, self._jt_inv, _, _, _, _, _,
          _, _, self._y_ref, _, _, _, _, _, self._in_flight, j_body, j_body_inv, v_nominal,
-         self._thrust) = kernels.leg_views(self.work, n, self._p, delay)
+         self._thrust) = cycle.leg_views(self.work, n, self._p, delay)
         base[:] = self.kin.base_m
         platform[:] = self.kin.platform_m
         j_body[:] = self.model._j_body
@@ -208,67 +208,67 @@ class LegController:
         t0 = time.perf_counter()
         vel, wrench = reference.leg_velocity_mps, reference.external_wrench_n
         out = np.empty((4, self.leg.n_actuators))
-        code = kernels.leg_cycle(
+        code = cycle.leg_cycle(
             self._cpar, self._cipar, self._cstate, self.work, sensors.lengths_m, sensors.rates_mps,
             reference.pose, reference.pose_rate, self._none if vel is None else vel, vel is not None,
             self._none if wrench is None else wrench, wrench is not None, out, self._iout, self._fout,
             *self._mpc_args)
-        if code == kernels.LC_OK:
+        if code == cycle.LC_OK:
             return record(LegCommand, out[0], DENSE_STATUS, True, (time.perf_counter() - t0) * 1e6, 0,
-                          int(self._iout[kernels.IO_FK_ITER]), out[1], out[2], out[3])
+                          int(self._iout[cycle.IO_FK_ITER]), out[1], out[2], out[3])
         return self._finish(t_s, code, out, t0, sensors, reference)
 
     def _finish(self, t_s: float, code: int, out: np.ndarray, t0: float, sensors: LegSensors,
                 reference: LegReference) -> LegCommand:
         """A cycle the kernel did not answer: OSQP, the PI loop, an FK hold, or the error it found."""
-        fk_iterations = int(self._iout[kernels.IO_FK_ITER])
-        if code == kernels.LC_OSQP:
+        fk_iterations = int(self._iout[cycle.IO_FK_ITER])
+        if code == cycle.LC_OSQP:
             res = self.mpc._finish_osqp(*self._model_arrays(), np.ascontiguousarray(self._y_ref))  # type: ignore[union-attr]
-            kernels.leg_commit(self._cipar, self.work, self.leg.n_actuators, self._p, res.thrust_n, out)
+            cycle.leg_commit(self._cipar, self.work, self.leg.n_actuators, self._p, res.thrust_n, out)
             return LegCommand(out[0], res.status, res.ok, (time.perf_counter() - t0) * 1e6, res.iterations,
                               fk_iterations, out[1], out[2], out[3])
-        if code == kernels.LC_OUTER and self.pi is not None:
+        if code == cycle.LC_OUTER and self.pi is not None:
             ff = np.linalg.solve(self._jac, self._weight_wrench) if self.pi.config.gravity_feedforward else 0.0
             thrust = self.pi.update(out[3] - np.asarray(sensors.rates_mps, dtype=float), ff)
             self._thrust[:] = thrust
             return LegCommand(thrust, self.pi.name, True, (time.perf_counter() - t0) * 1e6, 0, fk_iterations,
                               out[1], out[2], out[3])
-        if code == kernels.LC_FK:
+        if code == cycle.LC_FK:
             self.fk_failures += 1
             nan = np.full(self.leg.n_actuators, math.nan)
-            status = f"fk:{FK_STATUSES[int(self._iout[kernels.IO_FK_CODE])].value}"
+            status = f"fk:{FK_STATUSES[int(self._iout[cycle.IO_FK_CODE])].value}"
             return LegCommand(self._thrust.copy(), status, False, (time.perf_counter() - t0) * 1e6, 0,
                               fk_iterations, np.full(6, math.nan), nan, nan.copy())
         name = self.leg_name
-        if code == kernels.LC_SENSORS:
+        if code == cycle.LC_SENSORS:
             raise NonFiniteInputError(f"{name}: sensor reading holds NaN/inf at t={t_s:.4f} s")
-        if code == kernels.LC_SINGULAR:
+        if code == cycle.LC_SINGULAR:
             raise SingularJacobianError(f"{name}: J_p is singular at the measured pose")
-        if code == kernels.LC_VELOCITY_REF:
+        if code == cycle.LC_VELOCITY_REF:
             raise NonFiniteInputError(f"{name}: leg velocity reference holds NaN/inf")
-        if code == kernels.LC_POSE_REF:
+        if code == cycle.LC_POSE_REF:
             raise NonFiniteInputError(f"{name}: pose reference holds NaN/inf at t={t_s:.4f} s")
-        if code == kernels.LC_WORKSPACE:
-            views = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
+        if code == cycle.LC_WORKSPACE:
+            views = cycle.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
             self.kin.check_workspace(LegIK(views[10], views[11], out[2], views[12], views[13]), condition=False)
-        if code == kernels.LC_WRENCH:
+        if code == cycle.LC_WRENCH:
             raise NonFiniteInputError(f"{name}: external wrench holds NaN/inf at t={t_s:.4f} s: "
                                       f"{reference.external_wrench_n}")
-        if code == kernels.LC_CONDITION:
+        if code == cycle.LC_CONDITION:
             raise SingularJacobianError(
-                f"{name}: J_p condition number {self._fout[kernels.FO_CONDITION]:.3g} exceeds "
+                f"{name}: J_p condition number {self._fout[cycle.FO_CONDITION]:.3g} exceeds "
                 f"condition_limit={self.leg.condition_limit}; refusing to invert it")
         raise RuntimeError(f"{name}: leg_cycle returned code {code}")  # pragma: no cover - every code is handled
 
     def _model_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """This cycle's A, B, B_v, J_p^-T and the velocities x the MPC acted on (views of the workspace)."""
-        v = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
+        v = cycle.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)
         return v[18], v[19], v[20], v[9], v[22]
 
     def model_now(self) -> LegStateSpace:
         """The leg model of the last cycle (copies; for benchmarks and inspection)."""
         a, b, bv, jt_inv, _ = self._model_arrays()
-        v = kernels.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)[21]
+        v = cycle.leg_views(self.work, self.leg.n_actuators, self._p, self.config.input_delay_ticks)[21]
         jac = self._jac.copy()
         return LegStateSpace(a.copy(), b.copy(), bv.copy(), v.copy(), jac,
                              float(kernels.condition_1norm(jac.T, jt_inv)), jt_inv.copy())

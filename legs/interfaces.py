@@ -103,7 +103,7 @@ def record(cls: type[R], *values: Any) -> R:
     if len(values) != len(names):
         raise TypeError(f"{cls.__name__} has {len(names)} fields, got {len(values)} values")
     obj = object.__new__(cls)
-    obj.__dict__.update(zip(names, values))
+    obj.__dict__.update(zip(names, values, strict=True))
     return obj
 
 

@@ -31,7 +31,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from legs import kernels
+from legs import cycle, kernels
 from legs.config import LegConfig
 from legs.errors import ConfigError
 from legs.model import LegStateSpace
@@ -149,8 +149,8 @@ class VelocityMpc:
     """The paper's MPC velocity loop for one leg, one OSQP workspace set up at construction.
 
     Every array of a cycle lives in one flat buffer (``self.work``; its layout is
-    :func:`legs.kernels.mpc_views`), so that a cycle is one compiled call
-    (:func:`legs.kernels.mpc_cycle`, or :func:`legs.kernels.leg_cycle` for the whole leg controller)
+    :func:`legs.cycle.mpc_views`), so that a cycle is one compiled call
+    (:func:`legs.cycle.mpc_cycle`, or :func:`legs.cycle.leg_cycle` for the whole leg controller)
     and OSQP is entered only when the dense path refuses the cycle (:meth:`_finish_osqp`).
 
     Args:
@@ -192,12 +192,12 @@ class VelocityMpc:
         self._r_ylo = self._r_yhi + rows_y
         self._r_eps = self._r_ylo + rows_y
         self._n_rows = n_rows
-        self.work = np.zeros(kernels.mpc_size(n, p, m, n_rows))
-        """Every array of a cycle, one flat buffer (layout: :func:`legs.kernels.mpc_views`)."""
+        self.work = np.zeros(cycle.mpc_size(n, p, m, n_rows))
+        """Every array of a cycle, one flat buffer (layout: :func:`legs.cycle.mpc_views`)."""
         (self._ap, self._g, self._theta, self._p_dense, self._a_dense, self._q, self._l, self._u, self._free,
          self._qdiag, self._rdiag, self._z_try, self._z_last, self._chol, self._u_prev, self._thrust,
          self._x_pred, self._disturbance, self._v_total, self._jt_prev,
-         self._last_osqp) = kernels.mpc_views(self.work, n, p, m, n_rows)
+         self._last_osqp) = cycle.mpc_views(self.work, n, p, m, n_rows)
         a_dense = self._a_dense
         a_dense[:rows_du, : n * m] = np.eye(n * m)
         for i in range(m):
@@ -232,12 +232,12 @@ class VelocityMpc:
         self._ts = self.sample_time_s
         self._obs_gain = 1.0 - math.exp(-self._ts / config.disturbance_time_constant_s)
         self.mpar = np.array([self._us, self._ys, config.slack_weight, self._obs_gain, self._ts])
-        """Float settings of the compiled cycle (indices ``legs.kernels.MP_*``)."""
+        """Float settings of the compiled cycle (indices ``legs.cycle.MP_*``)."""
         self.mipar = np.array([m, n_yc, self._r_u, self._r_yhi, self._r_ylo, int(config.disturbance_observer),
                                n_rows], dtype=np.int64)
-        """Integer settings of the compiled cycle (indices ``legs.kernels.MI_*``)."""
-        self.mstate = np.zeros(kernels.MS_SIZE, dtype=np.int64)
-        """Integer state and counters of the compiled cycle (indices ``legs.kernels.MS_*``)."""
+        """Integer settings of the compiled cycle (indices ``legs.cycle.MI_*``)."""
+        self.mstate = np.zeros(cycle.MS_SIZE, dtype=np.int64)
+        """Integer state and counters of the compiled cycle (indices ``legs.cycle.MS_*``)."""
         self.reset()
 
     # ---- state kept in the workspace, read and written as before ---------------------------
@@ -262,27 +262,29 @@ class VelocityMpc:
     @property
     def cycles(self) -> int:
         """Cycles since the last reset."""
-        return int(self.mstate[kernels.MS_CYCLES])
+        return int(self.mstate[cycle.MS_CYCLES])
 
     @property
     def dense_steps(self) -> int:
         """Cycles answered by the unconstrained minimiser (it met every bound)."""
-        return int(self.mstate[kernels.MS_DENSE])
+        return int(self.mstate[cycle.MS_DENSE])
 
     @property
     def osqp_steps(self) -> int:
         """Cycles solved by OSQP (a bound was active), fallbacks included: dense + osqp = cycles."""
-        return int(self.mstate[kernels.MS_OSQP])
+        return int(self.mstate[cycle.MS_OSQP])
 
     @property
     def failures(self) -> int:
         """Cycles whose OSQP plan was rejected and the fallback applied."""
-        return int(self.mstate[kernels.MS_FAILURES])
+        return int(self.mstate[cycle.MS_FAILURES])
 
     @property
     def last_osqp_us(self) -> float:
-        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us); NaN when the
-        dense path answered the cycle."""
+        """Wall time of the last cycle's OSQP calls, in-place update plus solve (us).
+
+        NaN when the dense path answered the cycle.
+        """
         return float(self._last_osqp[0])
 
     def _setup_solver(self) -> None:
@@ -357,7 +359,7 @@ class VelocityMpc:
     def reset_disturbance(self) -> None:
         """Zero the disturbance estimate (at a stance/swing switch the disturbance changes kind)."""
         self._disturbance[:] = 0.0
-        self.mstate[kernels.MS_X_PRED] = 0
+        self.mstate[cycle.MS_X_PRED] = 0
 
     def reset(self, thrust_n: np.ndarray | None = None) -> None:
         """Forget history: last thrust (default zero), disturbance estimate, counters."""
@@ -387,7 +389,7 @@ class VelocityMpc:
         x = np.ascontiguousarray(x, dtype=float)
         jt_inv = np.ascontiguousarray(model.jacobian_t_inv, dtype=float)
         y_ref = np.ascontiguousarray(y_ref, dtype=float)
-        if kernels.mpc_cycle(self.mpar, self.mipar, self.mstate, self.work, self._theta_idx, a, b, bv,
+        if cycle.mpc_cycle(self.mpar, self.mipar, self.mstate, self.work, self._theta_idx, a, b, bv,
                              np.ascontiguousarray(model.v, dtype=float), jt_inv, x, y_ref, observe):
             return MpcResult(self._thrust.copy(), DENSE_STATUS, True, 0, 0.0, float(self._z_last[-1]))
         return self._finish_osqp(a, b, bv, jt_inv, x, y_ref)
@@ -399,15 +401,15 @@ class VelocityMpc:
         The thrust is left in the workspace (``_thrust``, u_prev) and returned as a fresh array.
         """
         mstate = self.mstate
-        mstate[kernels.MS_OSQP] += 1
+        mstate[cycle.MS_OSQP] += 1
         kernels.gather(self._p_dense, self._p_rows, self._p_cols, self._p_x)
         kernels.gather(self._a_dense, self._a_rows, self._a_cols, self._a_x)
         t_osqp = time.perf_counter()
-        if mstate[kernels.MS_WARM_FROM_DENSE]:
+        if mstate[cycle.MS_WARM_FROM_DENSE]:
             # OSQP warm starts from its own last solution; the cycles since were answered
             # densely: start from the last of those instead (its multipliers are zero)
             self._solver.warm_start(x=self._z_last, y=self._y_zero)
-            mstate[kernels.MS_WARM_FROM_DENSE] = 0
+            mstate[cycle.MS_WARM_FROM_DENSE] = 0
         info, sol = self._solve(self._p_x, self._a_x)
         self._last_osqp[0] = (time.perf_counter() - t_osqp) * 1e6
         status = info.status
@@ -420,11 +422,11 @@ class VelocityMpc:
                                self._thrust, self._x_pred)
             slack = float(sol[-1])
         else:
-            mstate[kernels.MS_FAILURES] += 1
+            mstate[cycle.MS_FAILURES] += 1
             thrust = self._fallback(a, b, bv, x, y_ref[0], self._v_total)
             self._x_pred[:] = free0 + b @ (thrust - u_prev_used)
             self._thrust[:] = thrust
             status = f"fallback:{status}"
             slack = math.nan
-        kernels.mpc_commit(mstate, self.work, self._n, self._p, self._m, self._n_rows, jt_inv)
+        cycle.mpc_commit(mstate, self.work, self._n, self._p, self._m, self._n_rows, jt_inv)
         return MpcResult(self._thrust.copy(), status, ok, int(info.iter), float(info.solve_time) * 1e6, slack)

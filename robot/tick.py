@@ -234,7 +234,7 @@ def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSe
 
 def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> ControlOutput:
     """The :class:`ControlOutput` of a host step and every leg's command (none missed)."""
-    thrust, solve_us, ok, status = zip(*[(c.thrust_n, c.solve_time_us, c.ok, c.status) for c in commands])
+    thrust, solve_us, ok, status = zip(*[(c.thrust_n, c.solve_time_us, c.ok, c.status) for c in commands], strict=True)
     return record(ControlOutput, host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
                   np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
 
@@ -281,7 +281,8 @@ class LocalControl:
         n = len(self.controllers)
         if len(targets) < n or len(sensors) < n:
             raise ValueError(f"{n} leg controllers, but {len(targets)} targets and {len(sensors)} readings")
-        return control_output(hs, [leg_step(c, r, s) for c, r, s in zip(self.controllers, targets, sensors)])
+        legs = zip(self.controllers, targets, sensors, strict=False)   # extra targets or readings: unused
+        return control_output(hs, [leg_step(c, r, s) for c, r, s in legs])
 
 
 def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:

@@ -3,7 +3,8 @@
 Eight cases on the numpy leg plant (sim.leg_plant.NumpyLegPlant), chosen to take every branch of a
 leg cycle: the dense path and OSQP (a tight thrust-rate limit, an unsettled start), OSQP's fallback,
 stance with a measured wrench (the disturbance reset at each switch, the observer held or on), a
-velocity reference, no feedforward, input delay (on a plant that delays the thrust as much: the commands in flight predicted), and the PI loop.
+velocity reference, no feedforward, input delay (on a plant that delays the thrust as much: the
+commands in flight predicted), and the PI loop.
 Each row of a case: thrust (6), pose estimate (6), length reference (6), velocity reference (6),
 QP iterations, FK iterations, ok, dense (1.0 when the dense path answered).
 

@@ -1,4 +1,4 @@
-"""The fused leg cycle (legs.kernels.leg_cycle, one compiled call per controller cycle) against references.
+"""The fused leg cycle (legs.cycle.leg_cycle, one compiled call per controller cycle) against references.
 
 * Closed-loop runs replayed against the same runs recorded at commit 2d6a5c3, where a cycle was a chain
   of small compiled calls and numpy glue (tests/leg_reference.py says how the data was written): the
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from legs import kernels
+from legs import cycle, kernels
 from legs.config import LegConfig
 from legs.controller import ControllerConfig, LegController
 from legs.interfaces import LegReference, LegSensors
@@ -81,10 +81,10 @@ def _tiles(buffer: np.ndarray, views: tuple[np.ndarray, ...]) -> bool:
 @pytest.mark.parametrize("steps", [2, None])
 def test_the_workspaces_are_tiled_by_their_views(leg: LegConfig, steps: int | None) -> None:
     mpc = VelocityMpc(leg, MpcConfig(output_constraint_steps=steps), TS)
-    assert _tiles(mpc.work, kernels.mpc_views(mpc.work, mpc._n, mpc._p, mpc._m, mpc._n_rows))
+    assert _tiles(mpc.work, cycle.mpc_views(mpc.work, mpc._n, mpc._p, mpc._m, mpc._n_rows))
     for delay in (0, 3):
         ctl = LegController(leg, ControllerConfig(input_delay_ticks=delay))
-        assert _tiles(ctl.work, kernels.leg_views(ctl.work, leg.n_actuators, ctl._p, delay))
+        assert _tiles(ctl.work, cycle.leg_views(ctl.work, leg.n_actuators, ctl._p, delay))
 
 
 def test_a_cycle_writes_a_fresh_command(leg: LegConfig) -> None:
