@@ -126,14 +126,14 @@ class LegController:
          self._thrust) = cycle.leg_views(self.work, n, self._p, delay)
         base[:] = self.kin.base_m
         platform[:] = self.kin.platform_m
-        j_body[:] = self.model._j_body
-        j_body_inv[:] = self.model._j_body_inv
-        v_nominal[:] = self.model._v
+        j_body[:] = self.model.inertia_kgm2
+        j_body_inv[:] = self.model.inertia_inv
+        v_nominal[:] = self.model.v_nominal
         self._ik = LegIK(self._pos, self._rot, lengths, unit, rho)
         pcfg = config.position
-        kin = self.kin
+        cos_base, cos_platform = self.kin.cone_cosines
         self._cpar = np.array([ts, 1e-10, pcfg.kp_per_s, leg.condition_limit, leg.length_min_m, leg.length_max_m,
-                               kin._cos_base, kin._cos_platform, self.model.mass_kg])
+                               cos_base, cos_platform, self.model.mass_kg])
         self._cipar = np.array([8, int(pcfg.feedforward), int(pcfg.preview), int(self.mpc is not None),
                                 int(config.stance_observer), delay, self._p], dtype=np.int64)
         self._cstate = np.zeros(2, dtype=np.int64)
@@ -141,7 +141,7 @@ class LegController:
         self._fout = np.zeros(2)
         mpc = self.mpc if self.mpc is not None else VelocityMpc(leg, config.mpc, ts, leg_name)
         # the kernel's MPC arguments (a PI loop passes a never-used MPC's: one signature)
-        self._mpc_args = (mpc.mpar, mpc.mipar, mpc.mstate, mpc.work, mpc._theta_idx)
+        self._mpc_args = mpc.cycle_args
         self._none = np.zeros(6)                  # stands for an absent velocity reference or wrench
         self._weight_wrench = np.array([0.0, 0.0, self.model.mass_kg * GRAVITY_MPS2, 0.0, 0.0, 0.0])
         self.fk_failures = 0

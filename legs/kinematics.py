@@ -58,6 +58,11 @@ class Kinematics:
         self._cos_base = math.cos(math.radians(config.base_cone_limit_deg))
         self._cos_platform = math.cos(math.radians(config.platform_cone_limit_deg))
 
+    @property
+    def cone_cosines(self) -> tuple[float, float]:
+        """Cosines of the base and the platform joint cone limits (the workspace check's bounds)."""
+        return self._cos_base, self._cos_platform
+
     # Inverse ------------------------------------------------------------------------
     def inverse_rt(self, position_m: np.ndarray, rotation: np.ndarray) -> LegIK:
         """IK from position ``(3,)`` and rotation matrix ``(3, 3)``."""

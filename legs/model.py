@@ -89,6 +89,21 @@ class LegModel:
         self._j_body_inv = np.ascontiguousarray(np.linalg.inv(self._j_body))
         self._v = np.array([0.0, 0.0, -GRAVITY_MPS2, 0.0, 0.0, 0.0])
 
+    @property
+    def inertia_kgm2(self) -> np.ndarray:
+        """The inertia J the model assumes ``(3, 3)`` (frame B, kg m^2)."""
+        return self._j_body
+
+    @property
+    def inertia_inv(self) -> np.ndarray:
+        """J^-1 ``(3, 3)``."""
+        return self._j_body_inv
+
+    @property
+    def v_nominal(self) -> np.ndarray:
+        """The nominal disturbance v = [g; 0] ``(6,)`` (m/s^2, rad/s^2)."""
+        return self._v
+
     def build(self, jacobian: np.ndarray, rotation: np.ndarray, omega_radps: np.ndarray,
               jacobian_t_inv: np.ndarray | None = None,
               external_wrench_n: np.ndarray | None = None) -> LegStateSpace:

@@ -240,6 +240,14 @@ class VelocityMpc:
         """Integer state and counters of the compiled cycle (indices ``legs.cycle.MS_*``)."""
         self.reset()
 
+    @property
+    def cycle_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(mpar, mipar, mstate, work, theta_idx): the MPC's arguments of the compiled cycle.
+
+        Those of :func:`legs.cycle.mpc_cycle` and of :func:`legs.cycle.leg_cycle`.
+        """
+        return self.mpar, self.mipar, self.mstate, self.work, self._theta_idx
+
     # ---- state kept in the workspace, read and written as before ---------------------------
     @property
     def u_prev(self) -> np.ndarray:
@@ -389,8 +397,8 @@ class VelocityMpc:
         x = np.ascontiguousarray(x, dtype=float)
         jt_inv = np.ascontiguousarray(model.jacobian_t_inv, dtype=float)
         y_ref = np.ascontiguousarray(y_ref, dtype=float)
-        if cycle.mpc_cycle(self.mpar, self.mipar, self.mstate, self.work, self._theta_idx, a, b, bv,
-                             np.ascontiguousarray(model.v, dtype=float), jt_inv, x, y_ref, observe):
+        if cycle.mpc_cycle(*self.cycle_args, a, b, bv, np.ascontiguousarray(model.v, dtype=float), jt_inv, x,
+                           y_ref, observe):
             return MpcResult(self._thrust.copy(), DENSE_STATUS, True, 0, 0.0, float(self._z_last[-1]))
         return self._finish_osqp(a, b, bv, jt_inv, x, y_ref)
 
