@@ -236,3 +236,111 @@ def segment_targets(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: 
         recovery_clips[i] = recovery_target(cur_p[i], cur_v[i], cur_a[i], p[i], v[i], a[i], nominal_acc_prev[i],
                                             have_nominal, segment_s, v_max, a_max, j_max, rate_per_s, rp[i], rv[i],
                                             ra[i])
+
+
+REACH_MARGIN: float = 1e-3
+"""Relative margin of :func:`reach_class`: within it of a limit the answer is left to Ruckig."""
+REACH_SLACK: float = 4e-6
+"""A segment Ruckig makes longer than ``(1 + 1e-6) t`` counts as limited: ``reach_class`` proves
+unreachability over ``[t, (1 + REACH_SLACK) t]``."""
+REACHED, RECOVERY, ASK_RUCKIG = 0, 1, 2
+"""Codes of :func:`segment_shortcuts` per foot."""
+
+
+@njit(cache=True)
+def reach_class(p0: float, v0: float, a0: float, p1: float, v1: float, a1: float, t: float, v_max: float,
+                a_max: float, j_max: float) -> int:
+    """Whether one DoF gets from (p0, v0, a0) to (p1, v1, a1) in exactly ``t`` within the limits.
+
+    Returns:
+        1: surely (three constant-jerk pieces of ``t / 3`` do it with every limit kept with
+        ``REACH_MARGIN`` to spare, so ``t`` is a feasible duration and a time-synchronised Ruckig
+        segment with ``minimum_duration = t`` lasts exactly ``t`` and ends on the target);
+        -1: surely not in any duration up to ``(1 + REACH_SLACK) t`` (a moment of the jerk exceeds
+        what ``|j| <= j_max`` allows, with the change of that moment over the extra time added);
+        0: too close to call (ask Ruckig).
+    """
+    m = REACH_MARGIN
+    # moments of the jerk the segment needs: int j, int (t - s) j, int (t - s)^2 / 2 j
+    da = a1 - a0
+    dv = v1 - v0 - a0 * t
+    dp = p1 - p0 - v0 * t - 0.5 * a0 * t * t
+    t2 = t * (1.0 + REACH_SLACK)
+    ext = t2 - t
+    if (abs(da) > j_max * t2 * (1.0 + m)
+            or abs(dv) > j_max * t2 * t2 * 0.5 * (1.0 + m) + abs(a0) * ext
+            or abs(dp) > j_max * t2 * t2 * t2 / 6.0 * (1.0 + m) + (abs(v0) + abs(a0) * t2) * ext):
+        return -1
+    # three pieces of h = t / 3 with jerks j1, j2, j3:
+    #   h (j1 + j2 + j3) = da, h^2 (5 j1 + 3 j2 + j3) / 2 = dv, h^3 (19 j1 + 7 j2 + j3) / 6 = dp
+    h = t / 3.0
+    x = da / h
+    y = dv / (h * h)
+    z = 6.0 * dp / (h * h * h)
+    j1 = (z - x) / 6.0 - (y - 0.5 * x)
+    j2 = y - 0.5 * x - 2.0 * j1
+    j3 = x - j1 - j2
+    j_cap = j_max * (1.0 - m)
+    a_cap = a_max * (1.0 - m)
+    v_cap = v_max * (1.0 - m)
+    a, v = a0, v0
+    if abs(a) > a_cap or abs(v) > v_cap:
+        return 0
+    for j in (j1, j2, j3):
+        if abs(j) > j_cap:
+            return 0
+        if j != 0.0:
+            s = -a / j                      # where the acceleration crosses zero: a velocity extreme
+            if 0.0 < s < h and abs(v - a * a / (2.0 * j)) > v_cap:
+                return 0
+        v = v + h * (a + 0.5 * h * j)
+        a = a + h * j
+        if abs(a) > a_cap or abs(v) > v_cap:
+            return 0
+    return 1
+
+
+@njit(cache=True)
+def segment_shortcuts(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: np.ndarray, tv: np.ndarray,
+                      ta: np.ndarray, rp: np.ndarray, rv: np.ndarray, ra: np.ndarray, moving: np.ndarray,
+                      recovery_clips: np.ndarray, segment_s: float, v_max: np.ndarray, a_max: np.ndarray,
+                      j_max: np.ndarray, codes: np.ndarray) -> None:
+    """Every foot's one-period segment where its outcome is certain, in place of a Ruckig update.
+
+    Per foot ``(n, 3)``: towards the nominal's target (``p``, ``tv``, ``ta``, as
+    :func:`segment_targets` wrote it) :func:`reach_class` on every axis; all reachable: the state
+    becomes the target (code ``REACHED``: what Ruckig's segment ends on, not limited); one axis
+    surely out of reach, the nominal moving and the recovery target (``rp``, ``rv``, ``ra``)
+    unclipped and surely reachable on every axis: the state becomes the recovery target (code
+    ``RECOVERY``: limited, the segment Ruckig would compute towards it ends there); otherwise code
+    ``ASK_RUCKIG`` and the foot's state is left alone. The state ``cur_p``, ``cur_v``,
+    ``cur_a`` is updated in place for the first two codes; each foot reads only its own rows.
+    """
+    t = segment_s
+    for i in range(cur_p.shape[0]):
+        n_axes = cur_p.shape[1]
+        reach = 1
+        for k in range(n_axes):
+            c = reach_class(cur_p[i, k], cur_v[i, k], cur_a[i, k], p[i, k], tv[i, k], ta[i, k], t, v_max[k],
+                            a_max[k], j_max[k])
+            if c < reach:
+                reach = c
+            if c < 0:
+                break
+        code = ASK_RUCKIG
+        if reach == 1:
+            code = REACHED
+            for k in range(n_axes):
+                cur_p[i, k], cur_v[i, k], cur_a[i, k] = p[i, k], tv[i, k], ta[i, k]
+        elif reach == -1 and moving[i] and recovery_clips[i] == 0:
+            ok = True
+            for k in range(n_axes):
+                if reach_class(cur_p[i, k], cur_v[i, k], cur_a[i, k], rp[i, k], rv[i, k], ra[i, k], t, v_max[k],
+                               a_max[k], j_max[k]) != 1:
+                    ok = False
+                    break
+            if ok:
+                code = RECOVERY
+                for k in range(n_axes):
+                    cur_p[i, k], cur_v[i, k], cur_a[i, k] = rp[i, k], rv[i, k], ra[i, k]
+        codes[i] = code

@@ -183,11 +183,11 @@ class FootSmoother:
         self._targets = tuple(np.zeros((n_legs, 3)) for _ in range(5))     # tv, ta, recovery p, v, a
         self._target_flags = (np.zeros(n_legs, dtype=bool), np.zeros(n_legs, dtype=bool),
                               np.zeros(n_legs, dtype=np.int64))          # clipped, moving, recovery clips
+        self._codes = np.zeros(n_legs, dtype=np.int64)                   # gait.kernels.segment_shortcuts
         self.stats = SmootherStats()
         self._t_prev_s = math.nan
         self._tick = 0
         self._ready = False
-        self._fresh = True
 
     # Lifecycle ------------------------------------------------------------------------
     def reset(self, t_s: float, positions_m: np.ndarray, velocities_mps: np.ndarray | None = None,
@@ -233,7 +233,6 @@ class FootSmoother:
         self._t_prev_s = float(t_s)
         self._tick = 0
         self._ready = True
-        self._fresh = True
         return self._sample(float(t_s))
 
     @property
@@ -314,7 +313,6 @@ class FootSmoother:
             stats.max_deviation_leg = worst
             stats.max_deviation_t_s = float(t_s)
         stats.ticks += 1
-        self._fresh = False
         self._tick += 1
         self._t_prev_s = float(t_s)
         return self._sample(float(t_s))
@@ -332,18 +330,40 @@ class FootSmoother:
         kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal,
                                 seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra,
                                 clipped, moving, recovery_clips)
+        codes = self._codes
+        if single:
+            # one-period segments whose outcome is certain need no Ruckig update: the state becomes
+            # the target Ruckig's segment would end on (gait.kernels.segment_shortcuts)
+            kernels.segment_shortcuts(self._pos, self._vel, self._acc, pos, tv, ta, rp, rv, ra, moving, recovery_clips,
+                                      seg, v_max, a_max, j_max, codes)
+        else:
+            codes[:] = kernels.ASK_RUCKIG
+        n = self.n_legs
+        n_reached = int(np.count_nonzero(codes == kernels.REACHED))
+        stats.segments += n
+        stats.clipped_targets += int(np.count_nonzero(clipped))
+        if n_reached == n:
+            self._limited[:] = False
+            self._nominal_acc[:] = acc
+            self._have_nominal = True
+            return
         p_l, tv_l, ta_l, rp_l, rv_l, ra_l = (x.tolist() for x in (pos, tv, ta, rp, rv, ra))
-        new_p, new_v, new_a = [], [], []
-        for i in range(self.n_legs):
+        for i in range(n):
+            code = codes[i]
+            if code == kernels.REACHED:
+                self._limited[i] = False
+                continue
+            if code == kernels.RECOVERY:
+                stats.clipped_targets += int(recovery_clips[i])
+                stats.recovery_segments += 1
+                stats.limited_segments += 1
+                self._limited[i] = True
+                continue
             inp, out = self._inp[i], self._out[i]
-            if single and not self._fresh:
-                out.pass_to_input(inp)
-            else:
-                inp.current_position = self._pos[i].tolist()
-                inp.current_velocity = self._vel[i].tolist()
-                inp.current_acceleration = self._acc[i].tolist()
-            if clipped[i]:
-                stats.clipped_targets += 1
+            # the state the last segment ended on (Ruckig's own output, or a shortcut's target)
+            inp.current_position = self._pos[i].tolist()
+            inp.current_velocity = self._vel[i].tolist()
+            inp.current_acceleration = self._acc[i].tolist()
             inp.target_position = p_l[i]
             inp.target_velocity = tv_l[i]
             inp.target_acceleration = ta_l[i]
@@ -363,16 +383,12 @@ class FootSmoother:
             if limited:
                 stats.limited_segments += 1
             self._limited[i] = limited
-            stats.segments += 1
             if not single:
                 self._traj[i] = out.trajectory
-            new_p.append(out.new_position)
-            new_v.append(out.new_velocity)
-            new_a.append(out.new_acceleration)
+            self._pos[i] = out.new_position
+            self._vel[i] = out.new_velocity
+            self._acc[i] = out.new_acceleration
         self._nominal_acc[:] = acc
-        self._pos[:] = new_p
-        self._vel[:] = new_v
-        self._acc[:] = new_a
         self._have_nominal = True
 
     def _is_limited(self, out: OutputParameter) -> bool:

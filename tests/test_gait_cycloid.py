@@ -382,12 +382,13 @@ def test_smoother_raises_a_project_error_naming_the_limits() -> None:
     sm._otg[1] = _FailingRuckig([Result.ErrorExecutionTimeCalculation, Result.ErrorSynchronizationCalculation,
                                  Result.Error])
     zeros = np.zeros((2, 3))
+    far = np.full((2, 3), 0.1)      # out of reach in one segment: a segment only Ruckig computes
     with pytest.raises(SmoothingError, match=r"middle-left at t=0\.0020 s.*max_jerk_mps3=\(4\.0, 4\.0, 4\.0\)"):
-        sm.update(2e-3, zeros, zeros, zeros)
+        sm.update(2e-3, far, zeros, zeros)
     sm.reset(0.0, np.zeros((2, 3)))
     sm._otg[0] = _FailingRuckig([RuckigError("bad input"), RuckigError("still bad"), RuckigError("no")])
     with pytest.raises(SmoothingError, match=r"failed for front-left.*bad input; still bad; no.*max_velocity_mps"):
-        sm.update(2e-3, zeros, zeros, zeros)
+        sm.update(2e-3, far, zeros, zeros)
 
 
 def test_smoother_falls_back_once_and_counts_it() -> None:
