@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from gait import kernels
 from gait.blends import quintic_coefficients
 
 
@@ -62,11 +63,9 @@ class TwistFilter:
         c = self._coef
         if tau >= 1.0:
             return self.command.copy(), np.zeros(3), np.zeros(3)
-        tau = max(tau, 0.0)
-        w = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
-        dw = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / d
-        ddw = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / (d * d)
-        return w, dw, ddw
+        # the quintic and its two rates, compiled (gait.kernels.quintic_state):
+        # w = c0 + tau (c1 + tau (c2 + tau (c3 + tau (c4 + tau c5)))), dw = dw/dtau / d, ddw = d2w/dtau2 / d^2
+        return kernels.quintic_state(c, max(tau, 0.0), d)
 
 
 def se2_step(pose: np.ndarray, twist: np.ndarray, h_s: float) -> np.ndarray:

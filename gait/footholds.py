@@ -27,7 +27,6 @@ import numpy as np
 from gait import kernels
 from gait.body_motion import TwistFilter, se2_compose, se2_step
 from gait.config import CycloidConfig, GaitConfig, PlannerConfig
-from gait.cycloid import arch_profile
 from gait.errors import GaitStateError, GaitTimeError
 from gait.patterns import EVENT_TOL_S, GaitPattern
 from gait.scheduler import GaitMode, GaitPhase, GaitScheduler
@@ -140,7 +139,7 @@ class FootPlanner:
         self._vel = np.zeros((n, 3))
         self._acc = np.zeros((n, 3))
         self._body_twist = np.zeros(3)
-        self._tau = np.zeros(n)
+        self._prof = np.zeros((6, n))       # scratch: arch profiles c, c_d, c_dd, b, b_d, b_dd per leg
         self._t_s = math.nan
         self._ready = False
         self._phase: GaitPhase | None = None
@@ -302,20 +301,15 @@ class FootPlanner:
         phase = self._phase
         if phase is None:  # pragma: no cover - reset sets it before any computation
             raise GaitStateError("FootPlanner used before reset")
-        swing = phase.in_swing
-        # arch progress of every leg (stance legs at tau = 0, where c = b = 0 and so are their rates)
-        tau = self._tau
-        np.subtract(t, phase.lift_off_time_s, out=tau, where=swing)
-        tau[~swing] = 0.0
-        tau /= phase.swing_duration_s
-        prof = arch_profile(tau, phase.swing_duration_s, jerk=False)
         w, dw, _ = self._twist.evaluate(t)
         self._body_twist[:] = w
-        # world foot positions relative to the body, into the body frame, into each leg frame N_i
-        # (yawed by leg_yaw_rad[i] about z from the body frame): gait/kernels.py
-        kernels.foot_references(self._foot_w, self._disp_w, prof.c, prof.c_d, prof.c_dd, prof.b, prof.b_d, prof.b_dd,
-                                self.arch.height_m, self._z0, w, dw, self._pose, self._hip_xy, self._leg_cos,
-                                self._leg_sin, self._pos, self._vel, self._acc)
+        # every leg's arch progress (stance legs at tau = 0, where c = b = 0 and so are their
+        # rates) and profile, the world foot positions relative to the body, into the body frame,
+        # into each leg frame N_i (yawed by leg_yaw_rad[i] about z from the body frame): one
+        # compiled call (gait/kernels.py; gait.cycloid.arch_profile is the same arch)
+        kernels.planner_feet(t, phase.in_swing, phase.lift_off_time_s, phase.swing_duration_s, self._foot_w,
+                             self._disp_w, self.arch.height_m, self._z0, w, dw, self._pose, self._hip_xy, self._leg_cos,
+                             self._leg_sin, self._prof, self._pos, self._vel, self._acc)
 
     def _targets(self) -> FootTargets:
         if self._phase is None:  # pragma: no cover - reset sets it before any computation

@@ -344,3 +344,150 @@ def segment_shortcuts(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p
                 for k in range(n_axes):
                     cur_p[i, k], cur_v[i, k], cur_a[i, k] = rp[i, k], rv[i, k], ra[i, k]
         codes[i] = code
+
+
+# ---- the planner's per-tick maths ---------------------------------------------------------
+TWO_PI: float = 2.0 * math.pi
+
+
+@njit(cache=True)
+def arch_point(tau: float, duration_s: float) -> tuple[float, float, float, float, float, float]:
+    """One leg's unit arch at normalised time ``tau``: (c, c_d, c_dd, b, b_d, b_dd).
+
+    :func:`gait.cycloid.arch_profile` (``jerk=False``) for a scalar, the same operations in the
+    same order (tests/test_gait_kernels.py compares them).
+    """
+    u = min(max(tau, 0.0), 1.0)
+    s = u * u * (3.0 - 2.0 * u)
+    s1 = 6.0 * u * (1.0 - u)
+    s2 = 6.0 - 12.0 * u
+    phi = TWO_PI * s
+    sin_phi = math.sin(phi)
+    cos_phi = math.cos(phi)
+    one_minus_cos = 1.0 - cos_phi
+    c = (phi - sin_phi) / TWO_PI
+    c1 = one_minus_cos * s1
+    c2 = TWO_PI * sin_phi * s1 * s1 + one_minus_cos * s2
+    b = 0.5 * one_minus_cos
+    b1 = math.pi * sin_phi * s1
+    b2 = 2.0 * math.pi ** 2 * cos_phi * s1 * s1 + math.pi * sin_phi * s2
+    inv = 1.0 / duration_s
+    inv2 = inv * inv
+    return c, c1 * inv, c2 * inv2, b, b1 * inv, b2 * inv2
+
+
+@njit(cache=True)
+def planner_feet(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, swing_duration_s: np.ndarray,
+                 foot_w: np.ndarray, disp_w: np.ndarray, height_m: float, z0_m: float, w: np.ndarray,
+                 dw: np.ndarray, pose: np.ndarray, hip_xy: np.ndarray, leg_cos: np.ndarray, leg_sin: np.ndarray,
+                 prof: np.ndarray, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+    """The planner's nominal feet at ``t_s``: every leg's arch progress, :func:`arch_point`, :func:`foot_references`.
+
+    A swing leg's tau is ``(t_s - lift_off_time_s) / swing_duration_s``, a stance leg's 0 (where
+    c = b = 0 and so are their rates); ``prof`` ``(6, n)`` is scratch for the profiles.
+    """
+    n = in_swing.shape[0]
+    for i in range(n):
+        tau = (t_s - lift_off_time_s[i]) if in_swing[i] else 0.0
+        tau = tau / swing_duration_s[i]
+        c, c_d, c_dd, b, b_d, b_dd = arch_point(tau, swing_duration_s[i])
+        prof[0, i], prof[1, i], prof[2, i], prof[3, i], prof[4, i], prof[5, i] = c, c_d, c_dd, b, b_d, b_dd
+    foot_references(foot_w, disp_w, prof[0], prof[1], prof[2], prof[3], prof[4], prof[5], height_m, z0_m, w, dw,
+                    pose, hip_xy, leg_cos, leg_sin, pos, vel, acc)
+
+
+@njit(cache=True)
+def quintic_state(coef: np.ndarray, tau: float, duration_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value, rate and second rate ``(k,)`` each of the quintic ``coef`` ``(6, k)`` at ``tau`` in [0, 1).
+
+    :meth:`gait.body_motion.TwistFilter.evaluate` inside the blend, the same operations in the same order.
+    """
+    d = duration_s
+    k = coef.shape[1]
+    w = np.empty(k)
+    dw = np.empty(k)
+    ddw = np.empty(k)
+    for j in range(k):
+        c0, c1, c2, c3, c4, c5 = coef[0, j], coef[1, j], coef[2, j], coef[3, j], coef[4, j], coef[5, j]
+        w[j] = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
+        dw[j] = (c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))) / d
+        ddw[j] = (2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))) / (d * d)
+    return w, dw, ddw
+
+
+@njit(cache=True)
+def phase_fractions(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, swing_duration_s: np.ndarray,
+                    touchdown_time_s: np.ndarray, stance_duration_s: np.ndarray, swing_phase: np.ndarray,
+                    stance_phase: np.ndarray) -> None:
+    """The scheduler's swing and stance progress ``(n,)`` at ``t_s`` (``GaitScheduler._phase``): clipped to [0, 1], 0 off phase."""
+    for i in range(in_swing.shape[0]):
+        if in_swing[i]:
+            swing_phase[i] = min(max((t_s - lift_off_time_s[i]) / swing_duration_s[i], 0.0), 1.0)
+            stance_phase[i] = 0.0
+        else:
+            swing_phase[i] = 0.0
+            stance_phase[i] = min(max((t_s - touchdown_time_s[i]) / stance_duration_s[i], 0.0), 1.0)
+
+
+@njit(cache=True)
+def all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
+    """True if no element of the three arrays is NaN or infinite."""
+    for x in (a.ravel(), b.ravel(), c.ravel()):
+        for v in x:
+            if not math.isfinite(v):
+                return False
+    return True
+
+
+@njit(cache=True)
+def max_deviation(pos: np.ndarray, nominal: np.ndarray) -> tuple[float, int]:
+    """Largest Euclidean distance between rows ``(n, 3)`` and its row: (distance, row); (-1, 0) if ``nominal`` holds NaN."""
+    best, worst = -1.0, 0
+    for i in range(pos.shape[0]):
+        s = 0.0
+        for k in range(pos.shape[1]):
+            d = pos[i, k] - nominal[i, k]
+            s += d * d
+        if math.isnan(s):
+            return -1.0, 0
+        d = math.sqrt(s)
+        if d > best:
+            best, worst = d, i
+    return best, worst
+
+
+@njit(cache=True)
+def quintic_step(x: float) -> tuple[float, float, float]:
+    """:func:`gait.blends.quintic_step` compiled: ``10x^3 - 15x^4 + 6x^5`` and two derivatives; flat outside [0, 1]."""
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    return (x * x * x * (10 - 15 * x + 6 * x * x), 30 * x * x * (1 - x) * (1 - x), 60 * x * (1 - x) * (1 - 2 * x))
+
+
+@njit(cache=True)
+def with_clearance(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, touchdown_time_s: np.ndarray,
+                   clearance_m: float, clearance_s: float, load_transfer_s: float, pos: np.ndarray, vel: np.ndarray,
+                   acc: np.ndarray) -> None:
+    """A swing foot's lift-off clearance added in place to its nominal z (``WalkingMode._with_clearance``).
+
+    Per swing leg: a quintic rise over ``clearance_s`` from half its lift-off load transfer on,
+    back onto the arch the same way ending half a transfer before touchdown; the lower of the
+    two blends wins, scaled by ``clearance_m``.
+    """
+    c, d, tr = clearance_m, clearance_s, load_transfer_s
+    for i in range(in_swing.shape[0]):
+        if not in_swing[i]:
+            continue
+        up = t_s - (lift_off_time_s[i] + 0.5 * tr)
+        down = (touchdown_time_s[i] - 0.5 * tr) - t_s
+        s_up, v_up, a_up = quintic_step(up / d)
+        s_dn, v_dn, a_dn = quintic_step(down / d)
+        if s_up <= s_dn:
+            s, v, a = s_up, v_up / d, a_up / d / d
+        else:
+            s, v, a = s_dn, -v_dn / d, a_dn / d / d
+        pos[i, 2] += c * s
+        vel[i, 2] += c * v
+        acc[i, 2] += c * a

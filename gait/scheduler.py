@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gait import kernels
 from gait.errors import GaitStateError, GaitTimeError
 from gait.patterns import EVENT_TOL_S, GaitPattern, make_gait
 from legs.errors import ConfigError, require_finite
@@ -380,10 +381,10 @@ class GaitScheduler:
     def _phase(self) -> GaitPhase:
         t = self._t_s
         swing = self._in_swing
-        np.clip((t - self._lift_off_t) / self._swing_dur, 0.0, 1.0, out=self._swing_phase)
-        self._swing_phase[~swing] = 0.0
-        np.clip((t - self._touchdown_t) / self._stance_dur, 0.0, 1.0, out=self._stance_phase)
-        self._stance_phase[swing] = 0.0
+        # swing legs: time since lift-off over the swing, stance legs: since touchdown over the
+        # stance, clipped to [0, 1], 0 off phase (compiled: gait.kernels.phase_fractions)
+        kernels.phase_fractions(t, swing, self._lift_off_t, self._swing_dur, self._touchdown_t, self._stance_dur,
+                                self._swing_phase, self._stance_phase)
         return GaitPhase(t, self._mode, self._pattern.name, self._in_swing, self._swing_phase, self._stance_phase,
                          self._lift_off_t, self._touchdown_t, self._swing_dur, self._lifted, self._touched)
 

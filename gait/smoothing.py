@@ -278,8 +278,7 @@ class FootSmoother:
         if phase == 0:
             if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
                 raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
-            if not (np.all(np.isfinite(positions_m)) and np.all(np.isfinite(velocities_mps))
-                    and np.all(np.isfinite(accelerations_mps2))):
+            if not kernels.all_finite(positions_m, velocities_mps, accelerations_mps2):
                 require_finite("nominal foot positions_m", positions_m)
                 require_finite("nominal foot velocities_mps", velocities_mps)
                 require_finite("nominal foot accelerations_mps2", accelerations_mps2)
@@ -302,16 +301,13 @@ class FootSmoother:
             self._history[self._tick % self._m] = positions_m
         else:
             self._history[self._tick % self._m] = np.nan
-        if self._tick >= self._m - 1 and not np.isnan(self._history[(self._tick - (self._m - 1)) % self._m, 0, 0]):
-            diff = self._pos - self._history[(self._tick - (self._m - 1)) % self._m]
-            dev = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-            worst = int(np.argmax(dev))
-        else:
-            dev, worst = np.zeros(1), 0
-        if dev[worst] > stats.max_deviation_m:
-            stats.max_deviation_m = float(dev[worst])
-            stats.max_deviation_leg = worst
-            stats.max_deviation_t_s = float(t_s)
+        if self._tick >= self._m - 1:
+            # against the nominal of this instant (handed over lookahead_s ago; none recorded: NaN)
+            dev, worst = kernels.max_deviation(self._pos, self._history[(self._tick - (self._m - 1)) % self._m])
+            if dev > stats.max_deviation_m:
+                stats.max_deviation_m = dev
+                stats.max_deviation_leg = worst
+                stats.max_deviation_t_s = float(t_s)
         stats.ticks += 1
         self._tick += 1
         self._t_prev_s = float(t_s)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from legs.interfaces import LegReference
+from robot import host_kernels
 from robot.config import RobotConfig
 from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
 
@@ -68,7 +69,8 @@ class StanceStatics:
     def __init__(self, robot: RobotConfig, refresh_m_rad: float) -> None:
         self.robot = robot
         self.refresh_m_rad = refresh_m_rad
-        self._key: tuple[float, ...] | None = None
+        self._key: np.ndarray | None = None
+        """The stance weights ``(n_legs,)`` of the last solve (None: none since the last clear)."""
         self._body: np.ndarray | None = None
         self._feet: np.ndarray | None = None
         self._wrenches = np.zeros((robot.n_legs, 6))
@@ -79,12 +81,12 @@ class StanceStatics:
 
     def wrenches(self, body: np.ndarray, stance: np.ndarray, feet: np.ndarray) -> np.ndarray:
         """Wrenches ``(n_legs, 6)`` in leg frames: body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``."""
-        key = tuple(float(s) for s in stance)
-        tol = self.refresh_m_rad
-        if (self._key == key and self._body is not None and self._feet is not None
-                and np.max(np.abs(body - self._body)) < tol
-                and np.max(np.abs(feet - self._feet)) < tol):
+        stance = np.asarray(stance, dtype=float)
+        if (self._key is not None and self._body is not None and self._feet is not None
+                and host_kernels.statics_unchanged(stance, self._key, body, self._body, feet, self._feet,
+                                                   self.refresh_m_rad)):
             return self._wrenches
+        key = stance.copy()
         ground = ground_reactions_n(self.robot, body, feet, stance)
         out = np.zeros((self.robot.n_legs, 6))
         for i in np.flatnonzero(np.asarray(stance) > 0):

@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from gait.blends import quintic_step, smoothstep
+from gait import kernels
 from gait.config import GaitConfig
 from legs.interfaces import LegReference
-from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
+from robot import host_kernels
 from robot.host_common import HostStateError, StanceStatics
 from robot.host_config import HostConfig
 
@@ -119,6 +119,11 @@ class WalkingMode:
         # for: a tick asks for each several times (the host, its references, the tick record)
         self._mask_memo: tuple[float, Any, np.ndarray] | None = None
         self._body_memo: tuple[Any, np.ndarray] | None = None
+        # set up once for the tick: the hips in the body frame, their rotations, scratch arrays
+        self._hips = np.ascontiguousarray(robot.hips_m(), dtype=float)
+        self._hip_rotations = np.ascontiguousarray(np.array([robot.hip_rotation(i) for i in range(n)], dtype=float))
+        self._foot_world = np.zeros((n, 6))
+        self._nominal = (np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))   # with the clearance
 
     def _check_turn(self, t_s: float, planner: Any, yaw_rate: float) -> None:
         """Refuse a yaw rate that twists a stance foot past the steering limit within one stance."""
@@ -184,16 +189,10 @@ class WalkingMode:
         phase = targets.phase
         # the weights follow the plan; the measured contacts do not gate them: a swing foot
         # within micrometres of the ground at touchdown reads as out of contact while it is
-        # already taking its share
-        w = np.where(phase.in_swing, 0.0, 1.0)
-        tr = self.config.load_transfer_s
-        for i in np.flatnonzero(phase.in_swing):
-            since = t_s - phase.lift_off_time_s[i]
-            until = phase.touchdown_time_s[i] - t_s
-            if since < tr:
-                w[i] = max(w[i], smoothstep(1.0 - since / tr))
-            if until < tr:
-                w[i] = max(w[i], smoothstep(1.0 - until / tr))
+        # already taking its share (compiled: robot.host_kernels.stance_weights)
+        w = np.empty(self.robot.n_legs)
+        host_kernels.stance_weights(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
+                                    self.config.load_transfer_s, w)
         self._mask_memo = (t_s, targets, w)
         return w.copy()
 
@@ -234,24 +233,17 @@ class WalkingMode:
         stance = self.stance_mask(t_s)
         body = self.body_pose()
         # the stance feet's world positions for the statics: body (level) + hip + foot
-        foot_world = np.zeros((self.robot.n_legs, 6))
-        r_b = rpy_to_matrix(*body[3:])
-        for i in range(self.robot.n_legs):
-            in_body = self.robot.hips_m()[i] + self.robot.hip_rotation(i) @ feet.positions_m[i]
-            foot_world[i, :3] = body[:3] + r_b @ in_body
+        foot_world = self._foot_world
+        host_kernels.feet_in_world(body, self._hips, self._hip_rotations, feet.positions_m, foot_world)
         wrenches = statics.wrenches(body, stance, foot_world)
         if advance:
             self._update_yaw(t_s, body[5], stance)
         yaw = self.state.yaw
-        refs = []
-        for i in range(self.robot.n_legs):
-            pose = np.zeros(6)
-            rate = np.zeros(6)
-            pose[:3] = feet.positions_m[i]
-            rate[:3] = feet.velocities_mps[i]
-            pose[5], rate[5] = yaw.yaw_rad[i], yaw.rate_radps[i]
-            refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i] if stance[i] > 0 else None))
-        return refs
+        n = self.robot.n_legs
+        pose, rate = np.empty((n, 6)), np.empty((n, 6))
+        host_kernels.leg_references(feet.positions_m, feet.velocities_mps, yaw.yaw_rad, yaw.rate_radps, pose, rate)
+        return [LegReference(pose[i], rate[i], external_wrench_n=wrenches[i] if stance[i] > 0 else None)
+                for i in range(n)]
 
     def _update_feet(self, t_s: float) -> None:
         st = self.state
@@ -278,23 +270,16 @@ class WalkingMode:
         a second within micrometres of it, where contact chatter and the stiff leg loop feed
         each other.
         """
-        pos = nominal.positions_m.copy()
-        vel = nominal.velocities_mps.copy()
-        acc = nominal.accelerations_mps2.copy()
+        pos, vel, acc = self._nominal
+        pos[:] = nominal.positions_m
+        vel[:] = nominal.velocities_mps
+        acc[:] = nominal.accelerations_mps2
         phase = nominal.phase
-        c, d, tr = self.config.clearance_m, self.config.clearance_s, self.config.load_transfer_s
-        for i in np.flatnonzero(phase.in_swing):
-            up = t_s - (phase.lift_off_time_s[i] + 0.5 * tr)     # rise as the last half of the load goes
-            down = (phase.touchdown_time_s[i] - 0.5 * tr) - t_s  # back on the arch as the load comes
-            s_up, v_up, a_up = quintic_step(up / d)
-            s_dn, v_dn, a_dn = quintic_step(down / d)
-            if s_up <= s_dn:
-                s, v, a = s_up, v_up / d, a_up / d / d
-            else:
-                s, v, a = s_dn, -v_dn / d, a_dn / d / d
-            pos[i, 2] += c * s
-            vel[i, 2] += c * v
-            acc[i, 2] += c * a
+        # per swing leg: the lower of a quintic rise from half the lift-off transfer on and a
+        # quintic descent ending half the touchdown transfer before touchdown (gait.kernels.with_clearance)
+        kernels.with_clearance(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
+                               self.config.clearance_m, self.config.clearance_s, self.config.load_transfer_s, pos, vel,
+                               acc)
         return pos, vel, acc
 
     def _update_yaw(self, t_s: float, body_yaw: float, stance: np.ndarray) -> None:
@@ -309,24 +294,8 @@ class WalkingMode:
         if t_s == st.t_s:
             return
         phase = self.state.targets.phase
-        tr = self.config.load_transfer_s
-        yaw = st.yaw_rad.copy()
-        for i in range(self.robot.n_legs):
-            if stance[i] > 0.0:
-                if st.in_air[i]:
-                    st.touchdown_heading_rad[i] = body_yaw + yaw[i]      # touchdown: keep the heading it lands with
-                    st.in_air[i] = False
-                yaw[i] = st.touchdown_heading_rad[i] - body_yaw
-            else:
-                if not st.in_air[i]:
-                    st.lift_off_yaw_rad[i] = yaw[i]
-                    st.in_air[i] = True
-                # over the time the foot is in the air: from the end of its lift-off load transfer
-                # to the start of its touchdown transfer
-                t0 = phase.lift_off_time_s[i] + tr
-                span = phase.touchdown_time_s[i] - tr - t0
-                x = (t_s - t0) / span if span > 0 else 1.0
-                yaw[i] = st.lift_off_yaw_rad[i] * (1.0 - smoothstep(x))
-        dt = t_s - st.t_s
-        st.rate_radps = (yaw - st.yaw_rad) / dt if math.isfinite(dt) and dt > 0 else np.zeros_like(yaw)
-        st.yaw_rad, st.t_s = yaw, t_s
+        # compiled, in place: robot.host_kernels.foot_yaw
+        host_kernels.foot_yaw(t_s, st.t_s, float(body_yaw), stance, phase.lift_off_time_s, phase.touchdown_time_s,
+                              self.config.load_transfer_s, st.yaw_rad, st.rate_radps, st.touchdown_heading_rad,
+                              st.lift_off_yaw_rad, st.in_air)
+        st.t_s = t_s
