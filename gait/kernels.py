@@ -491,3 +491,37 @@ def with_clearance(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray
         pos[i, 2] += c * s
         vel[i, 2] += c * v
         acc[i, 2] += c * a
+
+
+@njit(cache=True)
+def one_period_segments(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: np.ndarray, v: np.ndarray,
+                        a: np.ndarray, nominal_acc_prev: np.ndarray, have_nominal: bool, segment_s: float,
+                        v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, rate_per_s: float, tv: np.ndarray,
+                        ta: np.ndarray, rp: np.ndarray, rv: np.ndarray, ra: np.ndarray, clipped: np.ndarray,
+                        moving: np.ndarray, recovery_clips: np.ndarray, codes: np.ndarray,
+                        limited: np.ndarray) -> tuple[int, int, int, int]:
+    """:func:`segment_targets` then :func:`segment_shortcuts` for one-period segments, with their counts.
+
+    ``limited`` ``(n,)`` is set for the feet the shortcuts decided (False reached, True recovery).
+
+    Returns:
+        (feet left to Ruckig, recovery segments, clipped nominal targets over all feet, clipped
+        axes of the recovery targets taken).
+    """
+    segment_targets(cur_p, cur_v, cur_a, p, v, a, nominal_acc_prev, have_nominal, segment_s, v_max, a_max, j_max,
+                    rate_per_s, tv, ta, rp, rv, ra, clipped, moving, recovery_clips)
+    segment_shortcuts(cur_p, cur_v, cur_a, p, tv, ta, rp, rv, ra, moving, recovery_clips, segment_s, v_max, a_max,
+                      j_max, codes)
+    n_ask, n_recovery, n_clipped, n_recovery_clips = 0, 0, 0, 0
+    for i in range(codes.shape[0]):
+        if clipped[i]:
+            n_clipped += 1
+        if codes[i] == REACHED:
+            limited[i] = False
+        elif codes[i] == RECOVERY:
+            limited[i] = True
+            n_recovery += 1
+            n_recovery_clips += recovery_clips[i]
+        else:
+            n_ask += 1
+    return n_ask, n_recovery, n_clipped, n_recovery_clips

@@ -323,37 +323,33 @@ class FootSmoother:
         # the nominal's, clipped, and the recovery target a limited segment aims at instead
         tv, ta, rp, rv, ra = self._targets
         clipped, moving, recovery_clips = self._target_flags
-        kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal,
-                                seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra,
-                                clipped, moving, recovery_clips)
         codes = self._codes
+        n = self.n_legs
+        stats.segments += n
         if single:
             # one-period segments whose outcome is certain need no Ruckig update: the state becomes
             # the target Ruckig's segment would end on (gait.kernels.segment_shortcuts)
-            kernels.segment_shortcuts(self._pos, self._vel, self._acc, pos, tv, ta, rp, rv, ra, moving, recovery_clips,
-                                      seg, v_max, a_max, j_max, codes)
+            n_ask, n_recovery, n_clipped, n_recovery_clips = kernels.one_period_segments(
+                self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal, seg, v_max,
+                a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra, clipped, moving, recovery_clips,
+                codes, self._limited)
+            stats.clipped_targets += n_clipped + n_recovery_clips
+            stats.recovery_segments += n_recovery
+            stats.limited_segments += n_recovery
         else:
+            kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc,
+                                    self._have_nominal, seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv,
+                                    ta, rp, rv, ra, clipped, moving, recovery_clips)
             codes[:] = kernels.ASK_RUCKIG
-        n = self.n_legs
-        n_reached = int(np.count_nonzero(codes == kernels.REACHED))
-        stats.segments += n
-        stats.clipped_targets += int(np.count_nonzero(clipped))
-        if n_reached == n:
-            self._limited[:] = False
+            n_ask = n
+            stats.clipped_targets += int(np.count_nonzero(clipped))
+        if n_ask == 0:
             self._nominal_acc[:] = acc
             self._have_nominal = True
             return
         p_l, tv_l, ta_l, rp_l, rv_l, ra_l = (x.tolist() for x in (pos, tv, ta, rp, rv, ra))
         for i in range(n):
-            code = codes[i]
-            if code == kernels.REACHED:
-                self._limited[i] = False
-                continue
-            if code == kernels.RECOVERY:
-                stats.clipped_targets += int(recovery_clips[i])
-                stats.recovery_segments += 1
-                stats.limited_segments += 1
-                self._limited[i] = True
+            if codes[i] != kernels.ASK_RUCKIG:
                 continue
             inp, out = self._inp[i], self._out[i]
             # the state the last segment ended on (Ruckig's own output, or a shortcut's target)

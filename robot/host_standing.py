@@ -42,6 +42,9 @@ class StandingMode:
         zero = np.zeros(6)
         self.state = StandingState(PostureMove(0.0, config.hold_move_s, zero, zero),
                                    np.zeros((robot.n_legs, 6)), zero.copy(), 0.0)
+        self._ones = np.ones(robot.n_legs)
+        self._still: tuple[bytes, np.ndarray] | None = None
+        """The leg poses ``(n_legs, 6)`` of a still body, with the body pose and footholds they are for."""
 
     def reset(self, t_s: float, body_pose: np.ndarray, foot_world: np.ndarray) -> None:
         """Stand at ``body_pose`` ``(6,)`` with feet at ``foot_world`` ``(n_legs, 6)``."""
@@ -89,12 +92,22 @@ class StandingMode:
         """
         n = self.robot.n_legs
         body, body_rate = self.body_reference(t_s)
-        wrenches = statics.wrenches(body, np.ones(n), self.state.footholds)
-        moving = bool(np.any(body_rate != 0.0))
-        refs = []
-        for i in range(n):
-            pose = self.leg_pose(t_s, i)
-            # body still and foot on its foothold: the reference is constant
-            rate = central_rate(lambda t, i=i: self.leg_pose(t, i), t_s) if moving else np.zeros(6)
-            refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i]))
-        return refs
+        footholds = self.state.footholds
+        wrenches = statics.wrenches(body, self._ones, footholds)
+        if bool(np.any(body_rate != 0.0)):
+            refs = []
+            for i in range(n):
+                pose = self.leg_pose(t_s, i)
+                rate = central_rate(lambda t, i=i: self.leg_pose(t, i), t_s)
+                refs.append(LegReference(pose, rate, external_wrench_n=wrenches[i]))
+            return refs
+        # body still and feet on their footholds: the references are constant, computed once
+        # for this body pose and these footholds
+        key = body.tobytes() + footholds.tobytes()
+        memo = self._still
+        if memo is None or memo[0] != key:
+            poses = np.array([foot_leg_from_world(self.robot, i, body, footholds[i]) for i in range(n)])
+            memo = self._still = (key, poses)
+        poses = memo[1].copy()
+        rates = np.zeros((n, 6))
+        return [LegReference(poses[i], rates[i], external_wrench_n=wrenches[i]) for i in range(n)]

@@ -29,10 +29,22 @@ class PostureMove:
             raise ConfigError(f"posture duration_s must be a finite number > 0, got {self.duration_s!r}")
         require_finite("posture start", self.start)
         require_finite("posture target", self.target)
+        # the pose and rate before and after the blend, computed once (a hold is asked for
+        # them every tick): the same arithmetic as inside it
+        object.__setattr__(self, "_ends", {})
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Body pose ``(6,)`` and its rate ``(6,)`` at time ``t_s``."""
         s = min(max((t_s - self.t0_s) / self.duration_s, 0.0), 1.0)
+        if s == 0.0 or s == 1.0:
+            ends = self._ends  # type: ignore[attr-defined]
+            end = ends.get(s)
+            if end is None:
+                end = ends[s] = self._at(s)
+            return end[0].copy(), end[1].copy()
+        return self._at(s)
+
+    def _at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         blend, dblend_ds, _ = quintic_step(s)
         dblend = dblend_ds / self.duration_s
         delta = self.target - self.start
