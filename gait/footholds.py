@@ -227,11 +227,12 @@ class FootPlanner:
             mask = err > self.config.stop_tolerance_m
         phase = sched.update(t, mask)
         self._phase = phase
-        for i in np.flatnonzero(phase.touched_down):
-            self._foot_w[i] += self._disp_w[i]
-            self._disp_w[i] = 0.0
+        if phase.touched_down.any():
+            for i in np.flatnonzero(phase.touched_down):
+                self._foot_w[i] += self._disp_w[i]
+                self._disp_w[i] = 0.0
         predicted: dict[float, np.ndarray] = {}
-        for i in np.flatnonzero(phase.lifted_off):
+        for i in (np.flatnonzero(phase.lifted_off) if phase.lifted_off.any() else ()):
             t_mid = round(float(phase.touchdown_time_s[i]) + 0.5 * sched.stance_duration_s, 9)
             if t_mid not in predicted:  # legs lifting together share one prediction
                 predicted[t_mid] = self._hold_points(self.predict_body_pose(t_mid))
@@ -294,7 +295,7 @@ class FootPlanner:
         if t <= self._t_s:
             return
         w, _, _ = self._twist.evaluate(0.5 * (self._t_s + t))
-        self._pose[:] = se2_step(self._pose, w, t - self._t_s)
+        kernels.se2_advance(self._pose, w, t - self._t_s)       # gait.body_motion.se2_step, in place
         self._t_s = t
 
     def _compute(self, t: float) -> None:

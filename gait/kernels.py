@@ -525,3 +525,19 @@ def one_period_segments(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray,
         else:
             n_ask += 1
     return n_ask, n_recovery, n_clipped, n_recovery_clips
+
+
+@njit(cache=True)
+def se2_advance(pose: np.ndarray, twist: np.ndarray, h_s: float) -> None:
+    """:func:`gait.body_motion.se2_step` in place: ``pose`` ``(3,)`` moved with a constant body twist ``(3,)`` for ``h_s``."""
+    vx, vy, w = twist[0], twist[1], twist[2]
+    dth = w * h_s
+    if abs(dth) < 1e-9:
+        s_over, c_over = 1.0 - dth * dth / 6.0, 0.5 * dth
+    else:
+        s_over, c_over = math.sin(dth) / dth, (1.0 - math.cos(dth)) / dth
+    dx_b = (s_over * vx - c_over * vy) * h_s
+    dy_b = (c_over * vx + s_over * vy) * h_s
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    x, y, yaw = pose[0] + c * dx_b - s * dy_b, pose[1] + s * dx_b + c * dy_b, pose[2] + dth
+    pose[0], pose[1], pose[2] = x, y, yaw

@@ -17,6 +17,7 @@ import numpy as np
 
 from gait.config import GaitConfig
 from legs.errors import require_finite
+from robot import host_kernels
 from legs.interfaces import LegReference
 from robot.config import RobotConfig
 from robot.frames import foot_leg_from_world
@@ -228,8 +229,8 @@ class HostController:
         """
         if contacts is not None:
             self.contacts = np.asarray(contacts, dtype=bool)
-        if body_pose is not None:
-            require_finite("host measured body pose", body_pose)
+        if body_pose is not None and not host_kernels.all_finite(np.asarray(body_pose, dtype=float)):
+            require_finite("host measured body pose", body_pose)     # raises, naming the bad entries
         dt = 0.0 if self._last_tick_s is None else max(0.0, t_s - self._last_tick_s)
         self._last_tick_s = t_s
         if self.mode is not RobotMode.SAFE_STOP:

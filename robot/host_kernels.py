@@ -15,6 +15,15 @@ from numba import njit
 
 
 @njit(cache=True)
+def all_finite(x: np.ndarray) -> bool:
+    """True if no element of ``x`` is NaN or infinite."""
+    for v in x.ravel():
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
 def smoothstep(x: float) -> float:
     """:func:`gait.blends.smoothstep` compiled: ``3x^2 - 2x^3`` of ``x`` clipped to [0, 1]."""
     x = min(max(x, 0.0), 1.0)
