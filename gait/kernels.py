@@ -541,3 +541,22 @@ def se2_advance(pose: np.ndarray, twist: np.ndarray, h_s: float) -> None:
     c, s = math.cos(pose[2]), math.sin(pose[2])
     x, y, yaw = pose[0] + c * dx_b - s * dy_b, pose[1] + s * dx_b + c * dy_b, pose[2] + dth
     pose[0], pose[1], pose[2] = x, y, yaw
+
+
+@njit(cache=True)
+def finish_tick(acc: np.ndarray, acc_prev: np.ndarray, control_period_s: float, jerk: np.ndarray, pos: np.ndarray,
+                history: np.ndarray, write_slot: int, nominal: np.ndarray, have_nominal: bool,
+                read_slot: int) -> tuple[float, int]:
+    """The end of a smoother tick: mean jerks, the nominal's history, the deviation from the nominal.
+
+    ``jerk = (acc - acc_prev) / control_period_s`` ``(n, 3)``; ``history[write_slot]`` becomes the
+    nominal handed over this tick (NaN without one); then :func:`max_deviation` of ``pos`` from
+    ``history[read_slot]`` (the nominal of this instant), or (-1, 0) when ``read_slot`` < 0.
+    """
+    for i in range(acc.shape[0]):
+        for k in range(acc.shape[1]):
+            jerk[i, k] = (acc[i, k] - acc_prev[i, k]) / control_period_s
+            history[write_slot, i, k] = nominal[i, k] if have_nominal else np.nan
+    if read_slot < 0:
+        return -1.0, 0
+    return max_deviation(pos, history[read_slot])

@@ -278,12 +278,14 @@ class FootSmoother:
         if phase == 0:
             if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
                 raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
+            positions_m = np.asarray(positions_m, dtype=float)
+            velocities_mps = np.asarray(velocities_mps, dtype=float)
+            accelerations_mps2 = np.asarray(accelerations_mps2, dtype=float)
             if not kernels.all_finite(positions_m, velocities_mps, accelerations_mps2):
                 require_finite("nominal foot positions_m", positions_m)
                 require_finite("nominal foot velocities_mps", velocities_mps)
                 require_finite("nominal foot accelerations_mps2", accelerations_mps2)
-            self._new_segments(float(t_s), np.asarray(positions_m, dtype=float),
-                               np.asarray(velocities_mps, dtype=float), np.asarray(accelerations_mps2, dtype=float))
+            self._new_segments(float(t_s), positions_m, velocities_mps, accelerations_mps2)
         else:
             offset_s = (phase + 1) * self._dt
             for i in range(self.n_legs):
@@ -294,20 +296,17 @@ class FootSmoother:
                 self._pos[i] = p
                 self._vel[i] = v
                 self._acc[i] = a
-        np.subtract(self._acc, self._acc_prev, out=self._jerk)
-        self._jerk /= self._dt
+        # mean jerks, this tick's nominal into the history, the deviation from the nominal of this
+        # instant (handed over lookahead_s ago; none recorded: NaN): gait.kernels.finish_tick
+        have = positions_m is not None
+        read = (self._tick - (self._m - 1)) % self._m if self._tick >= self._m - 1 else -1
+        dev, worst = kernels.finish_tick(self._acc, self._acc_prev, self._dt, self._jerk, self._pos, self._history,
+                                         self._tick % self._m, positions_m if have else self._pos, have, read)
         stats = self.stats
-        if positions_m is not None:
-            self._history[self._tick % self._m] = positions_m
-        else:
-            self._history[self._tick % self._m] = np.nan
-        if self._tick >= self._m - 1:
-            # against the nominal of this instant (handed over lookahead_s ago; none recorded: NaN)
-            dev, worst = kernels.max_deviation(self._pos, self._history[(self._tick - (self._m - 1)) % self._m])
-            if dev > stats.max_deviation_m:
-                stats.max_deviation_m = dev
-                stats.max_deviation_leg = worst
-                stats.max_deviation_t_s = float(t_s)
+        if dev > stats.max_deviation_m:
+            stats.max_deviation_m = dev
+            stats.max_deviation_leg = worst
+            stats.max_deviation_t_s = float(t_s)
         stats.ticks += 1
         self._tick += 1
         self._t_prev_s = float(t_s)

@@ -275,3 +275,116 @@ def test_segment_targets_are_the_per_foot_calls(rng: np.random.Generator) -> Non
                                         v_max, a_max, j_max, 60.0, one[2], one[3], one[4])
             assert (c, m, k) == (clipped[i], moving[i], clips[i])
             assert all(np.array_equal(one[j], bufs[j][i]) for j in range(5))
+
+
+# ---- the planner's per-tick kernels against the numpy they replaced ------------------------------
+def _rel_close(got: np.ndarray, ref: np.ndarray) -> bool:
+    got, ref = np.asarray(got, dtype=float), np.asarray(ref, dtype=float)
+    return float(np.max(np.abs(got - ref), initial=0.0)) <= REL * max(float(np.max(np.abs(ref), initial=0.0)), 1e-300)
+
+
+def test_arch_point_and_planner_feet_are_arch_profile_and_foot_references(rng: np.random.Generator) -> None:
+    from gait.cycloid import arch_profile
+
+    n = 6
+    pos, vel, acc = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    prof_buf = np.empty((6, n))
+    for _ in range(random_count(300)):
+        tau, dur = rng.uniform(-0.2, 1.2), rng.uniform(0.5, 5.0)
+        prof = arch_profile(np.array([tau]), dur, jerk=False)
+        ref = [prof.c[0], prof.c_d[0], prof.c_dd[0], prof.b[0], prof.b_d[0], prof.b_dd[0]]
+        assert _rel_close(np.array(kernels.arch_point(tau, dur)), np.array(ref))
+        # every leg at once, stance legs at tau = 0, as FootPlanner._compute did with numpy
+        swing = rng.uniform(size=n) < 0.5
+        lift = rng.uniform(-3.0, 0.0, n)
+        durs = rng.uniform(0.5, 5.0, n)
+        t = 0.3
+        tau_v = np.where(swing, (t - lift), 0.0) / durs
+        prof = arch_profile(tau_v, durs, jerk=False)
+        foot_w, disp_w = rng.normal(size=(n, 2)), rng.normal(size=(n, 2)) * 0.3
+        w, dw, pose = rng.normal(size=3) * 0.1, rng.normal(size=3) * 0.1, rng.normal(size=3)
+        hip_xy, yaw = rng.normal(size=(n, 2)), rng.uniform(-np.pi, np.pi, n)
+        kernels.planner_feet(t, swing, lift, durs, foot_w, disp_w, 0.08, -0.9, w, dw, pose, hip_xy, np.cos(yaw),
+                             np.sin(yaw), prof_buf, pos, vel, acc)
+        refs = ref_foot_references(foot_w, disp_w, prof, 0.08, -0.9, w, dw, pose, hip_xy, np.cos(yaw), np.sin(yaw))
+        for got, ref in zip((pos, vel, acc), refs, strict=True):
+            assert _rel_close(got, ref)
+
+
+def test_quintic_state_is_the_twist_filters_numpy(rng: np.random.Generator) -> None:
+    for _ in range(random_count(300)):
+        c = rng.normal(size=(6, 3))
+        tau, d = rng.uniform(0.0, 1.0), rng.uniform(0.1, 3.0)
+        w = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        dw = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / d
+        ddw = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / (d * d)
+        for got, ref in zip(kernels.quintic_state(c, tau, d), (w, dw, ddw), strict=True):
+            assert _rel_close(got, ref)
+
+
+def test_phase_fractions_are_the_schedulers_numpy(rng: np.random.Generator) -> None:
+    n = 6
+    sw, st = np.empty(n), np.empty(n)
+    for _ in range(random_count(300)):
+        swing = rng.uniform(size=n) < 0.5
+        lift = np.where(rng.uniform(size=n) < 0.2, np.nan, rng.uniform(-4.0, 1.0, n))
+        lift[swing] = rng.uniform(-4.0, 1.0, int(swing.sum()))
+        td, sd, dd = rng.uniform(-4.0, 1.0, n), rng.uniform(0.5, 4.0, n), rng.uniform(0.5, 4.0, n)
+        t = rng.uniform(-1.0, 2.0)
+        kernels.phase_fractions(t, swing, lift, sd, td, dd, sw, st)
+        ref_sw = np.clip((t - lift) / sd, 0.0, 1.0)
+        ref_sw[~swing] = 0.0
+        ref_st = np.clip((t - td) / dd, 0.0, 1.0)
+        ref_st[swing] = 0.0
+        assert np.array_equal(sw, ref_sw) and np.array_equal(st, ref_st)
+
+
+def test_with_clearance_is_the_walking_modes_loop(rng: np.random.Generator) -> None:
+    from gait.blends import quintic_step
+
+    n = 6
+    for _ in range(random_count(300)):
+        swing = rng.uniform(size=n) < 0.5
+        lift, td = rng.uniform(-3.0, 0.0, n), rng.uniform(0.0, 3.0, n)
+        t, c, d, tr = rng.uniform(-1.0, 1.0), 0.01, rng.uniform(0.05, 0.5), rng.uniform(0.05, 0.3)
+        pos, vel, acc = (rng.normal(size=(n, 3)) for _ in range(3))
+        ref = [x.copy() for x in (pos, vel, acc)]
+        for i in np.flatnonzero(swing):          # WalkingMode._with_clearance as it was written
+            s_up, v_up, a_up = quintic_step((t - (lift[i] + 0.5 * tr)) / d)
+            s_dn, v_dn, a_dn = quintic_step(((td[i] - 0.5 * tr) - t) / d)
+            s, v, a = (s_up, v_up / d, a_up / d / d) if s_up <= s_dn else (s_dn, -v_dn / d, a_dn / d / d)
+            ref[0][i, 2] += c * s
+            ref[1][i, 2] += c * v
+            ref[2][i, 2] += c * a
+        kernels.with_clearance(t, swing, lift, td, c, d, tr, pos, vel, acc)
+        for got, r in zip((pos, vel, acc), ref, strict=True):
+            assert _rel_close(got, r)
+        x = rng.uniform(-0.2, 1.2)
+        assert _rel_close(np.array(kernels.quintic_step(x)), np.array(quintic_step(x)))
+
+
+def test_se2_advance_is_se2_step(rng: np.random.Generator) -> None:
+    from gait.body_motion import se2_step
+
+    for _ in range(random_count(300)):
+        pose, twist = rng.normal(size=3), rng.normal(size=3) * rng.choice([1e-12, 1.0])
+        h = rng.uniform(1e-4, 0.5)
+        ref = se2_step(pose, twist, h)
+        kernels.se2_advance(pose, twist, h)
+        assert _rel_close(pose, ref)
+
+
+def test_finish_tick_and_max_deviation_are_the_smoothers_numpy(rng: np.random.Generator) -> None:
+    n = 6
+    jerk, hist = np.empty((n, 3)), np.full((2, n, 3), np.nan)
+    for _ in range(random_count(200)):
+        acc, prev, pos, nom = (rng.normal(size=(n, 3)) for _ in range(4))
+        dev, worst = kernels.finish_tick(acc, prev, 5e-4, jerk, pos, hist, 1, nom, True, 1)
+        ref = np.sqrt(np.einsum("ij,ij->i", pos - nom, pos - nom))
+        assert _rel_close(jerk, (acc - prev) / 5e-4)
+        assert np.array_equal(hist[1], nom)
+        assert worst == int(np.argmax(ref)) and _close(dev, float(ref[worst]))
+        assert kernels.finish_tick(acc, prev, 5e-4, jerk, pos, hist, 0, nom, False, 0) == (-1.0, 0)   # NaN: none
+        assert np.all(np.isnan(hist[0]))
+    assert kernels.all_finite(np.zeros(3), np.ones((2, 3)), np.zeros(1))
+    assert not kernels.all_finite(np.zeros(3), np.array([[1.0, np.inf]]), np.zeros(1))
