@@ -90,4 +90,8 @@ def foot_wrench_in_leg_n(robot: RobotConfig, i: int, body_pose: np.ndarray, foot
     r_n = rpy_to_matrix(*body_pose[3:]) @ robot.hip_rotation(i)
     force = r_n.T @ force_world_n
     arm = r_n.T @ (contact_points_m(robot, foot_world[i:i + 1])[0] - foot_world[i, :3])
-    return np.concatenate([force, np.cross(arm, force)])
+    # arm x force written out: np.cross's products and differences, without its axis handling
+    # (about 30 us a call on this machine, and a stance change asks for up to six)
+    torque = [arm[1] * force[2] - arm[2] * force[1], arm[2] * force[0] - arm[0] * force[2],
+              arm[0] * force[1] - arm[1] * force[0]]
+    return np.concatenate([force, torque])
