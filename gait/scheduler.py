@@ -111,6 +111,8 @@ class GaitScheduler:
         self._swing_dur = np.full(n, self.swing_duration_s)
         self._lifted = np.zeros(n, dtype=bool)
         self._touched = np.zeros(n, dtype=bool)
+        self._flagged = False
+        """Some of ``_lifted`` / ``_touched`` are set (cleared at the next update)."""
         self._next_lift_t = np.full(n, math.inf)
         self._stance_dur = np.full(n, self.stance_duration_s)
         self._mode = GaitMode.STANDING
@@ -279,8 +281,10 @@ class GaitScheduler:
             lift_off_mask = np.asarray(lift_off_mask, dtype=bool)
             if lift_off_mask.shape != (self.n_legs,):
                 raise ConfigError(f"lift_off_mask must have shape ({self.n_legs},), got {lift_off_mask.shape}")
-        self._lifted[:] = False
-        self._touched[:] = False
+        if self._flagged:                  # last update's lift-off and touchdown flags
+            self._lifted[:] = False
+            self._touched[:] = False
+            self._flagged = False
         self._process_events(t, lift_off_mask)
         if (self._mode is GaitMode.STOPPING and not np.any(self._in_swing)
                 and (lift_off_mask is None or not np.any(lift_off_mask))):
@@ -301,9 +305,9 @@ class GaitScheduler:
             raise GaitTimeError(f"{what} at t={t_s!r} s is before the last update at t={self._t_s!r} s")
 
     def _process_events(self, t: float, mask: np.ndarray | None) -> None:
-        active = self._mode in (GaitMode.WALKING, GaitMode.STOPPING)
         if t < self._next_event_s - EVENT_TOL_S:  # cached: nothing happens before the next event
             return
+        active = self._mode in (GaitMode.WALKING, GaitMode.STOPPING)
         try:
             self._process_events_loop(t, mask, active)
         finally:
@@ -328,6 +332,7 @@ class GaitScheduler:
                 legs = np.flatnonzero(swing & (self._touchdown_t <= t_td + EVENT_TOL_S))
                 self._in_swing[legs] = False
                 self._touched[legs] = True
+                self._flagged = True
                 if self._mode is GaitMode.SWITCHING and not np.any(self._in_swing):
                     self._switch_now(t_td)
                     active = True
@@ -340,6 +345,7 @@ class GaitScheduler:
                         lift = float(self._next_lift_t[i])
                         self._in_swing[i] = True
                         self._lifted[i] = True
+                        self._flagged = True
                         self._lift_off_t[i] = lift
                         self._swing_dur[i] = self.swing_duration_s
                         self._touchdown_t[i] = lift + self.swing_duration_s

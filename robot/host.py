@@ -233,7 +233,7 @@ class HostController:
             require_finite("host measured body pose", body_pose)     # raises, naming the bad entries
         dt = 0.0 if self._last_tick_s is None else max(0.0, t_s - self._last_tick_s)
         self._last_tick_s = t_s
-        if self.mode is not RobotMode.SAFE_STOP:
+        if self.mode is not RobotMode.SAFE_STOP and (self._pending or self.mission.any_due(t_s)):
             # a step that needs the robot standing waits until the steps or wheels under way finish
             # (and every later step waits behind it: steps run in time order, none overtakes)
             todo, self._pending = self._pending + self.mission.due(t_s), []

@@ -96,6 +96,10 @@ class Mission:
         """Start again from the first step."""
         self._next = 0
 
+    def any_due(self, t_s: float) -> bool:
+        """True if :meth:`due` would return a step at ``t_s``."""
+        return self._next < len(self.steps) and self.steps[self._next].t_s <= t_s + 5e-7
+
     def due(self, t_s: float) -> list[MissionStep]:
         """Steps whose time is <= ``t_s`` and that have not been returned yet, in order."""
         out = []

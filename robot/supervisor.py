@@ -127,8 +127,10 @@ class HostSupervisor:
                 self.on_fault(fault)
         elif not state.fault:
             self._plant_fault_seen = False
-        with self._lock:
-            pending, self._pending = self._pending, []
+        pending: list[HostFault] = []
+        if self._pending:                  # a fault reported after this look is taken at the next tick
+            with self._lock:
+                pending, self._pending = self._pending, []
         for fault in pending:
             if host.mode is not RobotMode.SAFE_STOP:
                 self._stopped_at = t_plant
