@@ -65,7 +65,10 @@ class TwistFilter:
             return self.command.copy(), np.zeros(3), np.zeros(3)
         # the quintic and its two rates, compiled (gait.kernels.quintic_state):
         # w = c0 + tau (c1 + tau (c2 + tau (c3 + tau (c4 + tau c5)))), dw = dw/dtau / d, ddw = d2w/dtau2 / d^2
-        return kernels.quintic_state(c, max(tau, 0.0), d)
+        k = c.shape[1]
+        w, dw, ddw = np.empty(k), np.empty(k), np.empty(k)
+        kernels.quintic_state(c, max(tau, 0.0), d, w, dw, ddw)
+        return w, dw, ddw
 
 
 def se2_step(pose: np.ndarray, twist: np.ndarray, h_s: float) -> np.ndarray:

@@ -397,22 +397,18 @@ def planner_feet(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, 
 
 
 @njit(cache=True)
-def quintic_state(coef: np.ndarray, tau: float, duration_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Value, rate and second rate ``(k,)`` each of the quintic ``coef`` ``(6, k)`` at ``tau`` in [0, 1).
+def quintic_state(coef: np.ndarray, tau: float, duration_s: float, w: np.ndarray, dw: np.ndarray,
+                  ddw: np.ndarray) -> None:
+    """Value, rate and second rate ``(k,)`` each, into ``w``, ``dw``, ``ddw``, of the quintic ``coef`` ``(6, k)`` at ``tau``.
 
     :meth:`gait.body_motion.TwistFilter.evaluate` inside the blend, the same operations in the same order.
     """
     d = duration_s
-    k = coef.shape[1]
-    w = np.empty(k)
-    dw = np.empty(k)
-    ddw = np.empty(k)
-    for j in range(k):
+    for j in range(coef.shape[1]):
         c0, c1, c2, c3, c4, c5 = coef[0, j], coef[1, j], coef[2, j], coef[3, j], coef[4, j], coef[5, j]
         w[j] = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
         dw[j] = (c1 + tau * (2 * c2 + tau * (3 * c3 + tau * (4 * c4 + tau * 5 * c5)))) / d
         ddw[j] = (2 * c2 + tau * (6 * c3 + tau * (12 * c4 + tau * 20 * c5))) / (d * d)
-    return w, dw, ddw
 
 
 @njit(cache=True)

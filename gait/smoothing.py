@@ -6,7 +6,7 @@ Ruckig Pro/cloud features and are never used here). Each foot gets one online
 driven by **per-segment retargeting with a minimum duration**:
 
 * every ``ruckig_period_s`` (m control ticks), the current input state is set to the last
-  produced reference (``OutputParameter.pass_to_input``), the target to the nominal state at
+  produced reference, the target to the nominal state at
   the end of the segment and ``minimum_duration`` to ``ruckig_period_s``; ``update`` computes
   the jerk-limited segment and returns its state one control period in;
 * on the other m - 1 ticks the same segment is sampled ``control_period_s`` further
@@ -38,6 +38,15 @@ The produced references join with continuous position, velocity and acceleration
 segment starts from the state the previous one produced), so the reference is a C^2
 piecewise polynomial whose jerk never exceeds ``max_jerk_mps3``: finite differences of the
 samples are averages of the true derivatives and obey the same bounds up to rounding.
+
+A one-period segment (m = 1, the default) whose outcome is certain is not handed to Ruckig
+(:func:`gait.kernels.segment_shortcuts`): when three constant-jerk pieces reach the target
+within every limit with a margin, Ruckig's segment lasts exactly one period and ends on the
+target, so the state becomes the target; when the target is provably out of reach for every
+duration Ruckig would still count as one period, the segment is limited and a moving
+nominal's foot becomes its recovery target (itself surely reachable). Everything else goes to
+Ruckig. Ruckig's own end states miss their targets by up to about 2e-11 m (its precision),
+so the references differ from always asking Ruckig by that much (tests/test_gait_shortcuts.py).
 
 Target states are kept strictly inside what Ruckig accepts (|a| < a_max and
 |v| + a^2 / (2 j_b) < v_max with j_b = 0.99 j_max, 1e-9 relative margin); a target that had

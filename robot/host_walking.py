@@ -163,16 +163,20 @@ class WalkingMode:
     # Where things are ----------------------------------------------------------------
     def body_pose(self) -> np.ndarray:
         """Planned body pose ``(6,)`` in the world (odometry composed with the start)."""
+        return self._body_pose().copy()
+
+    def _body_pose(self) -> np.ndarray:
+        """:meth:`body_pose` without the copy (the memo itself: read it, never change it)."""
         targets = self.state.targets
         memo = self._body_memo
         if memo is not None and memo[0] is targets:
-            return memo[1].copy()
+            return memo[1]
         x, y, yaw = targets.body_pose
         o = self.state.origin
         c, s = np.cos(o[5]), np.sin(o[5])
         pose = np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
         self._body_memo = (targets, pose)
-        return pose.copy()
+        return pose
 
     def stance_mask(self, t_s: float) -> np.ndarray:
         """``(n_legs,)`` support weights in [0, 1] at ``t_s``: 1 in stance, 0 in the air.
@@ -182,10 +186,14 @@ class WalkingMode:
         micrometres of the ground then: the arch starts and ends with zero velocity,
         acceleration and jerk), so the load moves between legs smoothly.
         """
+        return self._stance(t_s).copy()
+
+    def _stance(self, t_s: float) -> np.ndarray:
+        """:meth:`stance_mask` without the copy (the memo itself: read it, never change it)."""
         targets = self.state.targets
         memo = self._mask_memo
         if memo is not None and memo[0] == t_s and memo[1] is targets:
-            return memo[2].copy()
+            return memo[2]
         phase = targets.phase
         # the weights follow the plan; the measured contacts do not gate them: a swing foot
         # within micrometres of the ground at touchdown reads as out of contact while it is
@@ -194,7 +202,7 @@ class WalkingMode:
         host_kernels.stance_weights(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
                                     self.config.load_transfer_s, w)
         self._mask_memo = (t_s, targets, w)
-        return w.copy()
+        return w
 
     def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
         """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``."""
@@ -216,7 +224,7 @@ class WalkingMode:
         if st.feet is None or st.planner.scheduler.mode is not GaitMode.STANDING:
             return None
         # the stance weights are all 1 again (the last touchdown's load transfer is over)
-        if np.max(np.abs(st.feet.velocities_mps)) > _STILL_MPS or not bool(np.all(self.stance_mask(t_s) >= 1.0)):
+        if np.max(np.abs(st.feet.velocities_mps)) > _STILL_MPS or not bool(np.all(self._stance(t_s) >= 1.0)):
             return None
         body = self.body_pose()
         legs = np.zeros((self.robot.n_legs, 6))
@@ -230,8 +238,8 @@ class WalkingMode:
         if advance:
             self._update_feet(t_s)
         feet = self.state.feet
-        stance = self.stance_mask(t_s)
-        body = self.body_pose()
+        stance = self._stance(t_s)
+        body = self._body_pose()
         # the stance feet's world positions for the statics: body (level) + hip + foot
         foot_world = self._foot_world
         host_kernels.feet_in_world(body, self._hips, self._hip_rotations, feet.positions_m, foot_world)

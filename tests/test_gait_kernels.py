@@ -318,7 +318,9 @@ def test_quintic_state_is_the_twist_filters_numpy(rng: np.random.Generator) -> N
         w = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
         dw = (c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))) / d
         ddw = (2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))) / (d * d)
-        for got, ref in zip(kernels.quintic_state(c, tau, d), (w, dw, ddw), strict=True):
+        got3 = (np.empty(3), np.empty(3), np.empty(3))
+        kernels.quintic_state(c, tau, d, *got3)
+        for got, ref in zip(got3, (w, dw, ddw), strict=True):
             assert _rel_close(got, ref)
 
 
