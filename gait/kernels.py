@@ -399,7 +399,7 @@ def planner_feet(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, 
 @njit(cache=True)
 def quintic_state(coef: np.ndarray, tau: float, duration_s: float, w: np.ndarray, dw: np.ndarray,
                   ddw: np.ndarray) -> None:
-    """Value, rate and second rate ``(k,)`` each, into ``w``, ``dw``, ``ddw``, of the quintic ``coef`` ``(6, k)`` at ``tau``.
+    """Value, rate and second rate ``(k,)`` of the quintic ``coef`` ``(6, k)`` at ``tau``, into ``w``, ``dw``, ``ddw``.
 
     :meth:`gait.body_motion.TwistFilter.evaluate` inside the blend, the same operations in the same order.
     """
@@ -415,7 +415,10 @@ def quintic_state(coef: np.ndarray, tau: float, duration_s: float, w: np.ndarray
 def phase_fractions(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray, swing_duration_s: np.ndarray,
                     touchdown_time_s: np.ndarray, stance_duration_s: np.ndarray, swing_phase: np.ndarray,
                     stance_phase: np.ndarray) -> None:
-    """The scheduler's swing and stance progress ``(n,)`` at ``t_s`` (``GaitScheduler._phase``): clipped to [0, 1], 0 off phase."""
+    """The scheduler's swing and stance progress ``(n,)`` at ``t_s`` (``GaitScheduler._phase``).
+
+    Clipped to [0, 1]; 0 for the phase a leg is not in.
+    """
     for i in range(in_swing.shape[0]):
         if in_swing[i]:
             swing_phase[i] = min(max((t_s - lift_off_time_s[i]) / swing_duration_s[i], 0.0), 1.0)
@@ -437,7 +440,10 @@ def all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> bool:
 
 @njit(cache=True)
 def max_deviation(pos: np.ndarray, nominal: np.ndarray) -> tuple[float, int]:
-    """Largest Euclidean distance between rows ``(n, 3)`` and its row: (distance, row); (-1, 0) if ``nominal`` holds NaN."""
+    """Largest Euclidean distance between the rows ``(n, 3)`` of two arrays: (distance, row).
+
+    (-1, 0) if ``nominal`` holds NaN (no nominal recorded).
+    """
     best, worst = -1.0, 0
     for i in range(pos.shape[0]):
         s = 0.0
@@ -525,7 +531,7 @@ def one_period_segments(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray,
 
 @njit(cache=True)
 def se2_advance(pose: np.ndarray, twist: np.ndarray, h_s: float) -> None:
-    """:func:`gait.body_motion.se2_step` in place: ``pose`` ``(3,)`` moved with a constant body twist ``(3,)`` for ``h_s``."""
+    """:func:`gait.body_motion.se2_step` in place: ``pose`` ``(3,)`` after a constant twist ``(3,)`` for ``h_s``."""
     vx, vy, w = twist[0], twist[1], twist[2]
     dth = w * h_s
     if abs(dth) < 1e-9:

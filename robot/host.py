@@ -17,8 +17,8 @@ import numpy as np
 
 from gait.config import GaitConfig
 from legs.errors import require_finite
-from robot import host_kernels
 from legs.interfaces import LegReference
+from robot import host_kernels
 from robot.config import RobotConfig
 from robot.frames import foot_leg_from_world
 from robot.host_common import HostOutput, HostStateError, RobotMode, StanceStatics

@@ -18,9 +18,9 @@ import numpy as np
 from gait import kernels
 from gait.config import GaitConfig
 from legs.interfaces import LegReference
+from robot import host_kernels
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
-from robot import host_kernels
 from robot.host_common import HostStateError, StanceStatics
 from robot.host_config import HostConfig
 

@@ -3,9 +3,9 @@
 A one-period segment whose outcome ``reach_class`` calls certain is not handed to Ruckig: the
 foot's state becomes the target Ruckig's segment would end on. These tests run Ruckig on the
 same inputs: a "reachable" verdict must be a segment of exactly one period ending on the target
-(to Ruckig's own precision: ROUND_OFF_M), an "unreachable" one a segment longer than the smoother's limited threshold; and a
-whole walk of the smoother with the shortcuts gives the references of the smoother without them
-(every segment to Ruckig) to the same round-off.
+(to Ruckig's own precision: ROUND_OFF_M), an "unreachable" one a segment longer than the
+smoother's limited threshold; and a whole walk of the smoother with the shortcuts gives the
+references of the smoother without them (every segment to Ruckig) to the same round-off.
 """
 
 from __future__ import annotations
