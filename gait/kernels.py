@@ -496,20 +496,26 @@ def with_clearance(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray
 
 
 @njit(cache=True)
-def one_period_segments(cur_p: np.ndarray, cur_v: np.ndarray, cur_a: np.ndarray, p: np.ndarray, v: np.ndarray,
-                        a: np.ndarray, nominal_acc_prev: np.ndarray, have_nominal: bool, segment_s: float,
-                        v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, rate_per_s: float, tv: np.ndarray,
-                        ta: np.ndarray, rp: np.ndarray, rv: np.ndarray, ra: np.ndarray, clipped: np.ndarray,
-                        moving: np.ndarray, recovery_clips: np.ndarray, codes: np.ndarray,
-                        limited: np.ndarray) -> tuple[int, int, int, int]:
+def one_period_segments(state: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, have_nominal: bool,
+                        segment_s: float, limits: np.ndarray, rate_per_s: float, targets: np.ndarray,
+                        flags: np.ndarray, counts: np.ndarray) -> tuple[int, int, int, int]:
     """:func:`segment_targets` then :func:`segment_shortcuts` for one-period segments, with their counts.
 
-    ``limited`` ``(n,)`` is set for the feet the shortcuts decided (False reached, True recovery).
+    Blocks of the smoother (``FootSmoother``): ``state`` ``(6, n, 3)`` position, velocity,
+    acceleration, jerk, previous acceleration, the last nominal's acceleration; ``limits``
+    ``(3, 3)`` v, a, j per axis; ``targets`` ``(5, n, 3)`` tv, ta, recovery p, v, a; ``flags``
+    ``(3, n)`` clipped, moving, limited; ``counts`` ``(2, n)`` recovery clips, codes. ``limited``
+    is set for the feet the shortcuts decided (False reached, True recovery).
 
     Returns:
         (feet left to Ruckig, recovery segments, clipped nominal targets over all feet, clipped
         axes of the recovery targets taken).
     """
+    cur_p, cur_v, cur_a, nominal_acc_prev = state[0], state[1], state[2], state[5]
+    v_max, a_max, j_max = limits[0], limits[1], limits[2]
+    tv, ta, rp, rv, ra = targets[0], targets[1], targets[2], targets[3], targets[4]
+    clipped, moving, limited = flags[0], flags[1], flags[2]
+    recovery_clips, codes = counts[0], counts[1]
     segment_targets(cur_p, cur_v, cur_a, p, v, a, nominal_acc_prev, have_nominal, segment_s, v_max, a_max, j_max,
                     rate_per_s, tv, ta, rp, rv, ra, clipped, moving, recovery_clips)
     segment_shortcuts(cur_p, cur_v, cur_a, p, tv, ta, rp, rv, ra, moving, recovery_clips, segment_s, v_max, a_max,
@@ -546,15 +552,16 @@ def se2_advance(pose: np.ndarray, twist: np.ndarray, h_s: float) -> None:
 
 
 @njit(cache=True)
-def finish_tick(acc: np.ndarray, acc_prev: np.ndarray, control_period_s: float, jerk: np.ndarray, pos: np.ndarray,
-                history: np.ndarray, write_slot: int, nominal: np.ndarray, have_nominal: bool,
-                read_slot: int) -> tuple[float, int]:
+def finish_tick(state: np.ndarray, control_period_s: float, history: np.ndarray, write_slot: int,
+                nominal: np.ndarray, have_nominal: bool, read_slot: int) -> tuple[float, int]:
     """The end of a smoother tick: mean jerks, the nominal's history, the deviation from the nominal.
 
-    ``jerk = (acc - acc_prev) / control_period_s`` ``(n, 3)``; ``history[write_slot]`` becomes the
-    nominal handed over this tick (NaN without one); then :func:`max_deviation` of ``pos`` from
+    ``state`` is the smoother's block (:func:`one_period_segments`): jerk = (acc - acc_prev) /
+    ``control_period_s`` ``(n, 3)``; ``history[write_slot]`` becomes the nominal handed over this
+    tick (NaN without one); then :func:`max_deviation` of the position from
     ``history[read_slot]`` (the nominal of this instant), or (-1, 0) when ``read_slot`` < 0.
     """
+    pos, acc, jerk, acc_prev = state[0], state[2], state[3], state[4]
     for i in range(acc.shape[0]):
         for k in range(acc.shape[1]):
             jerk[i, k] = (acc[i, k] - acc_prev[i, k]) / control_period_s

@@ -181,18 +181,19 @@ class FootSmoother:
             inp.max_velocity = self._v_max
             inp.max_acceleration = self._a_max
             inp.max_jerk = self._j_max
-        self._pos = np.zeros((n_legs, 3))
-        self._vel = np.zeros((n_legs, 3))
-        self._acc = np.zeros((n_legs, 3))
-        self._jerk = np.zeros((n_legs, 3))
-        self._acc_prev = np.zeros((n_legs, 3))
-        self._nominal_acc = np.zeros((n_legs, 3))
+        # the state in one block (a compiled call per tick takes the blocks, not a dozen arrays):
+        # position, velocity, acceleration, mean jerk, the previous acceleration, the last nominal's
+        self._state = np.zeros((6, n_legs, 3))
+        self._pos, self._vel, self._acc, self._jerk, self._acc_prev, self._nominal_acc = self._state
         self._have_nominal = False
-        self._limited = np.zeros(n_legs, dtype=bool)
-        self._targets = tuple(np.zeros((n_legs, 3)) for _ in range(5))     # tv, ta, recovery p, v, a
-        self._target_flags = (np.zeros(n_legs, dtype=bool), np.zeros(n_legs, dtype=bool),
-                              np.zeros(n_legs, dtype=np.int64))          # clipped, moving, recovery clips
-        self._codes = np.zeros(n_legs, dtype=np.int64)                   # gait.kernels.segment_shortcuts
+        self._lim = np.array(self._limits)                                 # (3, 3): v, a, j per axis
+        self._target_block = np.zeros((5, n_legs, 3))
+        self._targets = tuple(self._target_block)                          # tv, ta, recovery p, v, a
+        self._flags = np.zeros((3, n_legs), dtype=bool)                    # clipped, moving, limited
+        self._counts = np.zeros((2, n_legs), dtype=np.int64)               # recovery clips, shortcut codes
+        self._target_flags = (self._flags[0], self._flags[1], self._counts[0])
+        self._limited = self._flags[2]
+        self._codes = self._counts[1]                                      # gait.kernels.segment_shortcuts
         self.stats = SmootherStats()
         self._t_prev_s = math.nan
         self._tick = 0
@@ -309,8 +310,8 @@ class FootSmoother:
         # instant (handed over lookahead_s ago; none recorded: NaN): gait.kernels.finish_tick
         have = positions_m is not None
         read = (self._tick - (self._m - 1)) % self._m if self._tick >= self._m - 1 else -1
-        dev, worst = kernels.finish_tick(self._acc, self._acc_prev, self._dt, self._jerk, self._pos, self._history,
-                                         self._tick % self._m, positions_m if have else self._pos, have, read)
+        dev, worst = kernels.finish_tick(self._state, self._dt, self._history, self._tick % self._m,
+                                         positions_m if have else self._pos, have, read)
         stats = self.stats
         if dev > stats.max_deviation_m:
             stats.max_deviation_m = dev
@@ -338,9 +339,8 @@ class FootSmoother:
             # one-period segments whose outcome is certain need no Ruckig update: the state becomes
             # the target Ruckig's segment would end on (gait.kernels.segment_shortcuts)
             n_ask, n_recovery, n_clipped, n_recovery_clips = kernels.one_period_segments(
-                self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal, seg, v_max,
-                a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra, clipped, moving, recovery_clips,
-                codes, self._limited)
+                self._state, pos, vel, acc, self._have_nominal, seg, self._lim, self.config.recovery_rate_per_s,
+                self._target_block, self._flags, self._counts)
             stats.clipped_targets += n_clipped + n_recovery_clips
             stats.recovery_segments += n_recovery
             stats.limited_segments += n_recovery

@@ -378,15 +378,18 @@ def test_se2_advance_is_se2_step(rng: np.random.Generator) -> None:
 
 def test_finish_tick_and_max_deviation_are_the_smoothers_numpy(rng: np.random.Generator) -> None:
     n = 6
-    jerk, hist = np.empty((n, 3)), np.full((2, n, 3), np.nan)
+    state, hist = np.zeros((6, n, 3)), np.full((2, n, 3), np.nan)
+    pos, acc, jerk, prev = state[0], state[2], state[3], state[4]
     for _ in range(random_count(200)):
-        acc, prev, pos, nom = (rng.normal(size=(n, 3)) for _ in range(4))
-        dev, worst = kernels.finish_tick(acc, prev, 5e-4, jerk, pos, hist, 1, nom, True, 1)
+        for x in (acc, prev, pos):
+            x[:] = rng.normal(size=(n, 3))
+        nom = rng.normal(size=(n, 3))
+        dev, worst = kernels.finish_tick(state, 5e-4, hist, 1, nom, True, 1)
         ref = np.sqrt(np.einsum("ij,ij->i", pos - nom, pos - nom))
         assert _rel_close(jerk, (acc - prev) / 5e-4)
         assert np.array_equal(hist[1], nom)
         assert worst == int(np.argmax(ref)) and _close(dev, float(ref[worst]))
-        assert kernels.finish_tick(acc, prev, 5e-4, jerk, pos, hist, 0, nom, False, 0) == (-1.0, 0)   # NaN: none
+        assert kernels.finish_tick(state, 5e-4, hist, 0, nom, False, 0) == (-1.0, 0)   # NaN: none
         assert np.all(np.isnan(hist[0]))
     assert kernels.all_finite(np.zeros(3), np.ones((2, 3)), np.zeros(1))
     assert not kernels.all_finite(np.zeros(3), np.array([[1.0, np.inf]]), np.zeros(1))
