@@ -27,7 +27,6 @@ import numpy as np
 from gait import kernels
 from gait.body_motion import TwistFilter, se2_compose, se2_step
 from gait.config import CycloidConfig, GaitConfig, PlannerConfig
-from gait.cycloid import arch_profile
 from gait.errors import GaitStateError, GaitTimeError
 from gait.patterns import EVENT_TOL_S, GaitPattern
 from gait.scheduler import GaitMode, GaitPhase, GaitScheduler
@@ -140,7 +139,7 @@ class FootPlanner:
         self._vel = np.zeros((n, 3))
         self._acc = np.zeros((n, 3))
         self._body_twist = np.zeros(3)
-        self._tau = np.zeros(n)
+        self._prof = np.zeros((6, n))       # scratch: arch profiles c, c_d, c_dd, b, b_d, b_dd per leg
         self._t_s = math.nan
         self._ready = False
         self._phase: GaitPhase | None = None
@@ -228,11 +227,12 @@ class FootPlanner:
             mask = err > self.config.stop_tolerance_m
         phase = sched.update(t, mask)
         self._phase = phase
-        for i in np.flatnonzero(phase.touched_down):
-            self._foot_w[i] += self._disp_w[i]
-            self._disp_w[i] = 0.0
+        if phase.touched_down.any():
+            for i in np.flatnonzero(phase.touched_down):
+                self._foot_w[i] += self._disp_w[i]
+                self._disp_w[i] = 0.0
         predicted: dict[float, np.ndarray] = {}
-        for i in np.flatnonzero(phase.lifted_off):
+        for i in (np.flatnonzero(phase.lifted_off) if phase.lifted_off.any() else ()):
             t_mid = round(float(phase.touchdown_time_s[i]) + 0.5 * sched.stance_duration_s, 9)
             if t_mid not in predicted:  # legs lifting together share one prediction
                 predicted[t_mid] = self._hold_points(self.predict_body_pose(t_mid))
@@ -295,27 +295,22 @@ class FootPlanner:
         if t <= self._t_s:
             return
         w, _, _ = self._twist.evaluate(0.5 * (self._t_s + t))
-        self._pose[:] = se2_step(self._pose, w, t - self._t_s)
+        kernels.se2_advance(self._pose, w, t - self._t_s)       # gait.body_motion.se2_step, in place
         self._t_s = t
 
     def _compute(self, t: float) -> None:
         phase = self._phase
         if phase is None:  # pragma: no cover - reset sets it before any computation
             raise GaitStateError("FootPlanner used before reset")
-        swing = phase.in_swing
-        # arch progress of every leg (stance legs at tau = 0, where c = b = 0 and so are their rates)
-        tau = self._tau
-        np.subtract(t, phase.lift_off_time_s, out=tau, where=swing)
-        tau[~swing] = 0.0
-        tau /= phase.swing_duration_s
-        prof = arch_profile(tau, phase.swing_duration_s, jerk=False)
         w, dw, _ = self._twist.evaluate(t)
         self._body_twist[:] = w
-        # world foot positions relative to the body, into the body frame, into each leg frame N_i
-        # (yawed by leg_yaw_rad[i] about z from the body frame): gait/kernels.py
-        kernels.foot_references(self._foot_w, self._disp_w, prof.c, prof.c_d, prof.c_dd, prof.b, prof.b_d, prof.b_dd,
-                                self.arch.height_m, self._z0, w, dw, self._pose, self._hip_xy, self._leg_cos,
-                                self._leg_sin, self._pos, self._vel, self._acc)
+        # every leg's arch progress (stance legs at tau = 0, where c = b = 0 and so are their
+        # rates) and profile, the world foot positions relative to the body, into the body frame,
+        # into each leg frame N_i (yawed by leg_yaw_rad[i] about z from the body frame): one
+        # compiled call (gait/kernels.py; gait.cycloid.arch_profile is the same arch)
+        kernels.planner_feet(t, phase.in_swing, phase.lift_off_time_s, phase.swing_duration_s, self._foot_w,
+                             self._disp_w, self.arch.height_m, self._z0, w, dw, self._pose, self._hip_xy, self._leg_cos,
+                             self._leg_sin, self._prof, self._pos, self._vel, self._acc)
 
     def _targets(self) -> FootTargets:
         if self._phase is None:  # pragma: no cover - reset sets it before any computation

@@ -6,7 +6,7 @@ Ruckig Pro/cloud features and are never used here). Each foot gets one online
 driven by **per-segment retargeting with a minimum duration**:
 
 * every ``ruckig_period_s`` (m control ticks), the current input state is set to the last
-  produced reference (``OutputParameter.pass_to_input``), the target to the nominal state at
+  produced reference, the target to the nominal state at
   the end of the segment and ``minimum_duration`` to ``ruckig_period_s``; ``update`` computes
   the jerk-limited segment and returns its state one control period in;
 * on the other m - 1 ticks the same segment is sampled ``control_period_s`` further
@@ -38,6 +38,15 @@ The produced references join with continuous position, velocity and acceleration
 segment starts from the state the previous one produced), so the reference is a C^2
 piecewise polynomial whose jerk never exceeds ``max_jerk_mps3``: finite differences of the
 samples are averages of the true derivatives and obey the same bounds up to rounding.
+
+A one-period segment (m = 1, the default) whose outcome is certain is not handed to Ruckig
+(:func:`gait.kernels.segment_shortcuts`): when three constant-jerk pieces reach the target
+within every limit with a margin, Ruckig's segment lasts exactly one period and ends on the
+target, so the state becomes the target; when the target is provably out of reach for every
+duration Ruckig would still count as one period, the segment is limited and a moving
+nominal's foot becomes its recovery target (itself surely reachable). Everything else goes to
+Ruckig. Ruckig's own end states miss their targets by up to about 2e-11 m (its precision),
+so the references differ from always asking Ruckig by that much (tests/test_gait_shortcuts.py).
 
 Target states are kept strictly inside what Ruckig accepts (|a| < a_max and
 |v| + a^2 / (2 j_b) < v_max with j_b = 0.99 j_max, 1e-9 relative margin); a target that had
@@ -172,22 +181,23 @@ class FootSmoother:
             inp.max_velocity = self._v_max
             inp.max_acceleration = self._a_max
             inp.max_jerk = self._j_max
-        self._pos = np.zeros((n_legs, 3))
-        self._vel = np.zeros((n_legs, 3))
-        self._acc = np.zeros((n_legs, 3))
-        self._jerk = np.zeros((n_legs, 3))
-        self._acc_prev = np.zeros((n_legs, 3))
-        self._nominal_acc = np.zeros((n_legs, 3))
+        # the state in one block (a compiled call per tick takes the blocks, not a dozen arrays):
+        # position, velocity, acceleration, mean jerk, the previous acceleration, the last nominal's
+        self._state = np.zeros((6, n_legs, 3))
+        self._pos, self._vel, self._acc, self._jerk, self._acc_prev, self._nominal_acc = self._state
         self._have_nominal = False
-        self._limited = np.zeros(n_legs, dtype=bool)
-        self._targets = tuple(np.zeros((n_legs, 3)) for _ in range(5))     # tv, ta, recovery p, v, a
-        self._target_flags = (np.zeros(n_legs, dtype=bool), np.zeros(n_legs, dtype=bool),
-                              np.zeros(n_legs, dtype=np.int64))          # clipped, moving, recovery clips
+        self._lim = np.array(self._limits)                                 # (3, 3): v, a, j per axis
+        self._target_block = np.zeros((5, n_legs, 3))
+        self._targets = tuple(self._target_block)                          # tv, ta, recovery p, v, a
+        self._flags = np.zeros((3, n_legs), dtype=bool)                    # clipped, moving, limited
+        self._counts = np.zeros((2, n_legs), dtype=np.int64)               # recovery clips, shortcut codes
+        self._target_flags = (self._flags[0], self._flags[1], self._counts[0])
+        self._limited = self._flags[2]
+        self._codes = self._counts[1]                                      # gait.kernels.segment_shortcuts
         self.stats = SmootherStats()
         self._t_prev_s = math.nan
         self._tick = 0
         self._ready = False
-        self._fresh = True
 
     # Lifecycle ------------------------------------------------------------------------
     def reset(self, t_s: float, positions_m: np.ndarray, velocities_mps: np.ndarray | None = None,
@@ -233,7 +243,6 @@ class FootSmoother:
         self._t_prev_s = float(t_s)
         self._tick = 0
         self._ready = True
-        self._fresh = True
         return self._sample(float(t_s))
 
     @property
@@ -279,13 +288,14 @@ class FootSmoother:
         if phase == 0:
             if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
                 raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
-            if not (np.all(np.isfinite(positions_m)) and np.all(np.isfinite(velocities_mps))
-                    and np.all(np.isfinite(accelerations_mps2))):
+            positions_m = np.asarray(positions_m, dtype=float)
+            velocities_mps = np.asarray(velocities_mps, dtype=float)
+            accelerations_mps2 = np.asarray(accelerations_mps2, dtype=float)
+            if not kernels.all_finite(positions_m, velocities_mps, accelerations_mps2):
                 require_finite("nominal foot positions_m", positions_m)
                 require_finite("nominal foot velocities_mps", velocities_mps)
                 require_finite("nominal foot accelerations_mps2", accelerations_mps2)
-            self._new_segments(float(t_s), np.asarray(positions_m, dtype=float),
-                               np.asarray(velocities_mps, dtype=float), np.asarray(accelerations_mps2, dtype=float))
+            self._new_segments(float(t_s), positions_m, velocities_mps, accelerations_mps2)
         else:
             offset_s = (phase + 1) * self._dt
             for i in range(self.n_legs):
@@ -296,25 +306,18 @@ class FootSmoother:
                 self._pos[i] = p
                 self._vel[i] = v
                 self._acc[i] = a
-        np.subtract(self._acc, self._acc_prev, out=self._jerk)
-        self._jerk /= self._dt
+        # mean jerks, this tick's nominal into the history, the deviation from the nominal of this
+        # instant (handed over lookahead_s ago; none recorded: NaN): gait.kernels.finish_tick
+        have = positions_m is not None
+        read = (self._tick - (self._m - 1)) % self._m if self._tick >= self._m - 1 else -1
+        dev, worst = kernels.finish_tick(self._state, self._dt, self._history, self._tick % self._m,
+                                         positions_m if have else self._pos, have, read)
         stats = self.stats
-        if positions_m is not None:
-            self._history[self._tick % self._m] = positions_m
-        else:
-            self._history[self._tick % self._m] = np.nan
-        if self._tick >= self._m - 1 and not np.isnan(self._history[(self._tick - (self._m - 1)) % self._m, 0, 0]):
-            diff = self._pos - self._history[(self._tick - (self._m - 1)) % self._m]
-            dev = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-            worst = int(np.argmax(dev))
-        else:
-            dev, worst = np.zeros(1), 0
-        if dev[worst] > stats.max_deviation_m:
-            stats.max_deviation_m = float(dev[worst])
+        if dev > stats.max_deviation_m:
+            stats.max_deviation_m = dev
             stats.max_deviation_leg = worst
             stats.max_deviation_t_s = float(t_s)
         stats.ticks += 1
-        self._fresh = False
         self._tick += 1
         self._t_prev_s = float(t_s)
         return self._sample(float(t_s))
@@ -329,21 +332,38 @@ class FootSmoother:
         # the nominal's, clipped, and the recovery target a limited segment aims at instead
         tv, ta, rp, rv, ra = self._targets
         clipped, moving, recovery_clips = self._target_flags
-        kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc, self._have_nominal,
-                                seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv, ta, rp, rv, ra,
-                                clipped, moving, recovery_clips)
+        codes = self._codes
+        n = self.n_legs
+        stats.segments += n
+        if single:
+            # one-period segments whose outcome is certain need no Ruckig update: the state becomes
+            # the target Ruckig's segment would end on (gait.kernels.segment_shortcuts)
+            n_ask, n_recovery, n_clipped, n_recovery_clips = kernels.one_period_segments(
+                self._state, pos, vel, acc, self._have_nominal, seg, self._lim, self.config.recovery_rate_per_s,
+                self._target_block, self._flags, self._counts)
+            stats.clipped_targets += n_clipped + n_recovery_clips
+            stats.recovery_segments += n_recovery
+            stats.limited_segments += n_recovery
+        else:
+            kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc,
+                                    self._have_nominal, seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv,
+                                    ta, rp, rv, ra, clipped, moving, recovery_clips)
+            codes[:] = kernels.ASK_RUCKIG
+            n_ask = n
+            stats.clipped_targets += int(np.count_nonzero(clipped))
+        if n_ask == 0:
+            self._nominal_acc[:] = acc
+            self._have_nominal = True
+            return
         p_l, tv_l, ta_l, rp_l, rv_l, ra_l = (x.tolist() for x in (pos, tv, ta, rp, rv, ra))
-        new_p, new_v, new_a = [], [], []
-        for i in range(self.n_legs):
+        for i in range(n):
+            if codes[i] != kernels.ASK_RUCKIG:
+                continue
             inp, out = self._inp[i], self._out[i]
-            if single and not self._fresh:
-                out.pass_to_input(inp)
-            else:
-                inp.current_position = self._pos[i].tolist()
-                inp.current_velocity = self._vel[i].tolist()
-                inp.current_acceleration = self._acc[i].tolist()
-            if clipped[i]:
-                stats.clipped_targets += 1
+            # the state the last segment ended on (Ruckig's own output, or a shortcut's target)
+            inp.current_position = self._pos[i].tolist()
+            inp.current_velocity = self._vel[i].tolist()
+            inp.current_acceleration = self._acc[i].tolist()
             inp.target_position = p_l[i]
             inp.target_velocity = tv_l[i]
             inp.target_acceleration = ta_l[i]
@@ -363,16 +383,12 @@ class FootSmoother:
             if limited:
                 stats.limited_segments += 1
             self._limited[i] = limited
-            stats.segments += 1
             if not single:
                 self._traj[i] = out.trajectory
-            new_p.append(out.new_position)
-            new_v.append(out.new_velocity)
-            new_a.append(out.new_acceleration)
+            self._pos[i] = out.new_position
+            self._vel[i] = out.new_velocity
+            self._acc[i] = out.new_acceleration
         self._nominal_acc[:] = acc
-        self._pos[:] = new_p
-        self._vel[:] = new_v
-        self._acc[:] = new_a
         self._have_nominal = True
 
     def _is_limited(self, out: OutputParameter) -> bool:
