@@ -51,6 +51,7 @@ from comms.keys import Keys
 from comms.lockstep import LockstepConfig, LockstepError, LockstepTrace
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
 from gait.config import GaitConfig
+from legs.interfaces import LegSensors
 from robot.config import RobotConfig
 from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
@@ -88,9 +89,38 @@ class RunSpec:
     """The world's settings (a ``sim.world_config.PyBulletRobotConfig``; defaults when None)."""
     host: HostConfig = field(default_factory=HostConfig)
     """The host's tuning (a scenario's ``[host]`` table)."""
+    sensors: Any = None
+    """The robot's sensors (a :class:`robot.sensors.SensorConfig`, a scenario's ``[sensors]`` table):
+    None or the ``ideal`` profile runs on the true state; otherwise the plant node wraps its plant in
+    a :class:`robot.sensing.SensingPlant` and the host acts on what it measures."""
+    controller: Any = None
+    """Every leg controller's settings (a :class:`robot.controller.RobotControllerConfig`; defaults when
+    None). With a thrust delay the MPC predicts over it (``sim.walk.leg_controllers_for``)."""
 
     def __post_init__(self) -> None:
         check_positive("duration_s", self.duration_s)
+
+    @property
+    def sensing(self) -> Any:
+        """The sensor config when the robot runs behind its sensors, None on the true state (``ideal``)."""
+        return None if self.sensors is None or self.sensors.ideal else self.sensors
+
+    @property
+    def sample_time_s(self) -> float:
+        """The robot's control period (s), as the leg controllers' settings give it."""
+        from robot.controller import RobotControllerConfig
+
+        return float((self.controller or RobotControllerConfig()).leg.sample_time_s)
+
+    def make_host_stage(self, supervisor: Any) -> Any:
+        """The host stage a tick calls: ``supervisor`` itself, or, when the sensors ask the gait to adapt
+        to the ground (``adapt_gait``), a :class:`robot.terrain_gait.TerrainAdaptiveHost` around it."""
+        sensing = self.sensing
+        if sensing is None or not sensing.adapt_gait:
+            return supervisor
+        from robot.terrain_gait import TerrainAdaptiveHost
+
+        return TerrainAdaptiveHost(supervisor, self.robot, self.sample_time_s)
 
     def n_ticks(self, sample_time_s: float) -> int:
         """Ticks of ``duration_s`` at ``sample_time_s`` (as ``RobotRun.run`` counts them)."""
@@ -148,11 +178,14 @@ def _bar(progress: bool, total: int, desc: str) -> Any:
     return tqdm(total=total, unit="tick", desc=desc, mininterval=0.5, file=sys.stderr)
 
 
-def robot_leg_controller(robot: RobotConfig, leg: int) -> Any:
-    """Leg ``leg``'s controller built exactly as :class:`robot.controller.RobotLegControllers` builds it."""
-    from robot.controller import RobotLegControllers
+def robot_leg_controller(robot: RobotConfig, leg: int, controller: Any = None) -> Any:
+    """Leg ``leg``'s controller built exactly as :class:`robot.controller.RobotLegControllers` builds it.
 
-    legs = RobotLegControllers(robot)
+    ``controller`` is the legs' :class:`robot.controller.RobotControllerConfig` (defaults when None).
+    """
+    from robot.controller import RobotControllerConfig, RobotLegControllers
+
+    legs = RobotLegControllers(robot, controller or RobotControllerConfig())
     if not 0 <= leg < len(legs.legs):
         raise ValueError(f"leg index {leg} out of range: the robot has {len(legs.legs)} legs")
     return legs.legs[leg]
@@ -175,7 +208,8 @@ class PlantResult:
 
 def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, robot: RobotConfig,
                 lockstep: LockstepConfig, stop: threading.Event, n_ticks: int, progress: bool = False,
-                leg_nodes: Sequence[str] | None = None) -> PlantResult:
+                leg_nodes: Sequence[str] | None = None,
+                start_readings: Sequence[LegSensors] | None = None) -> PlantResult:
     """Wait for the host and leg nodes, then step ``plant`` in lockstep with them for ``n_ticks``.
 
     The plant is given already reset (``start`` says where it stands: the host asks for it through
@@ -192,6 +226,10 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
         n_ticks: ticks to run.
         progress: a tqdm bar on stderr.
         leg_nodes: leg node names (default ``leg<i>``).
+        start_readings: every leg's reading the start was computed from, which the leg nodes reset
+            their controllers on at tick 0 (the in-process run resets them on it); default
+            ``plant.read()``. A plant behind its sensor models (:class:`robot.sensing.SensingPlant`)
+            is given its inner plant's reading, as in process.
     """
     from comms.plant_node import PlantNode
     from comms.stage_log import stage_log_from_env
@@ -199,7 +237,10 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
     stages, stage_dir = stage_log_from_env()
     n = n_ticks
     trace = RobotTrace()
+    readings = list(plant.read() if start_readings is None else start_readings)
     params = {"initial_body_pose": start.body_pose.tolist(), "initial_foot_world": start.foot_world.tolist(),
+              "initial_lengths_m": [np.asarray(r.lengths_m, dtype=float).tolist() for r in readings],
+              "initial_rates_mps": [np.asarray(r.rates_mps, dtype=float).tolist() for r in readings],
               "n_ticks": n}
     with open_session(conf) as session:
         node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(start.stance_thrust_n),
@@ -257,7 +298,16 @@ def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.nd
         "safe_stop": None if node.safe_stop is None else node.safe_stop.reason,
         "leg_events": [[round(t - t0, 6), leg, what] for t, leg, what in node.leg_events],
         "absent_at_end": sorted(node.absent),
+        **_sensing_stats(plant),
     }
+
+
+def _sensing_stats(plant: Any) -> dict[str, Any]:
+    """The estimation errors of a plant behind its sensor models (:class:`robot.sensing.SensingPlant`)."""
+    errors = getattr(plant, "estimation_errors", None)
+    if errors is None:
+        return {}
+    return {"sensors": str(plant.config.profile), "estimation": {k: float(v) for k, v in errors().items()}}
 
 
 def save_plant_result(result: PlantResult, trace_path: str | Path, stats_path: str | Path | None) -> None:
@@ -265,6 +315,23 @@ def save_plant_result(result: PlantResult, trace_path: str | Path, stats_path: s
     np.savez(trace_path, **result.trace, status=np.asarray(result.status, dtype=str))
     if stats_path is not None:
         Path(stats_path).write_text(json.dumps(result.stats, indent=1, allow_nan=True))
+
+
+def initial_readings_from_plant(session: Any, keys: Keys, timeout_s: float) -> list[LegSensors] | None:
+    """Every leg's reading at the start (t = 0; what the leg controllers reset on), from the plant's info.
+
+    None when the plant does not give them (a plant node of legs on a bench).
+
+    Raises:
+        TimeoutError: the plant did not answer within ``timeout_s`` (s).
+    """
+    from comms.presence import query_info
+
+    params = query_info(session, keys, PLANT_NODE, timeout_s)["parameters"]
+    lengths, rates = params.get("initial_lengths_m"), params.get("initial_rates_mps")
+    if lengths is None or rates is None:
+        return None
+    return [LegSensors(0.0, np.array(lm, dtype=float), np.array(r, dtype=float)) for lm, r in zip(lengths, rates)]
 
 
 def initial_state_from_plant(session: Any, keys: Keys, timeout_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -306,7 +373,7 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
         body, feet = initial_state_from_plant(session, conf.keys, start_timeout_s)
         host.reset(0.0, body, feet)
         node = HostNode(session, host, conf.keys, leg_nodes, config or HostNodeConfig(), name=HOST_NODE, udp=udp,
-                        stages=stages)
+                        stages=stages, stage=spec.make_host_stage)
         plant_gone = threading.Event()
 
         def on_change(name: str, alive: bool) -> None:
@@ -324,9 +391,11 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
                 stop.wait(0.05)
             if plant_gone.is_set():
                 print("host: the plant node left; stopping", file=sys.stderr, flush=True)
+            figures = getattr(node.stage, "figures", None)     # the gait's adaptation to the ground
             return {"node": node.name, "ticks": node.ticks, "repeats": node.repeats, "stale": node.stale,
                     "errors": node.errors, "mode": host.mode.value, "stops": node.stops, "resumes": node.resumes,
-                    "faults": [f.reason for f in node.faults], "rejected": node.rejects.by_problem()}
+                    "faults": [f.reason for f in node.faults], "rejected": node.rejects.by_problem(),
+                    **({} if figures is None else {"touchdowns": figures()})}
         finally:
             watch.close()
             node.close()
@@ -335,12 +404,14 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
 
 
 def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: threading.Event,
-               duration_s: float | None = None, status_rate_hz: float = 100.0) -> list[dict[str, Any]]:
+               duration_s: float | None = None, status_rate_hz: float = 100.0,
+               start_timeout_s: float = 60.0) -> list[dict[str, Any]]:
     """Run one robot leg node per index in ``legs`` (one session) until ``stop`` or ``duration_s``.
 
-    Each node's controller is built as in process (:func:`robot_leg_controller`), takes its
-    references per tick from the host (``leg_target``) and seeds itself with the plant's held
-    thrust when it (re)starts.
+    Each node's controller is built as in process (:func:`robot_leg_controller` with the spec's
+    controller settings), takes its references per tick from the host (``leg_target``), resets on
+    the plant's start reading at tick 0 (:func:`initial_readings_from_plant`; the reading of the
+    tick otherwise) and seeds itself with the plant's held thrust when it (re)starts.
 
     Returns:
         Every node's counters.
@@ -349,10 +420,12 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
     from comms.stage_log import stage_log_from_env
 
     stages, stage_dir = stage_log_from_env()
-    controllers = {i: robot_leg_controller(spec.robot, i) for i in legs}
+    controllers = {i: robot_leg_controller(spec.robot, i, spec.controller) for i in legs}
     with open_session(conf) as session:
+        start = initial_readings_from_plant(session, conf.keys, start_timeout_s)
         nodes = [LegNode(session, i, controllers[i], conf.keys, targets=True, seed_from_plant=True,
-                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}, stages=stages)
+                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}, stages=stages,
+                         start_reading=None if start is None else start[i])
                  for i in legs]
         try:
             names = ", ".join(n.name for n in nodes)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,7 +47,7 @@ from comms.udp import UdpStatusSender
 from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from robot.host import HostController
 from robot.supervisor import HostFault, HostSupervisor, SupervisorConfig
-from robot.tick import PlantState
+from robot.tick import HostStage, PlantState
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,8 @@ class HostNode:
         parameters: extra parameters for the info queryable.
         udp: when given, body state and gait phase also go to the UDP monitor (its own rate).
         stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
+        stage: builds the host stage a tick calls from the supervisor (a :class:`robot.tick.HostStage`,
+            e.g. :class:`robot.terrain_gait.TerrainAdaptiveHost` around it); default the supervisor.
     """
 
     def __init__(
@@ -100,6 +102,7 @@ class HostNode:
         parameters: Mapping[str, Any] | None = None,
         udp: UdpStatusSender | None = None,
         stages: StageLog | None = None,
+        stage: Callable[[HostSupervisor], HostStage] | None = None,
     ) -> None:
         self.host = host
         self.stages = stages if stages is not None else StageLog(enabled=False)
@@ -135,6 +138,8 @@ class HostNode:
             host, config.supervisor,
             legs_alive=lambda: all(n in self.watch.alive for n in self.leg_nodes), on_fault=self._reported)
         """Safe stop, resume and the paused clock (the same supervisor an in-process run ticks)."""
+        self.stage: HostStage = self.supervisor if stage is None else stage(self.supervisor)
+        """What a tick steps: the supervisor, or a stage around it (the gait's adaptation to the ground)."""
         self._last_mode = host.mode
         self._target_codec, self._cmd_codec = codec("leg_target"), codec("host_cmd")
         self._target_pubs = [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)]
@@ -269,7 +274,7 @@ class HostNode:
                            np.array(msg["body_twist"], dtype=float), np.array(msg["wheel_loads_n"], dtype=float),
                            tuple(bool(v) for v in msg["legs_answering"]), msg["fault"])
         resumes = len(self.supervisor.resumes)
-        step = self.supervisor.step(state)
+        step = self.stage.step(state)
         self.stages.mark("host.stepped", tick)
         if len(self.supervisor.resumes) > resumes:
             self._health("ok", f"resumed: {step.mode} (every leg node answers again)")

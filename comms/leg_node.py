@@ -62,6 +62,9 @@ class LegNode:
         targets: take the references per tick from the host node (``leg_target``).
         seed_from_plant: on (re)start, seed the controller with the plant's held thrust.
         stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
+        start_reading: the reading the controller resets on at tick 0 (the plant's start, as the
+            in-process run resets it); default, and for any later first reading (a restarted
+            node), the tick's own reading.
 
     Raises:
         ValueError: neither reference_fn nor initial_reference.
@@ -82,8 +85,10 @@ class LegNode:
         targets: bool = False,
         seed_from_plant: bool = False,
         stages: StageLog | None = None,
+        start_reading: LegSensors | None = None,
     ) -> None:
         self.leg = validate_leg_index(leg)
+        self.start_reading = start_reading
         self.stages = stages if stages is not None else StageLog(enabled=False)
         self._marks = {m: f"leg{leg}.{m}" for m in ("sensors_rx", "target_rx", "start", "stepped", "encoded", "sent")}
         keys = keys or Keys()
@@ -250,7 +255,8 @@ class LegNode:
         ctrl = self.controller
         try:
             if self.last_tick < 0 and hasattr(ctrl, "reset"):
-                ctrl.reset(t_s, sensors)
+                start = self.start_reading if tick == 0 and self.start_reading is not None else sensors
+                ctrl.reset(t_s, start)
                 if self.seed_from_plant and hasattr(ctrl, "seed_thrust"):
                     ctrl.seed_thrust(np.array(msg["hold_thrust_n"], dtype=float))
                     self.seeds += 1

@@ -404,9 +404,6 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
         if given:
             raise ValueError(f"{flag} does not apply to --distributed (the plant node owns the world and the "
                              "nodes talk over Zenoh)")
-    if not scenario.sensors.ideal:
-        raise ValueError(f"--distributed runs the ideal sensors only; scenario {scenario.name!r} asks for the "
-                         f"{scenario.sensors.profile!r} profile (use --sensors ideal, or run it in process)")
     lockstep = timing_config(args.timing or "deterministic", args.deadline, args.watchdog)
     if args.legs_per_process < 1 or args.legs_per_process > scenario.robot.n_legs:
         raise ValueError(f"--legs-per-process must be in 1..{scenario.robot.n_legs}, got {args.legs_per_process}")
@@ -430,6 +427,8 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
     metrics["rtf"] = stats.get("rtf", metrics["rtf"])
     metrics["distributed"] = {k: stats[k] for k in ("timing", "barrier_median_us", "barrier_p99_us", "tick_median_us",
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
+    if "estimation" in stats:      # a robot behind its sensors (docs/sensors.md): the plant node's estimation errors
+        metrics["sensors"], metrics["estimation"] = stats["sensors"], stats["estimation"]
     write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
     write_trace_mcap(arrays, os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
     metrics.update(complete=True, reason="fell" if metrics["fell"] else "finished", t_reached_s=metrics["duration_s"],

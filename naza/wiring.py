@@ -6,6 +6,8 @@ Zenoh. This module (and the ``naza`` CLI above it) is where the two are joined:
 - :func:`spec_from_scenario` / :func:`resolve_spec`: a :class:`comms.distributed.RunSpec` from
   a scenario (``sim.scenario``), a spec file, or the default;
 - :func:`bullet_plant`: the PyBullet world of a spec as a reset :class:`sim.bullet_plant.BulletPlant`;
+- :func:`sensing_plant`: that plant behind the robot's sensors when the spec has them
+  (:class:`robot.sensing.SensingPlant`, exactly as ``sim.walk.WalkRun`` wraps it);
 - :func:`serve_bullet_plant`: ``naza node plant``: that plant served by a plant node;
 - :func:`run_reference`: the in-process run of a spec (``sim.robot_run.RobotRun``), the trace a
   distributed run must reproduce.
@@ -35,8 +37,33 @@ def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> Ru
     """
     from sim.scenario import load_scenario
 
+    from sim.walk import leg_controllers_for
+
     sc = load_scenario(name_or_path) if isinstance(name_or_path, (str, Path)) else name_or_path
-    return RunSpec(sc.robot, sc.gait, sc.mission(), float(duration_s or sc.duration_s), sc.world, sc.host)
+    return RunSpec(sc.robot, sc.gait, sc.mission(), float(duration_s or sc.duration_s), sc.world, sc.host,
+                   sensors=sc.sensors, controller=leg_controllers_for(sc.sensors))
+
+
+def with_sensors(spec: RunSpec, sensors: Any) -> RunSpec:
+    """``spec`` behind ``sensors`` (a :class:`robot.sensors.SensorConfig`), with the leg controllers
+    ``naza walk`` gives that profile (``sim.walk.leg_controllers_for``: the MPC predicts over the thrust delay)."""
+    from dataclasses import replace
+
+    from sim.walk import leg_controllers_for
+
+    return replace(spec, sensors=sensors, controller=leg_controllers_for(sensors))
+
+
+def start_body_pose(spec: RunSpec, world: Any) -> np.ndarray:
+    """The body pose the robot starts standing at: the world's standing pose over the ground under it
+    (a start on raised ground; as ``sim.walk.WalkRun`` places it)."""
+    from sim.terrain import ground_height_m
+
+    body = np.array(world.standing_body_pose(), dtype=float)
+    terrain = getattr(spec.world, "terrain", None)
+    if terrain is not None:
+        body[2] += ground_height_m(terrain, body[0], body[1])
+    return body
 
 
 def resolve_spec(scenario: str | None, spec_file: str | None, duration_s: float | None = None) -> RunSpec:
@@ -55,10 +82,25 @@ def bullet_plant(spec: RunSpec) -> Any:
 
     world = PyBulletRobot(spec.robot, spec.world)
     try:
-        return BulletPlant(world, spec.robot)
+        return BulletPlant(world, spec.robot, spec.sample_time_s, start_body_pose(spec, world),
+                           world.standing_foot_poses())
     except BaseException:
         world.close()
         raise
+
+
+def sensing_plant(spec: RunSpec, plant: Any) -> Any:
+    """``plant`` (reset standing) behind the spec's sensors, latencies and cylinders, or itself when ideal.
+
+    The wrap is :class:`robot.sensing.SensingPlant` with the start's stance thrusts held, exactly as
+    ``sim.walk.WalkRun`` wraps the in-process plant.
+    """
+    sensing = spec.sensing
+    if sensing is None:
+        return plant
+    from robot.sensing import SensingPlant
+
+    return SensingPlant(plant, spec.robot, sensing, plant.start.stance_thrust_n)
 
 
 def serve_bullet_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, stop: threading.Event,
@@ -66,29 +108,43 @@ def serve_bullet_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepCon
                        leg_nodes: Sequence[str] | None = None) -> PlantResult:
     """``naza node plant``: the PyBullet world of ``spec`` served by a plant node.
 
-    The node is :func:`comms.distributed.serve_plant`; the world is closed when it returns.
+    The node is :func:`comms.distributed.serve_plant`; with sensors (:func:`sensing_plant`) it steps
+    the plant behind them, and the leg controllers reset on the true reading the start was computed
+    from, as in process. The world is closed when it returns.
     """
-    plant = bullet_plant(spec)
+    bullet = bullet_plant(spec)
     try:
+        start_readings = bullet.read()
+        plant = sensing_plant(spec, bullet)
         n = spec.n_ticks(plant.sample_time_s) if n_ticks is None else n_ticks
-        return serve_plant(conf, plant, plant.start, spec.robot, lockstep, stop, n, progress, leg_nodes)
+        return serve_plant(conf, plant, bullet.start, spec.robot, lockstep, stop, n, progress, leg_nodes,
+                           start_readings)
     finally:
-        plant.world.close()
+        bullet.world.close()
 
 
 def run_reference(spec: RunSpec, progress: bool = False) -> tuple[dict[str, np.ndarray], float]:
     """The in-process run of ``spec`` (:class:`sim.robot_run.RobotRun`, the same world, host and reset).
 
+    Assembled as ``naza walk`` assembles it (``sim.walk.WalkRun``): the start over the ground, the
+    spec's leg controller settings, the plant behind the sensors (:func:`sensing_plant`) and the
+    gait's adaptation to the ground when the sensors ask for it.
+
     Returns:
         The trace (:meth:`robot.trace.RobotTrace.arrays`) and the wall time (s).
     """
+    from robot.tick import LocalControl
     from sim.pybullet_robot import PyBulletRobot
     from sim.robot_run import RobotRun
 
     world = PyBulletRobot(spec.robot, spec.world)
     try:
-        run = RobotRun(spec.robot, world, host=spec.make_host())
-        run.reset(world.standing_body_pose(), world.standing_foot_poses())
+        run = RobotRun(spec.robot, world, controller=spec.controller, host=spec.make_host())
+        run.reset(start_body_pose(spec, world), world.standing_foot_poses())
+        run.plant = sensing_plant(spec, run.plant)
+        stage = spec.make_host_stage(run.supervisor)
+        if stage is not run.supervisor:
+            run.control = LocalControl(stage, run.legs.legs)
         n = spec.n_ticks(run.sample_time_s)
         bar = None
         if progress:
