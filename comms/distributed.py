@@ -209,7 +209,8 @@ class PlantResult:
 def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, robot: RobotConfig,
                 lockstep: LockstepConfig, stop: threading.Event, n_ticks: int, progress: bool = False,
                 leg_nodes: Sequence[str] | None = None,
-                start_readings: Sequence[LegSensors] | None = None) -> PlantResult:
+                start_readings: Sequence[LegSensors] | None = None,
+                leg_groups: Sequence[Sequence[int]] | None = None) -> PlantResult:
     """Wait for the host and leg nodes, then step ``plant`` in lockstep with them for ``n_ticks``.
 
     The plant is given already reset (``start`` says where it stands: the host asks for it through
@@ -230,6 +231,9 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
             their controllers on at tick 0 (the in-process run resets them on it); default
             ``plant.read()``. A plant behind its sensor models (:class:`robot.sensing.SensingPlant`)
             is given its inner plant's reading, as in process.
+        leg_groups: the legs of each leg process: one readings message and one commands message per
+            group and tick, and the host sends every target in one message (:mod:`comms.leg_group`;
+            the host and the leg processes read the grouping from the plant's info). None: per leg.
     """
     from comms.plant_node import PlantNode
     from comms.stage_log import stage_log_from_env
@@ -245,7 +249,7 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
     with open_session(conf) as session:
         node = PlantNode(session, plant, conf.keys, lockstep, hold_thrusts=list(start.stance_thrust_n),
                          leg_nodes=leg_nodes, name=PLANT_NODE, host_node=HOST_NODE, parameters=params,
-                         on_record=trace.append, stages=stages)
+                         on_record=trace.append, stages=stages, leg_groups=leg_groups)
         try:
             print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
                   file=sys.stderr, flush=True)
@@ -317,17 +321,22 @@ def save_plant_result(result: PlantResult, trace_path: str | Path, stats_path: s
         Path(stats_path).write_text(json.dumps(result.stats, indent=1, allow_nan=True))
 
 
-def initial_readings_from_plant(session: Any, keys: Keys, timeout_s: float) -> list[LegSensors] | None:
-    """Every leg's reading at the start (t = 0; what the leg controllers reset on), from the plant's info.
-
-    None when the plant does not give them (a plant node of legs on a bench).
+def plant_parameters(session: Any, keys: Keys, timeout_s: float) -> dict[str, Any]:
+    """The plant node's parameters (its info queryable: start, timing, leg groups...).
 
     Raises:
         TimeoutError: the plant did not answer within ``timeout_s`` (s).
     """
     from comms.presence import query_info
 
-    params = query_info(session, keys, PLANT_NODE, timeout_s)["parameters"]
+    return dict(query_info(session, keys, PLANT_NODE, timeout_s)["parameters"])
+
+
+def initial_readings(params: Mapping[str, Any]) -> list[LegSensors] | None:
+    """Every leg's reading at the start (t = 0; what the leg controllers reset on), from the plant's parameters.
+
+    None when the plant does not give them (a plant node of legs on a bench).
+    """
     lengths, rates = params.get("initial_lengths_m"), params.get("initial_rates_mps")
     if lengths is None or rates is None:
         return None
@@ -371,9 +380,10 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
     host = spec.make_host()
     with open_session(conf) as session:
         body, feet = initial_state_from_plant(session, conf.keys, start_timeout_s)
+        grouped = plant_parameters(session, conf.keys, start_timeout_s).get("leg_groups") is not None
         host.reset(0.0, body, feet)
         node = HostNode(session, host, conf.keys, leg_nodes, config or HostNodeConfig(), name=HOST_NODE, udp=udp,
-                        stages=stages, stage=spec.make_host_stage)
+                        stages=stages, stage=spec.make_host_stage, one_target_message=grouped)
         plant_gone = threading.Event()
 
         def on_change(name: str, alive: bool) -> None:
@@ -416,29 +426,46 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
     Returns:
         Every node's counters.
     """
+    from comms.leg_group import LegGroupNode
     from comms.leg_node import LegNode
     from comms.stage_log import stage_log_from_env
 
     stages, stage_dir = stage_log_from_env()
     controllers = {i: robot_leg_controller(spec.robot, i, spec.controller) for i in legs}
     with open_session(conf) as session:
-        start = initial_readings_from_plant(session, conf.keys, start_timeout_s)
-        nodes = [LegNode(session, i, controllers[i], conf.keys, targets=True, seed_from_plant=True,
-                         status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}, stages=stages,
-                         start_reading=None if start is None else start[i])
-                 for i in legs]
+        params = plant_parameters(session, conf.keys, start_timeout_s)
+        start = initial_readings(params)
+        starts = [None if start is None else start[i] for i in legs]
+        groups = params.get("leg_groups")
+        group: LegGroupNode | None = None
+        if groups is not None:
+            if list(legs) not in groups:
+                raise ValueError(f"the plant groups the legs as {groups}; this process serves legs {list(legs)}, "
+                                 "not one of its groups")
+            group = LegGroupNode(session, legs, [controllers[i] for i in legs], conf.keys, status_rate_hz,
+                                 {"reference_kind": "target"}, stages, starts)
+            nodes = group.nodes
+        else:
+            nodes = [LegNode(session, i, controllers[i], conf.keys, targets=True, seed_from_plant=True,
+                             status_rate_hz=status_rate_hz, parameters={"reference_kind": "target"}, stages=stages,
+                             start_reading=starts[j])
+                     for j, i in enumerate(legs)]
         try:
             names = ", ".join(n.name for n in nodes)
-            print(f"legs: {names} ready ({conf.keys.root}/leg/<i>/sensors + target -> cmd)", file=sys.stderr,
-                  flush=True)
+            how = (f"{conf.keys.group_sensors(legs)} + {conf.keys.legs_target} -> group cmd" if group is not None
+                   else f"{conf.keys.root}/leg/<i>/sensors + target -> cmd")
+            print(f"legs: {names} ready ({how})", file=sys.stderr, flush=True)
             stop.wait(duration_s)
             return [{"node": n.name, "commands": n.commands, "last_tick": n.last_tick, "errors": n.errors,
                      "stale": n.stale, "stale_targets": n.stale_targets, "skipped": n.skipped, "repeats": n.repeats,
                      "seeds": n.seeds, "deadline_misses": n.deadline_misses, "rejected": n.rejects.by_problem()}
                     for n in nodes]
         finally:
-            for n in nodes:
-                n.close()
+            if group is not None:
+                group.close()
+            else:
+                for n in nodes:
+                    n.close()
             if stage_dir is not None:
                 stages.save(stage_dir / f"legs{legs[0]}-{legs[-1]}.json")
 
@@ -632,6 +659,7 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
             plant = procs.start("plant", node_argv("plant", ep, robot, spec_path,
                                                    ["--trace", str(trace_path), "--stats", str(stats_path),
                                                     "--timing", lockstep.timing, *wait_flag,
+                                                    "--leg-groups", ",".join(f"{g[0]}-{g[-1]}" for g in groups),
                                                     *(["--progress"] if progress else [])], secure=secure),
                                 stderr_to_terminal=progress, env=env)
             others = [procs.start("host", node_argv("host", ep, robot, spec_path, secure=secure), env=env)]

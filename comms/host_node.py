@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 
 from comms.keys import Keys, validate_name
-from comms.messages import host_cmd_message, target_message
+from comms.messages import host_cmd_message, legs_target_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.schema import RejectCounter
 from comms.session import undeclare_all
@@ -89,6 +89,8 @@ class HostNode:
         stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
         stage: builds the host stage a tick calls from the supervisor (a :class:`robot.tick.HostStage`,
             e.g. :class:`robot.terrain_gait.TerrainAdaptiveHost` around it); default the supervisor.
+        one_target_message: send every leg's target of a tick in one ``legs_target`` message (the
+            leg processes of a plant that groups its legs read it) instead of one ``leg_target`` per leg.
     """
 
     def __init__(
@@ -103,6 +105,7 @@ class HostNode:
         udp: UdpStatusSender | None = None,
         stages: StageLog | None = None,
         stage: Callable[[HostSupervisor], HostStage] | None = None,
+        one_target_message: bool = False,
     ) -> None:
         self.host = host
         self.stages = stages if stages is not None else StageLog(enabled=False)
@@ -141,8 +144,11 @@ class HostNode:
         self.stage: HostStage = self.supervisor if stage is None else stage(self.supervisor)
         """What a tick steps: the supervisor, or a stage around it (the gait's adaptation to the ground)."""
         self._last_mode = host.mode
+        self.one_target_message = bool(one_target_message)
+        """Every target of a tick goes out in one ``legs_target`` message."""
         self._target_codec, self._cmd_codec = codec("leg_target"), codec("host_cmd")
-        self._target_pubs = [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)]
+        self._target_pubs = ([lockstep_publisher(session, self.keys.legs_target)] if one_target_message else
+                             [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)])
         self._cmd_pub = lockstep_publisher(session, self.keys.host_cmd)
         self.status = StatusPublisher(session, self.keys, self.n_legs, config.status_rate_hz)
         self._sub = session.declare_subscriber(self.keys.plant_state, direct(self.stages.wrap(
@@ -173,7 +179,13 @@ class HostNode:
         end = time.monotonic() + timeout
         pubs = [*self._target_pubs, self._cmd_pub]
         pace = threading.Event()
-        while not all(p.matching_status.matching for p in pubs) and time.monotonic() < end:
+        # one target message for every leg: matched once any leg process subscribed, so wait for every
+        # leg node's token too (each declares it after its subscribers, on the same link)
+        def ready() -> bool:
+            return (all(p.matching_status.matching for p in pubs)
+                    and (not self.one_target_message or all(n in self.watch.alive for n in self.leg_nodes)))
+
+        while not ready() and time.monotonic() < end:
             pace.wait(0.01)
         missing = [str(p.key_expr) for p in pubs if not p.matching_status.matching]
         if missing:
@@ -283,7 +295,13 @@ class HostNode:
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
         enc = self._target_codec.encode
         with self._io:
-            for i, ref in enumerate(step.targets):
+            if self.one_target_message:
+                payloads.append((self._target_pubs[0], codec("legs_target").encode(
+                    legs_target_message(tick, t_plant, step.targets))))
+                if not self._closed:
+                    self._target_pubs[0].put(payloads[-1][1])
+                self.stages.mark("host.first_sent", tick)
+            for i, ref in enumerate(() if self.one_target_message else step.targets):
                 payloads.append((self._target_pubs[i], enc(target_message(tick, t_plant, ref))))
                 if not self._closed:
                     self._target_pubs[i].put(payloads[-1][1])

@@ -17,6 +17,7 @@ Everything lives under ``naza/<robot>/`` (the default robot is ``naza``)::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 PREFIX: str = "naza"
@@ -79,6 +80,23 @@ def validate_leg_index(value: object) -> int:
     return value
 
 
+def group_chunk(legs: Sequence[int]) -> str:
+    """The key chunk ``<a>-<b>`` of the consecutive legs a..b (one leg: ``<a>-<a>``).
+
+    Raises:
+        KeyNameError: no legs, or legs that are not consecutive and ascending.
+    """
+    idx = [validate_leg_index(i) for i in legs]
+    if not idx or idx != list(range(idx[0], idx[0] + len(idx))):
+        raise KeyNameError(f"a leg group is one run of consecutive legs in ascending order, got {list(legs)}")
+    return f"{idx[0]}-{idx[-1]}"
+
+
+def _is_group_chunk(chunk: str) -> bool:
+    a, sep, b = chunk.partition("-")
+    return bool(sep) and a.isdigit() and b.isdigit() and int(a) <= int(b)
+
+
 @dataclass(frozen=True)
 class Topic:
     """One row of the key-space table."""
@@ -101,6 +119,11 @@ TOPICS: tuple[Topic, ...] = (
     Topic("leg_cmd", "naza/<robot>/leg/<i>/cmd", "leg node i -> plant", "every tick (2 kHz), lockstep"),
     Topic("leg_ref", "naza/<robot>/leg/<i>/ref", "host -> leg node i", "any rate, sample and hold"),
     Topic("leg_target", "naza/<robot>/leg/<i>/target", "host node -> leg node i", "every tick (2 kHz), lockstep"),
+    Topic("group_sensors", "naza/<robot>/group/<a>-<b>/sensors", "plant -> the leg process of legs a..b",
+          "every tick (2 kHz), lockstep"),
+    Topic("group_cmd", "naza/<robot>/group/<a>-<b>/cmd", "the leg process of legs a..b -> plant",
+          "every tick (2 kHz), lockstep"),
+    Topic("legs_target", "naza/<robot>/legs/target", "host node -> every leg process", "every tick (2 kHz), lockstep"),
     Topic("plant_state", "naza/<robot>/plant/state", "plant -> host node", "every tick (2 kHz), lockstep"),
     Topic("host_cmd", "naza/<robot>/host/cmd", "host node -> plant", "every tick (2 kHz), lockstep"),
     Topic("node_health", "naza/<robot>/node/<name>/health", "every node -> monitors", "on change"),
@@ -119,7 +142,7 @@ class KeyInfo:
     leg: int | None = None
     """Leg index for ``leg/<i>/...`` keys."""
     node: str | None = None
-    """Node name for ``node/<name>/...`` and ``alive/<name>`` keys."""
+    """Node name for ``node/<name>/...`` and ``alive/<name>`` keys; the legs ``<a>-<b>`` of ``group/...`` keys."""
 
 
 _LEG_KINDS = {"status": "leg_status", "sensors": "leg_sensors", "cmd": "leg_cmd", "ref": "leg_ref",
@@ -175,6 +198,19 @@ class Keys:
     def leg_target(self, leg: int) -> str:
         """Per-tick reference topic of leg ``leg`` (host node -> leg node, lockstep)."""
         return f"{self.root}/leg/{validate_leg_index(leg)}/target"
+
+    def group_sensors(self, legs: Sequence[int]) -> str:
+        """Readings of the consecutive legs ``legs`` in one message (plant -> their leg process, lockstep)."""
+        return f"{self.root}/group/{group_chunk(legs)}/sensors"
+
+    def group_cmd(self, legs: Sequence[int]) -> str:
+        """Commands of the consecutive legs ``legs`` in one message (their leg process -> plant, lockstep)."""
+        return f"{self.root}/group/{group_chunk(legs)}/cmd"
+
+    @property
+    def legs_target(self) -> str:
+        """Every leg's per-tick reference in one message (host node -> the leg processes, lockstep)."""
+        return f"{self.root}/legs/target"
 
     @property
     def plant_state(self) -> str:
@@ -242,6 +278,10 @@ class Keys:
             return KeyInfo("plant_state")
         if parts == ["host", "cmd"]:
             return KeyInfo("host_cmd")
+        if parts == ["legs", "target"]:
+            return KeyInfo("legs_target")
+        if len(parts) == 3 and parts[0] == "group" and parts[2] in ("sensors", "cmd") and _is_group_chunk(parts[1]):
+            return KeyInfo(f"group_{parts[2]}", node=parts[1])
         if len(parts) == 3 and parts[0] == "leg" and parts[2] in _LEG_KINDS and parts[1].isdigit():
             return KeyInfo(_LEG_KINDS[parts[2]], leg=int(parts[1]))
         if len(parts) == 3 and parts[0] == "node" and parts[2] in _NODE_KINDS:

@@ -65,6 +65,9 @@ class LegNode:
         start_reading: the reading the controller resets on at tick 0 (the plant's start, as the
             in-process run resets it); default, and for any later first reading (a restarted
             node), the tick's own reading.
+        transport: subscribe to the leg's sensors (and target) and publish its command; False for a
+            leg of a :class:`comms.leg_group.LegGroupNode`, which carries the readings, targets and
+            commands of all its legs in one message each and calls :meth:`command`.
 
     Raises:
         ValueError: neither reference_fn nor initial_reference.
@@ -86,6 +89,7 @@ class LegNode:
         seed_from_plant: bool = False,
         stages: StageLog | None = None,
         start_reading: LegSensors | None = None,
+        transport: bool = True,
     ) -> None:
         self.leg = validate_leg_index(leg)
         self.start_reading = start_reading
@@ -138,24 +142,28 @@ class LegNode:
         self._pair_sensors: dict[str, Any] | None = None
         self._pair_target: tuple[int, LegReference] | None = None
         self._computing = -1
+        self._status_due: tuple[Any, ...] | None = None
         self._last_payload: bytes | None = None
         self._status = RateLimiter(status_rate_hz)
         self._lock = threading.Lock()
         self._done = threading.Condition(self._lock)
         self._io = threading.Lock()
         self._closed = False
-        self._cmd_pub = lockstep_publisher(session, keys.leg_cmd(leg))
         self._status_pub = session.declare_publisher(keys.leg_status(leg), encoding=JSON)
         def wrap(cb: Any) -> Any:
             return direct(self.stages.wrap(cb))
 
-        self._subs = [session.declare_subscriber(
-            keys.leg_sensors(leg), wrap(lockstep_callback("leg_sensors", self._on_sensors, self.rejects)))]
-        if targets:
+        self._cmd_pub: zenoh.Publisher | None = None
+        self._subs: list[Any] = []
+        if transport:
+            self._cmd_pub = lockstep_publisher(session, keys.leg_cmd(leg))
+            self._subs.append(session.declare_subscriber(
+                keys.leg_sensors(leg), wrap(lockstep_callback("leg_sensors", self._on_sensors, self.rejects))))
+        if transport and targets:
             self._subs.append(session.declare_subscriber(keys.leg_target(leg),
                                                          wrap(lockstep_callback("leg_target", self._on_target,
                                                                                 self.rejects))))
-        elif reference_fn is None:
+        elif transport and reference_fn is None:
             self._subs.append(session.declare_subscriber(keys.leg_ref(leg),
                                                          decoding_callback("leg_ref", self._on_ref, self.rejects)))
         params: dict[str, Any] = {"role": "leg", "leg": leg,
@@ -186,12 +194,7 @@ class LegNode:
         self.stages.mark(self._marks["sensors_rx"], tick, rx=True)
         with self._lock:
             if tick == 0 and self.last_tick > 0:  # a plant started over: so does this node
-                self.last_tick = -1
-                self._last_payload = None
-                self._pair_sensors = None
-                self._pair_target = None
-                self._computing = -1
-                self.restarts += 1
+                self.restart()
             repeat: bytes | None = None
             if tick <= self.last_tick:
                 if tick == self.last_tick and self._last_payload is not None:
@@ -214,6 +217,15 @@ class LegNode:
             self._compute(msg, None)
         elif ready is not None:
             self._compute(*ready)
+
+    def restart(self) -> None:
+        """A plant started over: the next reading is a first one (call with ``_lock`` held, or from the group)."""
+        self.last_tick = -1
+        self._last_payload = None
+        self._pair_sensors = None
+        self._pair_target = None
+        self._computing = -1
+        self.restarts += 1
 
     def _on_target(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
@@ -245,6 +257,35 @@ class LegNode:
         return sens, tgt[1]
 
     def _compute(self, msg: dict[str, Any], target: LegReference | None) -> None:
+        fields = self.command(msg, target)
+        if fields is None:
+            return
+        tick = msg["tick"]
+        payload = codec("leg_cmd").encode(fields)
+        self.stages.mark(self._marks["encoded"], tick)
+        if self._cmd_pub is not None:
+            self._put(self._cmd_pub, payload)
+        self.stages.mark(self._marks["sent"], tick)
+        self.sent(tick, payload)
+
+    def sent(self, tick: int, payload: bytes | None) -> None:
+        """The command of ``tick`` is out (``payload``: what a resent reading is answered with)."""
+        with self._done:
+            self.last_tick = tick
+            self._last_payload = payload
+            self.commands += 1
+            self._done.notify_all()
+        due, self._status_due = self._status_due, None
+        if due is not None:
+            self._publish_status(*due)
+
+    def command(self, msg: dict[str, Any], target: LegReference | None) -> dict[str, Any] | None:
+        """Run the controller on ``leg_sensors`` fields (and the tick's target): the ``leg_cmd`` fields.
+
+        The controller is reset on a first reading (and seeded with the plant's held thrust), the
+        counters and the status follow; call :meth:`sent` once the command is out. None when the
+        controller raised (reported and counted; the plant holds the leg's last thrust).
+        """
         tick = msg["tick"]
         if self.last_tick >= 0 and tick > self.last_tick + 1:
             self.skipped += tick - self.last_tick - 1
@@ -272,28 +313,22 @@ class LegNode:
                 raise LockstepError(f"leg {self.leg}: no reference")
             cmd = leg_step(ctrl, ref, sensors)
             stages.mark(marks["stepped"], tick)
-            payload = codec("leg_cmd").encode(leg_cmd_message(tick, t_s, cmd))
-            stages.mark(marks["encoded"], tick)
+            fields = leg_cmd_message(tick, t_s, cmd)
         except Exception as exc:  # noqa: BLE001 - report and let the plant hold the last thrust
             with self._lock:
                 self.last_tick = tick
                 self._last_payload = None
                 self.errors += 1
             self._report_error(t_s, exc)
-            return
-        self._put(self._cmd_pub, payload)
-        stages.mark(marks["sent"], tick)
+            return None
         with self._done:
-            self.last_tick = tick
-            self._last_payload = payload
-            self.commands += 1
             if self.sample_time_s is not None and getattr(cmd, "solve_time_us", 0.0) > self.sample_time_s * 1e6:
                 self.deadline_misses += 1
             if not getattr(cmd, "ok", True):
                 self.qp_failures += 1
-            self._done.notify_all()
-        if self._status.take(t_s):
-            self._publish_status(t_s, sensors, ref, cmd)
+        if self._status.take(t_s):     # published once the command is out (sent)
+            self._status_due = (t_s, sensors, ref, cmd)
+        return fields
 
     def _report_error(self, t_s: float, exc: Exception) -> None:
         kind = type(exc).__name__
@@ -331,4 +366,4 @@ class LegNode:
         undeclare_all(self._subs)
         with self._io:
             self._closed = True
-            undeclare_all((self._cmd_pub, self._status_pub))
+            undeclare_all((*([self._cmd_pub] if self._cmd_pub is not None else []), self._status_pub))

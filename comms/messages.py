@@ -8,7 +8,7 @@ exactly, so a record survives the trip bit for bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -98,3 +98,66 @@ def reference_from_message(msg: Mapping[str, Any]) -> LegReference:
     vel = msg["leg_velocity_mps"]
     return LegReference(np.array(msg["pose"], dtype=float), np.array(msg["pose_rate"], dtype=float),
                         None if vel is None else np.array(vel, dtype=float))
+
+
+# ------------------------------------------------------------------------------------
+# one message per group of legs (a leg process serving several legs)
+def group_sensors_message(tick: int, legs: Sequence[int], sensors: Sequence[LegSensors],
+                          hold_thrust_n: Sequence[np.ndarray]) -> dict[str, Any]:
+    """The ``group_sensors`` fields of the readings of ``legs`` (index = leg) and their held thrusts (N)."""
+    return {"t_s": float(sensors[legs[0]].t_s), "tick": tick, "legs": list(legs),
+            "lengths_m": np.concatenate([sensors[i].lengths_m for i in legs]),
+            "rates_mps": np.concatenate([sensors[i].rates_mps for i in legs]),
+            "hold_thrust_n": np.concatenate([hold_thrust_n[i] for i in legs])}
+
+
+def leg_sensors_of_group(msg: Mapping[str, Any], j: int, n_actuators: int) -> dict[str, Any]:
+    """The ``leg_sensors`` fields of the ``j``-th leg of a ``group_sensors`` message."""
+    a, b = j * n_actuators, (j + 1) * n_actuators
+    return {"t_s": msg["t_s"], "tick": msg["tick"], "lengths_m": msg["lengths_m"][a:b],
+            "rates_mps": msg["rates_mps"][a:b], "hold_thrust_n": msg["hold_thrust_n"][a:b]}
+
+
+def group_cmd_message(tick: int, t_s: float, answers: Sequence[tuple[int, Mapping[str, Any]]]) -> dict[str, Any]:
+    """The ``group_cmd`` fields of ``(leg, leg_cmd fields)`` pairs (:func:`leg_cmd_message`), ascending legs."""
+    return {"t_s": float(t_s), "tick": tick, "legs": [leg for leg, _ in answers],
+            "thrust_n": np.concatenate([np.asarray(m["thrust_n"], dtype=float) for _, m in answers])
+            if answers else [],
+            "solve_us": [float(m["solve_us"]) for _, m in answers], "ok": [bool(m["ok"]) for _, m in answers],
+            "status": [str(m["status"]) for _, m in answers]}
+
+
+def legs_target_message(tick: int, t_s: float, references: Sequence[LegReference]) -> dict[str, Any]:
+    """The ``legs_target`` fields of every leg's reference (index = leg) for tick ``tick`` at ``t_s`` (s)."""
+    zeros = np.zeros(6)
+    vel = [r.leg_velocity_mps for r in references]
+    wrench = [r.external_wrench_n for r in references]
+    return {"t_s": float(t_s), "tick": tick, "pose": np.concatenate([r.pose for r in references]),
+            "pose_rate": np.concatenate([r.pose_rate for r in references]),
+            "velocity_given": [v is not None for v in vel],
+            "leg_velocity_mps": np.concatenate([zeros if v is None else v for v in vel]),
+            "wrench_given": [w is not None for w in wrench],
+            "external_wrench_n": np.concatenate([zeros if w is None else w for w in wrench])}
+
+
+def targets_from_legs_message(msg: Mapping[str, Any], legs: Sequence[int]) -> list[LegReference]:
+    """The references of ``legs`` from ``legs_target`` fields (None where a leg's field was not given).
+
+    Raises:
+        ValueError: the message holds fewer legs than ``max(legs) + 1``, or its arrays disagree.
+    """
+    n = len(msg["velocity_given"])
+    if (len(msg["wrench_given"]) != n or any(len(msg[k]) != 6 * n for k in
+                                             ("pose", "pose_rate", "leg_velocity_mps", "external_wrench_n"))):
+        raise ValueError(f"legs_target arrays disagree on the number of legs ({n} flags)")
+    if max(legs) >= n:
+        raise ValueError(f"legs_target for {n} legs; this process serves legs {list(legs)}")
+    out = []
+    for i in legs:
+        a, b = 6 * i, 6 * i + 6
+        out.append(LegReference(np.array(msg["pose"][a:b], dtype=float), np.array(msg["pose_rate"][a:b], dtype=float),
+                                np.array(msg["leg_velocity_mps"][a:b], dtype=float) if msg["velocity_given"][i]
+                                else None,
+                                np.array(msg["external_wrench_n"][a:b], dtype=float) if msg["wrench_given"][i]
+                                else None))
+    return out

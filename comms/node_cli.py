@@ -152,6 +152,9 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
     plant.add_argument("--max-misses", type=int, default=3, help="missed ticks in a row that drop a leg")
     plant.add_argument("--start-timeout", type=positive_float, default=120.0,
                        help="how long to wait for the host and leg nodes (s)")
+    plant.add_argument("--leg-groups", type=leg_groups_arg, default=None, metavar="A-B,...",
+                       help="the legs each leg process serves, e.g. 0-2,3-5: one readings and one commands message "
+                       "per group and tick, and every target in one message (default: one of each per leg)")
     plant.add_argument("--trace", default=None, help="write the trace (.npz) here at the end")
     plant.add_argument("--stats", default=None, help="write the counters and timings (JSON) here at the end")
     plant.add_argument("--progress", action="store_true", help="progress bar on stderr")
@@ -206,6 +209,21 @@ def _spec_of(args: argparse.Namespace, duration_s: float | None = None) -> Any:
 
 
 @reports_link_errors("node plant")
+def leg_groups_arg(text: str) -> list[list[int]]:
+    """``--leg-groups 0-2,3-5`` (``A-B`` or ``A`` per group) as lists of legs.
+
+    Raises:
+        argparse.ArgumentTypeError: a group that is not ``A-B`` with integers A <= B.
+    """
+    groups = []
+    for part in text.split(","):
+        a, sep, b = part.strip().partition("-")
+        if not a.isdigit() or (sep and not b.isdigit()) or (sep and int(b) < int(a)):
+            raise argparse.ArgumentTypeError(f"leg group {part!r} is not A-B (legs A..B, A <= B) or A")
+        groups.append(list(range(int(a), int(b if sep else a) + 1)))
+    return groups
+
+
 def main_node_plant(args: argparse.Namespace) -> int:
     """Run ``naza node plant``; returns the exit code (1 when the plant stopped safely)."""
     from comms.distributed import save_plant_result
@@ -217,7 +235,14 @@ def main_node_plant(args: argparse.Namespace) -> int:
     print(f"plant: {conf.keys.root}, listen {list(conf.listen_endpoints)}, connect {list(conf.connect)}"
           f"{_secured(conf)}", file=sys.stderr, flush=True)
     with stop_on_signals() as stop:
-        result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress)
+        if args.leg_groups is not None:
+            from comms.plant_node import check_leg_groups
+
+            check_leg_groups(args.leg_groups, spec.robot.n_legs)
+            result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress,
+                                             leg_groups=args.leg_groups)
+        else:
+            result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress)
     st = result.stats
     print(f"plant: {st['ticks']} ticks, {st['sim_s']:.3f} s simulated in {st['wall_s']:.1f} s (RTF "
           f"{st['rtf']:.3f}), tick median {st['tick_median_us']:.0f} us p99 {st['tick_p99_us']:.0f} us, "

@@ -36,7 +36,8 @@ import zenoh
 
 from comms.keys import Keys, validate_name
 from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, LockstepTrace, SafeStop
-from comms.messages import hold_host_step, host_step_from_message, sensors_message
+from comms.keys import group_chunk
+from comms.messages import group_sensors_message, hold_host_step, host_step_from_message, sensors_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
 from comms.schema import RejectCounter
@@ -54,6 +55,23 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 RESEND_MAX_S = 1.0
 """Longest wall time between two resends of a tick's readings (s); the first comes after
 ``LockstepConfig.resend_s``, each next one after twice the previous gap."""
+
+
+def check_leg_groups(groups: Sequence[Sequence[int]], n_legs: int) -> list[list[int]]:
+    """``groups`` as lists, checked: runs of consecutive legs that cover legs ``0..n_legs-1`` once, in order.
+
+    Raises:
+        ValueError: otherwise, quoting the groups.
+    """
+    out = [list(g) for g in groups]
+    try:
+        for g in out:
+            group_chunk(g)
+    except ValueError as exc:
+        raise ValueError(f"leg groups {out}: {exc}") from None
+    if [i for g in out for i in g] != list(range(n_legs)):
+        raise ValueError(f"leg groups {out} must cover legs 0..{n_legs - 1} once each, in order")
+    return out
 
 
 @dataclass(frozen=True)
@@ -109,9 +127,13 @@ class PlantNode:
         on_record: called with every completed tick's record (readings, the host's decisions as the
             plant received them, commands, misses): a robot run's trace is complete at the plant.
         stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
+        leg_groups: the legs each leg process serves (consecutive runs covering every leg once, e.g.
+            ``[[0, 1, 2], [3, 4, 5]]``): each group's readings go out in one ``group_sensors`` message
+            and its commands come back in one ``group_cmd`` (:mod:`comms.leg_group`); None (default):
+            one ``leg_sensors`` and one ``leg_cmd`` per leg. The barrier, misses and leg loss stay per leg.
 
     Raises:
-        ValueError: mismatched hold_thrusts or leg_nodes.
+        ValueError: mismatched hold_thrusts or leg_nodes, leg groups that do not cover the legs.
         TypeError: ``host_node`` given and the plant has no body.
     """
 
@@ -130,6 +152,7 @@ class PlantNode:
         parameters: Mapping[str, Any] | None = None,
         on_record: Callable[[TickRecord], None] | None = None,
         stages: StageLog | None = None,
+        leg_groups: Sequence[Sequence[int]] | None = None,
     ) -> None:
         keys = keys or Keys()
         self.stages = stages if stages is not None else StageLog(enabled=False)
@@ -193,15 +216,34 @@ class PlantNode:
         self._armed = False
         self._closed = False
         self._health_limiter = RateLimiter(config.health_rate_hz)
-        self._sensor_pubs = [lockstep_publisher(session, keys.leg_sensors(i)) for i in range(self.n_legs)]
-        self._sensors_codec = codec("leg_sensors")
+        self.leg_groups = None if leg_groups is None else check_leg_groups(leg_groups, self.n_legs)
+        """The legs of each leg process, one message each way per group and tick (None: per leg)."""
+        # a channel is what one readings message reaches: a leg, or a group of legs
+        self._channels = self.leg_groups if self.leg_groups is not None else [[i] for i in range(self.n_legs)]
+        self._channel_of_leg = [0] * self.n_legs
+        for c, legs in enumerate(self._channels):
+            for i in legs:
+                self._channel_of_leg[i] = c
+        if self.leg_groups is None:
+            self._sensor_pubs = [lockstep_publisher(session, keys.leg_sensors(i)) for i in range(self.n_legs)]
+            self._sensors_codec = codec("leg_sensors")
+        else:
+            self._sensor_pubs = [lockstep_publisher(session, keys.group_sensors(g)) for g in self.leg_groups]
+            self._sensors_codec = codec("group_sensors")
         self._t_s = float(first[0].t_s)
         self._matching = [pub.declare_matching_listener(self._on_matching) for pub in self._sensor_pubs]
-        self._cmd_subs = [
-            session.declare_subscriber(keys.leg_cmd(i), direct(self.stages.wrap(
-                lockstep_callback("leg_cmd", self._cmd_handler(i), self.rejects))))
-            for i in range(self.n_legs)
-        ]
+        if self.leg_groups is None:
+            self._cmd_subs = [
+                session.declare_subscriber(keys.leg_cmd(i), direct(self.stages.wrap(
+                    lockstep_callback("leg_cmd", self._cmd_handler(i), self.rejects))))
+                for i in range(self.n_legs)
+            ]
+        else:
+            self._cmd_subs = [
+                session.declare_subscriber(keys.group_cmd(g), direct(self.stages.wrap(
+                    lockstep_callback("group_cmd", self._group_cmd_handler(g), self.rejects))))
+                for g in self.leg_groups
+            ]
         self._state_pub: zenoh.Publisher | None = None
         if self.host_node is not None:
             self._state_pub = lockstep_publisher(session, keys.plant_state)
@@ -214,7 +256,8 @@ class PlantNode:
             "sample_time_s": float(plant.sample_time_s), "timing": config.timing,
             "deadline_s": config.deadline_s, "watchdog_s": config.watchdog_s,
             "max_consecutive_misses": config.max_consecutive_misses, "leg_nodes": self.leg_nodes,
-            "host_node": self.host_node, "leg_loss": config.leg_loss, **(parameters or {}),
+            "host_node": self.host_node, "leg_loss": config.leg_loss, "leg_groups": self.leg_groups,
+            **(parameters or {}),
         })
         self.watch = LivelinessWatch(session, keys, self._on_liveliness)
         waiting = [*self.leg_nodes, *([self.host_node] if self.host_node else [])]
@@ -222,59 +265,86 @@ class PlantNode:
 
     # callbacks ------------------------------------------------------------------------
     def _cmd_handler(self, leg: int) -> Callable[[str, dict[str, Any]], None]:
-        limit = self.config.thrust_limit_n
-        stages = self.stages
-        rx_mark, in_mark = f"plant.leg{leg}_rx", f"plant.leg{leg}_in"
+        rx_mark = f"plant.leg{leg}_rx"
 
         def handle(key: str, msg: dict[str, Any]) -> None:
             tick = msg["tick"]
-            stages.mark(rx_mark, tick, rx=True)
-            thrust = np.array(msg["thrust_n"], dtype=float)
-            answer = LegAnswer(thrust, float(msg["solve_us"]), bool(msg["ok"]), str(msg["status"]))
-            if limit is not None and float(np.max(np.abs(thrust))) > limit:
-                self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
-                with self._cond:
-                    self.stats[leg].rejected += 1
-                return
-            rejoined = False
-            stages.mark(in_mark, tick)
-            with self._cond:
-                st = self.stats[leg]
-                expected = self._pending
-                future = False
-                if tick == expected:
-                    if self._cmds[leg] is None:
-                        self._cmds[leg] = answer
-                        self._answered[leg] = tick
-                        if leg in self.absent:
-                            if self.absent[leg] == "misses":  # a hung leg answers in time again
-                                del self.absent[leg]
-                                rejoined = True
-                                self._n_in += 1  # back in the barrier, and its answer is in
-                        else:
-                            self._n_in += 1
-                        if self._all_in():  # wake the stepping thread once, for the last answer
-                            self._cond.notify_all()
-                    else:
-                        st.duplicates += 1
-                elif (tick < expected) if expected is not None else (tick <= self.tick):
-                    # (between ticks, self.tick is still the tick being applied)
-                    if tick == self._answered[leg] or tick == self._late_tick[leg]:
-                        st.duplicates += 1
-                    else:
-                        st.late += 1
-                        self._late_tick[leg] = tick
-                        if self.absent.get(leg) == "misses":
-                            self._readmit.add(leg)  # it answers again: back in the barrier next tick
-                else:
-                    st.rejected += 1
-                    future = True
-            if future:
-                self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
-            if rejoined:
-                self._leg_event(leg, "rejoined")
+            self.stages.mark(rx_mark, tick, rx=True)
+            self._answer(key, leg, tick, LegAnswer(np.array(msg["thrust_n"], dtype=float), float(msg["solve_us"]),
+                                                   bool(msg["ok"]), str(msg["status"])))
 
         return handle
+
+    def _group_cmd_handler(self, group: list[int]) -> Callable[[str, dict[str, Any]], None]:
+        rx_marks = [f"plant.leg{i}_rx" for i in group]
+        n_act = self.n_actuators
+
+        def handle(key: str, msg: dict[str, Any]) -> None:
+            tick = msg["tick"]
+            for m in rx_marks:
+                self.stages.mark(m, tick, rx=True)
+            legs = msg["legs"]
+            n = len(legs)
+            if any(i not in group for i in legs) or len(set(legs)) != n:
+                self.rejects.record(key, "legs", f"commands of legs {legs}, the group holds legs {group}")
+                return
+            if len(msg["thrust_n"]) != n_act * n or any(len(msg[k]) != n for k in ("solve_us", "ok", "status")):
+                self.rejects.record(key, "length", f"commands of {n} legs need {n_act * n} thrusts and {n} of "
+                                    "solve_us, ok and status")
+                return
+            thrust = np.array(msg["thrust_n"], dtype=float).reshape(n, n_act) if n else np.zeros((0, n_act))
+            for j, leg in enumerate(legs):
+                self._answer(key, leg, tick, LegAnswer(thrust[j], float(msg["solve_us"][j]), bool(msg["ok"][j]),
+                                                       str(msg["status"][j])))
+
+        return handle
+
+    def _answer(self, key: str, leg: int, tick: int, answer: LegAnswer) -> None:
+        """One leg's command for ``tick`` has come (from a Zenoh thread): into the barrier, or counted."""
+        limit = self.config.thrust_limit_n
+        thrust = answer.thrust_n
+        if limit is not None and float(np.max(np.abs(thrust))) > limit:
+            self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
+            with self._cond:
+                self.stats[leg].rejected += 1
+            return
+        rejoined = False
+        self.stages.mark(f"plant.leg{leg}_in", tick)
+        with self._cond:
+            st = self.stats[leg]
+            expected = self._pending
+            future = False
+            if tick == expected:
+                if self._cmds[leg] is None:
+                    self._cmds[leg] = answer
+                    self._answered[leg] = tick
+                    if leg in self.absent:
+                        if self.absent[leg] == "misses":  # a hung leg answers in time again
+                            del self.absent[leg]
+                            rejoined = True
+                            self._n_in += 1  # back in the barrier, and its answer is in
+                    else:
+                        self._n_in += 1
+                    if self._all_in():  # wake the stepping thread once, for the last answer
+                        self._cond.notify_all()
+                else:
+                    st.duplicates += 1
+            elif (tick < expected) if expected is not None else (tick <= self.tick):
+                # (between ticks, self.tick is still the tick being applied)
+                if tick == self._answered[leg] or tick == self._late_tick[leg]:
+                    st.duplicates += 1
+                else:
+                    st.late += 1
+                    self._late_tick[leg] = tick
+                    if self.absent.get(leg) == "misses":
+                        self._readmit.add(leg)  # it answers again: back in the barrier next tick
+            else:
+                st.rejected += 1
+                future = True
+        if future:
+            self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
+        if rejoined:
+            self._leg_event(leg, "rejoined")
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
         tick = msg["tick"]
@@ -385,7 +455,8 @@ class PlantNode:
         with self._cond:
             self._cond.wait_for(lambda: all(p.matching_status.matching for p in pubs),
                                 max(0.0, end - time.monotonic()))
-        unmatched = [i for i, p in enumerate(self._sensor_pubs) if not p.matching_status.matching]
+        unmatched = [i for c, p in enumerate(self._sensor_pubs) if not p.matching_status.matching
+                     for i in self._channels[c]]
         if unmatched:
             raise LockstepError(f"no subscriber on the sensors key of legs {unmatched} within {timeout} s")
         if self._state_pub is not None and not self._state_pub.matching_status.matching:
@@ -423,7 +494,7 @@ class PlantNode:
             for leg, why in list(self.absent.items()):
                 if (why == "misses" and leg in readmit) or (
                         why == "lost" and self.leg_nodes[leg] in alive
-                        and self._sensor_pubs[leg].matching_status.matching):
+                        and self._sensor_pubs[self._channel_of_leg[leg]].matching_status.matching):
                     del self.absent[leg]
                     self.stats[leg].consecutive_misses = 0
                     back.append(leg)
@@ -476,10 +547,16 @@ class PlantNode:
             self.stages.mark("plant.state_sent", k)
         enc = self._sensors_codec.encode
         payloads = []
-        for i, s in enumerate(sensors):
-            payload = enc(sensors_message(k, s, self._last[i]))
-            self._sensor_pubs[i].put(payload)
-            payloads.append(payload)
+        if self.leg_groups is None:
+            for i, s in enumerate(sensors):
+                payload = enc(sensors_message(k, s, self._last[i]))
+                self._sensor_pubs[i].put(payload)
+                payloads.append(payload)
+        else:
+            for c, group in enumerate(self.leg_groups):
+                payload = enc(group_sensors_message(k, group, sensors, self._last))
+                self._sensor_pubs[c].put(payload)
+                payloads.append(payload)
         self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
         deadline = t0 + self.config.tick_wait_s
@@ -493,9 +570,11 @@ class PlantNode:
                 if left <= 0.0:
                     break
                 if now >= next_resend:
-                    for i in range(n):
-                        if self._cmds[i] is None and i not in self.absent:
-                            self._sensor_pubs[i].put(payloads[i])
+                    for c, legs in enumerate(self._channels):
+                        slow = [i for i in legs if self._cmds[i] is None and i not in self.absent]
+                        if slow:
+                            self._sensor_pubs[c].put(payloads[c])
+                        for i in slow:
                             self.stats[i].resends += 1
                     if payload_state is not None and self._state_pub is not None:
                         # the host answers a repeated tick with its cached commands and targets

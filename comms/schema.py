@@ -248,6 +248,53 @@ MESSAGES: dict[str, MessageSpec] = {
             Field("stance_w", "float[]", "-", "per leg: stance weight (1 carrying, 0 swinging)", min_length=1,
                   max_length=MAX_LEGS, minimum=0.0, maximum=1.0),
         )),
+        MessageSpec("group_sensors", 1, "Encoder readings of a group of legs (the legs one leg process serves) that "
+                    "the plant sends every tick in one message.", (
+            _f("t_s", "s", "plant time of the readings"),
+            _TICK,
+            Field("legs", "int[]", "-", "the group's leg indices, ascending; the arrays below hold one leg after "
+                  "the other in this order", min_length=1, max_length=MAX_LEGS, minimum=0, maximum=MAX_LEGS - 1),
+            Field("lengths_m", "float[]", "m", "actuator lengths, 6 per leg", min_length=N_ACTUATORS,
+                  max_length=N_ACTUATORS * MAX_LEGS),
+            Field("rates_mps", "float[]", "m/s", "actuator velocities, 6 per leg", min_length=N_ACTUATORS,
+                  max_length=N_ACTUATORS * MAX_LEGS),
+            Field("hold_thrust_n", "float[]", "N", "per leg the thrust the plant holds when its command misses "
+                  "(as in leg_sensors), 6 per leg", min_length=N_ACTUATORS, max_length=N_ACTUATORS * MAX_LEGS),
+        )),
+        MessageSpec("group_cmd", 1, "Actuator thrusts a leg process computed for its legs for one lockstep tick, "
+                    "in one message.", (
+            _f("t_s", "s", "plant time of the readings the commands answer"),
+            _TICK,
+            Field("legs", "int[]", "-", "the legs answered (of the group, ascending; a leg whose controller "
+                  "raised is left out and the plant holds it)", min_length=0, max_length=MAX_LEGS, minimum=0,
+                  maximum=MAX_LEGS - 1),
+            Field("thrust_n", "float[]", "N", "actuator thrusts, 6 per leg answered (positive extends)",
+                  min_length=0, max_length=N_ACTUATORS * MAX_LEGS),
+            Field("solve_us", "float[]", "us", "per leg answered: wall time of its control step", min_length=0,
+                  max_length=MAX_LEGS, minimum=0.0),
+            Field("ok", "bool[]", "-", "per leg answered: the step needed no fallback", min_length=0,
+                  max_length=MAX_LEGS),
+            Field("status", "str[]", "-", "per leg answered: velocity-loop status of the step", min_length=0,
+                  max_length=MAX_LEGS),
+        )),
+        MessageSpec("legs_target", 1, "The host's references of every leg for one lockstep tick, in one message "
+                    "(robot runs whose plant groups the legs).", (
+            _f("t_s", "s", "plant time of the tick the references are for"),
+            _TICK,
+            Field("pose", "float[]", _POSE_UNITS, "every leg's desired platform pose (leg base frame N), 6 per "
+                  "leg, leg after leg", min_length=POSE_SIZE, max_length=POSE_SIZE * MAX_LEGS),
+            Field("pose_rate", "float[]", "m/s, m/s, m/s, rad/s, rad/s, rad/s", "time derivative of every pose "
+                  "(Euler-angle rates), 6 per leg", min_length=POSE_SIZE, max_length=POSE_SIZE * MAX_LEGS),
+            Field("velocity_given", "bool[]", "-", "per leg: leg_velocity_mps holds its actuator velocities "
+                  "(false: none, as a null leg_velocity_mps of leg_target)", min_length=1, max_length=MAX_LEGS),
+            Field("leg_velocity_mps", "float[]", "m/s", "per leg 6 actuator velocities driving the velocity loop "
+                  "directly (zeros where not given)", min_length=N_ACTUATORS, max_length=N_ACTUATORS * MAX_LEGS),
+            Field("wrench_given", "bool[]", "-", "per leg: external_wrench_n holds its wrench (false: none)",
+                  min_length=1, max_length=MAX_LEGS),
+            Field("external_wrench_n", "float[]", "N, N, N, N m, N m, N m", "per leg the measured wrench on the "
+                  "foot from outside the leg (as in leg_target; zeros where not given), 6 per leg",
+                  min_length=POSE_SIZE, max_length=POSE_SIZE * MAX_LEGS),
+        )),
         MessageSpec("leg_ref", 1, "Desired foot motion of one leg in its base frame N (held until the next).", (
             _f("t_s", "s", "time from which the reference applies"),
             _arr("pose", _POSE_UNITS, "desired platform pose [x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad]",

@@ -16,9 +16,11 @@ its role allows (ingress), and a node sends a peer only what its role may read (
 peer (certificate name)    may publish to the node (ingress put)        may read (egress put / reply)
 =========================  ===========================================  =====================================
 ``host``                   leg/<i>/target, leg/<i>/ref, host/cmd,       everything of the robot
-                           body/state, gait/phase
-``plant``                  plant/state, leg/<i>/sensors                 everything of the robot
-``leg<i>``, ``legs<a>-<b>`` leg/<i>/cmd, leg/<i>/status of its legs      everything of the robot
+                           legs/target, body/state, gait/phase
+``plant``                  plant/state, leg/<i>/sensors,                everything of the robot
+                           group/<a>-<b>/sensors
+``leg<i>``, ``legs<a>-<b>`` leg/<i>/cmd, leg/<i>/status of its legs,     everything of the robot
+                           group/<a>-<b>/cmd of exactly its legs
 any other (a monitor)      nothing                                      body/state, gait/phase, leg/*/status,
                                                                         node/*/health, node/*/info, alive/*
 =========================  ===========================================  =====================================
@@ -241,9 +243,11 @@ def access_control(root: str, n_legs: int) -> dict[str, Any]:
         rule("robot-receive", ALL_MESSAGES, ["egress"], [f"{root}/**"]),
         rule("robot-read", _READ_MESSAGES, ["ingress"], [f"{root}/**"]),
         rule("host-publish", ["put"], ["ingress"], [f"{root}/leg/*/target", f"{root}/leg/*/ref", f"{root}/host/cmd",
-                                                    f"{root}/body/state", f"{root}/gait/phase"]),
+                                                    f"{root}/legs/target", f"{root}/body/state",
+                                                    f"{root}/gait/phase"]),
         rule("host-presence", own_messages, ["ingress"], own("host")),
-        rule("plant-publish", ["put"], ["ingress"], [f"{root}/plant/state", f"{root}/leg/*/sensors"]),
+        rule("plant-publish", ["put"], ["ingress"], [f"{root}/plant/state", f"{root}/leg/*/sensors",
+                                                     f"{root}/group/*/sensors"]),
         rule("plant-presence", own_messages, ["ingress"], own("plant")),
     ]
     subjects: list[dict[str, Any]] = [
@@ -263,6 +267,13 @@ def access_control(root: str, n_legs: int) -> dict[str, Any]:
         rules.append(rule(f"leg{i}-presence", own_messages, ["ingress"], own(f"leg{i}")))
         subjects.append({"id": f"leg{i}", "cert_common_names": names})
         policies.append({"id": f"leg{i}", "rules": [f"leg{i}-publish", f"leg{i}-presence"], "subjects": [f"leg{i}"]})
+    for a in range(n_legs):       # a leg process's commands of its group in one message (comms.leg_group)
+        for b in range(a, n_legs):
+            name = f"leg{a}" if a == b else f"legs{a}-{b}"
+            gid = f"group{a}-{b}"
+            rules.append(rule(f"{gid}-publish", ["put"], ["ingress"], [f"{root}/group/{a}-{b}/cmd"]))
+            subjects.append({"id": gid, "cert_common_names": [name]})
+            policies.append({"id": gid, "rules": [f"{gid}-publish"], "subjects": [gid]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

@@ -105,7 +105,8 @@ def sensing_plant(spec: RunSpec, plant: Any) -> Any:
 
 def serve_bullet_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepConfig, stop: threading.Event,
                        n_ticks: int | None = None, progress: bool = False,
-                       leg_nodes: Sequence[str] | None = None) -> PlantResult:
+                       leg_nodes: Sequence[str] | None = None,
+                       leg_groups: Sequence[Sequence[int]] | None = None) -> PlantResult:
     """``naza node plant``: the PyBullet world of ``spec`` served by a plant node.
 
     The node is :func:`comms.distributed.serve_plant`; with sensors (:func:`sensing_plant`) it steps
@@ -118,7 +119,7 @@ def serve_bullet_plant(conf: SessionConfig, spec: RunSpec, lockstep: LockstepCon
         plant = sensing_plant(spec, bullet)
         n = spec.n_ticks(plant.sample_time_s) if n_ticks is None else n_ticks
         return serve_plant(conf, plant, bullet.start, spec.robot, lockstep, stop, n, progress, leg_nodes,
-                           start_readings)
+                           start_readings, leg_groups)
     finally:
         bullet.world.close()
 
