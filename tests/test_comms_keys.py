@@ -28,10 +28,12 @@ def test_every_topic_pattern_matches_a_builder() -> None:
         "leg_sensors": k.leg_sensors(7), "leg_cmd": k.leg_cmd(7), "leg_ref": k.leg_ref(7),
         "node_health": k.node_health("n"), "node_info": k.node_info("n"), "liveliness": k.alive("n"),
         "leg_target": k.leg_target(7), "plant_state": k.plant_state, "host_cmd": k.host_cmd,
+        "group_sensors": k.group_sensors([3, 4, 5]), "group_cmd": k.group_cmd([3, 4, 5]), "legs_target": k.legs_target,
     }
     assert {t.kind for t in TOPICS} == set(built)
     for t in TOPICS:
-        pattern = t.pattern.replace("<robot>", "r1").replace("<i>", "7").replace("<name>", "n")
+        pattern = (t.pattern.replace("<robot>", "r1").replace("<i>", "7").replace("<name>", "n")
+                   .replace("<a>-<b>", "3-5"))
         assert pattern == built[t.kind]
         info = k.parse(built[t.kind])
         assert info is not None and info.kind == t.kind
@@ -45,6 +47,17 @@ def test_parse() -> None:
     assert k.parse("naza/other/leg/4/cmd") is None
     assert k.parse("naza/bot/leg/x/cmd") is None
     assert k.node_of_alive("naza/bot/leg/1/cmd") is None
+    assert k.parse("naza/bot/group/0-2/cmd") == KeyInfo("group_cmd", node="0-2")
+    assert k.parse("naza/bot/group/2-0/cmd") is None
+
+
+def test_leg_groups_are_runs_of_consecutive_legs() -> None:
+    from comms.keys import KeyNameError, group_chunk
+
+    assert group_chunk([3]) == "3-3" and group_chunk([0, 1, 2]) == "0-2"
+    for bad in ([], [0, 2], [2, 1]):
+        with pytest.raises(KeyNameError, match="one run of consecutive legs"):
+            group_chunk(bad)
 
 
 @pytest.mark.parametrize(
