@@ -189,11 +189,10 @@ class LegGroupNode:
             if fields is not None:
                 answers.append((node.leg, fields))
         payload = self._cmd_codec.encode(group_cmd_message(tick, msg["t_s"], answers))
-        for m in self._marks:
-            self.stages.mark(m[2], tick)
+        last = self._marks[-1]    # the group's encode and put, marked on its last leg (the bench's stage table)
+        self.stages.mark(last[2], tick)
         self._put(payload)
-        for m in self._marks:
-            self.stages.mark(m[3], tick)
+        self.stages.mark(last[3], tick)
         answered = {leg for leg, _ in answers}
         for node in self.nodes:
             if node.leg in answered:
