@@ -206,6 +206,13 @@ def test_the_rules_name_every_leg_and_only_its_own_processes() -> None:
     assert "put" in monitor   # egress only: what the nodes send a monitor
     assert all("ingress" not in rules[rid]["flows"] or "put" not in rules[rid]["messages"]
                for p in acl["policies"] if p["id"] == "monitors" for rid in p["rules"])
+    # a leg process's group command: only the certificate of exactly that group may put it
+    assert rules["group3-5-publish"]["key_exprs"] == ["naza/r/group/3-5/cmd"]
+    subjects = {s["id"]: s for s in acl["subjects"]}
+    assert subjects["group3-5"]["cert_common_names"] == ["legs3-5"]
+    assert subjects["group2-2"]["cert_common_names"] == ["leg2"]
+    assert "naza/r/legs/target" in rules["host-publish"]["key_exprs"]
+    assert "naza/r/group/*/sensors" in rules["plant-publish"]["key_exprs"]
 
 
 # --------------------------------------------------------------------------------------
