@@ -583,7 +583,8 @@ class DistributedResult:
     trace: dict[str, np.ndarray]
     """The run's trace, as the plant recorded it (:class:`PlantResult`)."""
     stats: dict[str, Any]
-    """The plant's counters and timings (``rtf``, ``tick_median_us``, ``misses``...)."""
+    """The plant's counters and timings (``rtf``, ``tick_median_us``, ``misses``...), and the host node's
+    counters under ``host`` (with ``touchdowns`` where the gait adapts to the ground)."""
     wall_s: float
     """Wall time from starting the processes to the plant's exit (s)."""
     log_dir: Path
@@ -662,7 +663,9 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
                                                     "--leg-groups", ",".join(f"{g[0]}-{g[-1]}" for g in groups),
                                                     *(["--progress"] if progress else [])], secure=secure),
                                 stderr_to_terminal=progress, env=env)
-            others = [procs.start("host", node_argv("host", ep, robot, spec_path, secure=secure), env=env)]
+            host_stats_path = wd / "host_stats.json"
+            others = [procs.start("host", node_argv("host", ep, robot, spec_path, ["--stats", str(host_stats_path)],
+                                                    secure=secure), env=env)]
             for g in groups:
                 name = f"legs{g[0]}-{g[-1]}" if len(g) > 1 else f"leg{g[0]}"
                 others.append(procs.start(name, node_argv("leg", ep, robot, spec_path,
@@ -685,6 +688,8 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
             if plant.proc.returncode != 0:
                 raise DistributedRunError(f"the plant exited with {plant.proc.returncode}:\n{plant.log_tail()}")
         stats = json.loads(stats_path.read_text())
+        if host_stats_path.is_file():   # written as the host leaves (the plant gone, or SIGTERM)
+            stats["host"] = json.loads(host_stats_path.read_text())
         with np.load(trace_path) as data:
             trace = {k: data[k] for k in data.files}
         if stats.get("safe_stop"):

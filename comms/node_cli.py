@@ -179,6 +179,7 @@ def add_node_subcommands(p: argparse.ArgumentParser, wiring: NodeWiring) -> None
     host.add_argument("--start-timeout", type=positive_float, default=120.0,
                       help="how long to wait for the plant and the leg nodes (s)")
     host.add_argument("--json", action="store_true", help="print the counters as one JSON line at exit")
+    host.add_argument("--stats", default=None, help="write the counters (JSON) here at exit")
     host.set_defaults(func=main_node_host)
 
     lst = nsub.add_parser("list", formatter_class=_FMT, help="names of the live nodes (liveliness tokens)")
@@ -283,6 +284,10 @@ def main_node_host(args: argparse.Namespace) -> int:
             udp.close()
     print(f"host: {counters['ticks']} ticks, mode {counters['mode']}, faults {counters['faults']}",
           file=sys.stderr, flush=True)
+    if args.stats is not None:
+        from pathlib import Path
+
+        Path(args.stats).write_text(json.dumps(counters, indent=1))
     if args.json:
         print_line(counters)
     return 0

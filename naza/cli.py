@@ -429,6 +429,8 @@ def _walk_distributed(args: argparse.Namespace, scenario: Any, out_dir: str) -> 
                                                     "tick_p99_us", "misses", "resends", "rejected") if k in stats}
     if "estimation" in stats:      # a robot behind its sensors (docs/sensors.md): the plant node's estimation errors
         metrics["sensors"], metrics["estimation"] = stats["sensors"], stats["estimation"]
+    if "touchdowns" in stats.get("host", {}):     # the host's adaptation of the gait to the ground
+        metrics["touchdowns"] = stats["host"]["touchdowns"]
     write_trace_csv(arrays, os.path.join(out_dir, "walk.csv"), scenario.record.csv_every, arrays.get("status"))
     write_trace_mcap(arrays, os.path.join(out_dir, WALK_MCAP), scenario.robot, scenario.record.csv_every, args.robot)
     metrics.update(complete=True, reason="fell" if metrics["fell"] else "finished", t_reached_s=metrics["duration_s"],
