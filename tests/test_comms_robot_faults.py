@@ -94,8 +94,12 @@ def _start(procs: NodeProcesses, spec: RunSpec, tmp: Path, groups: list[list[int
 
 
 @pytest.mark.slow
-def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path) -> None:
-    """The default deterministic timing: the dead leg is noticed through liveliness, not a deadline."""
+@pytest.mark.parametrize("grouped", [False, True], ids=["per-leg", "grouped"])
+def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path, grouped: bool) -> None:
+    """The default deterministic timing: the dead leg is noticed through liveliness, not a deadline.
+
+    ``grouped``: one message per leg process each way (``--leg-groups``, as ``naza walk --distributed`` runs).
+    """
     spec = default_spec(duration_s=60.0, walk_at_s=WALK_AT_S)
     monitor = UdpMonitor(port=0)              # the host's UDP status datagrams, on loopback
     datagrams: list[Any] = []
@@ -104,7 +108,8 @@ def test_killed_leg_process_safe_stop_then_rejoin_and_walk_again(tmp_path: Path)
     receiver.start()
     with NodeProcesses(tmp_path) as procs:
         endpoint, trace_path, by_leg, argvs = _start(procs, spec, tmp_path, [[0, 1], [2], [3, 4, 5]],
-                                                     ["--watchdog", "0.5"],   # the default timing
+                                                     ["--watchdog", "0.5",   # the default timing
+                                                      *(["--leg-groups", "0-1,2,3-5"] if grouped else [])],
                                                      ("--udp", f"127.0.0.1:{monitor.port}"))
         keys = Keys(f"fault{os.getpid()}")
         with open_session(SessionConfig.connecting_to(endpoint, robot=keys.robot)) as session:
