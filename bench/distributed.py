@@ -12,6 +12,9 @@ One command, one table:
 * ``--baseline DIR``: the same runs of the code in ``DIR`` (a ``git worktree`` of the commit
   before a change, running its own ``bench/distributed.py --json``), alternated with this code's
   runs and printed side by side;
+* ``--messages group,leg``: this code once with one readings, targets and commands message per
+  leg process and tick (``group``, what ``naza walk --distributed`` runs) and once with one per
+  leg (``leg``, row ``this/leg``), alternated in the same sitting;
 * ``--hog N``: every run again with N busy processes (``while True: pass``) competing for the
   cores: the deterministic lockstep must still give the in-process trajectory (difference 0.0);
 * the stage table (this code's runs): where a tick's barrier time goes, from the per-tick marks
@@ -27,7 +30,8 @@ One command, one table:
   each message's ``t_s`` carries). ``--soak-s 300`` is the 5-minute soak.
 
     python bench/distributed.py [--seconds 0.5] [--legs-per-process 6,3] [--baseline DIR] [--hog 2]
-                                [--timing deterministic|realtime] [--deadline 0.5] [--kill-drill 3]
+                                [--messages group,leg] [--timing deterministic|realtime] [--deadline 0.5]
+                                [--kill-drill 3]
                                 [--soak-s 10] [--json]
 """
 
@@ -56,7 +60,7 @@ except ImportError:  # run as a script without the project root on the path
 
 
 def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str = "deterministic",
-              deadline_s: float = 0.5, stage_dir: str | None = None) -> dict[str, Any]:
+              deadline_s: float = 0.5, stage_dir: str | None = None, group_messages: bool = True) -> dict[str, Any]:
     """In-process and distributed runs of the default scenario; their figures (``timing``: the plant's barrier)."""
     from comms.distributed import default_spec, run_distributed
     from naza.wiring import run_reference
@@ -65,7 +69,7 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str
     spec = default_spec(duration_s=seconds)
     ref, ref_wall = run_reference(spec, progress=progress)
     res = run_distributed(spec, legs_per_process=legs_per_process, timing=timing, deadline_s=deadline_s,
-                          progress=progress, stage_log_dir=stage_dir)
+                          progress=progress, stage_log_dir=stage_dir, group_messages=group_messages)
     diff = trace_difference(ref, res.trace)
     st_ = res.stats
     misses = int(sum(st_["misses"])) + int(st_["host_misses"])
@@ -319,6 +323,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kill-drill", type=int, default=0, help="repetitions of the killed-leg drill (0: skip)")
     p.add_argument("--soak-s", type=float, default=0.0, help="status soak duration (s of wall time; 0: skip)")
     p.add_argument("--rate", type=float, default=100.0, help="status rate of the soak (Hz)")
+    p.add_argument("--messages", type=_message_modes, default=["group"], metavar="group,leg",
+                   help="this code's message layout, one or both: group (one readings, targets and commands message "
+                   "per leg process, as naza walk --distributed runs) and leg (one of each per leg)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
@@ -357,6 +364,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _message_modes(text: str) -> list[str]:
+    modes = [v.strip() for v in str(text).split(",") if v.strip()]
+    if not modes or any(m not in ("group", "leg") for m in modes):
+        raise argparse.ArgumentTypeError(f"--messages takes group, leg or both (comma list), got {text!r}")
+    return modes
+
+
 def _groupings(text: str) -> list[int]:
     try:
         out = [int(v) for v in str(text).split(",") if v.strip()]
@@ -381,9 +395,12 @@ def _runs(args: argparse.Namespace, groupings: Sequence[int], progress: bool) ->
                     runs.append({"code": "baseline", "hogs": hogs, "load_1min": os.getloadavg()[0], **b})
                 if progress:
                     print(f"this code: {lpp} leg(s) per process, {hogs} hog(s)", file=sys.stderr)
-                with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
-                    r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp)
-                runs.append({"code": "this", "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
+                for mode in args.messages:
+                    with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
+                        r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp,
+                                      group_messages=mode == "group")
+                    code = "this" if mode == "group" else "this/leg"
+                    runs.append({"code": code, "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
     return runs
 
 
@@ -393,11 +410,11 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
           f"{args.timing} (a tick waits at most {r0['tick_wait_s']:g} s)")
     print("barrier: wall time from the plant's first message of a tick to having every answer (host and legs); "
           "ratio: RTF distributed / in process (the in-process run uses one core, the processes share both)")
-    head = ("code", "hogs", "legs/proc", "procs", "barrier med", "barrier p99", "tick med", "RTF in-proc",
+    head = ("code", "load", "hogs", "legs/proc", "procs", "barrier med", "barrier p99", "tick med", "RTF in-proc",
             "RTF distrib", "ratio", "misses", "resends", "max |diff|")
     rows = [head]
     for r in runs:
-        rows.append((r["code"], str(r["hogs"]), str(r["legs_per_process"]), str(r["processes"]),
+        rows.append((r["code"], f"{r['load_1min']:.1f}", str(r["hogs"]), str(r["legs_per_process"]), str(r["processes"]),
                      f"{r['barrier_median_us'] / 1e3:.2f} ms", f"{r['barrier_p99_us'] / 1e3:.2f} ms",
                      f"{r['tick_median_us'] / 1e3:.2f} ms", f"{r['rtf_in_process']:.3f}", f"{r['rtf_distributed']:.3f}",
                      f"{r['rtf_distributed'] / r['rtf_in_process']:.2f}x", str(r["lockstep_misses"]),
@@ -408,10 +425,10 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
         if k == 0:
             print("  ".join("-" * w for w in widths))
     for r in runs:
-        if r["code"] != "this" or not r.get("stages"):
+        if not r["code"].startswith("this") or not r.get("stages"):
             continue
         s = r["stages"]
-        print(f"\nwhere the tick goes (this code, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
+        print(f"\nwhere the tick goes ({r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
               f"{s['ticks']} ticks; medians and p90 in us)")
         _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["stages"].items()]
                + [("-- timeline from the plant state's put --", "")]

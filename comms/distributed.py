@@ -606,7 +606,7 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
                     deadline_s: float = 0.5, watchdog_s: float = LockstepConfig.watchdog_s, progress: bool = False,
                     timeout_s: float | None = None, workdir: str | Path | None = None,
                     endpoint: str | None = None, secure: str | Path | None = None,
-                    stage_log_dir: str | Path | None = None) -> DistributedResult:
+                    stage_log_dir: str | Path | None = None, group_messages: bool = True) -> DistributedResult:
     """Run ``spec`` as separate processes: the plant, the host and the leg nodes, on loopback.
 
     The plant listens on ``endpoint`` (a free ``tcp/127.0.0.1`` port by default); the host and
@@ -632,6 +632,9 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
             and the robot's access rules (:mod:`comms.security`); the default endpoint is ``tls/``.
         stage_log_dir: when given, every node process writes its per-tick stage marks there
             (:mod:`comms.stage_log`; ``bench/distributed.py`` splits the barrier with them).
+        group_messages: one readings and one commands message per leg process and tick, and one
+            targets message (the plant's ``--leg-groups``, :mod:`comms.leg_group`); False: one of each
+            per leg (what the bench compares it with).
 
     Raises:
         ValueError: a timing setting out of range (before any process starts).
@@ -660,7 +663,8 @@ def run_distributed(spec: RunSpec, legs_per_process: int = 1, robot: str = "naza
             plant = procs.start("plant", node_argv("plant", ep, robot, spec_path,
                                                    ["--trace", str(trace_path), "--stats", str(stats_path),
                                                     "--timing", lockstep.timing, *wait_flag,
-                                                    "--leg-groups", ",".join(f"{g[0]}-{g[-1]}" for g in groups),
+                                                    *(["--leg-groups", ",".join(f"{g[0]}-{g[-1]}" for g in groups)]
+                                                      if group_messages else []),
                                                     *(["--progress"] if progress else [])], secure=secure),
                                 stderr_to_terminal=progress, env=env)
             host_stats_path = wd / "host_stats.json"
