@@ -113,7 +113,8 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
                for name in ("sensors_rx", "target_rx", "start", "stepped", "encoded", "sent")}
     p_rx = np.array([m(f"plant.leg{i}_rx") for i in legs])
     p_in = np.array([m(f"plant.leg{i}_in") for i in legs])
-    begin, state_sent, sent, wake = m("plant.begin"), m("plant.state_sent"), m("plant.sent"), m("plant.wake")
+    begin, encoded, state_sent = m("plant.begin"), m("plant.encoded"), m("plant.state_sent")
+    sent, wake = m("plant.sent"), m("plant.wake")
     h = {name: m(f"host.{name}") for name in ("rx", "in", "stepped", "first_sent", "sent")}
     host_in_plant = m("plant.host_in")
     last_in = np.fmax(np.nanmax(p_in, axis=0), host_in_plant)
@@ -122,13 +123,14 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
     group_span = np.array([np.nanmax(per_leg["sent"][g], axis=0) - np.nanmin(per_leg["start"][g], axis=0)
                            for g in groups])
     stages: list[tuple[str, np.ndarray]] = [
-        ("plant: encode the plant state", state_sent - begin),
-        ("transit plant -> host", h["rx"] - state_sent),
+        ("plant: encode the plant state and the readings", encoded - begin),
+        ("plant: put the plant state", state_sent - encoded),
+        ("transit plant -> host (from the start of the put)", h["rx"] - encoded),
         ("host: decode the plant state", h["in"] - h["rx"]),
         ("host: step (supervisor, host, gait)", h["stepped"] - h["in"]),
         ("host: encode and put leg 0's target", h["first_sent"] - h["stepped"]),
         ("host: encode and put every target and host_cmd", h["sent"] - h["stepped"]),
-        ("plant: encode and put the readings", sent - state_sent),
+        ("plant: put the readings", sent - state_sent),
         ("transit host -> leg 0's target", per_leg["target_rx"][0] - h["first_sent"]),
         ("leg: wait (decode, legs before it)", (per_leg["start"] - ready).ravel()),
         ("leg: control step (one leg)", (per_leg["stepped"] - per_leg["start"]).ravel()),
@@ -140,11 +142,11 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("plant: wake-up after the last answer", wake - last_in),
     ]
     timeline: list[tuple[str, np.ndarray]] = [
-        ("host has the plant state", h["rx"] - state_sent),
-        ("host has sent every target", h["sent"] - state_sent),
-        ("last leg command put", np.nanmax(per_leg["sent"], axis=0) - state_sent),
-        ("plant has every answer decoded", last_in - state_sent),
-        ("plant awake: barrier over", wake - state_sent),
+        ("host has the plant state", h["rx"] - encoded),
+        ("host has sent every target", h["sent"] - encoded),
+        ("last leg command put", np.nanmax(per_leg["sent"], axis=0) - encoded),
+        ("plant has every answer decoded", last_in - encoded),
+        ("plant awake: barrier over", wake - encoded),
     ]
 
     def fig(v: np.ndarray) -> dict[str, float]:
@@ -431,7 +433,7 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
         print(f"\nwhere the tick goes ({r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
               f"{s['ticks']} ticks; medians and p90 in us)")
         _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["stages"].items()]
-               + [("-- timeline from the plant state's put --", "")]
+               + [("-- timeline from the start of the plant state's put --", "")]
                + [(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["timeline"].items()])
 
 

@@ -540,23 +540,21 @@ class PlantNode:
             self._n_in = 0
             self._host_cmd = None
         t0 = time.perf_counter()
-        # the plant state first: the host's step (which the legs' targets wait for) starts while the
-        # readings are being encoded and sent
+        # every payload encoded first, then the plant state put and at once the readings: the host's
+        # step (which the legs' targets wait for) starts first, and the readings do not wait for the
+        # plant's thread to get a core back after the state's put (on a loaded machine the woken host
+        # takes it, and the readings went out about 1 ms late, after the targets)
+        enc = self._sensors_codec.encode
+        if self.leg_groups is None:
+            payloads = [enc(sensors_message(k, s, self._last[i])) for i, s in enumerate(sensors)]
+        else:
+            payloads = [enc(group_sensors_message(k, group, sensors, self._last)) for group in self.leg_groups]
+        self.stages.mark("plant.encoded", k)
         if payload_state is not None and self._state_pub is not None:
             self._state_pub.put(payload_state)
             self.stages.mark("plant.state_sent", k)
-        enc = self._sensors_codec.encode
-        payloads = []
-        if self.leg_groups is None:
-            for i, s in enumerate(sensors):
-                payload = enc(sensors_message(k, s, self._last[i]))
-                self._sensor_pubs[i].put(payload)
-                payloads.append(payload)
-        else:
-            for c, group in enumerate(self.leg_groups):
-                payload = enc(group_sensors_message(k, group, sensors, self._last))
-                self._sensor_pubs[c].put(payload)
-                payloads.append(payload)
+        for pub, payload in zip(self._sensor_pubs, payloads):
+            pub.put(payload)
         self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
         deadline = t0 + self.config.tick_wait_s

@@ -119,7 +119,9 @@ def test_grouped_nodes_walk_the_in_process_trajectory_and_refuse_bad_group_paylo
         assert {(key, problem) for key, _, problem in bad} <= got
         arrays = trace.arrays()
         assert [s.misses for s in plant.stats] == [0] * 6
-        assert all(g.last_tick == n - 1 for g in groups) and host.ticks == n
+        # (a node counts a tick once its answer is out, which may be just after the plant has it)
+        assert all(leg.wait_for_tick(n - 1, 5.0) for g in groups for leg in g.nodes)
+        assert host.wait_for_tick(n - 1, 5.0) and host.ticks == n
     diff = trace_difference(ref, arrays)
     assert len(arrays["t_s"]) == n and diff == dict.fromkeys(diff, 0.0)
 
