@@ -290,26 +290,32 @@ class HostNode:
         self.stages.mark("host.stepped", tick)
         if len(self.supervisor.resumes) > resumes:
             self._health("ok", f"resumed: {step.mode} (every leg node answers again)")
-        # each target goes out as soon as it is encoded: leg 0 starts its step while the host
-        # encodes the others; the status (best effort) only after every answer is out
+        # per leg, each target goes out as soon as it is encoded: leg 0 starts its step while the host
+        # encodes the others. One target message: it and host_cmd are encoded first and put back to
+        # back (on a loaded machine the woken leg process takes the host's core at the first put).
+        # The status (best effort) only after every answer is out.
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
         enc = self._target_codec.encode
         with self._io:
             if self.one_target_message:
                 payloads.append((self._target_pubs[0], codec("legs_target").encode(
                     legs_target_message(tick, t_plant, step.targets))))
-                if not self._closed:
-                    self._target_pubs[0].put(payloads[-1][1])
-                self.stages.mark("host.first_sent", tick)
+                payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+                for n, (pub, payload) in enumerate(payloads):
+                    if not self._closed:
+                        pub.put(payload)
+                    if n == 0:
+                        self.stages.mark("host.first_sent", tick)
             for i, ref in enumerate(() if self.one_target_message else step.targets):
                 payloads.append((self._target_pubs[i], enc(target_message(tick, t_plant, ref))))
                 if not self._closed:
                     self._target_pubs[i].put(payloads[-1][1])
                 if i == 0:
                     self.stages.mark("host.first_sent", tick)
-            payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
-            if not self._closed:
-                self._cmd_pub.put(payloads[-1][1])
+            if not self.one_target_message:
+                payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+                if not self._closed:
+                    self._cmd_pub.put(payloads[-1][1])
         self.stages.mark("host.sent", tick)
         with self._done:
             self.last_tick = tick
