@@ -416,7 +416,8 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
             "RTF distrib", "ratio", "misses", "resends", "max |diff|")
     rows = [head]
     for r in runs:
-        rows.append((r["code"], f"{r['load_1min']:.1f}", str(r["hogs"]), str(r["legs_per_process"]), str(r["processes"]),
+        rows.append((r["code"], f"{r['load_1min']:.1f}", str(r["hogs"]), str(r["legs_per_process"]),
+                     str(r["processes"]),
                      f"{r['barrier_median_us'] / 1e3:.2f} ms", f"{r['barrier_p99_us'] / 1e3:.2f} ms",
                      f"{r['tick_median_us'] / 1e3:.2f} ms", f"{r['rtf_in_process']:.3f}", f"{r['rtf_distributed']:.3f}",
                      f"{r['rtf_distributed'] / r['rtf_in_process']:.2f}x", str(r["lockstep_misses"]),

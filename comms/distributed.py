@@ -113,8 +113,11 @@ class RunSpec:
         return float((self.controller or RobotControllerConfig()).leg.sample_time_s)
 
     def make_host_stage(self, supervisor: Any) -> Any:
-        """The host stage a tick calls: ``supervisor`` itself, or, when the sensors ask the gait to adapt
-        to the ground (``adapt_gait``), a :class:`robot.terrain_gait.TerrainAdaptiveHost` around it."""
+        """The host stage a tick calls: the supervisor, or the gait's adaptation to the ground around it.
+
+        :class:`robot.terrain_gait.TerrainAdaptiveHost` around ``supervisor`` when the sensors ask the
+        gait to adapt (``adapt_gait``), else ``supervisor`` itself.
+        """
         sensing = self.sensing
         if sensing is None or not sensing.adapt_gait:
             return supervisor
@@ -340,7 +343,7 @@ def initial_readings(params: Mapping[str, Any]) -> list[LegSensors] | None:
     lengths, rates = params.get("initial_lengths_m"), params.get("initial_rates_mps")
     if lengths is None or rates is None:
         return None
-    return [LegSensors(0.0, np.array(lm, dtype=float), np.array(r, dtype=float)) for lm, r in zip(lengths, rates)]
+    return [LegSensors(0.0, np.array(lm, dtype=float), np.array(r, dtype=float)) for lm, r in zip(lengths, rates, strict=True)]
 
 
 def initial_state_from_plant(session: Any, keys: Keys, timeout_s: float) -> tuple[np.ndarray, np.ndarray]:

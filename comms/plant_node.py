@@ -34,9 +34,8 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms.keys import Keys, validate_name
+from comms.keys import Keys, group_chunk, validate_name
 from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, LockstepTrace, SafeStop
-from comms.keys import group_chunk
 from comms.messages import group_sensors_message, hold_host_step, host_step_from_message, sensors_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.rate import RateLimiter
@@ -553,7 +552,7 @@ class PlantNode:
         if payload_state is not None and self._state_pub is not None:
             self._state_pub.put(payload_state)
             self.stages.mark("plant.state_sent", k)
-        for pub, payload in zip(self._sensor_pubs, payloads):
+        for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload)
         self.stages.mark("plant.sent", k)
         # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)

@@ -36,7 +36,6 @@ def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> Ru
     and reset as :func:`run_reference`).
     """
     from sim.scenario import load_scenario
-
     from sim.walk import leg_controllers_for
 
     sc = load_scenario(name_or_path) if isinstance(name_or_path, (str, Path)) else name_or_path
@@ -45,8 +44,11 @@ def spec_from_scenario(name_or_path: Any, duration_s: float | None = None) -> Ru
 
 
 def with_sensors(spec: RunSpec, sensors: Any) -> RunSpec:
-    """``spec`` behind ``sensors`` (a :class:`robot.sensors.SensorConfig`), with the leg controllers
-    ``naza walk`` gives that profile (``sim.walk.leg_controllers_for``: the MPC predicts over the thrust delay)."""
+    """``spec`` behind ``sensors`` (a :class:`robot.sensors.SensorConfig`), with that profile's leg controllers.
+
+    The controllers are those ``naza walk`` gives the profile (``sim.walk.leg_controllers_for``: the
+    MPC predicts over the thrust delay).
+    """
     from dataclasses import replace
 
     from sim.walk import leg_controllers_for
@@ -55,8 +57,10 @@ def with_sensors(spec: RunSpec, sensors: Any) -> RunSpec:
 
 
 def start_body_pose(spec: RunSpec, world: Any) -> np.ndarray:
-    """The body pose the robot starts standing at: the world's standing pose over the ground under it
-    (a start on raised ground; as ``sim.walk.WalkRun`` places it)."""
+    """The body pose the robot starts standing at: the world's standing pose over the ground under it.
+
+    A start on raised ground, as ``sim.walk.WalkRun`` places it.
+    """
     from sim.terrain import ground_height_m
 
     body = np.array(world.standing_body_pose(), dtype=float)

@@ -20,8 +20,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from comms.distributed import HOST_NODE, PLANT_NODE, default_spec, initial_readings, plant_parameters
-from comms.distributed import initial_state_from_plant, robot_leg_controller
+from comms.distributed import (
+    HOST_NODE,
+    PLANT_NODE,
+    default_spec,
+    initial_readings,
+    initial_state_from_plant,
+    plant_parameters,
+    robot_leg_controller,
+)
 from comms.keys import Keys
 from comms.leg_group import LegGroupNode
 from comms.lockstep import LockstepConfig
