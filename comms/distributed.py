@@ -343,7 +343,8 @@ def initial_readings(params: Mapping[str, Any]) -> list[LegSensors] | None:
     lengths, rates = params.get("initial_lengths_m"), params.get("initial_rates_mps")
     if lengths is None or rates is None:
         return None
-    return [LegSensors(0.0, np.array(lm, dtype=float), np.array(r, dtype=float)) for lm, r in zip(lengths, rates, strict=True)]
+    return [LegSensors(0.0, np.array(lm, dtype=float), np.array(r, dtype=float))
+            for lm, r in zip(lengths, rates, strict=True)]
 
 
 def initial_state_from_plant(session: Any, keys: Keys, timeout_s: float) -> tuple[np.ndarray, np.ndarray]:
