@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +37,7 @@ import numpy as np
 import zenoh
 
 from comms.keys import Keys, validate_name
-from comms.messages import host_cmd_message, target_message
+from comms.messages import host_cmd_message, legs_target_message, target_message
 from comms.presence import LivelinessWatch, NodePresence
 from comms.schema import RejectCounter
 from comms.session import undeclare_all
@@ -47,7 +47,7 @@ from comms.udp import UdpStatusSender
 from comms.wire import codec, direct, lockstep_callback, lockstep_publisher
 from robot.host import HostController
 from robot.supervisor import HostFault, HostSupervisor, SupervisorConfig
-from robot.tick import PlantState
+from robot.tick import HostStage, PlantState
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,10 @@ class HostNode:
         parameters: extra parameters for the info queryable.
         udp: when given, body state and gait phase also go to the UDP monitor (its own rate).
         stages: where to mark the tick's stages (:mod:`comms.stage_log`; default none kept).
+        stage: builds the host stage a tick calls from the supervisor (a :class:`robot.tick.HostStage`,
+            e.g. :class:`robot.terrain_gait.TerrainAdaptiveHost` around it); default the supervisor.
+        one_target_message: send every leg's target of a tick in one ``legs_target`` message (the
+            leg processes of a plant that groups its legs read it) instead of one ``leg_target`` per leg.
     """
 
     def __init__(
@@ -100,6 +104,8 @@ class HostNode:
         parameters: Mapping[str, Any] | None = None,
         udp: UdpStatusSender | None = None,
         stages: StageLog | None = None,
+        stage: Callable[[HostSupervisor], HostStage] | None = None,
+        one_target_message: bool = False,
     ) -> None:
         self.host = host
         self.stages = stages if stages is not None else StageLog(enabled=False)
@@ -135,9 +141,14 @@ class HostNode:
             host, config.supervisor,
             legs_alive=lambda: all(n in self.watch.alive for n in self.leg_nodes), on_fault=self._reported)
         """Safe stop, resume and the paused clock (the same supervisor an in-process run ticks)."""
+        self.stage: HostStage = self.supervisor if stage is None else stage(self.supervisor)
+        """What a tick steps: the supervisor, or a stage around it (the gait's adaptation to the ground)."""
         self._last_mode = host.mode
+        self.one_target_message = bool(one_target_message)
+        """Every target of a tick goes out in one ``legs_target`` message."""
         self._target_codec, self._cmd_codec = codec("leg_target"), codec("host_cmd")
-        self._target_pubs = [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)]
+        self._target_pubs = ([lockstep_publisher(session, self.keys.legs_target)] if one_target_message else
+                             [lockstep_publisher(session, self.keys.leg_target(i)) for i in range(self.n_legs)])
         self._cmd_pub = lockstep_publisher(session, self.keys.host_cmd)
         self.status = StatusPublisher(session, self.keys, self.n_legs, config.status_rate_hz)
         self._sub = session.declare_subscriber(self.keys.plant_state, direct(self.stages.wrap(
@@ -168,7 +179,13 @@ class HostNode:
         end = time.monotonic() + timeout
         pubs = [*self._target_pubs, self._cmd_pub]
         pace = threading.Event()
-        while not all(p.matching_status.matching for p in pubs) and time.monotonic() < end:
+        # one target message for every leg: matched once any leg process subscribed, so wait for every
+        # leg node's token too (each declares it after its subscribers, on the same link)
+        def ready() -> bool:
+            return (all(p.matching_status.matching for p in pubs)
+                    and (not self.one_target_message or all(n in self.watch.alive for n in self.leg_nodes)))
+
+        while not ready() and time.monotonic() < end:
             pace.wait(0.01)
         missing = [str(p.key_expr) for p in pubs if not p.matching_status.matching]
         if missing:
@@ -269,24 +286,36 @@ class HostNode:
                            np.array(msg["body_twist"], dtype=float), np.array(msg["wheel_loads_n"], dtype=float),
                            tuple(bool(v) for v in msg["legs_answering"]), msg["fault"])
         resumes = len(self.supervisor.resumes)
-        step = self.supervisor.step(state)
+        step = self.stage.step(state)
         self.stages.mark("host.stepped", tick)
         if len(self.supervisor.resumes) > resumes:
             self._health("ok", f"resumed: {step.mode} (every leg node answers again)")
-        # each target goes out as soon as it is encoded: leg 0 starts its step while the host
-        # encodes the others; the status (best effort) only after every answer is out
+        # per leg, each target goes out as soon as it is encoded: leg 0 starts its step while the host
+        # encodes the others. One target message: it and host_cmd are encoded first and put back to
+        # back (on a loaded machine the woken leg process takes the host's core at the first put).
+        # The status (best effort) only after every answer is out.
         payloads: list[tuple[zenoh.Publisher, bytes]] = []
         enc = self._target_codec.encode
         with self._io:
-            for i, ref in enumerate(step.targets):
+            if self.one_target_message:
+                payloads.append((self._target_pubs[0], codec("legs_target").encode(
+                    legs_target_message(tick, t_plant, step.targets))))
+                payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+                for n, (pub, payload) in enumerate(payloads):
+                    if not self._closed:
+                        pub.put(payload)
+                    if n == 0:
+                        self.stages.mark("host.first_sent", tick)
+            for i, ref in enumerate(() if self.one_target_message else step.targets):
                 payloads.append((self._target_pubs[i], enc(target_message(tick, t_plant, ref))))
                 if not self._closed:
                     self._target_pubs[i].put(payloads[-1][1])
                 if i == 0:
                     self.stages.mark("host.first_sent", tick)
-            payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
-            if not self._closed:
-                self._cmd_pub.put(payloads[-1][1])
+            if not self.one_target_message:
+                payloads.append((self._cmd_pub, self._cmd_codec.encode(host_cmd_message(tick, t_plant, step))))
+                if not self._closed:
+                    self._cmd_pub.put(payloads[-1][1])
         self.stages.mark("host.sent", tick)
         with self._done:
             self.last_tick = tick
