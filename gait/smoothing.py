@@ -80,7 +80,10 @@ class SmootherStats:
 
     Attributes:
         ticks: control ticks produced.
-        segments: Ruckig segments computed (all feet).
+        segments: segments computed (all feet), by Ruckig or by a shortcut.
+        ruckig_segments: of them, the segments Ruckig computed (a recovery retry counts once);
+            the rest were one-period segments whose outcome was certain
+            (:func:`gait.kernels.segment_shortcuts`).
         limited_segments: segments that could not reach the nominal within ``ruckig_period_s``
             (the limits were active), over all feet.
         clipped_targets: targets whose velocity or acceleration had to be clipped to the limits.
@@ -94,6 +97,7 @@ class SmootherStats:
 
     ticks: int = 0
     segments: int = 0
+    ruckig_segments: int = 0
     limited_segments: int = 0
     clipped_targets: int = 0
     recovery_segments: int = 0
@@ -351,6 +355,7 @@ class FootSmoother:
             codes[:] = kernels.ASK_RUCKIG
             n_ask = n
             stats.clipped_targets += int(np.count_nonzero(clipped))
+        stats.ruckig_segments += n_ask
         if n_ask == 0:
             self._nominal_acc[:] = acc
             self._have_nominal = True

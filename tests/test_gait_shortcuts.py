@@ -84,9 +84,19 @@ def test_reach_class_is_the_plain_maths(rng: np.random.Generator) -> None:
 def _walk(monkeypatch: pytest.MonkeyPatch | None, seconds: float) -> tuple[np.ndarray, list[int]]:
     """Feet of a tripod walk through the smoother (without shortcuts when monkeypatch is given)."""
     if monkeypatch is not None:
-        def ask_ruckig(*args: object) -> None:
-            args[-1][:] = kernels.ASK_RUCKIG       # type: ignore[index]
-        monkeypatch.setattr(kernels, "segment_shortcuts", ask_ruckig)
+        # the compiled one_period_segments binds segment_shortcuts when it is compiled: patch the
+        # call the smoother makes, keeping its targets and clips, every segment's code set to Ruckig
+        one_period = kernels.one_period_segments
+
+        def ask_ruckig(*args: object) -> tuple[int, int, int, int]:
+            state = args[0]                        # the feet's states, which a shortcut moves in place
+            before = state.copy()                  # type: ignore[attr-defined]
+            _, _, n_clipped, _ = one_period(*args)
+            state[:] = before                      # type: ignore[index]
+            codes = args[-1][1]                    # type: ignore[index]
+            codes[:] = kernels.ASK_RUCKIG
+            return int(codes.shape[0]), 0, n_clipped, 0
+        monkeypatch.setattr(kernels, "one_period_segments", ask_ruckig)
     robot = RobotConfig()
     gait = GaitConfig()
     planner = make_planner(gait, robot.hips_m(), robot.leg, robot.hip_yaw_rad)
@@ -99,12 +109,15 @@ def _walk(monkeypatch: pytest.MonkeyPatch | None, seconds: float) -> tuple[np.nd
         nom = planner.update(k * T)
         out.append(sm.update(k * T, nom.positions_m, nom.velocities_mps, nom.accelerations_mps2).copy().positions_m)
     s = sm.stats
-    return np.array(out), [s.segments, s.limited_segments, s.recovery_segments, s.clipped_targets, s.fallbacks]
+    return np.array(out), [s.segments, s.limited_segments, s.recovery_segments, s.clipped_targets, s.fallbacks,
+                           s.ruckig_segments]
 
 
 def test_smoother_with_shortcuts_is_the_smoother_without(monkeypatch: pytest.MonkeyPatch) -> None:
     fast, fast_stats = _walk(None, 1.5)
     slow, slow_stats = _walk(monkeypatch, 1.5)
-    assert fast_stats == slow_stats
+    assert slow_stats[5] == slow_stats[0]                       # without shortcuts Ruckig computed every segment
+    assert 0 < fast_stats[5] < fast_stats[0]                    # with them, some went to Ruckig and most did not
+    assert fast_stats[:5] == slow_stats[:5]
     assert fast_stats[2] > 0                                    # recovery segments were drawn
     assert np.max(np.abs(fast - slow)) <= 1e-11                 # round-off of Ruckig's end states, not grown
