@@ -45,6 +45,23 @@ LATE_LOAD_S = 0.1
 """Time over which a foot that found the ground late takes its load (s): no step of ground reaction."""
 EARLY_M = 0.005
 """A touchdown this far (m) or more above the plan's end of descent counts as early."""
+DESCENT_END_M = 0.001
+"""A foot whose plan has stopped descending within this height (m) of its planned ground has ended its
+descent: without contact it reaches on down."""
+
+
+def _track(x: np.ndarray, v: np.ndarray, target: np.ndarray, omega_rps: float, accel_mps2: float | np.ndarray,
+           speed_mps: float | np.ndarray, dt: float) -> None:
+    """One tick of a critically damped tracker of ``target``, its acceleration and speed bounded (in place).
+
+    The ground a swing foot aims at moves whenever another foot finds the ground (the plane through the
+    footholds changes in one tick); tracked, it moves the foot's reference without a step in position
+    or velocity.
+    """
+    a = np.clip(omega_rps * omega_rps * (target - x) - 2.0 * omega_rps * v, -accel_mps2, accel_mps2)
+    v += a * dt
+    np.clip(v, -speed_mps, speed_mps, out=v)
+    x += v * dt
 
 
 @dataclass(frozen=True)
@@ -60,14 +77,26 @@ class TerrainAdaptConfig:
     body_rate_mps: float = 0.015
     """Largest rate of the body's height correction (m/s); its attitude follows at the same pace
     over the hip span."""
+    body_accel_mps2: float = 0.05
+    """Largest acceleration of the body's height correction (m/s^2; the attitude's likewise over the hip
+    span): 20 N on the 400 kg payload."""
+    body_omega_rps: float = 4.0
+    """Natural frequency of the critically damped tracker that moves the body to the footholds' plane (rad/s)."""
     feedback_1ps: float = 0.5
     """Integral gain on the intended-minus-estimated body height and attitude (1/s)."""
     feedback_limit_m: float = 0.03
     """Bound of the integrated height correction (m); the attitude's is this over 1 m (rad)."""
+    aim_omega_rps: float = 20.0
+    """Natural frequency of the critically damped tracker that moves a swing foot's aimed ground, and a
+    foot's offset from the plan's footprint, to a new value (rad/s): 0.1 s of lag, no step."""
+    aim_accel_mps2: float = 1.0
+    """Largest acceleration of that tracker (m/s^2): a 20 kg foot asks 20 N of it."""
+    aim_speed_mps: float = 0.05
+    """Largest speed of that tracker (m/s), below the plan's own descent speed."""
 
     def __post_init__(self) -> None:
         for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
-                     "feedback_limit_m"):
+                     "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2", "aim_speed_mps"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
@@ -112,9 +141,15 @@ class TerrainAdaptiveHost:
         self._in_swing = np.zeros(n, dtype=bool)
         self._late = np.zeros(n, dtype=bool)
         self._missed = np.zeros(n, dtype=bool)
-        self._body_dz = 0.0
-        self._body_tilt = np.zeros(2)             # roll, pitch (rad)
+        self._aim = np.zeros(n)                   # the tracked ground a swing foot aims at (plan frame, m)
+        self._aim_v = np.zeros(n)
+        self._xy_off = np.zeros((n, 2))           # the foot's world xy offset from the plan's (m)
+        self._xy_off_v = np.zeros((n, 2))
+        self._body = np.zeros(3)                  # the body's offset from the plan: height (m), roll, pitch (rad)
+        self._body_v = np.zeros(3)
         self._fb = np.zeros(3)                    # height (m), roll, pitch (rad)
+        self._touch_xy = np.zeros((n, 2))         # world xy where a foot touched down (m)
+        self._foot_xy = np.zeros((n, 2))          # world xy of each foot's last reference (m)
         self._prev_leg: np.ndarray | None = None
         self.active = False
         """The last tick was adapted (walking)."""
@@ -154,49 +189,81 @@ class TerrainAdaptiveHost:
         # ground height predicted under every foot by the plane through the found footholds
         c0, ax, by = self._plane(plan_world[:, :2])
         predicted = c0 + ax * plan_world[:, 0] + by * plan_world[:, 1]
+        aim_now = np.array([self._aim_ground(i, predicted) for i in range(n)])
+        _track(self._aim, self._aim_v, aim_now, cfg.aim_omega_rps, cfg.aim_accel_mps2, cfg.aim_speed_mps, dt)
         target_z = np.empty(n)
         for i in range(n):
             rel = plan_z[i] - self._stance_z[i]              # the plan's height above its flat ground
+            target_z_prev = self._swing_target[i]
             if not stance_plan[i]:
                 if not self._in_swing[i]:                    # lift-off
                     self._in_swing[i], self.found[i], self._late[i], self._missed[i] = True, False, False, False
                     self._reach[i] = 0.0
                     self._lift_ground[i] = self.ground_m[i]
                     self._apex[i] = math.nan
+                    self._aim[i] = self._aim_ground(i, predicted)
+                    self._aim_v[i] = 0.0
                 lift = self._lift_ground[i]
-                aim = self._aim_ground(i, predicted)
+                aim = float(self._aim[i])
                 top = max(lift, aim)
-                if not descending[i]:
+                if not descending[i] and not math.isfinite(self._apex[i]):
                     # rise over the higher of the two grounds, reached over the arch's first RISE_BLEND_M
                     x = min(max(rel / RISE_BLEND_M, 0.0), 1.0)
                     ground = lift + (top - lift) * x * x * (3.0 - 2.0 * x)
                 else:
+                    # past the apex: descend onto the aimed ground (the plan's end of descent included,
+                    # while it hands the load over)
                     if not math.isfinite(self._apex[i]):
                         self._apex[i] = max(rel, 1e-6)
                     ground = aim + (top - aim) * min(max(rel / self._apex[i], 0.0), 1.0)
+                    if not descending[i] and rel < DESCENT_END_M and not self.found[i] and not self._missed[i]:
+                        # the plan's descent is over and the foot has not found the ground: reach on down
+                        self._late[i] = True
+                        self._reach[i] += cfg.reach_speed_mps * dt
+                        floor = self._lift_ground[i] - cfg.reach_limit_m
+                        ground = max(aim - self._reach[i], floor)
+                        if ground <= floor:
+                            self._missed[i] = True
+                            self.missed_steps += 1
+                        self.ground_m[i] = ground
+                    elif self._late[i]:
+                        ground = self.ground_m[i]
                 z = self._stance_z[i] + ground + rel
                 if self.found[i]:
                     z = self._stance_z[i] + self.ground_m[i]
-                elif descending[i] and contacts[i]:
+                elif contacts[i] and math.isfinite(self._apex[i]):
                     self.found[i] = True                     # a touchdown: the foot stays where it is
                     self.early_touchdowns += int(rel > EARLY_M)
+                    self.late_touchdowns += int(self._late[i])
+                    self._found_t[i] = state.t_s
                     self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
                     z = self._swing_target[i]
+                    self._touch_xy[i] = self._foot_xy[i]
+                if self.found[i]:
+                    # landed before the plan: the foot stays where it touched while the plan's arch ends
+                    self._xy_off[i] = self._touch_xy[i] - plan_world[i, :2]
+                    self._xy_off_v[i] = 0.0
+                else:
+                    # in the air: the offset left from the last stance returns to the plan's footprint
+                    _track(self._xy_off[i], self._xy_off_v[i], np.zeros(2), cfg.aim_omega_rps,
+                           cfg.aim_accel_mps2, cfg.aim_speed_mps, dt)
                 target_z[i] = z
             else:
+                if self._in_swing[i] and self.found[i]:
+                    # landed: the plan's stance height from here on, without a step in the reference
+                    self.ground_m[i] = target_z_prev - self._stance_z[i] - rel
                 if self._in_swing[i] and not self.found[i]:
                     # the plan has landed this foot: it reaches on down until it finds the ground
                     if contacts[i]:
                         self.found[i] = True
                         self.late_touchdowns += self._late[i]
-                        if self._late[i]:
-                            self._found_t[i] = state.t_s
-                        self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
+                        self._found_t[i] = state.t_s
+                        self.ground_m[i] = self._swing_target[i] - self._stance_z[i] - rel
                     elif not self._missed[i]:
                         self._late[i] = True
                         self._reach[i] += cfg.reach_speed_mps * dt
                         floor = self._lift_ground[i] - cfg.reach_limit_m
-                        g = max(self._aim_ground(i, predicted) - self._reach[i], floor)
+                        g = max(float(self._aim[i]) - self._reach[i], floor)
                         if g <= floor:
                             self._missed[i] = True
                             self.missed_steps += 1
@@ -210,14 +277,15 @@ class TerrainAdaptiveHost:
         c0, ax, by = self._plane(plan_world[:, :2])
         want_dz = float(np.mean(self.ground_m))
         want_tilt = cfg.follow_slope * np.array([math.atan(by), -math.atan(ax)])   # roll, pitch
-        step_z = cfg.body_rate_mps * dt
-        self._body_dz += min(max(want_dz - self._body_dz, -step_z), step_z)
-        span = float(np.max(np.linalg.norm(robot.hips_m()[:, :2], axis=1)))
-        step_a = step_z / max(span, 1e-6)
-        self._body_tilt += np.clip(want_tilt - self._body_tilt, -step_a, step_a)
+        # tracked with bounded speed and acceleration: a touchdown moves the footholds' plane in one tick,
+        # a step of the body's reference velocity would jolt every leg (the leg MPCs are dead-beat)
+        span = max(float(np.max(np.linalg.norm(robot.hips_m()[:, :2], axis=1))), 1e-6)
+        scale = np.array([1.0, 1.0 / span, 1.0 / span])
+        _track(self._body, self._body_v, np.array([want_dz, want_tilt[0], want_tilt[1]]), cfg.body_omega_rps,
+               cfg.body_accel_mps2 * scale, cfg.body_rate_mps * scale, dt)
         body_int = body_plan.copy()
-        body_int[2] += self._body_dz
-        body_int[3:5] += self._body_tilt
+        body_int[2] += self._body[0]
+        body_int[3:5] += self._body[1:]
         # the estimate closes the loop on height and attitude
         est = np.asarray(state.body_pose, dtype=float)
         err = np.array([body_int[2] - est[2], body_int[3] - est[3], body_int[4] - est[4]])
@@ -232,7 +300,9 @@ class TerrainAdaptiveHost:
         legs_now = np.empty((n, 6))
         for i in range(n):
             world = plan_world[i].copy()
+            world[:2] += self._xy_off[i]
             world[2] = target_z[i]
+            self._foot_xy[i] = world[:2]
             leg = foot_leg_from_world(robot, i, body_cmd, world)
             legs_now[i] = leg
             ref = hs.targets[i]
@@ -244,9 +314,10 @@ class TerrainAdaptiveHost:
                 if reaching[i]:
                     wrench = None                           # landed in the plan, not on the ground: no reaction
                 else:
-                    # a late foot takes its share over LATE_LOAD_S from the tick it found the ground (the
-                    # plan's own touchdown ramp is over by then); an on-time foot follows the plan's ramp
-                    share = min(1.0, (state.t_s - self._found_t[i]) / LATE_LOAD_S)
+                    # a foot takes its share over LATE_LOAD_S from the tick it found the ground, and none
+                    # before (the plan's touchdown ramp scales it too: an early foot follows the plan's)
+                    landing = self._in_swing[i] and math.isfinite(self._apex[i]) and not self.found[i]
+                    share = 0.0 if landing else min(1.0, (state.t_s - self._found_t[i]) / LATE_LOAD_S)
                     w = np.asarray(wrench, dtype=float) * share
                     r_h = robot.hip_rotation(i)
                     rot = r_h.T @ r_rel @ r_h                # the plan's leg frame to the adapted one
