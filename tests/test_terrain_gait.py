@@ -31,8 +31,11 @@ GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
 leg 4 lands early, leg 0 late, leg 2 finds a hole deeper than the reach limit."""
 
 
-def _walk(seconds: float) -> tuple[TerrainAdaptiveHost, np.ndarray]:
-    """Walk with the played contacts; the stage and every foot's adapted world z per tick ``(ticks, n_legs)``."""
+def _walk(seconds: float, record: list | None = None) -> tuple[TerrainAdaptiveHost, np.ndarray]:
+    """Walk with the played contacts; the stage and every foot's adapted world z per tick ``(ticks, n_legs)``.
+
+    ``record`` (when given) gets every tick's host step and the contacts it was given.
+    """
     body = np.array([0.0, 0.0, ROBOT.standing_height_m(), 0.0, 0.0, 0.0])
     feet = np.array([foot_world_from_leg(ROBOT, i, body, ROBOT.leg.neutral_pose()) for i in range(ROBOT.n_legs)])
     host = HostController(ROBOT, GaitConfig(), Mission([MissionStep(0.1, "walk", {"vx_mps": 0.0533})]))
@@ -46,12 +49,26 @@ def _walk(seconds: float) -> tuple[TerrainAdaptiveHost, np.ndarray]:
         hs = stage.step(state)
         z = np.array([foot_world_from_leg(ROBOT, i, hs.body_ref, hs.targets[i].pose)[2] for i in range(ROBOT.n_legs)])
         out.append(z)
+        if record is not None:
+            record.append((hs, contacts.copy()))
         contacts = z <= ground + 1e-4          # the played load cells: a foot touches at its ground
     return stage, np.array(out)
 
 
+_RECORDED: list = []
+
+
+def _recorded_walk() -> tuple[TerrainAdaptiveHost, np.ndarray, list]:
+    """One 3.7 s walk shared by the tests of this file (the host alone takes tens of seconds here)."""
+    if not _RECORDED:
+        rec: list = []
+        stage, z = _walk(3.7, rec)
+        _RECORDED.append((stage, z, rec))
+    return _RECORDED[0]
+
+
 def test_early_late_and_missed_touchdowns() -> None:
-    stage, z = _walk(3.7)
+    stage, z, _ = _recorded_walk()
     z0 = z[0]
     assert stage.early_touchdowns == 1 and stage.late_touchdowns == 1 and stage.missed_steps == 1
     # early: the descent ended on the raised ground (the plan's stance height + 3 cm), never below it
@@ -73,3 +90,42 @@ def test_adaptation_settings_are_checked() -> None:
         TerrainAdaptConfig(follow_slope=2)
     with pytest.raises(ConfigError, match=r"reach_limit_m must be a finite number >= 0, got -0.1"):
         TerrainAdaptConfig(reach_limit_m=-0.1)
+
+
+def test_references_have_no_step_when_the_footholds_plane_moves() -> None:
+    """Leg 4 lands 3 cm early while legs 0 and 2 descend: the plane through the footholds tilts in one
+    tick, and the ground the other feet aim at, and the body, move to it without a step.
+
+    The leg MPCs are dead-beat: a 1 mm step of a position reference in one 0.5 ms tick asks 2 m/s of
+    the leg and saturates its thrusts (the cause of the QP fallbacks at touchdowns). Bound: the plan's
+    own fastest foot (its arch, below 0.1 m/s) plus the late foot's reach (reach_speed_mps) and the
+    trackers' speed (aim_speed_mps).
+    """
+    stage, z, rec = _recorded_walk()
+    assert stage.early_touchdowns == 1
+    dz = np.abs(np.diff(z, axis=0)) / DT
+    assert np.max(dz) < 0.1 + CFG.reach_speed_mps + CFG.aim_speed_mps
+    body = np.array([hs.body_ref for hs, _ in rec])
+    dbody = np.abs(np.diff(body[:, 2])) / DT
+    assert np.max(dbody) <= CFG.body_rate_mps * (1 + 1e-9)
+    # the body's vertical reference velocity changes by at most body_accel_mps2 per second
+    assert np.max(np.abs(np.diff(np.diff(body[:, 2])))) / DT**2 <= CFG.body_accel_mps2 * (1 + 1e-6)
+
+
+def test_a_landed_foot_stays_where_it_touched_and_takes_load_only_from_its_contact() -> None:
+    stage, _, rec = _recorded_walk()
+    xy = np.array([foot_world_from_leg(ROBOT, 4, hs.body_ref, hs.targets[4].pose)[:2] for hs, _ in rec])
+    found_at = next(k for k, (hs, c) in enumerate(rec) if c[4] and k > int(1.0 / DT))
+    # from its (early) touchdown to the next lift-off (3.2 s: the other tripod swings then) the wheel
+    # does not move over the ground: no drag of a locked wheel while the plan's arch ends
+    held = xy[found_at + 2:int(3.2 / DT)]
+    assert np.max(np.linalg.norm(held - held[0], axis=1)) < 1e-9
+    # leg 0 lands late: during the plan's load transfer (2.9 - 3.0 s, the first tripod's touchdown)
+    # and until its contact it carries no ground reaction; from the contact it takes it over LATE_LOAD_S
+    w0 = [hs.targets[0].external_wrench_n for hs, _ in rec]
+    contact0 = np.array([c[0] for _, c in rec])
+    first = int(np.argmax(contact0[int(1.0 / DT):])) + int(1.0 / DT)
+    loaded_before = [w for w in w0[int(1.0 / DT):first] if w is not None]
+    assert all(np.allclose(w, 0.0) for w in loaded_before)
+    after = np.array([np.linalg.norm(w0[first + k]) for k in range(int(0.1 / DT) + 1)])
+    assert after[0] < 0.05 * after[-1] and np.all(np.diff(after) >= -1e-6 * after[-1])
