@@ -4,17 +4,26 @@
 rewrites the leg references of each tick while the robot walks; it reads only what the plant
 state gives the host (the estimated body pose, the contacts detected on the load cells):
 
-- **Touchdown detection.** A swing foot in the descending half of its arch that is detected in
-  contact stops there: the ground it found (its height in the plan's frame) becomes its
-  foothold, and the rest of the descent is dropped. A foot that reaches the end of its planned
-  descent without contact keeps reaching down at ``reach_speed_mps`` until it finds the ground or
-  has reached ``reach_limit_m`` below the ground it left: then the step is counted missed and
-  the foot holds there.
+- **Touchdown detection.** A swing foot past the apex of its arch that is detected in contact
+  stops there, in height and over the ground (its locked wheel is not dragged by the rest of the
+  plan's arch): the ground it found (its height in the plan's frame) becomes its foothold, and
+  the rest of the descent is dropped. A foot that reaches the end of its planned descent without
+  contact (the plan's load transfer under way) keeps reaching down at ``reach_speed_mps`` until it
+  finds the ground or has reached ``reach_limit_m`` below the ground it left: then the step is
+  counted missed and the foot holds there.
 - **Footholds that follow the ground.** In stance a foot stays on the ground it found; its next
   arch starts from there and is aimed at the ground height the other feet predict there (a plane
   through the found footholds).
-- **Load transfer on detected contact.** A leg the plan loads but that has not found the ground
-  carries no ground reaction in its reference (its MPC treats it as swinging).
+- **Load transfer on detected contact.** A landing leg carries no ground reaction in its
+  reference until its contact is detected, then takes it over ``LATE_LOAD_S`` (times the plan's
+  own ramp); a leg the plan has loaded but that has not found the ground is sent none (its MPC
+  treats it as swinging).
+- **No step in any reference.** The leg MPCs are nearly dead-beat: a 1 mm step of a position
+  reference within one tick asks a leg for 2 m/s and saturates it. The ground a swing foot aims
+  at (which moves whenever another foot finds the ground), a foot's offset from the plan's
+  footprint and the body's offset from the plan move through critically damped trackers with
+  bounded speed and acceleration; a landed foot takes over the plan's stance height where it
+  stands.
 - **Body height and attitude.** The body follows the ground: its height over the mean of the found
   footholds stays the standing height, and its roll and pitch follow the plane through them
   (``follow_slope``; docs/walking.md says why: on a 10 deg slope a level body would ask the front
