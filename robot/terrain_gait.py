@@ -105,7 +105,8 @@ class TerrainAdaptConfig:
 
     def __post_init__(self) -> None:
         for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
-                     "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2", "aim_speed_mps"):
+                     "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2",
+                     "aim_speed_mps"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
