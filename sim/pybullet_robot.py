@@ -43,7 +43,7 @@ from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
-from sim._quiet import pybullet
+from sim._quiet import bullet_client, pybullet
 from sim.bullet_common import (
     ActuatorBody,
     BulletWorld,
@@ -67,6 +67,8 @@ from sim.world_statics import WorldStatics
 
 WHEEL_MODES: tuple[str, ...] = ("locked", "velocity")
 """Wheel modes of :meth:`PyBulletRobot.set_wheel_mode`."""
+PARK_M = np.array([0.0, 0.0, 20.0])
+"""Where the feet wait for the first reset (m, world)."""
 
 
 # The plant -------------------------------------------------------------------------------
@@ -90,6 +92,18 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         mechanism: the closed-form model of one leg's mechanism without its wheel (for statics).
     """
 
+    def __new__(cls, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
+                **overrides: Any) -> "PyBulletRobot":
+        # the config's leg model picks the class: PyBulletRobot(robot, config) of the lumped
+        # profile is a sim.lumped_robot.LumpedRobot (a subclass, as pathlib.Path gives a PosixPath)
+        if cls is PyBulletRobot:
+            cfg = with_overrides(PyBulletRobotConfig() if config is None else config, overrides, "PyBulletRobot")
+            if cfg.leg_model == "lumped":
+                from sim.lumped_robot import LumpedRobot
+
+                cls = LumpedRobot
+        return super().__new__(cls)
+
     def __init__(self, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
                  **overrides: Any) -> None:
         cfg = with_overrides(PyBulletRobotConfig() if config is None else config, overrides, "PyBulletRobot")
@@ -108,7 +122,7 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self.n_actuators = leg.n_actuators
         self.sample_time_s = cfg.sample_time_s
         self.actuator = ActuatorBody.from_configs(leg, cfg)
-        self.mechanism = LegMechanism(leg, self.actuator, 0.0)
+        self.mechanism = self._leg_mechanism()
         self.kins = [Kinematics(leg, f"leg {k}") for k in range(self.n_legs)]
         self._names = [f"leg {k} ({LEG_NAMES[k]})" if self.n_legs == len(LEG_NAMES) else f"leg {k}"
                        for k in range(self.n_legs)]
@@ -146,7 +160,12 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         super().close()
 
     # World construction ---------------------------------------------------------------
-    def _build(self) -> None:
+    def _leg_mechanism(self) -> LegMechanism:
+        """The closed-form model of one leg's mechanism without its wheel, for the statics."""
+        return LegMechanism(self.leg, self.actuator, 0.0)
+
+    def _load_world(self) -> bullet_client.BulletClient:
+        """Physics set-up, terrain, the body and the feet (``_body_id``, ``_foot_ids``, ``_wheel``)."""
         cfg, robot = self.config, self.robot
         pb = self._start_physics(cfg, self._dt_s, contactERP=cfg.contact_erp, frictionERP=cfg.friction_erp,
                                  contactSlop=cfg.contact_slop_m)
@@ -157,7 +176,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         # implicit cylinders: without the flag PyBullet meshes a URDF cylinder and adds a 1 mm margin
         flags = (pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
                  | pybullet.URDF_USE_IMPLICIT_CYLINDER)
-        park = np.array([0.0, 0.0, 20.0])               # where the feet wait for the first reset
         with tempfile.TemporaryDirectory(prefix="naza_robot_") as tmp:
             body_path = os.path.join(tmp, "body.urdf")
             foot_path = os.path.join(tmp, "foot.urdf")
@@ -165,23 +183,36 @@ class PyBulletRobot(WorldStatics, BulletWorld):
             write_text(foot_path, foot_urdf)
             self._body_id = pb.loadURDF(body_path, basePosition=[0.0, 0.0, robot.standing_height_m()],
                                         useFixedBase=False, flags=flags)
-            self._foot_ids = [pb.loadURDF(foot_path, basePosition=(park + [3.0 * k, 0.0, 0.0]).tolist(),
+            self._foot_ids = [pb.loadURDF(foot_path, basePosition=(PARK_M + [3.0 * k, 0.0, 0.0]).tolist(),
                                           useFixedBase=False, flags=flags) for k in range(self.n_legs)]
-        m = self.n_actuators
         foot0 = self._foot_ids[0]
-        n_joints = pb.getNumJoints(foot0)
-        names = {pb.getJointInfo(foot0, j)[1].decode(): j for j in range(n_joints)}
-        self._wheel = names["wheel"]
-        self._u1 = [names[f"u{i}_x"] for i in range(m)]
-        self._u2 = [names[f"u{i}_y"] for i in range(m)]
-        self._pr = [names[f"p{i}"] for i in range(m)]     # the prismatic joints; child links: the cylinders
-        self._payload_link = 0 if pb.getNumJoints(self._body_id) else None
+        self._foot_joint_names = {pb.getJointInfo(foot0, j)[1].decode(): j for j in range(pb.getNumJoints(foot0))}
+        self._wheel = self._foot_joint_names["wheel"]
+        self._payload_link = 0 if robot.payload_kg > 0.0 else None
         free_joints(pb, self._body_id)
         for foot in self._foot_ids:
             free_joints(pb, foot)
             pb.changeDynamics(foot, self._wheel, lateralFriction=robot.ground_friction, rollingFriction=0.0,
                               spinningFriction=0.0, restitution=0.0)
         pb.changeDynamics(self._body_id, -1, lateralFriction=robot.ground_friction, restitution=0.0)
+        self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
+                                      for j in range(-1, pb.getNumJoints(self._body_id))])
+        self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
+        """Body joints a_i of every leg ``(n_legs, 6, 3)`` in the body frame (about its centre of mass) (m)."""
+        return pb
+
+    def _build(self) -> None:
+        pb = self._load_world()
+        robot = self.robot
+        cfg = self.config
+        m = self.n_actuators
+        foot0 = self._foot_ids[0]
+        n_joints = pb.getNumJoints(foot0)
+        names = self._foot_joint_names
+        park = PARK_M
+        self._u1 = [names[f"u{i}_x"] for i in range(m)]
+        self._u2 = [names[f"u{i}_y"] for i in range(m)]
+        self._pr = [names[f"p{i}"] for i in range(m)]     # the prismatic joints; child links: the cylinders
         # the chains as PyBullet stores them (the same URDF for every foot), in the platform frame B
         chains = read_back_chains(pb, foot0, list(range(n_joints)), self._u1, self._pr, park, np.eye(3))
         self._b_sim_m = chains.base_joints_m
@@ -189,7 +220,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self.length_offsets_m = np.tile(chains.length_offsets_m, (self.n_legs, 1))
         self._tip_in_com = chains.tip_in_com_m
         # closures: upper end of cylinder (k, i) to body point hip_k + R_hip_k a_i (body COM = frame origin)
-        self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
         self._constraint_ids = [self._close_loop(foot, self._pr[i], self._body_id, self._tip_in_com[i].tolist(),
                                                  self.body_joints_m[k, i].tolist(), cfg.erp)
                                 for k, foot in enumerate(self._foot_ids) for i in range(m)]
@@ -197,8 +227,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self._foot_link_masses = np.array([pb.getDynamicsInfo(foot0, j)[0] for j in self._foot_links])
         self._foot_base_mass = float(pb.getDynamicsInfo(foot0, -1)[0])
         self._cross_mass_kg = float(self._foot_link_masses[self._u1[0]])
-        self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
-                                      for j in range(-1, pb.getNumJoints(self._body_id))])
         colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, self._u2, self._pr)
         self._bind_hot_loop()
 

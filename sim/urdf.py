@@ -124,8 +124,77 @@ def wheel_axle_m(robot: RobotConfig) -> float:
     return robot.wheel_offset_m + robot.wheel_radius_m
 
 
+def lumped_body_share_kg(leg: LegConfig) -> float:
+    """The share of one actuator's mass the lumped legs put at its body joint a_i (kg).
+
+    :meth:`legs.config.LegConfig.lumped_actuator_mass_kg` (piston plus a third of the cylinder,
+    the leg model's lumping) goes to the platform joint b_i; the rest of the cylinder, two
+    thirds, stays at a_i on the body, so that the robot weighs what it weighs articulated.
+    """
+    return leg.cylinder_mass_kg + leg.piston_mass_kg - leg.lumped_actuator_mass_kg()
+
+
+def point_masses_inertia(mass_kg: float, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``(3,)`` and inertia ``(3, 3)`` about it of equal point masses at ``points_m`` ``(N, 3)``."""
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    centre = pts.mean(axis=0)
+    rel = pts - centre
+    inertia = mass_kg * (np.sum(rel * rel) * np.eye(3) - rel.T @ rel)
+    return centre, inertia
+
+
+def _inertia_xml(mass_kg: float, origin_m: np.ndarray, inertia: np.ndarray) -> str:
+    i = inertia
+    return (f'    <inertial><origin xyz="{_fmt(origin_m)}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
+            f'<inertia ixx="{float(i[0, 0])!r}" ixy="{float(i[0, 1])!r}" ixz="{float(i[0, 2])!r}" '
+            f'iyy="{float(i[1, 1])!r}" iyz="{float(i[1, 2])!r}" izz="{float(i[2, 2])!r}"/></inertial>')
+
+
 def urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
-    """URDF texts of the body (body box and payload) and of one foot (platform, wheel, six chains)."""
+    """URDF texts of the body and of one foot, for the config's leg model.
+
+    Articulated: the body (body box and payload) and the foot (platform, wheel, six chains).
+    Lumped (:func:`lumped_urdf_texts`): the body with its share of the actuators, the foot
+    of platform (with its share) and wheel.
+    """
+    if config.leg_model == "lumped":
+        return lumped_urdf_texts(robot, config)
+    return _articulated_urdf_texts(robot, config)
+
+
+def lumped_urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
+    """URDF texts of the lumped legs' body and foot (docs/pybullet-robot.md, the lumped legs).
+
+    The body: the articulated body plus a fixed link ``housings`` holding, as point masses at
+    the 36 body joints a_i, the cylinders' share :func:`lumped_body_share_kg` (no link when it
+    is 0). The foot: the platform carrying, at its six joints b_i, the leg model's lumped mass
+    (piston plus a third of the cylinder, :meth:`legs.config.LegConfig.moving_inertia_kgm2`),
+    and the wheel; no chains.
+    """
+    leg = robot.leg
+    body_urdf, foot_urdf = _articulated_urdf_texts(robot, config)
+    share = lumped_body_share_kg(leg)
+    if share > 0.0:
+        hips = robot.hips_m()
+        a_m = leg.base_joints_m()
+        points = np.array([hips[k] + a_m @ robot.hip_rotation(k).T for k in range(robot.n_legs)])
+        total = share * points.shape[0] * points.shape[1]
+        centre, inertia = point_masses_inertia(share, points)
+        housings = ['  <joint name="housings_mount" type="fixed">', '    <parent link="body"/>',
+                    '    <child link="housings"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>', '  </joint>',
+                    '  <link name="housings">', _inertia_xml(total, centre, inertia), '  </link>']
+        body_urdf = body_urdf.replace("</robot>\n", "\n".join(housings) + "\n</robot>\n")
+    plat_mass = leg.moving_mass_kg(actuators=True)
+    plat = f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{leg.platform_mass_kg!r}"/>'
+    start = foot_urdf.index(plat)
+    end = foot_urdf.index("\n", start)
+    foot_urdf = (foot_urdf[:start] + _inertia_xml(plat_mass, np.zeros(3), leg.moving_inertia_kgm2(actuators=True))
+                 + foot_urdf[end:])
+    cut = foot_urdf.index('  <joint name="u0_x"')
+    return body_urdf, foot_urdf[:cut] + "</robot>\n"
+
+
+def _articulated_urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
     cfg, leg = config, robot.leg
     sx, sy, sz = robot.body_size_m
     ixx, iyy, izz = (float(v) for v in robot.body_inertia_kgm2())
@@ -228,5 +297,5 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
     return paths
 
 
-__all__ = ["TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml", "urdf_texts",
-           "visual_xml", "wheel_axle_m"]
+__all__ = ["TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml", "lumped_body_share_kg",
+           "lumped_urdf_texts", "point_masses_inertia", "urdf_texts", "visual_xml", "wheel_axle_m"]

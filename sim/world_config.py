@@ -21,6 +21,10 @@ from sim.bullet_common import BulletSettings, check_number, check_unit_interval
 
 TERRAIN_KINDS: tuple[str, ...] = ("flat", "steps", "heightfield")
 """Kinds of :class:`Terrain`."""
+LEG_MODELS: tuple[str, ...] = ("articulated", "lumped")
+"""Physics models of the legs: ``articulated`` (every actuator a U-P chain closed on the body by
+a spherical joint, :class:`sim.pybullet_robot.PyBulletRobot`) or ``lumped`` (each foot only its
+platform and wheel, the actuators force elements, :class:`sim.lumped_robot.LumpedRobot`)."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,12 @@ class PhysicsProfile:
     """Constraint solver iterations per physics step."""
     description: str
     """What it is for, one line."""
+    legs: str = "articulated"
+    """The legs' physics model (:data:`LEG_MODELS`)."""
+
+    def __post_init__(self) -> None:
+        if self.legs not in LEG_MODELS:
+            raise ConfigError(f"physics profile {self.name!r}: legs must be one of {LEG_MODELS}, got {self.legs!r}")
 
 
 PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
@@ -44,6 +54,9 @@ PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
                                 "closures (the settings every figure before the profiles came from)"),
     "fast": PhysicsProfile("fast", 1, 20, "one 0.5 ms step x 20 solver iterations, the same articulated legs and "
                            "closures (within the fidelity guard of the reference: docs/robot.md)"),
+    "lumped": PhysicsProfile("lumped", 1, 10, "one 0.5 ms step x 10 solver iterations, each foot only its platform "
+                             "and wheel, the actuators force elements with their masses lumped (docs/robot.md)",
+                             legs="lumped"),
 }
 """The physics profiles by name (docs/robot.md: what each costs and how far they differ)."""
 DEFAULT_PHYSICS_PROFILE = "reference"
@@ -227,6 +240,11 @@ class PyBulletRobotConfig(BulletSettings):
         if len(size) != 2 or not all(isinstance(v, int) and v >= 8 for v in size):
             raise ConfigError(f"frame_size_px must be two integers >= 8, got {size!r}")
 
+    @property
+    def leg_model(self) -> str:
+        """The legs' physics model of the profile :attr:`physics` (:data:`LEG_MODELS`)."""
+        return physics_profile(self.physics).legs
+
     def with_physics(self, name: str) -> "PyBulletRobotConfig":
         """These options with the solver settings of the profile ``name`` (ConfigError if unknown)."""
         profile = physics_profile(name)
@@ -238,5 +256,5 @@ class PyBulletRobotConfig(BulletSettings):
         return {"physics": self.physics, "substeps": self.substeps, "solver_iterations": self.solver_iterations}
 
 
-__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "ImuNoise", "PhysicsProfile",
+__all__ = ["DEFAULT_PHYSICS_PROFILE", "LEG_MODELS", "PHYSICS_PROFILES", "TERRAIN_KINDS", "ImuNoise", "PhysicsProfile",
            "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]

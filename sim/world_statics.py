@@ -102,9 +102,8 @@ class WorldStatics:
         pb = self.client
         p_b, _, _, _ = self._body_frame()
         moment = self._body_masses[0] * p_b
-        if self._payload_link is not None:
-            moment = moment + self._body_masses[1] * np.array(pb.getLinkState(self._body_id, self._payload_link,
-                                                                             computeForwardKinematics=1)[0])
+        for link, mass in enumerate(self._body_masses[1:]):          # the payload, the lumped legs' housings
+            moment = moment + mass * np.array(pb.getLinkState(self._body_id, link, computeForwardKinematics=1)[0])
         p_f, _, _, _ = self._feet()
         for k, foot in enumerate(self._foot_ids):
             states = pb.getLinkStates(foot, self._foot_links, computeForwardKinematics=1)
@@ -169,22 +168,28 @@ class WorldStatics:
             out[k] = self.mechanism.static_thrust_n(ik, up, wrench)
         return out
 
+    def _actuator_hang_n(self, lengths_m: np.ndarray, nz: np.ndarray) -> float:
+        """The weight (N) one leg's actuators hang on their body joints, at lengths ``(6,)`` and world n_z ``(6,)``.
+
+        Articulated: per actuator (derivation in docs/pybullet-robot.md)
+        (m_c + m_p) g - m_p g n_z^2 - g (1 - n_z^2) (m_c d_c + m_p (l - d_p)) / l.
+        """
+        act, g = self.actuator, GRAVITY_MPS2
+        k_t = (act.cylinder_mass_kg * act.cylinder_com_m + act.piston_mass_kg * (lengths_m - act.piston_com_m)) / lengths_m
+        return float(((act.cylinder_mass_kg + act.piston_mass_kg) * g - act.piston_mass_kg * g * nz**2
+                      - k_t * g * (1.0 - nz**2)).sum())
+
     def weight_carried_n(self) -> WeightBalance:
         """Vertical balance of the body under the last applied thrusts at the current state."""
         leg = self.leg
         _, r_b, _, _ = self._body_frame()
         g = GRAVITY_MPS2
-        act = self.actuator
         vertical = hang = 0.0
         for k, ik in enumerate(self.leg_iks()):
             units_w = ik.unit @ (r_b @ self._hip_rot[k]).T             # (6, 3) world
             nz = units_w[:, 2]
             vertical += float(-(self._thrust[k] * nz).sum())
-            # the actuator's weight on its body-side joint (derivation in docs/pybullet-robot.md)
-            k_t = (act.cylinder_mass_kg * act.cylinder_com_m
-                   + act.piston_mass_kg * (ik.lengths_m - act.piston_com_m)) / ik.lengths_m
-            hang += float(((act.cylinder_mass_kg + act.piston_mass_kg) * g - act.piston_mass_kg * g * nz**2
-                           - k_t * g * (1.0 - nz**2)).sum())
+            hang += self._actuator_hang_n(ik.lengths_m, nz)
         masses = self.masses_kg()
         _, normals = self.foot_contacts()
         return WeightBalance(

@@ -1,0 +1,143 @@
+"""Compiled geometry of the lumped legs (:class:`sim.lumped_robot.LumpedRobot`): one kernel per physics state.
+
+In the ``lumped`` physics profile each leg's six actuators are force elements between the
+body joint a_i and the platform joint b_i. :func:`lumped_legs` turns the raw states PyBullet
+reports for the body and the feet (position, quaternion, linear and angular velocity, all in
+the world) into everything the world needs at that state, in one call:
+
+* the rotations of the body and the feet (from the quaternions, Bullet's formula);
+* every actuator's length l_i = |b_w - a_w| and rate ldot_i = n_i . (v_b_i - v_a_i), with
+  a_w = p_b + R_b a_i (a_i: hip_k + R_hip_k a_i of the leg, in the body's frame), b_w = p_f +
+  R_f b_i, n_i = (b_w - a_w) / l_i and v_x the velocity of the point on its rigid body;
+* the actuator friction (the law of :func:`sim.bullet_common.actuator_friction_n`, on ldot
+  and the thrust) when asked;
+* the force elements' wrench sums: per foot F = sum (f_i + fr_i) n_i at its centre of mass and
+  the torque sum (R_f b_i) x (f_i + fr_i) n_i about it; on the body the opposite forces at the
+  a_i, summed to one force and one torque about the body's centre of mass;
+* every foot's pose and twist in its leg frame (:func:`sim.sensor_kernels.leg_frame_states`).
+
+IEEE arithmetic, no fastmath; tests/test_lumped_world.py checks it against a plain numpy
+form of the same maths on seeded random states (1e-12 relative).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sim.sensor_kernels import leg_frame_states
+
+STATE_WIDTH = 13
+"""Columns of a raw state row: position (3), quaternion [x, y, z, w] (4), velocity (3), omega (3)."""
+
+
+@njit(cache=True)
+def quaternion_matrix(q: np.ndarray, out: np.ndarray) -> None:
+    """Rotation matrix ``(3, 3)`` of the quaternion ``q`` = [x, y, z, w] into ``out`` (Bullet's setRotation)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    out[0, 0] = 1.0 - (yy + zz)
+    out[0, 1] = xy - wz
+    out[0, 2] = xz + wy
+    out[1, 0] = xy + wz
+    out[1, 1] = 1.0 - (xx + zz)
+    out[1, 2] = yz - wx
+    out[2, 0] = xz - wy
+    out[2, 1] = yz + wx
+    out[2, 2] = 1.0 - (xx + yy)
+
+
+@njit(cache=True)
+def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_rot: np.ndarray,
+                hip_in_leg: np.ndarray, thrust: np.ndarray, friction: bool, friction_law: np.ndarray,
+                slope_dt: np.ndarray, rot: np.ndarray, lengths: np.ndarray, rates: np.ndarray,
+                friction_n: np.ndarray, wrench_feet: np.ndarray, wrench_body: np.ndarray,
+                leg_frames: np.ndarray) -> None:
+    """Every output of the module docstring at one physics state.
+
+    Args:
+        states: raw states ``(1 + n, 13)``: row 0 the body, row 1 + k foot k (``STATE_WIDTH``).
+        a_body: body joints ``(n, 6, 3)`` in the body's frame, about its centre of mass (m).
+        b_plat: platform joints ``(6, 3)`` in the platform frame, about its centre of mass (m).
+        hip_rot: the hips' rotations ``(n, 3, 3)`` (N_k -> body).
+        hip_in_leg: R_hip^T hip ``(n, 3)`` (m).
+        thrust: thrusts ``(n, 6)`` (N, positive extends: pushes the platform away from the body).
+        friction: apply the friction law (else ``friction_n`` is 0).
+        friction_law: [mu_static, mu_dynamic, preload (N), v_min (m/s), v_stribeck (m/s)] ``(5,)``.
+        slope_dt: per leg, the sub-step time times the lightest mode's inverse mass ``(n,)`` (s/kg).
+        rot: out, rotations ``(1 + n, 3, 3)`` (row 0 the body).
+        lengths, rates: out, ``(n, 6)`` (m, m/s).
+        friction_n: out, friction ``(n, 6)`` (N).
+        wrench_feet: out, per foot [force (N); torque about its centre of mass (N m)] ``(n, 6)``, world.
+        wrench_body: out, on the body [force; torque about its centre of mass] ``(6,)``, world.
+        leg_frames: out, every foot's pose and twist in its leg frame ``(n, 12)``.
+    """
+    n = a_body.shape[0]
+    m = a_body.shape[1]
+    for j in range(n + 1):
+        quaternion_matrix(states[j, 3:7], rot[j])
+    mu_s, mu_d, preload, v_min, v_s = (friction_law[0], friction_law[1], friction_law[2], friction_law[3],
+                                       friction_law[4])
+    ra = np.empty(3)
+    rb = np.empty(3)
+    d = np.empty(3)
+    for c in range(6):
+        wrench_body[c] = 0.0
+    pb0, pb1, pb2 = states[0, 0], states[0, 1], states[0, 2]
+    vb0, vb1, vb2 = states[0, 7], states[0, 8], states[0, 9]
+    wb0, wb1, wb2 = states[0, 10], states[0, 11], states[0, 12]
+    for k in range(n):
+        f = 1 + k
+        for c in range(6):
+            wrench_feet[k, c] = 0.0
+        for i in range(m):
+            for c in range(3):
+                ra[c] = rot[0, c, 0] * a_body[k, i, 0] + rot[0, c, 1] * a_body[k, i, 1] + rot[0, c, 2] * a_body[k, i, 2]
+                rb[c] = rot[f, c, 0] * b_plat[i, 0] + rot[f, c, 1] * b_plat[i, 1] + rot[f, c, 2] * b_plat[i, 2]
+            d[0] = states[f, 0] + rb[0] - pb0 - ra[0]
+            d[1] = states[f, 1] + rb[1] - pb1 - ra[1]
+            d[2] = states[f, 2] + rb[2] - pb2 - ra[2]
+            length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            n0, n1, n2 = d[0] / length, d[1] / length, d[2] / length
+            # velocities of b_i on the foot and of a_i on the body: v + omega x r
+            wf0, wf1, wf2 = states[f, 10], states[f, 11], states[f, 12]
+            dv0 = (states[f, 7] + wf1 * rb[2] - wf2 * rb[1]) - (vb0 + wb1 * ra[2] - wb2 * ra[1])
+            dv1 = (states[f, 8] + wf2 * rb[0] - wf0 * rb[2]) - (vb1 + wb2 * ra[0] - wb0 * ra[2])
+            dv2 = (states[f, 9] + wf0 * rb[1] - wf1 * rb[0]) - (vb2 + wb0 * ra[1] - wb1 * ra[0])
+            rate = n0 * dv0 + n1 * dv1 + n2 * dv2
+            lengths[k, i] = length
+            rates[k, i] = rate
+            force = thrust[k, i]
+            if friction:
+                mu = mu_d + (mu_s - mu_d) * math.exp(-((rate / v_s) ** 2))
+                coulomb = preload + mu * abs(force)
+                v_eps = max(v_min, coulomb * slope_dt[k])
+                fr = -coulomb * math.tanh(rate / v_eps)
+                friction_n[k, i] = fr
+                force += fr
+            else:
+                friction_n[k, i] = 0.0
+            fx, fy, fz = force * n0, force * n1, force * n2
+            wrench_feet[k, 0] += fx
+            wrench_feet[k, 1] += fy
+            wrench_feet[k, 2] += fz
+            wrench_feet[k, 3] += rb[1] * fz - rb[2] * fy
+            wrench_feet[k, 4] += rb[2] * fx - rb[0] * fz
+            wrench_feet[k, 5] += rb[0] * fy - rb[1] * fx
+            wrench_body[3] -= ra[1] * fz - ra[2] * fy
+            wrench_body[4] -= ra[2] * fx - ra[0] * fz
+            wrench_body[5] -= ra[0] * fy - ra[1] * fx
+        wrench_body[0] -= wrench_feet[k, 0]
+        wrench_body[1] -= wrench_feet[k, 1]
+        wrench_body[2] -= wrench_feet[k, 2]
+    leg_frame_states(states[0, 0:3], rot[0], states[0, 7:10], states[0, 10:13], states[1:, 0:3], rot[1:],
+                     states[1:, 7:10], states[1:, 10:13], hip_rot, hip_in_leg, leg_frames)
+
+
+__all__ = ["STATE_WIDTH", "lumped_legs", "quaternion_matrix"]

@@ -1,0 +1,219 @@
+"""The robot with lumped legs: each foot only its platform and wheel, the actuators force elements.
+
+The ``lumped`` physics profile (sim/world_config.py) builds this world;
+``PyBulletRobot(robot, config)`` returns a :class:`LumpedRobot` when the config's profile has
+``legs = "lumped"``. It is :class:`sim.pybullet_robot.PyBulletRobot` (the same plant interface,
+reset, body, contacts, wheels, statics and diagnostics) with another leg model:
+
+* multibody ``body`` as in the articulated world, plus a fixed link ``housings`` that holds
+  the cylinders' share of the actuator masses (below) as point masses at the 36 body joints
+  a_i = hip_k + R_hip_k a_i;
+* six multibodies ``foot{k}`` (7 DoF each): the platform (base) and the wheel (revolute), no
+  chains and no loop closures;
+* the six actuators of each leg as force elements along the line from a_i (on the body) to
+  b_i (on the platform): the thrust plus the actuator friction of the articulated world (the
+  law of :func:`sim.bullet_common.actuator_friction_n`, on the actuator's rate and thrust) push
+  the platform along n_i = (b_i - a_i) / l_i and the body along -n_i. Per physics step they are
+  summed, per foot, to one force at its centre of mass and one torque about it and, for the
+  body, to one force and one torque (``applyExternalForce`` / ``applyExternalTorque`` in the
+  world frame, 14 calls; Bullet clears them after every step).
+
+Masses, lumped as the leg model lumps them (legs/config.py
+:meth:`~legs.config.LegConfig.lumped_actuator_mass_kg`, docs/leg-model.md): each actuator's
+piston plus a third of its cylinder (a rod pivoting at its body end moves, for its swing, like
+a third of its mass at the far end) at the platform joint b_i, in the platform's mass and
+inertia (:meth:`~legs.config.LegConfig.moving_inertia_kgm2`); the other two thirds of the
+cylinder at the body joint a_i, on the body. The robot weighs what the articulated one weighs
+less the universal-joint crosses (6 x 1e-4 kg per leg). What the lumping leaves out: the
+actuators' own rotational dynamics beyond these point masses, the axial spin, and the stroke's
+end stops (no force element limits the length; the controller keeps the legs in their
+workspace and :meth:`reset` checks it).
+
+Everything the world needs of a physics state, the rotations, lengths and rates read by
+:meth:`read`, the friction and the wrench sums, comes from one compiled kernel
+(:func:`sim.lumped_kernels.lumped_legs`) on the 14 base queries of the state; no joint query.
+The loops are closed by construction: :meth:`closure_error_m` is 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from legs.config import GRAVITY_MPS2
+from legs.interfaces import LegSensors
+from legs.kinematics import LegIK
+from legs.rotation import rpy_to_matrix
+from sim._quiet import pybullet
+from sim.bullet_common import ActuatorBody, matrix_to_quaternion
+from sim.lumped_kernels import STATE_WIDTH, lumped_legs
+from sim.pybullet_leg import LegMechanism
+from sim.pybullet_robot import PyBulletRobot, _read_only
+from sim.render import colour_robot
+from sim.urdf import lumped_body_share_kg
+
+
+class LumpedRobot(PyBulletRobot):
+    """The whole robot with lumped legs (module docstring); built by ``PyBulletRobot`` for the ``lumped`` profile.
+
+    Attributes (beyond :class:`sim.pybullet_robot.PyBulletRobot`'s):
+        body_share_kg: the mass of one actuator lumped at its body joint (kg).
+        platform_share_kg: the mass of one actuator lumped at its platform joint (kg).
+    """
+
+    # World construction ---------------------------------------------------------------
+    def _leg_mechanism(self) -> LegMechanism:
+        # the platform with the six lumped masses: their weight acts at the centroid (sum b_i = 0)
+        massless = ActuatorBody(0.0, self.actuator.cylinder_com_m, (0.0, 0.0), 0.0, self.actuator.piston_com_m,
+                                (0.0, 0.0))
+        self.platform_share_kg = self.leg.lumped_actuator_mass_kg()
+        self.body_share_kg = lumped_body_share_kg(self.leg)
+        return LegMechanism(self.leg, massless, self.n_actuators * self.platform_share_kg)
+
+    def _build(self) -> None:
+        pb = self._load_world()
+        self.length_offsets_m = np.full((self.n_legs, self.n_actuators), self.leg.length_min_m)
+        """Length at "prismatic position" 0 of :meth:`joint_states` ``(n_legs, 6)``: the closed length (m)."""
+        self._b_sim_m = self._b_m.copy()
+        self._foot_links = [self._wheel]
+        self._foot_link_masses = np.array([pb.getDynamicsInfo(self._foot_ids[0], self._wheel)[0]])
+        self._foot_base_mass = float(pb.getDynamicsInfo(self._foot_ids[0], -1)[0])
+        self._cross_mass_kg = 0.0
+        self._constraint_ids: list[int] = []
+        self._a_body = np.ascontiguousarray(self.body_joints_m)
+        self._b_plat = np.ascontiguousarray(self._b_m)
+        leg = self.leg
+        self._friction_law = np.array([leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n,
+                                       leg.friction_velocity_mps, self.config.stribeck_velocity_mps])
+        self._slope = np.zeros(self.n_legs)
+        self._bases = [self._body_id, *self._foot_ids]
+        colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, [], [])
+        self._bind_hot_loop()
+        self._apply_force = pb.applyExternalForce
+        self._apply_torque = pb.applyExternalTorque
+
+    def _place(self, body_pose: np.ndarray, iks: list[LegIK]) -> None:
+        pb = self.client
+        r_b = rpy_to_matrix(*body_pose[3:])
+        p_b = body_pose[:3]
+        pb.resetBasePositionAndOrientation(self._body_id, p_b.tolist(), matrix_to_quaternion(r_b))
+        pb.resetBaseVelocity(self._body_id, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        for k, ik in enumerate(iks):
+            foot = self._foot_ids[k]
+            r_n = r_b @ self._hip_rot[k]
+            p_foot = p_b + r_b @ self._hips[k] + r_n @ ik.position_m
+            pb.resetBasePositionAndOrientation(foot, p_foot.tolist(), matrix_to_quaternion(r_n @ ik.rotation))
+            pb.resetBaseVelocity(foot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+            pb.resetJointState(foot, self._wheel, 0.0, 0.0)
+
+    def reset(self, t_s: float = 0.0, body_pose: np.ndarray | None = None,
+              foot_poses_leg: np.ndarray | None = None) -> list[LegSensors]:
+        """As :meth:`sim.pybullet_robot.PyBulletRobot.reset` (no chains to close)."""
+        out = super().reset(t_s, body_pose, foot_poses_leg)
+        self._slope[:] = self._slope_dt[:, 0]
+        return out
+
+    # State: one kernel per physics state ----------------------------------------------
+    def _raw_state(self) -> np.ndarray:
+        """Body and feet states ``(1 + n_legs, 13)`` (position, quaternion, velocity, omega; world)."""
+        got = self._state_cache.get("raw")
+        if got is None:
+            pose, vel = self._get_base_pose, self._get_base_velocity
+            flat: list[float] = []
+            for mb in self._bases:
+                p, q = pose(mb)
+                v, w = vel(mb)
+                flat += [*p, *q, *v, *w]
+            got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
+            got.flags.writeable = False
+            self._state_cache["raw"] = got
+        return got
+
+    def _kernel(self, thrust: np.ndarray) -> dict[str, np.ndarray]:
+        """:func:`sim.lumped_kernels.lumped_legs` at the current state with ``thrust`` ``(n_legs, 6)``."""
+        n, m = self.n_legs, self.n_actuators
+        out = {"rot": np.empty((n + 1, 3, 3)), "lengths": np.empty((n, m)), "rates": np.empty((n, m)),
+               "friction": np.empty((n, m)), "wrench_feet": np.empty((n, 6)), "wrench_body": np.empty(6),
+               "leg_frames": np.empty((n, 12))}
+        lumped_legs(self._raw_state(), self._a_body, self._b_plat, self._hip_rot_arr, self._hip_in_leg, thrust,
+                    self.config.friction, self._friction_law, self._slope, out["rot"], out["lengths"], out["rates"],
+                    out["friction"], out["wrench_feet"], out["wrench_body"], out["leg_frames"])
+        return out
+
+    def _geometry(self) -> dict[str, np.ndarray]:
+        """The kernel's outputs at the current state (cached read-only; wrenches for the last thrusts)."""
+        got = self._state_cache.get("geometry")
+        if got is None:
+            got = self._kernel(self._thrust)
+            _read_only(*got.values())
+            self._state_cache["geometry"] = got
+        return got
+
+    def _body_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        raw = self._raw_state()
+        return raw[0, 0:3], self._geometry()["rot"][0], raw[0, 7:10], raw[0, 10:13]
+
+    def _feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        raw = self._raw_state()
+        return raw[1:, 0:3], self._geometry()["rot"][1:], raw[1:, 7:10], raw[1:, 10:13]
+
+    def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
+        geo = self._geometry()
+        got = self._state_cache.get("joints")
+        if got is None:
+            got = _read_only(geo["lengths"] - self.length_offsets_m, geo["rates"])
+            self._state_cache["joints"] = got
+        return got
+
+    # RobotPlant -----------------------------------------------------------------------
+    def read(self) -> list[LegSensors]:
+        """As :meth:`sim.pybullet_robot.PyBulletRobot.read`: lengths and rates from the closed-form geometry."""
+        self._require_open()
+        geo = self._geometry()
+        lengths, rates, frames = geo["lengths"].copy(), geo["rates"].copy(), geo["leg_frames"].copy()
+        t_s = self.t_s
+        return [LegSensors(t_s, lengths[k], rates[k], frames[k, :6], frames[k, 6:]) for k in range(self.n_legs)]
+
+    def advance(self) -> None:
+        """Advance one control period: ``substeps`` physics steps, the actuators' wrenches applied before each."""
+        self._require_open()
+        force, torque, world = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME
+        for _ in range(self.config.substeps):
+            out = self._kernel(self._thrust)
+            raw = self._raw_state()
+            self._friction = out["friction"]
+            wf = out["wrench_feet"].tolist()
+            wb = out["wrench_body"].tolist()
+            com = raw[:, 0:3].tolist()
+            for k, foot in enumerate(self._foot_ids):
+                force(foot, -1, wf[k][:3], com[1 + k], world)
+                torque(foot, -1, wf[k][3:], world)
+            force(self._body_id, -1, wb[:3], com[0], world)
+            torque(self._body_id, -1, wb[3:], world)
+            self._step_simulation()
+            self._state_cache.clear()
+        self.t_s += self.sample_time_s
+        if self._frames is not None and self._frames.due(self.t_s):
+            self._frames.record(self)
+
+    # Diagnostics ----------------------------------------------------------------------
+    def closure_errors_m(self) -> np.ndarray:
+        """Zeros ``(n_legs, 6)``: the force elements join the body and the platform joints by construction."""
+        return np.zeros((self.n_legs, self.n_actuators))
+
+    def masses_kg(self) -> dict[str, float]:
+        """Masses (kg) by part, as the articulated world's; the actuators' lumped shares are counted as cylinders and pistons."""
+        n, m = self.n_legs, self.n_actuators
+        leg, robot = self.leg, self.robot
+        payload = float(self._body_masses[1]) if self._payload_link is not None else 0.0
+        out = {"body": float(self._body_masses[0]), "payload": payload, "crosses": 0.0,
+               "cylinders": n * m * leg.cylinder_mass_kg, "pistons": n * m * leg.piston_mass_kg,
+               "platforms": n * leg.platform_mass_kg, "wheels": n * robot.wheel_mass_kg}
+        out["total"] = sum(out.values())
+        return out
+
+    def _actuator_hang_n(self, lengths_m: np.ndarray, nz: np.ndarray) -> float:
+        # the cylinders' share at the body joints is the body's own mass: it hangs there at any pose
+        return float(lengths_m.shape[0] * self.body_share_kg * GRAVITY_MPS2)
+
+
+__all__ = ["LumpedRobot"]
