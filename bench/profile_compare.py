@@ -1,6 +1,9 @@
-"""The fidelity guard of the physics profiles: the default scenario in both, side by side.
+"""The fidelity guard of the physics profiles: the default scenario in a candidate and the reference, side by side.
 
-Called by ``python bench/robot_rtf.py --compare-profiles``. Each profile's run is a capture of
+    python bench/profile_compare.py [--candidate lumped] [--duration S] [--out runs/profiles] [--jobs 1]
+                                    [--reuse] [--empty-start]
+
+Also called by ``python bench/robot_rtf.py --compare-profiles`` (candidate ``fast``). Each profile's run is a capture of
 bench/walk_trace.py (``capture tripod --physics NAME``: the whole trace and the walking
 metrics), run as its own process (two at once with ``--jobs 2``), or reused from an earlier run
 with ``--reuse``. The comparison prints every walking metric of both with its difference and
@@ -8,7 +11,11 @@ the guard's verdict, the walking targets, the swing loop's period-2 oscillation
 (:func:`sim.physics_check.swing_oscillation`), the largest foot-trajectory and body-pose
 difference over the run, and walk_trace's per-field table.
 
-The guard (the fast profile against the reference): every walking target held, no QP
+``--empty-start`` adds the light-robot case the ``fast`` profile failed: the tripod with no
+payload, its walk starting at 0.1 s, 0.3 s in all (the sweep tests' grid), in the candidate and
+the reference in process, with the QP fallbacks and the thrust peak of each.
+
+The guard (the candidate profile against the reference): every walking target held, no QP
 fallback added, closure error <= 1 um, and every metric within 5 % of the reference, or, for
 figures too small for a relative test, within an absolute floor: 0.01 mm for sub-millimetre
 lengths (1e-5 m), and for angles the tilt that moves a point 1 m away by 0.01 mm
@@ -37,7 +44,9 @@ WALL_TIME = ("rtf", "step_us_median", "deadline_misses", "deadline_kind")
 CLOSURE_LIMIT_MM = 1e-3
 """Largest closure error of a profile (mm): 1 um."""
 PROFILES = ("fast", "reference")
-"""The compared profiles, the candidate first."""
+"""The compared profiles of ``robot_rtf.py --compare-profiles``, the candidate first."""
+REFERENCE = "reference"
+"""The profile every candidate is judged against."""
 
 
 def walking_targets(m: dict[str, Any]) -> list[tuple[str, bool]]:
@@ -83,12 +92,14 @@ def judge(key: str, fast: Any, ref: Any) -> tuple[str, bool | None]:
     return f"rel <= {RELATIVE_TOLERANCE:.0%}", diff <= RELATIVE_TOLERANCE * abs(ref)
 
 
-def capture(duration_s: float | None, out_dir: str, reuse: bool, jobs: int) -> dict[str, str]:
-    """The two captures' prefixes; runs bench/walk_trace.py for each missing one (``jobs`` at once)."""
+def capture(duration_s: float | None, out_dir: str, reuse: bool, jobs: int,
+            candidate: str = "fast") -> dict[str, str]:
+    """The two captures' prefixes (candidate, reference); runs bench/walk_trace.py for each missing one (``jobs`` at once)."""
     os.makedirs(out_dir, exist_ok=True)
-    prefixes = {p: os.path.join(out_dir, p) for p in PROFILES}
+    profiles = (candidate, REFERENCE)
+    prefixes = {p: os.path.join(out_dir, p) for p in profiles}
     script = str(Path(__file__).resolve().parent / "walk_trace.py")
-    todo = [p for p in PROFILES if not (reuse and Path(prefixes[p] + ".npz").is_file()
+    todo = [p for p in profiles if not (reuse and Path(prefixes[p] + ".npz").is_file()
                                         and Path(prefixes[p] + ".json").is_file())]
     running: list[tuple[str, subprocess.Popen[bytes]]] = []
     for profile in todo:
@@ -110,22 +121,27 @@ def _wait(profile: str, proc: subprocess.Popen[bytes]) -> None:
 
 
 def compare(prefixes: dict[str, str]) -> dict[str, Any]:
-    """Metrics, targets, oscillation and the largest trajectory differences of the two captures."""
+    """Metrics, targets, oscillation and the largest trajectory differences of the two captures.
+
+    ``prefixes`` maps the candidate's and the reference's names to their captures (:func:`capture`).
+    """
     from sim.physics_check import swing_oscillation
 
-    metrics = {p: json.loads(Path(prefixes[p] + ".json").read_text()) for p in PROFILES}
+    candidate = next(p for p in prefixes if p != REFERENCE)
+    profiles = (candidate, REFERENCE)
+    metrics = {p: json.loads(Path(prefixes[p] + ".json").read_text()) for p in profiles}
     arrays = {}
-    for p in PROFILES:
+    for p in profiles:
         with np.load(prefixes[p] + ".npz") as f:
             arrays[p] = {k: f[k] for k in ("t_s", "body_pose", "foot_act", "thrust_n", "contact", "contact_n")}
-    fast, ref = metrics["fast"], metrics["reference"]
+    fast, ref = metrics[candidate], metrics[REFERENCE]
     rows = []
     for key, rv in ref.items():
-        if key == "per_leg" or key not in fast:
+        if key in ("per_leg", "physics", "substeps", "solver_iterations") or key not in fast:
             continue
         how, ok = judge(key, fast[key], rv)
         rows.append({"metric": key, "fast": fast[key], "reference": rv, "judged": how, "ok": ok})
-    a, b = arrays["fast"], arrays["reference"]
+    a, b = arrays[candidate], arrays[REFERENCE]
     n = min(len(a["t_s"]), len(b["t_s"]))
     foot = np.abs(a["foot_act"][:n] - b["foot_act"][:n])
     body = np.abs(a["body_pose"][:n] - b["body_pose"][:n])
@@ -141,11 +157,11 @@ def compare(prefixes: dict[str, str]) -> dict[str, Any]:
     diff |= {"thrust_n_median": float(np.median(thrust)), "thrust_n_p99": float(np.percentile(thrust, 99)),
              "thrust_n_max": float(thrust.max()), "wheel_load_n_median": float(np.median(load)),
              "contact_flags_differing": int(np.sum((a["contact"][:n] != b["contact"][:n]).any(axis=1)))}
-    osc = {p: swing_oscillation(arrays[p]) for p in PROFILES}
-    targets = {p: walking_targets(metrics[p]) for p in PROFILES}
-    guard = all(r["ok"] is not False for r in rows) and all(ok for _, ok in targets["fast"])
-    return {"prefixes": prefixes, "rows": rows, "difference": diff, "oscillation": osc, "targets": targets,
-            "guard_held": guard}
+    osc = {p: swing_oscillation(arrays[p]) for p in profiles}
+    targets = {p: walking_targets(metrics[p]) for p in profiles}
+    guard = all(r["ok"] is not False for r in rows) and all(ok for _, ok in targets[candidate])
+    return {"candidate": candidate, "prefixes": prefixes, "rows": rows, "difference": diff, "oscillation": osc,
+            "targets": targets, "guard_held": guard}
 
 
 def print_comparison(fig: dict[str, Any]) -> None:
@@ -153,19 +169,20 @@ def print_comparison(fig: dict[str, Any]) -> None:
     def fmt(v: Any) -> str:
         return f"{v:.6g}" if isinstance(v, float) else str(v)
 
-    print("\nDefault scenario in both physics profiles (fast vs reference):")
+    cand = fig.get("candidate", "fast")
+    print(f"\nDefault scenario in both physics profiles ({cand} vs reference):")
     width = max(len(r["metric"]) for r in fig["rows"])
-    print(f"{'metric':<{width}}  {'fast':>14}  {'reference':>14}  {'difference':>11}  {'guard':<26} verdict")
+    print(f"{'metric':<{width}}  {cand:>14}  {'reference':>14}  {'difference':>11}  {'guard':<26} verdict")
     for r in fig["rows"]:
         f, v = r["fast"], r["reference"]
         d = f"{f - v:+.3g}" if isinstance(f, float) and isinstance(v, float) else ""
         verdict = {True: "ok", False: "OUTSIDE", None: "-"}[r["ok"]]
         print(f"{r['metric']:<{width}}  {fmt(f):>14}  {fmt(v):>14}  {d:>11}  {r['judged']:<26} {verdict}")
-    print("\nwalking targets:              fast   reference")
-    for (name, ok_f), (_, ok_r) in zip(fig["targets"]["fast"], fig["targets"]["reference"], strict=True):
+    print(f"\nwalking targets:              {cand:>6} reference")
+    for (name, ok_f), (_, ok_r) in zip(fig["targets"][cand], fig["targets"]["reference"], strict=True):
         print(f"  {name:<38} {'held' if ok_f else 'MISSED':>6} {'held' if ok_r else 'MISSED':>9}")
     print("\nswing loop, period-2 amplitude over swing windows of 8 ms (sim/physics_check.py):")
-    for p in PROFILES:
+    for p in (cand, REFERENCE):
         o = fig["oscillation"][p]
         if o["swing_osc_thrust_n_max"] is None:
             print(f"  {p:<9} no swing windows")
@@ -184,7 +201,72 @@ def print_comparison(fig: dict[str, Any]) -> None:
     print(f"fidelity guard: {'held' if fig['guard_held'] else 'NOT held'}")
 
 
-__all__ = ["PROFILES", "capture", "compare", "judge", "print_comparison", "walking_targets"]
+def empty_start(profile: str, duration_s: float = 0.3, start_s: float = 0.1) -> dict[str, Any]:
+    """The light-robot start: the tripod with no payload, its walk starting at ``start_s``, ``duration_s`` in all.
+
+    Returns the walking metrics the guard looks at (QP fallbacks, thrust peak, fell) and the
+    wall time, run in process (``sim.walk.WalkRun``, as ``naza walk``).
+    """
+    import dataclasses
+
+    from sim.scenario import load_scenario
+    from sim.walk import WalkRun, walk_metrics
+
+    sc = load_scenario("tripod").with_overrides(duration_s=duration_s, payload_kg=0.0, physics=profile)
+    steps = list(sc.steps)
+    steps[0] = dataclasses.replace(steps[0], t_s=start_s)
+    sc = dataclasses.replace(sc, steps=tuple(steps))
+    walk = WalkRun(sc)
+    try:
+        walk.execute(progress=False)
+        m = walk_metrics(walk)
+    finally:
+        walk.close()
+    return {"physics": profile, "qp_failures": m["qp_failures"], "force_max_n": m["force_max_n"], "fell": m["fell"],
+            "swing_rms_mm": m["swing_rms_mm"], "rtf": m["rtf"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python bench/profile_compare.py``: the guard of a candidate profile (default ``lumped``)."""
+    import argparse
+
+    from sim.summary import write_json
+    from sim.world_config import PHYSICS_PROFILES
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--candidate", default="lumped", choices=sorted(set(PHYSICS_PROFILES) - {REFERENCE}),
+                    help="the profile judged against the reference (default: lumped)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="simulated seconds of the default scenario (default: its own, 60)")
+    ap.add_argument("--out", default="runs/profiles", metavar="DIR", help="where the captures go (DIR/NAME)")
+    ap.add_argument("--reuse", action="store_true", help="reuse captures found in --out")
+    ap.add_argument("--jobs", type=int, default=1, help="captures run at once (default 1)")
+    ap.add_argument("--empty-start", action="store_true", help="also the empty robot's start (module docstring)")
+    ap.add_argument("--json", metavar="PATH", default=None, help="write every figure as JSON here")
+    args = ap.parse_args(argv)
+    if args.duration is not None and not args.duration > 0:
+        ap.error(f"--duration must be > 0 s, got {args.duration}")
+    if args.jobs < 1:
+        ap.error(f"--jobs must be >= 1, got {args.jobs}")
+    fig = compare(capture(args.duration, args.out, args.reuse, args.jobs, args.candidate))
+    print_comparison(fig)
+    if args.empty_start:
+        rows = [empty_start(p) for p in (args.candidate, REFERENCE)]
+        fig["empty_start"] = rows
+        print("\nempty robot (0 kg), tripod starting at 0.1 s, 0.3 s in all:")
+        for r in rows:
+            print(f"  {r['physics']:<10} QP fallbacks {r['qp_failures']:>3}  thrust peak {r['force_max_n']:7.1f} N  "
+                  f"fell {r['fell']}  swing RMS {r['swing_rms_mm']:.4g} mm")
+        added = rows[0]["qp_failures"] > rows[1]["qp_failures"]
+        print(f"  fallbacks added: {'YES' if added else 'none'}")
+        fig["guard_held"] = fig["guard_held"] and not added
+    if args.json:
+        write_json(fig, args.json)
+    return 0 if fig["guard_held"] else 1
+
+
+__all__ = ["PROFILES", "REFERENCE", "capture", "compare", "empty_start", "judge", "main", "print_comparison",
+           "walking_targets"]
 
 
 def swing_margin(profile: str, input_rate_weight: float, stand_s: float = 0.3, walk_s: float = 1.5) -> dict[str, Any]:
@@ -220,3 +302,7 @@ def swing_margin(profile: str, input_rate_weight: float, stand_s: float = 0.3, w
         a = run.trace.arrays()
     return {"physics": profile, "input_rate_weight": input_rate_weight, **swing_oscillation(a),
             "thrust_max_n": float(np.abs(a["thrust_n"]).max()), "qp_failures": int(np.sum(~a["ok"].astype(bool)))}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
