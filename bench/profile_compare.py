@@ -49,13 +49,17 @@ REFERENCE = "reference"
 """The profile every candidate is judged against."""
 
 
-def walking_targets(m: dict[str, Any]) -> list[tuple[str, bool]]:
-    """The walking targets (tests/test_walk_targets.py, the default scenario's) against metrics ``m``."""
+def walking_targets(m: dict[str, Any]) -> list[tuple[str, bool | None]]:
+    """The walking targets (tests/test_walk_targets.py, the default scenario's) against metrics ``m``.
+
+    None for a target a short run cannot measure (the mean speed needs the steady window).
+    """
+    speed = None if m["mean_speed_mps"] is None else abs(m["mean_speed_mps"] / m["expected_speed_mps"] - 1.0) <= 0.10
     return [
         ("did not fall", not m["fell"]),
         ("no QP fallback", m["qp_failures"] == 0),
         ("force below the limit", m["force_max_n"] < m["force_limit_n"]),
-        ("mean speed within 10 % of the command", abs(m["mean_speed_mps"] / m["expected_speed_mps"] - 1.0) <= 0.10),
+        ("mean speed within 10 % of the command", speed),
         ("lateral drift <= 2 % of distance", m["lateral_drift_m"] <= 0.02 * m["distance_m"]),
         ("roll and pitch <= 1 deg", m["roll_max_deg"] <= 1.0 and m["pitch_max_deg"] <= 1.0),
         ("swing RMS <= 1 mm", m["swing_rms_mm"] <= 1.0),
@@ -159,7 +163,7 @@ def compare(prefixes: dict[str, str]) -> dict[str, Any]:
              "contact_flags_differing": int(np.sum((a["contact"][:n] != b["contact"][:n]).any(axis=1)))}
     osc = {p: swing_oscillation(arrays[p]) for p in profiles}
     targets = {p: walking_targets(metrics[p]) for p in profiles}
-    guard = all(r["ok"] is not False for r in rows) and all(ok for _, ok in targets[candidate])
+    guard = all(r["ok"] is not False for r in rows) and all(ok is not False for _, ok in targets[candidate])
     return {"candidate": candidate, "prefixes": prefixes, "rows": rows, "difference": diff, "oscillation": osc,
             "targets": targets, "guard_held": guard}
 
@@ -180,7 +184,8 @@ def print_comparison(fig: dict[str, Any]) -> None:
         print(f"{r['metric']:<{width}}  {fmt(f):>14}  {fmt(v):>14}  {d:>11}  {r['judged']:<26} {verdict}")
     print(f"\nwalking targets:              {cand:>6} reference")
     for (name, ok_f), (_, ok_r) in zip(fig["targets"][cand], fig["targets"]["reference"], strict=True):
-        print(f"  {name:<38} {'held' if ok_f else 'MISSED':>6} {'held' if ok_r else 'MISSED':>9}")
+        word = {True: "held", False: "MISSED", None: "n/a"}
+        print(f"  {name:<38} {word[ok_f]:>6} {word[ok_r]:>9}")
     print("\nswing loop, period-2 amplitude over swing windows of 8 ms (sim/physics_check.py):")
     for p in (cand, REFERENCE):
         o = fig["oscillation"][p]

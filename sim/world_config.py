@@ -54,7 +54,7 @@ PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
                                 "closures (the settings every figure before the profiles came from)"),
     "fast": PhysicsProfile("fast", 1, 20, "one 0.5 ms step x 20 solver iterations, the same articulated legs and "
                            "closures (within the fidelity guard of the reference: docs/robot.md)"),
-    "lumped": PhysicsProfile("lumped", 1, 10, "one 0.5 ms step x 10 solver iterations, each foot only its platform "
+    "lumped": PhysicsProfile("lumped", 2, 50, "two 0.25 ms steps x 50 solver iterations, each foot only its platform "
                              "and wheel, the actuators force elements with their masses lumped (docs/robot.md)",
                              legs="lumped"),
 }
