@@ -27,30 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
-from sim.sensor_kernels import leg_frame_states
+from sim.sensor_kernels import STATE_WIDTH, leg_frame_states, quaternion_matrix
 
-STATE_WIDTH = 13
-"""Columns of a raw state row: position (3), quaternion [x, y, z, w] (4), velocity (3), omega (3)."""
-
-
-@njit(cache=True)
-def quaternion_matrix(q: np.ndarray, out: np.ndarray) -> None:
-    """Rotation matrix ``(3, 3)`` of the quaternion ``q`` = [x, y, z, w] into ``out`` (Bullet's setRotation)."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    s = 2.0 / (x * x + y * y + z * z + w * w)
-    xs, ys, zs = x * s, y * s, z * s
-    wx, wy, wz = w * xs, w * ys, w * zs
-    xx, xy, xz = x * xs, x * ys, x * zs
-    yy, yz, zz = y * ys, y * zs, z * zs
-    out[0, 0] = 1.0 - (yy + zz)
-    out[0, 1] = xy - wz
-    out[0, 2] = xz + wy
-    out[1, 0] = xy + wz
-    out[1, 1] = 1.0 - (xx + zz)
-    out[1, 2] = yz - wx
-    out[2, 0] = xz - wy
-    out[2, 1] = yz + wx
-    out[2, 2] = 1.0 - (xx + yy)
 
 
 @njit(cache=True)
@@ -62,7 +40,7 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
     """Every output of the module docstring at one physics state.
 
     Args:
-        states: raw states ``(1 + n, 13)``: row 0 the body, row 1 + k foot k (``STATE_WIDTH``).
+        states: raw states ``(1 + n, STATE_WIDTH)``: row 0 the body, row 1 + k foot k.
         a_body: body joints ``(n, 6, 3)`` in the body's frame, about its centre of mass (m).
         b_plat: platform joints ``(6, 3)`` in the platform frame, about its centre of mass (m).
         hip_rot: the hips' rotations ``(n, 3, 3)`` (N_k -> body).
@@ -140,4 +118,4 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
                      states[1:, 7:10], states[1:, 10:13], hip_rot, hip_in_leg, leg_frames)
 
 
-__all__ = ["STATE_WIDTH", "lumped_legs", "quaternion_matrix"]
+__all__ = ["STATE_WIDTH", "lumped_legs"]

@@ -45,7 +45,7 @@ from legs.kinematics import LegIK
 from legs.rotation import rpy_to_matrix
 from sim._quiet import pybullet
 from sim.bullet_common import ActuatorBody, matrix_to_quaternion
-from sim.lumped_kernels import STATE_WIDTH, lumped_legs
+from sim.lumped_kernels import lumped_legs
 from sim.pybullet_leg import LegMechanism
 from sim.pybullet_robot import PyBulletRobot, _read_only
 from sim.render import colour_robot
@@ -85,7 +85,6 @@ class LumpedRobot(PyBulletRobot):
         self._friction_law = np.array([leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n,
                                        leg.friction_velocity_mps, self.config.stribeck_velocity_mps])
         self._slope = np.zeros(self.n_legs)
-        self._bases = [self._body_id, *self._foot_ids]
         colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, [], [])
         self._bind_hot_loop()
         self._apply_force = pb.applyExternalForce
@@ -113,21 +112,6 @@ class LumpedRobot(PyBulletRobot):
         return out
 
     # State: one kernel per physics state ----------------------------------------------
-    def _raw_state(self) -> np.ndarray:
-        """Body and feet states ``(1 + n_legs, 13)`` (position, quaternion, velocity, omega; world)."""
-        got = self._state_cache.get("raw")
-        if got is None:
-            pose, vel = self._get_base_pose, self._get_base_velocity
-            flat: list[float] = []
-            for mb in self._bases:
-                p, q = pose(mb)
-                v, w = vel(mb)
-                flat += [*p, *q, *v, *w]
-            got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
-            got.flags.writeable = False
-            self._state_cache["raw"] = got
-        return got
-
     def _kernel(self, thrust: np.ndarray) -> dict[str, np.ndarray]:
         """:func:`sim.lumped_kernels.lumped_legs` at the current state with ``thrust`` ``(n_legs, 6)``."""
         n, m = self.n_legs, self.n_actuators
@@ -148,13 +132,8 @@ class LumpedRobot(PyBulletRobot):
             self._state_cache["geometry"] = got
         return got
 
-    def _body_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        raw = self._raw_state()
-        return raw[0, 0:3], self._geometry()["rot"][0], raw[0, 7:10], raw[0, 10:13]
-
-    def _feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        raw = self._raw_state()
-        return raw[1:, 0:3], self._geometry()["rot"][1:], raw[1:, 7:10], raw[1:, 10:13]
+    def _rotations(self) -> np.ndarray:
+        return self._geometry()["rot"]
 
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         geo = self._geometry()

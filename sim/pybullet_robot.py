@@ -59,7 +59,7 @@ from sim.bullet_common import (
 )
 from sim.pybullet_leg import LegMechanism
 from sim.render import FrameRecorder, colour_robot
-from sim.sensor_kernels import leg_frame_states
+from sim.sensor_kernels import STATE_WIDTH, leg_frame_states, quaternion_matrices
 from sim.terrain import build_terrain
 from sim.urdf import urdf_texts, wheel_axle_m
 from sim.world_config import PyBulletRobotConfig
@@ -197,6 +197,10 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         pb.changeDynamics(self._body_id, -1, lateralFriction=robot.ground_friction, restitution=0.0)
         self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
                                       for j in range(-1, pb.getNumJoints(self._body_id))])
+        self._bases = [self._body_id, *self._foot_ids]
+        self._wheel_of = {(foot, self._wheel): k for k, foot in enumerate(self._foot_ids)}
+        self._terrain_set = frozenset(self._terrain_ids)
+        self._get_contact_points = pb.getContactPoints
         self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
         """Body joints a_i of every leg ``(n_legs, 6, 3)`` in the body frame (about its centre of mass) (m)."""
         return pb
@@ -351,29 +355,43 @@ class PyBulletRobot(WorldStatics, BulletWorld):
     # The queries below are made once per physics state: RobotRun, the host and the friction
     # law ask for the same state several times per tick. Each is cached in _state_cache as
     # read-only arrays until the next physics step or reset; the public methods return copies.
+    def _raw_state(self) -> np.ndarray:
+        """Body and feet base states ``(1 + n_legs, STATE_WIDTH)``: position, quaternion, velocity, omega (world).
+
+        14 queries (pose and velocity of every base) into one array; read-only, cached.
+        """
+        got = self._state_cache.get("raw")
+        if got is None:
+            pose, vel = self._get_base_pose, self._get_base_velocity
+            flat: list[float] = []
+            for mb in self._bases:
+                p, q = pose(mb)
+                v, w = vel(mb)
+                flat += [*p, *q, *v, *w]
+            got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
+            got.flags.writeable = False
+            self._state_cache["raw"] = got
+        return got
+
+    def _rotations(self) -> np.ndarray:
+        """Rotations ``(1 + n_legs, 3, 3)`` of the body (row 0) and the feet (read-only, cached)."""
+        got = self._state_cache.get("rot")
+        if got is None:
+            got = np.empty((len(self._bases), 3, 3))
+            quaternion_matrices(self._raw_state(), got)
+            got.flags.writeable = False
+            self._state_cache["rot"] = got
+        return got
+
     def _body_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Body position ``(3,)``, rotation ``(3, 3)``, velocity ``(3,)``, omega ``(3,)`` (world; read-only)."""
-        got = self._state_cache.get("body")
-        if got is None:
-            pos, quat = self._get_base_pose(self._body_id)
-            lin, ang = self._get_base_velocity(self._body_id)
-            got = _read_only(np.array(pos), np.array(self._matrix_from_quaternion(quat)).reshape(3, 3),
-                             np.array(lin), np.array(ang))
-            self._state_cache["body"] = got
-        return got
+        raw = self._raw_state()
+        return raw[0, 0:3], self._rotations()[0], raw[0, 7:10], raw[0, 10:13]
 
     def _feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Feet positions ``(n, 3)``, rotations ``(n, 3, 3)``, velocities and omegas ``(n, 3)`` (world; read-only)."""
-        got = self._state_cache.get("feet")
-        if got is None:
-            poses = [self._get_base_pose(foot) for foot in self._foot_ids]
-            twists = [self._get_base_velocity(foot) for foot in self._foot_ids]
-            matrix = self._matrix_from_quaternion
-            rot = np.array([matrix(p[1]) for p in poses]).reshape(self.n_legs, 3, 3)
-            got = _read_only(np.array([p[0] for p in poses]), rot, np.array([t[0] for t in twists]),
-                             np.array([t[1] for t in twists]))
-            self._state_cache["feet"] = got
-        return got
+        raw = self._raw_state()
+        return raw[1:, 0:3], self._rotations()[1:], raw[1:, 7:10], raw[1:, 10:13]
 
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`joint_states`, the cached read-only arrays."""
@@ -489,17 +507,20 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         got = self._state_cache.get("contacts")
         if got is None:
             # one query of every contact point, summed per wheel in PyBullet's order (the same
-            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot)
-            forces = np.zeros(self.n_legs)
-            terrain = set(self._terrain_ids)
-            leg_of = {foot: k for k, foot in enumerate(self._foot_ids)}
-            wheel = self._wheel
-            for p in self.client.getContactPoints():
-                body_a, body_b, link_a, link_b = p[1], p[2], p[3], p[4]
-                if link_a == wheel and body_a in leg_of and body_b in terrain:
-                    forces[leg_of[body_a]] += p[9]
-                elif link_b == wheel and body_b in leg_of and body_a in terrain:
-                    forces[leg_of[body_b]] += p[9]
+            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot); the wheels
+            # are looked up by (body, link) in one dict
+            sums = [0.0] * self.n_legs
+            wheel_of, terrain = self._wheel_of, self._terrain_set
+            for p in self._get_contact_points():
+                k = wheel_of.get((p[1], p[3]))
+                if k is not None:
+                    if p[2] in terrain:
+                        sums[k] += p[9]
+                    continue
+                k = wheel_of.get((p[2], p[4]))
+                if k is not None and p[1] in terrain:
+                    sums[k] += p[9]
+            forces = np.array(sums)
             got = _read_only(forces > self.config.contact_force_threshold_n, forces)
             self._state_cache["contacts"] = got
         return got[0].copy(), got[1].copy()

@@ -1,6 +1,8 @@
-"""Compiled frame maths of the PyBullet robot's leg readings (:meth:`sim.pybullet_robot.PyBulletRobot.read`).
+"""Compiled frame maths of the PyBullet robot's state and leg readings (:meth:`sim.pybullet_robot.PyBulletRobot.read`).
 
-One kernel turns the world-frame states PyBullet reports (body, feet) into every leg's ground
+:func:`quaternion_matrices` turns the raw base states of the body and the feet (one row each,
+:data:`STATE_WIDTH` columns) into their rotations with Bullet's own formula (bit-identical to
+``getMatrixFromQuaternion``, tested). :func:`leg_frame_states` turns the world-frame states PyBullet reports (body, feet) into every leg's ground
 truth in its own leg frame, in one call instead of a dozen small numpy operations per tick.
 IEEE arithmetic, no fastmath; tests/test_sensor_kernels.py checks it against the numpy form
 it replaced on seeded random states (1e-12 relative).
@@ -12,6 +14,38 @@ import math
 
 import numpy as np
 from numba import njit
+
+STATE_WIDTH = 13
+"""Columns of a raw base state row: position (3), quaternion [x, y, z, w] (4), velocity (3), omega (3)."""
+
+
+@njit(cache=True)
+def quaternion_matrix(q: np.ndarray, out: np.ndarray) -> None:
+    """Rotation matrix ``(3, 3)`` of the quaternion ``q`` = [x, y, z, w] into ``out`` (Bullet's btMatrix3x3::setRotation,
+    operation for operation: the same bits as PyBullet's ``getMatrixFromQuaternion``)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    out[0, 0] = 1.0 - (yy + zz)
+    out[0, 1] = xy - wz
+    out[0, 2] = xz + wy
+    out[1, 0] = xy + wz
+    out[1, 1] = 1.0 - (xx + zz)
+    out[1, 2] = yz - wx
+    out[2, 0] = xz - wy
+    out[2, 1] = yz + wx
+    out[2, 2] = 1.0 - (xx + yy)
+
+
+@njit(cache=True)
+def quaternion_matrices(states: np.ndarray, out: np.ndarray) -> None:
+    """The rotation ``(3, 3)`` of every row's quaternion (columns 3:7) of ``states`` into ``out`` ``(rows, 3, 3)``."""
+    for j in range(states.shape[0]):
+        quaternion_matrix(states[j, 3:7], out[j])
+
 
 
 @njit(cache=True)

@@ -170,7 +170,7 @@ def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> No
     """Standing under LengthHold around sim.world_statics' thrusts: the thrusts stay the statics'.
 
     Tolerances from the physics: the body's weight balance is closed to float rounding
-    (residual 1e-6 N of 6377 N); the ground carries the whole weight to 1e-6 relative (the
+    (below 1e-9 of the 6377 N carried); the ground carries the whole weight to 1e-6 relative (the
     contact solver's residual); the hold law's correction, K (l_ref - l) with K = 2e4 N/m,
     stays below 1 N when the legs move by less than 50 um.
     """
@@ -191,13 +191,19 @@ def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> No
     assert balance.contact_normal_n == pytest.approx(balance.total_weight_n, rel=1e-6)
     # the body side: thrusts up = body and payload + the cylinders' share on the body
     lumped.apply(static)
-    assert abs(lumped.weight_carried_n().residual_n) < 1e-6
+    assert abs(lumped.weight_carried_n().residual_n) < 1e-9 * balance.carried_weight_n
     assert lumped.weight_carried_n().actuator_hang_n == pytest.approx(
         36 * lumped.body_share_kg * GRAVITY_MPS2)
 
 
-def test_friction_opposes_the_rates_as_the_articulated_law(lumped: LumpedRobot) -> None:
-    """The friction applied is actuator_friction_n on the rates and thrusts read (1e-12 relative)."""
+def test_friction_opposes_the_rates_as_the_articulated_law() -> None:
+    """The friction applied is actuator_friction_n on the rates and thrusts read (1e-12 relative; one sub-step,
+    so that the friction of the step is the friction at the state read)."""
+    with PyBulletRobot(ROBOT, LUMPED, substeps=1) as lumped:
+        _friction_check(lumped)
+
+
+def _friction_check(lumped: LumpedRobot) -> None:
     lumped.reset(0.0)
     static = lumped.static_thrusts_n()
     for _ in range(20):

@@ -49,7 +49,7 @@ def stand_record(config: object | None = None, ticks: int = STAND_TICKS) -> dict
 def test_the_profiles_and_their_settings() -> None:
     from sim.world_config import DEFAULT_PHYSICS_PROFILE, PHYSICS_PROFILES, PyBulletRobotConfig
 
-    assert sorted(PHYSICS_PROFILES) == ["fast", "reference"] and DEFAULT_PHYSICS_PROFILE == "reference"
+    assert sorted(PHYSICS_PROFILES) == ["fast", "lumped", "reference"] and DEFAULT_PHYSICS_PROFILE == "reference"
     ref = PHYSICS_PROFILES["reference"]
     assert (ref.substeps, ref.solver_iterations) == (2, 50)
     # the class defaults are the reference profile: every world built without a profile is unchanged
@@ -58,6 +58,9 @@ def test_the_profiles_and_their_settings() -> None:
     iterations = PHYSICS_PROFILES["fast"].solver_iterations
     assert (fast.physics, fast.substeps, fast.solver_iterations) == ("fast", 1, iterations)
     assert fast.physics_summary() == {"physics": "fast", "substeps": 1, "solver_iterations": iterations}
+    assert (fast.leg_model, PyBulletRobotConfig().leg_model) == ("articulated", "articulated")
+    lumped = PyBulletRobotConfig().with_physics("lumped")
+    assert (lumped.leg_model, lumped.substeps, lumped.solver_iterations) == ("lumped", 2, 50)
 
 
 @pytest.mark.parametrize("bad", ["turbo", "", "Fast", 3, None])
@@ -65,7 +68,7 @@ def test_a_bad_profile_name_is_refused_naming_it_and_the_choices(bad: object) ->
     from legs.errors import ConfigError
     from sim.world_config import PyBulletRobotConfig, physics_profile
 
-    pattern = rf"unknown physics profile {repr(bad)!s}.*\['fast', 'reference'\]".replace("(", r"\(")
+    pattern = rf"unknown physics profile {repr(bad)!s}.*\['fast', 'lumped', 'reference'\]".replace("(", r"\(")
     with pytest.raises(ConfigError, match=pattern):
         physics_profile(bad)
     with pytest.raises(ConfigError, match=pattern):
@@ -86,7 +89,7 @@ def test_scenarios_take_the_profile_from_world_physics() -> None:
                          "x.toml")
     assert (own.world.physics, own.world.substeps, own.world.solver_iterations) == ("fast", 1, 30)
     with pytest.raises(ScenarioError, match=r"x\.toml: \[world\]: unknown physics profile 'turbo'; choose one of "
-                       r"\['fast', 'reference'\]"):
+                       r"\['fast', 'lumped', 'reference'\]"):
         parse_scenario({"name": "x", "duration_s": 1.0, "world": {"physics": "turbo"}}, "x.toml")
     assert sc.with_overrides(physics="reference").world == replace(sc.world, physics="reference", substeps=2,
                                                                     solver_iterations=50)
@@ -101,7 +104,7 @@ def test_the_cli_refuses_a_bad_profile_without_a_traceback(command: list[str],
 
     assert main([*command, "--physics", "turbo"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"naza {command[0]}: error:") and "'turbo'" in err and "['fast', 'reference']" in err, err
+    assert err.startswith(f"naza {command[0]}: error:") and "'turbo'" in err and "['fast', 'lumped', 'reference']" in err, err
     assert "Traceback" not in err
 
 
