@@ -54,7 +54,8 @@ def walking_targets(m: dict[str, Any]) -> list[tuple[str, bool | None]]:
 
     None for a target a short run cannot measure (the mean speed needs the steady window).
     """
-    speed = None if m["mean_speed_mps"] is None else abs(m["mean_speed_mps"] / m["expected_speed_mps"] - 1.0) <= 0.10
+    speed = (None if m["mean_speed_mps"] is None
+             else abs(m["mean_speed_mps"] / m["expected_speed_mps"] - 1.0) <= 0.10)
     return [
         ("did not fall", not m["fell"]),
         ("no QP fallback", m["qp_failures"] == 0),
@@ -98,7 +99,7 @@ def judge(key: str, fast: Any, ref: Any) -> tuple[str, bool | None]:
 
 def capture(duration_s: float | None, out_dir: str, reuse: bool, jobs: int,
             candidate: str = "fast") -> dict[str, str]:
-    """The two captures' prefixes (candidate, reference); runs bench/walk_trace.py for each missing one (``jobs`` at once)."""
+    """The two captures' prefixes (candidate, reference); bench/walk_trace.py runs each missing one, ``jobs`` at once."""
     os.makedirs(out_dir, exist_ok=True)
     profiles = (candidate, REFERENCE)
     prefixes = {p: os.path.join(out_dir, p) for p in profiles}

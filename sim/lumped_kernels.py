@@ -30,7 +30,6 @@ from numba import njit
 from sim.sensor_kernels import STATE_WIDTH, leg_frame_states, quaternion_matrix
 
 
-
 @njit(cache=True)
 def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_rot: np.ndarray,
                 hip_in_leg: np.ndarray, thrust: np.ndarray, friction: bool, friction_law: np.ndarray,
@@ -50,7 +49,8 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
         friction_law: [mu_static, mu_dynamic, preload (N), v_min (m/s), v_stribeck (m/s)] ``(5,)``.
         slope_dt: per leg, the sub-step time times the lightest mode's inverse mass ``(n,)`` (s/kg).
         rot: out, rotations ``(1 + n, 3, 3)`` (row 0 the body).
-        lengths, rates: out, ``(n, 6)`` (m, m/s).
+        lengths: out, actuator lengths ``(n, 6)`` (m).
+        rates: out, actuator rates ``(n, 6)`` (m/s).
         friction_n: out, friction ``(n, 6)`` (N).
         wrench_feet: out, per foot [force (N); torque about its centre of mass (N m)] ``(n, 6)``, world.
         wrench_body: out, on the body [force; torque about its centre of mass] ``(6,)``, world.

@@ -180,7 +180,7 @@ class LumpedRobot(PyBulletRobot):
         return np.zeros((self.n_legs, self.n_actuators))
 
     def masses_kg(self) -> dict[str, float]:
-        """Masses (kg) by part, as the articulated world's; the actuators' lumped shares are counted as cylinders and pistons."""
+        """Masses (kg) by part, as the articulated world's (the lumped shares counted as cylinders and pistons)."""
         n, m = self.n_legs, self.n_actuators
         leg, robot = self.leg, self.robot
         payload = float(self._body_masses[1]) if self._payload_link is not None else 0.0

@@ -94,6 +94,7 @@ class PyBulletRobot(WorldStatics, BulletWorld):
 
     def __new__(cls, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
                 **overrides: Any) -> "PyBulletRobot":
+        """The world of the config's leg model: a :class:`sim.lumped_robot.LumpedRobot` for ``lumped``."""
         # the config's leg model picks the class: PyBulletRobot(robot, config) of the lumped
         # profile is a sim.lumped_robot.LumpedRobot (a subclass, as pathlib.Path gives a PosixPath)
         if cls is PyBulletRobot:
@@ -207,7 +208,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
 
     def _build(self) -> None:
         pb = self._load_world()
-        robot = self.robot
         cfg = self.config
         m = self.n_actuators
         foot0 = self._foot_ids[0]

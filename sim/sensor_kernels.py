@@ -1,11 +1,12 @@
-"""Compiled frame maths of the PyBullet robot's state and leg readings (:meth:`sim.pybullet_robot.PyBulletRobot.read`).
+"""Compiled frame maths of the PyBullet robot's state and its legs' readings (``PyBulletRobot.read``).
 
 :func:`quaternion_matrices` turns the raw base states of the body and the feet (one row each,
 :data:`STATE_WIDTH` columns) into their rotations with Bullet's own formula (bit-identical to
-``getMatrixFromQuaternion``, tested). :func:`leg_frame_states` turns the world-frame states PyBullet reports (body, feet) into every leg's ground
-truth in its own leg frame, in one call instead of a dozen small numpy operations per tick.
-IEEE arithmetic, no fastmath; tests/test_sensor_kernels.py checks it against the numpy form
-it replaced on seeded random states (1e-12 relative).
+``getMatrixFromQuaternion``, tested). :func:`leg_frame_states` turns the world-frame states
+PyBullet reports (body, feet) into every leg's ground truth in its own leg frame, in one call
+instead of a dozen small numpy operations per tick. IEEE arithmetic, no fastmath;
+tests/test_sensor_kernels.py checks it against the numpy form it replaced on seeded random
+states (1e-12 relative).
 """
 
 from __future__ import annotations
@@ -21,8 +22,11 @@ STATE_WIDTH = 13
 
 @njit(cache=True)
 def quaternion_matrix(q: np.ndarray, out: np.ndarray) -> None:
-    """Rotation matrix ``(3, 3)`` of the quaternion ``q`` = [x, y, z, w] into ``out`` (Bullet's btMatrix3x3::setRotation,
-    operation for operation: the same bits as PyBullet's ``getMatrixFromQuaternion``)."""
+    """Rotation matrix ``(3, 3)`` of the quaternion ``q`` = [x, y, z, w] into ``out``.
+
+    Bullet's btMatrix3x3::setRotation operation for operation: the same bits as PyBullet's
+    ``getMatrixFromQuaternion`` (tests/test_lumped_world.py).
+    """
     x, y, z, w = q[0], q[1], q[2], q[3]
     s = 2.0 / (x * x + y * y + z * z + w * w)
     xs, ys, zs = x * s, y * s, z * s

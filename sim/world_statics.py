@@ -175,7 +175,8 @@ class WorldStatics:
         (m_c + m_p) g - m_p g n_z^2 - g (1 - n_z^2) (m_c d_c + m_p (l - d_p)) / l.
         """
         act, g = self.actuator, GRAVITY_MPS2
-        k_t = (act.cylinder_mass_kg * act.cylinder_com_m + act.piston_mass_kg * (lengths_m - act.piston_com_m)) / lengths_m
+        k_t = (act.cylinder_mass_kg * act.cylinder_com_m
+               + act.piston_mass_kg * (lengths_m - act.piston_com_m)) / lengths_m
         return float(((act.cylinder_mass_kg + act.piston_mass_kg) * g - act.piston_mass_kg * g * nz**2
                       - k_t * g * (1.0 - nz**2)).sum())
 

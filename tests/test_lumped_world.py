@@ -133,7 +133,8 @@ def test_the_profile_builds_the_lumped_world_with_the_robots_mass(lumped: Lumped
     got = lumped.masses_kg()
     assert got["total"] == pytest.approx(ref["total"] - ref["crosses"], rel=1e-12)
     # the simulated bodies hold exactly that mass, shared as the leg model lumps it
-    sim_mass = float(lumped._body_masses.sum()) + lumped.n_legs * (lumped._foot_base_mass + lumped._foot_link_masses.sum())
+    feet = lumped.n_legs * (lumped._foot_base_mass + lumped._foot_link_masses.sum())
+    sim_mass = float(lumped._body_masses.sum()) + feet
     assert sim_mass == pytest.approx(got["total"], rel=1e-12)
     leg = ROBOT.leg
     assert lumped.platform_share_kg == pytest.approx(leg.piston_mass_kg + leg.cylinder_mass_kg / 3.0)
@@ -198,7 +199,8 @@ def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> No
 
 def test_friction_opposes_the_rates_as_the_articulated_law() -> None:
     """The friction applied is actuator_friction_n on the rates and thrusts read (1e-12 relative; one sub-step,
-    so that the friction of the step is the friction at the state read)."""
+    so that the friction of the step is the friction at the state read).
+    """
     with PyBulletRobot(ROBOT, LUMPED, substeps=1) as lumped:
         _friction_check(lumped)
 
@@ -218,7 +220,8 @@ def _friction_check(lumped: LumpedRobot) -> None:
 
 def test_a_short_tripod_walk_keeps_the_targets() -> None:
     """0.3 s standing and 0.7 s of the faster arch's tripod (400 kg) in the lumped profile: no fall, no
-    QP fallback, swing tracking within the 1 mm target, closures 0."""
+    QP fallback, swing tracking within the 1 mm target, closures 0.
+    """
     from sim.scenario import parse_scenario
     from sim.walk import run_walk
     from tests.test_walk_targets import fast_tripod

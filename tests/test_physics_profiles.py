@@ -104,7 +104,8 @@ def test_the_cli_refuses_a_bad_profile_without_a_traceback(command: list[str],
 
     assert main([*command, "--physics", "turbo"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"naza {command[0]}: error:") and "'turbo'" in err and "['fast', 'lumped', 'reference']" in err, err
+    assert err.startswith(f"naza {command[0]}: error:") and "'turbo'" in err, err
+    assert "['fast', 'lumped', 'reference']" in err, err
     assert "Traceback" not in err
 
 
