@@ -99,7 +99,7 @@ def judge(key: str, fast: Any, ref: Any) -> tuple[str, bool | None]:
 
 def capture(duration_s: float | None, out_dir: str, reuse: bool, jobs: int,
             candidate: str = "fast") -> dict[str, str]:
-    """The two captures' prefixes (candidate, reference); bench/walk_trace.py runs each missing one, ``jobs`` at once."""
+    """The two captures' prefixes (candidate, reference); walk_trace.py runs each missing one, ``jobs`` at once."""
     os.makedirs(out_dir, exist_ok=True)
     profiles = (candidate, REFERENCE)
     prefixes = {p: os.path.join(out_dir, p) for p in profiles}
