@@ -18,15 +18,13 @@ Cases:
   per joint) given a force limit of 1e-12 N instead of 0, at 1, 20 and 50 iterations. A motor
   whose force limit is exactly 0 makes no row (Bullet's ``btMultiBodyJointMotor`` returns early
   at zero impulse): this shows what they would cost if they were solved;
-* a lighter leg model (not a profile; an estimate): each foot only its platform and wheel (7 DoF
-  instead of 25), the chains' masses left out, no closures, the six actuators as pairs of
-  external forces (72 ``applyExternalForce`` calls per step, timed too).
+* the lumped legs (the ``lumped`` profile's model, sim/lumped_robot.py) at one 0.5 ms step of
+  the profile's iterations: each foot only its platform and wheel (7 DoF instead of 25), no
+  closures, the six actuators as force elements (one force and one torque per base per step).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -38,8 +36,7 @@ from robot.config import RobotConfig
 from sim._quiet import pybullet
 from sim.length_hold import LengthHold
 from sim.pybullet_robot import PyBulletRobot
-from sim.urdf import urdf_texts
-from sim.world_config import PyBulletRobotConfig
+from sim.world_config import PHYSICS_PROFILES, PyBulletRobotConfig
 
 ROWS_PER_CLOSURE = 3
 """A point-to-point constraint has three rows."""
@@ -128,112 +125,44 @@ def step_costs_us(robot_config: RobotConfig, cases: dict[str, dict[str, Any]], s
 
 def light_model_cost_us(robot_config: RobotConfig, config: PyBulletRobotConfig, steps: int = 300,
                         settle: int = 50, now: Callable[[], float] = time.thread_time) -> dict[str, Any]:
-    """Cost (us) of a step of the lighter leg model: feet of platform and wheel, actuators as external forces.
+    """Cost (us) of a physics step of the lumped legs (``sim.lumped_robot.LumpedRobot``) at ``config``'s step.
 
-    The feet are placed where the articulated robot stands them (same body, payload, wheels and
-    terrain); the forces are the articulated robot's static thrusts along the actuator lines,
-    applied on the body at a_i and on the foot at b_i. Only the cost is of interest: no
-    controller holds this model, so it is timed over a short fall from the standing pose.
+    The lumped world stands under the bench's force law; every ``stepSimulation`` is timed
+    alone, and the rest of each physics step (the 14 base queries, the compiled geometry and
+    friction, the 14 force and torque calls) as ``around_us``.
 
     Returns:
-        The medians (us) of the stepSimulation, of the geometry (the actuator lines from the seven
-        poses, numpy, ``geometry_us``) and of setting the forces: as 72 applyExternalForce calls
-        (two per actuator, ``forces_us``) or as the net force and torque on each of the seven
-        bases (14 calls with their numpy sums, ``net_wrench_us``; the two on alternate steps);
-        the foot's degrees of freedom.
+        The medians (us) of the stepSimulation (``step_us``) and of the world around it per
+        step (``around_us``); the foot's degrees of freedom (``foot_dof``).
     """
-    articulated = PyBulletRobot(robot_config, config)
+    lumped = PyBulletRobot(robot_config, replace(config, physics="lumped"))
     try:
-        body_pos, body_quat = articulated.client.getBasePositionAndOrientation(articulated._body_id)
-        feet = [articulated.client.getBasePositionAndOrientation(f) for f in articulated._foot_ids]
-        thrusts = articulated.static_thrusts_n()
-        a_body = articulated.body_joints_m
-        b_plat = articulated._b_sim_m
-    finally:
-        articulated.close()
-    body_urdf, foot_urdf = urdf_texts(robot_config, config)
-    cut = foot_urdf.index("  <joint name=\"u0_x\"")
-    light_foot = foot_urdf[:cut] + "</robot>\n"
-    pb = _light_world(config)
-    try:
-        flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_USE_IMPLICIT_CYLINDER
-        with tempfile.TemporaryDirectory(prefix="naza_light_") as tmp:
-            paths = []
-            for name, text in (("body", body_urdf), ("foot", light_foot)):
-                paths.append(os.path.join(tmp, f"{name}.urdf"))
-                with open(paths[-1], "w", encoding="utf-8") as fh:
-                    fh.write(text)
-            body = pb.loadURDF(paths[0], body_pos, body_quat, flags=flags)
-            foot_ids = [pb.loadURDF(paths[1], p, q, flags=flags) for p, q in feet]
-        for mb in [body, *foot_ids]:
-            for link in range(-1, pb.getNumJoints(mb)):
-                pb.changeDynamics(mb, link, linearDamping=0.0, angularDamping=0.0,
-                                  activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
-        for foot in foot_ids:
-            pb.setJointMotorControl2(foot, 0, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
-                                     force=articulated.config.brake_torque_nm)
-        apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
-        get_pose, matrix = pb.getBasePositionAndOrientation, pb.getMatrixFromQuaternion
-        world = pybullet.WORLD_FRAME
-        times: dict[str, list[float]] = {"step": [], "geometry": [], "per_actuator": [], "net_wrench": []}
-        n_legs = len(foot_ids)
-        for k in range(settle + steps):
+        sensors = lumped.read()
+        law = LengthHold(lumped.static_thrusts_n(), np.array([s.lengths_m for s in sensors]),
+                         stiffness_npm=2e4, damping_nspm=1e3)
+        step = lumped._step_simulation
+        times: list[float] = []
+
+        def timed_step() -> None:
             t0 = now()
-            # the geometry once: actuator lines (n_legs, 6, 3) in the world from the seven poses
-            poses = [get_pose(mb) for mb in [body, *foot_ids]]
-            pos = np.array([p for p, _ in poses])
-            rot = np.array([matrix(q) for _, q in poses]).reshape(-1, 3, 3)
-            a_w = pos[0] + a_body @ rot[0].T                                    # (n_legs, 6, 3)
-            b_w = pos[1:, None, :] + np.einsum("kij,aj->kai", rot[1:], b_plat)  # (n_legs, 6, 3)
-            d = b_w - a_w
-            forces = d / np.linalg.norm(d, axis=2, keepdims=True) * thrusts[:, :, None]
-            t1 = now()
-            if k % 2 == 0:       # the per-actuator form: two calls per actuator
-                for leg in range(n_legs):
-                    for i in range(forces.shape[1]):
-                        f = forces[leg, i].tolist()
-                        apply_force(foot_ids[leg], -1, f, b_w[leg, i].tolist(), world)
-                        apply_force(body, -1, [-v for v in f], a_w[leg, i].tolist(), world)
-                key = "per_actuator"
-            else:                # the net wrench on each of the seven bases: two calls each
-                f_feet = forces.sum(axis=1)
-                tau_feet = np.cross(b_w - pos[1:, None, :], forces).sum(axis=1)
-                tau_body = -np.cross(a_w - pos[0], forces).sum(axis=(0, 1))
-                for leg in range(n_legs):
-                    apply_force(foot_ids[leg], -1, f_feet[leg].tolist(), pos[1 + leg].tolist(), world)
-                    apply_torque(foot_ids[leg], -1, tau_feet[leg].tolist(), world)
-                apply_force(body, -1, (-f_feet.sum(axis=0)).tolist(), pos[0].tolist(), world)
-                apply_torque(body, -1, tau_body.tolist(), world)
-                key = "net_wrench"
-            t2 = now()
-            pb.stepSimulation()
-            t3 = now()
+            step()
+            times.append(now() - t0)
+
+        lumped._step_simulation = timed_step
+        advance: list[float] = []
+        for k in range(settle + steps):
+            lumped.apply(law.update(lumped.read()))
+            t0 = now()
+            lumped.advance()
             if k >= settle:
-                times["step"].append(t3 - t2)
-                times["geometry"].append(t1 - t0)
-                times[key].append(t2 - t1)
-        med = {k: float(np.median(v) * 1e6) for k, v in times.items()}
-        return {"step_us": med["step"], "geometry_us": med["geometry"], "forces_us": med["per_actuator"],
-                "net_wrench_us": med["net_wrench"], "foot_dof": 6 + pb.getNumJoints(foot_ids[0])}
+                advance.append(now() - t0)
+        sub = lumped.config.substeps
+        per_step = np.array(times[settle * sub:])
+        around = np.array(advance) / sub - np.median(per_step)
+        return {"step_us": float(np.median(per_step) * 1e6), "around_us": float(np.median(around) * 1e6),
+                "foot_dof": 6 + lumped.client.getNumJoints(lumped._foot_ids[0])}
     finally:
-        pb.disconnect()
-
-
-def _light_world(config: PyBulletRobotConfig) -> Any:
-    from legs.config import GRAVITY_MPS2
-    from sim._quiet import bullet_client, quiet_stdout
-    from sim.terrain import build_terrain
-
-    with quiet_stdout():
-        pb = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-    pb.setGravity(0.0, 0.0, -GRAVITY_MPS2)
-    pb.setTimeStep(config.sample_time_s / config.substeps)
-    pb.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations, numSubSteps=0,
-                                 solverResidualThreshold=config.solver_residual_threshold, erp=config.erp,
-                                 deterministicOverlappingPairs=1, contactERP=config.contact_erp,
-                                 frictionERP=config.friction_erp, contactSlop=config.contact_slop_m)
-    build_terrain(pb, config.terrain)
-    return pb
+        lumped.close()
 
 
 def physics_floor(robot_config: RobotConfig, fast: PyBulletRobotConfig, reference: PyBulletRobotConfig,
@@ -260,8 +189,11 @@ def physics_floor(robot_config: RobotConfig, fast: PyBulletRobotConfig, referenc
         out["rows"][n] = {"closures_removed_us": got[f"closures removed/{n}"]["step_us"],
                           "motor_rows_added_us": got[f"motor rows added/{n}"]["step_us"]}
     if progress:
-        progress("lighter leg model")
-    out["light"] = light_model_cost_us(robot_config, replace(fast, substeps=1), steps)
+        progress("lumped legs")
+    lumped = PHYSICS_PROFILES["lumped"]
+    one_step = replace(fast, substeps=1, solver_iterations=lumped.solver_iterations)
+    out["light"] = light_model_cost_us(robot_config, one_step, steps)
+    out["light"]["iterations"] = lumped.solver_iterations
     out["reference_tick_us"] = got["reference"]["step_us"] * reference.substeps
     return out
 
@@ -295,10 +227,9 @@ def print_floor(fig: dict[str, Any], closures: int) -> None:
               f"{(full - r['closures_removed_us']) / rows:>15.2f}  {r['motor_rows_added_us']:>15.0f}  "
               f"{(r['motor_rows_added_us'] - full) / 108:>13.2f}")
     light = fig["light"]
-    print(f"\nlighter leg model (feet of {light['foot_dof']} DoF, no closures, actuators as external forces): "
-          f"stepSimulation {light['step_us']:.0f} us; per step the actuator lines (numpy) {light['geometry_us']:.0f} "
-          f"us, the forces {light['forces_us']:.0f} us as 72 applyExternalForce calls or "
-          f"{light['net_wrench_us']:.0f} us as the net wrench on the seven bases (14 calls)")
+    print(f"\nlumped legs (physics profile lumped; feet of {light['foot_dof']} DoF, no closures, actuators as force "
+          f"elements), one 0.5 ms step of {light['iterations']} iterations: stepSimulation {light['step_us']:.0f} us, "
+          f"the world around it {light['around_us']:.0f} us (14 base queries, the compiled geometry, 14 force and torque calls)")
     print(f"reference profile, physics steps per tick: {fig['reference_tick_us']:.0f} us")
 
 
