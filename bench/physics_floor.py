@@ -227,9 +227,11 @@ def print_floor(fig: dict[str, Any], closures: int) -> None:
               f"{(full - r['closures_removed_us']) / rows:>15.2f}  {r['motor_rows_added_us']:>15.0f}  "
               f"{(r['motor_rows_added_us'] - full) / 108:>13.2f}")
     light = fig["light"]
-    print(f"\nlumped legs (physics profile lumped; feet of {light['foot_dof']} DoF, no closures, actuators as force "
-          f"elements), one 0.5 ms step of {light['iterations']} iterations: stepSimulation {light['step_us']:.0f} us, "
-          f"the world around it {light['around_us']:.0f} us (14 base queries, the compiled geometry, 14 force and torque calls)")
+    print(f"\nlumped legs (physics profile lumped; feet of {light['foot_dof']} DoF, no closures, actuators as "
+          f"force elements), "
+          f"one 0.5 ms step of {light['iterations']} iterations: stepSimulation {light['step_us']:.0f} us, "
+          f"the world around it {light['around_us']:.0f} us (14 base queries, the compiled geometry, "
+          "14 force and torque calls)")
     print(f"reference profile, physics steps per tick: {fig['reference_tick_us']:.0f} us")
 
 
