@@ -207,9 +207,10 @@ def print_comparison(fig: dict[str, Any]) -> None:
     print(f"fidelity guard: {'held' if fig['guard_held'] else 'NOT held'}")
 
 
-def empty_start(profile: str, duration_s: float = 0.3, start_s: float = 0.1) -> dict[str, Any]:
+def empty_start(profile: str, duration_s: float = 0.3, start_s: float = 0.1, **world: Any) -> dict[str, Any]:
     """The light-robot start: the tripod with no payload, its walk starting at ``start_s``, ``duration_s`` in all.
 
+    ``world`` replaces fields of the profile's world config (``friction=False``, ``substeps=3``).
     Returns the walking metrics the guard looks at (QP fallbacks, thrust peak, fell) and the
     wall time, run in process (``sim.walk.WalkRun``, as ``naza walk``).
     """
@@ -221,7 +222,7 @@ def empty_start(profile: str, duration_s: float = 0.3, start_s: float = 0.1) -> 
     sc = load_scenario("tripod").with_overrides(duration_s=duration_s, payload_kg=0.0, physics=profile)
     steps = list(sc.steps)
     steps[0] = dataclasses.replace(steps[0], t_s=start_s)
-    sc = dataclasses.replace(sc, steps=tuple(steps))
+    sc = dataclasses.replace(sc, steps=tuple(steps), world=dataclasses.replace(sc.world, **world))
     walk = WalkRun(sc)
     try:
         walk.execute(progress=False)
