@@ -245,6 +245,9 @@ def _articulated_urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> 
 def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict[str, str]:
     """Write the model: the open-chain body, one foot, and the closures beside them.
 
+    For the lumped legs the foot is its platform and wheel, the JSON lists no closures and the
+    36 force elements (body point in the body frame, platform point in the platform frame).
+
     Files in ``directory`` (created): ``naza_body.urdf`` (body box and payload;
     floating base), ``naza_foot.urdf`` (platform, wheel and six chains, loaded once per
     leg) and ``naza_closures.json`` (the 36 spherical joints: cylinder link and point in
@@ -274,7 +277,7 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
         feet.append({"leg": k, "name": f"foot{k}", "urdf": os.path.basename(paths["foot"]),
                      "standing_position_m": p.tolist(), "standing_rpy_rad": matrix_to_rpy(r_n).tolist()})
     n, m = world.n_legs, world.n_actuators
-    closures = [{"type": "point2point", "leg": k, "actuator": i,
+    closures: list[dict[str, object]] = [{"type": "point2point", "leg": k, "actuator": i,
                  "parent": f"foot{k}", "parent_urdf": os.path.basename(paths["foot"]),
                  "parent_link": f"cylinder{i}", "parent_point_link_frame_m": [0.0, 0.0, 0.0],
                  "parent_point_com_frame_m": [0.0, 0.0, world.actuator.cylinder_com_m],
@@ -282,14 +285,26 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
                  "child_point_link_frame_m": world.body_joints_m[k, i].tolist(),
                  "child_point_com_frame_m": world.body_joints_m[k, i].tolist()}
                 for k in range(n) for i in range(m)]
+    if world.config.leg_model == "lumped":
+        # no chains: the actuators are force elements between the body and platform joints
+        b_m = world.leg.platform_joints_m()
+        elements = [{"type": "force_element", "leg": k, "actuator": i,
+                     "body_point_m": world.body_joints_m[k, i].tolist(), "platform_point_m": b_m[i].tolist()}
+                    for k in range(n) for i in range(m)]
+        closures, dof = [], {"body_multibody": 6, "foot_multibody": 7, "coordinates": 6 + 7 * n,
+                             "closure_equations": 0, "mechanism": 6 + n * m + n}
+    else:
+        elements, dof = [], {"body_multibody": 6, "foot_multibody": 7 + 3 * m, "coordinates": 6 + n * (7 + 3 * m),
+                             "closure_equations": 3 * n * m, "mechanism": 6 + n * m + n}
     doc = {
+        "leg_model": world.config.leg_model,
+        "force_elements": elements,
         "standing_body_pose": body_pose.tolist(),
         "feet": feet,
         "closures": closures,
         "length_offsets_m": world.length_offsets_m.tolist(),
         "wheel_joint": "wheel",
-        "dof": {"body_multibody": 6, "foot_multibody": 7 + 3 * m, "coordinates": 6 + n * (7 + 3 * m),
-                "closure_equations": 3 * n * m, "mechanism": 6 + n * m + n},
+        "dof": dof,
     }
     write_text(paths["body"], body_urdf)
     write_text(paths["foot"], foot_urdf)
