@@ -218,6 +218,7 @@ def _friction_check(lumped: LumpedRobot) -> None:
     np.testing.assert_allclose(lumped.friction_forces_n(), want, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_short_tripod_walk_keeps_the_targets() -> None:
     """0.3 s standing and 0.7 s of the faster arch's tripod (400 kg) in the lumped profile: no fall, no
     QP fallback, swing tracking within the 1 mm target, closures 0.
