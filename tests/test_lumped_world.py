@@ -245,3 +245,26 @@ def test_the_lumped_foot_urdf_has_no_chains() -> None:
 
     body, foot = urdf_texts(ROBOT, LUMPED)
     assert "u0_x" not in foot and 'name="wheel"' in foot and 'name="housings"' in body
+
+
+def test_the_export_lists_force_elements_and_no_closures(lumped: LumpedRobot, tmp_path) -> None:  # noqa: ANN001
+    """export_urdf of the lumped world: its body and foot load in PyBullet, 36 force elements, no closure."""
+    import json
+
+    from sim._quiet import bullet_client, quiet_stdout
+    from sim.urdf import export_urdf
+
+    paths = export_urdf(lumped, tmp_path / "model")
+    doc = json.loads((tmp_path / "model" / "naza_closures.json").read_text())
+    assert doc["leg_model"] == "lumped" and doc["closures"] == [] and len(doc["force_elements"]) == 36
+    assert doc["dof"]["foot_multibody"] == 7
+    with quiet_stdout():
+        pb = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        foot = pb.loadURDF(paths["foot"], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        body = pb.loadURDF(paths["body"], flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        assert pb.getNumJoints(foot) == 1
+        mass = sum(pb.getDynamicsInfo(body, j)[0] for j in range(-1, pb.getNumJoints(body)))
+        assert mass == pytest.approx(float(lumped._body_masses.sum()), rel=1e-12)
+    finally:
+        pb.disconnect()
