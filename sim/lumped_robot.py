@@ -87,6 +87,7 @@ class LumpedRobot(PyBulletRobot):
         self._slope = np.zeros(self.n_legs)
         colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, [], [])
         self._bind_hot_loop()
+        self._advance_out = self._outputs()          # the kernel's outputs inside advance(), reused
         self._apply_force = pb.applyExternalForce
         self._apply_torque = pb.applyExternalTorque
 
@@ -112,12 +113,19 @@ class LumpedRobot(PyBulletRobot):
         return out
 
     # State: one kernel per physics state ----------------------------------------------
-    def _kernel(self, thrust: np.ndarray) -> dict[str, np.ndarray]:
-        """:func:`sim.lumped_kernels.lumped_legs` at the current state with ``thrust`` ``(n_legs, 6)``."""
+    def _outputs(self) -> dict[str, np.ndarray]:
+        """Fresh output arrays of the kernel."""
         n, m = self.n_legs, self.n_actuators
-        out = {"rot": np.empty((n + 1, 3, 3)), "lengths": np.empty((n, m)), "rates": np.empty((n, m)),
-               "friction": np.empty((n, m)), "wrench_feet": np.empty((n, 6)), "wrench_body": np.empty(6),
-               "leg_frames": np.empty((n, 12))}
+        return {"rot": np.empty((n + 1, 3, 3)), "lengths": np.empty((n, m)), "rates": np.empty((n, m)),
+                "friction": np.empty((n, m)), "wrench_feet": np.empty((n, 6)), "wrench_body": np.empty(6),
+                "leg_frames": np.empty((n, 12))}
+
+    def _kernel(self, thrust: np.ndarray, out: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """:func:`sim.lumped_kernels.lumped_legs` at the current state with ``thrust`` ``(n_legs, 6)``.
+
+        Into ``out`` (fresh arrays when None); returns it.
+        """
+        out = self._outputs() if out is None else out
         lumped_legs(self._raw_state(), self._a_body, self._b_plat, self._hip_rot_arr, self._hip_in_leg, thrust,
                     self.config.friction, self._friction_law, self._slope, out["rot"], out["lengths"], out["rates"],
                     out["friction"], out["wrench_feet"], out["wrench_body"], out["leg_frames"])
@@ -156,10 +164,11 @@ class LumpedRobot(PyBulletRobot):
         """Advance one control period: ``substeps`` physics steps, the actuators' wrenches applied before each."""
         self._require_open()
         force, torque, world = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME
+        out = self._advance_out
         for _ in range(self.config.substeps):
-            out = self._kernel(self._thrust)
+            self._kernel(self._thrust, out)
             raw = self._raw_state()
-            self._friction = out["friction"]
+            self._friction[:] = out["friction"]
             wf = out["wrench_feet"].tolist()
             wb = out["wrench_body"].tolist()
             com = raw[:, 0:3].tolist()
