@@ -54,13 +54,14 @@ PHYSICS_PROFILES: dict[str, PhysicsProfile] = {
                                 "closures (the settings every figure before the profiles came from)"),
     "fast": PhysicsProfile("fast", 1, 20, "one 0.5 ms step x 20 solver iterations, the same articulated legs and "
                            "closures (within the fidelity guard of the reference: docs/robot.md)"),
-    "lumped": PhysicsProfile("lumped", 2, 50, "two 0.25 ms steps x 50 solver iterations, each foot only its platform "
-                             "and wheel, the actuators force elements with their masses lumped (docs/robot.md)",
-                             legs="lumped"),
+    "lumped": PhysicsProfile("lumped", 3, 50, "three 0.167 ms steps x 50 solver iterations, each foot only its "
+                             "platform and wheel, the actuators force elements with their masses lumped (within the "
+                             "fidelity guard of the reference: docs/robot.md)", legs="lumped"),
 }
 """The physics profiles by name (docs/robot.md: what each costs and how far they differ)."""
-DEFAULT_PHYSICS_PROFILE = "reference"
-"""The profile the scenarios and the robot commands use unless told otherwise."""
+DEFAULT_PHYSICS_PROFILE = "lumped"
+"""The profile the scenarios and the robot commands use unless told otherwise (``reference`` stays
+selectable, and is what a ``PyBulletRobotConfig()`` built without a profile holds)."""
 
 
 def physics_profile(name: object) -> PhysicsProfile:

@@ -268,3 +268,31 @@ def test_the_export_lists_force_elements_and_no_closures(lumped: LumpedRobot, tm
         assert mass == pytest.approx(float(lumped._body_masses.sum()), rel=1e-12)
     finally:
         pb.disconnect()
+
+
+@pytest.mark.slow
+def test_the_lumped_profiles_swing_loop_does_not_oscillate() -> None:
+    """1 s of the default scenario in the lumped profile (the walk starts at 0.5 s: three legs swing).
+
+    The bounds of the fast profile's test (tests/test_physics_profiles.py), from the physics: the
+    period-2 amplitude of a swing foot's position <= 0.1 um, of a swing leg's thrust <= 10 N
+    (the friction preload); over the 60 s default scenario the lumped legs' largest is 1.1 N.
+    """
+    from sim.physics_check import swing_oscillation
+    from sim.scenario import load_scenario
+    from sim.walk import WalkRun, walk_metrics
+
+    sc = load_scenario("tripod").with_overrides(duration_s=1.0, physics="lumped")
+    walk = WalkRun(sc)
+    try:
+        walk.execute()
+        metrics = walk_metrics(walk)
+        arrays = walk.run.trace.arrays()
+    finally:
+        walk.close()
+    assert metrics["physics"] == "lumped" and metrics["qp_failures"] == 0 and not metrics["fell"]
+    assert metrics["closure_mm_max"] == 0.0
+    osc = swing_oscillation(arrays)
+    assert osc["swing_windows"] >= 1000
+    assert osc["swing_osc_foot_um_max"] <= 0.1
+    assert osc["swing_osc_thrust_n_max"] <= sc.robot.leg.friction_preload_n

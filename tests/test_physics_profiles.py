@@ -49,7 +49,7 @@ def stand_record(config: object | None = None, ticks: int = STAND_TICKS) -> dict
 def test_the_profiles_and_their_settings() -> None:
     from sim.world_config import DEFAULT_PHYSICS_PROFILE, PHYSICS_PROFILES, PyBulletRobotConfig
 
-    assert sorted(PHYSICS_PROFILES) == ["fast", "lumped", "reference"] and DEFAULT_PHYSICS_PROFILE == "reference"
+    assert sorted(PHYSICS_PROFILES) == ["fast", "lumped", "reference"] and DEFAULT_PHYSICS_PROFILE == "lumped"
     ref = PHYSICS_PROFILES["reference"]
     assert (ref.substeps, ref.solver_iterations) == (2, 50)
     # the class defaults are the reference profile: every world built without a profile is unchanged
@@ -60,7 +60,7 @@ def test_the_profiles_and_their_settings() -> None:
     assert fast.physics_summary() == {"physics": "fast", "substeps": 1, "solver_iterations": iterations}
     assert (fast.leg_model, PyBulletRobotConfig().leg_model) == ("articulated", "articulated")
     lumped = PyBulletRobotConfig().with_physics("lumped")
-    assert (lumped.leg_model, lumped.substeps, lumped.solver_iterations) == ("lumped", 2, 50)
+    assert (lumped.leg_model, lumped.substeps, lumped.solver_iterations) == ("lumped", 3, 50)
 
 
 @pytest.mark.parametrize("bad", ["turbo", "", "Fast", 3, None])
@@ -81,7 +81,7 @@ def test_scenarios_take_the_profile_from_world_physics() -> None:
     from sim.scenario import ScenarioError, load_scenario, parse_scenario
 
     sc = load_scenario("tripod")
-    assert (sc.world.physics, sc.world.substeps) == ("reference", 2)
+    assert (sc.world.physics, sc.world.substeps, sc.world.leg_model) == ("lumped", 3, "lumped")
     fast = parse_scenario({"name": "x", "duration_s": 1.0, "world": {"physics": "fast"}}, "x.toml")
     assert (fast.world.physics, fast.world.substeps, fast.world.solver_iterations) == ("fast", 1, 20)
     # a key given beside the profile overrides it
@@ -113,7 +113,7 @@ def test_a_stand_case_refuses_a_bad_profile() -> None:
     from legs.errors import ConfigError
     from sim.stand import StandCase
 
-    assert StandCase().physics == "reference"
+    assert StandCase().physics == "lumped"
     with pytest.raises(ConfigError, match="unknown physics profile 'turbo'"):
         StandCase(physics="turbo")
 
