@@ -143,8 +143,16 @@ def point_masses_inertia(mass_kg: float, points_m: np.ndarray) -> tuple[np.ndarr
     return centre, inertia
 
 
+INERTIA_ROUNDING = 1e-12
+"""Products of inertia below this fraction of the largest moment are written as 0: PyBullet
+diagonalises a URDF inertia, and a product of rounding size (1e-18) on equal moments would
+turn the link's inertial frame, which is a base's reported frame, by 45 degrees."""
+
+
 def _inertia_xml(mass_kg: float, origin_m: np.ndarray, inertia: np.ndarray) -> str:
-    i = inertia
+    i = np.array(inertia, dtype=float)
+    off = ~np.eye(3, dtype=bool)
+    i[off & (np.abs(i) < INERTIA_ROUNDING * float(np.abs(np.diag(i)).max()))] = 0.0
     return (f'    <inertial><origin xyz="{_fmt(origin_m)}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
             f'<inertia ixx="{float(i[0, 0])!r}" ixy="{float(i[0, 1])!r}" ixz="{float(i[0, 2])!r}" '
             f'iyy="{float(i[1, 1])!r}" iyz="{float(i[1, 2])!r}" izz="{float(i[2, 2])!r}"/></inertial>')
@@ -312,5 +320,6 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
     return paths
 
 
-__all__ = ["TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml", "lumped_body_share_kg",
-           "lumped_urdf_texts", "point_masses_inertia", "urdf_texts", "visual_xml", "wheel_axle_m"]
+__all__ = ["INERTIA_ROUNDING", "TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml",
+           "lumped_body_share_kg", "lumped_urdf_texts", "point_masses_inertia", "urdf_texts", "visual_xml",
+           "wheel_axle_m"]

@@ -296,3 +296,29 @@ def test_the_lumped_profiles_swing_loop_does_not_oscillate() -> None:
     assert osc["swing_windows"] >= 1000
     assert osc["swing_osc_foot_um_max"] <= 0.1
     assert osc["swing_osc_thrust_n_max"] <= sc.robot.leg.friction_preload_n
+
+
+def test_the_feet_report_the_platform_frame_and_roll_straight(lumped: LumpedRobot) -> None:
+    """Each foot's base frame is its URDF platform frame (no principal-axis turn), so the wheels roll along +x.
+
+    PyBullet reports a base's inertial frame; the lumped platform's moments are equal about x and
+    y, and a product of inertia of rounding size once turned that frame by 45 degrees (the robot
+    drove diagonally in wheel mode). Ramped to 2 rad/s over 0.2 s, 0.4 s in all, under LengthHold, the body
+    moves along the world x axis: sideways by under 2 % of the distance (the ramp's transient).
+    """
+    pb = lumped.client
+    for foot in lumped._foot_ids:
+        assert pb.getDynamicsInfo(foot, -1)[4] == (0.0, 0.0, 0.0, 1.0)
+    lumped.reset(0.0)
+    sensors = lumped.read()
+    law = LengthHold(lumped.static_thrusts_n(), np.array([s.lengths_m for s in sensors]), stiffness_npm=2e4,
+                     damping_nspm=1e3)
+    p0 = lumped.body_state()[0]
+    for tick in range(1, 801):
+        for k in range(lumped.n_legs):
+            lumped.set_wheel_mode(k, "velocity", 2.0 * min(1.0, tick / 400))
+        lumped.apply(law.update(lumped.read()))
+        lumped.advance()
+    d = lumped.body_state()[0][:2] - p0[:2]
+    assert d[0] > 0.01, d                                 # the 30 N m hubs accelerate 837 kg at about 1.4 m/s^2
+    assert abs(d[1]) < 0.02 * d[0], d
