@@ -43,7 +43,7 @@ from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
-from sim._quiet import pybullet
+from sim._quiet import bullet_client, pybullet
 from sim.bullet_common import (
     ActuatorBody,
     BulletWorld,
@@ -59,7 +59,7 @@ from sim.bullet_common import (
 )
 from sim.pybullet_leg import LegMechanism
 from sim.render import FrameRecorder, colour_robot
-from sim.sensor_kernels import leg_frame_states
+from sim.sensor_kernels import STATE_WIDTH, leg_frame_states, quaternion_matrices
 from sim.terrain import build_terrain
 from sim.urdf import urdf_texts, wheel_axle_m
 from sim.world_config import PyBulletRobotConfig
@@ -67,6 +67,8 @@ from sim.world_statics import WorldStatics
 
 WHEEL_MODES: tuple[str, ...] = ("locked", "velocity")
 """Wheel modes of :meth:`PyBulletRobot.set_wheel_mode`."""
+PARK_M = np.array([0.0, 0.0, 20.0])
+"""Where the feet wait for the first reset (m, world)."""
 
 
 # The plant -------------------------------------------------------------------------------
@@ -90,6 +92,19 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         mechanism: the closed-form model of one leg's mechanism without its wheel (for statics).
     """
 
+    def __new__(cls, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
+                **overrides: Any) -> "PyBulletRobot":
+        """The world of the config's leg model: a :class:`sim.lumped_robot.LumpedRobot` for ``lumped``."""
+        # the config's leg model picks the class: PyBulletRobot(robot, config) of the lumped
+        # profile is a sim.lumped_robot.LumpedRobot (a subclass, as pathlib.Path gives a PosixPath)
+        if cls is PyBulletRobot:
+            cfg = with_overrides(PyBulletRobotConfig() if config is None else config, overrides, "PyBulletRobot")
+            if cfg.leg_model == "lumped":
+                from sim.lumped_robot import LumpedRobot
+
+                cls = LumpedRobot
+        return super().__new__(cls)
+
     def __init__(self, robot: RobotConfig | None = None, config: PyBulletRobotConfig | None = None,
                  **overrides: Any) -> None:
         cfg = with_overrides(PyBulletRobotConfig() if config is None else config, overrides, "PyBulletRobot")
@@ -108,7 +123,7 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self.n_actuators = leg.n_actuators
         self.sample_time_s = cfg.sample_time_s
         self.actuator = ActuatorBody.from_configs(leg, cfg)
-        self.mechanism = LegMechanism(leg, self.actuator, 0.0)
+        self.mechanism = self._leg_mechanism()
         self.kins = [Kinematics(leg, f"leg {k}") for k in range(self.n_legs)]
         self._names = [f"leg {k} ({LEG_NAMES[k]})" if self.n_legs == len(LEG_NAMES) else f"leg {k}"
                        for k in range(self.n_legs)]
@@ -146,7 +161,12 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         super().close()
 
     # World construction ---------------------------------------------------------------
-    def _build(self) -> None:
+    def _leg_mechanism(self) -> LegMechanism:
+        """The closed-form model of one leg's mechanism without its wheel, for the statics."""
+        return LegMechanism(self.leg, self.actuator, 0.0)
+
+    def _load_world(self) -> bullet_client.BulletClient:
+        """Physics set-up, terrain, the body and the feet (``_body_id``, ``_foot_ids``, ``_wheel``)."""
         cfg, robot = self.config, self.robot
         pb = self._start_physics(cfg, self._dt_s, contactERP=cfg.contact_erp, frictionERP=cfg.friction_erp,
                                  contactSlop=cfg.contact_slop_m)
@@ -157,7 +177,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         # implicit cylinders: without the flag PyBullet meshes a URDF cylinder and adds a 1 mm margin
         flags = (pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
                  | pybullet.URDF_USE_IMPLICIT_CYLINDER)
-        park = np.array([0.0, 0.0, 20.0])               # where the feet wait for the first reset
         with tempfile.TemporaryDirectory(prefix="naza_robot_") as tmp:
             body_path = os.path.join(tmp, "body.urdf")
             foot_path = os.path.join(tmp, "foot.urdf")
@@ -165,23 +184,39 @@ class PyBulletRobot(WorldStatics, BulletWorld):
             write_text(foot_path, foot_urdf)
             self._body_id = pb.loadURDF(body_path, basePosition=[0.0, 0.0, robot.standing_height_m()],
                                         useFixedBase=False, flags=flags)
-            self._foot_ids = [pb.loadURDF(foot_path, basePosition=(park + [3.0 * k, 0.0, 0.0]).tolist(),
+            self._foot_ids = [pb.loadURDF(foot_path, basePosition=(PARK_M + [3.0 * k, 0.0, 0.0]).tolist(),
                                           useFixedBase=False, flags=flags) for k in range(self.n_legs)]
-        m = self.n_actuators
         foot0 = self._foot_ids[0]
-        n_joints = pb.getNumJoints(foot0)
-        names = {pb.getJointInfo(foot0, j)[1].decode(): j for j in range(n_joints)}
-        self._wheel = names["wheel"]
-        self._u1 = [names[f"u{i}_x"] for i in range(m)]
-        self._u2 = [names[f"u{i}_y"] for i in range(m)]
-        self._pr = [names[f"p{i}"] for i in range(m)]     # the prismatic joints; child links: the cylinders
-        self._payload_link = 0 if pb.getNumJoints(self._body_id) else None
+        self._foot_joint_names = {pb.getJointInfo(foot0, j)[1].decode(): j for j in range(pb.getNumJoints(foot0))}
+        self._wheel = self._foot_joint_names["wheel"]
+        self._payload_link = 0 if robot.payload_kg > 0.0 else None
         free_joints(pb, self._body_id)
         for foot in self._foot_ids:
             free_joints(pb, foot)
             pb.changeDynamics(foot, self._wheel, lateralFriction=robot.ground_friction, rollingFriction=0.0,
                               spinningFriction=0.0, restitution=0.0)
         pb.changeDynamics(self._body_id, -1, lateralFriction=robot.ground_friction, restitution=0.0)
+        self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
+                                      for j in range(-1, pb.getNumJoints(self._body_id))])
+        self._bases = [self._body_id, *self._foot_ids]
+        self._wheel_of = {(foot, self._wheel): k for k, foot in enumerate(self._foot_ids)}
+        self._terrain_set = frozenset(self._terrain_ids)
+        self._get_contact_points = pb.getContactPoints
+        self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
+        """Body joints a_i of every leg ``(n_legs, 6, 3)`` in the body frame (about its centre of mass) (m)."""
+        return pb
+
+    def _build(self) -> None:
+        pb = self._load_world()
+        cfg = self.config
+        m = self.n_actuators
+        foot0 = self._foot_ids[0]
+        n_joints = pb.getNumJoints(foot0)
+        names = self._foot_joint_names
+        park = PARK_M
+        self._u1 = [names[f"u{i}_x"] for i in range(m)]
+        self._u2 = [names[f"u{i}_y"] for i in range(m)]
+        self._pr = [names[f"p{i}"] for i in range(m)]     # the prismatic joints; child links: the cylinders
         # the chains as PyBullet stores them (the same URDF for every foot), in the platform frame B
         chains = read_back_chains(pb, foot0, list(range(n_joints)), self._u1, self._pr, park, np.eye(3))
         self._b_sim_m = chains.base_joints_m
@@ -189,7 +224,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self.length_offsets_m = np.tile(chains.length_offsets_m, (self.n_legs, 1))
         self._tip_in_com = chains.tip_in_com_m
         # closures: upper end of cylinder (k, i) to body point hip_k + R_hip_k a_i (body COM = frame origin)
-        self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
         self._constraint_ids = [self._close_loop(foot, self._pr[i], self._body_id, self._tip_in_com[i].tolist(),
                                                  self.body_joints_m[k, i].tolist(), cfg.erp)
                                 for k, foot in enumerate(self._foot_ids) for i in range(m)]
@@ -197,8 +231,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self._foot_link_masses = np.array([pb.getDynamicsInfo(foot0, j)[0] for j in self._foot_links])
         self._foot_base_mass = float(pb.getDynamicsInfo(foot0, -1)[0])
         self._cross_mass_kg = float(self._foot_link_masses[self._u1[0]])
-        self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
-                                      for j in range(-1, pb.getNumJoints(self._body_id))])
         colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, self._u2, self._pr)
         self._bind_hot_loop()
 
@@ -323,29 +355,43 @@ class PyBulletRobot(WorldStatics, BulletWorld):
     # The queries below are made once per physics state: RobotRun, the host and the friction
     # law ask for the same state several times per tick. Each is cached in _state_cache as
     # read-only arrays until the next physics step or reset; the public methods return copies.
+    def _raw_state(self) -> np.ndarray:
+        """Body and feet base states ``(1 + n_legs, STATE_WIDTH)``: position, quaternion, velocity, omega (world).
+
+        14 queries (pose and velocity of every base) into one array; read-only, cached.
+        """
+        got = self._state_cache.get("raw")
+        if got is None:
+            pose, vel = self._get_base_pose, self._get_base_velocity
+            flat: list[float] = []
+            for mb in self._bases:
+                p, q = pose(mb)
+                v, w = vel(mb)
+                flat += [*p, *q, *v, *w]
+            got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
+            got.flags.writeable = False
+            self._state_cache["raw"] = got
+        return got
+
+    def _rotations(self) -> np.ndarray:
+        """Rotations ``(1 + n_legs, 3, 3)`` of the body (row 0) and the feet (read-only, cached)."""
+        got = self._state_cache.get("rot")
+        if got is None:
+            got = np.empty((len(self._bases), 3, 3))
+            quaternion_matrices(self._raw_state(), got)
+            got.flags.writeable = False
+            self._state_cache["rot"] = got
+        return got
+
     def _body_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Body position ``(3,)``, rotation ``(3, 3)``, velocity ``(3,)``, omega ``(3,)`` (world; read-only)."""
-        got = self._state_cache.get("body")
-        if got is None:
-            pos, quat = self._get_base_pose(self._body_id)
-            lin, ang = self._get_base_velocity(self._body_id)
-            got = _read_only(np.array(pos), np.array(self._matrix_from_quaternion(quat)).reshape(3, 3),
-                             np.array(lin), np.array(ang))
-            self._state_cache["body"] = got
-        return got
+        raw = self._raw_state()
+        return raw[0, 0:3], self._rotations()[0], raw[0, 7:10], raw[0, 10:13]
 
     def _feet(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Feet positions ``(n, 3)``, rotations ``(n, 3, 3)``, velocities and omegas ``(n, 3)`` (world; read-only)."""
-        got = self._state_cache.get("feet")
-        if got is None:
-            poses = [self._get_base_pose(foot) for foot in self._foot_ids]
-            twists = [self._get_base_velocity(foot) for foot in self._foot_ids]
-            matrix = self._matrix_from_quaternion
-            rot = np.array([matrix(p[1]) for p in poses]).reshape(self.n_legs, 3, 3)
-            got = _read_only(np.array([p[0] for p in poses]), rot, np.array([t[0] for t in twists]),
-                             np.array([t[1] for t in twists]))
-            self._state_cache["feet"] = got
-        return got
+        raw = self._raw_state()
+        return raw[1:, 0:3], self._rotations()[1:], raw[1:, 7:10], raw[1:, 10:13]
 
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`joint_states`, the cached read-only arrays."""
@@ -461,17 +507,20 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         got = self._state_cache.get("contacts")
         if got is None:
             # one query of every contact point, summed per wheel in PyBullet's order (the same
-            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot)
-            forces = np.zeros(self.n_legs)
-            terrain = set(self._terrain_ids)
-            leg_of = {foot: k for k, foot in enumerate(self._foot_ids)}
-            wheel = self._wheel
-            for p in self.client.getContactPoints():
-                body_a, body_b, link_a, link_b = p[1], p[2], p[3], p[4]
-                if link_a == wheel and body_a in leg_of and body_b in terrain:
-                    forces[leg_of[body_a]] += p[9]
-                elif link_b == wheel and body_b in leg_of and body_a in terrain:
-                    forces[leg_of[body_b]] += p[9]
+            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot); the wheels
+            # are looked up by (body, link) in one dict
+            sums = [0.0] * self.n_legs
+            wheel_of, terrain = self._wheel_of, self._terrain_set
+            for p in self._get_contact_points():
+                k = wheel_of.get((p[1], p[3]))
+                if k is not None:
+                    if p[2] in terrain:
+                        sums[k] += p[9]
+                    continue
+                k = wheel_of.get((p[2], p[4]))
+                if k is not None and p[1] in terrain:
+                    sums[k] += p[9]
+            forces = np.array(sums)
             got = _read_only(forces > self.config.contact_force_threshold_n, forces)
             self._state_cache["contacts"] = got
         return got[0].copy(), got[1].copy()

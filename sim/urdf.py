@@ -124,8 +124,85 @@ def wheel_axle_m(robot: RobotConfig) -> float:
     return robot.wheel_offset_m + robot.wheel_radius_m
 
 
+def lumped_body_share_kg(leg: LegConfig) -> float:
+    """The share of one actuator's mass the lumped legs put at its body joint a_i (kg).
+
+    :meth:`legs.config.LegConfig.lumped_actuator_mass_kg` (piston plus a third of the cylinder,
+    the leg model's lumping) goes to the platform joint b_i; the rest of the cylinder, two
+    thirds, stays at a_i on the body, so that the robot weighs what it weighs articulated.
+    """
+    return leg.cylinder_mass_kg + leg.piston_mass_kg - leg.lumped_actuator_mass_kg()
+
+
+def point_masses_inertia(mass_kg: float, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre ``(3,)`` and inertia ``(3, 3)`` about it of equal point masses at ``points_m`` ``(N, 3)``."""
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+    centre = pts.mean(axis=0)
+    rel = pts - centre
+    inertia = mass_kg * (np.sum(rel * rel) * np.eye(3) - rel.T @ rel)
+    return centre, inertia
+
+
+INERTIA_ROUNDING = 1e-12
+"""Products of inertia below this fraction of the largest moment are written as 0: PyBullet
+diagonalises a URDF inertia, and a product of rounding size (1e-18) on equal moments would
+turn the link's inertial frame, which is a base's reported frame, by 45 degrees."""
+
+
+def _inertia_xml(mass_kg: float, origin_m: np.ndarray, inertia: np.ndarray) -> str:
+    i = np.array(inertia, dtype=float)
+    off = ~np.eye(3, dtype=bool)
+    i[off & (np.abs(i) < INERTIA_ROUNDING * float(np.abs(np.diag(i)).max()))] = 0.0
+    return (f'    <inertial><origin xyz="{_fmt(origin_m)}" rpy="0 0 0"/><mass value="{mass_kg!r}"/>'
+            f'<inertia ixx="{float(i[0, 0])!r}" ixy="{float(i[0, 1])!r}" ixz="{float(i[0, 2])!r}" '
+            f'iyy="{float(i[1, 1])!r}" iyz="{float(i[1, 2])!r}" izz="{float(i[2, 2])!r}"/></inertial>')
+
+
 def urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
-    """URDF texts of the body (body box and payload) and of one foot (platform, wheel, six chains)."""
+    """URDF texts of the body and of one foot, for the config's leg model.
+
+    Articulated: the body (body box and payload) and the foot (platform, wheel, six chains).
+    Lumped (:func:`lumped_urdf_texts`): the body with its share of the actuators, the foot
+    of platform (with its share) and wheel.
+    """
+    if config.leg_model == "lumped":
+        return lumped_urdf_texts(robot, config)
+    return _articulated_urdf_texts(robot, config)
+
+
+def lumped_urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
+    """URDF texts of the lumped legs' body and foot (docs/pybullet-robot.md, the lumped legs).
+
+    The body: the articulated body plus a fixed link ``housings`` holding, as point masses at
+    the 36 body joints a_i, the cylinders' share :func:`lumped_body_share_kg` (no link when it
+    is 0). The foot: the platform carrying, at its six joints b_i, the leg model's lumped mass
+    (piston plus a third of the cylinder, :meth:`legs.config.LegConfig.moving_inertia_kgm2`),
+    and the wheel; no chains.
+    """
+    leg = robot.leg
+    body_urdf, foot_urdf = _articulated_urdf_texts(robot, config)
+    share = lumped_body_share_kg(leg)
+    if share > 0.0:
+        hips = robot.hips_m()
+        a_m = leg.base_joints_m()
+        points = np.array([hips[k] + a_m @ robot.hip_rotation(k).T for k in range(robot.n_legs)])
+        total = share * points.shape[0] * points.shape[1]
+        centre, inertia = point_masses_inertia(share, points)
+        housings = ['  <joint name="housings_mount" type="fixed">', '    <parent link="body"/>',
+                    '    <child link="housings"/>', '    <origin xyz="0 0 0" rpy="0 0 0"/>', '  </joint>',
+                    '  <link name="housings">', _inertia_xml(total, centre, inertia), '  </link>']
+        body_urdf = body_urdf.replace("</robot>\n", "\n".join(housings) + "\n</robot>\n")
+    plat_mass = leg.moving_mass_kg(actuators=True)
+    plat = f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{leg.platform_mass_kg!r}"/>'
+    start = foot_urdf.index(plat)
+    end = foot_urdf.index("\n", start)
+    foot_urdf = (foot_urdf[:start] + _inertia_xml(plat_mass, np.zeros(3), leg.moving_inertia_kgm2(actuators=True))
+                 + foot_urdf[end:])
+    cut = foot_urdf.index('  <joint name="u0_x"')
+    return body_urdf, foot_urdf[:cut] + "</robot>\n"
+
+
+def _articulated_urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, str]:
     cfg, leg = config, robot.leg
     sx, sy, sz = robot.body_size_m
     ixx, iyy, izz = (float(v) for v in robot.body_inertia_kgm2())
@@ -176,6 +253,9 @@ def urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, st
 def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict[str, str]:
     """Write the model: the open-chain body, one foot, and the closures beside them.
 
+    For the lumped legs the foot is its platform and wheel, the JSON lists no closures and the
+    36 force elements (body point in the body frame, platform point in the platform frame).
+
     Files in ``directory`` (created): ``naza_body.urdf`` (body box and payload;
     floating base), ``naza_foot.urdf`` (platform, wheel and six chains, loaded once per
     leg) and ``naza_closures.json`` (the 36 spherical joints: cylinder link and point in
@@ -205,7 +285,7 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
         feet.append({"leg": k, "name": f"foot{k}", "urdf": os.path.basename(paths["foot"]),
                      "standing_position_m": p.tolist(), "standing_rpy_rad": matrix_to_rpy(r_n).tolist()})
     n, m = world.n_legs, world.n_actuators
-    closures = [{"type": "point2point", "leg": k, "actuator": i,
+    closures: list[dict[str, object]] = [{"type": "point2point", "leg": k, "actuator": i,
                  "parent": f"foot{k}", "parent_urdf": os.path.basename(paths["foot"]),
                  "parent_link": f"cylinder{i}", "parent_point_link_frame_m": [0.0, 0.0, 0.0],
                  "parent_point_com_frame_m": [0.0, 0.0, world.actuator.cylinder_com_m],
@@ -213,14 +293,26 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
                  "child_point_link_frame_m": world.body_joints_m[k, i].tolist(),
                  "child_point_com_frame_m": world.body_joints_m[k, i].tolist()}
                 for k in range(n) for i in range(m)]
+    if world.config.leg_model == "lumped":
+        # no chains: the actuators are force elements between the body and platform joints
+        b_m = world.leg.platform_joints_m()
+        elements = [{"type": "force_element", "leg": k, "actuator": i,
+                     "body_point_m": world.body_joints_m[k, i].tolist(), "platform_point_m": b_m[i].tolist()}
+                    for k in range(n) for i in range(m)]
+        closures, dof = [], {"body_multibody": 6, "foot_multibody": 7, "coordinates": 6 + 7 * n,
+                             "closure_equations": 0, "mechanism": 6 + n * m + n}
+    else:
+        elements, dof = [], {"body_multibody": 6, "foot_multibody": 7 + 3 * m, "coordinates": 6 + n * (7 + 3 * m),
+                             "closure_equations": 3 * n * m, "mechanism": 6 + n * m + n}
     doc = {
+        "leg_model": world.config.leg_model,
+        "force_elements": elements,
         "standing_body_pose": body_pose.tolist(),
         "feet": feet,
         "closures": closures,
         "length_offsets_m": world.length_offsets_m.tolist(),
         "wheel_joint": "wheel",
-        "dof": {"body_multibody": 6, "foot_multibody": 7 + 3 * m, "coordinates": 6 + n * (7 + 3 * m),
-                "closure_equations": 3 * n * m, "mechanism": 6 + n * m + n},
+        "dof": dof,
     }
     write_text(paths["body"], body_urdf)
     write_text(paths["foot"], foot_urdf)
@@ -228,5 +320,6 @@ def export_urdf(world: PyBulletRobot, directory: str | os.PathLike[str]) -> dict
     return paths
 
 
-__all__ = ["TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml", "urdf_texts",
-           "visual_xml", "wheel_axle_m"]
+__all__ = ["INERTIA_ROUNDING", "TINY_PAYLOAD_SIDE_M", "chain_frames", "chain_urdf", "export_urdf", "inertial_xml",
+           "lumped_body_share_kg", "lumped_urdf_texts", "point_masses_inertia", "urdf_texts", "visual_xml",
+           "wheel_axle_m"]
