@@ -261,7 +261,9 @@ def add_walk_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     add_duration_arg(p, None, "the scenario's")
     p.add_argument("--payload-kg", type=float, default=None, metavar="KG", help="payload (default: the scenario's)")
-    add_physics_arg(p, None, "the scenario's [world] physics key, else reference")
+    from sim.world_config import DEFAULT_PHYSICS_PROFILE
+
+    add_physics_arg(p, None, f"the scenario's [world] physics key, else {DEFAULT_PHYSICS_PROFILE}")
     p.add_argument("--sensors", choices=("ideal", "realistic"), default=None,
                    help="sensor profile (default: the scenario's [sensors] table, ideal when it has none): ideal "
                         "is the true state, realistic the robot's encoders, load cells, IMU, latencies and "
