@@ -181,6 +181,9 @@ class PyBulletRobot(WorldStatics, BulletWorld):
             free_joints(pb, foot)
             pb.changeDynamics(foot, self._wheel, lateralFriction=robot.ground_friction, rollingFriction=0.0,
                               spinningFriction=0.0, restitution=0.0)
+            if cfg.wheel_contact_stiffness_npm > 0.0:          # a compliant tyre (rigid when 0)
+                pb.changeDynamics(foot, self._wheel, contactStiffness=cfg.wheel_contact_stiffness_npm,
+                                  contactDamping=cfg.wheel_contact_damping_nspm)
         pb.changeDynamics(self._body_id, -1, lateralFriction=robot.ground_friction, restitution=0.0)
         # the chains as PyBullet stores them (the same URDF for every foot), in the platform frame B
         chains = read_back_chains(pb, foot0, list(range(n_joints)), self._u1, self._pr, park, np.eye(3))

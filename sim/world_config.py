@@ -185,6 +185,13 @@ class PyBulletRobotConfig(BulletSettings):
     """Largest torque of a wheel's hub motor in velocity mode (N m)."""
     brake_torque_nm: float = 1000.0
     """Largest torque that holds a locked wheel (N m)."""
+    wheel_contact_stiffness_npm: float = 0.0
+    """Radial stiffness of a wheel's tyre against the ground (N/m; 0: rigid contact). PyBullet
+    turns it and :attr:`wheel_contact_damping_nspm` into the contact's ERP and CFM: a spring and
+    damper in the contact's normal (docs/walking.md, wheel mode on rolling ground)."""
+    wheel_contact_damping_nspm: float = 0.0
+    """Damping of the tyre in the contact's normal (N s/m); used only with a stiffness > 0."""
+    """Largest torque that holds a locked wheel (N m)."""
     contact_force_threshold_n: float = 1.0
     """A wheel is in contact when its ground normal force exceeds this (N)."""
     penetration_tolerance_m: float = 1e-3
@@ -213,7 +220,8 @@ class PyBulletRobotConfig(BulletSettings):
         for name in ("sample_time_s", "wheel_torque_limit_nm", "brake_torque_nm", "frame_period_s",
                      "camera_distance_m"):
             check_number(name, getattr(self, name), 0.0, strict=True)
-        for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m"):
+        for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m",
+                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm"):
             check_number(name, getattr(self, name), 0.0, strict=False)
         for name in ("camera_yaw_deg", "camera_pitch_deg"):
             check_number(name, getattr(self, name), -math.inf, strict=True)
