@@ -122,6 +122,34 @@ def rough_heights(amplitude_m: float, correlation_m: float, size_m: tuple[float,
     return amplitude_m + smooth * fade
 
 
+def facet_deviation_m(terrain: Terrain) -> float:
+    """Largest height difference (m) between PyBullet's surface of a height field and :func:`ground_height_m`.
+
+    PyBullet splits every grid cell into two triangles; :func:`ground_height_m` interpolates the
+    cell bilinearly. The two surfaces meet at the corners and differ most at the cell's centre,
+    by a quarter of the cell's twist ``|h00 - h10 - h01 + h11|``. 0 for a terrain without a field.
+    """
+    if terrain.kind != "heightfield":
+        return 0.0
+    h = np.asarray(terrain.heights_m, dtype=float)
+    return float(np.max(np.abs(h[:-1, :-1] - h[:-1, 1:] - h[1:, :-1] + h[1:, 1:]))) / 4.0
+
+
+def facet_kink_rad(terrain: Terrain) -> float:
+    """Largest change of slope (rad) from one grid cell of a height field to the next, along x or y.
+
+    A rigid wheel rolling at speed v over a concave kink of angle a has its vertical velocity
+    changed by about v a in one physics step: the impulse that the contact, not the tyre, then
+    absorbs (docs/walking.md, wheel mode on rolling ground). 0 for a terrain without a field.
+    """
+    if terrain.kind != "heightfield":
+        return 0.0
+    h = np.asarray(terrain.heights_m, dtype=float)
+    c = terrain.cell_size_m
+    kinks = [np.abs(np.diff(np.arctan(np.diff(h, axis=a) / c), axis=a)) for a in (0, 1) if h.shape[a] > 2]
+    return float(max((np.max(k) for k in kinks), default=0.0))
+
+
 def ground_height_m(terrain: Terrain, x_m: float, y_m: float) -> float:
     """Height of the ground (m) at world ``(x_m, y_m)``: the plane, the boxes, the height field (bilinear)."""
     z = 0.0
@@ -146,5 +174,5 @@ def ground_height_m(terrain: Terrain, x_m: float, y_m: float) -> float:
     return z
 
 
-__all__ = ["ROUGH_MAX_M", "SLOPE_DIRECTIONS", "SLOPE_MAX_DEG", "build_terrain", "ground_height_m", "rough_heights",
-           "slope_heights"]
+__all__ = ["ROUGH_MAX_M", "SLOPE_DIRECTIONS", "SLOPE_MAX_DEG", "build_terrain", "facet_deviation_m", "facet_kink_rad",
+           "ground_height_m", "rough_heights", "slope_heights"]

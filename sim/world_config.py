@@ -191,6 +191,10 @@ class PyBulletRobotConfig(BulletSettings):
     damper in the contact's normal (docs/walking.md, wheel mode on rolling ground)."""
     wheel_contact_damping_nspm: float = 0.0
     """Damping of the tyre in the contact's normal (N s/m); used only with a stiffness > 0."""
+    contact_breaking_threshold_m: float = 0.0
+    """Drift (m) after which PyBullet drops a cached contact point (0: PyBullet's 0.02 m). A
+    compliant tyre sinks into the ground, so the points a rolling wheel leaves behind stay in
+    contact, each another spring, until they drift this far: a tyre wants about 1 mm."""
     """Largest torque that holds a locked wheel (N m)."""
     contact_force_threshold_n: float = 1.0
     """A wheel is in contact when its ground normal force exceeds this (N)."""
@@ -221,7 +225,7 @@ class PyBulletRobotConfig(BulletSettings):
                      "camera_distance_m"):
             check_number(name, getattr(self, name), 0.0, strict=True)
         for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m",
-                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm"):
+                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm", "contact_breaking_threshold_m"):
             check_number(name, getattr(self, name), 0.0, strict=False)
         for name in ("camera_yaw_deg", "camera_pitch_deg"):
             check_number(name, getattr(self, name), -math.inf, strict=True)
