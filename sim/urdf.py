@@ -152,6 +152,7 @@ def urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, st
     r, w, mw = robot.wheel_radius_m, robot.wheel_width_m, robot.wheel_mass_kg
     i_axle, i_trans = 0.5 * mw * r * r, mw * (3.0 * r * r + w * w) / 12.0
     cyl = f'<cylinder radius="{r!r}" length="{w!r}"/>'
+    tread = cyl if cfg.wheel_collision == "cylinder" else f'<sphere radius="{r!r}"/>'     # a crowned tyre
     half_pi = repr(0.5 * math.pi)
     foot = ['<?xml version="1.0"?>', '<robot name="naza_foot">', '  <link name="platform">',
             f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{leg.platform_mass_kg!r}"/>'
@@ -165,7 +166,7 @@ def urdf_texts(robot: RobotConfig, config: PyBulletRobotConfig) -> tuple[str, st
             f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mw!r}"/>'
             f'<inertia ixx="{i_trans!r}" ixy="0" ixz="0" iyy="{i_axle!r}" iyz="0" izz="{i_trans!r}"/></inertial>',
             f'    <visual><origin xyz="0 0 0" rpy="{half_pi} 0 0"/><geometry>{cyl}</geometry></visual>',
-            f'    <collision><origin xyz="0 0 0" rpy="{half_pi} 0 0"/><geometry>{cyl}</geometry></collision>',
+            f'    <collision><origin xyz="0 0 0" rpy="{half_pi} 0 0"/><geometry>{tread}</geometry></collision>',
             '  </link>']
     foot += chain_urdf(leg, cfg, ActuatorBody.from_configs(leg, cfg), "platform", leg.platform_joints_m(),
                        chain_frames(leg, rising=True), rising=True)

@@ -21,6 +21,8 @@ from sim.bullet_common import BulletSettings, check_number, check_unit_interval
 
 TERRAIN_KINDS: tuple[str, ...] = ("flat", "steps", "heightfield")
 """Kinds of :class:`Terrain`."""
+WHEEL_COLLISIONS: tuple[str, ...] = ("cylinder", "sphere")
+"""Collision shapes of a wheel (:attr:`PyBulletRobotConfig.wheel_collision`)."""
 
 
 @dataclass(frozen=True)
@@ -191,6 +193,9 @@ class PyBulletRobotConfig(BulletSettings):
     damper in the contact's normal (docs/walking.md, wheel mode on rolling ground)."""
     wheel_contact_damping_nspm: float = 0.0
     """Damping of the tyre in the contact's normal (N s/m); used only with a stiffness > 0."""
+    wheel_collision: str = "cylinder"
+    """The wheel's collision shape: ``cylinder`` (a flat tread, a line contact) or ``sphere`` (a
+    fully crowned tread of the wheel's radius, one contact point on smooth ground)."""
     contact_breaking_threshold_m: float = 0.0
     """Drift (m) after which PyBullet drops a cached contact point (0: PyBullet's 0.02 m). A
     compliant tyre sinks into the ground, so the points a rolling wheel leaves behind stay in
@@ -231,6 +236,8 @@ class PyBulletRobotConfig(BulletSettings):
             check_number(name, getattr(self, name), -math.inf, strict=True)
         for name in ("contact_erp", "friction_erp"):
             check_unit_interval(name, getattr(self, name))
+        if self.wheel_collision not in WHEEL_COLLISIONS:
+            raise ConfigError(f"wheel_collision must be one of {list(WHEEL_COLLISIONS)}, got {self.wheel_collision!r}")
         if not isinstance(self.imu_noise, ImuNoise):
             raise ConfigError(f"imu_noise must be an ImuNoise, got {type(self.imu_noise).__name__}")
         if not isinstance(self.terrain, Terrain):
@@ -250,5 +257,5 @@ class PyBulletRobotConfig(BulletSettings):
         return {"physics": self.physics, "substeps": self.substeps, "solver_iterations": self.solver_iterations}
 
 
-__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "ImuNoise", "PhysicsProfile",
+__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "WHEEL_COLLISIONS", "ImuNoise", "PhysicsProfile",
            "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]
