@@ -150,8 +150,6 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         cfg, robot = self.config, self.robot
         pb = self._start_physics(cfg, self._dt_s, contactERP=cfg.contact_erp, frictionERP=cfg.friction_erp,
                                  contactSlop=cfg.contact_slop_m)
-        if cfg.contact_breaking_threshold_m > 0.0:
-            pb.setPhysicsEngineParameter(contactBreakingThreshold=cfg.contact_breaking_threshold_m)
         if cfg.gui:
             pb.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
         self._terrain_ids = build_terrain(pb, cfg.terrain)

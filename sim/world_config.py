@@ -189,18 +189,14 @@ class PyBulletRobotConfig(BulletSettings):
     """Largest torque that holds a locked wheel (N m)."""
     wheel_contact_stiffness_npm: float = 0.0
     """Radial stiffness of a wheel's tyre against the ground (N/m; 0: rigid contact). PyBullet
-    turns it and :attr:`wheel_contact_damping_nspm` into the contact's ERP and CFM: a spring and
-    damper in the contact's normal (docs/walking.md, wheel mode on rolling ground)."""
+    turns it and :attr:`wheel_contact_damping_nspm` into the ERP and CFM of every contact point
+    of the wheel: a spring and damper in the contact's normal, per point (a ``sphere`` wheel has
+    one on smooth ground, a ``cylinder`` 1-4 as it rolls: docs/walking.md, the tyre)."""
     wheel_contact_damping_nspm: float = 0.0
     """Damping of the tyre in the contact's normal (N s/m); used only with a stiffness > 0."""
     wheel_collision: str = "cylinder"
     """The wheel's collision shape: ``cylinder`` (a flat tread, a line contact) or ``sphere`` (a
     fully crowned tread of the wheel's radius, one contact point on smooth ground)."""
-    contact_breaking_threshold_m: float = 0.0
-    """Drift (m) after which PyBullet drops a cached contact point (0: PyBullet's 0.02 m). A
-    compliant tyre sinks into the ground, so the points a rolling wheel leaves behind stay in
-    contact, each another spring, until they drift this far: a tyre wants about 1 mm."""
-    """Largest torque that holds a locked wheel (N m)."""
     contact_force_threshold_n: float = 1.0
     """A wheel is in contact when its ground normal force exceeds this (N)."""
     penetration_tolerance_m: float = 1e-3
@@ -230,7 +226,7 @@ class PyBulletRobotConfig(BulletSettings):
                      "camera_distance_m"):
             check_number(name, getattr(self, name), 0.0, strict=True)
         for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m",
-                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm", "contact_breaking_threshold_m"):
+                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm"):
             check_number(name, getattr(self, name), 0.0, strict=False)
         for name in ("camera_yaw_deg", "camera_pitch_deg"):
             check_number(name, getattr(self, name), -math.inf, strict=True)

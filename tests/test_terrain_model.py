@@ -64,8 +64,10 @@ def test_the_rolling_ground_is_fine_enough_for_the_wheels() -> None:
 
 def test_tyre_settings_are_checked_by_key() -> None:
     assert PyBulletRobotConfig().wheel_contact_stiffness_npm == 0.0            # rigid unless a scenario asks
-    for key in ("wheel_contact_stiffness_npm", "wheel_contact_damping_nspm", "contact_breaking_threshold_m"):
+    for key in ("wheel_contact_stiffness_npm", "wheel_contact_damping_nspm"):
         with pytest.raises(ConfigError, match=key):
             PyBulletRobotConfig(**{key: -1.0})
         with pytest.raises(ScenarioError, match=rf"t.toml: \[world\]: {key}"):
             parse_scenario({"duration_s": 1.0, "world": {key: float("nan")}}, "t.toml")
+    with pytest.raises(ConfigError, match=r"wheel_collision must be one of \['cylinder', 'sphere'\], got 'torus'"):
+        PyBulletRobotConfig(wheel_collision="torus")
