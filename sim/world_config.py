@@ -253,5 +253,5 @@ class PyBulletRobotConfig(BulletSettings):
         return {"physics": self.physics, "substeps": self.substeps, "solver_iterations": self.solver_iterations}
 
 
-__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "WHEEL_COLLISIONS", "ImuNoise", "PhysicsProfile",
-           "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]
+__all__ = ["DEFAULT_PHYSICS_PROFILE", "PHYSICS_PROFILES", "TERRAIN_KINDS", "WHEEL_COLLISIONS", "ImuNoise",
+           "PhysicsProfile", "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]

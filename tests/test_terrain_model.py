@@ -27,11 +27,11 @@ def test_the_simulated_height_field_is_the_ground_height_within_its_facets(name:
         rng = np.random.default_rng(5)
         x = rng.uniform(-0.95 * half_x, 0.95 * half_x, 2000)
         y = rng.uniform(-0.95 * half_y, 0.95 * half_y, 2000)
-        hits = pb.rayTestBatch([[a, b, 1.0] for a, b in zip(x, y)], [[a, b, -1.0] for a, b in zip(x, y)])
+        hits = pb.rayTestBatch([[a, b, 1.0] for a, b in zip(x, y, strict=True)], [[a, b, -1.0] for a, b in zip(x, y, strict=True)])
     finally:
         pb.disconnect()
     z = np.array([hit[3][2] for hit in hits])
-    want = np.array([ground_height_m(terrain, a, b) for a, b in zip(x, y)])
+    want = np.array([ground_height_m(terrain, a, b) for a, b in zip(x, y, strict=True)])
     # each cell is two triangles in PyBullet and a bilinear patch in ground_height_m: they differ by
     # at most a quarter of the cell's twist (facet_deviation_m), plus float32 rounding
     bound = facet_deviation_m(terrain)
