@@ -27,7 +27,8 @@ def test_the_simulated_height_field_is_the_ground_height_within_its_facets(name:
         rng = np.random.default_rng(5)
         x = rng.uniform(-0.95 * half_x, 0.95 * half_x, 2000)
         y = rng.uniform(-0.95 * half_y, 0.95 * half_y, 2000)
-        hits = pb.rayTestBatch([[a, b, 1.0] for a, b in zip(x, y, strict=True)], [[a, b, -1.0] for a, b in zip(x, y, strict=True)])
+        points = list(zip(x, y, strict=True))
+        hits = pb.rayTestBatch([[a, b, 1.0] for a, b in points], [[a, b, -1.0] for a, b in points])
     finally:
         pb.disconnect()
     z = np.array([hit[3][2] for hit in hits])
