@@ -116,6 +116,8 @@ class WheelMode:
         n = robot.n_legs
         virtual0 = np.array([0.0, 0.0, body[2], body[3], body[4], 0.0])
         feet0 = np.array([foot_world_from_leg(robot, i, virtual0, legs[i]) for i in range(n)])
+        # farthest foot from the body's centre (m): undoing the levelling by an angle a moves it by a times this
+        self._lever_m = float(np.max(np.hypot(feet0[:, 0], feet0[:, 1])))
         self.state = WheelState(virtual0=virtual0, feet=feet0,
                                 posture=PostureMove(t_s, config.hold_move_s, virtual0.copy(), virtual0.copy()),
                                 odometry=np.array([body[0], body[1], body[5]]), yaw0_rad=feet0[:, 5].copy(),
@@ -231,7 +233,11 @@ class WheelMode:
             # still: the feet go back to the posture the wheels started from (load-sharing lift and
             # levelling undone), so that a walk can start from the neutral stance
             st.lift_m = toward_zero(st.lift_m, cfg.straighten_lift_mps * dt)
-            st.level_rad = toward_zero(st.level_rad, cfg.straighten_rate_radps * dt)
+            # the levelling is undone with every wheel on the ground: at straighten_rate_radps (0.1 rad/s)
+            # the farthest foot would start moving at 0.1 m/s and the body's roll and pitch rate step (a
+            # thrust peak on every leg at once); no foot moves faster than the lift returns
+            level_rate = min(cfg.straighten_rate_radps, cfg.straighten_lift_mps / max(self._lever_m, 1e-9))
+            st.level_rad = toward_zero(st.level_rad, level_rate * dt)
             if not np.any(st.lift_m) and not np.any(st.level_rad) and not np.any(st.yaw0_rad):
                 # lock the wheels and stand on the feet where they are
                 virtual, _ = self._virtual(t_s)
