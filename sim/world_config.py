@@ -25,6 +25,8 @@ LEG_MODELS: tuple[str, ...] = ("articulated", "lumped")
 """Physics models of the legs: ``articulated`` (every actuator a U-P chain closed on the body by
 a spherical joint, :class:`sim.pybullet_robot.PyBulletRobot`) or ``lumped`` (each foot only its
 platform and wheel, the actuators force elements, :class:`sim.lumped_robot.LumpedRobot`)."""
+WHEEL_COLLISIONS: tuple[str, ...] = ("cylinder", "sphere")
+"""Collision shapes of a wheel (:attr:`PyBulletRobotConfig.wheel_collision`)."""
 
 
 @dataclass(frozen=True)
@@ -199,6 +201,16 @@ class PyBulletRobotConfig(BulletSettings):
     """Largest torque of a wheel's hub motor in velocity mode (N m)."""
     brake_torque_nm: float = 1000.0
     """Largest torque that holds a locked wheel (N m)."""
+    wheel_contact_stiffness_npm: float = 0.0
+    """Radial stiffness of a wheel's tyre against the ground (N/m; 0: rigid contact). PyBullet
+    turns it and :attr:`wheel_contact_damping_nspm` into the ERP and CFM of every contact point
+    of the wheel: a spring and damper in the contact's normal, per point (a ``sphere`` wheel has
+    one on smooth ground, a ``cylinder`` 1-4 as it rolls: docs/walking.md, the tyre)."""
+    wheel_contact_damping_nspm: float = 0.0
+    """Damping of the tyre in the contact's normal (N s/m); used only with a stiffness > 0."""
+    wheel_collision: str = "cylinder"
+    """The wheel's collision shape: ``cylinder`` (a flat tread, a line contact) or ``sphere`` (a
+    fully crowned tread of the wheel's radius, one contact point on smooth ground)."""
     contact_force_threshold_n: float = 1.0
     """A wheel is in contact when its ground normal force exceeds this (N)."""
     penetration_tolerance_m: float = 1e-3
@@ -227,12 +239,15 @@ class PyBulletRobotConfig(BulletSettings):
         for name in ("sample_time_s", "wheel_torque_limit_nm", "brake_torque_nm", "frame_period_s",
                      "camera_distance_m"):
             check_number(name, getattr(self, name), 0.0, strict=True)
-        for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m"):
+        for name in ("contact_force_threshold_n", "penetration_tolerance_m", "contact_slop_m",
+                     "wheel_contact_stiffness_npm", "wheel_contact_damping_nspm"):
             check_number(name, getattr(self, name), 0.0, strict=False)
         for name in ("camera_yaw_deg", "camera_pitch_deg"):
             check_number(name, getattr(self, name), -math.inf, strict=True)
         for name in ("contact_erp", "friction_erp"):
             check_unit_interval(name, getattr(self, name))
+        if self.wheel_collision not in WHEEL_COLLISIONS:
+            raise ConfigError(f"wheel_collision must be one of {list(WHEEL_COLLISIONS)}, got {self.wheel_collision!r}")
         if not isinstance(self.imu_noise, ImuNoise):
             raise ConfigError(f"imu_noise must be an ImuNoise, got {type(self.imu_noise).__name__}")
         if not isinstance(self.terrain, Terrain):
@@ -257,5 +272,5 @@ class PyBulletRobotConfig(BulletSettings):
         return {"physics": self.physics, "substeps": self.substeps, "solver_iterations": self.solver_iterations}
 
 
-__all__ = ["DEFAULT_PHYSICS_PROFILE", "LEG_MODELS", "PHYSICS_PROFILES", "TERRAIN_KINDS", "ImuNoise", "PhysicsProfile",
-           "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]
+__all__ = ["DEFAULT_PHYSICS_PROFILE", "LEG_MODELS", "PHYSICS_PROFILES", "TERRAIN_KINDS", "WHEEL_COLLISIONS", "ImuNoise",
+           "PhysicsProfile", "PyBulletRobotConfig", "Terrain", "TerrainStep", "physics_profile"]
