@@ -257,6 +257,8 @@ class BulletWorld:
         self._get_base_pose = pb.getBasePositionAndOrientation
         self._get_base_velocity = pb.getBaseVelocity
         self._matrix_from_quaternion = pb.getMatrixFromQuaternion
+        self._client_id = pb._client
+        """The client id, for PyBullet's module functions called positionally (no keyword parsing)."""
 
 
 # Chains ----------------------------------------------------------------------------------

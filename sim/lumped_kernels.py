@@ -16,6 +16,14 @@ the world) into everything the world needs at that state, in one call:
   a_i, summed to one force and one torque about the body's centre of mass;
 * every foot's pose and twist in its leg frame (:func:`sim.sensor_kernels.leg_frame_states`).
 
+:func:`lumped_step` is the world's one call per physics state: :func:`lumped_legs` on two flat
+buffers (the constants and the outputs, laid out by :func:`const_offsets` and
+:func:`out_offsets`), so that a dispatch passes four arrays instead of sixteen, plus what
+the world does with the outputs next: per base (body first) the wrench and the point
+``applyExternalForce`` takes (its centre of mass) in one ``(1 + n, 3, 3)`` block, and the
+body's pose [position; roll, pitch, yaw] and twist [v; omega] (the formulas of
+:func:`legs.rotation.matrix_to_rpy`).
+
 IEEE arithmetic, no fastmath; tests/test_lumped_world.py checks it against a plain numpy
 form of the same maths on seeded random states (1e-12 relative).
 """
@@ -118,4 +126,72 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
                      states[1:, 7:10], states[1:, 10:13], hip_rot, hip_in_leg, leg_frames)
 
 
-__all__ = ["STATE_WIDTH", "lumped_legs"]
+@njit(cache=True)
+def const_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]:
+    """Offsets in :func:`lumped_step`'s constants of a_body ``(n, m, 3)``, b_plat ``(m, 3)``,
+    hip_rot ``(n, 3, 3)``, hip_in_leg ``(n, 3)``, friction_law ``(5,)``, slope_dt ``(n,)``, the
+    friction switch (1.0 on, 0.0 off) and the total size."""
+    o_b = n * m * 3
+    o_hip = o_b + m * 3
+    o_hin = o_hip + n * 9
+    o_law = o_hin + n * 3
+    o_slope = o_law + 5
+    o_fric = o_slope + n
+    return 0, o_b, o_hip, o_hin, o_law, o_slope, o_fric, o_fric + 1
+
+
+@njit(cache=True)
+def out_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]:
+    """Offsets in :func:`lumped_step`'s outputs of rot ``(1 + n, 3, 3)``, lengths ``(n, m)``,
+    rates ``(n, m)``, leg_frames ``(n, 12)``, friction ``(n, m)``, loads ``(1 + n, 3, 3)``, body
+    ``(12,)`` and the total size."""
+    o_len = (n + 1) * 9
+    o_rate = o_len + n * m
+    o_leg = o_rate + n * m
+    o_fric = o_leg + n * 12
+    o_load = o_fric + n * m
+    o_body = o_load + (n + 1) * 9
+    return 0, o_len, o_rate, o_leg, o_fric, o_load, o_body, o_body + 12
+
+
+@njit(cache=True)
+def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out: np.ndarray) -> None:
+    """:func:`lumped_legs` on flat buffers, plus the wrenches' points of application and the body's state.
+
+    Args:
+        states: raw states ``(1 + n, STATE_WIDTH)``: row 0 the body, row 1 + k foot k.
+        consts: the constants of :func:`lumped_legs`, flat (:func:`const_offsets`).
+        thrust: thrusts ``(n, m)`` (N).
+        out: the outputs, flat (:func:`out_offsets`): those of :func:`lumped_legs` (its wrench
+            sums in ``loads``), then ``loads`` ``(1 + n, 3, 3)``: per base (row 0 the body, 1 + k
+            foot k) [force (N); torque about its centre of mass (N m); its centre of mass (m)],
+            world; ``body`` ``(12,)``: [position (m); roll, pitch, yaw (rad); v (m/s); omega
+            (rad/s)], world.
+    """
+    n = thrust.shape[0]
+    m = thrust.shape[1]
+    c_a, c_b, c_hip, c_hin, c_law, c_slope, c_fric, c_end = const_offsets(n, m)
+    o_rot, o_len, o_rate, o_leg, o_fric, o_load, o_body, o_end = out_offsets(n, m)
+    rot = out[o_rot:o_len].reshape((n + 1, 3, 3))
+    loads = out[o_load:o_body].reshape((n + 1, 9))
+    lumped_legs(states, consts[c_a:c_b].reshape((n, m, 3)), consts[c_b:c_hip].reshape((m, 3)),
+                consts[c_hip:c_hin].reshape((n, 3, 3)), consts[c_hin:c_law].reshape((n, 3)), thrust,
+                consts[c_fric] != 0.0, consts[c_law:c_slope], consts[c_slope:c_fric], rot,
+                out[o_len:o_rate].reshape((n, m)), out[o_rate:o_leg].reshape((n, m)),
+                out[o_fric:o_load].reshape((n, m)), loads[1:, 0:6], loads[0, 0:6],
+                out[o_leg:o_fric].reshape((n, 12)))
+    for j in range(n + 1):
+        for c in range(3):
+            loads[j, 6 + c] = states[j, c]
+    body = out[o_body:o_end]
+    r = rot[0]
+    for c in range(3):
+        body[c] = states[0, c]
+        body[6 + c] = states[0, 7 + c]
+        body[9 + c] = states[0, 10 + c]
+    body[3] = math.atan2(r[2, 1], r[2, 2])
+    body[4] = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    body[5] = math.atan2(r[1, 0], r[0, 0])
+
+
+__all__ = ["STATE_WIDTH", "const_offsets", "lumped_legs", "lumped_step", "out_offsets"]

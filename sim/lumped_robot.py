@@ -31,7 +31,9 @@ workspace and :meth:`reset` checks it).
 
 Everything the world needs of a physics state, the rotations, lengths and rates read by
 :meth:`read`, the friction and the wrench sums, comes from one compiled kernel
-(:func:`sim.lumped_kernels.lumped_legs`) on the 14 base queries of the state; no joint query.
+(:func:`sim.lumped_kernels.lumped_step`) on the 14 base queries of the state; no joint query.
+The kernel also hands back the wrenches with their points of application as one nested list
+(``tolist``), and the body's pose and twist that :meth:`body_state` returns.
 The loops are closed by construction: :meth:`closure_error_m` is 0.
 """
 
@@ -45,7 +47,7 @@ from legs.kinematics import LegIK
 from legs.rotation import rpy_to_matrix
 from sim._quiet import pybullet
 from sim.bullet_common import ActuatorBody, matrix_to_quaternion
-from sim.lumped_kernels import lumped_legs
+from sim.lumped_kernels import const_offsets, lumped_step, out_offsets
 from sim.pybullet_leg import LegMechanism
 from sim.pybullet_robot import PyBulletRobot, _read_only
 from sim.render import colour_robot
@@ -79,17 +81,28 @@ class LumpedRobot(PyBulletRobot):
         self._foot_base_mass = float(pb.getDynamicsInfo(self._foot_ids[0], -1)[0])
         self._cross_mass_kg = 0.0
         self._constraint_ids: list[int] = []
-        self._a_body = np.ascontiguousarray(self.body_joints_m)
-        self._b_plat = np.ascontiguousarray(self._b_m)
+        n, m = self.n_legs, self.n_actuators
         leg = self.leg
-        self._friction_law = np.array([leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n,
-                                       leg.friction_velocity_mps, self.config.stribeck_velocity_mps])
-        self._slope = np.zeros(self.n_legs)
+        # the kernel's constants in one flat buffer (sim/lumped_kernels.py const_offsets)
+        c = const_offsets(n, m)
+        self._consts = np.concatenate([self.body_joints_m.ravel(), self._b_m.ravel(), self._hip_rot_arr.ravel(),
+                                       self._hip_in_leg.ravel(),
+                                       [leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n,
+                                        leg.friction_velocity_mps, self.config.stribeck_velocity_mps],
+                                       np.zeros(n), [1.0 if self.config.friction else 0.0]])
+        self._slope = self._consts[c[5]:c[6]]
+        """Per leg the friction law's slope_dt (s/kg), a view into the constants, set by :meth:`reset`."""
+        self._out_at = out_offsets(n, m)
         colour_robot(pb, self._body_id, self._payload_link, self._foot_ids, self._wheel, [], [])
         self._bind_hot_loop()
-        self._advance_out = self._outputs()          # the kernel's outputs inside advance(), reused
-        self._apply_force = pb.applyExternalForce
-        self._apply_torque = pb.applyExternalTorque
+        # the kernel's outputs inside advance(), reused: the wrenches to apply, the last friction
+        o = self._out_at
+        self._advance_out = np.empty(o[7])
+        self._loads = self._advance_out[o[5]:o[6]].reshape(n + 1, 3, 3)
+        self._friction = self._advance_out[o[4]:o[5]].reshape(n, m)
+        self._friction[:] = 0.0
+        self._apply_force = pybullet.applyExternalForce             # called with the client id, positional
+        self._apply_torque = pybullet.applyExternalTorque
 
     def _place(self, body_pose: np.ndarray, iks: list[LegIK]) -> None:
         pb = self.client
@@ -113,41 +126,32 @@ class LumpedRobot(PyBulletRobot):
         return out
 
     # State: one kernel per physics state ----------------------------------------------
-    def _outputs(self) -> dict[str, np.ndarray]:
-        """Fresh output arrays of the kernel."""
-        n, m = self.n_legs, self.n_actuators
-        return {"rot": np.empty((n + 1, 3, 3)), "lengths": np.empty((n, m)), "rates": np.empty((n, m)),
-                "friction": np.empty((n, m)), "wrench_feet": np.empty((n, 6)), "wrench_body": np.empty(6),
-                "leg_frames": np.empty((n, 12))}
+    def _geometry(self) -> np.ndarray:
+        """:func:`sim.lumped_kernels.lumped_step`'s flat outputs at the current state (cached read-only).
 
-    def _kernel(self, thrust: np.ndarray, out: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
-        """:func:`sim.lumped_kernels.lumped_legs` at the current state with ``thrust`` ``(n_legs, 6)``.
-
-        Into ``out`` (fresh arrays when None); returns it.
+        Wrenches and friction for the last thrusts; :meth:`_out` cuts the named parts.
         """
-        out = self._outputs() if out is None else out
-        lumped_legs(self._raw_state(), self._a_body, self._b_plat, self._hip_rot_arr, self._hip_in_leg, thrust,
-                    self.config.friction, self._friction_law, self._slope, out["rot"], out["lengths"], out["rates"],
-                    out["friction"], out["wrench_feet"], out["wrench_body"], out["leg_frames"])
-        return out
-
-    def _geometry(self) -> dict[str, np.ndarray]:
-        """The kernel's outputs at the current state (cached read-only; wrenches for the last thrusts)."""
         got = self._state_cache.get("geometry")
         if got is None:
-            got = self._kernel(self._thrust)
-            _read_only(*got.values())
+            got = np.empty(self._out_at[7])
+            lumped_step(self._raw_state(), self._consts, self._thrust, got)
+            got.flags.writeable = False
             self._state_cache["geometry"] = got
         return got
 
+    def _out(self, flat: np.ndarray, part: int, shape: tuple[int, ...]) -> np.ndarray:
+        """Part ``part`` (an index of :func:`sim.lumped_kernels.out_offsets`) of the flat outputs as ``shape``."""
+        o = self._out_at
+        return flat[o[part]:o[part + 1]].reshape(shape)
+
     def _rotations(self) -> np.ndarray:
-        return self._geometry()["rot"]
+        return self._out(self._geometry(), 0, (self.n_legs + 1, 3, 3))
 
     def _joint_states(self) -> tuple[np.ndarray, np.ndarray]:
-        geo = self._geometry()
         got = self._state_cache.get("joints")
         if got is None:
-            got = _read_only(geo["lengths"] - self.length_offsets_m, geo["rates"])
+            geo, shape = self._geometry(), (self.n_legs, self.n_actuators)
+            got = _read_only(self._out(geo, 1, shape) - self.length_offsets_m, self._out(geo, 2, shape))
             self._state_cache["joints"] = got
         return got
 
@@ -155,28 +159,31 @@ class LumpedRobot(PyBulletRobot):
     def read(self) -> list[LegSensors]:
         """As :meth:`sim.pybullet_robot.PyBulletRobot.read`: lengths and rates from the closed-form geometry."""
         self._require_open()
-        geo = self._geometry()
-        lengths, rates, frames = geo["lengths"].copy(), geo["rates"].copy(), geo["leg_frames"].copy()
+        o, n, m = self._out_at, self.n_legs, self.n_actuators
+        # lengths, rates and leg frames lie side by side in the outputs: one copy
+        got = self._geometry()[o[1]:o[4]].copy()
+        nm = n * m
+        lengths, rates, frames = got[:nm].reshape(n, m), got[nm:2 * nm].reshape(n, m), got[2 * nm:].reshape(n, 12)
         t_s = self.t_s
-        return [LegSensors(t_s, lengths[k], rates[k], frames[k, :6], frames[k, 6:]) for k in range(self.n_legs)]
+        return [LegSensors(t_s, lengths[k], rates[k], frames[k, :6], frames[k, 6:]) for k in range(n)]
+
+    def body_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`sim.pybullet_robot.PyBulletRobot.body_state`, from the kernel's outputs."""
+        self._require_open()
+        o = self._out_at
+        got = self._geometry()[o[6]:o[7]]
+        return got[:6].copy(), got[6:].copy()
 
     def advance(self) -> None:
         """Advance one control period: ``substeps`` physics steps, the actuators' wrenches applied before each."""
         self._require_open()
-        force, torque, world = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME
-        out = self._advance_out
+        force, torque, world, cid = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME, self._client_id
+        consts, thrust, out, loads, bases = self._consts, self._thrust, self._advance_out, self._loads, self._bases
         for _ in range(self.config.substeps):
-            self._kernel(self._thrust, out)
-            raw = self._raw_state()
-            self._friction[:] = out["friction"]
-            wf = out["wrench_feet"].tolist()
-            wb = out["wrench_body"].tolist()
-            com = raw[:, 0:3].tolist()
-            for k, foot in enumerate(self._foot_ids):
-                force(foot, -1, wf[k][:3], com[1 + k], world)
-                torque(foot, -1, wf[k][3:], world)
-            force(self._body_id, -1, wb[:3], com[0], world)
-            torque(self._body_id, -1, wb[3:], world)
+            lumped_step(self._raw_state(), consts, thrust, out)
+            for mb, (f, t, com) in zip(bases, loads.tolist()):
+                force(mb, -1, f, com, world, cid)
+                torque(mb, -1, t, world, cid)
             self._step_simulation()
             self._state_cache.clear()
         self.t_s += self.sample_time_s

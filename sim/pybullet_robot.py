@@ -199,9 +199,9 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         self._body_masses = np.array([pb.getDynamicsInfo(self._body_id, j)[0]
                                       for j in range(-1, pb.getNumJoints(self._body_id))])
         self._bases = [self._body_id, *self._foot_ids]
-        self._wheel_of = {(foot, self._wheel): k for k, foot in enumerate(self._foot_ids)}
+        self._foot_of = {foot: k for k, foot in enumerate(self._foot_ids)}
         self._terrain_set = frozenset(self._terrain_ids)
-        self._get_contact_points = pb.getContactPoints
+        self._get_contact_points = pybullet.getContactPoints    # called with the client id, positional
         self.body_joints_m = np.array([self._hips[k] + self._a_m @ self._hip_rot[k].T for k in range(self.n_legs)])
         """Body joints a_i of every leg ``(n_legs, 6, 3)`` in the body frame (about its centre of mass) (m)."""
         return pb
@@ -362,12 +362,15 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         """
         got = self._state_cache.get("raw")
         if got is None:
-            pose, vel = self._get_base_pose, self._get_base_velocity
+            pose, vel, cid = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity, self._client_id
             flat: list[float] = []
             for mb in self._bases:
-                p, q = pose(mb)
-                v, w = vel(mb)
-                flat += [*p, *q, *v, *w]
+                p, q = pose(mb, cid)
+                v, w = vel(mb, cid)
+                flat += p
+                flat += q
+                flat += v
+                flat += w
             got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
             got.flags.writeable = False
             self._state_cache["raw"] = got
@@ -507,19 +510,19 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         got = self._state_cache.get("contacts")
         if got is None:
             # one query of every contact point, summed per wheel in PyBullet's order (the same
-            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot); the wheels
-            # are looked up by (body, link) in one dict
+            # sums as one getContactPoints(bodyA=foot, linkIndexA=wheel) per foot, and cheaper);
+            # a point counts when one side is the terrain and the other a foot's wheel link
             sums = [0.0] * self.n_legs
-            wheel_of, terrain = self._wheel_of, self._terrain_set
-            for p in self._get_contact_points():
-                k = wheel_of.get((p[1], p[3]))
-                if k is not None:
-                    if p[2] in terrain:
+            foot_of, wheel, terrain = self._foot_of, self._wheel, self._terrain_set
+            for p in self._get_contact_points(-1, -1, -2, -2, self._client_id):
+                if p[1] in terrain:
+                    k = foot_of.get(p[2])
+                    if k is not None and p[4] == wheel:
                         sums[k] += p[9]
-                    continue
-                k = wheel_of.get((p[2], p[4]))
-                if k is not None and p[1] in terrain:
-                    sums[k] += p[9]
+                elif p[2] in terrain:
+                    k = foot_of.get(p[1])
+                    if k is not None and p[3] == wheel:
+                        sums[k] += p[9]
             forces = np.array(sums)
             got = _read_only(forces > self.config.contact_force_threshold_n, forces)
             self._state_cache["contacts"] = got

@@ -7,12 +7,12 @@ import pytest
 
 from legs.config import GRAVITY_MPS2, LegConfig
 from legs.kinematics import Kinematics
-from legs.rotation import exp_so3
+from legs.rotation import exp_so3, matrix_to_rpy
 from robot.config import RobotConfig
 from sim._quiet import pybullet
 from sim.bullet_common import actuator_friction_n
 from sim.length_hold import LengthHold
-from sim.lumped_kernels import lumped_legs, quaternion_matrix
+from sim.lumped_kernels import const_offsets, lumped_legs, lumped_step, out_offsets, quaternion_matrix
 from sim.lumped_robot import LumpedRobot
 from sim.pybullet_robot import PyBulletRobot
 from sim.world_config import PyBulletRobotConfig
@@ -111,6 +111,50 @@ def test_the_kernel_matches_the_numpy_reference(rng: np.random.Generator, fricti
             _close(out["leg_frames"][:, cols], ref["leg_frames"][:, cols])
         # the wrench sums are the actuator forces' equal and opposite pairs: no net force on the robot
         assert np.abs(out["wrench_body"][:3] + out["wrench_feet"][:, :3].sum(axis=0)).max() <= 1e-9
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.random.Generator,
+                                                                          friction: bool) -> None:
+    """lumped_step on flat buffers: lumped_legs' outputs bit for bit, each base's centre of mass beside
+    its wrench, the body's pose with matrix_to_rpy's angles and its twist (the same operations: equal)."""
+    leg = LegConfig()
+    n, m = 6, 6
+    law = [leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n, leg.friction_velocity_mps,
+           0.01]
+    o = out_offsets(n, m)
+    for _ in range(random_count(50)):
+        states = rng.normal(size=(n + 1, 13))
+        for j in range(n + 1):
+            states[j, 3:7] = _quaternion(rng)
+        a_body = rng.normal(size=(n, m, 3))
+        b_plat = rng.normal(size=(m, 3)) * 0.2
+        hip_rot = np.array([exp_so3(np.array([0.0, 0.0, a])) for a in rng.uniform(-np.pi, np.pi, n)])
+        hip_in_leg = rng.normal(size=(n, 3))
+        thrust = rng.normal(size=(n, m)) * 500.0
+        slope = rng.uniform(0.0, 5e-4, n)
+        consts = np.concatenate([a_body.ravel(), b_plat.ravel(), hip_rot.ravel(), hip_in_leg.ravel(), law, slope,
+                                 [1.0 if friction else 0.0]])
+        assert consts.size == const_offsets(n, m)[7]
+        flat = np.full(o[7], np.nan)
+        lumped_step(states, consts, thrust, flat)
+        assert np.isfinite(flat).all()                            # every output written
+        want = {"rot": np.empty((n + 1, 3, 3)), "lengths": np.empty((n, m)), "rates": np.empty((n, m)),
+                "friction": np.empty((n, m)), "wrench_feet": np.empty((n, 6)), "wrench_body": np.empty(6),
+                "leg_frames": np.empty((n, 12))}
+        lumped_legs(states, a_body, b_plat, hip_rot, hip_in_leg, thrust, friction, np.array(law), slope, *want.values())
+        part = {name: flat[o[i]:o[i + 1]] for i, name in enumerate(("rot", "lengths", "rates", "leg_frames",
+                                                                    "friction", "loads", "body"))}
+        for name in ("rot", "lengths", "rates", "leg_frames", "friction"):
+            np.testing.assert_array_equal(part[name], want[name].ravel())
+        loads = part["loads"].reshape(n + 1, 3, 3)
+        np.testing.assert_array_equal(loads[0, :2].ravel(), want["wrench_body"])
+        np.testing.assert_array_equal(loads[1:, :2].reshape(n, 6), want["wrench_feet"])
+        np.testing.assert_array_equal(loads[:, 2], states[:, 0:3])
+        body = part["body"]
+        np.testing.assert_array_equal(body[0:3], states[0, 0:3])
+        np.testing.assert_array_equal(body[3:6], matrix_to_rpy(want["rot"][0]))
+        np.testing.assert_array_equal(body[6:12], states[0, 7:13])
 
 
 # The world ----------------------------------------------------------------------------
