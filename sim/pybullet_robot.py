@@ -354,7 +354,8 @@ class PyBulletRobot(WorldStatics, BulletWorld):
     # RobotPlant -----------------------------------------------------------------------
     # The queries below are made once per physics state: RobotRun, the host and the friction
     # law ask for the same state several times per tick. Each is cached in _state_cache as
-    # read-only arrays until the next physics step or reset; the public methods return copies.
+    # read-only arrays (the contacts as their sums) until the next physics step or reset; the
+    # public methods return fresh arrays.
     def _raw_state(self) -> np.ndarray:
         """Body and feet base states ``(1 + n_legs, STATE_WIDTH)``: position, quaternion, velocity, omega (world).
 
@@ -523,10 +524,10 @@ class PyBulletRobot(WorldStatics, BulletWorld):
                     k = foot_of.get(p[1])
                     if k is not None and p[3] == wheel:
                         sums[k] += p[9]
-            forces = np.array(sums)
-            got = _read_only(forces > self.config.contact_force_threshold_n, forces)
+            got = sums
             self._state_cache["contacts"] = got
-        return got[0].copy(), got[1].copy()
+        forces = np.array(got)
+        return forces > self.config.contact_force_threshold_n, forces
 
     def body_contact_n(self) -> float:
         """Normal force (N) of the body box on the terrain after the last step: > 0 means it fell."""
