@@ -128,9 +128,11 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
 
 @njit(cache=True)
 def const_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]:
-    """Offsets in :func:`lumped_step`'s constants of a_body ``(n, m, 3)``, b_plat ``(m, 3)``,
-    hip_rot ``(n, 3, 3)``, hip_in_leg ``(n, 3)``, friction_law ``(5,)``, slope_dt ``(n,)``, the
-    friction switch (1.0 on, 0.0 off) and the total size."""
+    """Offsets of the parts of :func:`lumped_step`'s constants, then their total size.
+
+    In order: a_body ``(n, m, 3)``, b_plat ``(m, 3)``, hip_rot ``(n, 3, 3)``, hip_in_leg ``(n, 3)``,
+    friction_law ``(5,)``, slope_dt ``(n,)``, the friction switch (1.0 on, 0.0 off).
+    """
     o_b = n * m * 3
     o_hip = o_b + m * 3
     o_hin = o_hip + n * 9
@@ -142,9 +144,11 @@ def const_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, in
 
 @njit(cache=True)
 def out_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]:
-    """Offsets in :func:`lumped_step`'s outputs of rot ``(1 + n, 3, 3)``, lengths ``(n, m)``,
-    rates ``(n, m)``, leg_frames ``(n, 12)``, friction ``(n, m)``, loads ``(1 + n, 3, 3)``, body
-    ``(12,)`` and the total size."""
+    """Offsets of the parts of :func:`lumped_step`'s outputs, then their total size.
+
+    In order: rot ``(1 + n, 3, 3)``, lengths ``(n, m)``, rates ``(n, m)``, leg_frames ``(n, 12)``,
+    friction ``(n, m)``, loads ``(1 + n, 3, 3)``, body ``(12,)``.
+    """
     o_len = (n + 1) * 9
     o_rate = o_len + n * m
     o_leg = o_rate + n * m

@@ -181,7 +181,7 @@ class LumpedRobot(PyBulletRobot):
         consts, thrust, out, loads, bases = self._consts, self._thrust, self._advance_out, self._loads, self._bases
         for _ in range(self.config.substeps):
             lumped_step(self._raw_state(), consts, thrust, out)
-            for mb, (f, t, com) in zip(bases, loads.tolist()):
+            for mb, (f, t, com) in zip(bases, loads.tolist(), strict=True):
                 force(mb, -1, f, com, world, cid)
                 torque(mb, -1, t, world, cid)
             self._step_simulation()

@@ -116,8 +116,11 @@ def test_the_kernel_matches_the_numpy_reference(rng: np.random.Generator, fricti
 @pytest.mark.parametrize("friction", [True, False])
 def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.random.Generator,
                                                                           friction: bool) -> None:
-    """lumped_step on flat buffers: lumped_legs' outputs bit for bit, each base's centre of mass beside
-    its wrench, the body's pose with matrix_to_rpy's angles and its twist (the same operations: equal)."""
+    """lumped_step on flat buffers: lumped_legs' outputs bit for bit, and the points and the body's state.
+
+    Each base's centre of mass beside its wrench, the body's pose with matrix_to_rpy's angles and its
+    twist: the same operations, so equal.
+    """
     leg = LegConfig()
     n, m = 6, 6
     law = [leg.static_friction_coeff, leg.dynamic_friction_coeff, leg.friction_preload_n, leg.friction_velocity_mps,
