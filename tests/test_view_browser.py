@@ -220,7 +220,7 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
     """A real ``naza walk --view``: the page follows the simulation; its run directory replays."""
     out = str(tmp_path / "walk")
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
-    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "1.9", "--view",
+    proc = subprocess.Popen([sys.executable, "-m", "naza.cli", "walk", "tripod", "--duration", "3.0", "--view",
                              "--view-port", "0", "--no-zenoh", "--udp", "off", "--no-progress", "--out", out],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     page = None
@@ -240,6 +240,8 @@ def test_naza_walk_view_end_to_end(browser, tmp_path):
         page.wait_for("window.nazaView.shown.t > 1.3", 300.0)                  # legs 0, 2, 4 mid-swing
         first = _image(page.screenshot())
         t_a = page.evaluate("window.nazaView.shown.t")
+        # the walk lasts 3.0 s: a fast machine may be well past 1.3 s by now, still 0.4 s short of the end
+        assert t_a + 0.4 < 3.0, f"the page showed t = {t_a} s, too near the end of the 3.0 s walk"
         # the page draws what the simulation reached: wait for 0.4 s of it, however slowly the machine runs
         # it (the swing feet, a quarter into their 3 s arch, move ~7 cm forward and ~2 cm up)
         page.wait_for(f"window.nazaView.shown.t > {t_a} + 0.4", 300.0)
