@@ -11,7 +11,8 @@ control is the network:
    How long is the config's ``timing``:
    ``"deterministic"`` (default) waits however long the commands take, up to the generous
    ``watchdog_s`` that catches a hung node, so a slow machine never changes the trajectory;
-   ``"realtime"`` waits up to ``deadline_s`` of wall time;
+   ``"realtime"`` waits up to ``deadline_s`` of wall time from the second tick on (the first,
+   the nodes' handshake, up to ``watchdog_s``);
 3. applies the commands (a missing one: the leg's last safe thrust is held and the miss is
    counted; ``max_consecutive_misses`` in a row drops the leg or stops the plant safely) and
    advances the plant by one sample.
@@ -555,8 +556,11 @@ class PlantNode:
         for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload)
         self.stages.mark("plant.sent", k)
-        # deterministic timing: the watchdog only catches a hung node (a slow one is waited for)
-        deadline = t0 + self.config.tick_wait_s
+        # deterministic timing: the watchdog only catches a hung node (a slow one is waited for). In
+        # real time the first tick is the handshake (every node's first message on its routes, its
+        # first compiled-kernel call): it is waited for up to the watchdog, the deadline holds after it
+        wait_s = self.config.watchdog_s if k == 0 else self.config.tick_wait_s
+        deadline = t0 + wait_s
         gap = self.config.resend_s
         next_resend = t0 + gap if gap is not None else math.inf
 
