@@ -5,6 +5,10 @@ swing foot gets a small clearance lift above its arch; the jerk-limited smoother
 (:mod:`gait.smoothing`) gives the feet of this tick. Stance feet keep their world heading
 while the body turns, swing feet straighten in the air, and the load moves between legs over
 ``load_transfer_s`` at every lift-off and touchdown.
+
+The planner runs on the walk's gait clock: the host's time minus the time the gait was held
+(:meth:`WalkingMode.hold`: a stage that adapts the gait to the ground holds the phase while a
+landing foot still reaches for the ground). Unheld, the gait clock is the host's time exactly.
 """
 
 from __future__ import annotations
@@ -124,6 +128,15 @@ class WalkingMode:
         self._hip_rotations = np.ascontiguousarray(np.array([robot.hip_rotation(i) for i in range(n)], dtype=float))
         self._foot_world = np.zeros((n, 6))
         self._nominal = (np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))   # with the clearance
+        # the gait clock: host time minus the time held. The rate at which it runs ramps between 1 and 0
+        # (a smoothstep over the hold's ramp), so the feet and the body slow down and start again without
+        # a step in velocity; unheld, the rate is exactly 1 and nothing is added to the host's time
+        self._held_s = 0.0
+        self._hold_on = False
+        self._hold_ramp_s = 0.1
+        self._hold_u = 0.0                       # 0: running, 1: held (the ramp's progress)
+        self._clock_t_s = t_s                    # host time of the last advance (s)
+        self._planner_t_s = -math.inf            # the planner's last time (s)
 
     def _check_turn(self, t_s: float, planner: Any, yaw_rate: float) -> None:
         """Refuse a yaw rate that twists a stance foot past the steering limit within one stance."""
@@ -149,16 +162,58 @@ class WalkingMode:
 
     def stop(self, t_s: float) -> None:
         """Finish the current steps and come back to standing (the planner's stop)."""
-        self.state.planner.stop(t_s)
+        self.state.planner.stop(self.gait_time(t_s))
 
     def set_twist(self, t_s: float, twist: np.ndarray) -> None:
         """Change the commanded body twist ``(3,)``."""
         self._check_turn(t_s, self.state.planner, float(np.asarray(twist, dtype=float)[2]))
-        self.state.planner.set_twist(t_s, np.asarray(twist, dtype=float))
+        self.state.planner.set_twist(self.gait_time(t_s), np.asarray(twist, dtype=float))
 
     def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
         """Switch gait (the planner picks the safe instant)."""
-        self.state.planner.switch_gait(t_s, gait, cycle_s)
+        self.state.planner.switch_gait(self.gait_time(t_s), gait, cycle_s)
+
+    # The gait clock ------------------------------------------------------------------
+    def hold(self, on: bool, ramp_s: float = 0.1) -> None:
+        """Hold the gait's phase (``on``) or let it run again, from the next tick on.
+
+        The gait clock's rate goes from 1 to 0 (or back) along a smoothstep over ``ramp_s`` (s) of
+        host time: the plan slows to a stand and starts again with no step in any reference's
+        position or velocity. While held, the planner, the smoother's nominal, the load transfers
+        and the lift-offs stand still; the feet and the body hold where the plan has them.
+        """
+        if not (math.isfinite(ramp_s) and ramp_s > 0.0):
+            raise HostStateError(f"gait hold ramp must be a finite time > 0 s, got {ramp_s!r}")
+        self._hold_on = bool(on)
+        self._hold_ramp_s = float(ramp_s)
+
+    @property
+    def held_s(self) -> float:
+        """Host time the gait clock has stood still so far (s): host time minus gait time."""
+        return self._held_s
+
+    @property
+    def gait_rate(self) -> float:
+        """Rate of the gait clock over the host's (1 running, 0 held)."""
+        u = self._hold_u
+        return 1.0 - u * u * (3.0 - 2.0 * u)
+
+    def gait_time(self, t_s: float) -> float:
+        """The gait clock at host time ``t_s`` (s): ``t_s`` minus the time held (exactly ``t_s`` unheld)."""
+        return t_s - self._held_s
+
+    def _advance_clock(self, t_s: float) -> float:
+        """Move the gait clock to host time ``t_s``; the rate of this tick."""
+        dt = t_s - self._clock_t_s
+        self._clock_t_s = t_s
+        if not self._hold_on and self._hold_u == 0.0:
+            return 1.0                       # running: the gait clock is the host's
+        r0 = self.gait_rate
+        step = dt / self._hold_ramp_s
+        self._hold_u = min(1.0, self._hold_u + step) if self._hold_on else max(0.0, self._hold_u - step)
+        r = 0.5 * (r0 + self.gait_rate)      # trapezoid over the tick
+        self._held_s += (1.0 - r) * dt
+        return self.gait_rate
 
     # Where things are ----------------------------------------------------------------
     def body_pose(self) -> np.ndarray:
@@ -190,6 +245,7 @@ class WalkingMode:
 
     def _stance(self, t_s: float) -> np.ndarray:
         """:meth:`stance_mask` without the copy (the memo itself: read it, never change it)."""
+        t_s = self.gait_time(t_s)
         targets = self.state.targets
         memo = self._mask_memo
         if memo is not None and memo[0] == t_s and memo[1] is targets:
@@ -207,7 +263,7 @@ class WalkingMode:
     def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
         """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``."""
         phase = self.state.targets.phase
-        p = float(self.state.planner.scheduler.pattern_phase(t_s))
+        p = float(self.state.planner.scheduler.pattern_phase(self.gait_time(t_s)))
         p = min(max(p if math.isfinite(p) else 0.0, 0.0), 1.0)
         return str(phase.gait), p, np.array(phase.in_swing, dtype=bool)
 
@@ -245,7 +301,7 @@ class WalkingMode:
         host_kernels.feet_in_world(body, self._hips, self._hip_rotations, feet.positions_m, foot_world)
         wrenches = statics.wrenches(body, stance, foot_world)
         if advance:
-            self._update_yaw(t_s, body[5], stance)
+            self._update_yaw(self.gait_time(t_s), body[5], stance)
         yaw = self.state.yaw
         n = self.robot.n_legs
         pose, rate = np.empty((n, 6)), np.empty((n, 6))
@@ -258,10 +314,21 @@ class WalkingMode:
         if st.feet is not None and t_s == st.feet_t_s:
             return                          # already advanced to this tick (references are idempotent)
         lookahead = st.smoother.lookahead_s
-        nominal = st.planner.update(t_s + lookahead) if st.smoother.needs_nominal else None
+        rate = self._advance_clock(t_s)
+        if rate == 1.0 and self._held_s == 0.0:
+            t_plan = t_s + lookahead          # never held: the host's clock, exactly
+        else:
+            # the nominal the smoother reaches lookahead_s ahead (in host time), never behind the last
+            t_plan = max(self.gait_time(t_s) + rate * lookahead, self._planner_t_s)
+        nominal = st.planner.update(t_plan) if st.smoother.needs_nominal else None
         if nominal is not None:
+            self._planner_t_s = t_plan
             st.targets = nominal.copy()
-            pos, vel, acc = self._with_clearance(t_s + lookahead, nominal)
+            pos, vel, acc = self._with_clearance(t_plan, nominal)
+            if rate != 1.0:
+                # the plan's rates in host time (the ramp's own d(rate)/dt term is left to the smoother)
+                vel *= rate
+                acc *= rate * rate
             feet = st.smoother.update(t_s, pos, vel, acc)
         else:
             feet = st.smoother.update(t_s, None)

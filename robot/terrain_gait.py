@@ -18,6 +18,13 @@ state gives the host (the estimated body pose, the contacts detected on the load
   reference until its contact is detected, then takes it over ``LATE_LOAD_S`` (times the plan's
   own ramp); a leg the plan has loaded but that has not found the ground is sent none (its MPC
   treats it as swinging).
+- **The gait waits for a late foot.** While a foot the plan is landing (its touchdown load
+  transfer begun) has not been detected in contact (and has not missed its step), the walking
+  host's gait phase is held (:meth:`robot.host_walking.WalkingMode.hold`: the gait clock slows to
+  a stand over ``hold_ramp_s`` and starts again over as long once every landing foot has found the
+  ground), so the plan does not unload and lift the other feet onto legs that would carry the body
+  alone; on the held plan the foot reaches on down. A hold lasts at most ``hold_limit_s``; then the
+  landing feet still in the air count their steps missed and the gait goes on.
 - **No step in any reference.** The leg MPCs are nearly dead-beat: a 1 mm step of a position
   reference within one tick asks a leg for 2 m/s and saturates it. The ground a swing foot aims
   at (which moves whenever another foot finds the ground), a foot's offset from the plan's
@@ -45,6 +52,7 @@ from legs.errors import ConfigError
 from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
 from robot.frames import foot_leg_from_world, foot_world_from_leg
+from robot.host_walking import WalkingMode
 from robot.tick import HostStage, HostStep, PlantState
 
 RISE_BLEND_M = 0.03
@@ -57,6 +65,9 @@ EARLY_M = 0.005
 DESCENT_END_M = 0.001
 """A foot whose plan has stopped descending within this height (m) of its planned ground has ended its
 descent: without contact it reaches on down."""
+HELD_DESCENT_MPS = 1e-3
+"""While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
+foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
 
 
 def _track(x: np.ndarray, v: np.ndarray, target: np.ndarray, omega_rps: float, accel_mps2: float | np.ndarray,
@@ -102,14 +113,24 @@ class TerrainAdaptConfig:
     """Largest acceleration of that tracker (m/s^2): a 20 kg foot asks 20 N of it."""
     aim_speed_mps: float = 0.05
     """Largest speed of that tracker (m/s), below the plan's own descent speed."""
+    hold_limit_s: float = 3.0
+    """Longest hold of the gait phase while a landing foot reaches (s; 0: never hold): the time a foot
+    takes to reach ``reach_limit_m`` at ``reach_speed_mps``. Past it the reaching feet's steps are
+    counted missed and the gait goes on."""
+    hold_ramp_s: float = 0.1
+    """Time over which the gait clock slows to a stand, and starts again (s; a smoothstep of its rate).
+    A reach starts half the plan's touchdown load transfer (0.05 s) before the other feet's lift-off;
+    the gait clock advances half this ramp while it slows, so it stands still at about that lift-off."""
 
     def __post_init__(self) -> None:
         for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
                      "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2",
-                     "aim_speed_mps"):
+                     "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
+        if self.hold_ramp_s <= 0.0:
+            raise ConfigError(f"terrain adaptation hold_ramp_s must be > 0 s, got {self.hold_ramp_s!r}")
         if self.follow_slope > 1.0:
             raise ConfigError(f"terrain adaptation follow_slope must be in [0, 1], got {self.follow_slope!r}")
 
@@ -161,6 +182,13 @@ class TerrainAdaptiveHost:
         self._touch_xy = np.zeros((n, 2))         # world xy where a foot touched down (m)
         self._foot_xy = np.zeros((n, 2))          # world xy of each foot's last reference (m)
         self._prev_leg: np.ndarray | None = None
+        self.phase_held_s = 0.0
+        """Host time the gait phase stood still while landing feet reached (s; the hold's ramps in part)."""
+        self.phase_holds = 0
+        """Holds of the gait phase (load transfers that waited for a late foot)."""
+        self.hold_timeouts = 0
+        """Holds ended by ``hold_limit_s`` (their reaching feet's steps counted missed)."""
+        self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
         self.active = False
         """The last tick was adapted (walking)."""
 
@@ -181,6 +209,7 @@ class TerrainAdaptiveHost:
         if hs.mode != "walking":
             self.active = False
             self._prev_leg = None
+            self._hold_t0 = None
             return hs
         cfg, dt, n, robot = self.config, self.dt, self.n_legs, self.robot
         body_plan = np.asarray(hs.body_ref, dtype=float)
@@ -195,7 +224,11 @@ class TerrainAdaptiveHost:
             self._prev_plan_z = plan_z.copy()
             self.found[:] = True
             self._in_swing[:] = False
-        descending = plan_z < self._prev_plan_z - 1e-9
+        walking = self._walking()
+        # while the gait is held the smoother settles onto the stopped plan (micrometres, ever slower):
+        # no descent unless faster than HELD_DESCENT_MPS
+        creep = 1e-9 if walking is None or walking.gait_rate == 1.0 else HELD_DESCENT_MPS * dt
+        descending = plan_z < self._prev_plan_z - creep
         # ground height predicted under every foot by the plane through the found footholds
         c0, ax, by = self._plane(plan_world[:, :2])
         predicted = c0 + ax * plan_world[:, 0] + by * plan_world[:, 1]
@@ -283,6 +316,7 @@ class TerrainAdaptiveHost:
                 target_z[i] = self._stance_z[i] + self.ground_m[i] + rel
             self._swing_target[i] = target_z[i]
         self._prev_plan_z = plan_z
+        self._hold_gait(state.t_s, np.asarray(hs.stance_w))
         # the body follows the footholds: height over their mean, attitude along their plane
         c0, ax, by = self._plane(plan_world[:, :2])
         want_dz = float(np.mean(self.ground_m))
@@ -338,13 +372,47 @@ class TerrainAdaptiveHost:
         stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
 
+    def _walking(self) -> "WalkingMode | None":
+        host = getattr(self.inner, "host", None)
+        return None if host is None else host.walking
+
+    def _hold_gait(self, t_s: float, plan_w: np.ndarray) -> None:
+        """Hold the gait phase from the next tick on while a landing foot has not found the ground (bounded).
+
+        A landing foot: past its apex, not in contact, not missed, and the plan is loading it (its
+        touchdown load transfer, ``load_transfer_s`` before the plan's touchdown, has begun). The
+        clock slows over ``hold_ramp_s`` (advancing half of it), so with the 0.1 s transfer and ramp it
+        stands still 0.05 s before the touchdown, before the other feet's lift-off and unloading; the
+        foot, on the held plan, then reaches on down until its contact is detected.
+        """
+        walking = self._walking()
+        if walking is None:
+            return
+        self.phase_held_s += self.dt * (1.0 - walking.gait_rate)
+        cfg = self.config
+        landing = self._in_swing & np.isfinite(self._apex) & ~self.found & ~self._missed & (plan_w > 0.0)
+        hold = bool(np.any(landing)) and cfg.hold_limit_s > 0.0
+        if hold and self._hold_t0 is None:
+            self._hold_t0 = t_s
+            self.phase_holds += 1
+        if hold and t_s - self._hold_t0 >= cfg.hold_limit_s:
+            # held long enough: these steps are missed (each foot holds where it reached), the gait goes on
+            self._missed |= landing
+            self.missed_steps += int(np.count_nonzero(landing))
+            self.hold_timeouts += 1
+            hold = False
+        if not hold:
+            self._hold_t0 = None
+        walking.hold(hold, cfg.hold_ramp_s)
+
     def _aim_ground(self, i: int, predicted: np.ndarray) -> float:
         return float(max(predicted[i], self._lift_ground[i] - self.config.reach_limit_m))
 
-    def figures(self) -> dict[str, int]:
+    def figures(self) -> dict[str, int | float]:
         """Touchdown counts of the run."""
         return {"early_touchdowns": int(self.early_touchdowns), "late_touchdowns": int(self.late_touchdowns),
-                "missed_steps": int(self.missed_steps)}
+                "missed_steps": int(self.missed_steps), "phase_holds": int(self.phase_holds),
+                "phase_held_s": round(float(self.phase_held_s), 4), "hold_timeouts": int(self.hold_timeouts)}
 
 
 __all__ = ["TerrainAdaptConfig", "TerrainAdaptiveHost"]

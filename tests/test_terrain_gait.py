@@ -7,6 +7,8 @@ descends), late (the ground 2 cm below) and never (a hole deeper than the reach 
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 import numpy as np
 import pytest
 
@@ -18,30 +20,35 @@ from robot.host import HostController
 from robot.mission import Mission, MissionStep
 from robot.supervisor import HostSupervisor
 from robot.terrain_gait import TerrainAdaptConfig, TerrainAdaptiveHost
-from robot.tick import PlantState
+from robot.tick import HostStep, PlantState
 
 DT = 5e-4
 ROBOT = RobotConfig()
 
 
-CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0)
-"""A fast reach (a short test) and no estimate feedback: the test's body state is the plan's."""
+CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.0)
+"""A fast reach (a short test), no estimate feedback (the test's body state is the plan's) and no hold of
+the gait phase (the plan's timing: the hold has its own tests below)."""
 GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
 """Ground under the first tripod's feet (legs 0, 2, 4 swing from 0.2 s to 3.0 s) against the plan's (m):
 leg 4 lands early, leg 0 late, leg 2 finds a hole deeper than the reach limit."""
 
 
-def _walk(seconds: float, record: list | None = None) -> tuple[TerrainAdaptiveHost, np.ndarray]:
+def _walk(seconds: float, record: list | None = None, gait: GaitConfig | None = None,
+          cfg: TerrainAdaptConfig = CFG, grounds: dict[int, float] = GROUND,
+          wrap: Callable[[HostSupervisor], Any] | None = None) -> tuple[TerrainAdaptiveHost, np.ndarray]:
     """Walk with the played contacts; the stage and every foot's adapted world z per tick ``(ticks, n_legs)``.
 
-    ``record`` (when given) gets every tick's host step and the contacts it was given.
+    ``record`` (when given) gets every tick's host step and the contacts it was given; ``wrap`` (when
+    given) wraps the supervisor in the stage the adaptation steps.
     """
     body = np.array([0.0, 0.0, ROBOT.standing_height_m(), 0.0, 0.0, 0.0])
     feet = np.array([foot_world_from_leg(ROBOT, i, body, ROBOT.leg.neutral_pose()) for i in range(ROBOT.n_legs)])
-    host = HostController(ROBOT, GaitConfig(), Mission([MissionStep(0.1, "walk", {"vx_mps": 0.0533})]))
+    host = HostController(ROBOT, gait or GaitConfig(), Mission([MissionStep(0.1, "walk", {"vx_mps": 0.0533})]))
     host.reset(0.0, body, feet)
-    stage = TerrainAdaptiveHost(HostSupervisor(host), ROBOT, DT, CFG)
-    ground = feet[:, 2] + np.array([GROUND.get(i, 0.0) for i in range(ROBOT.n_legs)])
+    sup = HostSupervisor(host)
+    stage = TerrainAdaptiveHost(sup if wrap is None else wrap(sup), ROBOT, DT, cfg)
+    ground = feet[:, 2] + np.array([grounds.get(i, 0.0) for i in range(ROBOT.n_legs)])
     contacts = np.ones(ROBOT.n_legs, dtype=bool)
     out = []
     for k in range(int(round(seconds / DT))):
@@ -129,3 +136,74 @@ def test_a_landed_foot_stays_where_it_touched_and_takes_load_only_from_its_conta
     assert all(np.allclose(w, 0.0) for w in loaded_before)
     after = np.array([np.linalg.norm(w0[first + k]) for k in range(int(0.1 / DT) + 1)])
     assert after[0] < 0.05 * after[-1] and np.all(np.diff(after) >= -1e-6 * after[-1])
+
+
+# ---- holding the gait phase while a landing foot reaches
+HOLD_CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.2, hold_ramp_s=0.1)
+
+
+def _hold_walk(grounds: dict[int, float]) -> tuple[TerrainAdaptiveHost, np.ndarray, list, np.ndarray]:
+    """A 3.5 s walk with the hold on (through the first tripod's landing); also every tick's gait rate ``(ticks,)``."""
+    rec: list = []
+    rates: list[float] = []
+
+    class Watch:
+        """The supervisor, and the walk's gait rate after each of its steps."""
+
+        def __init__(self, inner: HostSupervisor) -> None:
+            self.inner, self.host = inner, inner.host
+
+        def step(self, state: PlantState) -> HostStep:
+            hs = self.inner.step(state)
+            w = self.host.walking
+            rates.append(1.0 if w is None else w.gait_rate)
+            return hs
+
+    stage, z = _walk(3.5, rec, None, HOLD_CFG, grounds, Watch)
+    return stage, z, rec, np.array(rates)
+
+
+def _unload_start(rec: list, leg: int) -> float:
+    """Host time at which the plan starts unloading ``leg`` (its stance weight first below 1 after 2 s)."""
+    k0 = int(2.0 / DT)
+    return (k0 + next(k for k, (hs, _) in enumerate(rec[k0:]) if hs.stance_w[leg] < 1.0)) * DT
+
+
+def test_a_late_foot_holds_the_gait_phase_until_its_contact() -> None:
+    """Leg 0 lands 3 cm low (a 0.15 s reach at 0.2 m/s): the gait stands still from its landing until its contact,
+    so the other tripod is unloaded and lifted that much later; the plan slows and starts without a jump."""
+    stage, z, rec, rate = _hold_walk({0: -0.03})
+    assert stage.late_touchdowns == 1 and stage.missed_steps == 0
+    assert stage.phase_holds == 1 and stage.hold_timeouts == 0
+    contact0 = np.array([c[0] for _, c in rec])
+    found = int(np.argmax(contact0[int(2.0 / DT):])) + int(2.0 / DT)
+    # the ramp (0.1 s) is over before the contact: the gait stood still, then runs again at full rate
+    assert np.min(rate[:found]) == 0.0 and rate[-1] == 1.0
+    held = stage.inner.host.walking.held_s
+    # the reach lasts 0.15 s (3 cm at 0.2 m/s); held: about that (the ramps: half of each is held)
+    assert 0.05 < held < 0.2
+    assert stage.phase_held_s == pytest.approx(held, abs=2 * DT)
+    # the other tripod (legs 1, 3, 5) is unloaded later by the time held than without the hold
+    _, _, plain = _recorded_walk()
+    for leg in (1, 3, 5):
+        assert _unload_start(rec, leg) == pytest.approx(_unload_start(plain, leg) + held, abs=2 * DT)
+    # no jump: the body's forward reference decelerates within the smoothstep's peak, 1.5 v / ramp (v below
+    # the walk's 0.0533 m/s during the twist ramp), plus the numerical second difference's noise
+    x = np.array([hs.body_ref[0] for hs, _ in rec])
+    acc = np.abs(np.diff(x, 2)) / DT**2
+    assert np.max(acc[int(0.3 / DT):]) < 1.5 * 0.0533 / HOLD_CFG.hold_ramp_s
+    assert np.max(acc[int(0.3 / DT):]) > 0.0
+
+
+def test_the_hold_is_bounded_then_the_step_is_missed() -> None:
+    """Leg 0 finds a hole: the gait is held for hold_limit_s, then the step is missed and the gait goes on."""
+    stage, z, rec, rate = _hold_walk({0: -0.5})
+    assert stage.hold_timeouts == 1 and stage.missed_steps == 1 and stage.late_touchdowns == 0
+    assert rate[-1] == 1.0
+    held = stage.inner.host.walking.held_s
+    # held for 0.2 s: the slowing ramp's gait time (half the ramp) is not held, the restarting one's is half held
+    assert 0.15 < held < 0.25
+    # the foot stopped reaching at the bound: 0.2 s at 0.2 m/s below the plan's ground, short of the reach limit
+    z0 = z[0, 0]
+    assert z[-1, 0] == pytest.approx(np.min(z[:, 0]), abs=1e-9)
+    assert z0 - HOLD_CFG.reach_limit_m + 0.03 < z[-1, 0] < z0 - 0.03
