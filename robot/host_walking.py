@@ -198,6 +198,11 @@ class WalkingMode:
         u = self._hold_u
         return 1.0 - u * u * (3.0 - 2.0 * u)
 
+    def until_touchdown_s(self, t_s: float) -> np.ndarray:
+        """Gait time from ``t_s`` to each swing leg's planned touchdown ``(n_legs,)`` (s; inf on the ground)."""
+        phase = self.state.targets.phase
+        return np.where(phase.in_swing, phase.touchdown_time_s - self.gait_time(t_s), math.inf)
+
     def gait_time(self, t_s: float) -> float:
         """The gait clock at host time ``t_s`` (s): ``t_s`` minus the time held (exactly ``t_s`` unheld)."""
         return t_s - self._held_s

@@ -65,6 +65,9 @@ EARLY_M = 0.005
 DESCENT_END_M = 0.001
 """A foot whose plan has stopped descending within this height (m) of its planned ground has ended its
 descent: without contact it reaches on down."""
+HOLD_MARGIN_S = 0.05
+"""Gait time (s) before the plan's touchdown at which a held gait stands still: half the plan's
+touchdown load transfer (the other feet lift off at the touchdown and unload after it)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -117,10 +120,12 @@ class TerrainAdaptConfig:
     """Longest hold of the gait phase while a landing foot reaches (s; 0: never hold): the time a foot
     takes to reach ``reach_limit_m`` at ``reach_speed_mps``. Past it the reaching feet's steps are
     counted missed and the gait goes on."""
-    hold_ramp_s: float = 0.1
+    hold_ramp_s: float = 0.4
     """Time over which the gait clock slows to a stand, and starts again (s; a smoothstep of its rate).
-    A reach starts half the plan's touchdown load transfer (0.05 s) before the other feet's lift-off;
-    the gait clock advances half this ramp while it slows, so it stands still at about that lift-off."""
+    The feet's smoother limits jerk to 4 m/s^3; the ramp asks 6 v / ramp^2 of the stance feet (v: the
+    walking speed), 2 m/s^3 at 0.053 m/s and 0.4 s, so the smoothed feet follow the plan's body. The
+    clock advances half the ramp while it slows: a hold begins that much (plus HOLD_MARGIN_S) before
+    the plan's touchdown, and the gait stands still before the other feet's lift-off."""
 
     def __post_init__(self) -> None:
         for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
@@ -379,18 +384,19 @@ class TerrainAdaptiveHost:
     def _hold_gait(self, t_s: float, plan_w: np.ndarray) -> None:
         """Hold the gait phase from the next tick on while a landing foot has not found the ground (bounded).
 
-        A landing foot: past its apex, not in contact, not missed, and the plan is loading it (its
-        touchdown load transfer, ``load_transfer_s`` before the plan's touchdown, has begun). The
-        clock slows over ``hold_ramp_s`` (advancing half of it), so with the 0.1 s transfer and ramp it
-        stands still 0.05 s before the touchdown, before the other feet's lift-off and unloading; the
-        foot, on the held plan, then reaches on down until its contact is detected.
+        A landing foot: past its apex, not in contact, not missed, and due: the plan is loading it or
+        its touchdown is within half the ramp plus HOLD_MARGIN_S of gait time. The clock slows over
+        ``hold_ramp_s`` (advancing half of it), so it stands still HOLD_MARGIN_S before the touchdown,
+        before the other feet's lift-off and unloading; the foot, on the held plan, then reaches on
+        down until its contact is detected.
         """
         walking = self._walking()
         if walking is None:
             return
         self.phase_held_s += self.dt * (1.0 - walking.gait_rate)
         cfg = self.config
-        landing = self._in_swing & np.isfinite(self._apex) & ~self.found & ~self._missed & (plan_w > 0.0)
+        due = (plan_w > 0.0) | (walking.until_touchdown_s(t_s) <= 0.5 * cfg.hold_ramp_s + HOLD_MARGIN_S)
+        landing = self._in_swing & np.isfinite(self._apex) & ~self.found & ~self._missed & due
         hold = bool(np.any(landing)) and cfg.hold_limit_s > 0.0
         if hold and self._hold_t0 is None:
             self._hold_t0 = t_s
