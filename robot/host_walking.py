@@ -135,6 +135,7 @@ class WalkingMode:
         self._hold_on = False
         self._hold_ramp_s = 0.1
         self._hold_u = 0.0                       # 0: running, 1: held (the ramp's progress)
+        self._hold_dir = 0                       # +1 slowing, -1 starting again, 0 at an end of the ramp
         self._clock_t_s = t_s                    # host time of the last advance (s)
         self._planner_t_s = -math.inf            # the planner's last time (s)
 
@@ -179,7 +180,7 @@ class WalkingMode:
 
         The gait clock's rate goes from 1 to 0 (or back) along a smoothstep over ``ramp_s`` (s) of
         host time: the plan slows to a stand and starts again with no step in any reference's
-        position or velocity. While held, the planner, the smoother's nominal, the load transfers
+        position, velocity or acceleration. A ramp once begun runs to its end. While held, the planner, the smoother's nominal, the load transfers
         and the lift-offs stand still; the feet and the body hold where the plan has them.
         """
         if not (math.isfinite(ramp_s) and ramp_s > 0.0):
@@ -191,6 +192,12 @@ class WalkingMode:
     def held_s(self) -> float:
         """Host time the gait clock has stood still so far (s): host time minus gait time."""
         return self._held_s
+
+    @property
+    def gait_rate_change(self) -> float:
+        """Time derivative of :attr:`gait_rate` (1/s): where the ramp is, with the way it goes."""
+        u = self._hold_u
+        return -self._hold_dir * 6.0 * u * (1.0 - u) / self._hold_ramp_s
 
     @property
     def gait_rate(self) -> float:
@@ -211,11 +218,19 @@ class WalkingMode:
         """Move the gait clock to host time ``t_s``; the rate of this tick."""
         dt = t_s - self._clock_t_s
         self._clock_t_s = t_s
-        if not self._hold_on and self._hold_u == 0.0:
+        if not self._hold_on and self._hold_u == 0.0 and self._hold_dir == 0:
             return 1.0                       # running: the gait clock is the host's
         r0 = self.gait_rate
+        # a ramp once begun runs to its end (a reversal midway would step the feet's acceleration)
+        if self._hold_dir == 0:
+            if self._hold_on and self._hold_u < 1.0:
+                self._hold_dir = 1
+            elif not self._hold_on and self._hold_u > 0.0:
+                self._hold_dir = -1
         step = dt / self._hold_ramp_s
-        self._hold_u = min(1.0, self._hold_u + step) if self._hold_on else max(0.0, self._hold_u - step)
+        self._hold_u = min(1.0, max(0.0, self._hold_u + self._hold_dir * step))
+        if self._hold_u in (0.0, 1.0):
+            self._hold_dir = 0
         r = 0.5 * (r0 + self.gait_rate)      # trapezoid over the tick
         self._held_s += (1.0 - r) * dt
         return self.gait_rate
@@ -330,10 +345,12 @@ class WalkingMode:
             self._planner_t_s = t_plan
             st.targets = nominal.copy()
             pos, vel, acc = self._with_clearance(t_plan, nominal)
-            if rate != 1.0:
-                # the plan's rates in host time (the ramp's own d(rate)/dt term is left to the smoother)
-                vel *= rate
+            if rate != 1.0 or self._hold_u != 0.0:
+                # the plan's rates in host time: d/dt p(g(t)) = r p', d2/dt2 = r^2 p'' + r' p' (the smoother
+                # reaches positions, velocities and accelerations: all three of one motion)
                 acc *= rate * rate
+                acc += self.gait_rate_change * vel
+                vel *= rate
             feet = st.smoother.update(t_s, pos, vel, acc)
         else:
             feet = st.smoother.update(t_s, None)

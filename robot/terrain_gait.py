@@ -167,7 +167,7 @@ class TerrainAdaptiveHost:
         self.early_touchdowns = 0
         """Swing feet that found the ground before the end of their descent."""
         self.late_touchdowns = 0
-        """Feet that found the ground only after reaching below their planned descent."""
+        """Feet that found the ground only after reaching more than ``DESCENT_END_M`` below the ground they aimed at."""
         self._swing_target = np.zeros(n)
         self._found_t = np.full(n, -math.inf)
         self._lift_ground = np.zeros(n)
@@ -282,9 +282,9 @@ class TerrainAdaptiveHost:
                 elif contacts[i] and math.isfinite(self._apex[i]):
                     self.found[i] = True                     # a touchdown: the foot stays where it is
                     self.early_touchdowns += int(rel > EARLY_M)
-                    self.late_touchdowns += int(self._late[i])
                     self._found_t[i] = state.t_s
                     self.ground_m[i] = self._swing_target[i] - self._stance_z[i]
+                    self.late_touchdowns += int(self._late[i] and self.ground_m[i] < self._aim[i] - DESCENT_END_M)
                     z = self._swing_target[i]
                     self._touch_xy[i] = self._foot_xy[i]
                 if self.found[i]:
@@ -304,9 +304,9 @@ class TerrainAdaptiveHost:
                     # the plan has landed this foot: it reaches on down until it finds the ground
                     if contacts[i]:
                         self.found[i] = True
-                        self.late_touchdowns += self._late[i]
                         self._found_t[i] = state.t_s
                         self.ground_m[i] = self._swing_target[i] - self._stance_z[i] - rel
+                        self.late_touchdowns += int(self._late[i] and self.ground_m[i] < self._aim[i] - DESCENT_END_M)
                     elif not self._missed[i]:
                         self._late[i] = True
                         self._reach[i] += cfg.reach_speed_mps * dt
