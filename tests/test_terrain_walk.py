@@ -1,12 +1,12 @@
 """Short runs on the legs of a step up and a slope (PyBullet, realistic sensors, 400 kg): the targets hold.
 
-Each run lasts 7 s: the first tripod swings from 0.5 s to 3.5 s and lands short of the step or the slope
+Each run lasts 7.6 s: the first tripod swings from 0.5 s to 3.5 s and lands short of the step or the slope
 (its front left foot at x = 0.96 m), the second swings from 3.5 s to 6.5 s and its right feet land on
 the step's top or on the slope (x = 1.12 m): the first touchdowns on the new ground, the footholds' plane
 tilting, the body following it and the load transfer onto the raised feet are all inside the run.
 Targets (docs/walking.md, "Walking on real ground"): no fall; roll and pitch within 2 deg of what the
 host intends; stance slip <= 10 mm; no actuator at its limit; no QP fallback; the estimation errors
-reported. What is not met yet is bounded by what was measured, with its cause (CASES).
+reported. What is not met yet (step-up-5 reaches the thrust limit) is allowed with its cause (CASES).
 """
 
 from __future__ import annotations
@@ -16,19 +16,20 @@ import pytest
 from sim.scenario import load_scenario
 from sim.walk import run_walk
 
-RUN_S = 7.0
-"""Long enough for the second tripod to land on the new ground and take its load (6.5 s + 0.1 s)."""
+RUN_S = 7.6
+"""Long enough for the second tripod to land on the new ground and take its load (6.5 s + 0.1 s on
+the plan, plus the gait's holds for late feet: 0.55 s by 7 s, 0.80 s by 7.6 s on both scenarios)."""
 
 
 CASES = [
-    # (scenario, largest QP fallbacks, thrust limit reached): measured over these 7 s (docs/walking.md,
-    # "Walking on real ground"): the one miss of the targets left here is the touchdown of the first foot
-    # on ground the plan did not know (the step's top, the slope), met at the arch's descent speed
-    # (about 0.07 m/s): an impact the leg MPC's model lacks, 1-2 cycles fall back (step-up-5: 2, the leg
-    # at its thrust limit for that tick; slope-up: 1). The bound leaves one cycle either way for the
-    # estimate's noise moving the touchdown by a tick.
-    ("step-up-5", 3, True),
-    ("slope-up", 2, False),
+    # (scenario, largest QP fallbacks, thrust limit reached): the target is no fallback, and with the
+    # gait held for late feet (docs/walking.md, "Holding the gait for a landing foot") both runs have
+    # none on the default lumped physics (the runs are seeded: deterministic). step-up-5 still meets
+    # its step's top early once, at the arch's descent speed (about 0.07 m/s): an impact the leg MPC's
+    # model lacks, which drives one leg to its 1500 N limit for a few ticks (clipped there by the MPC,
+    # not past it); slope-up stays under the limit (1257 N measured).
+    ("step-up-5", 0, True),
+    ("slope-up", 0, False),
 ]
 
 
