@@ -97,7 +97,7 @@ WARMUP_TICKS = 50
 
 def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> dict[str, Any]:
     """Median and p90 (us) of every stage of a tick, from the marks of every node of a run."""
-    from comms.distributed import leg_groups
+    from comms.processes import leg_groups
     from comms.stage_log import load_stage_logs, mark_array
 
     marks = load_stage_logs(stage_dir)

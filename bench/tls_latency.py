@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.ticks < 1 or args.rounds < 1 or args.legs < 1:
         raise SystemExit(f"--ticks, --rounds and --legs must be >= 1, got {args.ticks}, {args.rounds}, {args.legs}")
-    from comms.distributed import leg_groups
+    from comms.processes import leg_groups
 
     with tempfile.TemporaryDirectory(prefix="naza-tls-bench-") as tmp:
         groups = leg_groups(args.legs, min(args.legs_per_process, args.legs))

@@ -2,7 +2,7 @@
 
 Every test finds a free port, keeps scouting off (SessionConfig's default), uses tcp/127.0.0.1
 endpoints only, and stops every process it started by its own handle in ``finally``
-(:class:`comms.distributed.NodeProcesses`). Waits are on events with deadlines.
+(:class:`comms.processes.NodeProcesses`). Waits are on events with deadlines.
 
 The robot walks the default scenario (no payload, tripod walk from t = 0.05 s); the whole
 robot runs at about 0.05x real time distributed, so the simulated spans below are short.
@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from comms.distributed import NodeProcesses, RunSpec, default_spec, node_argv, save_spec
+from comms.distributed import RunSpec, default_spec, save_spec
 from comms.keys import Keys
+from comms.processes import NodeProcesses, node_argv
 from comms.schema import decode
 from comms.session import SessionConfig, free_tcp_endpoint, open_session
 from comms.udp import UdpMonitor

@@ -18,8 +18,9 @@ import time
 import numpy as np
 import pytest
 
-from comms.distributed import default_spec, leg_groups, run_distributed
+from comms.distributed import default_spec, run_distributed
 from comms.lockstep import LockstepConfig
+from comms.processes import leg_groups
 from comms.schema import MAX_PAYLOAD_BYTES, encode
 from naza.wiring import run_reference
 from robot.trace import trace_difference
