@@ -170,9 +170,22 @@ class LockstepConfig:
         """The longest wall time a tick waits for its commands (s): ``deadline_s`` in real time, else ``watchdog_s``."""
         return self.deadline_s if self.realtime else self.watchdog_s
 
-    def describe_wait(self) -> str:
-        """``"deadline 0.1 s"`` or ``"watchdog 30 s"``: the bound a missed command ran into (for messages)."""
-        return f"deadline {self.deadline_s:g} s" if self.realtime else f"watchdog {self.watchdog_s:g} s"
+    def wait_s(self, tick: int) -> float:
+        """The longest wall time tick ``tick`` waits for its commands (s).
+
+        :attr:`tick_wait_s`, but the watchdog for tick 0: in real time the first tick is the nodes'
+        handshake (their first messages on their routes, their first compiled-kernel calls).
+        """
+        return self.watchdog_s if tick == 0 else self.tick_wait_s
+
+    def describe_wait(self, tick: int | None = None) -> str:
+        """``"deadline 0.1 s"`` or ``"watchdog 30 s"``: the bound a missed command ran into.
+
+        For messages; ``tick`` None stands for any tick after the first.
+        """
+        if self.realtime and tick != 0:
+            return f"deadline {self.deadline_s:g} s"
+        return f"watchdog {self.watchdog_s:g} s"
 
 
 @dataclass(frozen=True)

@@ -556,11 +556,9 @@ class PlantNode:
         for pub, payload in zip(self._sensor_pubs, payloads, strict=True):
             pub.put(payload)
         self.stages.mark("plant.sent", k)
-        # deterministic timing: the watchdog only catches a hung node (a slow one is waited for). In
-        # real time the first tick is the handshake (every node's first message on its routes, its
-        # first compiled-kernel call): it is waited for up to the watchdog, the deadline holds after it
-        wait_s = self.config.watchdog_s if k == 0 else self.config.tick_wait_s
-        deadline = t0 + wait_s
+        # deterministic timing: the watchdog only catches a hung node (a slow one is waited for); in
+        # real time the deadline, from the second tick on (LockstepConfig.wait_s)
+        deadline = t0 + self.config.wait_s(k)
         gap = self.config.resend_s
         next_resend = t0 + gap if gap is not None else math.inf
 
@@ -616,7 +614,7 @@ class PlantNode:
                 st.consecutive_misses += 1
                 if st.consecutive_misses >= self.config.max_consecutive_misses:
                     reason = (f"leg {i} ({self.leg_nodes[i]!r}) missed {st.consecutive_misses} commands in a row "
-                              f"({self.config.describe_wait()}, tick {k})")
+                              f"({self.config.describe_wait(k)}, tick {k})")
                     if self.config.leg_loss == "hold":
                         drops.append((i, reason))
                     elif trip is None:
@@ -637,7 +635,7 @@ class PlantNode:
                     hs.miss_ticks.append(k)
                 if hs.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
                     trip = (f"host node {self.host_node!r} missed {hs.consecutive_misses} commands in a row "
-                            f"({self.config.describe_wait()}, tick {k})", None)
+                            f"({self.config.describe_wait(k)}, tick {k})", None)
             else:
                 hs.consecutive_misses = 0
                 self._host_last = host_cmd
@@ -649,7 +647,7 @@ class PlantNode:
                     who += (" and " if who else "") + f"host node {self.host_node!r}"
                 log.error("plant node: tick %d: no command from %s within the %s: counted as missed, last "
                           "thrust held (the trajectory departs from the deterministic one)",
-                          k, who, self.config.describe_wait())
+                          k, who, self.config.describe_wait(k))
         if missed.any() and self._health_limiter.take(t_s):
             late = [i for i in range(n) if missed[i] and i not in absent]
             gone = [i for i in range(n) if i in absent]
