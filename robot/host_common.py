@@ -9,10 +9,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legs.config import GRAVITY_MPS2
 from legs.interfaces import LegReference
 from robot import host_kernels
 from robot.config import RobotConfig
-from robot.statics import foot_wrench_in_leg_n, ground_reactions_n
+from robot.statics import centre_of_mass_body_m
 
 RATE_STEP_S = 1e-4
 """Time step of the central difference that gives every reference's rate (s)."""
@@ -74,6 +75,13 @@ class StanceStatics:
         self._body: np.ndarray | None = None
         self._feet: np.ndarray | None = None
         self._wrenches = np.zeros((robot.n_legs, 6))
+        # the robot model's constants of the solve (robot.statics: centre of mass, contacts, weight)
+        self._hip_rotations = np.ascontiguousarray(np.array([robot.hip_rotation(i) for i in range(robot.n_legs)],
+                                                            dtype=float))
+        self._com_body = np.ascontiguousarray(centre_of_mass_body_m(robot), dtype=float)
+        self._wheel_drop_m = float(robot.foot_to_wheel_contact_m())
+        self._weight_n = float(robot.total_mass_kg() * GRAVITY_MPS2)
+        self._ground = np.zeros((robot.n_legs, 3))
 
     def clear(self) -> None:
         """Forget the last solve."""
@@ -87,10 +95,12 @@ class StanceStatics:
                                                    self.refresh_m_rad)):
             return self._wrenches
         key = stance.copy()
-        ground = ground_reactions_n(self.robot, body, feet, stance)
-        out = np.zeros((self.robot.n_legs, 6))
-        for i in np.flatnonzero(np.asarray(stance) > 0):
-            out[i] = foot_wrench_in_leg_n(self.robot, int(i), body, feet, ground[i])
+        # robot.statics.ground_reactions_n and foot_wrench_in_leg_n per stance leg, in one compiled call
+        # (a new array: the references handed out before keep the wrenches they were given)
+        out = np.empty((self.robot.n_legs, 6))
+        host_kernels.stance_wrenches(np.ascontiguousarray(body, dtype=float), np.ascontiguousarray(feet, dtype=float),
+                                     key, self._hip_rotations, self._com_body, self._wheel_drop_m, self._weight_n,
+                                     self._ground, out)
         self._feet = feet.copy()
         self._key, self._body, self._wrenches = key, body.copy(), out
         return out

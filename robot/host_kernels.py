@@ -140,3 +140,114 @@ def statics_unchanged(stance: np.ndarray, stance_prev: np.ndarray, body: np.ndar
         if not abs(f[i] - fp[i]) < tol:
             return False
     return True
+
+
+@njit(cache=True)
+def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """:func:`legs.rotation.rpy_to_matrix` compiled: R = Rz(yaw) Ry(pitch) Rx(roll) ``(3, 3)``."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
+    r[1, 0], r[1, 1], r[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
+    r[2, 0], r[2, 1], r[2, 2] = -sp, sr * cp, cr * cp
+    return r
+
+
+@njit(cache=True)
+def least_norm_forces(contacts_m: np.ndarray, com_m: np.ndarray, weight_n: float, support: np.ndarray,
+                      out: np.ndarray) -> None:
+    """:func:`robot.statics.least_norm_ground_forces_n` compiled, into ``out`` ``(n, 3)`` (N, world).
+
+    The same least-squares problem as the numpy form, solved by the same LAPACK routine
+    (``gelsd``, numpy's rcond ``eps * max(rows, columns)``): the forces G_k at the contacts with
+    weights w_k > 0 that carry ``weight_n`` along +z with no moment about ``com_m`` and minimise
+    sum |G_k|^2 / w_k (G = D H, min |H|^2 with D = diag(sqrt(w_k))); zero where w_k <= 0.
+    """
+    n = contacts_m.shape[0]
+    m = 0
+    for k in range(n):
+        if support[k] > 0:
+            m += 1
+    for k in range(n):
+        for a in range(3):
+            out[k, a] = 0.0
+    if m == 0:
+        return
+    a = np.zeros((6, 3 * m))
+    scale = np.empty(3 * m)
+    j = 0
+    for k in range(n):
+        if not support[k] > 0:
+            continue
+        s = math.sqrt(support[k])
+        rx, ry, rz = contacts_m[k, 0] - com_m[0], contacts_m[k, 1] - com_m[1], contacts_m[k, 2] - com_m[2]
+        c = 3 * j
+        # [I; skew(c_k - com)] for this contact, each column scaled by sqrt(w_k)
+        a[0, c] = s
+        a[1, c + 1] = s
+        a[2, c + 2] = s
+        a[3, c + 1], a[3, c + 2] = -rz * s, ry * s
+        a[4, c], a[4, c + 2] = rz * s, -rx * s
+        a[5, c], a[5, c + 1] = -ry * s, rx * s
+        scale[c] = scale[c + 1] = scale[c + 2] = s
+        j += 1
+    b = np.zeros(6)
+    b[2] = weight_n
+    sol, _, _, _ = np.linalg.lstsq(a, b, np.finfo(np.float64).eps * max(6, 3 * m))
+    j = 0
+    for k in range(n):
+        if not support[k] > 0:
+            continue
+        for q in range(3):
+            out[k, q] = scale[3 * j + q] * sol[3 * j + q]
+        j += 1
+
+
+@njit(cache=True)
+def stance_wrenches(body: np.ndarray, feet: np.ndarray, support: np.ndarray, hip_rotations: np.ndarray,
+                    com_body_m: np.ndarray, wheel_drop_m: float, weight_n: float, ground: np.ndarray,
+                    wrenches: np.ndarray) -> None:
+    """Every stance leg's static ground-reaction wrench in its leg frame (``StanceStatics.wrenches``).
+
+    The robot's centre of mass (``com_body_m`` ``(3,)`` in the body frame) and the wheel contacts
+    ``wheel_drop_m`` below the feet ``(n, 6)`` (world; positions used), the least-norm ground
+    forces of :func:`least_norm_forces` for the support weights ``(n,)`` into ``ground``
+    ``(n, 3)``, and per leg with weight > 0 the wrench of its force about the foot centroid in
+    the leg frame (:func:`robot.statics.foot_wrench_in_leg_n`) into ``wrenches`` ``(n, 6)``
+    (zeros elsewhere).
+    """
+    n = feet.shape[0]
+    r_b = _rpy_matrix(body[3], body[4], body[5])
+    com = np.empty(3)
+    for a in range(3):
+        com[a] = body[a] + (r_b[a, 0] * com_body_m[0] + r_b[a, 1] * com_body_m[1] + r_b[a, 2] * com_body_m[2])
+    contacts = np.empty((n, 3))
+    for k in range(n):
+        contacts[k, 0], contacts[k, 1] = feet[k, 0], feet[k, 1]
+        contacts[k, 2] = feet[k, 2] - wheel_drop_m
+    least_norm_forces(contacts, com, weight_n, support, ground)
+    r_n = np.empty((3, 3))
+    arm_w = np.empty(3)
+    for i in range(n):
+        for q in range(6):
+            wrenches[i, q] = 0.0
+        if not support[i] > 0:
+            continue
+        for a in range(3):
+            for c in range(3):
+                r_n[a, c] = (r_b[a, 0] * hip_rotations[i, 0, c] + r_b[a, 1] * hip_rotations[i, 1, c]
+                             + r_b[a, 2] * hip_rotations[i, 2, c])
+        for a in range(3):
+            arm_w[a] = contacts[i, a] - feet[i, a]
+        f0 = r_n[0, 0] * ground[i, 0] + r_n[1, 0] * ground[i, 1] + r_n[2, 0] * ground[i, 2]
+        f1 = r_n[0, 1] * ground[i, 0] + r_n[1, 1] * ground[i, 1] + r_n[2, 1] * ground[i, 2]
+        f2 = r_n[0, 2] * ground[i, 0] + r_n[1, 2] * ground[i, 1] + r_n[2, 2] * ground[i, 2]
+        a0 = r_n[0, 0] * arm_w[0] + r_n[1, 0] * arm_w[1] + r_n[2, 0] * arm_w[2]
+        a1 = r_n[0, 1] * arm_w[0] + r_n[1, 1] * arm_w[1] + r_n[2, 1] * arm_w[2]
+        a2 = r_n[0, 2] * arm_w[0] + r_n[1, 2] * arm_w[1] + r_n[2, 2] * arm_w[2]
+        wrenches[i, 0], wrenches[i, 1], wrenches[i, 2] = f0, f1, f2
+        wrenches[i, 3] = a1 * f2 - a2 * f1
+        wrenches[i, 4] = a2 * f0 - a0 * f2
+        wrenches[i, 5] = a0 * f1 - a1 * f0

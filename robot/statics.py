@@ -13,19 +13,24 @@ from __future__ import annotations
 import numpy as np
 
 from legs.config import GRAVITY_MPS2
-from legs.rotation import rpy_to_matrix, skew
+from legs.rotation import rpy_to_matrix
+from robot import host_kernels
 from robot.config import RobotConfig
+
+
+def centre_of_mass_body_m(robot: RobotConfig) -> np.ndarray:
+    """Centre of mass ``(3,)`` of body + payload + legs (legs lumped at their hips) in the body frame."""
+    top = np.array([0.0, 0.0, 0.5 * robot.body_size_m[2] + robot.payload_height_m])
+    legs = robot.n_legs * robot.leg_mass_kg()
+    weighted = robot.body_mass_kg * np.zeros(3) + robot.payload_kg * top
+    weighted = weighted + robot.leg_mass_kg() * robot.hips_m().sum(axis=0)
+    return weighted / (robot.body_mass_kg + robot.payload_kg + legs)
 
 
 def centre_of_mass_m(robot: RobotConfig, body_pose: np.ndarray) -> np.ndarray:
     """World centre of mass ``(3,)`` of body + payload + legs (legs lumped at their hips)."""
     r_b = rpy_to_matrix(*body_pose[3:])
-    top = np.array([0.0, 0.0, 0.5 * robot.body_size_m[2] + robot.payload_height_m])
-    legs = robot.n_legs * robot.leg_mass_kg()
-    weighted = robot.body_mass_kg * np.zeros(3) + robot.payload_kg * top
-    weighted = weighted + robot.leg_mass_kg() * robot.hips_m().sum(axis=0)
-    local = weighted / (robot.body_mass_kg + robot.payload_kg + legs)
-    return body_pose[:3] + r_b @ local
+    return body_pose[:3] + r_b @ centre_of_mass_body_m(robot)
 
 
 def contact_points_m(robot: RobotConfig, foot_world: np.ndarray) -> np.ndarray:
@@ -67,20 +72,18 @@ def least_norm_ground_forces_n(contacts_m: np.ndarray, com_m: np.ndarray, weight
         com_m: centre of mass ``(3,)`` in the world (m).
         weight_n: the weight carried (N).
         support: ``(n,)`` bool or weights w_k in [0, 1]; a zero weight carries nothing.
+
+    Solved by :func:`robot.host_kernels.least_norm_forces` (compiled; LAPACK's ``gelsd`` as
+    ``numpy.linalg.lstsq`` uses it, tests/test_statics_kernels.py checks it against the numpy form).
     """
-    weights = np.asarray(support, dtype=float)
-    idx = np.flatnonzero(weights > 0)
-    out = np.zeros((len(contacts_m), 3))
-    if idx.size == 0:
-        return out
-    a = np.zeros((6, 3 * idx.size))
-    for j, k in enumerate(idx):
-        a[:3, 3 * j:3 * j + 3] = np.eye(3)
-        a[3:, 3 * j:3 * j + 3] = skew(contacts_m[k] - com_m)
-    b = np.array([0.0, 0.0, weight_n, 0.0, 0.0, 0.0])
-    scale = np.repeat(np.sqrt(weights[idx]), 3)         # G = D H, min |H|^2  <=>  min sum |G_k|^2 / w_k
-    sol, *_ = np.linalg.lstsq(a * scale, b, rcond=None)
-    out[idx] = (scale * sol).reshape(idx.size, 3)
+    contacts = np.ascontiguousarray(contacts_m, dtype=float)
+    weights = np.ascontiguousarray(support, dtype=float)
+    com = np.ascontiguousarray(com_m, dtype=float)
+    if contacts.ndim != 2 or contacts.shape[1] != 3 or weights.shape != (contacts.shape[0],) or com.shape != (3,):
+        raise ValueError(f"contacts_m must be (n, 3), support (n,) and com_m (3,); got {contacts.shape}, "
+                         f"{weights.shape} and {com.shape}")
+    out = np.empty((contacts.shape[0], 3))
+    host_kernels.least_norm_forces(contacts, com, float(weight_n), weights, out)
     return out
 
 
