@@ -569,3 +569,35 @@ def finish_tick(state: np.ndarray, control_period_s: float, history: np.ndarray,
     if read_slot < 0:
         return -1.0, 0
     return max_deviation(pos, history[read_slot])
+
+
+@njit(cache=True)
+def one_period_tick(state: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, have_nominal: bool,
+                    segment_s: float, limits: np.ndarray, rate_per_s: float, targets: np.ndarray, flags: np.ndarray,
+                    counts: np.ndarray, control_period_s: float, history: np.ndarray, write_slot: int,
+                    read_slot: int) -> tuple[bool, int, int, int, int, float, int]:
+    """A one-period smoother tick that starts a segment (``FootSmoother.update`` at m = 1), in one call.
+
+    The previous acceleration kept (``state[4]``), the nominal ``p, v, a`` ``(n, 3)`` checked finite,
+    :func:`one_period_segments`, the nominal's acceleration kept (``state[5]``); when no foot is
+    left to Ruckig, :func:`finish_tick` too (else the caller runs Ruckig and then finish_tick).
+
+    Returns:
+        (nominal finite, feet left to Ruckig, recovery segments, clipped nominal targets,
+        clipped recovery axes, deviation, its foot); the deviation is (-1, 0) when not computed.
+    """
+    acc, acc_prev, nominal_acc = state[2], state[4], state[5]
+    for i in range(acc.shape[0]):
+        for k in range(acc.shape[1]):
+            acc_prev[i, k] = acc[i, k]
+    if not all_finite(p, v, a):
+        return False, 0, 0, 0, 0, -1.0, 0
+    n_ask, n_recovery, n_clipped, n_recovery_clips = one_period_segments(state, p, v, a, have_nominal, segment_s,
+                                                                         limits, rate_per_s, targets, flags, counts)
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            nominal_acc[i, k] = a[i, k]
+    if n_ask > 0:
+        return True, n_ask, n_recovery, n_clipped, n_recovery_clips, -1.0, 0
+    dev, worst = finish_tick(state, control_period_s, history, write_slot, p, True, read_slot)
+    return True, n_ask, n_recovery, n_clipped, n_recovery_clips, dev, worst

@@ -102,6 +102,7 @@ class GaitScheduler:
             raise ConfigError(f"n_legs must be an integer >= 1, got {n_legs!r}")
         self.n_legs = n_legs
         self._pattern, self._cycle_s = self._check_pattern(gait, cycle_s)
+        self._max_step_s = self._longest_step_s()
         n = n_legs
         self._in_swing = np.zeros(n, dtype=bool)
         self._swing_phase = np.zeros(n)
@@ -170,6 +171,10 @@ class GaitScheduler:
     @property
     def max_step_s(self) -> float:
         """Longest accepted time between two updates: a quarter of the shorter of swing and stance."""
+        return self._max_step_s
+
+    def _longest_step_s(self) -> float:
+        """:attr:`max_step_s` of the active pattern and cycle (kept from each change of them)."""
         return 0.25 * min(self.swing_duration_s, self.stance_duration_s)
 
     # Lifecycle ------------------------------------------------------------------------
@@ -241,6 +246,7 @@ class GaitScheduler:
             raise GaitStateError(f"switch_gait at t={t_s:.4f} s: the scheduler is stopping")
         if self._mode is GaitMode.STANDING:
             self._pattern, self._cycle_s = pattern, cycle
+            self._max_step_s = self._longest_step_s()
             return
         self._pending = (pattern, cycle)
         self._mode = GaitMode.SWITCHING
@@ -272,7 +278,7 @@ class GaitScheduler:
         step = t - self._t_s
         if step < -EVENT_TOL_S:
             raise GaitTimeError(f"scheduler time went backwards: t={t!r} s after t={self._t_s!r} s")
-        if step > self.max_step_s + EVENT_TOL_S:
+        if step > self._max_step_s + EVENT_TOL_S:
             raise GaitTimeError(
                 f"scheduler step {step:.6g} s exceeds max_step_s={self.max_step_s:.6g} s "
                 "(a quarter of the shorter of swing and stance)"
@@ -357,6 +363,7 @@ class GaitScheduler:
         if self._pending is None:  # pragma: no cover - guarded by the mode
             return
         self._pattern, self._cycle_s = self._pending
+        self._max_step_s = self._longest_step_s()
         self._pending = None
         self._begin_pattern(t0)
         self._mode = GaitMode.WALKING

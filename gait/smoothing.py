@@ -288,35 +288,61 @@ class FootSmoother:
                 f"control_period_s={self._dt}"
             )
         phase = self._tick % self._m
-        self._acc_prev[:] = self._acc
-        if phase == 0:
+        stats = self.stats
+        if self._m == 1:
+            # every tick starts a one-period segment: targets, shortcuts and the end of the tick in one
+            # compiled call (gait.kernels.one_period_tick); Ruckig for the feet it leaves, then finish_tick
             if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
                 raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
             positions_m = np.asarray(positions_m, dtype=float)
             velocities_mps = np.asarray(velocities_mps, dtype=float)
             accelerations_mps2 = np.asarray(accelerations_mps2, dtype=float)
-            if not kernels.all_finite(positions_m, velocities_mps, accelerations_mps2):
+            finite, n_ask, n_recovery, n_clipped, n_recovery_clips, dev, worst = kernels.one_period_tick(
+                self._state, positions_m, velocities_mps, accelerations_mps2, self._have_nominal, self._segment_s,
+                self._lim, self.config.recovery_rate_per_s, self._target_block, self._flags, self._counts, self._dt,
+                self._history, 0, 0)
+            if not finite:
                 require_finite("nominal foot positions_m", positions_m)
                 require_finite("nominal foot velocities_mps", velocities_mps)
                 require_finite("nominal foot accelerations_mps2", accelerations_mps2)
-            self._new_segments(float(t_s), positions_m, velocities_mps, accelerations_mps2)
+            stats.segments += self.n_legs
+            stats.clipped_targets += n_clipped + n_recovery_clips
+            stats.recovery_segments += n_recovery
+            stats.limited_segments += n_recovery
+            stats.ruckig_segments += n_ask
+            self._have_nominal = True
+            if n_ask:
+                self._ask_ruckig(float(t_s), positions_m, True)
+                dev, worst = kernels.finish_tick(self._state, self._dt, self._history, 0, positions_m, True, 0)
         else:
-            offset_s = (phase + 1) * self._dt
-            for i in range(self.n_legs):
-                traj = self._traj[i]
-                if traj is None:  # m == 1 never gets here; defensive for a failed segment
-                    continue
-                p, v, a = traj.at_time(offset_s)
-                self._pos[i] = p
-                self._vel[i] = v
-                self._acc[i] = a
-        # mean jerks, this tick's nominal into the history, the deviation from the nominal of this
-        # instant (handed over lookahead_s ago; none recorded: NaN): gait.kernels.finish_tick
-        have = positions_m is not None
-        read = (self._tick - (self._m - 1)) % self._m if self._tick >= self._m - 1 else -1
-        dev, worst = kernels.finish_tick(self._state, self._dt, self._history, self._tick % self._m,
-                                         positions_m if have else self._pos, have, read)
-        stats = self.stats
+            self._acc_prev[:] = self._acc
+            if phase == 0:
+                if positions_m is None or velocities_mps is None or accelerations_mps2 is None:
+                    raise GaitStateError(f"FootSmoother.update at t={t_s!r} s starts a segment and needs the nominal")
+                positions_m = np.asarray(positions_m, dtype=float)
+                velocities_mps = np.asarray(velocities_mps, dtype=float)
+                accelerations_mps2 = np.asarray(accelerations_mps2, dtype=float)
+                if not kernels.all_finite(positions_m, velocities_mps, accelerations_mps2):
+                    require_finite("nominal foot positions_m", positions_m)
+                    require_finite("nominal foot velocities_mps", velocities_mps)
+                    require_finite("nominal foot accelerations_mps2", accelerations_mps2)
+                self._new_segments(float(t_s), positions_m, velocities_mps, accelerations_mps2)
+            else:
+                offset_s = (phase + 1) * self._dt
+                for i in range(self.n_legs):
+                    traj = self._traj[i]
+                    if traj is None:  # defensive for a failed segment
+                        continue
+                    p, v, a = traj.at_time(offset_s)
+                    self._pos[i] = p
+                    self._vel[i] = v
+                    self._acc[i] = a
+            # mean jerks, this tick's nominal into the history, the deviation from the nominal of this
+            # instant (handed over lookahead_s ago; none recorded: NaN): gait.kernels.finish_tick
+            have = positions_m is not None
+            read = (self._tick - (self._m - 1)) % self._m if self._tick >= self._m - 1 else -1
+            dev, worst = kernels.finish_tick(self._state, self._dt, self._history, self._tick % self._m,
+                                             positions_m if have else self._pos, have, read)
         if dev > stats.max_deviation_m:
             stats.max_deviation_m = dev
             stats.max_deviation_leg = worst
@@ -328,40 +354,31 @@ class FootSmoother:
 
     # Internals ------------------------------------------------------------------------
     def _new_segments(self, t_s: float, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
+        """Segments of ``ruckig_period_s`` > one control period: every foot's targets, then Ruckig."""
         stats = self.stats
         v_max, a_max, j_max = self._limits
-        seg = self._segment_s
-        single = self._m == 1
-        # every foot's targets in one call (each foot's only reads its own state and nominal):
-        # the nominal's, clipped, and the recovery target a limited segment aims at instead
         tv, ta, rp, rv, ra = self._targets
         clipped, moving, recovery_clips = self._target_flags
+        stats.segments += self.n_legs
+        kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc,
+                                self._have_nominal, self._segment_s, v_max, a_max, j_max,
+                                self.config.recovery_rate_per_s, tv, ta, rp, rv, ra, clipped, moving, recovery_clips)
+        self._codes[:] = kernels.ASK_RUCKIG
+        stats.clipped_targets += int(np.count_nonzero(clipped))
+        stats.ruckig_segments += self.n_legs
+        self._ask_ruckig(t_s, pos, False)
+        self._nominal_acc[:] = acc
+        self._have_nominal = True
+
+    def _ask_ruckig(self, t_s: float, pos: np.ndarray, single: bool) -> None:
+        """Ruckig's segment for every foot whose code is ``ASK_RUCKIG`` (the recovery retry if limited)."""
+        stats = self.stats
+        seg = self._segment_s
+        tv, ta, rp, rv, ra = self._targets
+        _, moving, recovery_clips = self._target_flags
         codes = self._codes
-        n = self.n_legs
-        stats.segments += n
-        if single:
-            # one-period segments whose outcome is certain need no Ruckig update: the state becomes
-            # the target Ruckig's segment would end on (gait.kernels.segment_shortcuts)
-            n_ask, n_recovery, n_clipped, n_recovery_clips = kernels.one_period_segments(
-                self._state, pos, vel, acc, self._have_nominal, seg, self._lim, self.config.recovery_rate_per_s,
-                self._target_block, self._flags, self._counts)
-            stats.clipped_targets += n_clipped + n_recovery_clips
-            stats.recovery_segments += n_recovery
-            stats.limited_segments += n_recovery
-        else:
-            kernels.segment_targets(self._pos, self._vel, self._acc, pos, vel, acc, self._nominal_acc,
-                                    self._have_nominal, seg, v_max, a_max, j_max, self.config.recovery_rate_per_s, tv,
-                                    ta, rp, rv, ra, clipped, moving, recovery_clips)
-            codes[:] = kernels.ASK_RUCKIG
-            n_ask = n
-            stats.clipped_targets += int(np.count_nonzero(clipped))
-        stats.ruckig_segments += n_ask
-        if n_ask == 0:
-            self._nominal_acc[:] = acc
-            self._have_nominal = True
-            return
         p_l, tv_l, ta_l, rp_l, rv_l, ra_l = (x.tolist() for x in (pos, tv, ta, rp, rv, ra))
-        for i in range(n):
+        for i in range(self.n_legs):
             if codes[i] != kernels.ASK_RUCKIG:
                 continue
             inp, out = self._inp[i], self._out[i]
@@ -393,8 +410,6 @@ class FootSmoother:
             self._pos[i] = out.new_position
             self._vel[i] = out.new_velocity
             self._acc[i] = out.new_acceleration
-        self._nominal_acc[:] = acc
-        self._have_nominal = True
 
     def _is_limited(self, out: OutputParameter) -> bool:
         """True if the trajectory just computed lasts longer than one segment.

@@ -84,8 +84,9 @@ def test_reach_class_is_the_plain_maths(rng: np.random.Generator) -> None:
 def _walk(monkeypatch: pytest.MonkeyPatch | None, seconds: float) -> tuple[np.ndarray, list[int]]:
     """Feet of a tripod walk through the smoother (without shortcuts when monkeypatch is given)."""
     if monkeypatch is not None:
-        # the compiled one_period_segments binds segment_shortcuts when it is compiled: patch the
-        # call the smoother makes, keeping its targets and clips, every segment's code set to Ruckig
+        # the compiled kernels bind the kernels they call when they are compiled: run the smoother's
+        # one_period_tick as plain Python (its py_func looks one_period_segments up at each call) and
+        # patch that call, keeping its targets and clips, every segment's code set to Ruckig
         one_period = kernels.one_period_segments
 
         def ask_ruckig(*args: object) -> tuple[int, int, int, int]:
@@ -97,6 +98,7 @@ def _walk(monkeypatch: pytest.MonkeyPatch | None, seconds: float) -> tuple[np.nd
             codes[:] = kernels.ASK_RUCKIG
             return int(codes.shape[0]), 0, n_clipped, 0
         monkeypatch.setattr(kernels, "one_period_segments", ask_ruckig)
+        monkeypatch.setattr(kernels, "one_period_tick", kernels.one_period_tick.py_func)
     robot = RobotConfig()
     gait = GaitConfig()
     planner = make_planner(gait, robot.hips_m(), robot.leg, robot.hip_yaw_rad)
