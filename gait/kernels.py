@@ -601,3 +601,28 @@ def one_period_tick(state: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarr
         return True, n_ask, n_recovery, n_clipped, n_recovery_clips, -1.0, 0
     dev, worst = finish_tick(state, control_period_s, history, write_slot, p, True, read_slot)
     return True, n_ask, n_recovery, n_clipped, n_recovery_clips, dev, worst
+
+
+def warm_up(n: int = 6) -> None:
+    """Load (or compile) the kernels a walking tick calls, for the argument types it passes.
+
+    numba loads a cached kernel at its first call, which costs milliseconds: called before the
+    control loop (the host's construction), so that the first walking tick is not the one that
+    pays. Every call here is on throwaway arrays of the shapes and types the gait passes
+    (``n`` feet); nothing outside them is read or changed.
+    """
+    f1, b1, i2 = np.zeros(n), np.zeros(n, dtype=bool), np.zeros((2, n), dtype=np.int64)
+    f3, f2 = np.zeros(3), np.zeros((n, 2))
+    feet = np.zeros((n, 3))
+    state = np.zeros((6, n, 3))
+    limits = np.ones((3, 3))
+    one_period_tick(state, feet, feet, feet, False, 5e-4, limits, 1.0, np.zeros((5, n, 3)), np.zeros((3, n), dtype=bool),
+                    i2, 5e-4, np.zeros((1, n, 3)), 0, 0)
+    finish_tick(state, 5e-4, np.zeros((1, n, 3)), 0, feet, True, 0)
+    all_finite(feet, feet, feet)
+    phase_fractions(0.0, b1, f1, np.ones(n), f1, np.ones(n), f1.copy(), f1.copy())
+    planner_feet(0.0, b1, f1, np.ones(n), f2, f2.copy(), 0.1, -0.5, f3, f3.copy(), f3.copy(), f2.copy(), np.ones(n),
+                 f1.copy(), np.zeros((6, n)), feet.copy(), feet.copy(), feet.copy())
+    se2_advance(f3.copy(), f3, 5e-4)
+    quintic_state(np.zeros((6, 3)), 0.5, 1.0, f3.copy(), f3.copy(), f3.copy())
+    with_clearance(0.0, b1, f1, np.ones(n), 0.01, 0.1, 0.1, feet.copy(), feet.copy(), feet.copy())

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from gait import kernels as gait_kernels
 from gait.config import GaitConfig
 from legs.errors import require_finite
 from legs.interfaces import LegReference
@@ -30,6 +31,23 @@ from robot.mission import Mission, MissionStep
 from robot.posture import PostureMove
 
 __all__ = ["HostConfig", "HostController", "HostOutput", "HostStateError", "RobotMode"]
+
+_KERNELS_WARM: list[bool] = [False]
+"""Whether this process has loaded the compiled kernels (:func:`warm_up_kernels`)."""
+
+
+def warm_up_kernels(n_legs: int) -> None:
+    """Load the host's and the gait's compiled kernels once per process, before any tick.
+
+    numba loads a cached kernel at its first call (milliseconds each, about 30 ms for a walk's
+    first tick on the machine of the README's figures): a host loads them when it is built,
+    so that no tick of a run pays for it (:func:`gait.kernels.warm_up`, :func:`robot.host_kernels.warm_up`).
+    """
+    if _KERNELS_WARM[0]:
+        return                       # the kernels' argument types do not depend on the leg count
+    gait_kernels.warm_up(n_legs)
+    host_kernels.warm_up(n_legs)
+    _KERNELS_WARM[0] = True
 
 
 class HostController:
@@ -59,6 +77,7 @@ class HostController:
         self._statics = StanceStatics(robot, self.config.statics_refresh_m_rad)
         self._last_tick_s: float | None = None
         self._pending: list[MissionStep] = []
+        warm_up_kernels(robot.n_legs)
 
     def reset(self, t_s: float, body_pose: np.ndarray, foot_world: np.ndarray) -> None:
         """Start standing at ``body_pose`` ``(6,)`` with feet at ``foot_world`` ``(n_legs, 6)``."""

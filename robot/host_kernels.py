@@ -251,3 +251,27 @@ def stance_wrenches(body: np.ndarray, feet: np.ndarray, support: np.ndarray, hip
         wrenches[i, 3] = a1 * f2 - a2 * f1
         wrenches[i, 4] = a2 * f0 - a0 * f2
         wrenches[i, 5] = a0 * f1 - a1 * f0
+
+
+def warm_up(n: int = 6) -> None:
+    """Load (or compile) the host's kernels for the argument types its ticks pass (see :func:`gait.kernels.warm_up`).
+
+    Throwaway arrays for ``n`` legs; nothing outside them is read or changed.
+    """
+    f1, b1 = np.zeros(n), np.zeros(n, dtype=bool)
+    f6, p6 = np.zeros(6), np.zeros((n, 6))
+    rots = np.zeros((n, 3, 3))
+    for i in range(n):
+        rots[i] = np.eye(3)
+    all_finite(f6)
+    stance_weights(0.0, b1, f1, f1, 0.1, f1.copy())
+    hips = np.zeros((n, 3))
+    hips.flags.writeable = False                       # the robot model's hips are read-only
+    feet_in_world(f6, hips, rots, np.zeros((n, 3)), p6.copy())
+    foot_yaw(0.0, -math.inf, 0.0, np.ones(n), f1, f1, 0.1, f1.copy(), f1.copy(), f1.copy(), f1.copy(), b1.copy())
+    leg_references(np.zeros((n, 3)), np.zeros((n, 3)), f1, f1, p6.copy(), p6.copy())
+    statics_unchanged(f1, f1, f6, f6, p6, p6, 1e-3)
+    feet = np.zeros((n, 6))
+    feet[:, 0] = np.cos(np.arange(n))
+    feet[:, 1] = np.sin(np.arange(n))
+    stance_wrenches(f6, feet, np.ones(n), rots, np.zeros(3), 0.3, 1000.0, np.zeros((n, 3)), p6.copy())
