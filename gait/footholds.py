@@ -227,12 +227,13 @@ class FootPlanner:
             mask = err > self.config.stop_tolerance_m
         phase = sched.update(t, mask)
         self._phase = phase
-        if phase.touched_down.any():
+        events = sched.had_events            # any lift-off or touchdown flag set (most updates have none)
+        if events and phase.touched_down.any():
             for i in np.flatnonzero(phase.touched_down):
                 self._foot_w[i] += self._disp_w[i]
                 self._disp_w[i] = 0.0
         predicted: dict[float, np.ndarray] = {}
-        for i in (np.flatnonzero(phase.lifted_off) if phase.lifted_off.any() else ()):
+        for i in (np.flatnonzero(phase.lifted_off) if events and phase.lifted_off.any() else ()):
             t_mid = round(float(phase.touchdown_time_s[i]) + 0.5 * sched.stance_duration_s, 9)
             if t_mid not in predicted:  # legs lifting together share one prediction
                 predicted[t_mid] = self._hold_points(self.predict_body_pose(t_mid))

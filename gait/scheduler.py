@@ -169,6 +169,11 @@ class GaitScheduler:
         return self._mode
 
     @property
+    def had_events(self) -> bool:
+        """True if a leg lifted off or touched down during the last :meth:`update` (its phase's flags)."""
+        return self._flagged
+
+    @property
     def max_step_s(self) -> float:
         """Longest accepted time between two updates: a quarter of the shorter of swing and stance."""
         return self._max_step_s

@@ -94,7 +94,7 @@ class StandingMode:
         body, body_rate = self.body_reference(t_s)
         footholds = self.state.footholds
         wrenches = statics.wrenches(body, self._ones, footholds)
-        if bool(np.any(body_rate != 0.0)):
+        if body_rate.any():                       # the body moves (a rate is nonzero, or NaN)
             refs = []
             for i in range(n):
                 pose = self.leg_pose(t_s, i)
@@ -110,4 +110,4 @@ class StandingMode:
             memo = self._still = (key, poses)
         poses = memo[1].copy()
         rates = np.zeros((n, 6))
-        return [LegReference(poses[i], rates[i], external_wrench_n=wrenches[i]) for i in range(n)]
+        return [LegReference(p, r, None, w) for p, r, w in zip(poses, rates, wrenches)]

@@ -21,6 +21,7 @@ import numpy as np
 
 from gait import kernels
 from gait.config import GaitConfig
+from gait.scheduler import GaitMode
 from legs.interfaces import LegReference
 from robot import host_kernels
 from robot.config import RobotConfig
@@ -50,6 +51,29 @@ class FootYawState:
     """Which feet are in the air ``(n_legs,)`` bool."""
 
 
+@dataclass(frozen=True)
+class PlanSnapshot:
+    """What the walk keeps of the planner's latest targets: copies (the planner updates its arrays in place)."""
+
+    gait: str
+    """Name of the gait pattern of the targets."""
+    in_swing: np.ndarray
+    """Legs in swing ``(n_legs,)`` bool."""
+    lift_off_time_s: np.ndarray
+    """Every leg's current or last lift-off ``(n_legs,)`` (s, gait clock)."""
+    touchdown_time_s: np.ndarray
+    """Every leg's planned (swing) or last (stance) touchdown ``(n_legs,)`` (s, gait clock)."""
+    body_pose: np.ndarray
+    """Body pose in the odometry frame ``(3,)`` [x_m, y_m, yaw_rad]."""
+
+    @classmethod
+    def of(cls, targets: Any) -> "PlanSnapshot":
+        """The snapshot of the planner's targets (:class:`gait.footholds.FootTargets`)."""
+        phase = targets.phase
+        return cls(str(phase.gait), phase.in_swing.copy(), phase.lift_off_time_s.copy(),
+                   phase.touchdown_time_s.copy(), targets.body_pose.copy())
+
+
 @dataclass
 class WalkingState:
     """The walk under way."""
@@ -58,8 +82,8 @@ class WalkingState:
     """The gait planner (:func:`gait.footholds.make_planner`)."""
     smoother: Any
     """The feet's jerk-limited smoother (:class:`gait.smoothing.FootSmoother`)."""
-    targets: Any
-    """The planner's latest foot targets (nominal feet, phase, body pose in the odometry frame)."""
+    targets: PlanSnapshot
+    """The planner's latest targets: phase and body pose in the odometry frame (the feet are the smoother's)."""
     origin: np.ndarray
     """World pose of the odometry frame ``(6,)``: the body at the start."""
     feet: Any
@@ -117,7 +141,7 @@ class WalkingMode:
                            touchdown_heading_rad=body[5] + legs[:, 5], lift_off_yaw_rad=np.zeros(n),
                            in_air=np.zeros(n, dtype=bool))
         # odometry frame = the body frame at the start
-        self.state = WalkingState(planner=planner, smoother=smoother, targets=first, origin=body.copy(), feet=None,
+        self.state = WalkingState(planner=planner, smoother=smoother, targets=PlanSnapshot.of(first), origin=body.copy(), feet=None,
                                   feet_t_s=-math.inf, yaw=yaw)
         # the last stance weights and body pose, with the targets and time they were computed
         # for: a tick asks for each several times (the host, its references, the tick record)
@@ -157,8 +181,6 @@ class WalkingMode:
 
     def running(self) -> bool:
         """Walking and not stopping (a new twist is accepted)."""
-        from gait.scheduler import GaitMode
-
         return self.state.planner.scheduler.mode not in (GaitMode.STOPPING, GaitMode.STANDING)
 
     def stop(self, t_s: float) -> None:
@@ -207,8 +229,8 @@ class WalkingMode:
 
     def until_touchdown_s(self, t_s: float) -> np.ndarray:
         """Gait time from ``t_s`` to each swing leg's planned touchdown ``(n_legs,)`` (s; inf on the ground)."""
-        phase = self.state.targets.phase
-        return np.where(phase.in_swing, phase.touchdown_time_s - self.gait_time(t_s), math.inf)
+        plan = self.state.targets
+        return np.where(plan.in_swing, plan.touchdown_time_s - self.gait_time(t_s), math.inf)
 
     def gait_time(self, t_s: float) -> float:
         """The gait clock at host time ``t_s`` (s): ``t_s`` minus the time held (exactly ``t_s`` unheld)."""
@@ -270,22 +292,21 @@ class WalkingMode:
         memo = self._mask_memo
         if memo is not None and memo[0] == t_s and memo[1] is targets:
             return memo[2]
-        phase = targets.phase
         # the weights follow the plan; the measured contacts do not gate them: a swing foot
         # within micrometres of the ground at touchdown reads as out of contact while it is
         # already taking its share (compiled: robot.host_kernels.stance_weights)
         w = np.empty(self.robot.n_legs)
-        host_kernels.stance_weights(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
+        host_kernels.stance_weights(t_s, targets.in_swing, targets.lift_off_time_s, targets.touchdown_time_s,
                                     self.config.load_transfer_s, w)
         self._mask_memo = (t_s, targets, w)
         return w
 
     def gait_status(self, t_s: float) -> tuple[str, float, np.ndarray]:
         """Gait name, phase of the gait cycle in [0, 1] and the swing legs ``(n_legs,)`` bool at ``t_s``."""
-        phase = self.state.targets.phase
+        plan = self.state.targets
         p = float(self.state.planner.scheduler.pattern_phase(self.gait_time(t_s)))
         p = min(max(p if math.isfinite(p) else 0.0, 0.0), 1.0)
-        return str(phase.gait), p, np.array(phase.in_swing, dtype=bool)
+        return plan.gait, p, np.array(plan.in_swing, dtype=bool)
 
     def finished(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
         """Where to stand once the walk is over.
@@ -294,8 +315,6 @@ class WalkingMode:
             After a stop, once every foot is down and its reference still: the body pose ``(6,)``
             and the footholds ``(n_legs, 6)`` to stand on; None while the walk goes on.
         """
-        from gait.scheduler import GaitMode
-
         st = self.state
         if st.feet is None or st.planner.scheduler.mode is not GaitMode.STANDING:
             return None
@@ -326,8 +345,8 @@ class WalkingMode:
         n = self.robot.n_legs
         pose, rate = np.empty((n, 6)), np.empty((n, 6))
         host_kernels.leg_references(feet.positions_m, feet.velocities_mps, yaw.yaw_rad, yaw.rate_radps, pose, rate)
-        return [LegReference(pose[i], rate[i], external_wrench_n=wrenches[i] if stance[i] > 0 else None)
-                for i in range(n)]
+        return [LegReference(p, r, None, w if s > 0 else None)
+                for p, r, w, s in zip(pose, rate, wrenches, stance.tolist())]
 
     def _update_feet(self, t_s: float) -> None:
         st = self.state
@@ -343,7 +362,7 @@ class WalkingMode:
         nominal = st.planner.update(t_plan) if st.smoother.needs_nominal else None
         if nominal is not None:
             self._planner_t_s = t_plan
-            st.targets = nominal.copy()
+            st.targets = PlanSnapshot.of(nominal)
             pos, vel, acc = self._with_clearance(t_plan, nominal)
             if rate != 1.0 or self._hold_u != 0.0:
                 # the plan's rates in host time: d/dt p(g(t)) = r p', d2/dt2 = r^2 p'' + r' p' (the smoother
@@ -390,9 +409,9 @@ class WalkingMode:
         st = self.state.yaw
         if t_s == st.t_s:
             return
-        phase = self.state.targets.phase
+        plan = self.state.targets
         # compiled, in place: robot.host_kernels.foot_yaw
-        host_kernels.foot_yaw(t_s, st.t_s, float(body_yaw), stance, phase.lift_off_time_s, phase.touchdown_time_s,
+        host_kernels.foot_yaw(t_s, st.t_s, float(body_yaw), stance, plan.lift_off_time_s, plan.touchdown_time_s,
                               self.config.load_transfer_s, st.yaw_rad, st.rate_radps, st.touchdown_heading_rad,
                               st.lift_off_yaw_rad, st.in_air)
         st.t_s = t_s
