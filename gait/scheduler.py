@@ -29,9 +29,12 @@ class GaitMode(enum.Enum):
     STOPPING = "stopping"
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class GaitPhase:
     """Per-leg gait state at one instant (arrays owned by the scheduler, updated in place).
+
+    A plain record, built every tick (a frozen dataclass costs several times more to build);
+    nothing assigns to its fields.
 
     Attributes:
         t_s: time (s).

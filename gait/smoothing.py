@@ -107,9 +107,12 @@ class SmootherStats:
     max_deviation_t_s: float = math.nan
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class SmoothedFeet:
     """Jerk-limited foot references at one control tick (arrays owned by the smoother).
+
+    A plain record, built every tick (a frozen dataclass costs several times more to build);
+    nothing assigns to its fields.
 
     The arrays are updated in place by the next :meth:`FootSmoother.update`; call
     :meth:`copy` to keep a sample.

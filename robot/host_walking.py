@@ -51,9 +51,13 @@ class FootYawState:
     """Which feet are in the air ``(n_legs,)`` bool."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PlanSnapshot:
-    """What the walk keeps of the planner's latest targets: copies (the planner updates its arrays in place)."""
+    """What the walk keeps of the planner's latest targets: copies (the planner updates its arrays in place).
+
+    A plain record, built every tick (a frozen dataclass costs several times more to build); nothing
+    assigns to its fields.
+    """
 
     gait: str
     """Name of the gait pattern of the targets."""
