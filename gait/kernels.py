@@ -616,8 +616,9 @@ def warm_up(n: int = 6) -> None:
     feet = np.zeros((n, 3))
     state = np.zeros((6, n, 3))
     limits = np.ones((3, 3))
-    one_period_tick(state, feet, feet, feet, False, 5e-4, limits, 1.0, np.zeros((5, n, 3)), np.zeros((3, n), dtype=bool),
-                    i2, 5e-4, np.zeros((1, n, 3)), 0, 0)
+    flags = np.zeros((3, n), dtype=bool)
+    one_period_tick(state, feet, feet, feet, False, 5e-4, limits, 1.0, np.zeros((5, n, 3)), flags, i2, 5e-4,
+                    np.zeros((1, n, 3)), 0, 0)
     finish_tick(state, 5e-4, np.zeros((1, n, 3)), 0, feet, True, 0)
     all_finite(feet, feet, feet)
     phase_fractions(0.0, b1, f1, np.ones(n), f1, np.ones(n), f1.copy(), f1.copy())

@@ -145,11 +145,13 @@ class WalkingMode:
                            touchdown_heading_rad=body[5] + legs[:, 5], lift_off_yaw_rad=np.zeros(n),
                            in_air=np.zeros(n, dtype=bool))
         # odometry frame = the body frame at the start
-        self.state = WalkingState(planner=planner, smoother=smoother, targets=PlanSnapshot.of(first), origin=body.copy(), feet=None,
-                                  feet_t_s=-math.inf, yaw=yaw)
+        self.state = WalkingState(planner=planner, smoother=smoother, targets=PlanSnapshot.of(first),
+                                  origin=body.copy(), feet=None, feet_t_s=-math.inf, yaw=yaw)
         # the last stance weights and body pose, with the targets and time they were computed
         # for: a tick asks for each several times (the host, its references, the tick record)
         self._mask_memo: tuple[float, Any, np.ndarray] | None = None
+        # the odometry frame's pose as floats and its heading's cosine and sine (numpy's, as computed per tick before)
+        self._origin = (body.tolist(), float(np.cos(body[5])), float(np.sin(body[5])))
         self._body_memo: tuple[Any, np.ndarray] | None = None
         # set up once for the tick: the hips in the body frame, their rotations, scratch arrays
         self._hips = np.ascontiguousarray(robot.hips_m(), dtype=float)
@@ -272,9 +274,8 @@ class WalkingMode:
         memo = self._body_memo
         if memo is not None and memo[0] is targets:
             return memo[1]
-        x, y, yaw = targets.body_pose
-        o = self.state.origin
-        c, s = np.cos(o[5]), np.sin(o[5])
+        x, y, yaw = targets.body_pose.tolist()
+        o, c, s = self._origin
         pose = np.array([o[0] + c * x - s * y, o[1] + s * x + c * y, o[2], o[3], o[4], o[5] + yaw])
         self._body_memo = (targets, pose)
         return pose
