@@ -496,6 +496,21 @@ def with_clearance(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray
 
 
 @njit(cache=True)
+def nominal_with_clearance(t_s: float, in_swing: np.ndarray, lift_off_time_s: np.ndarray,
+                           touchdown_time_s: np.ndarray, clearance_m: float, clearance_s: float, load_transfer_s: float,
+                           nominal_pos: np.ndarray, nominal_vel: np.ndarray, nominal_acc: np.ndarray, pos: np.ndarray,
+                           vel: np.ndarray, acc: np.ndarray) -> None:
+    """The nominal feet ``(n, 3)`` copied into ``pos``, ``vel``, ``acc``, then :func:`with_clearance` on them."""
+    for i in range(pos.shape[0]):
+        for k in range(pos.shape[1]):
+            pos[i, k] = nominal_pos[i, k]
+            vel[i, k] = nominal_vel[i, k]
+            acc[i, k] = nominal_acc[i, k]
+    with_clearance(t_s, in_swing, lift_off_time_s, touchdown_time_s, clearance_m, clearance_s, load_transfer_s, pos,
+                   vel, acc)
+
+
+@njit(cache=True)
 def one_period_segments(state: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, have_nominal: bool,
                         segment_s: float, limits: np.ndarray, rate_per_s: float, targets: np.ndarray,
                         flags: np.ndarray, counts: np.ndarray) -> tuple[int, int, int, int]:
@@ -626,4 +641,5 @@ def warm_up(n: int = 6) -> None:
                  f1.copy(), np.zeros((6, n)), feet.copy(), feet.copy(), feet.copy())
     se2_advance(f3.copy(), f3, 5e-4)
     quintic_state(np.zeros((6, 3)), 0.5, 1.0, f3.copy(), f3.copy(), f3.copy())
-    with_clearance(0.0, b1, f1, np.ones(n), 0.01, 0.1, 0.1, feet.copy(), feet.copy(), feet.copy())
+    nominal_with_clearance(0.0, b1, f1, np.ones(n), 0.01, 0.1, 0.1, feet, feet, feet, feet.copy(), feet.copy(),
+                           feet.copy())

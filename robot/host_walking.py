@@ -392,15 +392,14 @@ class WalkingMode:
         each other.
         """
         pos, vel, acc = self._nominal
-        pos[:] = nominal.positions_m
-        vel[:] = nominal.velocities_mps
-        acc[:] = nominal.accelerations_mps2
         phase = nominal.phase
-        # per swing leg: the lower of a quintic rise from half the lift-off transfer on and a
-        # quintic descent ending half the touchdown transfer before touchdown (gait.kernels.with_clearance)
-        kernels.with_clearance(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
-                               self.config.clearance_m, self.config.clearance_s, self.config.load_transfer_s, pos, vel,
-                               acc)
+        # the nominal copied, then per swing leg the lower of a quintic rise from half the lift-off transfer
+        # on and a quintic descent ending half the touchdown transfer before touchdown
+        # (gait.kernels.nominal_with_clearance, gait.kernels.with_clearance)
+        cfg = self.config
+        kernels.nominal_with_clearance(t_s, phase.in_swing, phase.lift_off_time_s, phase.touchdown_time_s,
+                                       cfg.clearance_m, cfg.clearance_s, cfg.load_transfer_s, nominal.positions_m,
+                                       nominal.velocities_mps, nominal.accelerations_mps2, pos, vel, acc)
         return pos, vel, acc
 
     def _update_yaw(self, t_s: float, body_yaw: float, stance: np.ndarray) -> None:

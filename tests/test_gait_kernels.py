@@ -393,3 +393,57 @@ def test_finish_tick_and_max_deviation_are_the_smoothers_numpy(rng: np.random.Ge
         assert np.all(np.isnan(hist[0]))
     assert kernels.all_finite(np.zeros(3), np.ones((2, 3)), np.zeros(1))
     assert not kernels.all_finite(np.zeros(3), np.array([[1.0, np.inf]]), np.zeros(1))
+
+
+def test_nominal_with_clearance_is_the_copy_then_with_clearance(rng: np.random.Generator) -> None:
+    n = 6
+    out, ref = [np.empty((n, 3)) for _ in range(3)], [np.empty((n, 3)) for _ in range(3)]
+    for _ in range(random_count(200)):
+        swing = rng.uniform(size=n) < 0.5
+        lift, td = rng.uniform(-3.0, 0.0, n), rng.uniform(0.0, 3.0, n)
+        t, d, tr = rng.uniform(-1.0, 1.0), rng.uniform(0.05, 0.5), rng.uniform(0.05, 0.3)
+        nominal = [rng.normal(size=(n, 3)) for _ in range(3)]
+        kept = [x.copy() for x in nominal]
+        kernels.nominal_with_clearance(t, swing, lift, td, 0.01, d, tr, *nominal, *out)
+        for r, x in zip(ref, nominal, strict=True):
+            r[:] = x
+        kernels.with_clearance(t, swing, lift, td, 0.01, d, tr, *ref)
+        assert all(np.array_equal(a, b) for a, b in zip(out, ref, strict=True))     # the same operations
+        assert all(np.array_equal(a, b) for a, b in zip(nominal, kept, strict=True))  # the nominal is only read
+
+
+def test_one_period_tick_is_its_steps_in_order(rng: np.random.Generator) -> None:
+    """The fused smoother tick: previous acceleration, finite check, one_period_segments, finish_tick."""
+    n = 6
+    limits = np.array([[0.5, 0.5, 0.4], [2.0, 2.0, 3.0], [30.0, 30.0, 40.0]])
+    asked = 0
+    for _ in range(random_count(200)):
+        state = np.zeros((6, n, 3))
+        for j, s in enumerate((0.01, 0.3, 1.0)):
+            state[j] = rng.normal(size=(n, 3)) * s
+        state[5] = rng.uniform(-0.5, 0.5, (n, 3)) * limits[1]
+        p = state[0] + rng.normal(size=(n, 3)) * rng.choice([1e-7, 1e-3])      # near: shortcuts; far: Ruckig
+        v = rng.uniform(-1.1, 1.1, (n, 3)) * limits[0]
+        a = rng.uniform(-1.1, 1.1, (n, 3)) * limits[1]
+        have = bool(rng.integers(2))
+        ref_state, hist, ref_hist = state.copy(), np.full((1, n, 3), np.nan), np.full((1, n, 3), np.nan)
+        blocks = (np.zeros((5, n, 3)), np.zeros((3, n), dtype=bool), np.zeros((2, n), dtype=np.int64))
+        ref_blocks = tuple(b.copy() for b in blocks)
+        got = kernels.one_period_tick(state, p, v, a, have, 5e-4, limits, 60.0, *blocks, 5e-4, hist, 0, 0)
+        ref_state[4] = ref_state[2]
+        counts = kernels.one_period_segments(ref_state, p, v, a, have, 5e-4, limits, 60.0, *ref_blocks)
+        ref_state[5] = a
+        dev = kernels.finish_tick(ref_state, 5e-4, ref_hist, 0, p, True, 0) if counts[0] == 0 else (-1.0, 0)
+        assert got == (True, *counts, *dev)
+        assert np.array_equal(state, ref_state, equal_nan=True) and np.array_equal(hist, ref_hist, equal_nan=True)
+        assert all(np.array_equal(x, y) for x, y in zip(blocks, ref_blocks, strict=True))
+        asked += counts[0] > 0
+    assert 0 < asked < random_count(200)             # both ends drawn: all shortcuts, and feet left to Ruckig
+    bad = np.zeros((n, 3))
+    bad[2, 1] = np.nan
+    state = np.zeros((6, n, 3))
+    state[2] = 1.0
+    blocks = (np.zeros((5, n, 3)), np.zeros((3, n), dtype=bool), np.zeros((2, n), dtype=np.int64))
+    assert kernels.one_period_tick(state, bad, bad, bad, False, 5e-4, limits, 60.0, *blocks, 5e-4,
+                                   np.zeros((1, n, 3)), 0, 0)[0] is False
+    assert np.all(state[4] == 1.0)                   # the previous acceleration is kept before the check
