@@ -34,9 +34,12 @@ from legs.config import DEFAULT_LEG, LegConfig
 from legs.errors import ConfigError, require_finite
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class FootTargets:
     """Nominal foot references of all legs at one instant (arrays owned by the planner).
+
+    A plain record, built every update (a frozen dataclass costs several times more to build);
+    nothing assigns to its fields.
 
     Attributes:
         t_s: time (s).
