@@ -275,3 +275,4 @@ def warm_up(n: int = 6) -> None:
     feet[:, 0] = np.cos(np.arange(n))
     feet[:, 1] = np.sin(np.arange(n))
     stance_wrenches(f6, feet, np.ones(n), rots, np.zeros(3), 0.3, 1000.0, np.zeros((n, 3)), p6.copy())
+    least_norm_forces(np.ascontiguousarray(feet[:, :3]), np.zeros(3), 1000.0, np.ones(n), np.zeros((n, 3)))
