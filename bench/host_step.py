@@ -6,7 +6,8 @@ without the leg controllers: the plant state is the host's own body reference wi
 the ground (standing and walking read neither; wheel mode levels on the measured pose, so its
 figures here are those of a perfect plant). The robot stands for ``--seconds`` and then walks
 (``--gait``, the paper's 0.32 m stride) for ``--seconds``; each tick is timed on the wall clock
-and on this thread's CPU time (``time.thread_time``, which other load does not inflate).
+and on this thread's CPU time (``time.thread_time``, which other load does not inflate). The mean
+counts every tick, the max shows the slowest (a first tick that loads compiled code shows there).
 
     python bench/host_step.py [--seconds 2] [--gait tripod] [--json] [--profile runs/host.prof]
 
@@ -92,7 +93,8 @@ def run(seconds: float, gait: str, profile: str | None = None) -> dict[str, Any]
             prof.dump_stats(profile)
             pstats.Stats(prof).sort_stats("tottime").print_stats(30)
         out[phase] = {name: {"median_us": float(np.median(x) * 1e6), "p99_us": float(np.percentile(x, 99) * 1e6),
-                             "mean_us": float(np.mean(x) * 1e6)} for name, x in (("wall", wall), ("cpu", cpu))}
+                             "mean_us": float(np.mean(x) * 1e6), "max_us": float(np.max(x) * 1e6)}
+                      for name, x in (("wall", wall), ("cpu", cpu))}
         out[phase]["mode"] = host.mode.value
     return out
 
@@ -113,11 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(res, indent=2))
         return 0
     print(f"host stage per 0.5 ms tick ({res['machine']}), {args.seconds:g} s each, gait {args.gait}")
-    print(f"{'phase':<6} {'clock':<5} {'median us':>10} {'p99 us':>10} {'mean us':>10}")
+    print(f"{'phase':<6} {'clock':<5} {'median us':>10} {'p99 us':>10} {'mean us':>10} {'max us':>10}")
     for phase in ("stand", "walk"):
         for clock in ("wall", "cpu"):
             f = res[phase][clock]
-            print(f"{phase:<6} {clock:<5} {f['median_us']:10.1f} {f['p99_us']:10.1f} {f['mean_us']:10.1f}")
+            print(f"{phase:<6} {clock:<5} {f['median_us']:10.1f} {f['p99_us']:10.1f} {f['mean_us']:10.1f} "
+                  f"{f['max_us']:10.0f}")
     return 0
 
 
