@@ -13,10 +13,11 @@ a plant and a control that delegate every call and record its duration (wall tim
 * :func:`timed_attribute` on one object's attribute, for the world's ``advance`` and its bound
   ``stepSimulation`` (the split between the physics and the plant's state measurement).
 
-Each record carries the tick it fell in (the count of ``read`` calls so far, ``read`` being the
-first call of a tick), and a tick's wall time runs from one ``read`` start to the next, so the
-residual (``run_tick``'s own lines: the sensor tuple, ``TickRecord``; the runner's loop) is
-measured per tick too.
+Each record is (key, start, end); it belongs to the tick whose ``read`` (the first call of a
+tick) last started at or before it, and a tick's wall time runs from one ``read`` start to the
+next, so the residual (``run_tick``'s own lines: the sensor tuple, ``TickRecord``; the runner's
+loop) is measured per tick too. A timed call costs two clock reads and one list append
+(:func:`timer_overhead_us` measures it), inside the tick it times.
 """
 
 from __future__ import annotations
@@ -32,51 +33,57 @@ import numpy as np
 
 
 class StageClock:
-    """Durations of the wrapped calls: per call its key, its tick and its duration (s).
+    """Durations of the wrapped calls: per call its key, its start and its end on the clock.
 
     Args:
         now: the clock: ``time.perf_counter`` (wall, the default) or ``time.thread_time`` (this
             thread's CPU time, which other processes on a loaded machine do not inflate).
+
+    A wrapped call costs two clock reads and one list append (``log``); which tick a call fell
+    in (the count of ``read`` starts up to its own start) is worked out afterwards, in
+    :meth:`per_tick`, so that the timers perturb the tick they measure as little as they can.
     """
 
     def __init__(self, now: Callable[[], float] = time.perf_counter) -> None:
         self.now = now
-        self.keys: list[str] = []
-        self.ticks: list[int] = []
-        self.durations: list[float] = []
+        self.log: list[tuple[str, float, float]] = []
+        """Every wrapped call: (key, start, end) on the clock."""
         self.tick_starts: list[float] = []
         """The clock at the start of every tick (the start of its ``read``)."""
         self.end_s = float("nan")
         """The clock at the end of the timed run (closes the last tick)."""
 
     def record(self, key: str, t0: float, t1: float) -> None:
-        self.keys.append(key)
-        self.ticks.append(len(self.tick_starts) - 1)
-        self.durations.append(t1 - t0)
+        self.log.append((key, t0, t1))
 
     def timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """``fn`` wrapped: every call recorded under ``key``."""
-        rec, now = self.record, self.now
+        log, now = self.log.append, self.now
 
         def call(*args: Any, **kwargs: Any) -> Any:
             t0 = now()
             try:
                 return fn(*args, **kwargs)
             finally:
-                rec(key, t0, now())
+                log((key, t0, now()))
 
         return call
 
     def per_tick(self) -> dict[str, np.ndarray]:
-        """Per key, its time in every tick ``(n_ticks,)`` (s); ``tick`` the ticks' wall time."""
+        """Per key, its time in every tick ``(n_ticks,)`` (s); ``tick`` the ticks' wall time.
+
+        A call belongs to the last tick that started at or before its start (calls before the
+        first tick are left out).
+        """
         n = len(self.tick_starts)
         if n == 0:
             return {"tick": np.zeros(0)}
-        ticks = np.asarray(self.ticks)
-        durs = np.asarray(self.durations)
-        keys = np.asarray(self.keys)
+        keys = np.asarray([k for k, _, _ in self.log])
+        starts = np.asarray([t0 for _, t0, _ in self.log], dtype=float)
+        durs = np.asarray([t1 - t0 for _, t0, t1 in self.log], dtype=float)
+        ticks = np.searchsorted(np.asarray(self.tick_starts, dtype=float), starts, side="right") - 1
         out = {}
-        for key in dict.fromkeys(self.keys):
+        for key in dict.fromkeys(keys.tolist()):
             m = (keys == key) & (ticks >= 0)
             out[key] = np.bincount(ticks[m], weights=durs[m], minlength=n)
         out["tick"] = np.diff(np.append(np.asarray(self.tick_starts), self.end_s))
@@ -84,61 +91,83 @@ class StageClock:
 
     def calls_per_tick(self) -> float:
         """Wrapped calls per tick (mean; for the timer's overhead)."""
-        return len(self.keys) / max(1, len(self.tick_starts))
+        return len(self.log) / max(1, len(self.tick_starts))
+
+    def clear(self) -> None:
+        """Forget every record."""
+        self.log.clear()
+        self.tick_starts.clear()
 
 
 class _Delegate:
-    """Forwards every attribute not defined here to the wrapped object."""
+    """Forwards every attribute not defined here to the wrapped object.
+
+    The wrappers bind the clock (``_now``) and the log's ``append`` (``_log``) once, so that a
+    timed call costs its two clock reads and one append.
+    """
 
     def __init__(self, inner: Any, clock: StageClock) -> None:
         self.__dict__["inner"] = inner
         self.__dict__["clock"] = clock
+        self.__dict__["_now"] = clock.now
+        self.__dict__["_log"] = clock.log.append
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.__dict__["inner"], name)
 
 
 class TimedPlant(_Delegate):
-    """A :class:`robot.tick.RobotPlant` that times every call it delegates (keys ``plant.<method>``)."""
+    """A :class:`robot.tick.RobotPlant` that times every call it delegates (keys ``plant.<method>``).
+
+    A plant without ``true_state`` (what :func:`robot.tick.true_state` asks for) is answered
+    None here, as a plain attribute: the delegate's ``__getattr__`` would otherwise raise and
+    catch an AttributeError inside every timed tick.
+    """
 
     def __init__(self, inner: Any, clock: StageClock) -> None:
         super().__init__(inner, clock)
         self.n_legs = inner.n_legs
         self.sample_time_s = inner.sample_time_s
+        self.true_state = getattr(inner, "true_state", None)
 
     def read(self) -> Any:
-        clock = self.clock
-        t0 = clock.now()
-        clock.tick_starts.append(t0)
+        now = self._now
+        t0 = now()
+        self.clock.tick_starts.append(t0)
         out = self.inner.read()
-        clock.record("plant.read", t0, clock.now())
+        self._log(("plant.read", t0, now()))
         return out
 
     def state(self) -> Any:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         out = self.inner.state()
-        self.clock.record("plant.state", t0, self.clock.now())
+        self._log(("plant.state", t0, now()))
         return out
 
     def set_wheels(self, wheels: Any) -> None:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         self.inner.set_wheels(wheels)
-        self.clock.record("plant.set_wheels", t0, self.clock.now())
+        self._log(("plant.set_wheels", t0, now()))
 
     def apply(self, thrusts: np.ndarray) -> None:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         self.inner.apply(thrusts)
-        self.clock.record("plant.apply", t0, self.clock.now())
+        self._log(("plant.apply", t0, now()))
 
     def advance(self) -> None:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         self.inner.advance()
-        self.clock.record("plant.advance", t0, self.clock.now())
+        self._log(("plant.advance", t0, now()))
 
     def closure_error_m(self) -> float:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         out = self.inner.closure_error_m()
-        self.clock.record("plant.closure_error_m", t0, self.clock.now())
+        self._log(("plant.closure_error_m", t0, now()))
         return out
 
 
@@ -146,9 +175,10 @@ class TimedHost(_Delegate):
     """A host stage (``step(state) -> HostStep``) timed under ``host.step``."""
 
     def step(self, state: Any) -> Any:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         out = self.inner.step(state)
-        self.clock.record("host.step", t0, self.clock.now())
+        self._log(("host.step", t0, now()))
         return out
 
 
@@ -156,9 +186,10 @@ class TimedLeg(_Delegate):
     """A leg controller (``update(t_s, reference, sensors)``) timed under ``leg.update``."""
 
     def update(self, t_s: float, reference: Any, sensors: Any) -> Any:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         out = self.inner.update(t_s, reference, sensors)
-        self.clock.record("leg.update", t0, self.clock.now())
+        self._log(("leg.update", t0, now()))
         return out
 
 
@@ -166,9 +197,10 @@ class TimedControl(_Delegate):
     """A :class:`robot.tick.Control` timed under ``control.step`` (host, legs and its own glue)."""
 
     def step(self, tick: int, state: Any, sensors: Sequence[Any]) -> Any:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         out = self.inner.step(tick, state, sensors)
-        self.clock.record("control.step", t0, self.clock.now())
+        self._log(("control.step", t0, now()))
         return out
 
 
@@ -176,9 +208,10 @@ class TimedTrace(_Delegate):
     """A run's trace whose ``append`` is timed under ``trace.append``."""
 
     def append(self, rec: Any) -> None:
-        t0 = self.clock.now()
+        now = self._now
+        t0 = now()
         self.inner.append(rec)
-        self.clock.record("trace.append", t0, self.clock.now())
+        self._log(("trace.append", t0, now()))
 
 
 @contextlib.contextmanager
@@ -199,7 +232,6 @@ def timed_attribute(obj: Any, name: str, clock: StageClock, key: str) -> Iterato
 def timer_overhead_us(now: Callable[[], float] = time.perf_counter, n: int = 20000) -> float:
     """Cost of timing one call on clock ``now`` (us): a wrapped no-op against the bare one, median of 5 rounds."""
     clock = StageClock(now)
-    clock.tick_starts.append(0.0)
 
     class _Nop:
         def step(self, state: Any) -> None:
@@ -216,7 +248,7 @@ def timer_overhead_us(now: Callable[[], float] = time.perf_counter, n: int = 200
             wrapped.step(None)
         t2 = time.perf_counter()
         rounds.append(((t2 - t1) - (t1 - t0)) / n * 1e6)
-        clock.keys.clear(), clock.ticks.clear(), clock.durations.clear()
+        clock.clear()
     return float(np.median(rounds))
 
 

@@ -27,12 +27,41 @@ arrays ``(n_legs, ...)`` with the leg index first.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass, fields
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
-from legs.interfaces import LegCommand, LegReference, LegSensors, record
+from legs.interfaces import LegCommand, LegReference, LegSensors
+
+R = TypeVar("R")
+
+
+def record_builder(cls: type[R]) -> Callable[..., R]:
+    """A function ``build(*values) -> cls(*values)`` for a plain frozen dataclass, built for the hot loop.
+
+    The object is the constructor's (every field given positionally, in order; the same
+    ``__dict__``, equal, hashable and frozen as one built by ``cls(...)``), without the frozen
+    dataclass's per-field ``object.__setattr__`` and the generic per-call work of
+    :func:`legs.interfaces.record` (zip and length check): one dictionary store per field. Like the
+    dataclass's own ``__init__``, its source is generated from the fields (``exec``).
+
+    Raises:
+        TypeError: ``cls`` is not a dataclass, or has a ``__post_init__`` or ``__slots__``.
+    """
+    if hasattr(cls, "__post_init__") or hasattr(cls, "__slots__"):
+        raise TypeError(f"record_builder() builds plain frozen dataclasses only; {cls.__name__} has a "
+                        "__post_init__ or __slots__")
+    names = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+    args = ", ".join(f"v{i}" for i in range(len(names)))
+    stores = "".join(f"    d[{name!r}] = v{i}\n" for i, name in enumerate(names))
+    src = f"def build({args}):\n    o = new(cls)\n    d = o.__dict__\n{stores}    return o\n"
+    scope: dict[str, Any] = {"new": object.__new__, "cls": cls}
+    exec(src, scope)  # noqa: S102 - generated from the dataclass's own field names, as dataclasses does
+    build = scope["build"]
+    build.__name__ = build.__qualname__ = f"build_{cls.__name__}"
+    build.__doc__ = f"``{cls.__name__}({', '.join(names)})``, built without the frozen dataclass's setattr."
+    return build
 
 
 # ------------------------------------------------------------------------------------
@@ -138,6 +167,12 @@ class TickRecord:
     after: PlantState | None
 
 
+_wheel_command = record_builder(WheelCommand)
+_host_step = record_builder(HostStep)
+_control_output = record_builder(ControlOutput)
+_tick_record = record_builder(TickRecord)
+
+
 # ------------------------------------------------------------------------------------
 # contracts
 @runtime_checkable
@@ -222,9 +257,9 @@ def host_step(host: HostLike, state: PlantState, t_host_s: float | None = None) 
     """
     t = state.t_s if t_host_s is None else t_host_s
     out = host.tick(t, state.contacts, state.body_pose, state.wheel_loads_n)
-    return HostStep(tuple(out.references),
-                    WheelCommand(tuple(out.wheel_modes), tuple(float(v) for v in out.wheel_speeds_radps)),
-                    str(host.mode.value), host.body_reference(t)[0], np.asarray(host.stance_mask(t), dtype=float))
+    return _host_step(tuple(out.references),
+                      _wheel_command(tuple(out.wheel_modes), tuple([float(v) for v in out.wheel_speeds_radps])),
+                      str(host.mode.value), host.body_reference(t)[0], np.asarray(host.stance_mask(t), dtype=float))
 
 
 def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSensors) -> LegCommand:
@@ -234,9 +269,12 @@ def leg_step(controller: LegControllerLike, target: LegReference, sensors: LegSe
 
 def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> ControlOutput:
     """The :class:`ControlOutput` of a host step and every leg's command (none missed)."""
-    thrust, solve_us, ok, status = zip(*[(c.thrust_n, c.solve_time_us, c.ok, c.status) for c in commands], strict=True)
-    return record(ControlOutput, host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
-                  np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
+    if not commands:
+        raise ValueError("control_output needs at least one leg command, got none")
+    thrust = np.array([c.thrust_n for c in commands], dtype=float)
+    return _control_output(host, thrust, np.array([c.solve_time_us for c in commands], dtype=float),
+                           np.array([c.ok for c in commands], dtype=bool), tuple([c.status for c in commands]),
+                           np.zeros(len(commands), dtype=bool), tuple(commands))
 
 
 class HostStage(Protocol):
@@ -294,7 +332,7 @@ def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:
         plant.set_wheels(out.host.wheels)
     plant.apply(out.thrust_n)
     plant.advance()
-    return record(TickRecord, tick, float(sensors[0].t_s), sensors, before, out, true_state(plant))
+    return _tick_record(tick, float(sensors[0].t_s), sensors, before, out, true_state(plant))
 
 
 def true_state(plant: RobotPlant) -> PlantState | None:

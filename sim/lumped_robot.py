@@ -49,7 +49,7 @@ from sim._quiet import pybullet
 from sim.bullet_common import ActuatorBody, matrix_to_quaternion
 from sim.lumped_kernels import const_offsets, lumped_step, out_offsets
 from sim.pybullet_leg import LegMechanism
-from sim.pybullet_robot import PyBulletRobot, _read_only
+from sim.pybullet_robot import PyBulletRobot, _leg_sensors, _read_only
 from sim.render import colour_robot
 from sim.urdf import lumped_body_share_kg
 
@@ -159,20 +159,20 @@ class LumpedRobot(PyBulletRobot):
     def read(self) -> list[LegSensors]:
         """As :meth:`sim.pybullet_robot.PyBulletRobot.read`: lengths and rates from the closed-form geometry."""
         self._require_open()
-        o, n, m = self._out_at, self.n_legs, self.n_actuators
-        # lengths, rates and leg frames lie side by side in the outputs: one copy
-        got = self._geometry()[o[1]:o[4]].copy()
-        nm = n * m
-        lengths, rates, frames = got[:nm].reshape(n, m), got[nm:2 * nm].reshape(n, m), got[2 * nm:].reshape(n, 12)
-        t_s = self.t_s
-        return [LegSensors(t_s, lengths[k], rates[k], frames[k, :6], frames[k, 6:]) for k in range(n)]
+        o, n = self._out_at, self.n_legs
+        # lengths (n, 6), rates (n, 6) and leg frames (n, 12) lie side by side in the outputs: one
+        # copy, cut into (6,) rows in one go (six actuators, six pose axes): the lengths, the rates,
+        # then per leg its pose and twist
+        rows = list(self._geometry()[o[1]:o[4]].copy().reshape(4 * n, 6))
+        t_s, build = self.t_s, _leg_sensors
+        return [build(t_s, rows[k], rows[n + k], rows[2 * n + 2 * k], rows[2 * n + 2 * k + 1]) for k in range(n)]
 
     def body_state(self) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`sim.pybullet_robot.PyBulletRobot.body_state`, from the kernel's outputs."""
         self._require_open()
         o = self._out_at
-        got = self._geometry()[o[6]:o[7]]
-        return got[:6].copy(), got[6:].copy()
+        got = self._geometry()[o[6]:o[7]].copy()       # one fresh buffer: the pose and the twist are its halves
+        return got[:6], got[6:]
 
     def advance(self) -> None:
         """Advance one control period: ``substeps`` physics steps, the actuators' wrenches applied before each."""

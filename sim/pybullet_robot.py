@@ -43,6 +43,7 @@ from legs.interfaces import LegSensors
 from legs.kinematics import Kinematics, LegIK
 from legs.rotation import matrix_to_rpy, rpy_to_matrix
 from robot.config import LEG_NAMES, RobotConfig
+from robot.tick import record_builder
 from sim._quiet import bullet_client, pybullet
 from sim.bullet_common import (
     ActuatorBody,
@@ -59,7 +60,7 @@ from sim.bullet_common import (
 )
 from sim.pybullet_leg import LegMechanism
 from sim.render import FrameRecorder, colour_robot
-from sim.sensor_kernels import STATE_WIDTH, leg_frame_states, quaternion_matrices
+from sim.sensor_kernels import STATE_WIDTH, copy_finite, leg_frame_states, quaternion_matrices
 from sim.terrain import build_terrain
 from sim.urdf import urdf_texts, wheel_axle_m
 from sim.world_config import PyBulletRobotConfig
@@ -69,6 +70,8 @@ WHEEL_MODES: tuple[str, ...] = ("locked", "velocity")
 """Wheel modes of :meth:`PyBulletRobot.set_wheel_mode`."""
 PARK_M = np.array([0.0, 0.0, 20.0])
 """Where the feet wait for the first reset (m, world)."""
+_leg_sensors = record_builder(LegSensors)
+"""``LegSensors(t_s, lengths_m, rates_mps, true_pose, true_twist)`` for the per-tick readings."""
 
 
 # The plant -------------------------------------------------------------------------------
@@ -433,8 +436,10 @@ class PyBulletRobot(WorldStatics, BulletWorld):
         p_f, r_f, v_f, w_f = self._feet()
         out = np.empty((self.n_legs, 12))                        # feet in their leg frames (sim/sensor_kernels.py)
         leg_frame_states(p_b, r_b, v_b, w_b, p_f, r_f, v_f, w_f, self._hip_rot_arr, self._hip_in_leg, out)
-        t_s = self.t_s
-        return [LegSensors(t_s, lengths[k], dq[k], out[k, :6], out[k, 6:]) for k in range(self.n_legs)]
+        frames = list(out.reshape(2 * self.n_legs, 6))            # per leg its pose, then its twist
+        t_s, build = self.t_s, _leg_sensors
+        return [build(t_s, length, rate, frames[2 * k], frames[2 * k + 1])
+                for k, (length, rate) in enumerate(zip(lengths, dq, strict=True))]
 
     def apply(self, thrusts: Any) -> None:
         """Set the thrusts (N, positive extends) held over the next :meth:`advance`.
@@ -453,13 +458,12 @@ class PyBulletRobot(WorldStatics, BulletWorld):
             raise ValueError(f"thrusts must be ({self.n_legs}, {self.n_actuators}) numbers: {exc}") from None
         if arr.shape != (self.n_legs, self.n_actuators):
             raise ValueError(f"thrusts must have shape ({self.n_legs}, {self.n_actuators}), got {arr.shape}")
-        finite = np.isfinite(arr)
-        if not finite.all():
+        if copy_finite(arr, self._thrust) >= 0:      # the thrusts are kept only when every one is finite
+            finite = np.isfinite(arr)
             k = int(np.flatnonzero(~finite.all(axis=1))[0])
             bad = np.flatnonzero(~finite[k])
             raise NonFiniteInputError(f"{self._names[k]} thrust holds non-finite values at actuators "
                                       f"{bad.tolist()}: {arr[k, bad].tolist()}")
-        self._thrust[:] = arr
 
     def advance(self) -> None:
         """Advance one control period: ``substeps`` physics steps, thrust and friction set before each."""

@@ -94,3 +94,21 @@ def leg_frame_states(p_b: np.ndarray, r_b: np.ndarray, v_b: np.ndarray, w_b: np.
         out[k, 3] = math.atan2(r21, r22)
         out[k, 4] = math.asin(min(max(-r20, -1.0), 1.0))
         out[k, 5] = math.atan2(r10, r00)
+
+
+@njit(cache=True)
+def copy_finite(src: np.ndarray, dst: np.ndarray) -> int:
+    """Copy ``src`` ``(n, m)`` into ``dst`` (the same shape) when every entry is finite.
+
+    Returns -1 when copied; else the flat index (row-major) of the first NaN or inf, and ``dst``
+    is left as it was (``PyBulletRobot.apply``: one call for the check and the copy).
+    """
+    n, m = src.shape
+    for i in range(n):
+        for j in range(m):
+            if not math.isfinite(src[i, j]):
+                return i * m + j
+    for i in range(n):
+        for j in range(m):
+            dst[i, j] = src[i, j]
+    return -1
