@@ -214,6 +214,23 @@ def test_lengths_and_rates_read_agree_with_the_articulated_world(lumped: LumpedR
         np.testing.assert_allclose(s.rates_mps, kin.jacobian(ik).T @ twist, atol=1e-12)
 
 
+def test_read_hands_out_the_kernels_outputs_leg_by_leg_in_fresh_arrays(lumped: LumpedRobot) -> None:
+    """read() cuts the kernel's lengths, rates and leg frames per leg, bit for bit, into arrays of its own."""
+    got = lumped.read()
+    geo, n = lumped._geometry(), lumped.n_legs
+    lengths, rates = lumped._out(geo, 1, (n, 6)), lumped._out(geo, 2, (n, 6))
+    frames = lumped._out(geo, 3, (n, 12))
+    for k, s in enumerate(got):
+        assert s.t_s == lumped.t_s
+        for value, want in ((s.lengths_m, lengths[k]), (s.rates_mps, rates[k]), (s.true_pose, frames[k, :6]),
+                            (s.true_twist, frames[k, 6:])):
+            assert value.shape == (6,) and np.array_equal(value, want)
+            assert value.flags.writeable and not np.shares_memory(value, geo)
+    pose, twist = lumped.body_state()
+    assert np.array_equal(pose, lumped._out(geo, 6, (12,))[:6]) and np.array_equal(twist, lumped._out(geo, 6, (12,))[6:])
+    assert not np.shares_memory(pose, geo) and not np.shares_memory(pose, twist)
+
+
 def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> None:
     """Standing under LengthHold around sim.world_statics' thrusts: the thrusts stay the statics'.
 

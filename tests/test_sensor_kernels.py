@@ -48,3 +48,20 @@ def test_leg_frame_states_match_the_numpy_reference(rng: np.random.Generator) ->
         for cols in (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)):
             scale = max(float(np.max(np.abs(ref[:, cols]))), 1e-300)
             assert float(np.max(np.abs(out[:, cols] - ref[:, cols]))) <= REL * scale
+
+
+def test_copy_finite_copies_only_finite_arrays_and_names_the_first_bad_entry(rng: np.random.Generator) -> None:
+    from sim.sensor_kernels import copy_finite
+
+    for _ in range(random_count(50)):
+        src = rng.normal(size=(6, 6)) * 1e3
+        dst = rng.normal(size=(6, 6))
+        before = dst.copy()
+        if rng.random() < 0.5:           # a NaN or an inf somewhere: nothing copied, its index returned
+            bad = rng.integers(0, 36, size=rng.integers(1, 4))
+            src.flat[bad] = rng.choice([np.nan, np.inf, -np.inf], size=bad.size)
+            assert copy_finite(src, dst) == int(np.flatnonzero(~np.isfinite(src))[0])
+            assert np.array_equal(dst, before)
+        else:
+            assert copy_finite(src, dst) == -1
+            assert np.array_equal(dst, src)

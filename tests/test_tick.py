@@ -96,3 +96,40 @@ def test_local_control_refuses_fewer_readings_than_legs() -> None:
     control = LocalControl(None, standin_controllers(2), sine_reference())
     with pytest.raises(ValueError, match="2 leg controllers, but 1 targets and 1 readings"):
         control.step(0, None, standin_robot(2).read()[:1])
+
+
+def test_record_builder_builds_the_constructors_object_and_refuses_what_it_cannot() -> None:
+    from legs.config import LegConfig
+    from legs.interfaces import LegSensors
+    from robot.tick import PlantState, TickRecord, WheelCommand, record_builder
+
+    values = (0.25, np.ones(6), np.zeros(6), np.full(6, 2.0), None)
+    fast, slow = record_builder(LegSensors)(*values), LegSensors(*values)
+    assert type(fast) is LegSensors and list(fast.__dict__) == list(slow.__dict__)
+    assert all(a is b for a, b in zip(fast.__dict__.values(), slow.__dict__.values(), strict=True))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.t_s = 1.0  # type: ignore[misc]
+    assert dataclasses.replace(fast, t_s=1.0).t_s == 1.0
+    wheels = record_builder(WheelCommand)(("locked", "velocity"), (0.0, 2.5))
+    assert wheels == WheelCommand(("locked", "velocity"), (0.0, 2.5))     # equal and hashable as the constructor's
+    assert hash(wheels) == hash(WheelCommand(("locked", "velocity"), (0.0, 2.5)))
+    state = record_builder(PlantState)(0.0, np.ones(2, bool), np.zeros(6), np.zeros(6), np.ones(2), None, "")
+    assert state.legs_answering is None and state.fault == ""
+    with pytest.raises(TypeError, match="missing 1 required positional argument"):
+        record_builder(TickRecord)(0, 0.0, (), None, None)
+    with pytest.raises(TypeError, match="__post_init__"):
+        record_builder(LegConfig)
+
+
+def test_control_output_stacks_the_commands_and_refuses_none() -> None:
+    from legs.interfaces import LegCommand
+    from robot.tick import control_output
+
+    cmds = [LegCommand(np.full(6, float(i)), f"s{i}", i != 1, 10.0 + i, 0, 0, np.zeros(6), np.zeros(6), np.zeros(6))
+            for i in range(3)]
+    out = control_output(None, cmds)
+    assert out.thrust_n.shape == (3, 6) and out.thrust_n.dtype == float and np.array_equal(out.thrust_n[:, 0], [0, 1, 2])
+    assert out.solve_us.tolist() == [10.0, 11.0, 12.0] and out.ok.tolist() == [True, False, True]
+    assert out.status == ("s0", "s1", "s2") and not out.missed.any() and out.commands == tuple(cmds)
+    with pytest.raises(ValueError, match="at least one leg command"):
+        control_output(None, [])
