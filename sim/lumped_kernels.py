@@ -43,7 +43,7 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
                 hip_in_leg: np.ndarray, thrust: np.ndarray, friction: bool, friction_law: np.ndarray,
                 slope_dt: np.ndarray, rot: np.ndarray, lengths: np.ndarray, rates: np.ndarray,
                 friction_n: np.ndarray, wrench_feet: np.ndarray, wrench_body: np.ndarray,
-                leg_frames: np.ndarray) -> None:
+                leg_frames: np.ndarray, frames: bool = True) -> None:
     """Every output of the module docstring at one physics state.
 
     Args:
@@ -63,6 +63,8 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
         wrench_feet: out, per foot [force (N); torque about its centre of mass (N m)] ``(n, 6)``, world.
         wrench_body: out, on the body [force; torque about its centre of mass] ``(6,)``, world.
         leg_frames: out, every foot's pose and twist in its leg frame ``(n, 12)``.
+        frames: compute ``leg_frames`` (else left as they are: a physics sub-step needs the
+            wrenches only, the readings are taken once per control period).
     """
     n = a_body.shape[0]
     m = a_body.shape[1]
@@ -70,32 +72,47 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
         quaternion_matrix(states[j, 3:7], rot[j])
     mu_s, mu_d, preload, v_min, v_s = (friction_law[0], friction_law[1], friction_law[2], friction_law[3],
                                        friction_law[4])
-    ra = np.empty(3)
-    rb = np.empty(3)
-    d = np.empty(3)
     for c in range(6):
         wrench_body[c] = 0.0
     pb0, pb1, pb2 = states[0, 0], states[0, 1], states[0, 2]
     vb0, vb1, vb2 = states[0, 7], states[0, 8], states[0, 9]
     wb0, wb1, wb2 = states[0, 10], states[0, 11], states[0, 12]
+    r00, r01, r02 = rot[0, 0, 0], rot[0, 0, 1], rot[0, 0, 2]
+    r10, r11, r12 = rot[0, 1, 0], rot[0, 1, 1], rot[0, 1, 2]
+    r20, r21, r22 = rot[0, 2, 0], rot[0, 2, 1], rot[0, 2, 2]
     for k in range(n):
         f = 1 + k
-        for c in range(6):
-            wrench_feet[k, c] = 0.0
+        q00, q01, q02 = rot[f, 0, 0], rot[f, 0, 1], rot[f, 0, 2]
+        q10, q11, q12 = rot[f, 1, 0], rot[f, 1, 1], rot[f, 1, 2]
+        q20, q21, q22 = rot[f, 2, 0], rot[f, 2, 1], rot[f, 2, 2]
+        pf0, pf1, pf2 = states[f, 0], states[f, 1], states[f, 2]
+        vf0, vf1, vf2 = states[f, 7], states[f, 8], states[f, 9]
+        wf0, wf1, wf2 = states[f, 10], states[f, 11], states[f, 12]
+        sl = slope_dt[k]
+        F0 = 0.0
+        F1 = 0.0
+        F2 = 0.0
+        T0 = 0.0
+        T1 = 0.0
+        T2 = 0.0
         for i in range(m):
-            for c in range(3):
-                ra[c] = rot[0, c, 0] * a_body[k, i, 0] + rot[0, c, 1] * a_body[k, i, 1] + rot[0, c, 2] * a_body[k, i, 2]
-                rb[c] = rot[f, c, 0] * b_plat[i, 0] + rot[f, c, 1] * b_plat[i, 1] + rot[f, c, 2] * b_plat[i, 2]
-            d[0] = states[f, 0] + rb[0] - pb0 - ra[0]
-            d[1] = states[f, 1] + rb[1] - pb1 - ra[1]
-            d[2] = states[f, 2] + rb[2] - pb2 - ra[2]
-            length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            n0, n1, n2 = d[0] / length, d[1] / length, d[2] / length
+            a0, a1, a2 = a_body[k, i, 0], a_body[k, i, 1], a_body[k, i, 2]
+            b0, b1, b2 = b_plat[i, 0], b_plat[i, 1], b_plat[i, 2]
+            ra0 = r00 * a0 + r01 * a1 + r02 * a2
+            ra1 = r10 * a0 + r11 * a1 + r12 * a2
+            ra2 = r20 * a0 + r21 * a1 + r22 * a2
+            rb0 = q00 * b0 + q01 * b1 + q02 * b2
+            rb1 = q10 * b0 + q11 * b1 + q12 * b2
+            rb2 = q20 * b0 + q21 * b1 + q22 * b2
+            d0 = pf0 + rb0 - pb0 - ra0
+            d1 = pf1 + rb1 - pb1 - ra1
+            d2 = pf2 + rb2 - pb2 - ra2
+            length = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            n0, n1, n2 = d0 / length, d1 / length, d2 / length
             # velocities of b_i on the foot and of a_i on the body: v + omega x r
-            wf0, wf1, wf2 = states[f, 10], states[f, 11], states[f, 12]
-            dv0 = (states[f, 7] + wf1 * rb[2] - wf2 * rb[1]) - (vb0 + wb1 * ra[2] - wb2 * ra[1])
-            dv1 = (states[f, 8] + wf2 * rb[0] - wf0 * rb[2]) - (vb1 + wb2 * ra[0] - wb0 * ra[2])
-            dv2 = (states[f, 9] + wf0 * rb[1] - wf1 * rb[0]) - (vb2 + wb0 * ra[1] - wb1 * ra[0])
+            dv0 = (vf0 + wf1 * rb2 - wf2 * rb1) - (vb0 + wb1 * ra2 - wb2 * ra1)
+            dv1 = (vf1 + wf2 * rb0 - wf0 * rb2) - (vb1 + wb2 * ra0 - wb0 * ra2)
+            dv2 = (vf2 + wf0 * rb1 - wf1 * rb0) - (vb2 + wb0 * ra1 - wb1 * ra0)
             rate = n0 * dv0 + n1 * dv1 + n2 * dv2
             lengths[k, i] = length
             rates[k, i] = rate
@@ -103,27 +120,34 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
             if friction:
                 mu = mu_d + (mu_s - mu_d) * math.exp(-((rate / v_s) ** 2))
                 coulomb = preload + mu * abs(force)
-                v_eps = max(v_min, coulomb * slope_dt[k])
+                v_eps = max(v_min, coulomb * sl)
                 fr = -coulomb * math.tanh(rate / v_eps)
                 friction_n[k, i] = fr
                 force += fr
             else:
                 friction_n[k, i] = 0.0
             fx, fy, fz = force * n0, force * n1, force * n2
-            wrench_feet[k, 0] += fx
-            wrench_feet[k, 1] += fy
-            wrench_feet[k, 2] += fz
-            wrench_feet[k, 3] += rb[1] * fz - rb[2] * fy
-            wrench_feet[k, 4] += rb[2] * fx - rb[0] * fz
-            wrench_feet[k, 5] += rb[0] * fy - rb[1] * fx
-            wrench_body[3] -= ra[1] * fz - ra[2] * fy
-            wrench_body[4] -= ra[2] * fx - ra[0] * fz
-            wrench_body[5] -= ra[0] * fy - ra[1] * fx
-        wrench_body[0] -= wrench_feet[k, 0]
-        wrench_body[1] -= wrench_feet[k, 1]
-        wrench_body[2] -= wrench_feet[k, 2]
-    leg_frame_states(states[0, 0:3], rot[0], states[0, 7:10], states[0, 10:13], states[1:, 0:3], rot[1:],
-                     states[1:, 7:10], states[1:, 10:13], hip_rot, hip_in_leg, leg_frames)
+            F0 += fx
+            F1 += fy
+            F2 += fz
+            T0 += rb1 * fz - rb2 * fy
+            T1 += rb2 * fx - rb0 * fz
+            T2 += rb0 * fy - rb1 * fx
+            wrench_body[3] -= ra1 * fz - ra2 * fy
+            wrench_body[4] -= ra2 * fx - ra0 * fz
+            wrench_body[5] -= ra0 * fy - ra1 * fx
+        wrench_feet[k, 0] = F0
+        wrench_feet[k, 1] = F1
+        wrench_feet[k, 2] = F2
+        wrench_feet[k, 3] = T0
+        wrench_feet[k, 4] = T1
+        wrench_feet[k, 5] = T2
+        wrench_body[0] -= F0
+        wrench_body[1] -= F1
+        wrench_body[2] -= F2
+    if frames:
+        leg_frame_states(states[0, 0:3], rot[0], states[0, 7:10], states[0, 10:13], states[1:, 0:3], rot[1:],
+                         states[1:, 7:10], states[1:, 10:13], hip_rot, hip_in_leg, leg_frames)
 
 
 @njit(cache=True)
@@ -159,7 +183,8 @@ def out_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]
 
 
 @njit(cache=True)
-def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out: np.ndarray) -> None:
+def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out: np.ndarray,
+                frames: bool = True) -> None:
     """:func:`lumped_legs` on flat buffers, plus the wrenches' points of application and the body's state.
 
     Args:
@@ -171,6 +196,7 @@ def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out:
             foot k) [force (N); torque about its centre of mass (N m); its centre of mass (m)],
             world; ``body`` ``(12,)``: [position (m); roll, pitch, yaw (rad); v (m/s); omega
             (rad/s)], world.
+        frames: compute the leg frames (:func:`lumped_legs`).
     """
     n = thrust.shape[0]
     m = thrust.shape[1]
@@ -183,7 +209,7 @@ def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out:
                 consts[c_fric] != 0.0, consts[c_law:c_slope], consts[c_slope:c_fric], rot,
                 out[o_len:o_rate].reshape((n, m)), out[o_rate:o_leg].reshape((n, m)),
                 out[o_fric:o_load].reshape((n, m)), loads[1:, 0:6], loads[0, 0:6],
-                out[o_leg:o_fric].reshape((n, 12)))
+                out[o_leg:o_fric].reshape((n, 12)), frames)
     for j in range(n + 1):
         for c in range(3):
             loads[j, 6 + c] = states[j, c]

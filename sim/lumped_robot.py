@@ -180,7 +180,7 @@ class LumpedRobot(PyBulletRobot):
         force, torque, world, cid = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME, self._client_id
         consts, thrust, out, loads, bases = self._consts, self._thrust, self._advance_out, self._loads, self._bases
         for _ in range(self.config.substeps):
-            lumped_step(self._raw_state(), consts, thrust, out)
+            lumped_step(self._raw_state(), consts, thrust, out, False)   # the wrenches; no leg frames
             for mb, (f, t, com) in zip(bases, loads.tolist(), strict=True):
                 force(mb, -1, f, com, world, cid)
                 torque(mb, -1, t, world, cid)

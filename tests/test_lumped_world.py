@@ -158,6 +158,12 @@ def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.
         np.testing.assert_array_equal(body[0:3], states[0, 0:3])
         np.testing.assert_array_equal(body[3:6], matrix_to_rpy(want["rot"][0]))
         np.testing.assert_array_equal(body[6:12], states[0, 7:13])
+        # a physics sub-step's call (frames=False): every other output the same bits, the leg frames untouched
+        sub = np.full(o[7], np.nan)
+        lumped_step(states, consts, thrust, sub, False)
+        cut = slice(o[3], o[4])
+        assert np.isnan(sub[cut]).all()
+        np.testing.assert_array_equal(np.delete(sub, np.r_[cut]), np.delete(flat, np.r_[cut]))
 
 
 # The world ----------------------------------------------------------------------------
