@@ -18,6 +18,7 @@ same way. This module is the one home of what they share:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields, replace
 from types import TracebackType
@@ -251,7 +252,8 @@ class BulletWorld:
     def _bind_hot_loop(self) -> None:
         """Bind the per-tick calls once: the hot loop skips BulletClient's per-call attribute lookup."""
         pb = self.client
-        self._step_simulation = pb.stepSimulation
+        # positional: the client's own functools.partial passes physicsClientId by keyword, parsed per call
+        self._step_simulation = functools.partial(pybullet.stepSimulation, pb._client)
         self._set_joint_forces = pb.setJointMotorControlArray
         self._get_joint_states = pb.getJointStates
         self._get_base_pose = pb.getBasePositionAndOrientation

@@ -14,7 +14,9 @@ the world) into everything the world needs at that state, in one call:
 * the force elements' wrench sums: per foot F = sum (f_i + fr_i) n_i at its centre of mass and
   the torque sum (R_f b_i) x (f_i + fr_i) n_i about it; on the body the opposite forces at the
   a_i, summed to one force and one torque about the body's centre of mass;
-* every foot's pose and twist in its leg frame (:func:`sim.sensor_kernels.leg_frame_states`).
+* every foot's pose and twist in its leg frame (:func:`sim.sensor_kernels.leg_frame_states`),
+  unless told not to (``frames=False``: the world's physics sub-steps, which need the wrenches
+  only; the readings come from the state a control period ends on).
 
 :func:`lumped_step` is the world's one call per physics state: :func:`lumped_legs` on two flat
 buffers (the constants and the outputs, laid out by :func:`const_offsets` and

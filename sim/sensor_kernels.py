@@ -4,7 +4,8 @@
 :data:`STATE_WIDTH` columns) into their rotations with Bullet's own formula (bit-identical to
 ``getMatrixFromQuaternion``, tested). :func:`leg_frame_states` turns the world-frame states
 PyBullet reports (body, feet) into every leg's ground truth in its own leg frame, in one call
-instead of a dozen small numpy operations per tick. IEEE arithmetic, no fastmath;
+instead of a dozen small numpy operations per tick. :func:`copy_finite` is ``apply``'s check and
+copy of the thrusts in one call (NaN and inf refused before anything is copied). IEEE arithmetic, no fastmath;
 tests/test_sensor_kernels.py checks it against the numpy form it replaced on seeded random
 states (1e-12 relative).
 """
