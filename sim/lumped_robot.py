@@ -134,7 +134,7 @@ class LumpedRobot(PyBulletRobot):
         got = self._state_cache.get("geometry")
         if got is None:
             got = np.empty(self._out_at[7])
-            lumped_step(self._raw_state(), self._consts, self._thrust, got)
+            lumped_step(self._raw_state(), self._consts, self._thrust, got, True)   # with the leg frames
             got.flags.writeable = False
             self._state_cache["geometry"] = got
         return got
