@@ -31,7 +31,10 @@ from legs.interfaces import LegSensors
 from robot.actuators import ActuatorModel, DelayLine
 from robot.config import RobotConfig
 from robot.sensors import EncoderModel, ImuModel, LoadCellModel, RateModel, SensorConfig
-from robot.tick import PlantState, RobotPlant, WheelCommand
+from robot.tick import PlantState, RobotPlant, WheelCommand, record_builder
+
+_leg_sensors = record_builder(LegSensors)
+_plant_state = record_builder(PlantState)
 
 
 class ContactDetector:
@@ -140,8 +143,9 @@ class SensingPlant:
         true = self.inner.read()
         lengths = self.encoder.measure(np.array([s.lengths_m for s in true]))
         rates = self.rates.measure(lengths, np.array([s.rates_mps for s in true]))
-        self._reading = [LegSensors(s.t_s, lengths[i], rates[i], s.true_pose, s.true_twist)
-                         for i, s in enumerate(true)]
+        build = _leg_sensors
+        self._reading = [build(s.t_s, length, rate, s.true_pose, s.true_twist)
+                         for s, length, rate in zip(true, lengths, rates, strict=True)]
         self._read_tick = self._tick
         return list(self._reading)
 
@@ -195,8 +199,8 @@ class SensingPlant:
             est = self.estimator.update(truth.t_s, sample if self.imu.fresh else None, self.read(), contacts, loads)
             pose, twist = est.body_pose, est.body_twist
             self.log.append(pose, twist, truth.body_pose, truth.body_twist)
-        return PlantState(truth.t_s, contacts, np.array(pose, dtype=float), np.array(twist, dtype=float), loads,
-                          truth.legs_answering, truth.fault)
+        return _plant_state(truth.t_s, contacts, np.array(pose, dtype=float), np.array(twist, dtype=float), loads,
+                            truth.legs_answering, truth.fault)
 
 
 class SensingLegPlant:

@@ -378,7 +378,8 @@ class PyBulletRobot(WorldStatics, BulletWorld):
                 flat += q
                 flat += v
                 flat += w
-            got = np.array(flat).reshape(len(self._bases), STATE_WIDTH)
+            # every entry a float: fromiter skips the dtype discovery of np.array
+            got = np.fromiter(flat, float, len(flat)).reshape(len(self._bases), STATE_WIDTH)
             got.flags.writeable = False
             self._state_cache["raw"] = got
         return got

@@ -233,7 +233,8 @@ def test_read_hands_out_the_kernels_outputs_leg_by_leg_in_fresh_arrays(lumped: L
             assert value.shape == (6,) and np.array_equal(value, want)
             assert value.flags.writeable and not np.shares_memory(value, geo)
     pose, twist = lumped.body_state()
-    assert np.array_equal(pose, lumped._out(geo, 6, (12,))[:6]) and np.array_equal(twist, lumped._out(geo, 6, (12,))[6:])
+    body = lumped._out(geo, 6, (12,))
+    assert np.array_equal(pose, body[:6]) and np.array_equal(twist, body[6:])
     assert not np.shares_memory(pose, geo) and not np.shares_memory(pose, twist)
 
 

@@ -128,7 +128,8 @@ def test_control_output_stacks_the_commands_and_refuses_none() -> None:
     cmds = [LegCommand(np.full(6, float(i)), f"s{i}", i != 1, 10.0 + i, 0, 0, np.zeros(6), np.zeros(6), np.zeros(6))
             for i in range(3)]
     out = control_output(None, cmds)
-    assert out.thrust_n.shape == (3, 6) and out.thrust_n.dtype == float and np.array_equal(out.thrust_n[:, 0], [0, 1, 2])
+    assert out.thrust_n.shape == (3, 6) and out.thrust_n.dtype == float
+    assert np.array_equal(out.thrust_n[:, 0], [0, 1, 2])
     assert out.solve_us.tolist() == [10.0, 11.0, 12.0] and out.ok.tolist() == [True, False, True]
     assert out.status == ("s0", "s1", "s2") and not out.missed.any() and out.commands == tuple(cmds)
     with pytest.raises(ValueError, match="at least one leg command"):
