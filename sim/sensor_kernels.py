@@ -4,7 +4,8 @@
 :data:`STATE_WIDTH` columns) into their rotations with Bullet's own formula (bit-identical to
 ``getMatrixFromQuaternion``, tested). :func:`leg_frame_states` turns the world-frame states
 PyBullet reports (body, feet) into every leg's ground truth in its own leg frame, in one call
-instead of a dozen small numpy operations per tick. IEEE arithmetic, no fastmath;
+instead of a dozen small numpy operations per tick. :func:`copy_finite` is ``apply``'s check and
+copy of the thrusts in one call (NaN and inf refused before anything is copied). IEEE arithmetic, no fastmath;
 tests/test_sensor_kernels.py checks it against the numpy form it replaced on seeded random
 states (1e-12 relative).
 """
@@ -94,3 +95,21 @@ def leg_frame_states(p_b: np.ndarray, r_b: np.ndarray, v_b: np.ndarray, w_b: np.
         out[k, 3] = math.atan2(r21, r22)
         out[k, 4] = math.asin(min(max(-r20, -1.0), 1.0))
         out[k, 5] = math.atan2(r10, r00)
+
+
+@njit(cache=True)
+def copy_finite(src: np.ndarray, dst: np.ndarray) -> int:
+    """Copy ``src`` ``(n, m)`` into ``dst`` (the same shape) when every entry is finite.
+
+    Returns -1 when copied; else the flat index (row-major) of the first NaN or inf, and ``dst``
+    is left as it was (``PyBulletRobot.apply``: one call for the check and the copy).
+    """
+    n, m = src.shape
+    for i in range(n):
+        for j in range(m):
+            if not math.isfinite(src[i, j]):
+                return i * m + j
+    for i in range(n):
+        for j in range(m):
+            dst[i, j] = src[i, j]
+    return -1

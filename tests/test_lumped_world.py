@@ -158,6 +158,12 @@ def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.
         np.testing.assert_array_equal(body[0:3], states[0, 0:3])
         np.testing.assert_array_equal(body[3:6], matrix_to_rpy(want["rot"][0]))
         np.testing.assert_array_equal(body[6:12], states[0, 7:13])
+        # a physics sub-step's call (frames=False): every other output the same bits, the leg frames untouched
+        sub = np.full(o[7], np.nan)
+        lumped_step(states, consts, thrust, sub, False)
+        cut = slice(o[3], o[4])
+        assert np.isnan(sub[cut]).all()
+        np.testing.assert_array_equal(np.delete(sub, np.r_[cut]), np.delete(flat, np.r_[cut]))
 
 
 # The world ----------------------------------------------------------------------------
@@ -212,6 +218,24 @@ def test_lengths_and_rates_read_agree_with_the_articulated_world(lumped: LumpedR
         ik = kin.inverse(np.asarray(s.true_pose))
         np.testing.assert_allclose(s.lengths_m, ik.lengths_m, atol=1e-12)
         np.testing.assert_allclose(s.rates_mps, kin.jacobian(ik).T @ twist, atol=1e-12)
+
+
+def test_read_hands_out_the_kernels_outputs_leg_by_leg_in_fresh_arrays(lumped: LumpedRobot) -> None:
+    """read() cuts the kernel's lengths, rates and leg frames per leg, bit for bit, into arrays of its own."""
+    got = lumped.read()
+    geo, n = lumped._geometry(), lumped.n_legs
+    lengths, rates = lumped._out(geo, 1, (n, 6)), lumped._out(geo, 2, (n, 6))
+    frames = lumped._out(geo, 3, (n, 12))
+    for k, s in enumerate(got):
+        assert s.t_s == lumped.t_s
+        for value, want in ((s.lengths_m, lengths[k]), (s.rates_mps, rates[k]), (s.true_pose, frames[k, :6]),
+                            (s.true_twist, frames[k, 6:])):
+            assert value.shape == (6,) and np.array_equal(value, want)
+            assert value.flags.writeable and not np.shares_memory(value, geo)
+    pose, twist = lumped.body_state()
+    body = lumped._out(geo, 6, (12,))
+    assert np.array_equal(pose, body[:6]) and np.array_equal(twist, body[6:])
+    assert not np.shares_memory(pose, geo) and not np.shares_memory(pose, twist)
 
 
 def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> None:
