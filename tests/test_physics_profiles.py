@@ -1,8 +1,8 @@
 """The physics profiles of the robot's world: names, settings, the reference unchanged, the fast one's physics.
 
-The reference profile's standing run is compared bit for bit with a recording made by the code
-before the profiles existed (tests/data/reference_physics_stand.npz). Regenerate it, on the
-commit before a change to the reference physics, with
+The reference profile's standing run is compared, to round-off (REPLAY_ATOL), with a recording
+made by the code before the profiles existed (tests/data/reference_physics_stand.npz).
+Regenerate it, on the commit before a change to the reference physics, with
 
     PYTHONPATH=<worktree of that commit> python tests/test_physics_profiles.py --regenerate
 
@@ -119,14 +119,27 @@ def test_a_stand_case_refuses_a_bad_profile() -> None:
 
 
 # Physics --------------------------------------------------------------------------------
-def test_the_reference_profile_is_bit_identical_to_the_recording() -> None:
+REPLAY_ATOL = {"body": 1e-10, "joints": 1e-9, "closures_m": 1e-12}
+"""Largest difference from the recording allowed per array (m, rad, m/s, rad/s).
+
+The same code is bit-identical to the recording on the machine that made it, but not across CPUs:
+on an AMD EPYC the recording made on an Intel Xeon differs from tick 0 at round-off (body 1.8e-13,
+joints 3.0e-12, closures 4.8e-16), from the floating point of the libraries below PyBullet. The
+smallest real change to the reference physics, one solver iteration more or less (49 or 51 instead
+of 50), moves them by 3.9e-8 / 4.2e-7 / 8.0e-10: the bounds sit two to three orders of magnitude
+below that and as far above the round-off."""
+
+
+def test_the_reference_profile_replays_the_recording() -> None:
     from sim.world_config import PyBulletRobotConfig
 
     with np.load(DATA) as f:
         recorded = {k: f[k] for k in f.files}
     got = stand_record(PyBulletRobotConfig().with_physics("reference"))
+    assert sorted(recorded) == sorted(REPLAY_ATOL)
     for key, value in recorded.items():
-        assert np.array_equal(got[key], value), key
+        diff = float(np.max(np.abs(got[key] - value)))
+        assert diff <= REPLAY_ATOL[key], (key, diff)
 
 
 def test_the_fast_profile_closes_the_loops_and_its_swing_loop_does_not_oscillate() -> None:
