@@ -275,7 +275,12 @@ class TerrainAdaptiveHost:
                             self.missed_steps += 1
                         self.ground_m[i] = ground
                     elif self._late[i]:
+                        # the plan descends again (a held gait's plan creeps on): the reach pauses where
+                        # it is. Its depth is kept against the aimed ground, which moves on meanwhile,
+                        # so that the reach resumes from here (else it would resume with a step of the
+                        # aim's travel: 1.06 mm in one tick at step-down-10's 7.104 s, the leg saturated)
                         ground = self.ground_m[i]
+                        self._reach[i] = aim - ground
                 z = self._stance_z[i] + ground + rel
                 if self.found[i]:
                     z = self._stance_z[i] + self.ground_m[i]
