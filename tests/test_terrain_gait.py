@@ -7,6 +7,7 @@ descends), late (the ground 2 cm below) and never (a hole deeper than the reach 
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -207,3 +208,65 @@ def test_the_hold_is_bounded_then_the_step_is_missed() -> None:
     z0 = z[0, 0]
     assert z[-1, 0] == pytest.approx(np.min(z[:, 0]), abs=1e-9)
     assert z0 - HOLD_CFG.reach_limit_m + 0.03 < z[-1, 0] < z0 - 0.03
+
+
+# ---- a late foot's reach when the plan's descent pauses and goes on
+class _ScriptedPlan:
+    """A walking host whose plan is scripted: the body stands, every foot on its standing foothold, and
+    leg 0 swings: up 5 cm over 0.1 s, down to 0.8 mm over its ground by 0.2 s, still there until 0.3 s,
+    down again at 15 mm/s to 0.5 mm (0.3-0.32 s), then still (a held gait's plan: its descent pauses
+    and creeps on). Leg 0 is in the air throughout (stance weight 0)."""
+
+    host = None
+
+    def __init__(self) -> None:
+        self.body = np.array([0.0, 0.0, ROBOT.standing_height_m(), 0.0, 0.0, 0.0])
+        self.feet = np.array([foot_world_from_leg(ROBOT, i, self.body, ROBOT.leg.neutral_pose())
+                              for i in range(ROBOT.n_legs)])
+
+    @staticmethod
+    def rel(t: float) -> float:
+        if t < 0.1:
+            return 0.05 * math.sin(0.5 * math.pi * t / 0.1) ** 2
+        if t < 0.2:
+            return 0.0008 + (0.05 - 0.0008) * math.cos(0.5 * math.pi * (t - 0.1) / 0.1) ** 2
+        if t < 0.3:
+            return 0.0008
+        return max(0.0008 - 0.015 * (t - 0.3), 0.0005)
+
+    def step(self, state: PlantState) -> HostStep:
+        from legs.interfaces import LegReference
+        from robot.frames import foot_leg_from_world
+
+        feet = self.feet.copy()
+        feet[0, 2] += self.rel(state.t_s)
+        targets = tuple(LegReference(foot_leg_from_world(ROBOT, i, self.body, feet[i]))
+                        for i in range(ROBOT.n_legs))
+        stance_w = np.ones(ROBOT.n_legs)
+        stance_w[0] = 0.0
+        return HostStep(targets, None, "walking", self.body.copy(), stance_w)  # type: ignore[arg-type]
+
+
+def test_a_late_reach_paused_by_the_plan_resumes_without_a_step() -> None:
+    """Leg 0's plan ends its descent 0.8 mm over the ground with no contact: the foot reaches on down; the
+    plan then descends a little more (the reach pauses) and stops again (it resumes). Its own reach lowers
+    the footholds' plane, so the aimed ground moves on while the reach pauses; the reach must resume from
+    where it paused, not from the moved aim (a 1.06 mm step in one tick at step-down-10's 7.104 s: the
+    leg saturated, 4 QP fallbacks). Bound on the foot's speed from the end of the arch (0.2 s) on: the
+    plan's own (at most 15 mm/s, scripted) plus the reach's (reach_speed_mps) and the aim's (aim_speed_mps);
+    without the fix the resumed reach steps 0.35 mm in one tick (0.70 m/s)."""
+    stage = TerrainAdaptiveHost(_ScriptedPlan(), ROBOT, DT, TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0))
+    body = stage.inner.body
+    z = []
+    for k in range(int(round(0.5 / DT))):
+        state = PlantState(k * DT, np.arange(ROBOT.n_legs) != 0, body, np.zeros(6), np.full(ROBOT.n_legs, 1000.0))
+        hs = stage.step(state)
+        z.append(foot_world_from_leg(ROBOT, 0, hs.body_ref, hs.targets[0].pose)[2])
+    z = np.array(z)
+    cfg = stage.config
+    after = int(0.2 / DT)
+    speed = np.abs(np.diff(z[after:])) / DT
+    assert np.max(speed) <= 0.015 + cfg.reach_speed_mps + cfg.aim_speed_mps
+    # the reach went on after the pause: the foot is below where it was when the plan paused
+    pause_end = int(0.32 / DT)
+    assert z[-1] < z[pause_end] - 0.5 * cfg.reach_speed_mps * (0.5 - 0.32)
