@@ -64,8 +64,14 @@ class MpcConfig:
     """OSQP absolute tolerance (normalised units)."""
     osqp_eps_rel: float = 1e-6
     """OSQP relative tolerance."""
-    osqp_max_iter: int = 200
-    """OSQP iteration cap per cycle; hitting it counts as a QP failure."""
+    osqp_max_iter: int = 1000
+    """OSQP iteration cap per cycle; hitting it counts as a QP failure. The QPs that reach OSQP at an
+    impact (a touchdown, a wheel on the terrain's facets) hold every thrust move at its rate bound and
+    have a moves block of condition about 1.2e4: ADMM needs up to a few hundred iterations there. Over
+    2557 OSQP cycles of the terrain walks (docs/walking.md) the iterations to OSQP's own 1e-6
+    convergence were p50 45, p99 250, p99.9 340, at most 780; the former cap of 200 stopped 74 of them
+    (66 accepted as ``solved inaccurate``, 8 fallbacks). A cycle that converges within 200 iterations
+    is unchanged by the higher cap."""
 
     def __post_init__(self) -> None:
         for name in ("prediction_horizon", "control_horizon", "osqp_max_iter"):

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from legs.config import LegConfig
 from legs.errors import ConfigError
 from legs.kinematics import Kinematics
-from legs.model import LegModel
+from legs.model import LegModel, LegStateSpace
 from legs.mpc import MpcConfig, VelocityMpc
 from tests.conftest import random_count, random_workspace_poses
 
@@ -163,3 +165,40 @@ def test_a_non_finite_external_wrench_is_refused(leg: LegConfig) -> None:
     wrench = np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0])
     with pytest.raises(NonFiniteInputError, match="leg 2: external wrench holds NaN/inf"):
         ctl.update(0.0, LegReference(leg.neutral_pose(), external_wrench_n=wrench), sensors)
+
+
+TOUCHDOWN_QPS = (
+    # (what the cycle was; legs.config.LegConfig() with the terrain scenarios' 1500 N thrust limit)
+    "step-down-10, 3.4665 s, leg 0: the first tripod's touchdown on flat ground",
+    "rough, 3.1415 s, leg 0: an early touchdown 5.9 mm above the aimed ground, the wheel bounced",
+    "rough, 3.4725 s, leg 4: the first tripod's load transfer",
+)
+"""MPC cycles recorded on the terrain walks (realistic sensors, 400 kg) that reached OSQP: the model
+(A, B, B_v, v + the disturbance estimate), the measured velocities, the reference and the last thrust
+(tests/data/touchdown_qps.npz, index k of each ``name_k``)."""
+
+
+@pytest.mark.parametrize("k", range(len(TOUCHDOWN_QPS)), ids=[t.split(":")[0] for t in TOUCHDOWN_QPS])
+def test_touchdown_qps_converge_within_the_iteration_cap(k: int) -> None:
+    """At an impact the thrust moves sit at their rate bound and the moves block of P has a condition of
+    about 1.2e4: from a cold start OSQP needs 425-735 iterations to its own 1e-6 convergence on these
+    cycles. The default cap (1000) lets it converge; the former 200 stopped it and the fallback ran."""
+    leg = LegConfig(thrust_limit_n=1500.0)
+    with np.load(Path(__file__).parent / "data" / "touchdown_qps.npz") as data:
+        a, b, bv, v, x, y_ref, u_prev = (data[f"{name}_{k}"] for name in ("a", "b", "bv", "v", "x", "y_ref", "u_prev"))
+    model = LegStateSpace(a, b, bv, v, np.eye(6), 1.0, np.eye(6))
+    cfg = MpcConfig()
+    results = {}
+    for cap in (200, cfg.osqp_max_iter):
+        mpc = VelocityMpc(leg, MpcConfig(osqp_max_iter=cap), TS)
+        mpc.reset(u_prev)
+        results[cap] = mpc.update(model, x, y_ref, observe=False)
+    old, res = results[200], results[cfg.osqp_max_iter]
+    assert old.status == "fallback:maximum iterations reached"
+    assert res.ok and res.status == "solved" and 200 < res.iterations < cfg.osqp_max_iter
+    # the QP's bounds, to OSQP's tolerance (eps_abs 1e-6 of the normalised thrust, 10 times for slack)
+    tol_n = 10 * cfg.osqp_eps_abs * leg.thrust_limit_n
+    assert np.all(np.abs(res.thrust_n) <= leg.thrust_limit_n)
+    assert np.all(np.abs(res.thrust_n - u_prev) <= cfg.thrust_rate_limit_n + tol_n)
+    # a bound is active (why the cycle reached OSQP): some move at the rate limit
+    assert np.max(np.abs(res.thrust_n - u_prev)) == pytest.approx(cfg.thrust_rate_limit_n, abs=tol_n)
