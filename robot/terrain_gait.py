@@ -8,9 +8,10 @@ state gives the host (the estimated body pose, the contacts detected on the load
   stops there, in height and over the ground (its locked wheel is not dragged by the rest of the
   plan's arch): the ground it found (its height in the plan's frame) becomes its foothold, and
   the rest of the descent is dropped. A foot that reaches the end of its planned descent without
-  contact (the plan's load transfer under way) keeps reaching down at ``reach_speed_mps`` until it
-  finds the ground or has reached ``reach_limit_m`` below the ground it left: then the step is
-  counted missed and the foot holds there.
+  contact (the plan's load transfer under way) keeps reaching down at ``reach_speed_mps`` (reached at
+  ``reach_accel_mps2``, and not paused while the plan creeps on) until it finds the ground or has
+  reached ``reach_limit_m`` below the ground it left: then the step is counted missed and the foot
+  holds there.
 - **Footholds that follow the ground.** In stance a foot stays on the ground it found; its next
   arch starts from there and is aimed at the ground height the other feet predict there (a plane
   through the found footholds).
@@ -93,6 +94,9 @@ class TerrainAdaptConfig:
 
     reach_speed_mps: float = 0.04
     """Speed at which a late foot keeps reaching down for the ground (m/s)."""
+    reach_accel_mps2: float = 1.0
+    """Acceleration of a late foot's reach up to ``reach_speed_mps`` (m/s^2; 40 ms to 0.04 m/s, 0.8 mm): a
+    reach begun at full speed steps the foot's reference velocity."""
     reach_limit_m: float = 0.12
     """How far below the ground it left a foot may reach before the step is missed (m)."""
     follow_slope: float = 1.0
@@ -128,9 +132,9 @@ class TerrainAdaptConfig:
     the plan's touchdown, and the gait stands still before the other feet's lift-off."""
 
     def __post_init__(self) -> None:
-        for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
-                     "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2",
-                     "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
+        for name in ("reach_speed_mps", "reach_accel_mps2", "reach_limit_m", "follow_slope", "body_rate_mps",
+                     "feedback_1ps", "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps",
+                     "aim_accel_mps2", "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
@@ -173,6 +177,7 @@ class TerrainAdaptiveHost:
         self._lift_ground = np.zeros(n)
         self._apex = np.full(n, math.nan)
         self._reach = np.zeros(n)
+        self._reach_v = np.zeros(n)               # the reach's speed (m/s), ramped up at reach_accel_mps2
         self._prev_plan_z = np.full(n, math.nan)
         self._in_swing = np.zeros(n, dtype=bool)
         self._late = np.zeros(n, dtype=bool)
@@ -247,6 +252,7 @@ class TerrainAdaptiveHost:
                 if not self._in_swing[i]:                    # lift-off
                     self._in_swing[i], self.found[i], self._late[i], self._missed[i] = True, False, False, False
                     self._reach[i] = 0.0
+                    self._reach_v[i] = 0.0
                     self._lift_ground[i] = self.ground_m[i]
                     self._apex[i] = math.nan
                     self._aim[i] = self._aim_ground(i, predicted)
@@ -264,10 +270,14 @@ class TerrainAdaptiveHost:
                     if not math.isfinite(self._apex[i]):
                         self._apex[i] = max(rel, 1e-6)
                     ground = aim + (top - aim) * min(max(rel / self._apex[i], 0.0), 1.0)
-                    if not descending[i] and rel < DESCENT_END_M and not self.found[i] and not self._missed[i]:
-                        # the plan's descent is over and the foot has not found the ground: reach on down
+                    reaching = self._late[i] or (not descending[i] and rel < DESCENT_END_M)
+                    if reaching and not self.found[i] and not self._missed[i]:
+                        # the plan's descent is over and the foot has not found the ground: reach on down.
+                        # Once reaching it goes on while the plan creeps down again (a held gait's plan
+                        # settles ever slower, in and out of HELD_DESCENT_MPS): a reach paused and
+                        # resumed would step the foot's reference velocity by the reach speed each time
                         self._late[i] = True
-                        self._reach[i] += cfg.reach_speed_mps * dt
+                        self._advance_reach(i)
                         floor = self._lift_ground[i] - cfg.reach_limit_m
                         ground = max(aim - self._reach[i], floor)
                         if ground <= floor:
@@ -275,12 +285,7 @@ class TerrainAdaptiveHost:
                             self.missed_steps += 1
                         self.ground_m[i] = ground
                     elif self._late[i]:
-                        # the plan descends again (a held gait's plan creeps on): the reach pauses where
-                        # it is. Its depth is kept against the aimed ground, which moves on meanwhile,
-                        # so that the reach resumes from here (else it would resume with a step of the
-                        # aim's travel: 1.06 mm in one tick at step-down-10's 7.104 s, the leg saturated)
-                        ground = self.ground_m[i]
-                        self._reach[i] = aim - ground
+                        ground = self.ground_m[i]                # found or missed: the reach is over
                 z = self._stance_z[i] + ground + rel
                 if self.found[i]:
                     z = self._stance_z[i] + self.ground_m[i]
@@ -314,7 +319,7 @@ class TerrainAdaptiveHost:
                         self.late_touchdowns += int(self._late[i] and self.ground_m[i] < self._aim[i] - DESCENT_END_M)
                     elif not self._missed[i]:
                         self._late[i] = True
-                        self._reach[i] += cfg.reach_speed_mps * dt
+                        self._advance_reach(i)
                         floor = self._lift_ground[i] - cfg.reach_limit_m
                         g = max(float(self._aim[i]) - self._reach[i], floor)
                         if g <= floor:
@@ -415,6 +420,17 @@ class TerrainAdaptiveHost:
         if not hold:
             self._hold_t0 = None
         walking.hold(hold, cfg.hold_ramp_s)
+
+    def _advance_reach(self, i: int) -> None:
+        """One tick of a late foot's reach: its speed ramps up to ``reach_speed_mps`` at ``reach_accel_mps2``.
+
+        The reach starts where the plan's descent has ended (at rest): started at full speed it would step
+        the foot's reference velocity by reach_speed_mps in one tick, which the leg's position loop
+        previews over the MPC's horizon (5 times that at its end) and its thrusts meet at their rate bound.
+        """
+        cfg = self.config
+        self._reach_v[i] = min(self._reach_v[i] + cfg.reach_accel_mps2 * self.dt, cfg.reach_speed_mps)
+        self._reach[i] += self._reach_v[i] * self.dt
 
     def _aim_ground(self, i: int, predicted: np.ndarray) -> float:
         return float(max(predicted[i], self._lift_ground[i] - self.config.reach_limit_m))

@@ -27,8 +27,8 @@ DT = 5e-4
 ROBOT = RobotConfig()
 
 
-CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.0)
-"""A fast reach (a short test), no estimate feedback (the test's body state is the plan's) and no hold of
+CFG = TerrainAdaptConfig(reach_speed_mps=0.2, reach_accel_mps2=100.0, feedback_1ps=0.0, hold_limit_s=0.0)
+"""A fast reach (a short test; at full speed within 2 ms), no estimate feedback (the test's body state is the plan's) and no hold of
 the gait phase (the plan's timing: the hold has its own tests below)."""
 GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
 """Ground under the first tripod's feet (legs 0, 2, 4 swing from 0.2 s to 3.0 s) against the plan's (m):
@@ -140,7 +140,8 @@ def test_a_landed_foot_stays_where_it_touched_and_takes_load_only_from_its_conta
 
 
 # ---- holding the gait phase while a landing foot reaches
-HOLD_CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.2, hold_ramp_s=0.1)
+HOLD_CFG = TerrainAdaptConfig(reach_speed_mps=0.2, reach_accel_mps2=100.0, feedback_1ps=0.0, hold_limit_s=0.2,
+                              hold_ramp_s=0.1)
 
 
 def _hold_walk(grounds: dict[int, float]) -> tuple[TerrainAdaptiveHost, np.ndarray, list, np.ndarray]:
@@ -247,14 +248,14 @@ class _ScriptedPlan:
         return HostStep(targets, None, "walking", self.body.copy(), stance_w)  # type: ignore[arg-type]
 
 
-def test_a_late_reach_paused_by_the_plan_resumes_without_a_step() -> None:
+def test_a_late_reach_goes_on_without_a_step_while_the_plan_creeps() -> None:
     """Leg 0's plan ends its descent 0.8 mm over the ground with no contact: the foot reaches on down; the
-    plan then descends a little more (the reach pauses) and stops again (it resumes). Its own reach lowers
-    the footholds' plane, so the aimed ground moves on while the reach pauses; the reach must resume from
-    where it paused, not from the moved aim (a 1.06 mm step in one tick at step-down-10's 7.104 s: the
-    leg saturated, 4 QP fallbacks). Bound on the foot's speed from the end of the arch (0.2 s) on: the
+    plan then descends a little more and stops again. The reach goes on throughout: paused, it resumed with
+    a step (its own reach lowers the footholds' plane, so the aimed ground moved on meanwhile: 1.06 mm in
+    one tick at step-down-10's 7.104 s, the leg saturated, 4 QP fallbacks), and every pause and restart
+    stepped the foot's velocity by the reach speed. Bound on the foot's speed from the end of the arch (0.2 s) on: the
     plan's own (at most 15 mm/s, scripted) plus the reach's (reach_speed_mps) and the aim's (aim_speed_mps);
-    without the fix the resumed reach steps 0.35 mm in one tick (0.70 m/s)."""
+    with a reach resumed from the moved aim it steps 0.35 mm in one tick (0.70 m/s)."""
     stage = TerrainAdaptiveHost(_ScriptedPlan(), ROBOT, DT, TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0))
     body = stage.inner.body
     z = []
@@ -267,6 +268,16 @@ def test_a_late_reach_paused_by_the_plan_resumes_without_a_step() -> None:
     after = int(0.2 / DT)
     speed = np.abs(np.diff(z[after:])) / DT
     assert np.max(speed) <= 0.015 + cfg.reach_speed_mps + cfg.aim_speed_mps
+    # and its velocity has no step: the reach ramps up (reach_accel_mps2), the aim is tracked (aim_accel_mps2);
+    # checked where the scripted plan is still (its own velocity steps at 0.3 s and 0.32 s); 1e-6 m/s^2
+    # of round-off in the second difference of world heights near 1 m
+    accel = np.abs(np.diff(z, 2)) / DT**2
+    for t0, t1 in ((0.2, 0.3), (0.32, 0.5)):
+        assert np.max(accel[int(t0 / DT) + 1:int(t1 / DT) - 2]) <= cfg.reach_accel_mps2 + cfg.aim_accel_mps2 + 1e-6
+    # the reach starts from rest: 5 ms after the plan's descent ended (0.2 s) the foot moves at most 5 ms of
+    # both ramps (at full speed at once it would move at reach_speed_mps, 0.04 m/s)
+    k5 = int(0.205 / DT)
+    assert abs(z[k5 + 1] - z[k5]) / DT <= 0.005 * (cfg.reach_accel_mps2 + cfg.aim_accel_mps2) + 1e-6
     # the reach went on after the pause: the foot is below where it was when the plan paused
     pause_end = int(0.32 / DT)
     assert z[-1] < z[pause_end] - 0.5 * cfg.reach_speed_mps * (0.5 - 0.32)
