@@ -1,9 +1,11 @@
-"""Short runs on the legs of a step up and a slope (PyBullet, realistic sensors, 400 kg): the targets hold.
+"""Short runs on the legs of a step up, a slope, a step down and rough ground (PyBullet, realistic sensors,
+400 kg): the targets hold.
 
-Each run lasts 7.6 s: the first tripod swings from 0.5 s to 3.5 s and lands short of the step or the slope
-(its front left foot at x = 0.96 m), the second swings from 3.5 s to 6.5 s and its right feet land on
+The step and slope runs last 7.6 s: the first tripod swings from 0.5 s to 3.5 s and lands short of the
+step or the slope (its front left foot at x = 0.96 m), the second swings from 3.5 s to 6.5 s and its right feet land on
 the step's top or on the slope (x = 1.12 m): the first touchdowns on the new ground, the footholds' plane
-tilting, the body following it and the load transfer onto the raised feet are all inside the run.
+tilting, the body following it and the load transfer onto the raised feet are all inside the run (the
+step down: onto the lower ground). The rough run ends after its first early touchdown (3.3 s).
 Targets (docs/walking.md, "Walking on real ground"): no fall; roll and pitch within 2 deg of what the
 host intends; stance slip <= 10 mm; no actuator at its limit; no QP fallback; the estimation errors
 reported. What is not met yet (step-up-5 reaches the thrust limit) is allowed with its cause (CASES).
@@ -22,21 +24,28 @@ the plan, plus the gait's holds for late feet: 0.55 s by 7 s, 0.80 s by 7.6 s on
 
 
 CASES = [
-    # (scenario, largest QP fallbacks, thrust limit reached): the target is no fallback, and with the
+    # (scenario, run (s), largest QP fallbacks, thrust limit reached): the target is no fallback, and with the
     # gait held for late feet (docs/walking.md, "Holding the gait for a landing foot") both runs have
     # none on the default lumped physics (the runs are seeded: deterministic). step-up-5 still meets
     # its step's top early once, at the arch's descent speed (about 0.07 m/s): an impact the leg MPC's
     # model lacks, which drives one leg to its 1500 N limit for a few ticks (clipped there by the MPC,
     # not past it); slope-up stays under the limit (1257 N measured).
-    ("step-up-5", 0, True),
-    ("slope-up", 0, False),
+    ("step-up-5", RUN_S, 0, True),
+    ("slope-up", RUN_S, 0, False),
+    # the late feet's reach at the second tripod's landing on the lower ground (7.07-7.10 s): a reach paused
+    # and resumed stepped the feet's references (4 fallbacks); 1151 N measured over the run
+    ("step-down-10", RUN_S, 0, False),
+    # an early touchdown 5.9 mm above the aimed ground at 3.14 s, the wheel bouncing: OSQP needs 245 and 310
+    # iterations on leg 0's two QPs there (beyond the former cap of 200: a fallback); 1287 N measured
+    ("rough", 3.3, 0, False),
 ]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "max_fallbacks", "may_saturate"), CASES)
-def test_a_short_walk_onto_new_ground_keeps_the_targets(name: str, max_fallbacks: int, may_saturate: bool) -> None:
-    scenario = load_scenario(name).with_overrides(duration_s=RUN_S)
+@pytest.mark.parametrize(("name", "run_s", "max_fallbacks", "may_saturate"), CASES)
+def test_a_short_walk_onto_new_ground_keeps_the_targets(name: str, run_s: float, max_fallbacks: int,
+                                                        may_saturate: bool) -> None:
+    scenario = load_scenario(name).with_overrides(duration_s=run_s)
     m, _ = run_walk(scenario)
     assert m["fell"] is False
     # the host's intent follows the ground; 2 deg is the target (the estimate's own attitude error is
