@@ -29,7 +29,7 @@ CASES = [
     # none on the default lumped physics (the runs are seeded: deterministic). step-up-5 still meets
     # its step's top early once, at the arch's descent speed (about 0.07 m/s): an impact the leg MPC's
     # model lacks, which drives one leg to its 1500 N limit for a few ticks (clipped there by the MPC,
-    # not past it); slope-up stays under the limit (1257 N measured).
+    # not past it); slope-up stays under the limit (1152 N measured over the run).
     ("step-up-5", RUN_S, 0, True),
     ("slope-up", RUN_S, 0, False),
     # the late feet's reach at the second tripod's landing on the lower ground (7.07-7.10 s): a reach paused
