@@ -7,6 +7,7 @@ descends), late (the ground 2 cm below) and never (a hole deeper than the reach 
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -26,8 +27,8 @@ DT = 5e-4
 ROBOT = RobotConfig()
 
 
-CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.0)
-"""A fast reach (a short test), no estimate feedback (the test's body state is the plan's) and no hold of
+CFG = TerrainAdaptConfig(reach_speed_mps=0.2, reach_accel_mps2=100.0, feedback_1ps=0.0, hold_limit_s=0.0)
+"""A fast reach (a short test; at full speed within 2 ms), no estimate feedback (the test's body state is the plan's) and no hold of
 the gait phase (the plan's timing: the hold has its own tests below)."""
 GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
 """Ground under the first tripod's feet (legs 0, 2, 4 swing from 0.2 s to 3.0 s) against the plan's (m):
@@ -139,7 +140,8 @@ def test_a_landed_foot_stays_where_it_touched_and_takes_load_only_from_its_conta
 
 
 # ---- holding the gait phase while a landing foot reaches
-HOLD_CFG = TerrainAdaptConfig(reach_speed_mps=0.2, feedback_1ps=0.0, hold_limit_s=0.2, hold_ramp_s=0.1)
+HOLD_CFG = TerrainAdaptConfig(reach_speed_mps=0.2, reach_accel_mps2=100.0, feedback_1ps=0.0, hold_limit_s=0.2,
+                              hold_ramp_s=0.1)
 
 
 def _hold_walk(grounds: dict[int, float]) -> tuple[TerrainAdaptiveHost, np.ndarray, list, np.ndarray]:
@@ -207,3 +209,75 @@ def test_the_hold_is_bounded_then_the_step_is_missed() -> None:
     z0 = z[0, 0]
     assert z[-1, 0] == pytest.approx(np.min(z[:, 0]), abs=1e-9)
     assert z0 - HOLD_CFG.reach_limit_m + 0.03 < z[-1, 0] < z0 - 0.03
+
+
+# ---- a late foot's reach when the plan's descent pauses and goes on
+class _ScriptedPlan:
+    """A walking host whose plan is scripted: the body stands, every foot on its standing foothold, and
+    leg 0 swings: up 5 cm over 0.1 s, down to 0.8 mm over its ground by 0.2 s, still there until 0.3 s,
+    down again at 15 mm/s to 0.5 mm (0.3-0.32 s), then still (a held gait's plan: its descent pauses
+    and creeps on). Leg 0 is in the air throughout (stance weight 0)."""
+
+    host = None
+
+    def __init__(self) -> None:
+        self.body = np.array([0.0, 0.0, ROBOT.standing_height_m(), 0.0, 0.0, 0.0])
+        self.feet = np.array([foot_world_from_leg(ROBOT, i, self.body, ROBOT.leg.neutral_pose())
+                              for i in range(ROBOT.n_legs)])
+
+    @staticmethod
+    def rel(t: float) -> float:
+        if t < 0.1:
+            return 0.05 * math.sin(0.5 * math.pi * t / 0.1) ** 2
+        if t < 0.2:
+            return 0.0008 + (0.05 - 0.0008) * math.cos(0.5 * math.pi * (t - 0.1) / 0.1) ** 2
+        if t < 0.3:
+            return 0.0008
+        return max(0.0008 - 0.015 * (t - 0.3), 0.0005)
+
+    def step(self, state: PlantState) -> HostStep:
+        from legs.interfaces import LegReference
+        from robot.frames import foot_leg_from_world
+
+        feet = self.feet.copy()
+        feet[0, 2] += self.rel(state.t_s)
+        targets = tuple(LegReference(foot_leg_from_world(ROBOT, i, self.body, feet[i]))
+                        for i in range(ROBOT.n_legs))
+        stance_w = np.ones(ROBOT.n_legs)
+        stance_w[0] = 0.0
+        return HostStep(targets, None, "walking", self.body.copy(), stance_w)  # type: ignore[arg-type]
+
+
+def test_a_late_reach_goes_on_without_a_step_while_the_plan_creeps() -> None:
+    """Leg 0's plan ends its descent 0.8 mm over the ground with no contact: the foot reaches on down; the
+    plan then descends a little more and stops again. The reach goes on throughout: paused, it resumed with
+    a step (its own reach lowers the footholds' plane, so the aimed ground moved on meanwhile: 1.06 mm in
+    one tick at step-down-10's 7.104 s, the leg saturated, 4 QP fallbacks), and every pause and restart
+    stepped the foot's velocity by the reach speed. Bound on the foot's speed from the end of the arch (0.2 s) on: the
+    plan's own (at most 15 mm/s, scripted) plus the reach's (reach_speed_mps) and the aim's (aim_speed_mps);
+    with a reach resumed from the moved aim it steps 0.35 mm in one tick (0.70 m/s)."""
+    stage = TerrainAdaptiveHost(_ScriptedPlan(), ROBOT, DT, TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0))
+    body = stage.inner.body
+    z = []
+    for k in range(int(round(0.5 / DT))):
+        state = PlantState(k * DT, np.arange(ROBOT.n_legs) != 0, body, np.zeros(6), np.full(ROBOT.n_legs, 1000.0))
+        hs = stage.step(state)
+        z.append(foot_world_from_leg(ROBOT, 0, hs.body_ref, hs.targets[0].pose)[2])
+    z = np.array(z)
+    cfg = stage.config
+    after = int(0.2 / DT)
+    speed = np.abs(np.diff(z[after:])) / DT
+    assert np.max(speed) <= 0.015 + cfg.reach_speed_mps + cfg.aim_speed_mps
+    # and its velocity has no step: the reach ramps up (reach_accel_mps2), the aim is tracked (aim_accel_mps2);
+    # checked where the scripted plan is still (its own velocity steps at 0.3 s and 0.32 s); 1e-6 m/s^2
+    # of round-off in the second difference of world heights near 1 m
+    accel = np.abs(np.diff(z, 2)) / DT**2
+    for t0, t1 in ((0.2, 0.3), (0.32, 0.5)):
+        assert np.max(accel[int(t0 / DT) + 1:int(t1 / DT) - 2]) <= cfg.reach_accel_mps2 + cfg.aim_accel_mps2 + 1e-6
+    # the reach starts from rest: 5 ms after the plan's descent ended (0.2 s) the foot moves at most 5 ms of
+    # both ramps (at full speed at once it would move at reach_speed_mps, 0.04 m/s)
+    k5 = int(0.205 / DT)
+    assert abs(z[k5 + 1] - z[k5]) / DT <= 0.005 * (cfg.reach_accel_mps2 + cfg.aim_accel_mps2) + 1e-6
+    # the reach went on after the pause: the foot is below where it was when the plan paused
+    pause_end = int(0.32 / DT)
+    assert z[-1] < z[pause_end] - 0.5 * cfg.reach_speed_mps * (0.5 - 0.32)
