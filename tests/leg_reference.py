@@ -8,10 +8,12 @@ commands in flight predicted), and the PI loop.
 Each row of a case: thrust (6), pose estimate (6), length reference (6), velocity reference (6),
 QP iterations, FK iterations, ok, dense (1.0 when the dense path answered).
 
-The file tests/data/leg_controller_reference.npz was written at commit 2d6a5c3 (each step a chain of
-small compiled calls and numpy glue) with::
+The file tests/data/leg_controller_reference.npz was first written at commit 2d6a5c3 (each step a
+chain of small compiled calls and numpy glue), and written again on an AMD EPYC when the MPC's OSQP
+iteration cap went from 200 to 1000 (the recorded OSQP cycles of the unsettled starts had stopped
+at 200), with::
 
-    PYTHONPATH=<a worktree of 2d6a5c3> python tests/leg_reference.py tests/data/leg_controller_reference.npz
+    PYTHONPATH=<a worktree of the commit> python tests/leg_reference.py tests/data/leg_controller_reference.npz
 
 and tests/test_kernels_fused.py replays the cases through today's controller (one compiled call per
 cycle). Run it on a later commit to regenerate the file for that commit.

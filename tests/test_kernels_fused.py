@@ -1,9 +1,10 @@
 """The fused leg cycle (legs.cycle.leg_cycle, one compiled call per controller cycle) against references.
 
-* Closed-loop runs replayed against the same runs recorded at commit 2d6a5c3, where a cycle was a chain
-  of small compiled calls and numpy glue (tests/leg_reference.py says how the data was written): the
-  same arithmetic, so the same bits, in every branch (dense path, OSQP, fallback, stance, velocity
-  reference, no feedforward, PI); with input delay to round-off (see the test).
+* Closed-loop runs replayed against recorded ones (tests/leg_reference.py says how the data was
+  written; first recorded at commit 2d6a5c3, where a cycle was a chain of small compiled calls and
+  numpy glue, and matched bit for bit by the fused cycle; re-recorded when the OSQP iteration cap
+  went from 200 to 1000): every branch (dense path, OSQP, fallback, stance, velocity reference, no
+  feedforward, input delay, PI) to the round-off a closed loop carries across CPUs (see the test).
 * The new small kernels (one-step prediction, R to roll-pitch-yaw) against numpy on random inputs.
 * The flat workspaces: their views tile the buffer exactly (no two arrays share memory).
 """
@@ -31,6 +32,18 @@ REL = 1e-12
 TS = 5e-4
 
 
+REPLAY_REL = 1e-7
+"""Largest difference from the recording, per quantity, relative to its scale in the recording.
+
+The recording is bit for bit on the CPU that made it, not across CPUs: the libraries below the
+controller (BLAS, libm, OSQP's linear algebra) round differently, and a closed loop carries that
+along. Measured by perturbing each case's first thrust by 1e-15 relative: the runs move by at most
+1e-8 of a quantity's scale (the velocity case's thrusts; 3e-9 with OSQP on every cycle), and the
+Xeon's recording replayed on an AMD EPYC moved by 1.5e-10. The bound is ten times the largest
+growth; any change of the arithmetic measured so far moved a case by 4e-3 or more (the OSQP
+iteration cap: 1.4). The counters (QP and FK iterations, ok, dense) must match exactly."""
+
+
 @pytest.mark.parametrize("name", list(cases()))
 def test_closed_loop_runs_repeat_the_recorded_ones(name: str) -> None:
     config, mode = cases()[name]
@@ -38,17 +51,13 @@ def test_closed_loop_runs_repeat_the_recorded_ones(name: str) -> None:
     with np.load(REFERENCE) as ref:
         want = ref[name]
     assert got.shape == want.shape
-    if config.input_delay_ticks == 0:
-        assert np.array_equal(got, want, equal_nan=True)
-        return
-    # With input delay the commands in flight are predicted by legs.kernels.predict, whose dot
-    # products sum in another order than numpy's (BLAS) did: round-off (1e-16 relative) that the
-    # closed loop carries along over the run; 1e-9 of each column's scale bounds it with margin
-    # (measured: 3.4e-9 N on thrusts of ~1e3 N after 250 cycles), far below any physical figure.
-    # Scales per quantity (a pose axis that stays near zero is measured against the others).
-    for cols in (slice(0, 6), slice(6, 9), slice(9, 12), slice(12, 18), slice(18, 24), slice(24, 28)):
-        scale = max(float(np.max(np.abs(want[:, cols]))), 1e-300)
-        assert np.max(np.abs(got[:, cols] - want[:, cols])) <= 1e-9 * scale
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    assert np.array_equal(got[:, 24:], want[:, 24:]), "QP or FK iterations, ok or dense differ"
+    # scales per quantity (a pose axis that stays near zero is measured against the others)
+    for cols in (slice(0, 6), slice(6, 9), slice(9, 12), slice(12, 18), slice(18, 24)):
+        scale = max(float(np.nanmax(np.abs(want[:, cols]))), 1e-300)
+        diff = float(np.nanmax(np.abs(got[:, cols] - want[:, cols])))
+        assert diff <= REPLAY_REL * scale, (cols, diff / scale)
 
 
 def test_predict_and_rpy_match_numpy(leg: LegConfig, rng: np.random.Generator) -> None:
