@@ -82,6 +82,7 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str
         "tick_median_us": st_["tick_median_us"], "tick_p99_us": st_["tick_p99_us"],
         "lockstep_misses": misses, "misses_per_min": misses / (st_["wall_s"] / 60.0),
         "resends": int(sum(st_["resends"])) + int(st_["host_resends"]),
+        "resend_events": st_.get("resend_events", []),
         "startup_s": res.wall_s - st_["wall_s"], "max_difference": max(diff.values()), "difference": diff,
     }
     if stage_dir is not None:
@@ -93,6 +94,14 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str
 # where the barrier's time goes
 WARMUP_TICKS = 50
 """Ticks left out of the stage figures (first links, first solver calls)."""
+
+
+def _next(values: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+    """``values`` of the tick after each of ``ticks`` (NaN for the last, or where ticks are not consecutive)."""
+    out = np.full(values.shape, np.nan)
+    follows = np.diff(ticks) == 1
+    out[:-1][follows] = values[1:][follows]
+    return out
 
 
 def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> dict[str, Any]:
@@ -140,6 +149,12 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("transit leg -> plant", (p_rx - per_leg["sent"]).ravel()),
         ("plant: decode a command", (p_in - p_rx).ravel()),
         ("plant: wake-up after the last answer", wake - last_in),
+        ("plant tick: read the plant (before the exchange)", begin - m("plant.tick")),
+        ("plant tick: check and count the answers", m("plant.out") - wake),
+        ("plant tick: apply, advance (physics), record", m("plant.advanced") - m("plant.out")),
+        ("plant tick: into the traces", m("plant.recorded") - m("plant.advanced")),
+        ("plant tick: between ticks (the runner's loop)", _next(m("plant.tick"), ticks) - m("plant.recorded")),
+        ("plant tick: whole (start to start of the next)", _next(m("plant.tick"), ticks) - m("plant.tick")),
     ]
     timeline: list[tuple[str, np.ndarray]] = [
         ("host has the plant state", h["rx"] - encoded),
@@ -427,6 +442,12 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
         print("  ".join(c.rjust(w) if i > 0 else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))))
         if k == 0:
             print("  ".join("-" * w for w in widths))
+    for r in runs:
+        if r.get("resend_events"):
+            ev = r["resend_events"]
+            print(f"{r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s): resent on "
+                  f"{len({t for t, _ in ev})} tick(s): " + ", ".join(f"tick {t} after {a * 1e3:.0f} ms" for t, a in ev[:12])
+                  + (" ..." if len(ev) > 12 else ""))
     for r in runs:
         if not r["code"].startswith("this") or not r.get("stages"):
             continue

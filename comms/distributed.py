@@ -303,6 +303,7 @@ def _plant_stats(node: Any, plant: Any, ticks: int, wall_s: float, tick_s: np.nd
         "misses": [st.misses for st in node.stats], "late": [st.late for st in node.stats],
         "resends": [st.resends for st in node.stats], "host_misses": node.host_stats.misses,
         "host_resends": node.host_stats.resends, "rejected": node.rejects.total,
+        "resend_events": [[tick, round(after_s, 6)] for tick, after_s in node.resend_events],
         "safe_stop": None if node.safe_stop is None else node.safe_stop.reason,
         "leg_events": [[round(t - t0, 6), leg, what] for t, leg, what in node.leg_events],
         "absent_at_end": sorted(node.absent),

@@ -197,6 +197,9 @@ class PlantNode:
         """(``time.perf_counter()``, leg, "lost: ..." / "misses: ..." / "rejoined") of every change."""
         self.fault = ""
         """The last fault the plant reported to the host (repeated misses); empty when none."""
+        self.resend_events: list[tuple[int, float]] = []
+        """(tick, wall time since the tick's first put, s) of the first resends (at most 100 kept): which
+        ticks were slow enough to be sent again, and how slow."""
         self._cond = threading.Condition()
         self._pending: int | None = None
         self._cmds: list[LegAnswer | None] = [None] * self.n_legs
@@ -509,16 +512,20 @@ class PlantNode:
 
     def _step(self, trace: LockstepTrace | None) -> bool:
         k = self.tick
+        mark = self.stages.mark
+        mark("plant.tick", k)
         if self.absent:
             self._rejoin_lost_legs()
         try:
             rec = run_tick(k, self.plant, self._control)
         except _Stopped:
             return False
+        mark("plant.advanced", k)
         if trace is not None:
             trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, self._latency)
         if self.on_record is not None:
             self.on_record(rec)
+        mark("plant.recorded", k)
         self.tick = k + 1
         return True
 
@@ -569,6 +576,8 @@ class PlantNode:
                 if left <= 0.0:
                     break
                 if now >= next_resend:
+                    if len(self.resend_events) < 100:
+                        self.resend_events.append((k, now - t0))
                     for c, legs in enumerate(self._channels):
                         slow = [i for i in legs if self._cmds[i] is None and i not in self.absent]
                         if slow:
@@ -664,6 +673,7 @@ class PlantNode:
         host = self._host_last if with_host else None
         if with_host and host is None:
             host = self._no_host  # no host command yet: the wheels stay as they are, references unknown
+        self.stages.mark("plant.out", k)
         return ControlOutput(host, np.array(thrusts, dtype=float), solve_us, ok, tuple(status), missed)
 
     def run(self, n_ticks: int, on_tick: Callable[[int], None] | None = None) -> LockstepTrace:

@@ -11,12 +11,16 @@ Marks are named ``<node>.<stage>``; the nodes of :mod:`comms.plant_node`, :mod:`
 and :mod:`comms.leg_node` mark these stages (``rx``: the subscriber callback was entered, before
 decoding; ``in``: the message was decoded and validated)::
 
+    plant.tick      the plant's tick starts (before the plant is read)
     plant.begin     the tick's exchange starts (plant state to encode)
     plant.state_sent                      the plant state put (the barrier's wait starts)
     plant.sent      every leg's readings encoded and put
     plant.host_rx / plant.host_in         the host's command arrived / was decoded
     plant.leg<i>_rx / plant.leg<i>_in     leg i's command arrived / was decoded
     plant.wake      the stepping thread has every answer (the barrier's wait ends)
+    plant.out       the answers checked and counted (the tick's control output ready)
+    plant.advanced  the thrusts applied, the plant advanced, the tick's record made
+    plant.recorded  the record in the traces (the tick is over)
     host.rx / host.in / host.stepped      the plant state arrived / was decoded / the host stepped
     host.first_sent / host.sent           leg 0's target / every target and host_cmd encoded and put
     leg<i>.sensors_rx / leg<i>.target_rx  the readings / the target arrived

@@ -21,21 +21,25 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms.binary import BINARY_KINDS, BinaryCodec
 from comms.schema import MAX_PAYLOAD_BYTES, MESSAGES, Field, RejectCounter, decode, encode
 
 JSON = zenoh.Encoding.APPLICATION_JSON
-"""Encoding of every payload (:mod:`comms.schema`: one JSON object)."""
+"""Encoding of a JSON payload (:mod:`comms.schema`: one JSON object)."""
+
+BINARY = zenoh.Encoding.APPLICATION_OCTET_STREAM
+"""Encoding of the lockstep's payloads (:mod:`comms.binary`)."""
 
 
 def lockstep_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
-    """A publisher for one lockstep key: JSON, real-time priority, express (never batched), blocking.
+    """A publisher for one lockstep key: binary (:mod:`comms.binary`), real-time priority, express, blocking.
 
     ``CongestionControl.BLOCK``: when the link's real-time queue is full, a put waits for a free
     batch instead of dropping the message after 1 ms (Zenoh's default, ``DROP``); a dropped
     reading or command would cost the tick a resend (``LockstepConfig.resend_s``). The session
     gives that queue :data:`comms.session.REAL_TIME_QUEUE_BATCHES` batches.
     """
-    return session.declare_publisher(key, encoding=JSON, priority=zenoh.Priority.REAL_TIME, express=True,
+    return session.declare_publisher(key, encoding=BINARY, priority=zenoh.Priority.REAL_TIME, express=True,
                                      congestion_control=zenoh.CongestionControl.BLOCK)
 
 
@@ -178,20 +182,26 @@ def _field_check(f: Field) -> Callable[[Any], bool] | None:
     return None
 
 
-_CODECS: dict[str, FastCodec] = {}
+_CODECS: dict[str, FastCodec | BinaryCodec] = {}
 
 
-def codec(kind: str) -> FastCodec:
-    """The :class:`FastCodec` of ``kind`` (built once, default payload limit)."""
+def codec(kind: str) -> FastCodec | BinaryCodec:
+    """The hot-path codec of ``kind`` (built once, default payload limit).
+
+    A lockstep kind (:data:`comms.binary.BINARY_KINDS`) gets its :class:`comms.binary.BinaryCodec`:
+    it encodes the binary form and decodes both forms (a payload that is not binary with this
+    kind's :class:`FastCodec`, i.e. the schema's JSON verdict). Any other kind its :class:`FastCodec`.
+    """
     c = _CODECS.get(kind)
     if c is None:
-        c = _CODECS[kind] = FastCodec(kind)
+        c = _CODECS[kind] = (BinaryCodec(kind, json_decode=FastCodec(kind).decode) if kind in BINARY_KINDS
+                             else FastCodec(kind))
     return c
 
 
 def lockstep_callback(kind: str, handler: Callable[[str, dict[str, Any]], None],
                       rejects: RejectCounter) -> Callable[[zenoh.Sample], None]:
-    """:func:`comms.session.decoding_callback` with the :class:`FastCodec` of ``kind``.
+    """:func:`comms.session.decoding_callback` with the hot-path codec of ``kind`` (:func:`codec`).
 
     Decodes every ``kind`` message and calls ``handler(key, fields)``; never raises into Zenoh:
     a malformed payload is counted in ``rejects`` by its problem, an exception of the handler as

@@ -133,7 +133,10 @@ def test_bad_messages_are_refused_on_encode_as_the_schema_does(kind: str) -> Non
 
 def test_integers_in_float_fields_are_normalised_as_the_schema_does() -> None:
     msg = {"t_s": 1, "tick": 3, "thrust_n": [1, 2, 3, 4, 5, 6], "solve_us": 0, "ok": True, "status": ""}
-    c = codec("leg_cmd")
+    c = FastCodec("leg_cmd")
     assert c.encode(msg) == encode("leg_cmd", msg)
     back = c.decode(c.encode(msg))
     assert back["thrust_n"] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] and type(back["t_s"]) is float
+    b = codec("leg_cmd")  # the binary form normalises them the same way
+    back = b.decode(b.encode(msg))
+    assert back["thrust_n"].tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] and type(back["t_s"]) is float
