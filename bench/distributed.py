@@ -107,7 +107,7 @@ def _next(values: np.ndarray, ticks: np.ndarray) -> np.ndarray:
 def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> dict[str, Any]:
     """Median and p90 (us) of every stage of a tick, from the marks of every node of a run."""
     from comms.processes import leg_groups
-    from comms.stage_log import load_stage_logs, mark_array
+    from comms.stage_log import CPU_SUFFIX, load_stage_logs, mark_array
 
     marks = load_stage_logs(stage_dir)
     ticks = np.array(sorted(marks.get("plant.begin", {})))[WARMUP_TICKS:]
@@ -164,13 +164,47 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("plant awake: barrier over", wake - encoded),
     ]
 
-    def fig(v: np.ndarray) -> dict[str, float]:
+    # the same stages on the CPU clock of the thread that ran them (only those within one thread:
+    # a callback's decode, step, encode and put; the plant's stepping thread), load-independent
+    def c(name: str) -> np.ndarray:
+        return mark_array(marks, name + CPU_SUFFIX, ticks)
+
+    def cl(name: str) -> np.ndarray:
+        return np.array([c(f"leg{i}.{name}") for i in legs])
+
+    p_rx_c = np.array([c(f"plant.leg{i}_rx") for i in legs])
+    p_in_c = np.array([c(f"plant.leg{i}_in") for i in legs])
+    cpu: dict[str, np.ndarray] = {
+        "plant: encode the plant state and the readings": c("plant.encoded") - c("plant.begin"),
+        "plant: put the plant state": c("plant.state_sent") - c("plant.encoded"),
+        "host: decode the plant state": c("host.in") - c("host.rx"),
+        "host: step (supervisor, host, gait)": c("host.stepped") - c("host.in"),
+        "host: encode and put leg 0's target": c("host.first_sent") - c("host.stepped"),
+        "host: encode and put every target and host_cmd": c("host.sent") - c("host.stepped"),
+        "plant: put the readings": c("plant.sent") - c("plant.state_sent"),
+        "leg: control step (one leg)": (cl("stepped") - cl("start")).ravel(),
+        "leg: encode the command": (cl("encoded") - cl("stepped")).ravel(),
+        "leg: put the command": (cl("sent") - cl("encoded")).ravel(),
+        "plant: decode a command": (p_in_c - p_rx_c).ravel(),
+        "plant tick: read the plant (before the exchange)": c("plant.begin") - c("plant.tick"),
+        "plant tick: check and count the answers": c("plant.out") - c("plant.wake"),
+        "plant tick: apply, advance (physics), record": c("plant.advanced") - c("plant.out"),
+        "plant tick: into the traces": c("plant.recorded") - c("plant.advanced"),
+        "plant tick: between ticks (the runner's loop)": _next(c("plant.tick"), ticks) - c("plant.recorded"),
+        "plant tick: whole (start to start of the next)": _next(c("plant.tick"), ticks) - c("plant.tick"),
+    }
+
+    def fig(v: np.ndarray, name: str = "") -> dict[str, float]:
         v = v[np.isfinite(v)] * 1e6
         if v.size == 0:
-            return {"median_us": math.nan, "p90_us": math.nan}
-        return {"median_us": float(np.median(v)), "p90_us": float(np.percentile(v, 90))}
+            return {"median_us": math.nan, "p90_us": math.nan, "cpu_median_us": math.nan}
+        out = {"median_us": float(np.median(v)), "p90_us": float(np.percentile(v, 90))}
+        w = cpu.get(name)
+        w = w[np.isfinite(w)] * 1e6 if w is not None else np.zeros(0)
+        out["cpu_median_us"] = float(np.median(w)) if w.size else math.nan
+        return out
 
-    return {"ticks": int(ticks.size), "stages": {k: fig(v) for k, v in stages},
+    return {"ticks": int(ticks.size), "stages": {k: fig(v, k) for k, v in stages},
             "timeline": {k: fig(v) for k, v in timeline}}
 
 
@@ -453,10 +487,16 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
             continue
         s = r["stages"]
         print(f"\nwhere the tick goes ({r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
-              f"{s['ticks']} ticks; medians and p90 in us)")
-        _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["stages"].items()]
+              f"{s['ticks']} ticks; wall-clock median and p90, and the median on the CPU clock of the thread "
+              "that ran the stage (where one thread ran it), in us)")
+        _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}  {_cpu_text(v)}") for k, v in s["stages"].items()]
                + [("-- timeline from the start of the plant state's put --", "")]
                + [(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["timeline"].items()])
+
+
+def _cpu_text(v: dict[str, float]) -> str:
+    cpu = v.get("cpu_median_us", math.nan)
+    return f"cpu {cpu:6.0f}" if math.isfinite(cpu) else ""
 
 
 def _table(rows: list[tuple[str, str]]) -> None:

@@ -91,6 +91,9 @@ class BinaryCodec:
         self._names = frozenset(f.name for f in spec.fields)
         self._enc = tuple((f.name, _encoder(kind, f)) for f in spec.fields)
         self._dec = tuple((f.name, _decoder(kind, f)) for f in spec.fields)
+        self.normalised = 0
+        """Messages :meth:`encode` had the schema check or normalise (not plain: e.g. numpy scalars,
+        integers in float fields); the lockstep's own messages should never need it."""
 
     # encode ------------------------------------------------------------------------------
     def encode(self, message: Mapping[str, Any]) -> bytes:
@@ -104,6 +107,7 @@ class BinaryCodec:
             # something unusual (a wrong type, a bad value, a missing or extra field, an integer in
             # a float field...): the schema says what is wrong, or normalises what it accepts
             fields = validate(self.kind, message)
+            self.normalised += 1
             parts = self._pack(fields)
             if parts is None:  # pragma: no cover - the checks below are the schema's
                 raise MessageError(self.kind, "", "type", "the schema accepts the message, the binary form does not")

@@ -48,8 +48,17 @@ STAGE_LOG_ENV = "NAZA_STAGE_LOG"
 """Environment variable: a directory where node processes write their stage logs."""
 
 
+CPU_SUFFIX = "@cpu"
+"""Suffix of a mark's CPU-clock twin: ``time.thread_time()`` of the marking thread (s). Between two
+marks of the same thread (a callback's decode, step and encode; the plant's stepping thread) the
+difference is the CPU time the thread spent, whatever the load; across threads it means nothing."""
+
+
 class StageLog:
     """Per-tick timestamps of named marks (s, ``time.perf_counter``); thread-safe under the GIL.
+
+    Every mark is kept twice: on the wall clock (``time.perf_counter``, one ``CLOCK_MONOTONIC`` for
+    every process of the machine) and on the marking thread's CPU clock (``<name>@cpu``).
 
     Args:
         enabled: False makes every method return at once (nothing is kept).
@@ -68,6 +77,7 @@ class StageLog:
 
         def timed(sample: Any) -> None:
             local.t = time.perf_counter()
+            local.cpu = time.thread_time()
             callback(sample)
 
         return timed
@@ -80,7 +90,9 @@ class StageLog:
         if not self.enabled:
             return
         t = getattr(self._local, "t", None) if rx else None
+        cpu = getattr(self._local, "cpu", None) if rx else None
         self._marks.setdefault(name, {}).setdefault(int(tick), time.perf_counter() if t is None else t)
+        self._marks.setdefault(name + CPU_SUFFIX, {}).setdefault(int(tick), time.thread_time() if cpu is None else cpu)
 
     def marks(self) -> dict[str, dict[int, float]]:
         """A copy: ``{mark: {tick: perf_counter s}}``."""
