@@ -377,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--messages", type=_message_modes, default=["group"], metavar="group,leg",
                    help="this code's message layout, one or both: group (one readings, targets and commands message "
                    "per leg process, as naza walk --distributed runs) and leg (one of each per leg)")
+    p.add_argument("--no-stages", dest="stages", action="store_false",
+                   help="skip the stage-logged run of this code that gives the stage table")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
@@ -447,11 +449,17 @@ def _runs(args: argparse.Namespace, groupings: Sequence[int], progress: bool) ->
                 if progress:
                     print(f"this code: {lpp} leg(s) per process, {hogs} hog(s)", file=sys.stderr)
                 for mode in args.messages:
-                    with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
-                        r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp,
-                                      group_messages=mode == "group")
+                    # the figures without the stage log (as the baseline's: marks cost a few us each),
+                    # then a run with it for the stage table (its own row, "+stages")
+                    r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline,
+                                  group_messages=mode == "group")
                     code = "this" if mode == "group" else "this/leg"
                     runs.append({"code": code, "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
+                    if args.stages:
+                        with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
+                            r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp,
+                                          group_messages=mode == "group")
+                        runs.append({"code": code + "+stages", "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
     return runs
 
 

@@ -7,15 +7,18 @@ the barrier. Packed, a message is encoded and decoded in a few microseconds: eve
 spec's order, little-endian, each array a count and its elements, checked with numpy (lengths,
 finiteness, bounds, choices) against the same :class:`comms.schema.Field` limits as the JSON form.
 
-Layout of a payload (``<`` little-endian, no padding):
+Layout of a payload (``<`` little-endian, no padding), built once per kind from its spec so that
+a message is one ``struct`` call for its fixed part and one numpy array for all of its floats:
 
-* header: ``b"NZB"``, the kind's code (``u8``, its index in :data:`BINARY_KINDS`), the spec's
-  version (``u8``);
-* then each field in wire order: ``float`` ``f8``; ``int`` ``i8``; ``bool`` ``u8`` (0 or 1);
-  ``str`` ``u16`` byte count and UTF-8; an array ``u16`` element count and the elements
-  (``f8``, ``i8``, ``u8`` 0/1, or each string as above); a nullable field a ``u8`` flag first
-  (0: null, 1: the value follows);
-* nothing after the last field.
+* the fixed part: ``b"NZB"``, the kind's code (``u8``, its index in :data:`BINARY_KINDS`), the
+  spec's version (``u8``); one ``u16`` element count per array field and one ``u8`` flag per
+  nullable field (0: null, 1: given), in wire order; then every scalar field in wire order
+  (``float`` ``f8``, ``int`` ``i8``, ``bool`` ``u8`` 0 or 1);
+* the elements of every ``float[]`` field, one after the other in wire order (``f8``), then of
+  every ``int[]`` field (``i8``), then of every ``bool[]`` field (``u8`` 0 or 1);
+* every string, in wire order (a ``str`` field, then each element of a ``str[]`` field): ``u16``
+  byte count and UTF-8;
+* nothing after the last string.
 
 Floats travel as their IEEE 754 bits, so a record survives the trip bit for bit (as it does
 through JSON's shortest repr). A payload that does not start with the header is decoded as JSON
@@ -43,16 +46,8 @@ BINARY_KINDS: tuple[str, ...] = ("leg_sensors", "leg_cmd", "leg_target", "plant_
                                  "group_sensors", "group_cmd", "legs_target")
 """The kinds with a binary form (the lockstep's per-tick messages); index = the kind's code on the wire."""
 
-_U8 = struct.Struct("<B")
 _U16 = struct.Struct("<H")
-_F8 = struct.Struct("<d")
-_I8 = struct.Struct("<q")
-_HEADER = struct.Struct("<3sBB")
 _MAX_COUNT = 0xFFFF
-
-
-class _Cut(Exception):
-    """The payload ended inside a field."""
 
 
 class BinaryCodec:
@@ -66,7 +61,8 @@ class BinaryCodec:
     Args:
         kind: one of :data:`BINARY_KINDS`.
         max_bytes: largest payload :meth:`decode` accepts (bytes).
-        json_decode: how a payload that is not binary is decoded (the schema's JSON verdict).
+        json_decode: how a payload that is not binary is decoded (default the schema's
+            :func:`comms.schema.decode`; :func:`comms.wire.codec` passes the same verdict, faster).
     """
 
     def __init__(self, kind: str, max_bytes: int = MAX_PAYLOAD_BYTES,
@@ -77,23 +73,31 @@ class BinaryCodec:
         spec = MESSAGES[kind]
         self.spec = spec
         self.max_bytes = int(max_bytes)
-        self._header = _HEADER.pack(MAGIC, BINARY_KINDS.index(kind), spec.version)
         if json_decode is None:
             from comms.schema import decode as schema_decode
 
             def json_decode(payload: bytes) -> dict[str, Any]:
                 return schema_decode(kind, payload, self.max_bytes)
         self._json_decode = json_decode
-        for f in spec.fields:
-            if f.type == "object":
-                raise ValueError(f"{kind}: field {f.name!r} is free-form (object): no binary form")
-        self._fields = spec.fields
-        self._names = frozenset(f.name for f in spec.fields)
-        self._enc = tuple((f.name, _encoder(kind, f)) for f in spec.fields)
-        self._dec = tuple((f.name, _decoder(kind, f)) for f in spec.fields)
         self.normalised = 0
         """Messages :meth:`encode` had the schema check or normalise (not plain: e.g. numpy scalars,
-        integers in float fields); the lockstep's own messages should never need it."""
+        integers in float fields); the lockstep's own messages never need it."""
+        fields = spec.fields
+        for f in fields:
+            if f.type == "object" or (f.type not in (*_SCALAR, "str")
+                                      and not (f.type.endswith("[]") and f.type[:-2] in _ARRAY)):
+                raise ValueError(f"{kind}: field {f.name!r} of type {f.type!r}: no binary form")
+        self._fields = fields
+        self._names = tuple(f.name for f in fields)
+        self._arrays = tuple(f for f in fields if f.type.endswith("[]"))
+        self._nullable = tuple(f for f in fields if f.nullable)
+        self._scalars = tuple(f for f in fields if f.type in ("float", "int", "bool"))
+        self._by_elem = {e: tuple(f for f in self._arrays if f.type[:-2] == e) for e in _ARRAY}
+        self._strings = tuple(f for f in fields if f.type in ("str", "str[]"))
+        self._code = BINARY_KINDS.index(kind)
+        self._fixed = struct.Struct("<3sBB" + "H" * len(self._arrays) + "B" * len(self._nullable)
+                                    + "".join(_SCALAR[f.type] for f in self._scalars))
+        self._bounded_floats = tuple(f for f in self._by_elem["float"] if f.minimum is not None or f.maximum is not None)
 
     # encode ------------------------------------------------------------------------------
     def encode(self, message: Mapping[str, Any]) -> bytes:
@@ -102,28 +106,95 @@ class BinaryCodec:
         Raises:
             MessageError: the message does not match its schema (the schema's error).
         """
-        parts = self._pack(message)
-        if parts is None:
+        payload = self._pack(message)
+        if payload is None:
             # something unusual (a wrong type, a bad value, a missing or extra field, an integer in
             # a float field...): the schema says what is wrong, or normalises what it accepts
             fields = validate(self.kind, message)
             self.normalised += 1
-            parts = self._pack(fields)
-            if parts is None:  # pragma: no cover - the checks below are the schema's
+            payload = self._pack(fields)
+            if payload is None:  # pragma: no cover - the checks below are the schema's
                 raise MessageError(self.kind, "", "type", "the schema accepts the message, the binary form does not")
-        return b"".join(parts)
+        return payload
 
-    def _pack(self, message: Mapping[str, Any]) -> list[bytes] | None:
-        if len(message) != len(self._enc):
+    def _pack(self, message: Mapping[str, Any]) -> bytes | None:
+        if len(message) != len(self._names):
             return None
-        parts = [self._header]
         try:
-            for name, enc in self._enc:
-                if not enc(message[name], parts):
-                    return None
+            return self._pack_fields(message)
         except (KeyError, TypeError, ValueError, OverflowError, struct.error):
             return None
-        return parts
+
+    def _pack_fields(self, message: Mapping[str, Any]) -> bytes | None:
+        counts: list[int] = []
+        values: dict[str, Any] = {}
+        for f in self._arrays:
+            v = message[f.name]
+            if v is None:
+                if not f.nullable:
+                    return None
+                counts.append(0)
+                values[f.name] = None
+                continue
+            elem = f.type[:-2]
+            if elem == "float":
+                if type(v) is np.ndarray:
+                    if v.dtype != np.float64 or v.ndim != 1:
+                        return None
+                elif type(v) is list and all(type(x) is float for x in v):
+                    v = np.array(v, dtype=np.float64)
+                else:
+                    return None
+            elif type(v) is not list or not all(type(x) is _PY[elem] for x in v):
+                return None
+            n = len(v)
+            if not ((f.length is None or n == f.length) and f.min_length <= n <= f.max_length and n <= _MAX_COUNT):
+                return None
+            counts.append(n)
+            values[f.name] = v
+        flags = [0 if message[f.name] is None else 1 for f in self._nullable]
+        scalars = []
+        for f in self._scalars:
+            v = message[f.name]
+            if type(v) is not _PY[f.type]:
+                return None
+            if f.type == "float" and not math.isfinite(v):
+                return None
+            if (f.minimum is not None and v < f.minimum) or (f.maximum is not None and v > f.maximum):
+                return None
+            scalars.append(v)
+        parts = [self._fixed.pack(MAGIC, self._code, self.spec.version, *counts, *flags, *scalars)]
+        floats = [values[f.name] for f in self._by_elem["float"] if values[f.name] is not None]
+        if floats:
+            block = np.concatenate(floats) if len(floats) > 1 else floats[0]
+            if not np.isfinite(block).all():
+                return None
+            for f in self._bounded_floats:
+                a = values[f.name]
+                if a is not None and a.size and ((f.minimum is not None and a.min() < f.minimum)
+                                                 or (f.maximum is not None and a.max() > f.maximum)):
+                    return None
+            parts.append(block.astype("<f8", copy=False).tobytes())
+        for f in self._by_elem["int"]:
+            v = values[f.name]
+            if v:
+                if (f.minimum is not None and min(v) < f.minimum) or (f.maximum is not None and max(v) > f.maximum):
+                    return None
+                parts.append(struct.pack(f"<{len(v)}q", *v))
+        for f in self._by_elem["bool"]:
+            if values[f.name]:
+                parts.append(bytes(values[f.name]))
+        for f in self._strings:
+            texts = [message[f.name]] if f.type == "str" else values[f.name]
+            for t in texts:
+                if type(t) is not str or (f.choices is not None and t not in f.choices):
+                    return None
+                if f.type == "str" and not f.min_length <= len(t) <= f.max_length:
+                    return None
+                b = t.encode("utf-8")
+                parts.append(_U16.pack(len(b)))
+                parts.append(b)
+        return b"".join(parts)
 
     # decode ------------------------------------------------------------------------------
     def decode(self, payload: bytes | bytearray | memoryview) -> dict[str, Any]:
@@ -138,278 +209,137 @@ class BinaryCodec:
             raise MessageError(self.kind, "", "size", f"{size} bytes exceed the limit of {self.max_bytes} bytes")
         if data[:3] != MAGIC:
             return self._json_decode(data)
-        if size < _HEADER.size:
-            raise MessageError(self.kind, "", "length", f"{size} bytes: shorter than the binary header")
-        _, code, version = _HEADER.unpack_from(data, 0)
-        if code != self._header[3]:
+        kind = self.kind
+        if size < 5:
+            raise MessageError(kind, "", "length", f"{size} bytes: shorter than the binary header")
+        code, version = data[3], data[4]
+        if code != self._code:
             other = BINARY_KINDS[code] if code < len(BINARY_KINDS) else f"code {code}"
-            raise MessageError(self.kind, "schema", "schema", f"expected {self.kind!r}, got {other!r} (binary)")
+            raise MessageError(kind, "schema", "schema", f"expected {kind!r}, got {other!r} (binary)")
         if version != self.spec.version:
-            raise MessageError(self.kind, "v", "version", f"expected version {self.spec.version}, got {version}")
+            raise MessageError(kind, "v", "version", f"expected version {self.spec.version}, got {version}")
+        if size < self._fixed.size:
+            raise MessageError(kind, "", "length", f"{size} bytes: shorter than the fixed part "
+                               f"({self._fixed.size} bytes)")
+        vals = self._fixed.unpack_from(data, 0)
+        na, nn = len(self._arrays), len(self._nullable)
+        counts = dict(zip((f.name for f in self._arrays), vals[3:3 + na], strict=True))
+        given = dict(zip((f.name for f in self._nullable), vals[3 + na:3 + na + nn], strict=True))
         out: dict[str, Any] = {}
-        pos = _HEADER.size
-        name = ""
-        try:
-            for name, dec in self._dec:
-                out[name], pos = dec(data, pos)
-        except _Cut:
-            raise MessageError(self.kind, name, "length", f"the payload ends inside the field ({size} bytes)") from None
-        if pos != size:
-            raise MessageError(self.kind, "", "extra", f"{size - pos} bytes after the last field")
-        return out
-
-
-# ------------------------------------------------------------------------------------
-# per field: an encoder appending to a list of parts (False: ask the schema), a decoder
-def _encoder(kind: str, f: Field) -> Callable[[Any, list[bytes]], bool]:
-    lo, hi = f.minimum, f.maximum
-    t = f.type
-    if t == "float":
-        def enc_float(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not float or not math.isfinite(v) or (lo is not None and v < lo) or (hi is not None and v > hi):
-                return False
-            parts.append(_F8.pack(v))
-            return True
-        return _nullable(f, enc_float)
-    if t == "int":
-        def enc_int(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not int or (lo is not None and v < lo) or (hi is not None and v > hi):
-                return False
-            parts.append(_I8.pack(v))
-            return True
-        return _nullable(f, enc_int)
-    if t == "bool":
-        def enc_bool(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not bool:
-                return False
-            parts.append(b"\x01" if v else b"\x00")
-            return True
-        return _nullable(f, enc_bool)
-    if t == "str":
-        def enc_str(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not str or not f.min_length <= len(v) <= f.max_length or (
-                    f.choices is not None and v not in f.choices):
-                return False
-            b = v.encode("utf-8")
-            parts.append(_U16.pack(len(b)))
-            parts.append(b)
-            return True
-        return _nullable(f, enc_str)
-    elem = t[:-2]
-    exact, a, b = f.length, f.min_length, f.max_length
-
-    def sized(n: int) -> bool:
-        return (exact is None or n == exact) and a <= n <= b and n <= _MAX_COUNT
-
-    if elem == "float":
-        def enc_floats(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is np.ndarray:
-                if v.dtype != np.float64 or v.ndim != 1:
-                    return False
-                arr = v
-            elif type(v) is list:
-                if not all(type(x) is float for x in v):
-                    return False
-                arr = np.array(v, dtype=np.float64)
+        for f, v in zip(self._scalars, vals[3 + na + nn:], strict=True):
+            if f.type == "bool":
+                if v > 1:
+                    raise MessageError(kind, f.name, "type", f"bool byte {v}, expected 0 or 1")
+                v = v == 1
+            elif f.type == "float" and not math.isfinite(v):
+                raise MessageError(kind, f.name, "nonfinite", f"{v!r} is not a finite number")
             else:
-                return False
-            n = arr.size
-            if not sized(n) or not np.isfinite(arr).all():
-                return False
-            if (lo is not None and n and arr.min() < lo) or (hi is not None and n and arr.max() > hi):
-                return False
-            parts.append(_U16.pack(n))
-            parts.append(arr.astype("<f8", copy=False).tobytes())
-            return True
-        return _nullable(f, enc_floats)
-    if elem == "int":
-        def enc_ints(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not list or not sized(len(v)) or not all(type(x) is int for x in v):
-                return False
-            if (lo is not None and any(x < lo for x in v)) or (hi is not None and any(x > hi for x in v)):
-                return False
-            parts.append(_U16.pack(len(v)))
-            parts.append(struct.pack(f"<{len(v)}q", *v))
-            return True
-        return _nullable(f, enc_ints)
-    if elem == "bool":
-        def enc_bools(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not list or not sized(len(v)) or not all(type(x) is bool for x in v):
-                return False
-            parts.append(_U16.pack(len(v)))
-            parts.append(bytes(v))
-            return True
-        return _nullable(f, enc_bools)
-    if elem == "str":
-        choices = f.choices
+                _check_bounds(kind, f, f.name, v)
+            out[f.name] = v
+        for f in self._arrays:
+            n = counts[f.name]
+            if f.nullable:
+                flag = given[f.name]
+                if flag > 1:
+                    raise MessageError(kind, f.name, "type", f"null flag {flag}, expected 0 or 1")
+                if flag == 0:
+                    if n:
+                        raise MessageError(kind, f.name, "length", f"a null field with {n} elements")
+                    out[f.name] = None
+                    continue
+            if f.length is not None and n != f.length:
+                raise MessageError(kind, f.name, "length", f"expected {f.length} elements, got {n}")
+            if not f.min_length <= n <= f.max_length:
+                raise MessageError(kind, f.name, "length", f"expected {f.min_length}..{f.max_length} elements, got {n}")
+        pos = self._fixed.size
+        # every float array: one block, one finiteness check
+        floats = [f for f in self._by_elem["float"] if f.name not in out]
+        nf = sum(counts[f.name] for f in floats)
+        if floats:
+            if pos + 8 * nf > size:
+                raise MessageError(kind, floats[0].name, "length", f"the payload ends inside the float arrays "
+                                   f"({size} bytes)")
+            block = np.frombuffer(data, dtype="<f8", count=nf, offset=pos)
+            pos += 8 * nf
+            finite = np.isfinite(block).all()
+            k = 0
+            for f in floats:
+                n = counts[f.name]
+                a = block[k:k + n]
+                if not finite and not np.isfinite(a).all():
+                    j = int(np.flatnonzero(~np.isfinite(a))[0])
+                    raise MessageError(kind, f"{f.name}[{j}]", "nonfinite", f"{a[j]!r} is not a finite number")
+                if (f.minimum is not None or f.maximum is not None) and n:
+                    for j in np.flatnonzero((a < f.minimum if f.minimum is not None else False)
+                                            | (a > f.maximum if f.maximum is not None else False))[:1]:
+                        _check_bounds(kind, f, f"{f.name}[{int(j)}]", float(a[j]))
+                out[f.name] = a
+                k += n
+        for f in self._by_elem["int"]:
+            n = counts[f.name]
+            if pos + 8 * n > size:
+                raise MessageError(kind, f.name, "length", f"the payload ends inside the field ({size} bytes)")
+            values = np.frombuffer(data, dtype="<i8", count=n, offset=pos).tolist()
+            pos += 8 * n
+            for j, x in enumerate(values):
+                _check_bounds(kind, f, f"{f.name}[{j}]", x)
+            out[f.name] = values
+        for f in self._by_elem["bool"]:
+            n = counts[f.name]
+            if pos + n > size:
+                raise MessageError(kind, f.name, "length", f"the payload ends inside the field ({size} bytes)")
+            raw = data[pos:pos + n]
+            pos += n
+            if raw.strip(b"\x00\x01"):
+                j = next(j for j, b in enumerate(raw) if b > 1)
+                raise MessageError(kind, f"{f.name}[{j}]", "type", f"bool byte {raw[j]}, expected 0 or 1")
+            out[f.name] = [b == 1 for b in raw]
+        for f in self._strings:
+            if f.type == "str":
+                s, pos = _text(kind, f.name, data, pos)
+                if not f.min_length <= len(s) <= f.max_length:
+                    raise MessageError(kind, f.name, "length",
+                                       f"string length {len(s)} outside {f.min_length}..{f.max_length}")
+                if f.choices is not None and s not in f.choices:
+                    raise MessageError(kind, f.name, "choice", f"{s!r} is not one of {list(f.choices)}")
+                out[f.name] = s
+                continue
+            texts = []
+            for j in range(counts[f.name]):
+                s, pos = _text(kind, f"{f.name}[{j}]", data, pos)
+                if f.choices is not None and s not in f.choices:
+                    raise MessageError(kind, f"{f.name}[{j}]", "choice", f"{s!r} is not one of {list(f.choices)}")
+                texts.append(s)
+            out[f.name] = texts
+        if pos != size:
+            raise MessageError(kind, "", "extra", f"{size - pos} bytes after the last field")
+        return {name: out[name] for name in self._names}
 
-        def enc_strs(v: Any, parts: list[bytes]) -> bool:
-            if type(v) is not list or not sized(len(v)) or not all(
-                    type(x) is str and (choices is None or x in choices) for x in v):
-                return False
-            parts.append(_U16.pack(len(v)))
-            for x in v:
-                bx = x.encode("utf-8")
-                parts.append(_U16.pack(len(bx)))
-                parts.append(bx)
-            return True
-        return _nullable(f, enc_strs)
-    raise ValueError(f"{kind}: field {f.name!r} of type {t!r}: no binary form")
+
+_SCALAR = {"float": "d", "int": "q", "bool": "B"}
+_ARRAY = ("float", "int", "bool", "str")
+_PY = {"float": float, "int": int, "bool": bool, "str": str}
 
 
-def _nullable(f: Field, enc: Callable[[Any, list[bytes]], bool]) -> Callable[[Any, list[bytes]], bool]:
-    if not f.nullable:
-        return enc
-
-    def enc_or_null(v: Any, parts: list[bytes]) -> bool:
-        if v is None:
-            parts.append(b"\x00")
-            return True
-        parts.append(b"\x01")
-        return enc(v, parts)
-    return enc_or_null
+def _check_bounds(kind: str, f: Field, where: str, x: float | int) -> None:
+    if f.minimum is not None and x < f.minimum:
+        raise MessageError(kind, where, "range", f"{x!r} below the minimum {f.minimum}")
+    if f.maximum is not None and x > f.maximum:
+        raise MessageError(kind, where, "range", f"{x!r} above the maximum {f.maximum}")
 
 
-Decoder = Callable[[bytes, int], tuple[Any, int]]
-
-
-def _u16(data: bytes, pos: int) -> int:
+def _text(kind: str, where: str, data: bytes, pos: int) -> tuple[str, int]:
+    """A ``u16`` byte count and that many bytes of UTF-8 at ``pos``; the position after them."""
     if pos + 2 > len(data):
-        raise _Cut
-    return _U16.unpack_from(data, pos)[0]
-
-
-def _decoder(kind: str, f: Field) -> Decoder:
-    name, lo, hi = f.name, f.minimum, f.maximum
-    t = f.type
-
-    def err(problem: str, detail: str, where: str = name) -> MessageError:
-        return MessageError(kind, where, problem, detail)
-
-    def check_number(x: float | int, where: str = name) -> None:
-        if lo is not None and x < lo:
-            raise err("range", f"{x!r} below the minimum {lo}", where)
-        if hi is not None and x > hi:
-            raise err("range", f"{x!r} above the maximum {hi}", where)
-
-    def check_count(n: int) -> None:
-        if f.length is not None and n != f.length:
-            raise err("length", f"expected {f.length} elements, got {n}")
-        if not f.min_length <= n <= f.max_length:
-            raise err("length", f"expected {f.min_length}..{f.max_length} elements, got {n}")
-
-    def text(data: bytes, pos: int, where: str = name) -> tuple[str, int]:
-        n = _u16(data, pos)
-        end = pos + 2 + n
-        if end > len(data):
-            raise _Cut
-        try:
-            return data[pos + 2:end].decode("utf-8"), end
-        except UnicodeDecodeError:
-            raise err("type", "not UTF-8 text", where) from None
-
-    def flag(data: bytes, pos: int, what: str) -> bool:
-        if pos >= len(data):
-            raise _Cut
-        b = data[pos]
-        if b > 1:
-            raise err("type", f"{what} byte {b}, expected 0 or 1")
-        return b == 1
-
-    dec: Decoder
-    if t == "float":
-        def dec(data: bytes, pos: int) -> tuple[Any, int]:
-            if pos + 8 > len(data):
-                raise _Cut
-            x = _F8.unpack_from(data, pos)[0]
-            if not math.isfinite(x):
-                raise err("nonfinite", f"{x!r} is not a finite number")
-            check_number(x)
-            return x, pos + 8
-    elif t == "int":
-        def dec(data: bytes, pos: int) -> tuple[Any, int]:
-            if pos + 8 > len(data):
-                raise _Cut
-            x = _I8.unpack_from(data, pos)[0]
-            check_number(x)
-            return x, pos + 8
-    elif t == "bool":
-        def dec(data: bytes, pos: int) -> tuple[Any, int]:
-            return flag(data, pos, "a bool"), pos + 1
-    elif t == "str":
-        def dec(data: bytes, pos: int) -> tuple[Any, int]:
-            s, end = text(data, pos)
-            if not f.min_length <= len(s) <= f.max_length:
-                raise err("length", f"string length {len(s)} outside {f.min_length}..{f.max_length}")
-            if f.choices is not None and s not in f.choices:
-                raise err("choice", f"{s!r} is not one of {list(f.choices)}")
-            return s, end
-    else:
-        elem = t[:-2]
-        if elem in ("float", "int"):
-            dtype, width = ("<f8", 8) if elem == "float" else ("<i8", 8)
-            floats = elem == "float"
-
-            def dec(data: bytes, pos: int) -> tuple[Any, int]:
-                n = _u16(data, pos)
-                check_count(n)
-                start = pos + 2
-                end = start + width * n
-                if end > len(data):
-                    raise _Cut
-                arr = np.frombuffer(data, dtype=dtype, count=n, offset=start)
-                if floats:
-                    if not np.isfinite(arr).all():
-                        k = int(np.flatnonzero(~np.isfinite(arr))[0])
-                        raise err("nonfinite", f"{arr[k]!r} is not a finite number", f"{name}[{k}]")
-                    if (lo is not None or hi is not None) and n:
-                        bad = np.flatnonzero((arr < lo if lo is not None else False) | (arr > hi if hi is not None
-                                                                                         else False))
-                        if bad.size:
-                            check_number(float(arr[bad[0]]), f"{name}[{int(bad[0])}]")
-                    return arr, end
-                values = arr.tolist()
-                for k, x in enumerate(values):
-                    check_number(x, f"{name}[{k}]")
-                return values, end
-        elif elem == "bool":
-            def dec(data: bytes, pos: int) -> tuple[Any, int]:
-                n = _u16(data, pos)
-                check_count(n)
-                start = pos + 2
-                end = start + n
-                if end > len(data):
-                    raise _Cut
-                raw = data[start:end]
-                if raw.strip(b"\x00\x01"):
-                    k = next(k for k, b in enumerate(raw) if b > 1)
-                    raise err("type", f"bool byte {raw[k]}, expected 0 or 1", f"{name}[{k}]")
-                return [b == 1 for b in raw], end
-        elif elem == "str":
-            choices = f.choices
-
-            def dec(data: bytes, pos: int) -> tuple[Any, int]:
-                n = _u16(data, pos)
-                check_count(n)
-                pos += 2
-                out = []
-                for k in range(n):
-                    s, pos = text(data, pos, f"{name}[{k}]")
-                    if choices is not None and s not in choices:
-                        raise err("choice", f"{s!r} is not one of {list(choices)}", f"{name}[{k}]")
-                    out.append(s)
-                return out, pos
-        else:
-            raise ValueError(f"{kind}: field {name!r} of type {t!r}: no binary form")
-    if not f.nullable:
-        return dec
-    inner = dec
-
-    def dec_or_null(data: bytes, pos: int) -> tuple[Any, int]:
-        if not flag(data, pos, "a null flag"):
-            return None, pos + 1
-        return inner(data, pos + 1)
-    return dec_or_null
+        raise MessageError(kind, where, "length", f"the payload ends inside the field ({len(data)} bytes)")
+    n = _U16.unpack_from(data, pos)[0]
+    end = pos + 2 + n
+    if end > len(data):
+        raise MessageError(kind, where, "length", f"the payload ends inside the field ({len(data)} bytes)")
+    try:
+        return data[pos + 2:end].decode("utf-8"), end
+    except UnicodeDecodeError:
+        raise MessageError(kind, where, "type", "not UTF-8 text") from None
 
 
 __all__ = ["BINARY_KINDS", "MAGIC", "BinaryCodec"]

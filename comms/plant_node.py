@@ -296,57 +296,74 @@ class PlantNode:
                                     "solve_us, ok and status")
                 return
             thrust = np.array(msg["thrust_n"], dtype=float).reshape(n, n_act) if n else np.zeros((0, n_act))
-            for j, leg in enumerate(legs):
-                self._answer(key, leg, tick, LegAnswer(thrust[j], float(msg["solve_us"][j]), bool(msg["ok"][j]),
-                                                       str(msg["status"][j])))
+            solve, ok, status = msg["solve_us"], msg["ok"], msg["status"]
+            self._answers(key, tick, legs, [LegAnswer(thrust[j], float(solve[j]), bool(ok[j]), str(status[j]))
+                                            for j in range(n)], np.abs(thrust).max(axis=1) if n else None)
 
         return handle
 
     def _answer(self, key: str, leg: int, tick: int, answer: LegAnswer) -> None:
         """One leg's command for ``tick`` has come (from a Zenoh thread): into the barrier, or counted."""
+        self._answers(key, tick, [leg], [answer])
+
+    def _answers(self, key: str, tick: int, legs: Sequence[int], answers: Sequence[LegAnswer],
+                 peaks: np.ndarray | None = None) -> None:
+        """The commands of ``legs`` for ``tick`` (one message): each into the barrier, or counted (one lock).
+
+        ``peaks``: each answer's largest absolute thrust (N), when the caller has them (default computed).
+        """
         limit = self.config.thrust_limit_n
-        thrust = answer.thrust_n
-        if limit is not None and float(np.max(np.abs(thrust))) > limit:
-            self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
-            with self._cond:
-                self.stats[leg].rejected += 1
+        if limit is not None and peaks is None:
+            peaks = np.array([np.max(np.abs(a.thrust_n)) for a in answers])
+        keep: list[tuple[int, LegAnswer]] = []
+        for j, (leg, answer) in enumerate(zip(legs, answers, strict=True)):
+            if limit is not None and float(peaks[j]) > limit:  # type: ignore[index]
+                self.rejects.record(key, "range", f"thrust {float(peaks[j]):.1f} N over the limit "  # type: ignore[index]
+                                    f"{limit} N")
+                with self._cond:
+                    self.stats[leg].rejected += 1
+                continue
+            self.stages.mark(f"plant.leg{leg}_in", tick)
+            keep.append((leg, answer))
+        if not keep:
             return
-        rejoined = False
-        self.stages.mark(f"plant.leg{leg}_in", tick)
+        rejoined: list[int] = []
+        future = took = False
         with self._cond:
-            st = self.stats[leg]
             expected = self._pending
-            future = False
-            if tick == expected:
-                if self._cmds[leg] is None:
-                    self._cmds[leg] = answer
-                    self._answered[leg] = tick
-                    if leg in self.absent:
-                        if self.absent[leg] == "misses":  # a hung leg answers in time again
-                            del self.absent[leg]
-                            rejoined = True
-                            self._n_in += 1  # back in the barrier, and its answer is in
+            for leg, answer in keep:
+                st = self.stats[leg]
+                if tick == expected:
+                    if self._cmds[leg] is None:
+                        self._cmds[leg] = answer
+                        self._answered[leg] = tick
+                        took = True
+                        if leg in self.absent:
+                            if self.absent[leg] == "misses":  # a hung leg answers in time again
+                                del self.absent[leg]
+                                rejoined.append(leg)
+                                self._n_in += 1  # back in the barrier, and its answer is in
+                        else:
+                            self._n_in += 1
                     else:
-                        self._n_in += 1
-                    if self._all_in():  # wake the stepping thread once, for the last answer
-                        self._cond.notify_all()
+                        st.duplicates += 1
+                elif (tick < expected) if expected is not None else (tick <= self.tick):
+                    # (between ticks, self.tick is still the tick being applied)
+                    if tick == self._answered[leg] or tick == self._late_tick[leg]:
+                        st.duplicates += 1
+                    else:
+                        st.late += 1
+                        self._late_tick[leg] = tick
+                        if self.absent.get(leg) == "misses":
+                            self._readmit.add(leg)  # it answers again: back in the barrier next tick
                 else:
-                    st.duplicates += 1
-            elif (tick < expected) if expected is not None else (tick <= self.tick):
-                # (between ticks, self.tick is still the tick being applied)
-                if tick == self._answered[leg] or tick == self._late_tick[leg]:
-                    st.duplicates += 1
-                else:
-                    st.late += 1
-                    self._late_tick[leg] = tick
-                    if self.absent.get(leg) == "misses":
-                        self._readmit.add(leg)  # it answers again: back in the barrier next tick
-            else:
-                st.rejected += 1
-                future = True
+                    st.rejected += 1
+                    future = True
+            if took and self._all_in():  # wake the stepping thread once, for the last answer
+                self._cond.notify_all()
         if future:
             self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
-        if rejoined:
+        for leg in rejoined:
             self._leg_event(leg, "rejoined")
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:

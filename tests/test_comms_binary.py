@@ -119,14 +119,16 @@ def test_malformed_binary_payloads_name_their_problem() -> None:
     assert _problem(c, good[:4] + bytes([9]) + good[5:]) == ("version", "v")
     assert _problem(c, b" " * (MAX_PAYLOAD_BYTES + 1)) == ("size", "")
     assert _problem(c, MAGIC + b"\x03" + b"\x00" * (MAX_PAYLOAD_BYTES - 4)) == ("version", "v")  # the limit itself is taken
-    # field by field, from the layout: t_s f8, tick i8, contacts u16 + 6 u8, body_pose u16 + 6 f8, ...
-    t_s, tick, contacts, pose = 5, 13, 21, 29
+    # field by field, from the layout: the fixed part (header 5 bytes; the counts of contacts, body_pose,
+    # body_twist, wheel_loads_n and legs_answering, u16 each; t_s f8; tick i8), then the floats (body_pose,
+    # body_twist, wheel_loads_n), the bools (contacts, legs_answering), the fault text
+    counts, t_s, tick, pose, contacts = 5, 15, 23, 31, 175
     assert _problem(c, good[:t_s] + _f8(math.nan) + good[t_s + 8:]) == ("nonfinite", "t_s")
     assert _problem(c, good[:tick] + struct.pack("<q", -1) + good[tick + 8:]) == ("range", "tick")
-    assert _problem(c, good[:contacts + 2 + 3] + b"\x02" + good[contacts + 2 + 4:]) == ("type", "contacts[3]")
-    assert _problem(c, good[:contacts] + struct.pack("<H", 0) + good[contacts + 2:]) == ("length", "contacts")
-    assert _problem(c, good[:pose] + struct.pack("<H", 5) + good[pose + 2:]) == ("length", "body_pose")
-    assert _problem(c, good[:pose + 2 + 8] + _f8(-math.inf) + good[pose + 2 + 16:]) == ("nonfinite", "body_pose[1]")
+    assert _problem(c, good[:contacts + 3] + b"\x02" + good[contacts + 4:]) == ("type", "contacts[3]")
+    assert _problem(c, good[:counts] + struct.pack("<H", 0) + good[counts + 2:]) == ("length", "contacts")
+    assert _problem(c, good[:counts + 2] + struct.pack("<H", 5) + good[counts + 4:]) == ("length", "body_pose")
+    assert _problem(c, good[:pose + 8] + _f8(-math.inf) + good[pose + 16:]) == ("nonfinite", "body_pose[1]")
     # the last field, the fault text: not UTF-8
     n = len(EXAMPLES["plant_state"]["fault"].encode())
     assert _problem(c, good[:len(good) - n - 2] + struct.pack("<H", 2) + b"\xff\xfe") == ("type", "fault")
@@ -143,7 +145,9 @@ def test_malformed_binary_payloads_name_their_problem() -> None:
     # a null flag that is neither 0 nor 1 (leg_target's nullable arrays)
     t = codec("leg_target")
     tp = t.encode({**EXAMPLES["leg_target"], "leg_velocity_mps": None, "external_wrench_n": None})
-    assert _problem(t, tp[:-1] + b"\x07") == ("type", "external_wrench_n")
+    flag = 5 + 4 * 2 + 1  # after the header and four counts: leg_velocity_mps's flag, then external_wrench_n's
+    assert _problem(t, tp[:flag] + b"\x07" + tp[flag + 1:]) == ("type", "external_wrench_n")
+    assert _problem(t, tp[:5] + struct.pack("<H", 7) + tp[7:]) == ("length", "pose")
     assert t.decode(tp)["external_wrench_n"] is None
 
 
