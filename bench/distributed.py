@@ -209,6 +209,95 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
 
 
 # ------------------------------------------------------------------------------------
+# the messaging work of one grouped tick, node by node (CPU clock, no network)
+def codec_work(repeats: int = 2000, legs_per_process: int = 6) -> dict[str, Any]:
+    """CPU time (median us) of each node's message work in one grouped tick: build, encode, decode, unpack.
+
+    Only the ``comms`` functions every commit of the grouped lockstep has (``comms.wire.codec`` and
+    :mod:`comms.messages`), so the same function measures a baseline's tree (``PYTHONPATH``) too. A
+    hot loop: on a loaded machine each of these costs more (cold caches), in the same proportion.
+    """
+    from comms.messages import (group_cmd_message, group_sensors_message, host_cmd_message,
+                                host_step_from_message, leg_cmd_message, leg_sensors_of_group,
+                                legs_target_message, sensors_from_message, targets_from_legs_message)
+    from comms.wire import codec
+    from legs.interfaces import LegReference, LegSensors
+    from robot.tick import HostStep, WheelCommand
+
+    rng = np.random.default_rng(0)
+    n = 6
+    group = list(range(legs_per_process))
+    sensors = [LegSensors(0.1235, 0.8 + 0.1 * rng.random(6), rng.normal(size=6) * 0.01) for _ in range(n)]
+    hold = [rng.normal(size=6) * 1000.0 for _ in range(n)]
+    refs = tuple(LegReference(rng.normal(size=6) * 0.1, rng.normal(size=6) * 0.01, None, rng.normal(size=6) * 100.0)
+                 for _ in range(n))
+    step = HostStep(refs, WheelCommand(("locked",) * n, (0.0,) * n), "walking", rng.normal(size=6) * 0.1,
+                    rng.random(n))
+
+    class Cmd:
+        def __init__(self) -> None:
+            self.thrust_n, self.solve_time_us, self.ok, self.status = rng.normal(size=6) * 1000.0, 41.5, True, "solved"
+
+    cmds = [Cmd() for _ in group]
+    state_fields = {"t_s": 0.1235, "tick": 247, "contacts": [True] * n, "body_pose": rng.normal(size=6),
+                    "body_twist": rng.normal(size=6), "wheel_loads_n": [float(v) for v in 1300.0 + rng.random(n)],
+                    "legs_answering": [True] * n, "fault": ""}
+    ps, gs, lt, hc, gc = (codec(k) for k in ("plant_state", "group_sensors", "legs_target", "host_cmd", "group_cmd"))
+    state_p = ps.encode(state_fields)
+    sens_p = gs.encode(group_sensors_message(247, group, sensors, hold))
+    tgt_p = lt.encode(legs_target_message(247, 0.1235, refs))
+    hc_p = hc.encode(host_cmd_message(247, 0.1235, step))
+    gc_p = gc.encode(group_cmd_message(247, 0.1235, [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds)]))
+
+    def plant_send() -> None:
+        ps.encode(state_fields)
+        gs.encode(group_sensors_message(247, group, sensors, hold))
+
+    def host() -> None:
+        ps.decode(state_p)
+        lt.encode(legs_target_message(247, 0.1235, refs))
+        hc.encode(host_cmd_message(247, 0.1235, step))
+
+    def legs() -> None:
+        msg = gs.decode(sens_p)
+        targets_from_legs_message(lt.decode(tgt_p), group)
+        for j in range(len(group)):
+            sensors_from_message(leg_sensors_of_group(msg, j, 6))
+        gc.encode(group_cmd_message(247, 0.1235, [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds)]))
+
+    def plant_receive() -> None:
+        m = gc.decode(gc_p)
+        np.array(m["thrust_n"], dtype=float).reshape(len(group), 6)
+        host_step_from_message(hc.decode(hc_p), n)
+
+    out: dict[str, Any] = {"bytes": {"plant_state": len(state_p), "group_sensors": len(sens_p),
+                                     "legs_target": len(tgt_p), "host_cmd": len(hc_p), "group_cmd": len(gc_p)}}
+    for name, fn in (("plant: encode the state and the readings", plant_send),
+                     ("host: decode the state, build and encode the targets and host_cmd", host),
+                     (f"leg process ({len(group)} legs): decode both, unpack, build and encode the commands", legs),
+                     ("plant: decode the commands and host_cmd, unpack", plant_receive)):
+        times = []
+        for _ in range(repeats):
+            t0 = time.thread_time()
+            fn()
+            times.append(time.thread_time() - t0)
+        out[name] = float(np.median(times[repeats // 10:])) * 1e6
+    out["sum"] = sum(v for k, v in out.items() if k != "bytes")
+    return out
+
+
+def baseline_codec_work(root: Path, legs_per_process: int) -> dict[str, Any]:
+    """:func:`codec_work` on the ``comms`` of the tree at ``root`` (this function, that tree's imports)."""
+    argv = [sys.executable, str(Path(__file__).resolve()), "--codec-work", "--no-run", "--json",
+            "--legs-per-process", str(legs_per_process)]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"the codec work on {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout)["codec_work"]
+
+
+# ------------------------------------------------------------------------------------
 # load, baseline
 @contextmanager
 def cpu_hogs(n: int) -> Iterator[list[subprocess.Popen[bytes]]]:
@@ -379,6 +468,8 @@ def main(argv: list[str] | None = None) -> int:
                    "per leg process, as naza walk --distributed runs) and leg (one of each per leg)")
     p.add_argument("--no-stages", dest="stages", action="store_false",
                    help="skip the stage-logged run of this code that gives the stage table")
+    p.add_argument("--codec-work", action="store_true",
+                   help="the CPU time of each node's message work in one grouped tick (and the baseline's)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
@@ -394,6 +485,10 @@ def main(argv: list[str] | None = None) -> int:
             out["run"] = bench_run(args.seconds, groupings[0], False, args.timing, args.deadline)  # the baseline's form
         else:
             out["runs"] = _runs(args, groupings, progress)
+    if args.codec_work:
+        out["codec_work"] = codec_work(legs_per_process=groupings[0])
+        if args.baseline is not None:
+            out["codec_work_baseline"] = baseline_codec_work(args.baseline, groupings[0])
     if args.kill_drill > 0:
         out["kill_drill"] = kill_drill(args.kill_drill)
     if args.soak_s > 0:
@@ -404,6 +499,12 @@ def main(argv: list[str] | None = None) -> int:
     print(st.machine_line(out["machine"]))
     if "runs" in out:
         _print_runs(out["runs"], args)
+    if "codec_work" in out:
+        mine, base = out["codec_work"], out.get("codec_work_baseline")
+        print(f"\nmessage work of one grouped tick ({groupings[0]} legs per process; CPU clock, median us"
+              + (", baseline / this)" if base else ")"))
+        _table([(k, (f"{base[k]:8.1f} / " if base else "") + f"{mine[k]:8.1f}") for k in mine if k != "bytes"]
+               + [(f"bytes: {k}", (f"{base['bytes'][k]} / " if base else "") + str(v)) for k, v in mine["bytes"].items()])
     if "kill_drill" in out:
         k = out["kill_drill"]
         print(f"\nkilled leg process -> plant safe stop through liveliness: median {k['median_ms']:.1f} ms, "
