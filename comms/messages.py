@@ -1,8 +1,10 @@
 """The lockstep's messages as objects: what a plant, host or leg node puts on the wire and reads back.
 
 Every function turns a :mod:`robot.tick` or :mod:`legs.interfaces` record into the fields of one
-message of :mod:`comms.schema`, or the fields back into the record. JSON round-trips floats
-exactly, so a record survives the trip bit for bit.
+message of :mod:`comms.schema`, or the fields back into the record. The binary form
+(:mod:`comms.binary`) carries every float's bits and JSON its shortest exact repr, so a record
+survives the trip bit for bit. Decoded arrays are lists (JSON) or read-only numpy arrays (binary):
+every function here reads either.
 """
 
 from __future__ import annotations
