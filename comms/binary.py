@@ -1,11 +1,11 @@
 """The lockstep's binary wire form: every field of a :class:`comms.schema.MessageSpec` packed flat.
 
 A lockstep tick sends readings, the plant state, targets and commands: numbers, mostly arrays of
-float64. As JSON each of them cost 30-120 us of Python to encode or decode (the shortest repr of
-every float, then a check of every element), 600 us per tick of the grouped run, on the path of
-the barrier. Packed, a message is encoded and decoded in a few microseconds: every field in the
-spec's order, little-endian, each array a count and its elements, checked with numpy (lengths,
-finiteness, bounds, choices) against the same :class:`comms.schema.Field` limits as the JSON form.
+float64. As JSON each message cost 20-120 us of Python to encode or decode (the shortest repr of
+every float, a check of every element): the five messages of a grouped tick, built, encoded,
+decoded and unpacked, took 366 us of CPU, on the barrier's path. Packed flat from the spec, checked with numpy against the same
+:class:`comms.schema.Field` limits (lengths, finiteness, bounds, choices), they cost 164 us
+(``python bench/distributed.py --codec-work --no-run``, hot loop).
 
 Layout of a payload (``<`` little-endian, no padding), built once per kind from its spec so that
 a message is one ``struct`` call for its fixed part and one numpy array for all of its floats:

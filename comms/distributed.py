@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
+import gc
 import json
 import logging
 import math
@@ -210,6 +211,21 @@ class PlantResult:
     """Every tick's per-leg solver status."""
 
 
+def freeze_startup_objects() -> None:
+    """Collect the garbage once, then move every object alive into the collector's permanent generation.
+
+    A node process holds some 130 000 objects once its imports, models and world are built (numpy,
+    scipy, numba, PyBullet, the gait); Python's cyclic collector traverses all of them at every
+    full collection. The host's allocations while it walks triggered one during a run's lockstep:
+    85 ms (and collections of the middle generation up to 5 ms), a tick 20 ms late and resent.
+    Frozen (``gc.freeze``), those objects are never traversed again and a collection only sees what
+    was made after. What a node computes is unchanged: the collector frees unreachable cycles, it
+    does not touch the numbers. Called once per node process, just before its lockstep starts.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, robot: RobotConfig,
                 lockstep: LockstepConfig, stop: threading.Event, n_ticks: int, progress: bool = False,
                 leg_nodes: Sequence[str] | None = None,
@@ -257,6 +273,7 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
         try:
             print(f"plant: waiting for {HOST_NODE} and {', '.join(node.leg_nodes)} on {conf.keys.root}",
                   file=sys.stderr, flush=True)
+            freeze_startup_objects()
             node.wait_for_legs()
             print(f"plant: running {n} ticks ({n * plant.sample_time_s:.3f} s)", file=sys.stderr, flush=True)
             bar = _bar(progress, n, "distributed")
@@ -398,6 +415,7 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
 
         watch = LivelinessWatch(session, conf.keys, on_change)
         try:
+            freeze_startup_objects()
             node.wait_for_links(start_timeout_s)
             print(f"host: live on {conf.keys.plant_state} -> {conf.keys.host_cmd}, leg/<i>/target",
                   file=sys.stderr, flush=True)
@@ -444,6 +462,7 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
         starts = [None if start is None else start[i] for i in legs]
         groups = params.get("leg_groups")
         group: LegGroupNode | None = None
+        freeze_startup_objects()
         if groups is not None:
             if list(legs) not in groups:
                 raise ValueError(f"the plant groups the legs as {groups}; this process serves legs {list(legs)}, "
