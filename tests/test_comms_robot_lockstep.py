@@ -18,10 +18,12 @@ import time
 import numpy as np
 import pytest
 
+from comms.binary import BINARY_KINDS
 from comms.distributed import default_spec, run_distributed
 from comms.lockstep import LockstepConfig
 from comms.processes import leg_groups
 from comms.schema import MAX_PAYLOAD_BYTES, encode
+from comms.wire import codec
 from naza.wiring import run_reference
 from robot.trace import trace_difference
 from tests.rigs import SlowController, robot_rig
@@ -85,6 +87,7 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
         pubs = {key: rogue.declare_publisher(key) for key, _, _ in bad}
         counters = {k.plant_state: rig.host.rejects, k.host_cmd: rig.plant.rejects,
                     k.leg_target(2): rig.legs[2].rejects}
+        normalised = {kind: codec(kind).normalised for kind in BINARY_KINDS}
         for tick in range(n):
             if tick % 10 == 5:   # between ticks, on the live keys
                 for key, payload, _ in bad:
@@ -95,6 +98,8 @@ def test_bad_payloads_on_every_robot_key_are_rejected_counted_and_change_nothing
         got = {(key, problem) for c in counters.values() for (key, problem) in c.counts()}
         assert {(key, problem) for key, _, problem in bad} <= got
         trace = rig.trace.arrays()
+    # every message the nodes built took the binary codec's own checks (none handed to the schema)
+    assert {kind: codec(kind).normalised for kind in BINARY_KINDS} == normalised
     assert trace_difference(ref, trace) == dict.fromkeys(trace_difference(ref, trace), 0.0)
 
 
