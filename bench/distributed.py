@@ -17,10 +17,16 @@ One command, one table:
   leg (``leg``, row ``this/leg``), alternated in the same sitting;
 * ``--hog N``: every run again with N busy processes (``while True: pass``) competing for the
   cores: the deterministic lockstep must still give the in-process trajectory (difference 0.0);
-* the stage table (this code's runs): where a tick's barrier time goes, from the per-tick marks
-  every node keeps (:mod:`comms.stage_log`): plant state out, transit to the host, the host's
-  decode / step / encode / puts, transit to the legs, each leg's wait, control step, encode and
-  put, transit back, the plant's decode and wake-up;
+* the stage table (from a run of this code of its own, row ``+stages``, since the marks cost a
+  few us each; ``--no-stages`` skips it): where a tick's time goes, from the per-tick marks every
+  node keeps (:mod:`comms.stage_log`): plant state out, transit to the host, the host's decode /
+  step / encode / puts, transit to the legs, each leg's wait, control step, encode and put,
+  transit back, the plant's decode and wake-up, and the plant's tick outside the barrier (read,
+  checks, apply and advance, traces); wall clock, and where one thread ran the stage its CPU
+  clock too;
+* the ticks whose readings were resent (slower than ``LockstepConfig.resend_s``) and when;
+* ``--codec-work``: the CPU time of each node's message work in one grouped tick (build, encode,
+  decode, unpack; hot loop, no network), this code's and ``--baseline``'s;
 * ``--kill-drill N``: N times, two stand-alone leg node processes (``naza node leg I --reference
   sine``) in lockstep with a plant node of numpy leg plants; one is killed (SIGKILL) and the time
   until the plant's safe stop through liveliness is measured (median, max; target < 100 ms);
@@ -31,7 +37,7 @@ One command, one table:
 
     python bench/distributed.py [--seconds 0.5] [--legs-per-process 6,3] [--baseline DIR] [--hog 2]
                                 [--messages group,leg] [--timing deterministic|realtime] [--deadline 0.5]
-                                [--kill-drill 3]
+                                [--no-stages] [--codec-work] [--kill-drill 3]
                                 [--soak-s 10] [--json]
 """
 
