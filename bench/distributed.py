@@ -253,7 +253,8 @@ def codec_work(repeats: int = 2000, legs_per_process: int = 6) -> dict[str, Any]
     sens_p = gs.encode(group_sensors_message(247, group, sensors, hold))
     tgt_p = lt.encode(legs_target_message(247, 0.1235, refs))
     hc_p = hc.encode(host_cmd_message(247, 0.1235, step))
-    gc_p = gc.encode(group_cmd_message(247, 0.1235, [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds)]))
+    answers = [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds, strict=True)]
+    gc_p = gc.encode(group_cmd_message(247, 0.1235, answers))
 
     def plant_send() -> None:
         ps.encode(state_fields)
@@ -510,7 +511,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nmessage work of one grouped tick ({groupings[0]} legs per process; CPU clock, median us"
               + (", baseline / this)" if base else ")"))
         _table([(k, (f"{base[k]:8.1f} / " if base else "") + f"{mine[k]:8.1f}") for k in mine if k != "bytes"]
-               + [(f"bytes: {k}", (f"{base['bytes'][k]} / " if base else "") + str(v)) for k, v in mine["bytes"].items()])
+               + [(f"bytes: {k}", (f"{base['bytes'][k]} / " if base else "") + str(v))
+                  for k, v in mine["bytes"].items()])
     if "kill_drill" in out:
         k = out["kill_drill"]
         print(f"\nkilled leg process -> plant safe stop through liveliness: median {k['median_ms']:.1f} ms, "
@@ -594,8 +596,9 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
     for r in runs:
         if r.get("resend_events"):
             ev = r["resend_events"]
+            shown = ", ".join(f"tick {t} after {a * 1e3:.0f} ms" for t, a in ev[:12])
             print(f"{r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s): resent on "
-                  f"{len({t for t, _ in ev})} tick(s): " + ", ".join(f"tick {t} after {a * 1e3:.0f} ms" for t, a in ev[:12])
+                  f"{len({t for t, _ in ev})} tick(s) (of the first {len(ev)} resends): {shown}"
                   + (" ..." if len(ev) > 12 else ""))
     for r in runs:
         if not r["code"].startswith("this") or not r.get("stages"):

@@ -3,9 +3,10 @@
 A lockstep tick sends readings, the plant state, targets and commands: numbers, mostly arrays of
 float64. As JSON each message cost 20-120 us of Python to encode or decode (the shortest repr of
 every float, a check of every element): the five messages of a grouped tick, built, encoded,
-decoded and unpacked, took 366 us of CPU, on the barrier's path. Packed flat from the spec, checked with numpy against the same
-:class:`comms.schema.Field` limits (lengths, finiteness, bounds, choices), they cost 164 us
-(``python bench/distributed.py --codec-work --no-run``, hot loop).
+decoded and unpacked, took 333-366 us of CPU, on the barrier's path. Packed flat from the spec
+and checked with numpy against the same :class:`comms.schema.Field` limits (lengths, finiteness,
+bounds, choices), they take 146-164 us (``python bench/distributed.py --codec-work --no-run``,
+hot loop).
 
 Layout of a payload (``<`` little-endian, no padding), built once per kind from its spec so that
 a message is one ``struct`` call for its fixed part and one numpy array for all of its floats:
@@ -97,7 +98,8 @@ class BinaryCodec:
         self._code = BINARY_KINDS.index(kind)
         self._fixed = struct.Struct("<3sBB" + "H" * len(self._arrays) + "B" * len(self._nullable)
                                     + "".join(_SCALAR[f.type] for f in self._scalars))
-        self._bounded_floats = tuple(f for f in self._by_elem["float"] if f.minimum is not None or f.maximum is not None)
+        self._bounded_floats = tuple(f for f in self._by_elem["float"]
+                                     if f.minimum is not None or f.maximum is not None)
 
     # encode ------------------------------------------------------------------------------
     def encode(self, message: Mapping[str, Any]) -> bytes:

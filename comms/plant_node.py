@@ -317,9 +317,9 @@ class PlantNode:
             peaks = np.array([np.max(np.abs(a.thrust_n)) for a in answers])
         keep: list[tuple[int, LegAnswer]] = []
         for j, (leg, answer) in enumerate(zip(legs, answers, strict=True)):
-            if limit is not None and float(peaks[j]) > limit:  # type: ignore[index]
-                self.rejects.record(key, "range", f"thrust {float(peaks[j]):.1f} N over the limit "  # type: ignore[index]
-                                    f"{limit} N")
+            peak = float(peaks[j]) if peaks is not None else 0.0
+            if limit is not None and peak > limit:
+                self.rejects.record(key, "range", f"thrust {peak:.1f} N over the limit {limit} N")
                 with self._cond:
                     self.stats[leg].rejected += 1
                 continue

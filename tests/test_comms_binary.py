@@ -118,7 +118,8 @@ def test_malformed_binary_payloads_name_their_problem() -> None:
     assert _problem(c, MAGIC + bytes([200, 2]) + good[5:]) == ("schema", "schema")
     assert _problem(c, good[:4] + bytes([9]) + good[5:]) == ("version", "v")
     assert _problem(c, b" " * (MAX_PAYLOAD_BYTES + 1)) == ("size", "")
-    assert _problem(c, MAGIC + b"\x03" + b"\x00" * (MAX_PAYLOAD_BYTES - 4)) == ("version", "v")  # the limit itself is taken
+    # a payload of exactly the limit is read (and refused here for its version)
+    assert _problem(c, MAGIC + b"\x03" + b"\x00" * (MAX_PAYLOAD_BYTES - 4)) == ("version", "v")
     # field by field, from the layout: the fixed part (header 5 bytes; the counts of contacts, body_pose,
     # body_twist, wheel_loads_n and legs_answering, u16 each; t_s f8; tick i8), then the floats (body_pose,
     # body_twist, wheel_loads_n), the bools (contacts, legs_answering), the fault text
