@@ -25,6 +25,8 @@ One command, one table:
   checks, apply and advance, traces); wall clock, and where one thread ran the stage its CPU
   clock too;
 * the ticks whose readings were resent (slower than ``LockstepConfig.resend_s``) and when;
+* ``--round-trip N``: N bare loopback round trips between this process and an echo process
+  (lockstep publishers, direct callbacks): the floor of the barrier's three hand-overs;
 * ``--codec-work``: the CPU time of each node's message work in one grouped tick (build, encode,
   decode, unpack; hot loop, no network), this code's and ``--baseline``'s;
 * ``--kill-drill N``: N times, two stand-alone leg node processes (``naza node leg I --reference
@@ -37,7 +39,7 @@ One command, one table:
 
     python bench/distributed.py [--seconds 0.5] [--legs-per-process 6,3] [--baseline DIR] [--hog 2]
                                 [--messages group,leg] [--timing deterministic|realtime] [--deadline 0.5]
-                                [--no-stages] [--codec-work] [--kill-drill 3]
+                                [--no-stages] [--codec-work] [--round-trip 2000] [--kill-drill 3]
                                 [--soak-s 10] [--json]
 """
 
@@ -305,6 +307,69 @@ def baseline_codec_work(root: Path, legs_per_process: int) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------------
+# the floor: a bare loopback round trip between two Python processes
+def round_trip(n: int, size: int = 900) -> dict[str, Any]:
+    """``n`` round trips of a ``size``-byte payload to an echo process and back (us).
+
+    Both ends as the lockstep's: lockstep publishers (express, real-time, blocking), direct
+    callbacks; this process's waiting thread is woken by its callback through a condition, as the
+    plant's is. The echo process is stopped by its own handle.
+    """
+    from comms.session import SessionConfig, free_tcp_endpoint, open_session
+    from comms.wire import direct, lockstep_publisher
+
+    ep = free_tcp_endpoint()
+    cond = threading.Condition()
+    got = [0]
+
+    def on_pong(sample: Any) -> None:
+        with cond:
+            got[0] += 1
+            cond.notify()
+
+    with open_session(SessionConfig.listening_on(ep, robot="rtt")) as session:
+        pub = lockstep_publisher(session, "rtt/ping")
+        sub = session.declare_subscriber("rtt/pong", direct(on_pong))
+        echo = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", ep],
+                                stdout=subprocess.DEVNULL)
+        try:
+            end = time.monotonic() + 60.0
+            while not pub.matching_status.matching and time.monotonic() < end:
+                time.sleep(0.01)
+            payload = b"x" * size
+            for _ in range(50):     # the links' first messages, not counted
+                _ping(pub, payload, cond, got)
+            times = np.array([_ping(pub, payload, cond, got) for _ in range(n)]) * 1e6
+        finally:
+            echo.kill()
+            echo.wait()
+            sub.undeclare()
+    return {"n": n, "size_bytes": size, "median_us": float(np.median(times)),
+            "p90_us": float(np.percentile(times, 90)), "p99_us": float(np.percentile(times, 99))}
+
+
+def _ping(pub: Any, payload: bytes, cond: threading.Condition, got: list[int]) -> float:
+    t0 = time.perf_counter()
+    with cond:
+        want = got[0] + 1
+        pub.put(payload)
+        if not cond.wait_for(lambda: got[0] >= want, 5.0):
+            raise RuntimeError("round trip: no answer within 5 s")
+    return time.perf_counter() - t0
+
+
+def _echo(endpoint: str) -> None:
+    """The other end of :func:`round_trip`: put every ping back (until killed)."""
+    from comms.session import SessionConfig, open_session
+    from comms.wire import direct, lockstep_publisher
+
+    with open_session(SessionConfig.connecting_to(endpoint, robot="rtt")) as session:
+        pub = lockstep_publisher(session, "rtt/pong")
+        session.declare_subscriber("rtt/ping", direct(lambda sample: pub.put(sample.payload.to_bytes())))
+        threading.Event().wait()
+
+
+# ------------------------------------------------------------------------------------
 # load, baseline
 @contextmanager
 def cpu_hogs(n: int) -> Iterator[list[subprocess.Popen[bytes]]]:
@@ -475,11 +540,17 @@ def main(argv: list[str] | None = None) -> int:
                    "per leg process, as naza walk --distributed runs) and leg (one of each per leg)")
     p.add_argument("--no-stages", dest="stages", action="store_false",
                    help="skip the stage-logged run of this code that gives the stage table")
+    p.add_argument("--round-trip", type=int, default=0,
+                   help="bare loopback round trips to an echo process, the barrier's floor per hop pair (0: skip)")
+    p.add_argument("--echo", default=None, help=argparse.SUPPRESS)
     p.add_argument("--codec-work", action="store_true",
                    help="the CPU time of each node's message work in one grouped tick (and the baseline's)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
+    if args.echo is not None:
+        _echo(args.echo)
+        return 0
     groupings = _groupings(args.legs_per_process)
     if args.hog < 0:
         p.error(f"--hog must be >= 0, got {args.hog}")
@@ -492,6 +563,8 @@ def main(argv: list[str] | None = None) -> int:
             out["run"] = bench_run(args.seconds, groupings[0], False, args.timing, args.deadline)  # the baseline's form
         else:
             out["runs"] = _runs(args, groupings, progress)
+    if args.round_trip > 0:
+        out["round_trip"] = round_trip(args.round_trip)
     if args.codec_work:
         out["codec_work"] = codec_work(legs_per_process=groupings[0])
         if args.baseline is not None:
@@ -506,6 +579,10 @@ def main(argv: list[str] | None = None) -> int:
     print(st.machine_line(out["machine"]))
     if "runs" in out:
         _print_runs(out["runs"], args)
+    if "round_trip" in out:
+        r = out["round_trip"]
+        print(f"\nbare loopback round trip between two Python processes ({r['n']} x {r['size_bytes']} B, express, "
+              f"direct callbacks): median {r['median_us']:.0f} us, p90 {r['p90_us']:.0f} us, p99 {r['p99_us']:.0f} us")
     if "codec_work" in out:
         mine, base = out["codec_work"], out.get("codec_work_baseline")
         print(f"\nmessage work of one grouped tick ({groupings[0]} legs per process; CPU clock, median us"
