@@ -17,10 +17,18 @@ One command, one table:
   leg (``leg``, row ``this/leg``), alternated in the same sitting;
 * ``--hog N``: every run again with N busy processes (``while True: pass``) competing for the
   cores: the deterministic lockstep must still give the in-process trajectory (difference 0.0);
-* the stage table (this code's runs): where a tick's barrier time goes, from the per-tick marks
-  every node keeps (:mod:`comms.stage_log`): plant state out, transit to the host, the host's
-  decode / step / encode / puts, transit to the legs, each leg's wait, control step, encode and
-  put, transit back, the plant's decode and wake-up;
+* the stage table (from a run of this code of its own, row ``+stages``, since the marks cost a
+  few us each; ``--no-stages`` skips it): where a tick's time goes, from the per-tick marks every
+  node keeps (:mod:`comms.stage_log`): plant state out, transit to the host, the host's decode /
+  step / encode / puts, transit to the legs, each leg's wait, control step, encode and put,
+  transit back, the plant's decode and wake-up, and the plant's tick outside the barrier (read,
+  checks, apply and advance, traces); wall clock, and where one thread ran the stage its CPU
+  clock too;
+* the ticks whose readings were resent (slower than ``LockstepConfig.resend_s``) and when;
+* ``--round-trip N``: N bare loopback round trips between this process and an echo process
+  (lockstep publishers, direct callbacks): the floor of the barrier's three hand-overs;
+* ``--codec-work``: the CPU time of each node's message work in one grouped tick (build, encode,
+  decode, unpack; hot loop, no network), this code's and ``--baseline``'s;
 * ``--kill-drill N``: N times, two stand-alone leg node processes (``naza node leg I --reference
   sine``) in lockstep with a plant node of numpy leg plants; one is killed (SIGKILL) and the time
   until the plant's safe stop through liveliness is measured (median, max; target < 100 ms);
@@ -31,7 +39,7 @@ One command, one table:
 
     python bench/distributed.py [--seconds 0.5] [--legs-per-process 6,3] [--baseline DIR] [--hog 2]
                                 [--messages group,leg] [--timing deterministic|realtime] [--deadline 0.5]
-                                [--kill-drill 3]
+                                [--no-stages] [--codec-work] [--round-trip 2000] [--kill-drill 3]
                                 [--soak-s 10] [--json]
 """
 
@@ -82,6 +90,7 @@ def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str
         "tick_median_us": st_["tick_median_us"], "tick_p99_us": st_["tick_p99_us"],
         "lockstep_misses": misses, "misses_per_min": misses / (st_["wall_s"] / 60.0),
         "resends": int(sum(st_["resends"])) + int(st_["host_resends"]),
+        "resend_events": st_.get("resend_events", []),
         "startup_s": res.wall_s - st_["wall_s"], "max_difference": max(diff.values()), "difference": diff,
     }
     if stage_dir is not None:
@@ -95,10 +104,18 @@ WARMUP_TICKS = 50
 """Ticks left out of the stage figures (first links, first solver calls)."""
 
 
+def _next(values: np.ndarray, ticks: np.ndarray) -> np.ndarray:
+    """``values`` of the tick after each of ``ticks`` (NaN for the last, or where ticks are not consecutive)."""
+    out = np.full(values.shape, np.nan)
+    follows = np.diff(ticks) == 1
+    out[:-1][follows] = values[1:][follows]
+    return out
+
+
 def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> dict[str, Any]:
     """Median and p90 (us) of every stage of a tick, from the marks of every node of a run."""
     from comms.processes import leg_groups
-    from comms.stage_log import load_stage_logs, mark_array
+    from comms.stage_log import CPU_SUFFIX, load_stage_logs, mark_array
 
     marks = load_stage_logs(stage_dir)
     ticks = np.array(sorted(marks.get("plant.begin", {})))[WARMUP_TICKS:]
@@ -140,6 +157,12 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("transit leg -> plant", (p_rx - per_leg["sent"]).ravel()),
         ("plant: decode a command", (p_in - p_rx).ravel()),
         ("plant: wake-up after the last answer", wake - last_in),
+        ("plant tick: read the plant (before the exchange)", begin - m("plant.tick")),
+        ("plant tick: check and count the answers", m("plant.out") - wake),
+        ("plant tick: apply, advance (physics), record", m("plant.advanced") - m("plant.out")),
+        ("plant tick: into the traces", m("plant.recorded") - m("plant.advanced")),
+        ("plant tick: between ticks (the runner's loop)", _next(m("plant.tick"), ticks) - m("plant.recorded")),
+        ("plant tick: whole (start to start of the next)", _next(m("plant.tick"), ticks) - m("plant.tick")),
     ]
     timeline: list[tuple[str, np.ndarray]] = [
         ("host has the plant state", h["rx"] - encoded),
@@ -149,14 +172,201 @@ def stage_summary(stage_dir: str | Path, n_legs: int, legs_per_process: int) -> 
         ("plant awake: barrier over", wake - encoded),
     ]
 
-    def fig(v: np.ndarray) -> dict[str, float]:
+    # the same stages on the CPU clock of the thread that ran them (only those within one thread:
+    # a callback's decode, step, encode and put; the plant's stepping thread), load-independent
+    def c(name: str) -> np.ndarray:
+        return mark_array(marks, name + CPU_SUFFIX, ticks)
+
+    def cl(name: str) -> np.ndarray:
+        return np.array([c(f"leg{i}.{name}") for i in legs])
+
+    p_rx_c = np.array([c(f"plant.leg{i}_rx") for i in legs])
+    p_in_c = np.array([c(f"plant.leg{i}_in") for i in legs])
+    cpu: dict[str, np.ndarray] = {
+        "plant: encode the plant state and the readings": c("plant.encoded") - c("plant.begin"),
+        "plant: put the plant state": c("plant.state_sent") - c("plant.encoded"),
+        "host: decode the plant state": c("host.in") - c("host.rx"),
+        "host: step (supervisor, host, gait)": c("host.stepped") - c("host.in"),
+        "host: encode and put leg 0's target": c("host.first_sent") - c("host.stepped"),
+        "host: encode and put every target and host_cmd": c("host.sent") - c("host.stepped"),
+        "plant: put the readings": c("plant.sent") - c("plant.state_sent"),
+        "leg: control step (one leg)": (cl("stepped") - cl("start")).ravel(),
+        "leg: encode the command": (cl("encoded") - cl("stepped")).ravel(),
+        "leg: put the command": (cl("sent") - cl("encoded")).ravel(),
+        "plant: decode a command": (p_in_c - p_rx_c).ravel(),
+        "plant tick: read the plant (before the exchange)": c("plant.begin") - c("plant.tick"),
+        "plant tick: check and count the answers": c("plant.out") - c("plant.wake"),
+        "plant tick: apply, advance (physics), record": c("plant.advanced") - c("plant.out"),
+        "plant tick: into the traces": c("plant.recorded") - c("plant.advanced"),
+        "plant tick: between ticks (the runner's loop)": _next(c("plant.tick"), ticks) - c("plant.recorded"),
+        "plant tick: whole (start to start of the next)": _next(c("plant.tick"), ticks) - c("plant.tick"),
+    }
+
+    def fig(v: np.ndarray, name: str = "") -> dict[str, float]:
         v = v[np.isfinite(v)] * 1e6
         if v.size == 0:
-            return {"median_us": math.nan, "p90_us": math.nan}
-        return {"median_us": float(np.median(v)), "p90_us": float(np.percentile(v, 90))}
+            return {"median_us": math.nan, "p90_us": math.nan, "cpu_median_us": math.nan}
+        out = {"median_us": float(np.median(v)), "p90_us": float(np.percentile(v, 90))}
+        w = cpu.get(name)
+        w = w[np.isfinite(w)] * 1e6 if w is not None else np.zeros(0)
+        out["cpu_median_us"] = float(np.median(w)) if w.size else math.nan
+        return out
 
-    return {"ticks": int(ticks.size), "stages": {k: fig(v) for k, v in stages},
+    return {"ticks": int(ticks.size), "stages": {k: fig(v, k) for k, v in stages},
             "timeline": {k: fig(v) for k, v in timeline}}
+
+
+# ------------------------------------------------------------------------------------
+# the messaging work of one grouped tick, node by node (CPU clock, no network)
+def codec_work(repeats: int = 2000, legs_per_process: int = 6) -> dict[str, Any]:
+    """CPU time (median us) of each node's message work in one grouped tick: build, encode, decode, unpack.
+
+    Only the ``comms`` functions every commit of the grouped lockstep has (``comms.wire.codec`` and
+    :mod:`comms.messages`), so the same function measures a baseline's tree (``PYTHONPATH``) too. A
+    hot loop: on a loaded machine each of these costs more (cold caches), in the same proportion.
+    """
+    from comms.messages import (group_cmd_message, group_sensors_message, host_cmd_message,
+                                host_step_from_message, leg_cmd_message, leg_sensors_of_group,
+                                legs_target_message, sensors_from_message, targets_from_legs_message)
+    from comms.wire import codec
+    from legs.interfaces import LegReference, LegSensors
+    from robot.tick import HostStep, WheelCommand
+
+    rng = np.random.default_rng(0)
+    n = 6
+    group = list(range(legs_per_process))
+    sensors = [LegSensors(0.1235, 0.8 + 0.1 * rng.random(6), rng.normal(size=6) * 0.01) for _ in range(n)]
+    hold = [rng.normal(size=6) * 1000.0 for _ in range(n)]
+    refs = tuple(LegReference(rng.normal(size=6) * 0.1, rng.normal(size=6) * 0.01, None, rng.normal(size=6) * 100.0)
+                 for _ in range(n))
+    step = HostStep(refs, WheelCommand(("locked",) * n, (0.0,) * n), "walking", rng.normal(size=6) * 0.1,
+                    rng.random(n))
+
+    class Cmd:
+        def __init__(self) -> None:
+            self.thrust_n, self.solve_time_us, self.ok, self.status = rng.normal(size=6) * 1000.0, 41.5, True, "solved"
+
+    cmds = [Cmd() for _ in group]
+    state_fields = {"t_s": 0.1235, "tick": 247, "contacts": [True] * n, "body_pose": rng.normal(size=6),
+                    "body_twist": rng.normal(size=6), "wheel_loads_n": [float(v) for v in 1300.0 + rng.random(n)],
+                    "legs_answering": [True] * n, "fault": ""}
+    ps, gs, lt, hc, gc = (codec(k) for k in ("plant_state", "group_sensors", "legs_target", "host_cmd", "group_cmd"))
+    state_p = ps.encode(state_fields)
+    sens_p = gs.encode(group_sensors_message(247, group, sensors, hold))
+    tgt_p = lt.encode(legs_target_message(247, 0.1235, refs))
+    hc_p = hc.encode(host_cmd_message(247, 0.1235, step))
+    answers = [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds, strict=True)]
+    gc_p = gc.encode(group_cmd_message(247, 0.1235, answers))
+
+    def plant_send() -> None:
+        ps.encode(state_fields)
+        gs.encode(group_sensors_message(247, group, sensors, hold))
+
+    def host() -> None:
+        ps.decode(state_p)
+        lt.encode(legs_target_message(247, 0.1235, refs))
+        hc.encode(host_cmd_message(247, 0.1235, step))
+
+    def legs() -> None:
+        msg = gs.decode(sens_p)
+        targets_from_legs_message(lt.decode(tgt_p), group)
+        for j in range(len(group)):
+            sensors_from_message(leg_sensors_of_group(msg, j, 6))
+        gc.encode(group_cmd_message(247, 0.1235, [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds)]))
+
+    def plant_receive() -> None:
+        m = gc.decode(gc_p)
+        np.array(m["thrust_n"], dtype=float).reshape(len(group), 6)
+        host_step_from_message(hc.decode(hc_p), n)
+
+    out: dict[str, Any] = {"bytes": {"plant_state": len(state_p), "group_sensors": len(sens_p),
+                                     "legs_target": len(tgt_p), "host_cmd": len(hc_p), "group_cmd": len(gc_p)}}
+    for name, fn in (("plant: encode the state and the readings", plant_send),
+                     ("host: decode the state, build and encode the targets and host_cmd", host),
+                     (f"leg process ({len(group)} legs): decode both, unpack, build and encode the commands", legs),
+                     ("plant: decode the commands and host_cmd, unpack", plant_receive)):
+        times = []
+        for _ in range(repeats):
+            t0 = time.thread_time()
+            fn()
+            times.append(time.thread_time() - t0)
+        out[name] = float(np.median(times[repeats // 10:])) * 1e6
+    out["sum"] = sum(v for k, v in out.items() if k != "bytes")
+    return out
+
+
+def baseline_codec_work(root: Path, legs_per_process: int) -> dict[str, Any]:
+    """:func:`codec_work` on the ``comms`` of the tree at ``root`` (this function, that tree's imports)."""
+    argv = [sys.executable, str(Path(__file__).resolve()), "--codec-work", "--no-run", "--json",
+            "--legs-per-process", str(legs_per_process)]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"the codec work on {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout)["codec_work"]
+
+
+# ------------------------------------------------------------------------------------
+# the floor: a bare loopback round trip between two Python processes
+def round_trip(n: int, size: int = 900) -> dict[str, Any]:
+    """``n`` round trips of a ``size``-byte payload to an echo process and back (us).
+
+    Both ends as the lockstep's: lockstep publishers (express, real-time, blocking), direct
+    callbacks; this process's waiting thread is woken by its callback through a condition, as the
+    plant's is. The echo process is stopped by its own handle.
+    """
+    from comms.session import SessionConfig, free_tcp_endpoint, open_session
+    from comms.wire import direct, lockstep_publisher
+
+    ep = free_tcp_endpoint()
+    cond = threading.Condition()
+    got = [0]
+
+    def on_pong(sample: Any) -> None:
+        with cond:
+            got[0] += 1
+            cond.notify()
+
+    with open_session(SessionConfig.listening_on(ep, robot="rtt")) as session:
+        pub = lockstep_publisher(session, "rtt/ping")
+        sub = session.declare_subscriber("rtt/pong", direct(on_pong))
+        echo = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", ep],
+                                stdout=subprocess.DEVNULL)
+        try:
+            end = time.monotonic() + 60.0
+            while not pub.matching_status.matching and time.monotonic() < end:
+                time.sleep(0.01)
+            payload = b"x" * size
+            for _ in range(50):     # the links' first messages, not counted
+                _ping(pub, payload, cond, got)
+            times = np.array([_ping(pub, payload, cond, got) for _ in range(n)]) * 1e6
+        finally:
+            echo.kill()
+            echo.wait()
+            sub.undeclare()
+    return {"n": n, "size_bytes": size, "median_us": float(np.median(times)),
+            "p90_us": float(np.percentile(times, 90)), "p99_us": float(np.percentile(times, 99))}
+
+
+def _ping(pub: Any, payload: bytes, cond: threading.Condition, got: list[int]) -> float:
+    t0 = time.perf_counter()
+    with cond:
+        want = got[0] + 1
+        pub.put(payload)
+        if not cond.wait_for(lambda: got[0] >= want, 5.0):
+            raise RuntimeError("round trip: no answer within 5 s")
+    return time.perf_counter() - t0
+
+
+def _echo(endpoint: str) -> None:
+    """The other end of :func:`round_trip`: put every ping back (until killed)."""
+    from comms.session import SessionConfig, open_session
+    from comms.wire import direct, lockstep_publisher
+
+    with open_session(SessionConfig.connecting_to(endpoint, robot="rtt")) as session:
+        pub = lockstep_publisher(session, "rtt/pong")
+        session.declare_subscriber("rtt/ping", direct(lambda sample: pub.put(sample.payload.to_bytes())))
+        threading.Event().wait()
 
 
 # ------------------------------------------------------------------------------------
@@ -328,9 +538,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--messages", type=_message_modes, default=["group"], metavar="group,leg",
                    help="this code's message layout, one or both: group (one readings, targets and commands message "
                    "per leg process, as naza walk --distributed runs) and leg (one of each per leg)")
+    p.add_argument("--no-stages", dest="stages", action="store_false",
+                   help="skip the stage-logged run of this code that gives the stage table")
+    p.add_argument("--round-trip", type=int, default=0,
+                   help="bare loopback round trips to an echo process, the barrier's floor per hop pair (0: skip)")
+    p.add_argument("--echo", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--codec-work", action="store_true",
+                   help="the CPU time of each node's message work in one grouped tick (and the baseline's)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
+    if args.echo is not None:
+        _echo(args.echo)
+        return 0
     groupings = _groupings(args.legs_per_process)
     if args.hog < 0:
         p.error(f"--hog must be >= 0, got {args.hog}")
@@ -343,6 +563,12 @@ def main(argv: list[str] | None = None) -> int:
             out["run"] = bench_run(args.seconds, groupings[0], False, args.timing, args.deadline)  # the baseline's form
         else:
             out["runs"] = _runs(args, groupings, progress)
+    if args.round_trip > 0:
+        out["round_trip"] = round_trip(args.round_trip)
+    if args.codec_work:
+        out["codec_work"] = codec_work(legs_per_process=groupings[0])
+        if args.baseline is not None:
+            out["codec_work_baseline"] = baseline_codec_work(args.baseline, groupings[0])
     if args.kill_drill > 0:
         out["kill_drill"] = kill_drill(args.kill_drill)
     if args.soak_s > 0:
@@ -353,6 +579,17 @@ def main(argv: list[str] | None = None) -> int:
     print(st.machine_line(out["machine"]))
     if "runs" in out:
         _print_runs(out["runs"], args)
+    if "round_trip" in out:
+        r = out["round_trip"]
+        print(f"\nbare loopback round trip between two Python processes ({r['n']} x {r['size_bytes']} B, express, "
+              f"direct callbacks): median {r['median_us']:.0f} us, p90 {r['p90_us']:.0f} us, p99 {r['p99_us']:.0f} us")
+    if "codec_work" in out:
+        mine, base = out["codec_work"], out.get("codec_work_baseline")
+        print(f"\nmessage work of one grouped tick ({groupings[0]} legs per process; CPU clock, median us"
+              + (", baseline / this)" if base else ")"))
+        _table([(k, (f"{base[k]:8.1f} / " if base else "") + f"{mine[k]:8.1f}") for k in mine if k != "bytes"]
+               + [(f"bytes: {k}", (f"{base['bytes'][k]} / " if base else "") + str(v))
+                  for k, v in mine["bytes"].items()])
     if "kill_drill" in out:
         k = out["kill_drill"]
         print(f"\nkilled leg process -> plant safe stop through liveliness: median {k['median_ms']:.1f} ms, "
@@ -398,11 +635,17 @@ def _runs(args: argparse.Namespace, groupings: Sequence[int], progress: bool) ->
                 if progress:
                     print(f"this code: {lpp} leg(s) per process, {hogs} hog(s)", file=sys.stderr)
                 for mode in args.messages:
-                    with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
-                        r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp,
-                                      group_messages=mode == "group")
+                    # the figures without the stage log (as the baseline's: marks cost a few us each),
+                    # then a run with it for the stage table (its own row, "+stages")
+                    r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline,
+                                  group_messages=mode == "group")
                     code = "this" if mode == "group" else "this/leg"
                     runs.append({"code": code, "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
+                    if args.stages:
+                        with tempfile.TemporaryDirectory(prefix="naza-stages-") as tmp:
+                            r = bench_run(args.seconds, lpp, progress, args.timing, args.deadline, stage_dir=tmp,
+                                          group_messages=mode == "group")
+                        runs.append({"code": code + "+stages", "hogs": hogs, "load_1min": os.getloadavg()[0], **r})
     return runs
 
 
@@ -428,14 +671,27 @@ def _print_runs(runs: list[dict[str, Any]], args: argparse.Namespace) -> None:
         if k == 0:
             print("  ".join("-" * w for w in widths))
     for r in runs:
+        if r.get("resend_events"):
+            ev = r["resend_events"]
+            shown = ", ".join(f"tick {t} after {a * 1e3:.0f} ms" for t, a in ev[:12])
+            print(f"{r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s): resent on "
+                  f"{len({t for t, _ in ev})} tick(s) (of the first {len(ev)} resends): {shown}"
+                  + (" ..." if len(ev) > 12 else ""))
+    for r in runs:
         if not r["code"].startswith("this") or not r.get("stages"):
             continue
         s = r["stages"]
         print(f"\nwhere the tick goes ({r['code']}, {r['legs_per_process']} leg(s) per process, {r['hogs']} hog(s), "
-              f"{s['ticks']} ticks; medians and p90 in us)")
-        _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["stages"].items()]
+              f"{s['ticks']} ticks; wall-clock median and p90, and the median on the CPU clock of the thread "
+              "that ran the stage (where one thread ran it), in us)")
+        _table([(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}  {_cpu_text(v)}") for k, v in s["stages"].items()]
                + [("-- timeline from the start of the plant state's put --", "")]
                + [(k, f"{v['median_us']:8.0f}  {v['p90_us']:8.0f}") for k, v in s["timeline"].items()])
+
+
+def _cpu_text(v: dict[str, float]) -> str:
+    cpu = v.get("cpu_median_us", math.nan)
+    return f"cpu {cpu:6.0f}" if math.isfinite(cpu) else ""
 
 
 def _table(rows: list[tuple[str, str]]) -> None:

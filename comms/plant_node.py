@@ -197,6 +197,9 @@ class PlantNode:
         """(``time.perf_counter()``, leg, "lost: ..." / "misses: ..." / "rejoined") of every change."""
         self.fault = ""
         """The last fault the plant reported to the host (repeated misses); empty when none."""
+        self.resend_events: list[tuple[int, float]] = []
+        """(tick, wall time since the tick's first put, s) of the first resends (at most 100 kept): which
+        ticks were slow enough to be sent again, and how slow."""
         self._cond = threading.Condition()
         self._pending: int | None = None
         self._cmds: list[LegAnswer | None] = [None] * self.n_legs
@@ -293,57 +296,74 @@ class PlantNode:
                                     "solve_us, ok and status")
                 return
             thrust = np.array(msg["thrust_n"], dtype=float).reshape(n, n_act) if n else np.zeros((0, n_act))
-            for j, leg in enumerate(legs):
-                self._answer(key, leg, tick, LegAnswer(thrust[j], float(msg["solve_us"][j]), bool(msg["ok"][j]),
-                                                       str(msg["status"][j])))
+            solve, ok, status = msg["solve_us"], msg["ok"], msg["status"]
+            self._answers(key, tick, legs, [LegAnswer(thrust[j], float(solve[j]), bool(ok[j]), str(status[j]))
+                                            for j in range(n)], np.abs(thrust).max(axis=1) if n else None)
 
         return handle
 
     def _answer(self, key: str, leg: int, tick: int, answer: LegAnswer) -> None:
         """One leg's command for ``tick`` has come (from a Zenoh thread): into the barrier, or counted."""
+        self._answers(key, tick, [leg], [answer])
+
+    def _answers(self, key: str, tick: int, legs: Sequence[int], answers: Sequence[LegAnswer],
+                 peaks: np.ndarray | None = None) -> None:
+        """The commands of ``legs`` for ``tick`` (one message): each into the barrier, or counted (one lock).
+
+        ``peaks``: each answer's largest absolute thrust (N), when the caller has them (default computed).
+        """
         limit = self.config.thrust_limit_n
-        thrust = answer.thrust_n
-        if limit is not None and float(np.max(np.abs(thrust))) > limit:
-            self.rejects.record(key, "range", f"thrust {np.max(np.abs(thrust)):.1f} N over the limit {limit} N")
-            with self._cond:
-                self.stats[leg].rejected += 1
+        if limit is not None and peaks is None:
+            peaks = np.array([np.max(np.abs(a.thrust_n)) for a in answers])
+        keep: list[tuple[int, LegAnswer]] = []
+        for j, (leg, answer) in enumerate(zip(legs, answers, strict=True)):
+            peak = float(peaks[j]) if peaks is not None else 0.0
+            if limit is not None and peak > limit:
+                self.rejects.record(key, "range", f"thrust {peak:.1f} N over the limit {limit} N")
+                with self._cond:
+                    self.stats[leg].rejected += 1
+                continue
+            self.stages.mark(f"plant.leg{leg}_in", tick)
+            keep.append((leg, answer))
+        if not keep:
             return
-        rejoined = False
-        self.stages.mark(f"plant.leg{leg}_in", tick)
+        rejoined: list[int] = []
+        future = took = False
         with self._cond:
-            st = self.stats[leg]
             expected = self._pending
-            future = False
-            if tick == expected:
-                if self._cmds[leg] is None:
-                    self._cmds[leg] = answer
-                    self._answered[leg] = tick
-                    if leg in self.absent:
-                        if self.absent[leg] == "misses":  # a hung leg answers in time again
-                            del self.absent[leg]
-                            rejoined = True
-                            self._n_in += 1  # back in the barrier, and its answer is in
+            for leg, answer in keep:
+                st = self.stats[leg]
+                if tick == expected:
+                    if self._cmds[leg] is None:
+                        self._cmds[leg] = answer
+                        self._answered[leg] = tick
+                        took = True
+                        if leg in self.absent:
+                            if self.absent[leg] == "misses":  # a hung leg answers in time again
+                                del self.absent[leg]
+                                rejoined.append(leg)
+                                self._n_in += 1  # back in the barrier, and its answer is in
+                        else:
+                            self._n_in += 1
                     else:
-                        self._n_in += 1
-                    if self._all_in():  # wake the stepping thread once, for the last answer
-                        self._cond.notify_all()
+                        st.duplicates += 1
+                elif (tick < expected) if expected is not None else (tick <= self.tick):
+                    # (between ticks, self.tick is still the tick being applied)
+                    if tick == self._answered[leg] or tick == self._late_tick[leg]:
+                        st.duplicates += 1
+                    else:
+                        st.late += 1
+                        self._late_tick[leg] = tick
+                        if self.absent.get(leg) == "misses":
+                            self._readmit.add(leg)  # it answers again: back in the barrier next tick
                 else:
-                    st.duplicates += 1
-            elif (tick < expected) if expected is not None else (tick <= self.tick):
-                # (between ticks, self.tick is still the tick being applied)
-                if tick == self._answered[leg] or tick == self._late_tick[leg]:
-                    st.duplicates += 1
-                else:
-                    st.late += 1
-                    self._late_tick[leg] = tick
-                    if self.absent.get(leg) == "misses":
-                        self._readmit.add(leg)  # it answers again: back in the barrier next tick
-            else:
-                st.rejected += 1
-                future = True
+                    st.rejected += 1
+                    future = True
+            if took and self._all_in():  # wake the stepping thread once, for the last answer
+                self._cond.notify_all()
         if future:
             self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
-        if rejoined:
+        for leg in rejoined:
             self._leg_event(leg, "rejoined")
 
     def _on_host_cmd(self, key: str, msg: dict[str, Any]) -> None:
@@ -509,16 +529,20 @@ class PlantNode:
 
     def _step(self, trace: LockstepTrace | None) -> bool:
         k = self.tick
+        mark = self.stages.mark
+        mark("plant.tick", k)
         if self.absent:
             self._rejoin_lost_legs()
         try:
             rec = run_tick(k, self.plant, self._control)
         except _Stopped:
             return False
+        mark("plant.advanced", k)
         if trace is not None:
             trace.record(rec.t_s, rec.sensors, rec.out.thrust_n, rec.out.missed, self._latency)
         if self.on_record is not None:
             self.on_record(rec)
+        mark("plant.recorded", k)
         self.tick = k + 1
         return True
 
@@ -569,6 +593,8 @@ class PlantNode:
                 if left <= 0.0:
                     break
                 if now >= next_resend:
+                    if len(self.resend_events) < 100:
+                        self.resend_events.append((k, now - t0))
                     for c, legs in enumerate(self._channels):
                         slow = [i for i in legs if self._cmds[i] is None and i not in self.absent]
                         if slow:
@@ -664,6 +690,7 @@ class PlantNode:
         host = self._host_last if with_host else None
         if with_host and host is None:
             host = self._no_host  # no host command yet: the wheels stay as they are, references unknown
+        self.stages.mark("plant.out", k)
         return ControlOutput(host, np.array(thrusts, dtype=float), solve_us, ok, tuple(status), missed)
 
     def run(self, n_ticks: int, on_tick: Callable[[int], None] | None = None) -> LockstepTrace:
