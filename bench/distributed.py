@@ -63,8 +63,10 @@ import numpy as np
 
 try:
     from bench import stage_timing as st
+    from bench import zenoh_round_trip
 except ImportError:  # run as a script without the project root on the path
     import stage_timing as st  # type: ignore[no-redef]
+    import zenoh_round_trip  # type: ignore[no-redef]
 
 
 def bench_run(seconds: float, legs_per_process: int, progress: bool, timing: str = "deterministic",
@@ -225,9 +227,17 @@ def codec_work(repeats: int = 2000, legs_per_process: int = 6) -> dict[str, Any]
     :mod:`comms.messages`), so the same function measures a baseline's tree (``PYTHONPATH``) too. A
     hot loop: on a loaded machine each of these costs more (cold caches), in the same proportion.
     """
-    from comms.messages import (group_cmd_message, group_sensors_message, host_cmd_message,
-                                host_step_from_message, leg_cmd_message, leg_sensors_of_group,
-                                legs_target_message, sensors_from_message, targets_from_legs_message)
+    from comms.messages import (
+        group_cmd_message,
+        group_sensors_message,
+        host_cmd_message,
+        host_step_from_message,
+        leg_cmd_message,
+        leg_sensors_of_group,
+        legs_target_message,
+        sensors_from_message,
+        targets_from_legs_message,
+    )
     from comms.wire import codec
     from legs.interfaces import LegReference, LegSensors
     from robot.tick import HostStep, WheelCommand
@@ -272,7 +282,8 @@ def codec_work(repeats: int = 2000, legs_per_process: int = 6) -> dict[str, Any]
         targets_from_legs_message(lt.decode(tgt_p), group)
         for j in range(len(group)):
             sensors_from_message(leg_sensors_of_group(msg, j, 6))
-        gc.encode(group_cmd_message(247, 0.1235, [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds)]))
+        commands = [(i, leg_cmd_message(247, 0.1235, c)) for i, c in zip(group, cmds, strict=True)]
+        gc.encode(group_cmd_message(247, 0.1235, commands))
 
     def plant_receive() -> None:
         m = gc.decode(gc_p)
@@ -304,69 +315,6 @@ def baseline_codec_work(root: Path, legs_per_process: int) -> dict[str, Any]:
     if out.returncode != 0:
         raise RuntimeError(f"the codec work on {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
     return json.loads(out.stdout)["codec_work"]
-
-
-# ------------------------------------------------------------------------------------
-# the floor: a bare loopback round trip between two Python processes
-def round_trip(n: int, size: int = 900) -> dict[str, Any]:
-    """``n`` round trips of a ``size``-byte payload to an echo process and back (us).
-
-    Both ends as the lockstep's: lockstep publishers (express, real-time, blocking), direct
-    callbacks; this process's waiting thread is woken by its callback through a condition, as the
-    plant's is. The echo process is stopped by its own handle.
-    """
-    from comms.session import SessionConfig, free_tcp_endpoint, open_session
-    from comms.wire import direct, lockstep_publisher
-
-    ep = free_tcp_endpoint()
-    cond = threading.Condition()
-    got = [0]
-
-    def on_pong(sample: Any) -> None:
-        with cond:
-            got[0] += 1
-            cond.notify()
-
-    with open_session(SessionConfig.listening_on(ep, robot="rtt")) as session:
-        pub = lockstep_publisher(session, "rtt/ping")
-        sub = session.declare_subscriber("rtt/pong", direct(on_pong))
-        echo = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--echo", ep],
-                                stdout=subprocess.DEVNULL)
-        try:
-            end = time.monotonic() + 60.0
-            while not pub.matching_status.matching and time.monotonic() < end:
-                time.sleep(0.01)
-            payload = b"x" * size
-            for _ in range(50):     # the links' first messages, not counted
-                _ping(pub, payload, cond, got)
-            times = np.array([_ping(pub, payload, cond, got) for _ in range(n)]) * 1e6
-        finally:
-            echo.kill()
-            echo.wait()
-            sub.undeclare()
-    return {"n": n, "size_bytes": size, "median_us": float(np.median(times)),
-            "p90_us": float(np.percentile(times, 90)), "p99_us": float(np.percentile(times, 99))}
-
-
-def _ping(pub: Any, payload: bytes, cond: threading.Condition, got: list[int]) -> float:
-    t0 = time.perf_counter()
-    with cond:
-        want = got[0] + 1
-        pub.put(payload)
-        if not cond.wait_for(lambda: got[0] >= want, 5.0):
-            raise RuntimeError("round trip: no answer within 5 s")
-    return time.perf_counter() - t0
-
-
-def _echo(endpoint: str) -> None:
-    """The other end of :func:`round_trip`: put every ping back (until killed)."""
-    from comms.session import SessionConfig, open_session
-    from comms.wire import direct, lockstep_publisher
-
-    with open_session(SessionConfig.connecting_to(endpoint, robot="rtt")) as session:
-        pub = lockstep_publisher(session, "rtt/pong")
-        session.declare_subscriber("rtt/ping", direct(lambda sample: pub.put(sample.payload.to_bytes())))
-        threading.Event().wait()
 
 
 # ------------------------------------------------------------------------------------
@@ -542,15 +490,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="skip the stage-logged run of this code that gives the stage table")
     p.add_argument("--round-trip", type=int, default=0,
                    help="bare loopback round trips to an echo process, the barrier's floor per hop pair (0: skip)")
-    p.add_argument("--echo", default=None, help=argparse.SUPPRESS)
     p.add_argument("--codec-work", action="store_true",
                    help="the CPU time of each node's message work in one grouped tick (and the baseline's)")
     p.add_argument("--no-run", action="store_true", help="skip the robot runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if args.echo is not None:
-        _echo(args.echo)
-        return 0
     groupings = _groupings(args.legs_per_process)
     if args.hog < 0:
         p.error(f"--hog must be >= 0, got {args.hog}")
@@ -564,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             out["runs"] = _runs(args, groupings, progress)
     if args.round_trip > 0:
-        out["round_trip"] = round_trip(args.round_trip)
+        out["round_trip"] = zenoh_round_trip.round_trip(args.round_trip)
     if args.codec_work:
         out["codec_work"] = codec_work(legs_per_process=groupings[0])
         if args.baseline is not None:

@@ -92,6 +92,23 @@ def group_chunk(legs: Sequence[int]) -> str:
     return f"{idx[0]}-{idx[-1]}"
 
 
+def check_leg_groups(groups: Sequence[Sequence[int]], n_legs: int) -> list[list[int]]:
+    """``groups`` as lists, checked: runs of consecutive legs that cover legs ``0..n_legs-1`` once, in order.
+
+    Raises:
+        ValueError: otherwise, quoting the groups.
+    """
+    out = [list(g) for g in groups]
+    try:
+        for g in out:
+            group_chunk(g)
+    except ValueError as exc:
+        raise ValueError(f"leg groups {out}: {exc}") from None
+    if [i for g in out for i in g] != list(range(n_legs)):
+        raise ValueError(f"leg groups {out} must cover legs 0..{n_legs - 1} once each, in order")
+    return out
+
+
 def _is_group_chunk(chunk: str) -> bool:
     a, sep, b = chunk.partition("-")
     return bool(sep) and a.isdigit() and b.isdigit() and int(a) <= int(b)

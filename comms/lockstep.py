@@ -223,6 +223,12 @@ class LegLinkStats:
     miss_ticks: list[int] = field(default_factory=list)
     """Ticks of the first misses (at most 100 kept)."""
 
+    def miss(self, tick: int) -> None:
+        """Count a missed command of ``tick`` (its tick kept among the first 100)."""
+        self.misses += 1
+        if len(self.miss_ticks) < 100:
+            self.miss_ticks.append(tick)
+
 
 @dataclass
 class LockstepTrace:

@@ -237,7 +237,7 @@ def main_node_plant(args: argparse.Namespace) -> int:
           f"{_secured(conf)}", file=sys.stderr, flush=True)
     with stop_on_signals() as stop:
         if args.leg_groups is not None:
-            from comms.plant_node import check_leg_groups
+            from comms.keys import check_leg_groups
 
             check_leg_groups(args.leg_groups, spec.robot.n_legs)
             result = args.wiring.serve_plant(conf, spec, lockstep, stop, progress=args.progress,

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms.keys import Keys, group_chunk, validate_name
+from comms.keys import Keys, check_leg_groups, validate_name
 from comms.lockstep import LegLinkStats, LockstepConfig, LockstepError, LockstepTrace, SafeStop
 from comms.messages import group_sensors_message, hold_host_step, host_step_from_message, sensors_message
 from comms.presence import LivelinessWatch, NodePresence
@@ -55,23 +55,6 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 RESEND_MAX_S = 1.0
 """Longest wall time between two resends of a tick's readings (s); the first comes after
 ``LockstepConfig.resend_s``, each next one after twice the previous gap."""
-
-
-def check_leg_groups(groups: Sequence[Sequence[int]], n_legs: int) -> list[list[int]]:
-    """``groups`` as lists, checked: runs of consecutive legs that cover legs ``0..n_legs-1`` once, in order.
-
-    Raises:
-        ValueError: otherwise, quoting the groups.
-    """
-    out = [list(g) for g in groups]
-    try:
-        for g in out:
-            group_chunk(g)
-    except ValueError as exc:
-        raise ValueError(f"leg groups {out}: {exc}") from None
-    if [i for g in out for i in g] != list(range(n_legs)):
-        raise ValueError(f"leg groups {out} must cover legs 0..{n_legs - 1} once each, in order")
-    return out
 
 
 @dataclass(frozen=True)
@@ -631,9 +614,7 @@ class PlantNode:
             cmd = cmds[i]
             if cmd is None:
                 missed[i] = True
-                st.misses += 1
-                if len(st.miss_ticks) < 100:
-                    st.miss_ticks.append(k)
+                st.miss(k)
                 if i in absent:
                     thrusts.append(self._last[i])
                     continue
@@ -655,10 +636,8 @@ class PlantNode:
         if with_host:
             hs = self.host_stats
             if host_cmd is None:
-                hs.misses += 1
+                hs.miss(k)
                 hs.consecutive_misses += 1
-                if len(hs.miss_ticks) < 100:
-                    hs.miss_ticks.append(k)
                 if hs.consecutive_misses >= self.config.max_consecutive_misses and trip is None:
                     trip = (f"host node {self.host_node!r} missed {hs.consecutive_misses} commands in a row "
                             f"({self.config.describe_wait(k)}, tick {k})", None)

@@ -110,4 +110,4 @@ class StandingMode:
             memo = self._still = (key, poses)
         poses = memo[1].copy()
         rates = np.zeros((n, 6))
-        return [LegReference(p, r, None, w) for p, r, w in zip(poses, rates, wrenches)]
+        return [LegReference(p, r, None, w) for p, r, w in zip(poses, rates, wrenches, strict=True)]

@@ -29,10 +29,10 @@ from comms.distributed import (
     plant_parameters,
     robot_leg_controller,
 )
-from comms.keys import Keys
+from comms.keys import Keys, check_leg_groups
 from comms.leg_group import LegGroupNode
 from comms.lockstep import LockstepConfig
-from comms.plant_node import PlantNode, check_leg_groups
+from comms.plant_node import PlantNode
 from comms.schema import encode
 from naza.wiring import bullet_plant, run_reference
 from robot.trace import RobotTrace, trace_difference

@@ -182,7 +182,8 @@ TOUCHDOWN_QPS = (
 def test_touchdown_qps_converge_within_the_iteration_cap(k: int) -> None:
     """At an impact the thrust moves sit at their rate bound and the moves block of P has a condition of
     about 1.2e4: from a cold start OSQP needs 425-735 iterations to its own 1e-6 convergence on these
-    cycles. The default cap (1000) lets it converge; the former 200 stopped it and the fallback ran."""
+    cycles. The default cap (1000) lets it converge; the former 200 stopped it and the fallback ran.
+    """
     leg = LegConfig(thrust_limit_n=1500.0)
     with np.load(Path(__file__).parent / "data" / "touchdown_qps.npz") as data:
         a, b, bv, v, x, y_ref, u_prev = (data[f"{name}_{k}"] for name in ("a", "b", "bv", "v", "x", "y_ref", "u_prev"))

@@ -28,8 +28,9 @@ ROBOT = RobotConfig()
 
 
 CFG = TerrainAdaptConfig(reach_speed_mps=0.2, reach_accel_mps2=100.0, feedback_1ps=0.0, hold_limit_s=0.0)
-"""A fast reach (a short test; at full speed within 2 ms), no estimate feedback (the test's body state is the plan's) and no hold of
-the gait phase (the plan's timing: the hold has its own tests below)."""
+"""A fast reach (a short test; at full speed within 2 ms), no estimate feedback (the test's body
+state is the plan's) and no hold of the gait phase (the plan's timing: the hold has its own tests
+below)."""
 GROUND = {0: -0.02, 2: -0.5, 4: 0.03}
 """Ground under the first tripod's feet (legs 0, 2, 4 swing from 0.2 s to 3.0 s) against the plan's (m):
 leg 4 lands early, leg 0 late, leg 2 finds a hole deeper than the reach limit."""
@@ -173,7 +174,8 @@ def _unload_start(rec: list, leg: int) -> float:
 
 def test_a_late_foot_holds_the_gait_phase_until_its_contact() -> None:
     """Leg 0 lands 3 cm low (a 0.15 s reach at 0.2 m/s): the gait stands still from its landing until its contact,
-    so the other tripod is unloaded and lifted that much later; the plan slows and starts without a jump."""
+    so the other tripod is unloaded and lifted that much later; the plan slows and starts without a jump.
+    """
     stage, z, rec, rate = _hold_walk({0: -0.03})
     assert stage.late_touchdowns == 1 and stage.missed_steps == 0
     assert stage.phase_holds == 1 and stage.hold_timeouts == 0
@@ -216,7 +218,8 @@ class _ScriptedPlan:
     """A walking host whose plan is scripted: the body stands, every foot on its standing foothold, and
     leg 0 swings: up 5 cm over 0.1 s, down to 0.8 mm over its ground by 0.2 s, still there until 0.3 s,
     down again at 15 mm/s to 0.5 mm (0.3-0.32 s), then still (a held gait's plan: its descent pauses
-    and creeps on). Leg 0 is in the air throughout (stance weight 0)."""
+    and creeps on). Leg 0 is in the air throughout (stance weight 0).
+    """
 
     host = None
 
@@ -255,7 +258,8 @@ def test_a_late_reach_goes_on_without_a_step_while_the_plan_creeps() -> None:
     one tick at step-down-10's 7.104 s, the leg saturated, 4 QP fallbacks), and every pause and restart
     stepped the foot's velocity by the reach speed. Bound on the foot's speed from the end of the arch (0.2 s) on: the
     plan's own (at most 15 mm/s, scripted) plus the reach's (reach_speed_mps) and the aim's (aim_speed_mps);
-    with a reach resumed from the moved aim it steps 0.35 mm in one tick (0.70 m/s)."""
+    with a reach resumed from the moved aim it steps 0.35 mm in one tick (0.70 m/s).
+    """
     stage = TerrainAdaptiveHost(_ScriptedPlan(), ROBOT, DT, TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0))
     body = stage.inner.body
     z = []
