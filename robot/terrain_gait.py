@@ -68,6 +68,9 @@ descent: without contact it reaches on down."""
 HOLD_MARGIN_S = 0.05
 """Gait time (s) before the plan's touchdown at which a held gait stands still: half the plan's
 touchdown load transfer (the other feet lift off at the touchdown and unload after it)."""
+BODY_RAISE_MAX_M = 0.1
+"""Largest ``body_raise_m`` (m): the standing feet then sit 0.1 m lower in their stroke, which keeps
+0.13 m of it below them (a late foot reaches down up to ``reach_limit_m``, 0.12 m)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -109,6 +112,17 @@ class TerrainAdaptConfig:
     """Integral gain on the intended-minus-estimated body height and attitude (1/s)."""
     feedback_limit_m: float = 0.03
     """Bound of the integrated height correction (m); the attitude's is this over 1 m (rad)."""
+    body_raise_m: float = 0.0
+    """Height the body walks above the standing height while it walks (m, 0 to ``BODY_RAISE_MAX_M``).
+
+    The standing pose sits high in the legs' stroke: from it a foot rises 0.13-0.14 m before an
+    actuator closes to its 0.85 m minimum, and reaches 0.23-0.26 m down before one opens to 1.25 m
+    (legs.kinematics workspace, the foot level). A walk over a 10 cm step swings its arch from the step's
+    top while the body is still half a step lower, and needs more of the upward stroke: raising the body
+    by this much moves every foot that much down its stroke (the thrusts change by under 0.2 %: the
+    cylinders' angles barely change). It is taken in through the body tracker from the walk's start
+    (``body_rate_mps``) and given back while a stop finishes the steps, so the walk hands the standing
+    host the plan's own body height."""
     aim_omega_rps: float = 20.0
     """Natural frequency of the critically damped tracker that moves a swing foot's aimed ground, and a
     foot's offset from the plan's footprint, to a new value (rad/s): 0.1 s of lag, no step."""
@@ -128,9 +142,13 @@ class TerrainAdaptConfig:
     the plan's touchdown, and the gait stands still before the other feet's lift-off."""
 
     def __post_init__(self) -> None:
+        r = self.body_raise_m
+        if not isinstance(r, (int, float)) or isinstance(r, bool) or not 0.0 <= r <= BODY_RAISE_MAX_M:
+            raise ConfigError(f"terrain adaptation body_raise_m must be a number in [0, {BODY_RAISE_MAX_M}] m, "
+                              f"got {r!r}")
         for name in ("reach_speed_mps", "reach_limit_m", "follow_slope", "body_rate_mps", "feedback_1ps",
-                     "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps", "aim_accel_mps2",
-                     "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
+                     "feedback_limit_m", "body_raise_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps",
+                     "aim_accel_mps2", "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
@@ -324,7 +342,9 @@ class TerrainAdaptiveHost:
         self._hold_gait(state.t_s, np.asarray(hs.stance_w))
         # the body follows the footholds: height over their mean, attitude along their plane
         c0, ax, by = self._plane(plan_world[:, :2])
-        want_dz = float(np.mean(self.ground_m))
+        # the raise while the walk runs; a stop gives it back during its last steps (see body_raise_m)
+        raise_m = cfg.body_raise_m if walking is None or walking.running() else 0.0
+        want_dz = float(np.mean(self.ground_m)) + raise_m
         want_tilt = cfg.follow_slope * np.array([math.atan(by), -math.atan(ax)])   # roll, pitch
         # tracked with bounded speed and acceleration: a touchdown moves the footholds' plane in one tick,
         # a step of the body's reference velocity would jolt every leg (the leg MPCs are dead-beat)

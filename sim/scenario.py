@@ -34,6 +34,7 @@ from robot.config import RobotConfig
 from robot.host_config import HostConfig
 from robot.mission import Mission, MissionStep
 from robot.sensors import PROFILES, SensorConfig
+from robot.terrain_gait import TerrainAdaptConfig
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 """Where the shipped scenarios live."""
@@ -42,7 +43,7 @@ DEFAULT_SCENARIO = "tripod"
 """The scenario ``naza walk`` runs when none is named."""
 
 _TOP_KEYS = ("name", "description", "duration_s", "robot", "gait", "host", "world", "record", "timeline",
-             "sensors")
+             "sensors", "terrain_gait")
 
 
 class ScenarioError(ConfigError):
@@ -88,6 +89,8 @@ class Scenario:
     """The host's tuning (``[host]``)."""
     sensors: SensorConfig = field(default_factory=SensorConfig)
     """The sensors, latencies and actuator dynamics (``[sensors]``; ideal by default)."""
+    terrain_gait: TerrainAdaptConfig = field(default_factory=TerrainAdaptConfig)
+    """The gait adaptation's settings (``[terrain_gait]``; used when ``[sensors] adapt_gait`` is on)."""
 
     def mission(self) -> Mission:
         """A fresh timeline (missions are consumed as they run)."""
@@ -188,6 +191,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
     world = _section(source, "world", data, world_config_from_mapping)
     record = _section(source, "record", data, lambda d: _dataclass_from(RecordConfig, d, "record"))
     sensors = _section(source, "sensors", data, SensorConfig.from_mapping)
+    terrain_gait = _section(source, "terrain_gait", data,
+                            lambda d: _dataclass_from(TerrainAdaptConfig, d, "terrain_gait"))
     timeline = data.get("timeline", [])
     if not isinstance(timeline, list):
         raise ScenarioError(f"{source}: timeline must be an array of tables ([[timeline]]), got "
@@ -215,7 +220,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<mapping>") -> Scenar
                             "sample_time_s); leave control_period_s out to use the robot's")
     return Scenario(name=name, description=description, duration_s=float(data["duration_s"]), robot=robot,
                     gait=gait, world=world, steps=tuple(steps), record=record, source=source,
-                    host=host, sensors=sensors)
+                    host=host, sensors=sensors, terrain_gait=terrain_gait)
 
 
 def _section(source: str, key: str, data: Mapping[str, Any], build: Any) -> Any:

@@ -103,7 +103,8 @@ class WalkRun:
                 from robot.terrain_gait import TerrainAdaptiveHost
                 from robot.tick import LocalControl
 
-                self.adapt = TerrainAdaptiveHost(self.run.supervisor, scenario.robot, self.run.sample_time_s)
+                self.adapt = TerrainAdaptiveHost(self.run.supervisor, scenario.robot, self.run.sample_time_s,
+                                                 scenario.terrain_gait)
                 self.run.control = LocalControl(self.adapt, self.run.legs.legs)
         except BaseException:
             self.world.close()
