@@ -143,6 +143,8 @@ class FootPlanner:
         self._t_s = math.nan
         self._ready = False
         self._phase: GaitPhase | None = None
+        self._keep_out = np.zeros((0, 2))       # bands of world x no foothold may fall in (m)
+        self._keep_origin = np.zeros(3)          # the planner's world frame in the world the bands are in
 
     # Lifecycle ------------------------------------------------------------------------
     def reset(self, t_s: float) -> FootTargets:
@@ -199,6 +201,49 @@ class FootPlanner:
         final = self.predict_body_pose(self._twist.ramp_end_s)
         self._final_w[:] = self._hold_points(final)
 
+    def set_keep_out(self, bands_x_m: Sequence[Sequence[float]] | np.ndarray,
+                     origin: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0)) -> None:
+        """Keep the footholds chosen from now on out of bands across the path (an obstacle marked ahead).
+
+        Each band ``[x0_m, x1_m]`` is an interval of x in a world frame, across the whole width; the
+        planner's own world frame sits at ``origin`` ``(3,)`` [x_m, y_m, yaw_rad] in it. A foothold that
+        falls inside a band moves to the band's nearer end: back to ``x0_m`` (a
+        shorter step) when the foot stands before the band, else forward to ``x1_m`` (the step over it),
+        along the world's x;
+        a foot standing at ``x0_m`` steps to ``x1_m``. A band is the obstacle's footprint widened by the
+        wheel's reach at the obstacle's height and a margin (the caller's: docs/walking.md, obstacle).
+        Only the next foothold of each step moves: the stride of the steps after is the plan's.
+
+        Raises:
+            ConfigError: a band that is not two finite numbers with ``x0_m < x1_m``, or a bad origin.
+        """
+        bands = np.asarray(bands_x_m, dtype=float).reshape(-1, 2) if len(bands_x_m) else np.zeros((0, 2))
+        if not np.all(np.isfinite(bands)) or np.any(bands[:, 0] >= bands[:, 1]):
+            raise ConfigError(f"keep-out bands must be [x0_m, x1_m] pairs of finite numbers with x0_m < x1_m, "
+                              f"got {np.asarray(bands_x_m).tolist()!r}")
+        o = np.asarray(origin, dtype=float).reshape(-1)
+        if o.shape != (3,) or not np.all(np.isfinite(o)):
+            raise ConfigError(f"keep-out origin must be 3 finite numbers [x_m, y_m, yaw_rad], got {origin!r}")
+        self._keep_out = bands
+        self._keep_origin = o
+
+    def _keep_clear(self, i: int, target: np.ndarray) -> np.ndarray:
+        """Leg i's next foothold ``(2,)`` (planner frame) moved out of the keep-out bands."""
+        if not len(self._keep_out):
+            return target
+        ox, oy, oyaw = self._keep_origin
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        out = target.copy()
+        stand_x = ox + c * self._foot_w[i, 0] - s * self._foot_w[i, 1]
+        for x0, x1 in self._keep_out:
+            x = ox + c * out[0] - s * out[1]
+            if not x0 < x < x1:
+                continue
+            back, forward = x - x0, x1 - x
+            shift = -back if back <= forward and stand_x < x0 - self.config.stop_tolerance_m else forward
+            out += shift * np.array([c, -s])              # along the world's x
+        return out
+
     def switch_gait(self, t_s: float, gait: str | GaitPattern, cycle_s: float | None = None) -> None:
         """Switch gait at the next all-feet-down instant (see :meth:`GaitScheduler.switch_gait`).
 
@@ -236,7 +281,7 @@ class FootPlanner:
             t_mid = round(float(phase.touchdown_time_s[i]) + 0.5 * sched.stance_duration_s, 9)
             if t_mid not in predicted:  # legs lifting together share one prediction
                 predicted[t_mid] = self._hold_points(self.predict_body_pose(t_mid))
-            self._disp_w[i] = predicted[t_mid][i] - self._foot_w[i]
+            self._disp_w[i] = self._keep_clear(i, predicted[t_mid][i]) - self._foot_w[i]
         self._compute(t)
         return self._targets()
 

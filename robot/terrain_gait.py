@@ -48,6 +48,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gait.blends import quintic_step
 from legs.errors import ConfigError
 from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
@@ -123,6 +124,18 @@ class TerrainAdaptConfig:
     cylinders' angles barely change). It is taken in through the body tracker from the walk's start
     (``body_rate_mps``) and given back while a stop finishes the steps, so the walk hands the standing
     host the plan's own body height."""
+    body_raise_s: float = 2.5
+    """Time over which the raise is taken in from the walk's start, and given back from a stop (s, > 0),
+    along a quintic step: 2.5 s ends it before the first touchdown of the 3 s arch (a body still
+    rising when the first feet land and take their load made their contacts chatter: step-up-10, 22
+    QP fallbacks at the first landing against 0 with the raise done). 6 cm over 2.5 s peaks at
+    0.045 m/s and 0.055 m/s^2 (46 N on the robot at 400 kg)."""
+    keep_out_x_m: tuple[tuple[float, float], ...] = ()
+    """Bands ``[x0_m, x1_m]`` of world x (across the whole width) where no foothold may fall: an obstacle
+    marked ahead, its footprint widened by the wheel's reach at its height and a margin (the host is told
+    where it is; it does not sense it). Handed to the walk's foot planner at the walk's start
+    (:meth:`gait.footholds.FootPlanner.set_keep_out`): a foothold inside a band moves to its nearer end,
+    and the step after it goes over the band."""
     aim_omega_rps: float = 20.0
     """Natural frequency of the critically damped tracker that moves a swing foot's aimed ground, and a
     foot's offset from the plan's footprint, to a new value (rad/s): 0.1 s of lag, no step."""
@@ -142,6 +155,18 @@ class TerrainAdaptConfig:
     the plan's touchdown, and the gait stands still before the other feet's lift-off."""
 
     def __post_init__(self) -> None:
+        try:
+            bands = tuple((float(a), float(b)) for a, b in self.keep_out_x_m)
+        except (TypeError, ValueError):
+            bands = ()
+        if (len(bands) != len(self.keep_out_x_m)
+                or not all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in bands)):
+            raise ConfigError(f"terrain adaptation keep_out_x_m must be [x0_m, x1_m] pairs of finite numbers with "
+                              f"x0_m < x1_m, got {self.keep_out_x_m!r}")
+        object.__setattr__(self, "keep_out_x_m", bands)
+        if not (isinstance(self.body_raise_s, (int, float)) and math.isfinite(self.body_raise_s)
+                and self.body_raise_s > 0.0):
+            raise ConfigError(f"terrain adaptation body_raise_s must be a finite time > 0 s, got {self.body_raise_s!r}")
         r = self.body_raise_m
         if not isinstance(r, (int, float)) or isinstance(r, bool) or not 0.0 <= r <= BODY_RAISE_MAX_M:
             raise ConfigError(f"terrain adaptation body_raise_m must be a number in [0, {BODY_RAISE_MAX_M}] m, "
@@ -212,6 +237,7 @@ class TerrainAdaptiveHost:
         self.hold_timeouts = 0
         """Holds ended by ``hold_limit_s`` (their reaching feet's steps counted missed)."""
         self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
+        self._raise_from = (0.0, 0.0, 0.0)        # the raise's blend: start time (s), from and to height (m)
         self.active = False
         """The last tick was adapted (walking)."""
 
@@ -243,6 +269,11 @@ class TerrainAdaptiveHost:
         contacts = np.asarray(state.contacts, dtype=bool)
         # the plan's flat stance height of each foot: where it stands when loaded
         if not self.active:
+            self._raise_from = (state.t_s, 0.0, cfg.body_raise_m)
+            walking_mode = self._walking()
+            if walking_mode is not None and cfg.keep_out_x_m:
+                o = walking_mode.state.origin
+                walking_mode.state.planner.set_keep_out(cfg.keep_out_x_m, (o[0], o[1], o[5]))
             self._stance_z = plan_z.copy()
             self._prev_plan_z = plan_z.copy()
             self.found[:] = True
@@ -342,9 +373,7 @@ class TerrainAdaptiveHost:
         self._hold_gait(state.t_s, np.asarray(hs.stance_w))
         # the body follows the footholds: height over their mean, attitude along their plane
         c0, ax, by = self._plane(plan_world[:, :2])
-        # the raise while the walk runs; a stop gives it back during its last steps (see body_raise_m)
-        raise_m = cfg.body_raise_m if walking is None or walking.running() else 0.0
-        want_dz = float(np.mean(self.ground_m)) + raise_m
+        want_dz = float(np.mean(self.ground_m))
         want_tilt = cfg.follow_slope * np.array([math.atan(by), -math.atan(ax)])   # roll, pitch
         # tracked with bounded speed and acceleration: a touchdown moves the footholds' plane in one tick,
         # a step of the body's reference velocity would jolt every leg (the leg MPCs are dead-beat)
@@ -353,7 +382,7 @@ class TerrainAdaptiveHost:
         _track(self._body, self._body_v, np.array([want_dz, want_tilt[0], want_tilt[1]]), cfg.body_omega_rps,
                cfg.body_accel_mps2 * scale, cfg.body_rate_mps * scale, dt)
         body_int = body_plan.copy()
-        body_int[2] += self._body[0]
+        body_int[2] += self._body[0] + self._raise(state.t_s, walking)
         body_int[3:5] += self._body[1:]
         # the estimate closes the loop on height and attitude
         est = np.asarray(state.body_pose, dtype=float)
@@ -396,6 +425,21 @@ class TerrainAdaptiveHost:
         self.active = True
         stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
+
+    def _raise(self, t_s: float, walking: "WalkingMode | None") -> float:
+        """The body's raise at ``t_s`` (m): taken in from the walk's start, given back from a stop (quintic)."""
+        t0, h0, h1 = self._raise_from
+        stopping = walking is not None and not walking.running()
+        if stopping and h1 != 0.0:
+            # the stop: from where the raise is now down to 0 over body_raise_s
+            h0, h1 = self._raise_at(t_s, t0, h0, h1), 0.0
+            t0 = t_s
+            self._raise_from = (t0, h0, h1)
+        return self._raise_at(t_s, t0, h0, h1)
+
+    def _raise_at(self, t_s: float, t0: float, h0: float, h1: float) -> float:
+        x, _, _ = quintic_step(min(max((t_s - t0) / self.config.body_raise_s, 0.0), 1.0))
+        return h0 + (h1 - h0) * x
 
     def _walking(self) -> "WalkingMode | None":
         host = getattr(self.inner, "host", None)
