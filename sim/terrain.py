@@ -174,5 +174,50 @@ def ground_height_m(terrain: Terrain, x_m: float, y_m: float) -> float:
     return z
 
 
+# ------------------------------------------------------------------------------------
+# a wheel against an edge (the obstacle scenario's reasoning, docs/walking.md)
+def wheel_reach_m(radius_m: float, height_m: float) -> float:
+    """Horizontal distance (m) from a wheel's centre to where its rim is ``height_m`` above its ground contact.
+
+    A wheel standing on the ground touches a step or a beam of that height once its centre comes within
+    this distance of the face: ``sqrt(2 r h - h^2)`` below the axle, the radius at or above it.
+    """
+    r, h = float(radius_m), float(height_m)
+    if not (r > 0.0 and h >= 0.0):
+        raise ValueError(f"wheel radius must be > 0 and the height >= 0, got {radius_m!r} and {height_m!r}")
+    return r if h >= r else math.sqrt(2.0 * r * h - h * h)
+
+
+def wheel_climb_push_n(radius_m: float, height_m: float, load_n: float, drive_n: float) -> float:
+    """Horizontal push (N) the body must add for a driven wheel to lift onto an edge of ``height_m`` (quasi-static).
+
+    The wheel, pressed down with ``load_n`` by its leg, has left the lower ground and rests on the edge
+    alone; the edge pushes it along the line to its axle, at ``theta`` from the vertical with
+    ``cos(theta) = (r - h) / r``, and the hub drives it up the edge with ``drive_n`` (its torque over the
+    radius, within friction). Lifting needs ``N cos(theta) + f sin(theta) = W`` and the leg to push
+    ``P = N sin(theta) - f cos(theta)``: ``P = (W - f sin) tan - f cos``, never below 0. An edge at or
+    above the axle lifts the wheel only if the drive alone carries the load (``inf`` otherwise).
+    """
+    r, h, w, f = float(radius_m), float(height_m), float(load_n), float(drive_n)
+    if h <= 0.0:
+        return 0.0
+    if h >= r:
+        return 0.0 if f >= w else math.inf
+    cos_t = (r - h) / r
+    sin_t = math.sqrt(1.0 - cos_t * cos_t)
+    return max(0.0, (w - f * sin_t) * sin_t / cos_t - f * cos_t)
+
+
+def wheel_climbable_m(radius_m: float, load_n: float, drive_n: float, push_n: float) -> float:
+    """Highest edge (m) a driven wheel climbs with at most ``push_n`` of push (:func:`wheel_climb_push_n`)."""
+    lo, hi = 0.0, float(radius_m)
+    if wheel_climb_push_n(radius_m, hi, load_n, drive_n) <= push_n:
+        return hi
+    for _ in range(60):                           # bisection: the push grows with the height
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if wheel_climb_push_n(radius_m, mid, load_n, drive_n) <= push_n else (lo, mid)
+    return lo
+
+
 __all__ = ["ROUGH_MAX_M", "SLOPE_DIRECTIONS", "SLOPE_MAX_DEG", "build_terrain", "facet_deviation_m", "facet_kink_rad",
-           "ground_height_m", "rough_heights", "slope_heights"]
+           "ground_height_m", "rough_heights", "slope_heights", "wheel_climb_push_n", "wheel_climbable_m", "wheel_reach_m"]
