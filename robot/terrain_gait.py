@@ -38,7 +38,10 @@ state gives the host (the estimated body pose, the contacts detected on the load
   arch on top). The estimate closes the loop: the difference between the intended and the
   estimated height and attitude is integrated (``feedback_1ps``) into the commanded body.
 
-In wheel or standing modes the references pass through unchanged.
+In wheel or standing modes the references pass through unchanged, but for what the adaptation added to
+them when a walk hands over (the found ground, the estimate's correction, a raise not yet given back):
+that fades out at ``HANDOVER_MPS`` instead of stepping. The body's raise (``body_raise_m``) lifts the
+walk in the legs' stroke; it is taken in from the walk's start and given back from a stop.
 """
 
 from __future__ import annotations
@@ -72,6 +75,13 @@ touchdown load transfer (the other feet lift off at the touchdown and unload aft
 BODY_RAISE_MAX_M = 0.1
 """Largest ``body_raise_m`` (m): the standing feet then sit 0.1 m lower in their stroke, which keeps
 0.13 m of it below them (a late foot reaches down up to ``reach_limit_m``, 0.12 m)."""
+HANDOVER_MPS = 0.01
+"""Rate (m/s) at which the offsets the adaptation left in the references fade once a walk hands over to
+standing (or the wheels): the wheel mode's own pace for undoing its load-sharing lift (``straighten_lift_mps``).
+A handed-over reference that stepped by them (the found ground, the estimate's height correction: millimetres)
+drove the legs to their thrust limit (compound on the realistic sensors: 21 QP fallbacks at the hand-over)."""
+HANDOVER_MIN_S = 0.5
+"""Shortest fade of those offsets (s)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -238,6 +248,7 @@ class TerrainAdaptiveHost:
         """Holds ended by ``hold_limit_s`` (their reaching feet's steps counted missed)."""
         self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
         self._raise_from = (0.0, 0.0, 0.0)        # the raise's blend: start time (s), from and to height (m)
+        self._carry: tuple[float, np.ndarray, float] | None = None   # offsets left by a walk: start, (n, 6), span
         self.active = False
         """The last tick was adapted (walking)."""
 
@@ -256,10 +267,16 @@ class TerrainAdaptiveHost:
         """The inner host's step, its references adapted while walking."""
         hs = self.inner.step(state)
         if hs.mode != "walking":
+            if self.active and self._prev_leg is not None:
+                # the walk handed over: what the adaptation added to the references (the found ground, the
+                # estimate's correction, what is left of the raise) fades out from here, without a step
+                delta = self._prev_leg - np.array([np.asarray(r.pose, dtype=float) for r in hs.targets])
+                span = float(np.max(np.abs(delta[:, :3])))
+                self._carry = (state.t_s, delta, max(HANDOVER_MIN_S, span / HANDOVER_MPS))
             self.active = False
             self._prev_leg = None
             self._hold_t0 = None
-            return hs
+            return self._carried(state.t_s, hs)
         cfg, dt, n, robot = self.config, self.dt, self.n_legs, self.robot
         body_plan = np.asarray(hs.body_ref, dtype=float)
         plan_world = np.array([foot_world_from_leg(robot, i, body_plan, hs.targets[i].pose) for i in range(n)])
@@ -425,6 +442,21 @@ class TerrainAdaptiveHost:
         self.active = True
         stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
+
+    def _carried(self, t_s: float, hs: HostStep) -> HostStep:
+        """``hs`` with the references' offsets left at the end of a walk, fading out (quintic, in place of a step)."""
+        if self._carry is None:
+            return hs
+        t0, delta, span_s = self._carry
+        x = (t_s - t0) / span_s
+        if x >= 1.0:
+            self._carry = None
+            return hs
+        q, dq, _ = quintic_step(x)
+        targets = tuple(replace(ref, pose=np.asarray(ref.pose, dtype=float) + (1.0 - q) * delta[i],
+                                pose_rate=np.asarray(ref.pose_rate, dtype=float) - dq / span_s * delta[i])
+                        for i, ref in enumerate(hs.targets))
+        return HostStep(targets, hs.wheels, hs.mode, hs.body_ref, hs.stance_w)
 
     def _raise(self, t_s: float, walking: "WalkingMode | None") -> float:
         """The body's raise at ``t_s`` (m): taken in from the walk's start, given back from a stop (quintic)."""
