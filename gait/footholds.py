@@ -207,17 +207,22 @@ class FootPlanner:
 
         Each band ``[x0_m, x1_m]`` is an interval of x in a world frame, across the whole width; the
         planner's own world frame sits at ``origin`` ``(3,)`` [x_m, y_m, yaw_rad] in it. A foothold that
-        falls inside a band moves to the band's nearer end: back to ``x0_m`` (a
-        shorter step) when the foot stands before the band, else forward to ``x1_m`` (the step over it),
-        along the world's x;
-        a foot standing at ``x0_m`` steps to ``x1_m``. A band is the obstacle's footprint widened by the
-        wheel's reach at the obstacle's height and a margin (the caller's: docs/walking.md, obstacle).
-        Only the next foothold of each step moves: the stride of the steps after is the plan's.
+        falls inside a band moves along the world's x to the band's nearer end: back to ``x0_m`` (a
+        shorter step) while the foot stands before the band, else forward to ``x1_m`` (the step over
+        it); a foot standing at ``x0_m`` steps to ``x1_m``. A band is the obstacle's footprint widened
+        by the wheel's reach at the obstacle's height and a margin (the caller's: docs/walking.md,
+        "Stepping over an obstacle").
+        Only the next foothold of each step moves: the stride of the steps after is the plan's. The
+        swings under way are aimed out of the bands at once: call it at a walk's start, before the
+        first swing has advanced (their references would step by the move times the arch's progress).
 
         Raises:
             ConfigError: a band that is not two finite numbers with ``x0_m < x1_m``, or a bad origin.
         """
-        bands = np.asarray(bands_x_m, dtype=float).reshape(-1, 2) if len(bands_x_m) else np.zeros((0, 2))
+        try:
+            bands = np.asarray(bands_x_m, dtype=float).reshape(-1, 2) if len(bands_x_m) else np.zeros((0, 2))
+        except (TypeError, ValueError):
+            bands = np.full((1, 2), np.nan)
         if not np.all(np.isfinite(bands)) or np.any(bands[:, 0] >= bands[:, 1]):
             raise ConfigError(f"keep-out bands must be [x0_m, x1_m] pairs of finite numbers with x0_m < x1_m, "
                               f"got {np.asarray(bands_x_m).tolist()!r}")
@@ -226,6 +231,11 @@ class FootPlanner:
             raise ConfigError(f"keep-out origin must be 3 finite numbers [x_m, y_m, yaw_rad], got {origin!r}")
         self._keep_out = bands
         self._keep_origin = o
+        if self._phase is not None and len(bands):
+            # the swings under way aim out of the bands too (at a walk's start they have barely begun:
+            # their arch progress and its rates are ~0, so their references do not step)
+            for i in np.flatnonzero(self._phase.in_swing):
+                self._disp_w[i] = self._keep_clear(i, self._foot_w[i] + self._disp_w[i]) - self._foot_w[i]
 
     def _keep_clear(self, i: int, target: np.ndarray) -> np.ndarray:
         """Leg i's next foothold ``(2,)`` (planner frame) moved out of the keep-out bands."""
