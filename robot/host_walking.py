@@ -163,16 +163,29 @@ class WalkingMode:
 
     def stop(self, t_s: float) -> None:
         """Finish the current steps and come back to standing (the planner's stop)."""
-        self.state.planner.stop(self.gait_time(t_s))
+        self.state.planner.stop(self._command_time(t_s))
 
     def set_twist(self, t_s: float, twist: np.ndarray) -> None:
         """Change the commanded body twist ``(3,)``."""
         self._check_turn(t_s, self.state.planner, float(np.asarray(twist, dtype=float)[2]))
-        self.state.planner.set_twist(self.gait_time(t_s), np.asarray(twist, dtype=float))
+        self.state.planner.set_twist(self._command_time(t_s), np.asarray(twist, dtype=float))
 
     def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
         """Switch gait (the planner picks the safe instant)."""
-        self.state.planner.switch_gait(self.gait_time(t_s), gait, cycle_s)
+        self.state.planner.switch_gait(self._command_time(t_s), gait, cycle_s)
+
+    def _command_time(self, t_s: float) -> float:
+        """The planner time at which an operator's command at host time ``t_s`` takes effect.
+
+        The gait time, but while the gait is held (or has been) no later than the planner's own clock: a
+        command comes before this tick's clock advance, and the held clock then stands (or creeps) behind
+        ``t_s`` minus the time held so far; a command ahead of the planner made its next update go back in
+        time (a stop during a hold: ``GaitTimeError``). Never held, it is the host's time exactly.
+        """
+        t = self.gait_time(t_s)
+        if self._held_s > 0.0 or self._hold_u > 0.0:
+            t = min(t, self._planner_t_s)
+        return t
 
     # The gait clock ------------------------------------------------------------------
     def hold(self, on: bool, ramp_s: float = 0.1) -> None:
