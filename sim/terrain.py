@@ -220,4 +220,5 @@ def wheel_climbable_m(radius_m: float, load_n: float, drive_n: float, push_n: fl
 
 
 __all__ = ["ROUGH_MAX_M", "SLOPE_DIRECTIONS", "SLOPE_MAX_DEG", "build_terrain", "facet_deviation_m", "facet_kink_rad",
-           "ground_height_m", "rough_heights", "slope_heights", "wheel_climb_push_n", "wheel_climbable_m", "wheel_reach_m"]
+           "ground_height_m", "rough_heights", "slope_heights", "wheel_climb_push_n", "wheel_climbable_m",
+           "wheel_reach_m"]

@@ -109,13 +109,15 @@ def replay(scenario: Scenario, seconds: float, config: TerrainAdaptConfig | None
 # ---- settings ---------------------------------------------------------------------------------------
 def test_terrain_gait_settings_are_refused_by_key_with_their_range() -> None:
     base = {"duration_s": 1.0}
-    with pytest.raises(ScenarioError, match=r"\[terrain_gait\].*body_raise_m must be a number in \[0, 0.1\] m, got 0.2"):
+    with pytest.raises(ScenarioError,
+                       match=r"\[terrain_gait\].*body_raise_m must be a number in \[0, 0.1\] m, got 0.2"):
         parse_scenario({**base, "terrain_gait": {"body_raise_m": 0.2}}, "x.toml")
     with pytest.raises(ScenarioError, match=r"body_raise_m must be a number in \[0, 0.1\] m, got -0.01"):
         parse_scenario({**base, "terrain_gait": {"body_raise_m": -0.01}}, "x.toml")
     with pytest.raises(ScenarioError, match=r"body_raise_s must be a finite time > 0 s, got 0"):
         parse_scenario({**base, "terrain_gait": {"body_raise_s": 0}}, "x.toml")
-    with pytest.raises(ScenarioError, match=r"keep_out_x_m must be \[x0_m, x1_m\] pairs .* x0_m < x1_m, got \[\[2.0, 1.0\]\]"):
+    with pytest.raises(ScenarioError,
+                       match=r"keep_out_x_m must be \[x0_m, x1_m\] pairs .* x0_m < x1_m, got \[\[2.0, 1.0\]\]"):
         parse_scenario({**base, "terrain_gait": {"keep_out_x_m": [[2.0, 1.0]]}}, "x.toml")
     with pytest.raises(ScenarioError, match=r"unknown terrain_gait keys \['raise'\]"):
         parse_scenario({**base, "terrain_gait": {"raise": 0.05}}, "x.toml")
