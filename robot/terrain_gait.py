@@ -39,9 +39,9 @@ state gives the host (the estimated body pose, the contacts detected on the load
   estimated height and attitude is integrated (``feedback_1ps``) into the commanded body.
 
 In wheel or standing modes the references pass through unchanged, but for what the adaptation added to
-them when a walk hands over (the found ground, the estimate's correction, a raise not yet given back):
-that fades out at ``HANDOVER_MPS`` instead of stepping. The body's raise (``body_raise_m``) lifts the
-walk in the legs' stroke; it is taken in from the walk's start and given back from a stop.
+them when a walk hands over (the found ground, the estimate's correction, the body's raise): that
+fades out at ``HANDOVER_MPS`` instead of stepping. The body's raise (``body_raise_m``) lifts the walk
+in the legs' stroke; it is taken in from the walk's start and given back by that fade.
 """
 
 from __future__ import annotations
@@ -131,14 +131,15 @@ class TerrainAdaptConfig:
     (legs.kinematics workspace, the foot level). A walk over a 10 cm step swings its arch from the step's
     top while the body is still half a step lower, and needs more of the upward stroke: raising the body
     by this much moves every foot that much down its stroke (the thrusts change by under 0.2 %: the
-    cylinders' angles barely change). It is taken in through the body tracker from the walk's start
-    (``body_rate_mps``) and given back while a stop finishes the steps, so the walk hands the standing
-    host the plan's own body height."""
+    cylinders' angles barely change). It is taken in from the walk's start along a quintic over
+    ``body_raise_s``, and given back once the walk has handed over to standing (the
+    hand-over's fade, ``HANDOVER_MPS``): lowered during a stop's last steps, the body moved while feet
+    landed (obstacle: 1500 N and a fallback at the stop's first landing)."""
     body_raise_s: float = 2.5
-    """Time over which the raise is taken in from the walk's start, and given back from a stop (s, > 0),
-    along a quintic step: 2.5 s ends it before the first touchdown of the 3 s arch (a body still
-    rising when the first feet land and take their load made their contacts chatter: step-up-10, 22
-    QP fallbacks at the first landing against 0 with the raise done). 6 cm over 2.5 s peaks at
+    """Time over which the raise is taken in from the walk's start (s, > 0), along a quintic step: 2.5 s
+    ends it before the first touchdown of the 3 s arch (a body still rising when the first feet land and
+    take their load made their contacts chatter: step-up-10, 22 QP fallbacks against 10 with the raise
+    done before). 6 cm over 2.5 s peaks at
     0.045 m/s and 0.055 m/s^2 (46 N on the robot at 400 kg)."""
     keep_out_x_m: tuple[tuple[float, float], ...] = ()
     """Bands ``[x0_m, x1_m]`` of world x (across the whole width) where no foothold may fall: an obstacle
@@ -248,7 +249,9 @@ class TerrainAdaptiveHost:
         """Holds ended by ``hold_limit_s`` (their reaching feet's steps counted missed)."""
         self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
         self._raise_from = (0.0, 0.0, 0.0)        # the raise's blend: start time (s), from and to height (m)
-        self._carry: tuple[float, np.ndarray, float] | None = None   # offsets left by a walk: start, (n, 6), span
+        self._carry: tuple[float, np.ndarray, float, np.ndarray] | None = None
+        """Offsets a walk left in the references: start (s), per leg ``(n, 6)``, fade time (s), body ``(6,)``."""
+        self._prev_body = np.zeros(6)             # the last walking tick's body reference
         self.active = False
         """The last tick was adapted (walking)."""
 
@@ -272,7 +275,8 @@ class TerrainAdaptiveHost:
                 # estimate's correction, what is left of the raise) fades out from here, without a step
                 delta = self._prev_leg - np.array([np.asarray(r.pose, dtype=float) for r in hs.targets])
                 span = float(np.max(np.abs(delta[:, :3])))
-                self._carry = (state.t_s, delta, max(HANDOVER_MIN_S, span / HANDOVER_MPS))
+                body_delta = self._prev_body - np.asarray(hs.body_ref, dtype=float)
+                self._carry = (state.t_s, delta, max(HANDOVER_MIN_S, span / HANDOVER_MPS), body_delta)
             self.active = False
             self._prev_leg = None
             self._hold_t0 = None
@@ -399,7 +403,7 @@ class TerrainAdaptiveHost:
         _track(self._body, self._body_v, np.array([want_dz, want_tilt[0], want_tilt[1]]), cfg.body_omega_rps,
                cfg.body_accel_mps2 * scale, cfg.body_rate_mps * scale, dt)
         body_int = body_plan.copy()
-        body_int[2] += self._body[0] + self._raise(state.t_s, walking)
+        body_int[2] += self._body[0] + self._raise(state.t_s)
         body_int[3:5] += self._body[1:]
         # the estimate closes the loop on height and attitude
         est = np.asarray(state.body_pose, dtype=float)
@@ -439,6 +443,7 @@ class TerrainAdaptiveHost:
                     wrench = np.concatenate([rot @ w[:3], rot @ w[3:]])
             targets.append(replace(ref, pose=leg, pose_rate=rate, external_wrench_n=wrench))
         self._prev_leg = legs_now
+        self._prev_body = body_int
         self.active = True
         stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
@@ -447,7 +452,7 @@ class TerrainAdaptiveHost:
         """``hs`` with the references' offsets left at the end of a walk, fading out (quintic, in place of a step)."""
         if self._carry is None:
             return hs
-        t0, delta, span_s = self._carry
+        t0, delta, span_s, body_delta = self._carry
         x = (t_s - t0) / span_s
         if x >= 1.0:
             self._carry = None
@@ -456,17 +461,12 @@ class TerrainAdaptiveHost:
         targets = tuple(replace(ref, pose=np.asarray(ref.pose, dtype=float) + (1.0 - q) * delta[i],
                                 pose_rate=np.asarray(ref.pose_rate, dtype=float) - dq / span_s * delta[i])
                         for i, ref in enumerate(hs.targets))
-        return HostStep(targets, hs.wheels, hs.mode, hs.body_ref, hs.stance_w)
+        body = np.asarray(hs.body_ref, dtype=float) + (1.0 - q) * body_delta
+        return HostStep(targets, hs.wheels, hs.mode, body, hs.stance_w)
 
-    def _raise(self, t_s: float, walking: "WalkingMode | None") -> float:
-        """The body's raise at ``t_s`` (m): taken in from the walk's start, given back from a stop (quintic)."""
+    def _raise(self, t_s: float) -> float:
+        """The body's raise at ``t_s`` (m): taken in from the walk's start (quintic); the hand-over gives it back."""
         t0, h0, h1 = self._raise_from
-        stopping = walking is not None and not walking.running()
-        if stopping and h1 != 0.0:
-            # the stop: from where the raise is now down to 0 over body_raise_s
-            h0, h1 = self._raise_at(t_s, t0, h0, h1), 0.0
-            t0 = t_s
-            self._raise_from = (t0, h0, h1)
         return self._raise_at(t_s, t0, h0, h1)
 
     def _raise_at(self, t_s: float, t0: float, h0: float, h1: float) -> float:

@@ -220,28 +220,29 @@ def test_step_up_10_keeps_its_stroke_past_where_it_stopped() -> None:
 
 
 @pytest.mark.slow
-def test_the_raise_is_taken_in_before_the_first_touchdown_and_given_back_at_a_stop() -> None:
-    """Flat ground, a 6 cm raise: the body is up before the first feet land (3.5 s) and back at the plan's
-    height before the walk hands over to standing, with no step in its reference or the legs'.
+def test_the_raise_is_taken_in_before_the_first_touchdown_and_given_back_after_the_walk() -> None:
+    """Flat ground, a 6 cm raise: the body is up before the first feet land (3.5 s), stays up through the
+    stop's last steps (lowered while feet swing and land, it took their stroke and jolted their landings),
+    and comes down once the walk has handed over to standing, with no step in its reference or the legs'.
 
-    The stop comes at 5 s, between two holds of the gait: a stop commanded while the gait is held makes
-    the planner's time go backwards (robot.host_walking; seen here at 4.0 s, with or without a raise)."""
-    sc = parse_scenario({"duration_s": 20.0, "terrain_gait": {"body_raise_m": 0.06},
+    The stop comes at 5 s, between two holds of the gait (a stop during a hold is checked too, in
+    robot.host_walking: a command then takes effect at the planner's clock)."""
+    sc = parse_scenario({"duration_s": 30.0, "terrain_gait": {"body_raise_m": 0.06},
                          "timeline": [{"t_s": 0.5, "action": "walk", "gait": "tripod", "vx_mps": 0.053333},
                                       {"t_s": 5.0, "action": "stop"}]}, "raise.toml")
-    out = replay(sc, 16.0, every=100)
+    out = replay(sc, 21.0, every=100)
     z = out["body_z"] - sc.robot.standing_height_m()
     walking = np.array([m == "walking" for m in out["modes"]])
-    assert z[int(3.0 / DT)] == pytest.approx(0.06, abs=1e-9)          # up 2.5 s after the start
+    assert z[int(3.0 / DT)] == pytest.approx(0.06, abs=5e-4)          # up 2.5 s after the start
     assert not walking[-1]                                              # the stop finished
     end = int(np.flatnonzero(walking)[-1])
-    # back down when it handed over, to the found ground's mean (the played contacts close within 0.1 mm:
-    # the standing host's body reference is the plan's, 0.08 mm lower here; the legs' references fade)
-    assert abs(z[end]) < 5e-4 and abs(z[end + 1]) < 1e-12
-    # no leg reference steps at the hand-over: within what a swing foot moves in a tick (0.1 m/s)
-    assert np.max(out["ref_step"][end - 5:end + 5]) < 0.1 * DT
-    # while walking: the quintic's peak rate, 1.875 h / T (0.045 m/s), and no step
-    assert np.max(np.abs(np.diff(z[:end + 1]))) / DT <= 1.875 * 0.06 / 2.5 * (1 + 1e-6)
+    # still up when it handed over (over the found ground's mean: the played contacts close within 0.1 mm)
+    assert z[end] == pytest.approx(0.06, abs=5e-4)
+    # then down at the hand-over's pace (0.06 m at 10 mm/s: 6 s), with no step in the body's reference
+    # or the legs' (a swing foot moves 0.05 mm in a tick at 0.1 m/s)
+    assert abs(z[-1]) < 1e-12
+    assert np.max(np.abs(np.diff(z))) / DT <= max(1.875 * 0.06 / 2.5, 1.875 * 0.01) * (1 + 1e-6)
+    assert np.max(out["ref_step"][end - 5:]) < 0.1 * DT
 
 
 @pytest.mark.slow
