@@ -132,15 +132,15 @@ class TerrainAdaptConfig:
     top while the body is still half a step lower, and needs more of the upward stroke: raising the body
     by this much moves every foot that much down its stroke (the thrusts change by under 0.2 %: the
     cylinders' angles barely change). It is taken in from the walk's start along a quintic over
-    ``body_raise_s``, and given back once the walk has handed over to standing (the
-    hand-over's fade, ``HANDOVER_MPS``): lowered during a stop's last steps, the body moved while feet
-    landed (obstacle: 1500 N and a fallback at the stop's first landing)."""
+    ``body_raise_s``, and given back once the walk has handed over to standing (the hand-over's fade,
+    ``HANDOVER_MPS``): lowered during a stop's last steps, the body moved while feet landed and took the
+    stroke of those still swinging (obstacle: 1500 N and a fallback at the stop's first landing, then
+    leg 2 closed an actuator to 0.8499 m at 63.7 s)."""
     body_raise_s: float = 2.5
     """Time over which the raise is taken in from the walk's start (s, > 0), along a quintic step: 2.5 s
     ends it before the first touchdown of the 3 s arch (a body still rising when the first feet land and
     take their load made their contacts chatter: step-up-10, 22 QP fallbacks against 10 with the raise
-    done before). 6 cm over 2.5 s peaks at
-    0.045 m/s and 0.055 m/s^2 (46 N on the robot at 400 kg)."""
+    done before). 6 cm over 2.5 s peaks at 0.045 m/s and 0.055 m/s^2 (46 N on the robot at 400 kg)."""
     keep_out_x_m: tuple[tuple[float, float], ...] = ()
     """Bands ``[x0_m, x1_m]`` of world x (across the whole width) where no foothold may fall: an obstacle
     marked ahead, its footprint widened by the wheel's reach at its height and a margin (the host is told
@@ -250,7 +250,8 @@ class TerrainAdaptiveHost:
         self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
         self._raise_from = (0.0, 0.0, 0.0)        # the raise's blend: start time (s), from and to height (m)
         self._carry: tuple[float, np.ndarray, float, np.ndarray] | None = None
-        """Offsets a walk left in the references: start (s), per leg ``(n, 6)``, fade time (s), body ``(6,)``."""
+        """Offsets a walk left in the references: start (s), per leg ``(n, 6)``, fade time (s), body ``(6,)``.
+        A walk started again before they are gone drops what is left (its own adaptation starts afresh)."""
         self._prev_body = np.zeros(6)             # the last walking tick's body reference
         self.active = False
         """The last tick was adapted (walking)."""
