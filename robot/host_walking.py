@@ -191,16 +191,29 @@ class WalkingMode:
 
     def stop(self, t_s: float) -> None:
         """Finish the current steps and come back to standing (the planner's stop)."""
-        self.state.planner.stop(self.gait_time(t_s))
+        self.state.planner.stop(self._command_time(t_s))
 
     def set_twist(self, t_s: float, twist: np.ndarray) -> None:
         """Change the commanded body twist ``(3,)``."""
         self._check_turn(t_s, self.state.planner, float(np.asarray(twist, dtype=float)[2]))
-        self.state.planner.set_twist(self.gait_time(t_s), np.asarray(twist, dtype=float))
+        self.state.planner.set_twist(self._command_time(t_s), np.asarray(twist, dtype=float))
 
     def switch_gait(self, t_s: float, gait: str, cycle_s: float | None = None) -> None:
         """Switch gait (the planner picks the safe instant)."""
-        self.state.planner.switch_gait(self.gait_time(t_s), gait, cycle_s)
+        self.state.planner.switch_gait(self._command_time(t_s), gait, cycle_s)
+
+    def _command_time(self, t_s: float) -> float:
+        """The planner time at which an operator's command at host time ``t_s`` takes effect.
+
+        The gait time, but while the gait is held (or has been) no later than the planner's own clock: a
+        command comes before this tick's clock advance, and the held clock then stands (or creeps) behind
+        ``t_s`` minus the time held so far; a command ahead of the planner made its next update go back in
+        time (a stop during a hold: ``GaitTimeError``). Never held, it is the host's time exactly.
+        """
+        t = self.gait_time(t_s)
+        if self._held_s > 0.0 or self._hold_u > 0.0:
+            t = min(t, self._planner_t_s)
+        return t
 
     # The gait clock ------------------------------------------------------------------
     def hold(self, on: bool, ramp_s: float = 0.1) -> None:
@@ -208,8 +221,9 @@ class WalkingMode:
 
         The gait clock's rate goes from 1 to 0 (or back) along a smoothstep over ``ramp_s`` (s) of
         host time: the plan slows to a stand and starts again with no step in any reference's
-        position, velocity or acceleration. A ramp once begun runs to its end. While held, the planner, the smoother's nominal, the load transfers
-        and the lift-offs stand still; the feet and the body hold where the plan has them.
+        position, velocity or acceleration. A ramp once begun runs to its end. While held, the
+        planner, the smoother's nominal, the load transfers and the lift-offs stand still; the feet
+        and the body hold where the plan has them.
         """
         if not (math.isfinite(ramp_s) and ramp_s > 0.0):
             raise HostStateError(f"gait hold ramp must be a finite time > 0 s, got {ramp_s!r}")
@@ -351,7 +365,7 @@ class WalkingMode:
         pose, rate = np.empty((n, 6)), np.empty((n, 6))
         host_kernels.leg_references(feet.positions_m, feet.velocities_mps, yaw.yaw_rad, yaw.rate_radps, pose, rate)
         return [LegReference(p, r, None, w if s > 0 else None)
-                for p, r, w, s in zip(pose, rate, wrenches, stance.tolist())]
+                for p, r, w, s in zip(pose, rate, wrenches, stance.tolist(), strict=True)]
 
     def _update_feet(self, t_s: float) -> None:
         st = self.state

@@ -39,7 +39,10 @@ state gives the host (the estimated body pose, the contacts detected on the load
   arch on top). The estimate closes the loop: the difference between the intended and the
   estimated height and attitude is integrated (``feedback_1ps``) into the commanded body.
 
-In wheel or standing modes the references pass through unchanged.
+In wheel or standing modes the references pass through unchanged, but for what the adaptation added to
+them when a walk hands over (the found ground, the estimate's correction, the body's raise): that
+fades out at ``HANDOVER_MPS`` instead of stepping. The body's raise (``body_raise_m``) lifts the walk
+in the legs' stroke; it is taken in from the walk's start and given back by that fade.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gait.blends import quintic_step
 from legs.errors import ConfigError
 from legs.rotation import rpy_to_matrix
 from robot.config import RobotConfig
@@ -69,6 +73,16 @@ descent: without contact it reaches on down."""
 HOLD_MARGIN_S = 0.05
 """Gait time (s) before the plan's touchdown at which a held gait stands still: half the plan's
 touchdown load transfer (the other feet lift off at the touchdown and unload after it)."""
+BODY_RAISE_MAX_M = 0.1
+"""Largest ``body_raise_m`` (m): the standing feet then sit 0.1 m lower in their stroke, which keeps
+0.13 m of it below them (a late foot reaches down up to ``reach_limit_m``, 0.12 m)."""
+HANDOVER_MPS = 0.01
+"""Rate (m/s) at which the offsets the adaptation left in the references fade once a walk hands over to
+standing (or the wheels): the wheel mode's own pace for undoing its load-sharing lift (``straighten_lift_mps``).
+A handed-over reference that stepped by them (the found ground, the estimate's height correction: millimetres)
+drove the legs to their thrust limit (compound on the realistic sensors: 21 QP fallbacks at the hand-over)."""
+HANDOVER_MIN_S = 0.5
+"""Shortest fade of those offsets (s)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -113,6 +127,30 @@ class TerrainAdaptConfig:
     """Integral gain on the intended-minus-estimated body height and attitude (1/s)."""
     feedback_limit_m: float = 0.03
     """Bound of the integrated height correction (m); the attitude's is this over 1 m (rad)."""
+    body_raise_m: float = 0.0
+    """Height the body walks above the standing height while it walks (m, 0 to ``BODY_RAISE_MAX_M``).
+
+    The standing pose sits high in the legs' stroke: from it a foot rises 0.13-0.14 m before an
+    actuator closes to its 0.85 m minimum, and reaches 0.23-0.26 m down before one opens to 1.25 m
+    (legs.kinematics workspace, the foot level). A walk over a 10 cm step swings its arch from the step's
+    top while the body is still half a step lower, and needs more of the upward stroke: raising the body
+    by this much moves every foot that much down its stroke (the thrusts change by under 0.2 %: the
+    cylinders' angles barely change). It is taken in from the walk's start along a quintic over
+    ``body_raise_s``, and given back once the walk has handed over to standing (the hand-over's fade,
+    ``HANDOVER_MPS``): lowered during a stop's last steps, the body moved while feet landed and took the
+    stroke of those still swinging (obstacle: 1500 N and a fallback at the stop's first landing, then
+    leg 2 closed an actuator to 0.8499 m at 63.7 s)."""
+    body_raise_s: float = 2.5
+    """Time over which the raise is taken in from the walk's start (s, > 0), along a quintic step: 2.5 s
+    ends it before the first touchdown of the 3 s arch (a body still rising when the first feet land and
+    take their load made their contacts chatter: step-up-10, 22 QP fallbacks against 10 with the raise
+    done before). 6 cm over 2.5 s peaks at 0.045 m/s and 0.055 m/s^2 (46 N on the robot at 400 kg)."""
+    keep_out_x_m: tuple[tuple[float, float], ...] = ()
+    """Bands ``[x0_m, x1_m]`` of world x (across the whole width) where no foothold may fall: an obstacle
+    marked ahead, its footprint widened by the wheel's reach at its height and a margin (the host is told
+    where it is; it does not sense it). Handed to the walk's foot planner at the walk's start
+    (:meth:`gait.footholds.FootPlanner.set_keep_out`): a foothold inside a band moves to its nearer end,
+    and the step after it goes over the band."""
     aim_omega_rps: float = 20.0
     """Natural frequency of the critically damped tracker that moves a swing foot's aimed ground, and a
     foot's offset from the plan's footprint, to a new value (rad/s): 0.1 s of lag, no step."""
@@ -132,9 +170,25 @@ class TerrainAdaptConfig:
     the plan's touchdown, and the gait stands still before the other feet's lift-off."""
 
     def __post_init__(self) -> None:
+        try:
+            bands = tuple((float(a), float(b)) for a, b in self.keep_out_x_m)
+        except (TypeError, ValueError):
+            bands = ()
+        if (len(bands) != len(self.keep_out_x_m)
+                or not all(math.isfinite(a) and math.isfinite(b) and a < b for a, b in bands)):
+            raise ConfigError(f"terrain adaptation keep_out_x_m must be [x0_m, x1_m] pairs of finite numbers with "
+                              f"x0_m < x1_m, got {self.keep_out_x_m!r}")
+        object.__setattr__(self, "keep_out_x_m", bands)
+        if not (isinstance(self.body_raise_s, (int, float)) and math.isfinite(self.body_raise_s)
+                and self.body_raise_s > 0.0):
+            raise ConfigError(f"terrain adaptation body_raise_s must be a finite time > 0 s, got {self.body_raise_s!r}")
+        r = self.body_raise_m
+        if not isinstance(r, (int, float)) or isinstance(r, bool) or not 0.0 <= r <= BODY_RAISE_MAX_M:
+            raise ConfigError(f"terrain adaptation body_raise_m must be a number in [0, {BODY_RAISE_MAX_M}] m, "
+                              f"got {r!r}")
         for name in ("reach_speed_mps", "reach_accel_mps2", "reach_limit_m", "follow_slope", "body_rate_mps",
-                     "feedback_1ps", "feedback_limit_m", "body_accel_mps2", "body_omega_rps", "aim_omega_rps",
-                     "aim_accel_mps2", "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
+                     "feedback_1ps", "feedback_limit_m", "body_raise_m", "body_accel_mps2", "body_omega_rps",
+                     "aim_omega_rps", "aim_accel_mps2", "aim_speed_mps", "hold_limit_s", "hold_ramp_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise ConfigError(f"terrain adaptation {name} must be a finite number >= 0, got {v!r}")
@@ -199,6 +253,11 @@ class TerrainAdaptiveHost:
         self.hold_timeouts = 0
         """Holds ended by ``hold_limit_s`` (their reaching feet's steps counted missed)."""
         self._hold_t0: float | None = None        # host time the current hold began (None: not holding)
+        self._raise_from = (0.0, 0.0, 0.0)        # the raise's blend: start time (s), from and to height (m)
+        self._carry: tuple[float, np.ndarray, float, np.ndarray] | None = None
+        """Offsets a walk left in the references: start (s), per leg ``(n, 6)``, fade time (s), body ``(6,)``.
+        A walk started again before they are gone drops what is left (its own adaptation starts afresh)."""
+        self._prev_body = np.zeros(6)             # the last walking tick's body reference
         self.active = False
         """The last tick was adapted (walking)."""
 
@@ -217,10 +276,17 @@ class TerrainAdaptiveHost:
         """The inner host's step, its references adapted while walking."""
         hs = self.inner.step(state)
         if hs.mode != "walking":
+            if self.active and self._prev_leg is not None:
+                # the walk handed over: what the adaptation added to the references (the found ground, the
+                # estimate's correction, what is left of the raise) fades out from here, without a step
+                delta = self._prev_leg - np.array([np.asarray(r.pose, dtype=float) for r in hs.targets])
+                span = float(np.max(np.abs(delta[:, :3])))
+                body_delta = self._prev_body - np.asarray(hs.body_ref, dtype=float)
+                self._carry = (state.t_s, delta, max(HANDOVER_MIN_S, span / HANDOVER_MPS), body_delta)
             self.active = False
             self._prev_leg = None
             self._hold_t0 = None
-            return hs
+            return self._carried(state.t_s, hs)
         cfg, dt, n, robot = self.config, self.dt, self.n_legs, self.robot
         body_plan = np.asarray(hs.body_ref, dtype=float)
         plan_world = np.array([foot_world_from_leg(robot, i, body_plan, hs.targets[i].pose) for i in range(n)])
@@ -230,6 +296,11 @@ class TerrainAdaptiveHost:
         contacts = np.asarray(state.contacts, dtype=bool)
         # the plan's flat stance height of each foot: where it stands when loaded
         if not self.active:
+            self._raise_from = (state.t_s, 0.0, cfg.body_raise_m)
+            walking_mode = self._walking()
+            if walking_mode is not None and cfg.keep_out_x_m:
+                o = walking_mode.state.origin
+                walking_mode.state.planner.set_keep_out(cfg.keep_out_x_m, (o[0], o[1], o[5]))
             self._stance_z = plan_z.copy()
             self._prev_plan_z = plan_z.copy()
             self.found[:] = True
@@ -343,7 +414,7 @@ class TerrainAdaptiveHost:
         _track(self._body, self._body_v, np.array([want_dz, want_tilt[0], want_tilt[1]]), cfg.body_omega_rps,
                cfg.body_accel_mps2 * scale, cfg.body_rate_mps * scale, dt)
         body_int = body_plan.copy()
-        body_int[2] += self._body[0]
+        body_int[2] += self._body[0] + self._raise(state.t_s)
         body_int[3:5] += self._body[1:]
         # the estimate closes the loop on height and attitude
         est = np.asarray(state.body_pose, dtype=float)
@@ -383,9 +454,35 @@ class TerrainAdaptiveHost:
                     wrench = np.concatenate([rot @ w[:3], rot @ w[3:]])
             targets.append(replace(ref, pose=leg, pose_rate=rate, external_wrench_n=wrench))
         self._prev_leg = legs_now
+        self._prev_body = body_int
         self.active = True
         stance_w = np.where(reaching, 0.0, np.asarray(hs.stance_w))
         return HostStep(tuple(targets), hs.wheels, hs.mode, body_int, stance_w)
+
+    def _carried(self, t_s: float, hs: HostStep) -> HostStep:
+        """``hs`` with the references' offsets left at the end of a walk, fading out (quintic, in place of a step)."""
+        if self._carry is None:
+            return hs
+        t0, delta, span_s, body_delta = self._carry
+        x = (t_s - t0) / span_s
+        if x >= 1.0:
+            self._carry = None
+            return hs
+        q, dq, _ = quintic_step(x)
+        targets = tuple(replace(ref, pose=np.asarray(ref.pose, dtype=float) + (1.0 - q) * delta[i],
+                                pose_rate=np.asarray(ref.pose_rate, dtype=float) - dq / span_s * delta[i])
+                        for i, ref in enumerate(hs.targets))
+        body = np.asarray(hs.body_ref, dtype=float) + (1.0 - q) * body_delta
+        return HostStep(targets, hs.wheels, hs.mode, body, hs.stance_w)
+
+    def _raise(self, t_s: float) -> float:
+        """The body's raise at ``t_s`` (m): taken in from the walk's start (quintic); the hand-over gives it back."""
+        t0, h0, h1 = self._raise_from
+        return self._raise_at(t_s, t0, h0, h1)
+
+    def _raise_at(self, t_s: float, t0: float, h0: float, h1: float) -> float:
+        x, _, _ = quintic_step(min(max((t_s - t0) / self.config.body_raise_s, 0.0), 1.0))
+        return h0 + (h1 - h0) * x
 
     def _walking(self) -> "WalkingMode | None":
         host = getattr(self.inner, "host", None)
