@@ -88,6 +88,10 @@ class BinaryCodec:
             if f.type == "object" or (f.type not in (*_SCALAR, "str")
                                       and not (f.type.endswith("[]") and f.type[:-2] in _ARRAY)):
                 raise ValueError(f"{kind}: field {f.name!r} of type {f.type!r}: no binary form")
+            if f.nullable and f.type != "float[]":
+                # the layout has a null flag only where decode reads it: float arrays
+                raise ValueError(f"{kind}: nullable field {f.name!r} of type {f.type!r}: no binary form "
+                                 f"(only float[] fields may be null)")
         self._fields = fields
         self._names = tuple(f.name for f in fields)
         self._arrays = tuple(f for f in fields if f.type.endswith("[]"))

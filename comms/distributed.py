@@ -220,7 +220,9 @@ def freeze_startup_objects() -> None:
     85 ms (and collections of the middle generation up to 5 ms), a tick 20 ms late and resent.
     Frozen (``gc.freeze``), those objects are never traversed again and a collection only sees what
     was made after. What a node computes is unchanged: the collector frees unreachable cycles, it
-    does not touch the numbers. Called once per node process, just before its lockstep starts.
+    does not touch the numbers. Called once per node, just before its lockstep starts; the node's
+    ``finally`` undoes it (``gc.unfreeze``), so a node served inside a longer-lived process leaves no
+    frozen garbage behind.
     """
     gc.collect()
     gc.freeze()
@@ -296,6 +298,7 @@ def serve_plant(conf: SessionConfig, plant: RobotPlant, start: StandingStart, ro
                 bar.close()
             stats = _plant_stats(node, plant, done, wall, lat[:done], barrier.trimmed())
         finally:
+            gc.unfreeze()
             node.close()
             if stage_dir is not None:
                 stages.save(stage_dir / f"{PLANT_NODE}.json")
@@ -431,6 +434,7 @@ def serve_host(conf: SessionConfig, spec: RunSpec, stop: threading.Event, start_
                     "faults": [f.reason for f in node.faults], "rejected": node.rejects.by_problem(),
                     **({} if figures is None else {"touchdowns": figures()})}
         finally:
+            gc.unfreeze()
             watch.close()
             node.close()
             if stage_dir is not None:
@@ -462,7 +466,6 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
         starts = [None if start is None else start[i] for i in legs]
         groups = params.get("leg_groups")
         group: LegGroupNode | None = None
-        freeze_startup_objects()
         if groups is not None:
             if list(legs) not in groups:
                 raise ValueError(f"the plant groups the legs as {groups}; this process serves legs {list(legs)}, "
@@ -476,6 +479,7 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
                              start_reading=starts[j])
                      for j, i in enumerate(legs)]
         try:
+            freeze_startup_objects()
             names = ", ".join(n.name for n in nodes)
             how = (f"{conf.keys.group_sensors(legs)} + {conf.keys.legs_target} -> group cmd" if group is not None
                    else f"{conf.keys.root}/leg/<i>/sensors + target -> cmd")
@@ -486,6 +490,7 @@ def serve_legs(conf: SessionConfig, spec: RunSpec, legs: Sequence[int], stop: th
                      "seeds": n.seeds, "deadline_misses": n.deadline_misses, "rejected": n.rejects.by_problem()}
                     for n in nodes]
         finally:
+            gc.unfreeze()
             if group is not None:
                 group.close()
             else:

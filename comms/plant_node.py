@@ -344,7 +344,7 @@ class PlantNode:
                     future = True
             if took and self._all_in():  # wake the stepping thread once, for the last answer
                 self._cond.notify_all()
-        if future:
+        if future:  # once per message; the per-leg ``rejected`` counters above count each of its legs
             self.rejects.record(key, "tick", f"command for tick {tick}, expected {expected}")
         for leg in rejoined:
             self._leg_event(leg, "rejoined")

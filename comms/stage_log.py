@@ -95,7 +95,7 @@ class StageLog:
         self._marks.setdefault(name + CPU_SUFFIX, {}).setdefault(int(tick), time.thread_time() if cpu is None else cpu)
 
     def marks(self) -> dict[str, dict[int, float]]:
-        """A copy: ``{mark: {tick: perf_counter s}}``."""
+        """A copy: ``{mark: {tick: s}}`` (``perf_counter``; ``thread_time`` for the ``CPU_SUFFIX`` marks)."""
         return {k: dict(v) for k, v in list(self._marks.items())}
 
     def save(self, path: str | Path) -> None:
@@ -116,7 +116,7 @@ def stage_log_from_env(env: Mapping[str, str] | None = None) -> tuple[StageLog, 
 
 
 def load_stage_logs(directory: str | Path) -> dict[str, dict[int, float]]:
-    """Every ``*.json`` stage log of a run's directory merged: ``{mark: {tick: t_s}}``."""
+    """Every ``*.json`` stage log of a run's directory merged: ``{mark: {tick: s}}`` (as :meth:`StageLog.marks`)."""
     out: dict[str, dict[int, float]] = {}
     for path in sorted(Path(directory).glob("*.json")):
         for name, rows in json.loads(path.read_text()).items():

@@ -34,6 +34,28 @@ from legs.config import DEFAULT_LEG, LegConfig
 from legs.errors import ConfigError, require_finite
 
 
+def keep_out_bands(bands_x_m: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    """Keep-out bands ``(n, 2)`` [x0_m, x1_m], checked and in ascending order.
+
+    Raises:
+        ConfigError: a band that is not two finite real numbers (not bools, not text) with
+            ``x0_m < x1_m``, or two bands that overlap (one band covers both: a foothold moved out
+            of one must not land in the other).
+    """
+    def real(v: object) -> bool:
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+    rows = [list(b) if isinstance(b, (list, tuple, np.ndarray)) else None for b in bands_x_m]
+    if not all(r is not None and len(r) == 2 and all(real(v) and math.isfinite(float(v)) for v in r)
+               and float(r[0]) < float(r[1]) for r in rows):
+        raise ConfigError(f"keep-out bands must be [x0_m, x1_m] pairs of finite numbers with x0_m < x1_m, "
+                          f"got {bands_x_m!r}")
+    bands = np.array(sorted((float(a), float(b)) for a, b in rows), dtype=float).reshape(-1, 2)  # type: ignore[misc]
+    if len(bands) > 1 and np.any(bands[1:, 0] <= bands[:-1, 1]):
+        raise ConfigError(f"keep-out bands must not overlap or touch (make them one band), got {bands_x_m!r}")
+    return bands
+
+
 @dataclass(slots=True)
 class FootTargets:
     """Nominal foot references of all legs at one instant (arrays owned by the planner).
@@ -220,15 +242,9 @@ class FootPlanner:
         first swing has advanced (their references would step by the move times the arch's progress).
 
         Raises:
-            ConfigError: a band that is not two finite numbers with ``x0_m < x1_m``, or a bad origin.
+            ConfigError: bands that :func:`keep_out_bands` refuses, or a bad origin.
         """
-        try:
-            bands = np.asarray(bands_x_m, dtype=float).reshape(-1, 2) if len(bands_x_m) else np.zeros((0, 2))
-        except (TypeError, ValueError):
-            bands = np.full((1, 2), np.nan)
-        if not np.all(np.isfinite(bands)) or np.any(bands[:, 0] >= bands[:, 1]):
-            raise ConfigError(f"keep-out bands must be [x0_m, x1_m] pairs of finite numbers with x0_m < x1_m, "
-                              f"got {np.asarray(bands_x_m).tolist()!r}")
+        bands = keep_out_bands(bands_x_m)
         o = np.asarray(origin, dtype=float).reshape(-1)
         if o.shape != (3,) or not np.all(np.isfinite(o)):
             raise ConfigError(f"keep-out origin must be 3 finite numbers [x_m, y_m, yaw_rad], got {origin!r}")

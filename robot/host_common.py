@@ -88,8 +88,16 @@ class StanceStatics:
         self._key = None
 
     def wrenches(self, body: np.ndarray, stance: np.ndarray, feet: np.ndarray) -> np.ndarray:
-        """Wrenches ``(n_legs, 6)`` in leg frames: body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``."""
+        """Wrenches ``(n_legs, 6)`` in leg frames: body pose ``(6,)``, weights ``(n_legs,)``, feet ``(n_legs, 6)``.
+
+        Raises:
+            ValueError: an argument of another shape (the compiled solve does not check its indices).
+        """
         stance = np.asarray(stance, dtype=float)
+        n = self.robot.n_legs
+        if np.shape(body) != (6,) or stance.shape != (n,) or np.shape(feet) != (n, 6):
+            raise ValueError(f"stance statics: body pose {np.shape(body)}, stance weights {stance.shape} and feet "
+                             f"{np.shape(feet)} must be (6,), ({n},) and ({n}, 6)")
         if (self._key is not None and self._body is not None and self._feet is not None
                 and host_kernels.statics_unchanged(stance, self._key, body, self._body, feet, self._feet,
                                                    self.refresh_m_rad)):

@@ -178,3 +178,18 @@ def test_kinds_without_a_binary_form_are_refused() -> None:
     with pytest.raises(ValueError, match="'leg_status' has no binary form"):
         BinaryCodec("leg_status")
     assert isinstance(codec("leg_status"), FastCodec)
+
+
+def test_a_nullable_field_other_than_a_float_array_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The layout flags null only where decode reads the flag (float arrays): any other nullable type is refused."""
+    from dataclasses import replace
+
+    import comms.binary as binary
+
+    kind = BINARY_KINDS[0]
+    spec = MESSAGES[kind]
+    non_float = next(f for f in spec.fields if f.type != "float[]")
+    patched = replace(spec, fields=tuple(replace(f, nullable=True) if f is non_float else f for f in spec.fields))
+    monkeypatch.setitem(binary.MESSAGES, kind, patched)
+    with pytest.raises(ValueError, match=rf"nullable field '{non_float.name}' of type '{non_float.type}'"):
+        BinaryCodec(kind)

@@ -11,6 +11,7 @@ numpy's rcond, so the two agree to round-off (1e-12 relative; on this machine th
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from legs.config import GRAVITY_MPS2
 from legs.rotation import rpy_to_matrix, skew
@@ -92,12 +93,23 @@ def test_the_statics_entry_point_takes_a_bool_stance_and_names_bad_shapes(rng: n
     stance = np.array([False, True, False, True, False, True])
     assert _close(least_norm_ground_forces_n(contacts, com, 5000.0, stance),
                   _lstsq_forces(contacts, com, 5000.0, stance))
-    try:
+    with pytest.raises(ValueError, match=r"\(5,\)"):
         least_norm_ground_forces_n(contacts, com, 5000.0, stance[:5])
-    except ValueError as exc:
-        assert "(5,)" in str(exc)
-    else:  # pragma: no cover - the check above must raise
-        raise AssertionError("a support of the wrong length was accepted")
+
+
+def test_stance_statics_refuses_bad_shapes() -> None:
+    """The compiled solve reads its arrays unchecked: a wrong shape is refused first, by name."""
+    robot = RobotConfig()
+    statics = StanceStatics(robot, 1e-3)
+    body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
+    feet = np.zeros((N, 6))
+    feet[:, :3] = robot.hips_m()
+    with pytest.raises(ValueError, match=r"feet \(4, 6\)"):
+        statics.wrenches(body, np.ones(N), feet[:4])
+    with pytest.raises(ValueError, match=r"stance weights \(5,\)"):
+        statics.wrenches(body, np.ones(5), feet)
+    with pytest.raises(ValueError, match=r"body pose \(3,\)"):
+        statics.wrenches(body[:3], np.ones(N), feet)
 
 
 def test_stance_wrenches_are_the_per_leg_numpy(rng: np.random.Generator) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from gait.config import GaitConfig
-from gait.footholds import make_planner
+from gait.footholds import keep_out_bands, make_planner
 from legs.errors import ConfigError
 from legs.kinematics import Kinematics
 from robot.config import RobotConfig
@@ -121,8 +121,13 @@ def test_terrain_gait_settings_are_refused_by_key_with_their_range() -> None:
         parse_scenario({**base, "terrain_gait": {"keep_out_x_m": [[2.0, 1.0]]}}, "x.toml")
     with pytest.raises(ScenarioError, match=r"unknown terrain_gait keys \['raise'\]"):
         parse_scenario({**base, "terrain_gait": {"raise": 0.05}}, "x.toml")
-    with pytest.raises(ConfigError, match=r"keep-out bands must be"):
-        make_planner(GaitConfig(), RobotConfig().hips_m()).set_keep_out([[1.0, float("nan")]])
+    planner = make_planner(GaitConfig(), RobotConfig().hips_m())
+    for bad in ([[1.0, float("nan")]], [[1, 2], [3]], [1.0, 2.0], [["2.5", "3"]], [[True, 2]]):
+        with pytest.raises(ConfigError, match=r"keep-out bands must be \[x0_m, x1_m\] pairs"):
+            planner.set_keep_out(bad)
+    with pytest.raises(ConfigError, match=r"must not overlap .* got \[\[2.0, 2.6\], \[1.0, 2.1\]\]"):
+        planner.set_keep_out([[2.0, 2.6], [1.0, 2.1]])
+    assert keep_out_bands([[2.0, 2.6], [1.0, 1.9]]).tolist() == [[1.0, 1.9], [2.0, 2.6]]   # in ascending order
     # the defaults change nothing: no raise, no band
     assert TerrainAdaptConfig().body_raise_m == 0.0 and TerrainAdaptConfig().keep_out_x_m == ()
 
@@ -131,6 +136,10 @@ def test_terrain_gait_settings_are_refused_by_key_with_their_range() -> None:
 def test_the_changed_scenarios_parse(name: str) -> None:
     sc = load_scenario(name)
     assert sc.name == name
+    # what each file sets of the adaptation (compound: the defaults, no raise and no band)
+    raise_m, bands = {"step-up-10": (0.05, ((0.9486, 1.235),)), "obstacle": (0.06, ((2.514, 2.907),)),
+                      "compound": (0.0, ())}[name]
+    assert sc.terrain_gait.body_raise_m == raise_m and sc.terrain_gait.keep_out_x_m == bands
 
 
 def test_the_obstacle_is_beyond_the_wheels_and_its_band_keeps_every_wheel_off_it() -> None:
