@@ -9,9 +9,9 @@ Each row of a case: thrust (6), pose estimate (6), length reference (6), velocit
 QP iterations, FK iterations, ok, dense (1.0 when the dense path answered).
 
 The file tests/data/leg_controller_reference.npz was first written at commit 2d6a5c3 (each step a
-chain of small compiled calls and numpy glue), and written again on an AMD EPYC when the MPC's OSQP
-iteration cap went from 200 to 1000 (the recorded OSQP cycles of the unsettled starts had stopped
-at 200), with::
+chain of small compiled calls and numpy glue), and written again at fd226f5 on an AMD EPYC when
+the MPC's OSQP iteration cap went from 200 to 1000 (the recorded OSQP cycles of the unsettled
+starts had stopped at 200), with::
 
     PYTHONPATH=<a worktree of the commit> python tests/leg_reference.py tests/data/leg_controller_reference.npz
 
