@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from legs.kernels import rpy_to_matrix
+
 
 @njit(cache=True)
 def all_finite(x: np.ndarray) -> bool:
@@ -143,19 +145,6 @@ def statics_unchanged(stance: np.ndarray, stance_prev: np.ndarray, body: np.ndar
 
 
 @njit(cache=True)
-def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """:func:`legs.rotation.rpy_to_matrix` compiled: R = Rz(yaw) Ry(pitch) Rx(roll) ``(3, 3)``."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    r = np.empty((3, 3))
-    r[0, 0], r[0, 1], r[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
-    r[1, 0], r[1, 1], r[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
-    r[2, 0], r[2, 1], r[2, 2] = -sp, sr * cp, cr * cp
-    return r
-
-
-@njit(cache=True)
 def least_norm_forces(contacts_m: np.ndarray, com_m: np.ndarray, weight_n: float, support: np.ndarray,
                       out: np.ndarray) -> None:
     """:func:`robot.statics.least_norm_ground_forces_n` compiled, into ``out`` ``(n, 3)`` (N, world).
@@ -219,7 +208,8 @@ def stance_wrenches(body: np.ndarray, feet: np.ndarray, support: np.ndarray, hip
     (zeros elsewhere).
     """
     n = feet.shape[0]
-    r_b = _rpy_matrix(body[3], body[4], body[5])
+    r_b = np.empty((3, 3))
+    rpy_to_matrix(body[3], body[4], body[5], r_b)
     com = np.empty(3)
     for a in range(3):
         com[a] = body[a] + (r_b[a, 0] * com_body_m[0] + r_b[a, 1] * com_body_m[1] + r_b[a, 2] * com_body_m[2])
