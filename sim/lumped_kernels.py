@@ -45,7 +45,7 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
                 hip_in_leg: np.ndarray, thrust: np.ndarray, friction: bool, friction_law: np.ndarray,
                 slope_dt: np.ndarray, rot: np.ndarray, lengths: np.ndarray, rates: np.ndarray,
                 friction_n: np.ndarray, wrench_feet: np.ndarray, wrench_body: np.ndarray,
-                leg_frames: np.ndarray, frames: bool = True) -> None:
+                leg_frames: np.ndarray, frames: bool = True, wrenches: bool = True) -> None:
     """Every output of the module docstring at one physics state.
 
     Args:
@@ -74,8 +74,9 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
         quaternion_matrix(states[j, 3:7], rot[j])
     mu_s, mu_d, preload, v_min, v_s = (friction_law[0], friction_law[1], friction_law[2], friction_law[3],
                                        friction_law[4])
-    for c in range(6):
-        wrench_body[c] = 0.0
+    if wrenches:
+        for c in range(6):
+            wrench_body[c] = 0.0
     pb0, pb1, pb2 = states[0, 0], states[0, 1], states[0, 2]
     vb0, vb1, vb2 = states[0, 7], states[0, 8], states[0, 9]
     wb0, wb1, wb2 = states[0, 10], states[0, 11], states[0, 12]
@@ -118,6 +119,8 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
             rate = n0 * dv0 + n1 * dv1 + n2 * dv2
             lengths[k, i] = length
             rates[k, i] = rate
+            if not wrenches:
+                continue
             force = thrust[k, i]
             if friction:
                 mu = mu_d + (mu_s - mu_d) * math.exp(-((rate / v_s) ** 2))
@@ -138,6 +141,8 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
             wrench_body[3] -= ra1 * fz - ra2 * fy
             wrench_body[4] -= ra2 * fx - ra0 * fz
             wrench_body[5] -= ra0 * fy - ra1 * fx
+        if not wrenches:
+            continue
         wrench_feet[k, 0] = F0
         wrench_feet[k, 1] = F1
         wrench_feet[k, 2] = F2
@@ -186,7 +191,7 @@ def out_offsets(n: int, m: int) -> tuple[int, int, int, int, int, int, int, int]
 
 @njit(cache=True)
 def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out: np.ndarray,
-                frames: bool = True) -> None:
+                frames: bool = True, wrenches: bool = True) -> None:
     """:func:`lumped_legs` on flat buffers, plus the wrenches' points of application and the body's state.
 
     Args:
@@ -199,6 +204,7 @@ def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out:
             world; ``body`` ``(12,)``: [position (m); roll, pitch, yaw (rad); v (m/s); omega
             (rad/s)], world.
         frames: compute the leg frames (:func:`lumped_legs`).
+        wrenches: compute the friction and ``loads`` (:func:`lumped_legs`; else both left as they are).
     """
     n = thrust.shape[0]
     m = thrust.shape[1]
@@ -211,10 +217,11 @@ def lumped_step(states: np.ndarray, consts: np.ndarray, thrust: np.ndarray, out:
                 consts[c_fric] != 0.0, consts[c_law:c_slope], consts[c_slope:c_fric], rot,
                 out[o_len:o_rate].reshape((n, m)), out[o_rate:o_leg].reshape((n, m)),
                 out[o_fric:o_load].reshape((n, m)), loads[1:, 0:6], loads[0, 0:6],
-                out[o_leg:o_fric].reshape((n, 12)), frames)
-    for j in range(n + 1):
-        for c in range(3):
-            loads[j, 6 + c] = states[j, c]
+                out[o_leg:o_fric].reshape((n, 12)), frames, wrenches)
+    if wrenches:
+        for j in range(n + 1):
+            for c in range(3):
+                loads[j, 6 + c] = states[j, c]
     body = out[o_body:o_end]
     r = rot[0]
     for c in range(3):

@@ -129,12 +129,14 @@ class LumpedRobot(PyBulletRobot):
     def _geometry(self) -> np.ndarray:
         """:func:`sim.lumped_kernels.lumped_step`'s flat outputs at the current state (cached read-only).
 
-        Wrenches and friction for the last thrusts; :meth:`_out` cuts the named parts.
+        The geometry, the leg frames and the body's state; not the friction nor the wrenches (parts 4
+        and 5 are not written: no reader needs them at a measured state, and :meth:`advance` works
+        them out for the thrusts it applies). :meth:`_out` cuts the named parts.
         """
         got = self._state_cache.get("geometry")
         if got is None:
             got = np.empty(self._out_at[7])
-            lumped_step(self._raw_state(), self._consts, self._thrust, got, True)   # with the leg frames
+            lumped_step(self._raw_state(), self._consts, self._thrust, got, True, False)   # frames, no wrenches
             got.flags.writeable = False
             self._state_cache["geometry"] = got
         return got
@@ -180,7 +182,7 @@ class LumpedRobot(PyBulletRobot):
         force, torque, world, cid = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME, self._client_id
         consts, thrust, out, loads, bases = self._consts, self._thrust, self._advance_out, self._loads, self._bases
         for _ in range(self.config.substeps):
-            lumped_step(self._raw_state(), consts, thrust, out, False)   # the wrenches; no leg frames
+            lumped_step(self._raw_state(), consts, thrust, out, False, True)   # the wrenches; no leg frames
             for mb, (f, t, com) in zip(bases, loads.tolist(), strict=True):
                 force(mb, -1, f, com, world, cid)
                 torque(mb, -1, t, world, cid)

@@ -164,6 +164,12 @@ def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.
         cut = slice(o[3], o[4])
         assert np.isnan(sub[cut]).all()
         np.testing.assert_array_equal(np.delete(sub, np.r_[cut]), np.delete(flat, np.r_[cut]))
+        # a measured state's call (wrenches=False): the friction and the loads untouched, the rest the same bits
+        measured = np.full(o[7], np.nan)
+        lumped_step(states, consts, thrust, measured, True, False)
+        skipped = np.r_[o[4]:o[6]]
+        assert np.isnan(measured[skipped]).all()
+        np.testing.assert_array_equal(np.delete(measured, skipped), np.delete(flat, skipped))
 
 
 # The world ----------------------------------------------------------------------------
