@@ -102,26 +102,51 @@ class StageClock:
 class _Delegate:
     """Forwards every attribute not defined here to the wrapped object.
 
-    The wrappers bind the clock (``_now``) and the log's ``append`` (``_log``) once, so that a
-    timed call costs its two clock reads and one append.
+    The timed methods are closures set on the instance (:meth:`_time`): the wrapped method, the
+    clock and the log's ``append`` are bound once, so that a timed call costs one Python frame,
+    its two clock reads, one tuple and one append, and no attribute lookup.
     """
 
     def __init__(self, inner: Any, clock: StageClock) -> None:
         self.__dict__["inner"] = inner
         self.__dict__["clock"] = clock
-        self.__dict__["_now"] = clock.now
-        self.__dict__["_log"] = clock.log.append
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.__dict__["inner"], name)
+
+    def _time(self, name: str, key: str, arity: int) -> None:
+        """Set ``self.<name>``: ``inner.<name>`` (``arity`` positional arguments) timed under ``key``."""
+        fn, now, log = getattr(self.__dict__["inner"], name), self.__dict__["clock"].now, self.__dict__["clock"].log.append
+        if arity == 0:
+            def call() -> Any:
+                t0 = now()
+                out = fn()
+                log((key, t0, now()))
+                return out
+        elif arity == 1:
+            def call(a: Any) -> Any:  # type: ignore[misc]
+                t0 = now()
+                out = fn(a)
+                log((key, t0, now()))
+                return out
+        elif arity == 3:
+            def call(a: Any, b: Any, c: Any) -> Any:  # type: ignore[misc]
+                t0 = now()
+                out = fn(a, b, c)
+                log((key, t0, now()))
+                return out
+        else:
+            raise ValueError(f"timed methods take 0, 1 or 3 arguments, got arity {arity}")
+        self.__dict__[name] = call
 
 
 class TimedPlant(_Delegate):
     """A :class:`robot.tick.RobotPlant` that times every call it delegates (keys ``plant.<method>``).
 
-    A plant without ``true_state`` (what :func:`robot.tick.true_state` asks for) is answered
-    None here, as a plain attribute: the delegate's ``__getattr__`` would otherwise raise and
-    catch an AttributeError inside every timed tick.
+    ``read`` (the first call of a tick) also marks the tick's start. A plant without
+    ``true_state`` (what :func:`robot.tick.true_state` asks for) is answered None here, as a plain
+    attribute: the delegate's ``__getattr__`` would otherwise raise and catch an AttributeError
+    inside every timed tick.
     """
 
     def __init__(self, inner: Any, clock: StageClock) -> None:
@@ -129,89 +154,52 @@ class TimedPlant(_Delegate):
         self.n_legs = inner.n_legs
         self.sample_time_s = inner.sample_time_s
         self.true_state = getattr(inner, "true_state", None)
+        read, now, log, start = inner.read, clock.now, clock.log.append, clock.tick_starts.append
 
-    def read(self) -> Any:
-        now = self._now
-        t0 = now()
-        self.clock.tick_starts.append(t0)
-        out = self.inner.read()
-        self._log(("plant.read", t0, now()))
-        return out
+        def timed_read() -> Any:
+            t0 = now()
+            start(t0)
+            out = read()
+            log(("plant.read", t0, now()))
+            return out
 
-    def state(self) -> Any:
-        now = self._now
-        t0 = now()
-        out = self.inner.state()
-        self._log(("plant.state", t0, now()))
-        return out
-
-    def set_wheels(self, wheels: Any) -> None:
-        now = self._now
-        t0 = now()
-        self.inner.set_wheels(wheels)
-        self._log(("plant.set_wheels", t0, now()))
-
-    def apply(self, thrusts: np.ndarray) -> None:
-        now = self._now
-        t0 = now()
-        self.inner.apply(thrusts)
-        self._log(("plant.apply", t0, now()))
-
-    def advance(self) -> None:
-        now = self._now
-        t0 = now()
-        self.inner.advance()
-        self._log(("plant.advance", t0, now()))
-
-    def closure_error_m(self) -> float:
-        now = self._now
-        t0 = now()
-        out = self.inner.closure_error_m()
-        self._log(("plant.closure_error_m", t0, now()))
-        return out
+        self.read = timed_read
+        for name in ("state", "advance", "closure_error_m"):
+            self._time(name, f"plant.{name}", 0)
+        for name in ("set_wheels", "apply"):
+            self._time(name, f"plant.{name}", 1)
 
 
 class TimedHost(_Delegate):
     """A host stage (``step(state) -> HostStep``) timed under ``host.step``."""
 
-    def step(self, state: Any) -> Any:
-        now = self._now
-        t0 = now()
-        out = self.inner.step(state)
-        self._log(("host.step", t0, now()))
-        return out
+    def __init__(self, inner: Any, clock: StageClock) -> None:
+        super().__init__(inner, clock)
+        self._time("step", "host.step", 1)
 
 
 class TimedLeg(_Delegate):
     """A leg controller (``update(t_s, reference, sensors)``) timed under ``leg.update``."""
 
-    def update(self, t_s: float, reference: Any, sensors: Any) -> Any:
-        now = self._now
-        t0 = now()
-        out = self.inner.update(t_s, reference, sensors)
-        self._log(("leg.update", t0, now()))
-        return out
+    def __init__(self, inner: Any, clock: StageClock) -> None:
+        super().__init__(inner, clock)
+        self._time("update", "leg.update", 3)
 
 
 class TimedControl(_Delegate):
     """A :class:`robot.tick.Control` timed under ``control.step`` (host, legs and its own glue)."""
 
-    def step(self, tick: int, state: Any, sensors: Sequence[Any]) -> Any:
-        now = self._now
-        t0 = now()
-        out = self.inner.step(tick, state, sensors)
-        self._log(("control.step", t0, now()))
-        return out
+    def __init__(self, inner: Any, clock: StageClock) -> None:
+        super().__init__(inner, clock)
+        self._time("step", "control.step", 3)
 
 
 class TimedTrace(_Delegate):
     """A run's trace whose ``append`` is timed under ``trace.append``."""
 
-    def append(self, rec: Any) -> None:
-        now = self._now
-        t0 = now()
-        self.inner.append(rec)
-        self._log(("trace.append", t0, now()))
+    def __init__(self, inner: Any, clock: StageClock) -> None:
+        super().__init__(inner, clock)
+        self._time("append", "trace.append", 1)
 
 
 @contextlib.contextmanager

@@ -17,7 +17,9 @@ import numpy as np
 from legs.interfaces import LegSensors
 from robot.config import RobotConfig
 from robot.start import StandingStart, standing_start
-from robot.tick import PlantState, WheelCommand
+from robot.tick import PlantState, WheelCommand, record_builder
+
+_plant_state = record_builder(PlantState)
 
 
 class BulletPlant:
@@ -54,9 +56,12 @@ class BulletPlant:
         return float(self.world.t_s)
 
     def _measure(self) -> PlantState:
-        body, twist = self.world.body_state()
-        contacts, loads = self.world.foot_contacts()
-        return PlantState(self.t_s, np.asarray(contacts), body, twist, np.asarray(loads, dtype=float))
+        world = self.world
+        body, twist = world.body_state()
+        contacts, loads = world.foot_contacts()
+        # in process every leg answers and the plant has no fault of its own: the defaults
+        return _plant_state(float(world.t_s), np.asarray(contacts), body, twist, np.asarray(loads, dtype=float),
+                            None, "")
 
     def read(self) -> list[LegSensors]:
         """Every leg's reading (ground truth included), stamped with the run's clock."""
