@@ -57,15 +57,15 @@ class StageClock:
         self.log.append((key, t0, t1))
 
     def timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        """``fn`` wrapped: every call recorded under ``key``."""
+        """``fn`` wrapped: every call recorded under ``key`` (positional arguments; a call that raises
+        is not recorded: the timed run ends there)."""
         log, now = self.log.append, self.now
 
-        def call(*args: Any, **kwargs: Any) -> Any:
+        def call(*args: Any) -> Any:
             t0 = now()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                log((key, t0, now()))
+            out = fn(*args)
+            log((key, t0, now()))
+            return out
 
         return call
 

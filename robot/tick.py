@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from operator import attrgetter
 from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
@@ -171,6 +172,8 @@ _wheel_command = record_builder(WheelCommand)
 _host_step = record_builder(HostStep)
 _control_output = record_builder(ControlOutput)
 _tick_record = record_builder(TickRecord)
+_command_fields = attrgetter("thrust_n", "solve_time_us", "ok", "status")
+"""The fields of a :class:`legs.interfaces.LegCommand` that :func:`control_output` gathers."""
 
 
 # ------------------------------------------------------------------------------------
@@ -271,10 +274,9 @@ def control_output(host: HostStep | None, commands: Sequence[LegCommand]) -> Con
     """The :class:`ControlOutput` of a host step and every leg's command (none missed)."""
     if not commands:
         raise ValueError("control_output needs at least one leg command, got none")
-    thrust = np.array([c.thrust_n for c in commands], dtype=float)
-    return _control_output(host, thrust, np.array([c.solve_time_us for c in commands], dtype=float),
-                           np.array([c.ok for c in commands], dtype=bool), tuple([c.status for c in commands]),
-                           np.zeros(len(commands), dtype=bool), tuple(commands))
+    thrust, solve_us, ok, status = zip(*map(_command_fields, commands), strict=True)    # per field, leg by leg
+    return _control_output(host, np.array(thrust, dtype=float), np.array(solve_us, dtype=float),
+                           np.array(ok, dtype=bool), status, np.zeros(len(commands), dtype=bool), tuple(commands))
 
 
 class HostStage(Protocol):

@@ -274,6 +274,38 @@ def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> No
         36 * lumped.body_share_kg * GRAVITY_MPS2)
 
 
+def test_a_tick_queries_each_physics_state_once(lumped: LumpedRobot, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Per control period the 14 base queries are made once per physics step, no more.
+
+    The state a period ends on is measured after the advance (body, contacts), read by the next
+    tick's ``read`` and used by its first sub-step's wrenches: nothing moves in between, so
+    that one query serves all three; the later sub-steps each query the state the step before left.
+    """
+    from sim.bullet_plant import BulletPlant
+
+    plant = BulletPlant(lumped, ROBOT)
+    thrust = lumped.static_thrusts_n()
+    calls = {"pose": 0, "velocity": 0}
+    pose, velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
+
+    def counted(key, fn):  # noqa: ANN001, ANN202
+        def call(*args):  # noqa: ANN002, ANN202
+            calls[key] += 1
+            return fn(*args)
+        return call
+
+    monkeypatch.setattr(pybullet, "getBasePositionAndOrientation", counted("pose", pose))
+    monkeypatch.setattr(pybullet, "getBaseVelocity", counted("velocity", velocity))
+    ticks, bases = 5, 1 + lumped.n_legs
+    for _ in range(ticks):
+        plant.read()
+        plant.state()
+        plant.apply(thrust)
+        plant.advance()
+    per_tick = lumped.config.substeps * bases
+    assert calls == {"pose": ticks * per_tick, "velocity": ticks * per_tick}
+
+
 def test_friction_opposes_the_rates_as_the_articulated_law() -> None:
     """The friction applied is actuator_friction_n on the rates and thrusts read (1e-12 relative; one sub-step,
     so that the friction of the step is the friction at the state read).
