@@ -321,8 +321,8 @@ class LocalControl:
         n = len(self.controllers)
         if len(targets) < n or len(sensors) < n:
             raise ValueError(f"{n} leg controllers, but {len(targets)} targets and {len(sensors)} readings")
-        legs = zip(self.controllers, targets, sensors, strict=False)   # extra targets or readings: unused
-        return control_output(hs, [leg_step(c, r, s) for c, r, s in legs])
+        # leg by leg as far as the controllers go (extra targets or readings: unused)
+        return control_output(hs, list(map(leg_step, self.controllers, targets, sensors)))
 
 
 def run_tick(tick: int, plant: RobotPlant, control: Control) -> TickRecord:

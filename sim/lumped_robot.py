@@ -39,6 +39,8 @@ The loops are closed by construction: :meth:`closure_error_m` is 0.
 
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 
 from legs.config import GRAVITY_MPS2
@@ -166,8 +168,7 @@ class LumpedRobot(PyBulletRobot):
         # copy, cut into (6,) rows in one go (six actuators, six pose axes): the lengths, the rates,
         # then per leg its pose and twist
         rows = list(self._geometry()[o[1]:o[4]].copy().reshape(4 * n, 6))
-        t_s, build = self.t_s, _leg_sensors
-        return [build(t_s, rows[k], rows[n + k], rows[2 * n + 2 * k], rows[2 * n + 2 * k + 1]) for k in range(n)]
+        return list(map(_leg_sensors, repeat(self.t_s, n), rows[:n], rows[n:2 * n], rows[2 * n::2], rows[2 * n + 1::2]))
 
     def body_state(self) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`sim.pybullet_robot.PyBulletRobot.body_state`, from the kernel's outputs."""
