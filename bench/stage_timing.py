@@ -26,7 +26,7 @@ import contextlib
 import os
 import platform
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -57,8 +57,10 @@ class StageClock:
         self.log.append((key, t0, t1))
 
     def timed(self, key: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        """``fn`` wrapped: every call recorded under ``key`` (positional arguments; a call that raises
-        is not recorded: the timed run ends there)."""
+        """``fn`` wrapped: every call recorded under ``key``.
+
+        Positional arguments only; a call that raises is not recorded (the timed run ends there).
+        """
         log, now = self.log.append, self.now
 
         def call(*args: Any) -> Any:
@@ -116,7 +118,8 @@ class _Delegate:
 
     def _time(self, name: str, key: str, arity: int) -> None:
         """Set ``self.<name>``: ``inner.<name>`` (``arity`` positional arguments) timed under ``key``."""
-        fn, now, log = getattr(self.__dict__["inner"], name), self.__dict__["clock"].now, self.__dict__["clock"].log.append
+        clock = self.__dict__["clock"]
+        fn, now, log = getattr(self.__dict__["inner"], name), clock.now, clock.log.append
         if arity == 0:
             def call() -> Any:
                 t0 = now()

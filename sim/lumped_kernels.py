@@ -13,7 +13,9 @@ the world) into everything the world needs at that state, in one call:
   and the thrust) when asked;
 * the force elements' wrench sums: per foot F = sum (f_i + fr_i) n_i at its centre of mass and
   the torque sum (R_f b_i) x (f_i + fr_i) n_i about it; on the body the opposite forces at the
-  a_i, summed to one force and one torque about the body's centre of mass;
+  a_i, summed to one force and one torque about the body's centre of mass; with the friction,
+  unless told not to (``wrenches=False``: the state a control period ends on, which is read and
+  measured; the next period's first sub-step works out its wrenches for the thrusts it applies);
 * every foot's pose and twist in its leg frame (:func:`sim.sensor_kernels.leg_frame_states`),
   unless told not to (``frames=False``: the world's physics sub-steps, which need the wrenches
   only; the readings come from the state a control period ends on).
@@ -67,6 +69,9 @@ def lumped_legs(states: np.ndarray, a_body: np.ndarray, b_plat: np.ndarray, hip_
         leg_frames: out, every foot's pose and twist in its leg frame ``(n, 12)``.
         frames: compute ``leg_frames`` (else left as they are: a physics sub-step needs the
             wrenches only, the readings are taken once per control period).
+        wrenches: compute ``friction_n``, ``wrench_feet`` and ``wrench_body`` (else left as they
+            are: a measured state is read, not pushed on; the wrenches at it are those of the
+            thrusts the next control period applies, worked out by its first sub-step).
     """
     n = a_body.shape[0]
     m = a_body.shape[1]
