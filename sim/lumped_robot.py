@@ -39,6 +39,8 @@ The loops are closed by construction: :meth:`closure_error_m` is 0.
 
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 
 from legs.config import GRAVITY_MPS2
@@ -129,12 +131,14 @@ class LumpedRobot(PyBulletRobot):
     def _geometry(self) -> np.ndarray:
         """:func:`sim.lumped_kernels.lumped_step`'s flat outputs at the current state (cached read-only).
 
-        Wrenches and friction for the last thrusts; :meth:`_out` cuts the named parts.
+        The geometry, the leg frames and the body's state; not the friction nor the wrenches (parts 4
+        and 5 are not written: no reader needs them at a measured state, and :meth:`advance` works
+        them out for the thrusts it applies). :meth:`_out` cuts the named parts.
         """
         got = self._state_cache.get("geometry")
         if got is None:
             got = np.empty(self._out_at[7])
-            lumped_step(self._raw_state(), self._consts, self._thrust, got, True)   # with the leg frames
+            lumped_step(self._raw_state(), self._consts, self._thrust, got, True, False)   # frames, no wrenches
             got.flags.writeable = False
             self._state_cache["geometry"] = got
         return got
@@ -164,8 +168,7 @@ class LumpedRobot(PyBulletRobot):
         # copy, cut into (6,) rows in one go (six actuators, six pose axes): the lengths, the rates,
         # then per leg its pose and twist
         rows = list(self._geometry()[o[1]:o[4]].copy().reshape(4 * n, 6))
-        t_s, build = self.t_s, _leg_sensors
-        return [build(t_s, rows[k], rows[n + k], rows[2 * n + 2 * k], rows[2 * n + 2 * k + 1]) for k in range(n)]
+        return list(map(_leg_sensors, repeat(self.t_s, n), rows[:n], rows[n:2 * n], rows[2 * n::2], rows[2 * n + 1::2]))
 
     def body_state(self) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`sim.pybullet_robot.PyBulletRobot.body_state`, from the kernel's outputs."""
@@ -180,7 +183,7 @@ class LumpedRobot(PyBulletRobot):
         force, torque, world, cid = self._apply_force, self._apply_torque, pybullet.WORLD_FRAME, self._client_id
         consts, thrust, out, loads, bases = self._consts, self._thrust, self._advance_out, self._loads, self._bases
         for _ in range(self.config.substeps):
-            lumped_step(self._raw_state(), consts, thrust, out, False)   # the wrenches; no leg frames
+            lumped_step(self._raw_state(), consts, thrust, out, False, True)   # the wrenches; no leg frames
             for mb, (f, t, com) in zip(bases, loads.tolist(), strict=True):
                 force(mb, -1, f, com, world, cid)
                 torque(mb, -1, t, world, cid)

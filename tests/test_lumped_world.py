@@ -164,6 +164,12 @@ def test_the_flat_step_is_the_kernel_with_the_points_and_the_body_state(rng: np.
         cut = slice(o[3], o[4])
         assert np.isnan(sub[cut]).all()
         np.testing.assert_array_equal(np.delete(sub, np.r_[cut]), np.delete(flat, np.r_[cut]))
+        # a measured state's call (wrenches=False): the friction and the loads untouched, the rest the same bits
+        measured = np.full(o[7], np.nan)
+        lumped_step(states, consts, thrust, measured, True, False)
+        skipped = np.r_[o[4]:o[6]]
+        assert np.isnan(measured[skipped]).all()
+        np.testing.assert_array_equal(np.delete(measured, skipped), np.delete(flat, skipped))
 
 
 # The world ----------------------------------------------------------------------------
@@ -266,6 +272,38 @@ def test_a_standing_robot_holds_on_its_static_thrusts(lumped: LumpedRobot) -> No
     assert abs(lumped.weight_carried_n().residual_n) < 1e-9 * balance.carried_weight_n
     assert lumped.weight_carried_n().actuator_hang_n == pytest.approx(
         36 * lumped.body_share_kg * GRAVITY_MPS2)
+
+
+def test_a_tick_queries_each_physics_state_once(lumped: LumpedRobot, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Per control period the 14 base queries are made once per physics step, no more.
+
+    The state a period ends on is measured after the advance (body, contacts), read by the next
+    tick's ``read`` and used by its first sub-step's wrenches: nothing moves in between, so
+    that one query serves all three; the later sub-steps each query the state the step before left.
+    """
+    from sim.bullet_plant import BulletPlant
+
+    plant = BulletPlant(lumped, ROBOT)
+    thrust = lumped.static_thrusts_n()
+    calls = {"pose": 0, "velocity": 0}
+    pose, velocity = pybullet.getBasePositionAndOrientation, pybullet.getBaseVelocity
+
+    def counted(key, fn):  # noqa: ANN001, ANN202
+        def call(*args):  # noqa: ANN002, ANN202
+            calls[key] += 1
+            return fn(*args)
+        return call
+
+    monkeypatch.setattr(pybullet, "getBasePositionAndOrientation", counted("pose", pose))
+    monkeypatch.setattr(pybullet, "getBaseVelocity", counted("velocity", velocity))
+    ticks, bases = 5, 1 + lumped.n_legs
+    for _ in range(ticks):
+        plant.read()
+        plant.state()
+        plant.apply(thrust)
+        plant.advance()
+    per_tick = lumped.config.substeps * bases
+    assert calls == {"pose": ticks * per_tick, "velocity": ticks * per_tick}
 
 
 def test_friction_opposes_the_rates_as_the_articulated_law() -> None:
