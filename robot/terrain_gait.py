@@ -83,6 +83,11 @@ A handed-over reference that stepped by them (the found ground, the estimate's h
 drove the legs to their thrust limit (compound on the realistic sensors: 21 QP fallbacks at the hand-over)."""
 HANDOVER_MIN_S = 0.5
 """Shortest fade of those offsets (s)."""
+LAND_DECEL_MPS2 = 5.0
+"""Deceleration (m/s^2) of an early-landed foot's reference over the ground, from the speed its arch had at
+the touchdown to rest: 0.1 m/s (a touchdown mid-descent, the foot moving at twice the walk) stops in 20 ms
+and 1 mm, 100 N on the 20 kg foot. Stopped in one tick, the reference's velocity stepped by 0.1 m/s and the
+dead-beat leg met it at its thrust limit (step-up-5, 9.40 s: 1500 N on leg 0)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -245,6 +250,8 @@ class TerrainAdaptiveHost:
         self._fb = np.zeros(3)                    # height (m), roll, pitch (rad)
         self._touch_xy = np.zeros((n, 2))         # world xy where a foot touched down (m)
         self._foot_xy = np.zeros((n, 2))          # world xy of each foot's last reference (m)
+        self._foot_xy_prev = np.zeros((n, 2))     # and of the one before (m)
+        self._land_v = np.zeros((n, 2))           # an early-landed foot's reference velocity over the ground (m/s)
         self._prev_leg: np.ndarray | None = None
         self.phase_held_s = 0.0
         """Host time the gait phase stood still while landing feet reached (s; the hold's ramps in part)."""
@@ -368,8 +375,14 @@ class TerrainAdaptiveHost:
                     self.late_touchdowns += int(self._late[i] and self.ground_m[i] < self._aim[i] - DESCENT_END_M)
                     z = self._swing_target[i]
                     self._touch_xy[i] = self._foot_xy[i]
+                    self._land_v[i] = (self._foot_xy[i] - self._foot_xy_prev[i]) / dt
                 if self.found[i]:
-                    # landed before the plan: the foot stays where it touched while the plan's arch ends
+                    # landed before the plan: the foot comes to rest where it touched (from the arch's speed over
+                    # the ground, at LAND_DECEL_MPS2) while the plan's arch ends
+                    speed = float(np.hypot(*self._land_v[i]))
+                    if speed > 0.0:
+                        self._land_v[i] *= max(speed - LAND_DECEL_MPS2 * dt, 0.0) / speed
+                        self._touch_xy[i] += self._land_v[i] * dt
                     self._xy_off[i] = self._touch_xy[i] - plan_world[i, :2]
                     self._xy_off_v[i] = 0.0
                 else:
@@ -432,6 +445,7 @@ class TerrainAdaptiveHost:
             world = plan_world[i].copy()
             world[:2] += self._xy_off[i]
             world[2] = target_z[i]
+            self._foot_xy_prev[i] = self._foot_xy[i]
             self._foot_xy[i] = world[:2]
             leg = foot_leg_from_world(robot, i, body_cmd, world)
             legs_now[i] = leg
