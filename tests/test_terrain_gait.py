@@ -20,7 +20,7 @@ from robot.frames import foot_world_from_leg
 from robot.host import HostController
 from robot.mission import Mission, MissionStep
 from robot.supervisor import HostSupervisor
-from robot.terrain_gait import TerrainAdaptConfig, TerrainAdaptiveHost
+from robot.terrain_gait import LAND_DECEL_MPS2, TerrainAdaptConfig, TerrainAdaptiveHost
 from robot.tick import HostStep, PlantState
 
 DT = 5e-4
@@ -121,13 +121,23 @@ def test_references_have_no_step_when_the_footholds_plane_moves() -> None:
     assert np.max(np.abs(np.diff(np.diff(body[:, 2])))) / DT**2 <= CFG.body_accel_mps2 * (1 + 1e-6)
 
 
-def test_a_landed_foot_stays_where_it_touched_and_takes_load_only_from_its_contact() -> None:
+def test_a_landed_foot_comes_to_rest_where_it_touched_and_takes_load_only_from_its_contact() -> None:
     stage, _, rec = _recorded_walk()
     xy = np.array([foot_world_from_leg(ROBOT, 4, hs.body_ref, hs.targets[4].pose)[:2] for hs, _ in rec])
     found_at = next(k for k, (hs, c) in enumerate(rec) if c[4] and k > int(1.0 / DT))
-    # from its (early) touchdown to the next lift-off (3.2 s: the other tripod swings then) the wheel
-    # does not move over the ground: no drag of a locked wheel while the plan's arch ends
-    held = xy[found_at + 2:int(3.2 / DT)]
+    # from its (early) touchdown the foot's reference comes to rest over the ground from the arch's speed
+    # without a step of velocity (its change per tick within LAND_DECEL_MPS2's, 1e-9 for round-off) ...
+    v = np.diff(xy, axis=0) / DT
+    v0 = float(np.linalg.norm(v[found_at - 1]))
+    assert v0 > 0.02                                # the arch still moved it over the ground (a real test)
+    dv = np.linalg.norm(np.diff(v[found_at - 1:int(3.2 / DT)], axis=0), axis=1)
+    assert np.max(dv) <= LAND_DECEL_MPS2 * DT * (1 + 1e-6) + 1e-9
+    # ... within its stopping distance v0^2 / (2 a) (and a tick's travel), then to the next lift-off
+    # (3.2 s: the other tripod swings then) it does not move: no drag of a locked wheel while the plan's
+    # arch ends
+    stop = found_at + int(math.ceil(v0 / LAND_DECEL_MPS2 / DT)) + 2
+    assert np.linalg.norm(xy[stop] - xy[found_at]) <= v0 ** 2 / (2 * LAND_DECEL_MPS2) + v0 * DT
+    held = xy[stop:int(3.2 / DT)]
     assert np.max(np.linalg.norm(held - held[0], axis=1)) < 1e-9
     # leg 0 lands late: during the plan's load transfer (2.9 - 3.0 s, the first tripod's touchdown)
     # and until its contact it carries no ground reaction; from the contact it takes it over LATE_LOAD_S
