@@ -83,11 +83,13 @@ A handed-over reference that stepped by them (the found ground, the estimate's h
 drove the legs to their thrust limit (compound on the realistic sensors: 21 QP fallbacks at the hand-over)."""
 HANDOVER_MIN_S = 0.5
 """Shortest fade of those offsets (s)."""
-LAND_DECEL_MPS2 = 5.0
+LAND_DECEL_MPS2 = 20.0
 """Deceleration (m/s^2) of an early-landed foot's reference over the ground, from the speed its arch had at
-the touchdown to rest: 0.1 m/s (a touchdown mid-descent, the foot moving at twice the walk) stops in 20 ms
-and 1 mm, 100 N on the 20 kg foot. Stopped in one tick, the reference's velocity stepped by 0.1 m/s and the
-dead-beat leg met it at its thrust limit (step-up-5, 9.40 s: 1500 N on leg 0)."""
+the touchdown to rest: 0.1 m/s (a touchdown mid-descent, the foot moving at twice the walk) stops in 5 ms
+and 0.25 mm, about as fast as the ground's friction stops the locked wheel. Stopped in one tick, the
+reference's velocity stepped by 0.1 m/s and the dead-beat leg met it at its thrust limit (step-up-5 9.40 s,
+slope-up 9.36 s: 1500 N); at 5 m/s^2 (20 ms, 1 mm) the reference pushed the wheel the friction had
+stopped (slope-up: 1500 N, against 1152 N at 20 m/s^2)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
