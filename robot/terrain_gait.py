@@ -91,6 +91,21 @@ and 0.25 mm, about as fast as the ground's friction stops the locked wheel. Stop
 reference's velocity stepped by 0.1 m/s and the dead-beat leg met it at its thrust limit (step-up-5 9.40 s,
 slope-up 9.36 s: 1500 N); at 5 m/s^2 (20 ms, 1 mm) the reference pushed the wheel the friction had
 stopped (slope-up: 1500 N, against 1152 N at 20 m/s^2)."""
+LAND_SPEED_MPS = 0.07
+"""Fastest descent (m/s) of a swing foot below the highest ground it may meet: ``LAND_MARGIN_M`` above the
+higher of the aimed ground plus the footholds' spread about their plane, and the highest foothold found.
+At the arch's own speed (0.13-0.16 m/s there) a foot landing on a step's top the other feet had found hit
+its locked wheel into it (3-4 kN for a tick, the platform kicked to 0.45 rad/s in pitch) and the leg met it
+at its thrust limit (step-up-10 9.27 s: 1500 N; 1309 N with this)."""
+LAND_MARGIN_M = 0.005
+"""Height (m) above that ground from which a descending foot lands at ``LAND_SPEED_MPS``: the estimate's
+height error (within 3 mm, docs/sensors.md) and a margin."""
+LAND_BRAKE_MPS2 = 2.0
+"""Deceleration (m/s^2) of a descending foot's reference to ``LAND_SPEED_MPS`` above that band, and onto the
+plan's height when it lags behind it (40 N on a 20 kg foot)."""
+LAG_M = 1e-6
+"""A soft-landing foot this far (m) above the plan's height lags behind it: its reach for the ground waits
+until it has descended onto the plan (the braking onto it ends within 2 LAND_BRAKE_MPS2 dt^2, 0.5 um)."""
 HELD_DESCENT_MPS = 1e-3
 """While the gait is held, a plan descending slower than this (m/s) has ended its descent (a landing
 foot's plan then creeps by the smoother's settling only): without contact the foot reaches on down."""
@@ -254,6 +269,8 @@ class TerrainAdaptiveHost:
         self._touch_xy = np.zeros((n, 2))         # world xy where a foot touched down (m)
         self._foot_xy = np.zeros((n, 2))          # world xy of each foot's last reference (m)
         self._foot_xy_prev = np.zeros((n, 2))     # and of the one before (m)
+        self._soft_plan = np.full(n, math.nan)   # a descending foot's unslowed height of the last tick (world, m)
+        self._soft_v = np.zeros(n)                # and its commanded downward speed (m/s)
         self._land_v = np.zeros((n, 2))           # an early-landed foot's reference velocity over the ground (m/s)
         self._prev_leg: np.ndarray | None = None
         self.phase_held_s = 0.0
@@ -324,6 +341,9 @@ class TerrainAdaptiveHost:
         c0, ax, by = self._plane(plan_world[:, :2])
         predicted = c0 + ax * plan_world[:, 0] + by * plan_world[:, 1]
         aim_now = np.array([self._aim_ground(i, predicted) for i in range(n)])
+        # the footholds' spread about that plane: how far off its prediction the ground may be
+        spread = float(np.max(np.abs(self.ground_m - (c0 + ax * plan_world[:, 0] + by * plan_world[:, 1]))))
+        highest = float(np.max(self.ground_m))
         _track(self._aim, self._aim_v, aim_now, cfg.aim_omega_rps, cfg.aim_accel_mps2, cfg.aim_speed_mps, dt)
         target_z = np.empty(n)
         for i in range(n):
@@ -338,6 +358,8 @@ class TerrainAdaptiveHost:
                     self._apex[i] = math.nan
                     self._aim[i] = self._aim_ground(i, predicted)
                     self._aim_v[i] = 0.0
+                    self._soft_plan[i] = math.nan
+                    self._soft_v[i] = 0.0
                 lift = self._lift_ground[i]
                 aim = float(self._aim[i])
                 top = max(lift, aim)
@@ -351,7 +373,9 @@ class TerrainAdaptiveHost:
                     if not math.isfinite(self._apex[i]):
                         self._apex[i] = max(rel, 1e-6)
                     ground = aim + (top - aim) * min(max(rel / self._apex[i], 0.0), 1.0)
-                    reaching = self._late[i] or (not descending[i] and rel < DESCENT_END_M)
+                    # a foot whose soft landing still lags behind the plan descends onto it first
+                    lagging = target_z_prev > self._stance_z[i] + ground + rel + LAG_M
+                    reaching = self._late[i] or (not descending[i] and rel < DESCENT_END_M and not lagging)
                     if reaching and not self.found[i] and not self._missed[i]:
                         # the plan's descent is over and the foot has not found the ground: reach on down.
                         # Once reaching it goes on while the plan creeps down again (a held gait's plan
@@ -368,6 +392,8 @@ class TerrainAdaptiveHost:
                     elif self._late[i]:
                         ground = self.ground_m[i]                # found or missed: the reach is over
                 z = self._stance_z[i] + ground + rel
+                if math.isfinite(self._apex[i]) and not self.found[i] and not self._late[i]:
+                    z = self._soft_landing(i, z, self._stance_z[i] + max(aim + spread, highest) + LAND_MARGIN_M)
                 if self.found[i]:
                     z = self._stance_z[i] + self.ground_m[i]
                 elif contacts[i] and math.isfinite(self._apex[i]):
@@ -404,7 +430,8 @@ class TerrainAdaptiveHost:
                         self._found_t[i] = state.t_s
                         self.ground_m[i] = self._swing_target[i] - self._stance_z[i] - rel
                         self.late_touchdowns += int(self._late[i] and self.ground_m[i] < self._aim[i] - DESCENT_END_M)
-                    elif not self._missed[i]:
+                    elif not self._missed[i] and not (
+                            target_z_prev > self._stance_z[i] + float(self._aim[i]) + rel + LAG_M):
                         self._late[i] = True
                         self._advance_reach(i)
                         floor = self._lift_ground[i] - cfg.reach_limit_m
@@ -413,9 +440,15 @@ class TerrainAdaptiveHost:
                             self._missed[i] = True
                             self.missed_steps += 1
                         self.ground_m[i] = g
+                z = self._stance_z[i] + self.ground_m[i] + rel
+                if self._in_swing[i] and not self.found[i] and not self._late[i]:
+                    # still descending onto the aimed ground (softly), behind the plan's landing
+                    aim = float(self._aim[i])
+                    z = self._soft_landing(i, self._stance_z[i] + aim + rel,
+                                           self._stance_z[i] + max(aim + spread, highest) + LAND_MARGIN_M)
                 if self.found[i] or self._missed[i]:
                     self._in_swing[i] = False
-                target_z[i] = self._stance_z[i] + self.ground_m[i] + rel
+                target_z[i] = z
             self._swing_target[i] = target_z[i]
         self._prev_plan_z = plan_z
         self._hold_gait(state.t_s, np.asarray(hs.stance_w))
@@ -545,6 +578,28 @@ class TerrainAdaptiveHost:
         cfg = self.config
         self._reach_v[i] = min(self._reach_v[i] + cfg.reach_accel_mps2 * self.dt, cfg.reach_speed_mps)
         self._reach[i] += self._reach_v[i] * self.dt
+
+    def _soft_landing(self, i: int, z: float, band_top: float) -> float:
+        """A descending foot's height ``z`` (world, m) slowed to ``LAND_SPEED_MPS`` below ``band_top``.
+
+        Its downward speed is bounded by what braking at ``LAND_BRAKE_MPS2`` from there leaves: the
+        land speed within the band, more above it, and the plan's own speed plus what braking onto the
+        plan leaves when the foot lags behind it (no step of velocity when it rejoins the plan, or when
+        the plan stops at the end of its descent). Never below the plan's height.
+        """
+        prev = float(self._swing_target[i])
+        plan_prev = self._soft_plan[i]
+        self._soft_plan[i] = z
+        v_plan = max((plan_prev - z) / self.dt, 0.0) if math.isfinite(plan_prev) else 0.0
+        two_a = 2.0 * LAND_BRAKE_MPS2
+        v_max = min(math.sqrt(LAND_SPEED_MPS ** 2 + two_a * max(prev - band_top, 0.0)),
+                    math.sqrt(v_plan ** 2 + two_a * max(prev - z, 0.0)))
+        # the allowed speed falls no faster than the braking's (the band's top rises when a foot finds
+        # higher ground, possibly above a foot already descending through it)
+        v_max = max(v_max, self._soft_v[i] - LAND_BRAKE_MPS2 * self.dt)
+        out = max(z, prev - v_max * self.dt)
+        self._soft_v[i] = (prev - out) / self.dt
+        return out
 
     def _aim_ground(self, i: int, predicted: np.ndarray) -> float:
         return float(max(predicted[i], self._lift_ground[i] - self.config.reach_limit_m))

@@ -13,14 +13,14 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from gait.config import GaitConfig
+from gait.config import CycloidConfig, GaitConfig
 from legs.errors import ConfigError
 from robot.config import RobotConfig
 from robot.frames import foot_world_from_leg
 from robot.host import HostController
 from robot.mission import Mission, MissionStep
 from robot.supervisor import HostSupervisor
-from robot.terrain_gait import LAND_DECEL_MPS2, TerrainAdaptConfig, TerrainAdaptiveHost
+from robot.terrain_gait import LAND_BRAKE_MPS2, LAND_DECEL_MPS2, LAND_SPEED_MPS, TerrainAdaptConfig, TerrainAdaptiveHost
 from robot.tick import HostStep, PlantState
 
 DT = 5e-4
@@ -226,9 +226,11 @@ def test_the_hold_is_bounded_then_the_step_is_missed() -> None:
 # ---- a late foot's reach when the plan's descent pauses and goes on
 class _ScriptedPlan:
     """A walking host whose plan is scripted: the body stands, every foot on its standing foothold, and
-    leg 0 swings: up 5 cm over 0.1 s, down to 0.8 mm over its ground by 0.2 s, still there until 0.3 s,
+    leg 0 swings: up 3 mm over 0.1 s, down to 0.8 mm over its ground by 0.2 s, still there until 0.3 s,
     down again at 15 mm/s to 0.5 mm (0.3-0.32 s), then still (a held gait's plan: its descent pauses
-    and creeps on). Leg 0 is in the air throughout (stance weight 0).
+    and creeps on). Leg 0 is in the air throughout (stance weight 0). The arch descends at most
+    0.035 m/s, within the soft landing's LAND_SPEED_MPS: the foot follows the plan to its end (a faster
+    scripted descent would leave it lagging behind, and its reach would begin later).
     """
 
     host = None
@@ -241,9 +243,9 @@ class _ScriptedPlan:
     @staticmethod
     def rel(t: float) -> float:
         if t < 0.1:
-            return 0.05 * math.sin(0.5 * math.pi * t / 0.1) ** 2
+            return 0.003 * math.sin(0.5 * math.pi * t / 0.1) ** 2
         if t < 0.2:
-            return 0.0008 + (0.05 - 0.0008) * math.cos(0.5 * math.pi * (t - 0.1) / 0.1) ** 2
+            return 0.0008 + (0.003 - 0.0008) * math.cos(0.5 * math.pi * (t - 0.1) / 0.1) ** 2
         if t < 0.3:
             return 0.0008
         return max(0.0008 - 0.015 * (t - 0.3), 0.0005)
@@ -295,3 +297,32 @@ def test_a_late_reach_goes_on_without_a_step_while_the_plan_creeps() -> None:
     # the reach went on after the pause: the foot is below where it was when the plan paused
     pause_end = int(0.32 / DT)
     assert z[-1] < z[pause_end] - 0.5 * cfg.reach_speed_mps * (0.5 - 0.32)
+
+
+def test_a_foot_lands_softly_below_the_highest_ground_found() -> None:
+    """Leg 4 lands 3 cm early (2.35 s) on a 0.115 m arch (step-up-10's): legs 0 and 2 (the same tripod, still
+    descending onto the plan's flat ground) then descend at most at LAND_SPEED_MPS from LAND_MARGIN_M above
+    that highest foothold, where they may meet the ground; their reference velocity has no step (its change
+    per tick within the braking's LAND_BRAKE_MPS2 plus the aim tracker's aim_accel_mps2)."""
+    cfg = TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0)
+    assert cfg.reach_speed_mps <= LAND_SPEED_MPS
+    stage, z = _walk(3.3, gait=GaitConfig(arch=CycloidConfig(height_m=0.115)), cfg=cfg, grounds={4: 0.03})
+    assert stage.early_touchdowns == 1
+    k2 = int(2.0 / DT)
+    k4 = int(np.argmax(z[k2:, 4] <= z[0, 4] + 0.03 + 1e-4)) + k2     # leg 4 on its ground (the played contact)
+    for leg in (0, 2):
+        h = z[:, leg] - z[0, leg]                    # over the plan's flat ground (the test's ground)
+        v = np.diff(h) / DT
+        # (the played contact: within 0.1 mm of the ground, a tick's travel at LAND_SPEED_MPS)
+        down = int(np.argmax(h[k4:] <= 1e-4 + LAND_SPEED_MPS * DT)) + k4
+        assert down > k4 + int(0.1 / DT)            # it reached its ground after leg 4 (a real landing)
+        # within 3.4 cm of the ground, from 30 ms after leg 4's touchdown (the braking from the arch's
+        # speed, at most 0.11 m/s, takes 20 ms): LAND_SPEED_MPS, 1e-9 m/s of round-off; without it the
+        # feet descend there at up to 0.10-0.11 m/s
+        band = np.flatnonzero((h[1:] < 0.034) & (np.arange(1, len(h)) > k4 + int(0.03 / DT)))
+        assert band.size > 0
+        assert np.max(-v[band - 1]) <= LAND_SPEED_MPS * (1 + 1e-6) + 1e-9
+        # no step up to its touchdown (where the ground stops it): 1e-6 m/s^2 of round-off in the second
+        # difference of world heights near 1 m
+        acc = np.abs(np.diff(v[k2:down - 1])) / DT
+        assert np.max(acc) <= LAND_BRAKE_MPS2 + cfg.aim_accel_mps2 + 1e-6
