@@ -13,6 +13,10 @@ state gives the host (the estimated body pose, the contacts detected on the load
   ``reach_accel_mps2``, and not paused while the plan creeps on) until it finds the ground or has
   reached ``reach_limit_m`` below the ground it left: then the step is counted missed and the foot
   holds there.
+- **Soft landing.** Below ``LAND_MARGIN_M`` above the highest ground a descending foot may meet (the aimed
+  ground plus the footholds' spread about their plane, or the highest foothold found) its reference
+  descends at most at ``LAND_SPEED_MPS``, braked onto it without a step; a late foot's reach begins once
+  it has caught up with the plan.
 - **Footholds that follow the ground.** In stance a foot stays on the ground it found; its next
   arch starts from there and is aimed at the ground height the other feet predict there (a plane
   through the found footholds).
