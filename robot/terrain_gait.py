@@ -7,7 +7,8 @@ state gives the host (the estimated body pose, the contacts detected on the load
 - **Touchdown detection.** A swing foot past the apex of its arch that is detected in contact
   stops there, in height and over the ground (its locked wheel is not dragged by the rest of the
   plan's arch; over the ground its reference comes to rest from the arch's speed at
-  ``LAND_DECEL_MPS2``, within a fraction of a millimetre, not in one tick): the ground it found (its height in the plan's frame) becomes its foothold, and
+  ``LAND_DECEL_MPS2``, within a fraction of a millimetre, not in one tick): the ground it found (its
+  height in the plan's frame) becomes its foothold, and
   the rest of the descent is dropped. A foot that reaches the end of its planned descent without
   contact (the plan's load transfer under way) keeps reaching down at ``reach_speed_mps`` (reached at
   ``reach_accel_mps2``, and not paused while the plan creeps on) until it finds the ground or has

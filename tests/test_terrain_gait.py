@@ -303,7 +303,8 @@ def test_a_foot_lands_softly_below_the_highest_ground_found() -> None:
     """Leg 4 lands 3 cm early (2.35 s) on a 0.115 m arch (step-up-10's): legs 0 and 2 (the same tripod, still
     descending onto the plan's flat ground) then descend at most at LAND_SPEED_MPS from LAND_MARGIN_M above
     that highest foothold, where they may meet the ground; their reference velocity has no step (its change
-    per tick within the braking's LAND_BRAKE_MPS2 plus the aim tracker's aim_accel_mps2)."""
+    per tick within the braking's LAND_BRAKE_MPS2 plus the aim tracker's aim_accel_mps2).
+    """
     cfg = TerrainAdaptConfig(feedback_1ps=0.0, hold_limit_s=0.0)
     assert cfg.reach_speed_mps <= LAND_SPEED_MPS
     stage, z = _walk(3.3, gait=GaitConfig(arch=CycloidConfig(height_m=0.115)), cfg=cfg, grounds={4: 0.03})

@@ -28,7 +28,7 @@ CASES = [
     # feet (docs/walking.md, "Holding the gait for a landing foot") the runs have none on the default
     # lumped physics (the runs are seeded: deterministic). step-up-5 meets its step's top early, mid-descent:
     # its foot's reference stopped over the ground in one tick drove leg 0 to the 1500 N limit; it comes to
-    # rest over 5 ms now (robot.terrain_gait.LAND_DECEL_MPS2): 1165 N measured over the run, slope-up 1152 N
+    # rest over 5 ms now (robot.terrain_gait.LAND_DECEL_MPS2): 1165 N measured over the run, slope-up 1157 N
     ("step-up-5", RUN_S, 0),
     ("slope-up", RUN_S, 0),
     # the late feet's reach at the second tripod's landing on the lower ground (7.07-7.10 s): a reach paused
