@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 
@@ -13,7 +12,7 @@ from comms.binary import BINARY_KINDS, MAGIC, BinaryCodec
 from comms.schema import MAX_PAYLOAD_BYTES, MESSAGES, MessageError, decode, encode
 from comms.wire import FastCodec, codec
 from tests.test_comms_schema import EXAMPLES
-from tests.test_comms_wire import N_FUZZ, _bad_values, _mutated, _verdict
+from tests.test_comms_wire import N_FUZZ, _fuzzed_message, _mutated, _verdict
 
 
 def _same(fields: dict, ref: dict) -> None:
@@ -75,13 +74,7 @@ def test_bad_messages_are_refused_on_encode_as_the_schema_does(kind: str) -> Non
     names = [f.name for f in MESSAGES[kind].fields]
     accepted = 0
     for _ in range(N_FUZZ // 3):
-        msg = dict(EXAMPLES[kind])
-        name = names[int(rng.integers(len(names)))]
-        plain = json.loads(encode(kind, EXAMPLES[kind]))[name]
-        bad = _bad_values(rng, plain)
-        numeric = isinstance(bad, list) and bad and all(type(x) in (int, float) for x in bad)
-        msg[name] = (math.nan if bad == "NaN" else math.inf if bad == "1e999" else
-                     np.asarray(bad) if numeric and rng.random() < 0.5 else bad)
+        name, msg = _fuzzed_message(rng, kind, names)
         mine, ref = _verdict(c.encode, msg), _verdict(encode, kind, msg)
         assert mine[0] == ref[0], (name, msg[name], mine, ref)
         if mine[0] == "error":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -113,19 +114,25 @@ def test_malformed_payloads_get_the_schema_verdict(payload: bytes) -> None:
     assert _verdict(codec("leg_cmd").decode, payload) == _verdict(decode, "leg_cmd", payload)
 
 
+def _fuzzed_message(rng: np.random.Generator, kind: str, names: list[str]) -> tuple[str, dict[str, Any]]:
+    """``kind``'s example with one random field given a bad value (as JSON would carry it, or as numpy)."""
+    msg = dict(EXAMPLES[kind])
+    name = names[int(rng.integers(len(names)))]
+    plain = json.loads(encode(kind, EXAMPLES[kind]))[name]
+    bad = _bad_values(rng, plain)
+    numeric = isinstance(bad, list) and bad and all(type(x) in (int, float) for x in bad)
+    msg[name] = (math.nan if bad == "NaN" else math.inf if bad == "1e999" else
+                 np.asarray(bad) if numeric and rng.random() < 0.5 else bad)
+    return name, msg
+
+
 @pytest.mark.parametrize("kind", sorted(MESSAGES))
 def test_bad_messages_are_refused_on_encode_as_the_schema_does(kind: str) -> None:
     rng = np.random.default_rng(7 + sum(map(ord, kind)))
     c = FastCodec(kind)
     names = [f.name for f in MESSAGES[kind].fields]
     for _ in range(N_FUZZ // 3):
-        msg = dict(EXAMPLES[kind])
-        name = names[int(rng.integers(len(names)))]
-        plain = json.loads(encode(kind, EXAMPLES[kind]))[name]
-        bad = _bad_values(rng, plain)
-        numeric = isinstance(bad, list) and bad and all(type(x) in (int, float) for x in bad)
-        msg[name] = (math.nan if bad == "NaN" else math.inf if bad == "1e999" else
-                     np.asarray(bad) if numeric and rng.random() < 0.5 else bad)
+        name, msg = _fuzzed_message(rng, kind, names)
         assert _verdict(c.encode, msg) == _verdict(encode, kind, msg), (name, msg[name])
     extra = {**EXAMPLES[kind], "extra": 1}
     assert _verdict(c.encode, extra) == _verdict(encode, kind, extra)
