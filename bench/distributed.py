@@ -310,11 +310,16 @@ def baseline_codec_work(root: Path, legs_per_process: int) -> dict[str, Any]:
     """:func:`codec_work` on the ``comms`` of the tree at ``root`` (this function, that tree's imports)."""
     argv = [sys.executable, str(Path(__file__).resolve()), "--codec-work", "--no-run", "--json",
             "--legs-per-process", str(legs_per_process)]
+    return _json_of(argv, root, "the codec work")["codec_work"]
+
+
+def _json_of(argv: list[str], root: Path, what: str) -> dict[str, Any]:
+    """The JSON that ``argv`` prints, run in and on the tree at ``root`` (``PYTHONPATH``)."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     out = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
     if out.returncode != 0:
-        raise RuntimeError(f"the codec work on {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
-    return json.loads(out.stdout)["codec_work"]
+        raise RuntimeError(f"{what} in {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout)
 
 
 # ------------------------------------------------------------------------------------
@@ -337,11 +342,7 @@ def baseline_run(root: Path, seconds: float, legs_per_process: int, timing: str,
     argv = [sys.executable, str(root / "bench" / "distributed.py"), "--json", "--seconds", repr(seconds),
             "--legs-per-process", str(legs_per_process), "--soak-s", "0", "--timing", timing,
             "--deadline", repr(deadline_s)]
-    env = {**os.environ, "PYTHONPATH": str(root)}
-    out = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
-    if out.returncode != 0:
-        raise RuntimeError(f"the baseline bench in {root} failed ({out.returncode}):\n{out.stderr[-2000:]}")
-    return json.loads(out.stdout)["run"]
+    return _json_of(argv, root, "the baseline bench")["run"]
 
 
 # ------------------------------------------------------------------------------------

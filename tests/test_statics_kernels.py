@@ -97,13 +97,18 @@ def test_the_statics_entry_point_takes_a_bool_stance_and_names_bad_shapes(rng: n
         least_norm_ground_forces_n(contacts, com, 5000.0, stance[:5])
 
 
-def test_stance_statics_refuses_bad_shapes() -> None:
-    """The compiled solve reads its arrays unchecked: a wrong shape is refused first, by name."""
+def _standing_statics() -> tuple[RobotConfig, StanceStatics, np.ndarray, np.ndarray]:
+    """The robot, its stance statics, a level body at standing height and every foot under its hip."""
     robot = RobotConfig()
-    statics = StanceStatics(robot, 1e-3)
     body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
     feet = np.zeros((N, 6))
     feet[:, :3] = robot.hips_m()
+    return robot, StanceStatics(robot, 1e-3), body, feet
+
+
+def test_stance_statics_refuses_bad_shapes() -> None:
+    """The compiled solve reads its arrays unchecked: a wrong shape is refused first, by name."""
+    robot, statics, body, feet = _standing_statics()
     with pytest.raises(ValueError, match=r"feet \(4, 6\)"):
         statics.wrenches(body, np.ones(N), feet[:4])
     with pytest.raises(ValueError, match=r"stance weights \(5,\)"):
@@ -137,11 +142,7 @@ def test_stance_wrenches_are_the_per_leg_numpy(rng: np.random.Generator) -> None
 
 def test_stance_statics_hands_out_new_wrenches_on_a_new_solve() -> None:
     """References already handed out keep their wrenches when the statics are solved again."""
-    robot = RobotConfig()
-    statics = StanceStatics(robot, 1e-3)
-    body = np.array([0.0, 0.0, robot.standing_height_m(), 0.0, 0.0, 0.0])
-    feet = np.zeros((N, 6))
-    feet[:, :3] = robot.hips_m()
+    robot, statics, body, feet = _standing_statics()
     first = statics.wrenches(body, np.ones(N), feet)
     kept = first.copy()
     second = statics.wrenches(body, np.array([0.0, 1.0, 0.0, 1.0, 0.0, 1.0]), feet)
